@@ -1,0 +1,396 @@
+"""Expansion of flexible links into rigid segments joined by virtual revolute joints.
+
+A flexible link of length L split into N segments of length h = L / N gets N + 1 virtual joints
+per bending family: one at each segment root and one at the tip. With nodes x_j = j h, the mode
+values w_j = phi(x_j) and the chord slopes s_j = (w_{j+1} - w_j) / h, the joint angles are fixed
+linear functions of the modal amplitudes e (a constant projection, ``theta = T e``):
+
+    theta_0 = s_0,   theta_j = s_j - s_{j-1} (0 < j < N),   theta_N = phi'(L) - s_{N-1}
+
+so that the nodes lie on the deflected beam (to first order) and the link's children are
+re-attached at the tip tangent, as the joint-angle convention requires (NOTES.md: each joint
+angle is measured from the tangent of the previous link's tip).
+
+The link's mass is spread uniformly along the segments; each segment's rotational inertia is the
+remainder of the link's URDF inertia, so that at zero deflection the segments together have
+exactly the link's mass, centre of mass and inertia (the rigid limit holds exactly).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from .exceptions import ParameterError, URDFError
+from .flexible import TAG, FlexibleLink, child_joints
+from .modes import ModeSet, TipBody, mode_set
+
+_LENGTH_TOL = 1e-6  # [m] tolerance between a declared length and the child joint distance
+_BIG_LIMIT = "1e3"  # [rad] joint limits of the virtual joints (no limit in practice)
+
+
+def _vec(text: str | None, default: str = "0 0 0") -> NDArray[np.float64]:
+    return np.array([float(v) for v in (text or default).split()])
+
+
+def origin_of(el: ET.Element | None) -> pin.SE3:
+    """The ``<origin xyz rpy>`` child of ``el`` as an SE3 (identity if absent)."""
+    o = None if el is None else el.find("origin")
+    if o is None:
+        return pin.SE3.Identity()
+    rot = pin.rpy.rpyToMatrix(*_vec(o.get("rpy")))
+    return pin.SE3(rot, _vec(o.get("xyz")))
+
+
+def _set_origin(el: ET.Element, placement: pin.SE3) -> None:
+    o = el.find("origin")
+    if o is None:
+        o = ET.SubElement(el, "origin")
+    o.set("xyz", " ".join(repr(float(v)) for v in placement.translation))
+    o.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(placement.rotation)))
+
+
+def inertia_of(link_el: ET.Element) -> pin.Inertia:
+    """The link's spatial inertia in its own frame (zero if no ``<inertial>``)."""
+    inertial = link_el.find("inertial")
+    if inertial is None or inertial.find("mass") is None:
+        return pin.Inertia.Zero()
+    mass = float(inertial.find("mass").get("value", "0"))  # type: ignore[union-attr]
+    i = inertial.find("inertia")
+    get = (lambda k: float(i.get(k, "0"))) if i is not None else (lambda k: 0.0)
+    inertia = np.array(
+        [
+            [get("ixx"), get("ixy"), get("ixz")],
+            [get("ixy"), get("iyy"), get("iyz")],
+            [get("ixz"), get("iyz"), get("izz")],
+        ]
+    )
+    o = origin_of(inertial)
+    # URDF inertia is about the COM in the inertial frame's orientation
+    return pin.Inertia(mass, o.translation, o.rotation @ inertia @ o.rotation.T)
+
+
+def _set_inertial(link_el: ET.Element, inertia: pin.Inertia) -> None:
+    for old in link_el.findall("inertial"):
+        link_el.remove(old)
+    el = ET.Element("inertial")
+    ET.SubElement(el, "origin", xyz=" ".join(repr(float(v)) for v in inertia.lever), rpy="0 0 0")
+    ET.SubElement(el, "mass", value=repr(float(inertia.mass)))
+    i = inertia.inertia
+    ET.SubElement(
+        el,
+        "inertia",
+        ixx=repr(float(i[0, 0])),
+        ixy=repr(float(i[0, 1])),
+        ixz=repr(float(i[0, 2])),
+        iyy=repr(float(i[1, 1])),
+        iyz=repr(float(i[1, 2])),
+        izz=repr(float(i[2, 2])),
+    )
+    link_el.insert(0, el)
+
+
+def parent_joint(root: ET.Element, link: str) -> ET.Element | None:
+    for j in root.findall("joint"):
+        c = j.find("child")
+        if c is not None and c.get("link") == link:
+            return j
+    return None
+
+
+@dataclass(frozen=True)
+class BeamGeometry:
+    """Where a flexible link's beam lies in its own frame.
+
+    Attributes:
+        length: L [m].
+        direction: unit vector u along the beam, shape (3,).
+        families: (bending axis a, EI [N m^2]) per bending family.
+    """
+
+    length: float
+    direction: NDArray[np.float64]
+    families: tuple[tuple[NDArray[np.float64], float], ...]
+
+
+def beam_geometry(root: ET.Element, link: str, spec: FlexibleLink) -> BeamGeometry:
+    """Resolve a flexible link's length, beam direction and bending axes; validate them."""
+    pj = parent_joint(root, link)
+    if pj is None:
+        raise URDFError(f"flexible link {link!r} is the root link; only a link after a joint can bend")
+    if pj.get("type") in ("fixed", "floating", "planar"):
+        raise URDFError(
+            f"flexible link {link!r} hangs on the {pj.get('type')} joint {pj.get('name')!r}; "
+            "EI is only valid for a link after a revolute, continuous or prismatic joint"
+        )
+    if inertia_of(_link_el(root, link)).mass <= 0.0:
+        raise ParameterError(f"flexible link {link!r} has no mass; a bending link needs <inertial> mass > 0")
+    children = child_joints(root, link)
+    offsets = [origin_of(c).translation for c in children]
+    far = max(offsets, key=lambda p: float(np.linalg.norm(p)), default=None)
+    if far is not None and np.linalg.norm(far) > _LENGTH_TOL:
+        direction = far / np.linalg.norm(far)
+        distance = float(np.linalg.norm(far))
+        length = distance if spec.length is None else spec.length
+        if spec.length is not None and abs(spec.length - distance) > _LENGTH_TOL:
+            raise URDFError(
+                f"flexible link {link!r}: length {spec.length} m is inconsistent with its child joint at "
+                f"{distance:.6g} m; give length={distance:.6g} or omit it"
+            )
+    else:
+        if spec.length is None:
+            raise URDFError(
+                f"flexible link {link!r} has no child joint away from its origin and no length; "
+                "give length= (the beam runs along the link's x axis)"
+            )
+        length, direction = spec.length, np.array([1.0, 0.0, 0.0])
+    if spec.axis is not None:
+        axis = np.asarray(spec.axis, dtype=float)
+    else:
+        # a URDF joint axis is expressed in the joint frame, which is the child link's frame
+        axis_el = pj.find("axis")
+        axis = _vec(axis_el.get("xyz") if axis_el is not None else None, "1 0 0")
+    axis = axis - direction * float(axis @ direction)
+    if np.linalg.norm(axis) < 1e-6:
+        raise URDFError(
+            f"flexible link {link!r}: the bending axis is parallel to the beam {direction.round(6).tolist()}; "
+            "give axis= perpendicular to the beam"
+        )
+    axis = axis / np.linalg.norm(axis)
+    families = [(axis, float(spec.EI))]
+    if spec.EI_transverse is not None:
+        families.append((np.cross(direction, axis), float(spec.EI_transverse)))
+    return BeamGeometry(length=float(length), direction=direction, families=tuple(families))
+
+
+def _link_el(root: ET.Element, name: str) -> ET.Element:
+    for lk in root.findall("link"):
+        if lk.get("name") == name:
+            return lk
+    raise URDFError(f"no link {name!r}")
+
+
+def subtree_inertia(root: ET.Element, link: str, at: pin.SE3) -> pin.Inertia:
+    """Spatial inertia of everything attached beyond ``link`` at zero joint angles, in the frame
+    ``at`` (given in ``link``'s frame). The flexible data of other links is ignored (rigid)."""
+    total = pin.Inertia.Zero()
+    stack = [(c, origin_of(c)) for c in child_joints(root, link)]
+    while stack:
+        joint, placement = stack.pop()
+        child = joint.find("child").get("link")  # type: ignore[union-attr]
+        total += (at.inverse() * placement).act(inertia_of(_link_el(root, child)))
+        stack.extend((c, placement * origin_of(c)) for c in child_joints(root, child))
+    return total
+
+
+def tip_body(root: ET.Element, link: str, geom: BeamGeometry, axis: NDArray[np.float64]) -> TipBody:
+    """The outboard bodies as a tip body for bending about ``axis`` (straight arm, zero angles)."""
+    tip = pin.SE3(np.eye(3), geom.direction * geom.length)
+    inertia = subtree_inertia(root, link, tip)
+    com_along = float(inertia.lever @ geom.direction)
+    rot_about_tip = float(axis @ (inertia.inertia + inertia.mass * _skew2(inertia.lever)) @ axis)
+    return TipBody(mass=inertia.mass, first_moment=inertia.mass * com_along, inertia=rot_about_tip)
+
+
+def _skew2(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(c.c) I - c c^T: the parallel-axis term per unit mass."""
+    return float(c @ c) * np.eye(3) - np.outer(c, c)
+
+
+@dataclass
+class ExpandedLink:
+    """One flexible link after expansion.
+
+    Attributes:
+        name: the link.
+        spec: its :class:`FlexibleLink`.
+        geometry: its :class:`BeamGeometry`.
+        modes: one :class:`ModeSet` per bending family.
+        joints: virtual joint names, family-major then node order, shape (n_virtual,).
+        projection: theta = projection @ e, shape (n_virtual, n_link_modes).
+        stiffness: K of the link's modal coordinates [N/m], shape (n_link_modes, n_link_modes).
+        coordinates: names of the link's modal coordinates.
+    """
+
+    name: str
+    spec: FlexibleLink
+    geometry: BeamGeometry
+    modes: list[ModeSet] = field(default_factory=list)
+    joints: list[str] = field(default_factory=list)
+    projection: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    stiffness: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    coordinates: list[str] = field(default_factory=list)
+
+
+def node_angles(modes: ModeSet, segments: int) -> NDArray[np.float64]:
+    """The virtual joint angles per unit modal amplitude, shape (segments + 1, k) (see module)."""
+    h = modes.length / segments
+    x = np.linspace(0.0, modes.length, segments + 1)
+    w = modes.evaluate(x, 0)
+    slopes = np.diff(w, axis=0) / h
+    theta = np.empty((segments + 1, modes.count))
+    theta[0] = slopes[0]
+    theta[1:segments] = np.diff(slopes, axis=0)
+    theta[segments] = modes.evaluate(modes.length, 1)[0] - slopes[-1]
+    return theta
+
+
+def _slice_visuals(link_el: ET.Element, segments: list[ET.Element], geom: BeamGeometry) -> None:
+    """Move box visuals lying along the beam onto the segments, one box piece per segment."""
+    h = geom.length / len(segments)
+    u = geom.direction
+    for vis in list(link_el.findall("visual")):
+        box = vis.find("geometry/box")
+        o = origin_of(vis)
+        if box is None or not np.allclose(o.rotation, np.eye(3), atol=1e-9):
+            continue
+        size = _vec(box.get("size"))
+        along = int(np.argmax(np.abs(u)))
+        if abs(abs(u[along]) - 1.0) > 1e-9 or size[along] < 0.5 * geom.length:
+            continue
+        link_el.remove(vis)
+        for seg in segments:
+            piece = copy.deepcopy(vis)
+            piece_size = size.copy()
+            piece_size[along] = h
+            piece.find("geometry/box").set("size", " ".join(repr(float(s)) for s in piece_size))  # type: ignore[union-attr]
+            centre = o.translation.copy()
+            centre[along] = u[along] * (0.5 * h)
+            _set_origin(piece, pin.SE3(np.eye(3), centre))
+            seg.append(piece)
+
+
+def _spread_inertia(inertia: pin.Inertia, geom: BeamGeometry, n: int) -> list[pin.Inertia]:
+    """Split the link inertia over n segments (in the link frame, at zero deflection)."""
+    m, c, u, L = inertia.mass, inertia.lever, geom.direction, geom.length
+    s = (np.arange(n) + 0.5) * L / n - 0.5 * L  # segment centres about the beam's mid-point
+    transverse = np.eye(3) - np.outer(u, u)
+    spread_unit = m * (L**2 / 12.0) * (1.0 - 1.0 / n**2)  # inertia of the spread per alpha^2
+    alpha = 1.0
+    if spread_unit > 0:
+        # largest alpha keeping every segment's own inertia positive semi-definite
+        evals = np.linalg.eigvalsh(inertia.inertia - spread_unit * transverse)
+        if evals.min() < 0:
+            plane = np.linalg.svd(transverse)[0][:, :2]
+            lam = np.linalg.eigvalsh(plane.T @ inertia.inertia @ plane).min()
+            alpha = math.sqrt(max(lam, 0.0) / spread_unit)
+    own = (inertia.inertia - alpha**2 * spread_unit * transverse) / n
+    return [pin.Inertia(m / n, c + alpha * sj * u, own) for sj in s]
+
+
+def expand_tree(
+    tree: ET.ElementTree, flexible: dict[str, FlexibleLink]
+) -> tuple[ET.ElementTree, list[ExpandedLink]]:
+    """Expand every flexible link of ``tree`` (a parsed URDF); returns the rigid-segment URDF tree
+    (no ``<flexible>`` elements, no mimic tags) and one :class:`ExpandedLink` per flexible link in
+    file order of their links."""
+    src_root = tree.getroot()
+    out = ET.ElementTree(copy.deepcopy(src_root))
+    root = out.getroot()
+    for el in root.findall(TAG):
+        root.remove(el)
+    expanded: list[ExpandedLink] = []
+    order = [lk.get("name") for lk in src_root.findall("link")]
+    for name in [n for n in order if n in flexible]:
+        spec = flexible[name]
+        spec.validate(name)
+        geom = beam_geometry(src_root, name, spec)
+        n_seg = spec.segment_count
+        h = geom.length / n_seg
+        link_el = _link_el(root, name)
+        inertia = inertia_of(link_el)
+        rho = inertia.mass / geom.length
+        info = ExpandedLink(name=name, spec=spec, geometry=geom)
+        for axis, _ in geom.families:
+            body = tip_body(src_root, name, geom, axis) if spec.shape == "clamped-mass" else None
+            info.modes.append(mode_set(spec.shape, spec.modes, geom.length, rho, body))
+        # links and joints of the chain: name -> seg0 -> ... -> seg(N-1) -> tip, with one
+        # intermediate node link per extra family at each node
+        pieces = _spread_inertia(inertia, geom, n_seg)
+        for old in link_el.findall("inertial"):
+            link_el.remove(old)
+        segments: list[ET.Element] = []
+        prev, n_fam = name, len(geom.families)
+        for j in range(n_seg + 1):
+            for f, (axis, _) in enumerate(geom.families):
+                last = f == n_fam - 1
+                child = (f"{name}__seg{j}" if j < n_seg else f"{name}__tip") if last else f"{name}__node{j}f{f}"
+                lk = ET.SubElement(root, "link", name=child)
+                if last and j < n_seg:
+                    segments.append(lk)
+                    seg_frame = pin.SE3(np.eye(3), geom.direction * (j * h))
+                    _set_inertial(lk, seg_frame.actInv(pieces[j]))
+                jn = ET.SubElement(root, "joint", name=f"{name}__flex{j}" + ("" if f == 0 else f"f{f}"), type="revolute")
+                ET.SubElement(jn, "parent", link=prev)
+                ET.SubElement(jn, "child", link=child)
+                offset = geom.direction * (h if (j > 0 and f == 0) else 0.0)
+                ET.SubElement(jn, "origin", xyz=" ".join(repr(float(v)) for v in offset), rpy="0 0 0")
+                ET.SubElement(jn, "axis", xyz=" ".join(repr(float(v)) for v in axis))
+                ET.SubElement(jn, "limit", lower=f"-{_BIG_LIMIT}", upper=_BIG_LIMIT, effort="0", velocity="0")
+                info.joints.append(jn.get("name"))  # type: ignore[arg-type]
+                prev = child
+        # the joint list above is node-major; reorder the projection accordingly
+        _slice_visuals(link_el, segments, geom)
+        for cj in child_joints(root, name):
+            if cj.get("name", "").startswith(f"{name}__flex"):
+                continue
+            placement = origin_of(cj)
+            along = float(placement.translation @ geom.direction)
+            if along >= geom.length - _LENGTH_TOL:
+                parent, shift = f"{name}__tip", geom.length
+            else:
+                k = min(max(int(along // h), 0), n_seg - 1)
+                parent, shift = f"{name}__seg{k}", k * h
+            cj.find("parent").set("link", parent)  # type: ignore[union-attr]
+            _set_origin(cj, pin.SE3(np.eye(3), -geom.direction * shift) * placement)
+        # projection theta = T e, rows in info.joints order (node-major, family-minor)
+        k = spec.modes
+        t = np.zeros((len(info.joints), k * n_fam))
+        for f, ms in enumerate(info.modes):
+            t[f::n_fam, f * k : (f + 1) * k] = node_angles(ms, n_seg)
+        info.projection = t
+        blocks = [ei * ms.curvature_gram() for (_, ei), ms in zip(geom.families, info.modes, strict=True)]
+        info.stiffness = _block_diag(blocks)
+        suffix = ["", "b"]
+        info.coordinates = [f"{name}:mode{i + 1}{suffix[f]}" for f in range(n_fam) for i in range(k)]
+        expanded.append(info)
+    return out, expanded
+
+
+def _block_diag(blocks: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    n = sum(b.shape[0] for b in blocks)
+    out = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        out[i : i + b.shape[0], i : i + b.shape[0]] = b
+        i += b.shape[0]
+    return out
+
+
+def with_mimic(tree: ET.ElementTree, links: list[ExpandedLink]) -> ET.ElementTree:
+    """A copy of an expanded tree for inspection: for a link with one mode and one bending family,
+    every virtual joint mimics the first (``<mimic multiplier>``); otherwise the projection is
+    written as a ``<flexible_projection>`` element (URDF mimic cannot express it)."""
+    out = ET.ElementTree(copy.deepcopy(tree.getroot()))
+    root = out.getroot()
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    for info in links:
+        if info.projection.shape[1] == 1:
+            t = info.projection[:, 0]
+            lead = info.joints[0]
+            for name, ratio in zip(info.joints[1:], t[1:] / t[0], strict=True):
+                ET.SubElement(joints[name], "mimic", joint=lead, multiplier=repr(float(ratio)), offset="0")
+            note = ET.SubElement(root, "flexible_projection", link=info.name, coordinate=info.coordinates[0])
+            note.set("lead_joint_per_unit_amplitude", repr(float(t[0])))
+        else:
+            note = ET.SubElement(root, "flexible_projection", link=info.name)
+            note.set("coordinates", " ".join(info.coordinates))
+            note.set("joints", " ".join(info.joints))
+            note.text = " ".join(repr(float(v)) for v in info.projection.ravel())
+    return out

@@ -1,0 +1,258 @@
+"""The flexible-link description carried inside a URDF, and ``flexify`` to add it to any URDF.
+
+A flexible link is described by one ``<flexible>`` element, a direct child of ``<robot>``::
+
+    <flexible link="link1" EI="1120" modes="1" shape="clamped-free" segments="8"
+              damping="0.02" length="1.0" axis="0 0 1"/>
+
+Plain URDF tools ignore the element, so the file still loads as the rigid robot in Pinocchio's
+parser and in yourdfpy. A second bending family (spatial links) is given by ``EI_transverse``:
+bending about ``beam x axis`` as well, with its own stiffness.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from .exceptions import LinkNotFound, ParameterError, URDFError
+from .modes import SHAPES
+
+TAG = "flexible"
+DEFAULT_SEGMENTS = 8
+_FIELDS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "axis", "damping")
+
+
+@dataclass(frozen=True)
+class FlexibleLink:
+    """How one link of a URDF bends (assumed modes, NOTES.md "Mode shapes").
+
+    Attributes:
+        EI: bending stiffness [N m^2] about ``axis``.
+        modes: number of assumed modes (>= 1).
+        shape: ``clamped-free`` or ``clamped-mass``.
+        segments: rigid segments representing the link; ``None`` for the library's default (8).
+        length: beam length [m]; ``None`` for the distance to the link's child joint.
+        axis: bending (rotation) axis in the link frame; ``None`` for the parent joint's axis.
+        damping: modal damping ratio [-] of each of the link's locked modes.
+        EI_transverse: stiffness [N m^2] of a second bending family about ``beam x axis``
+            (spatial links); ``None`` for planar bending only.
+    """
+
+    EI: float
+    modes: int = 1
+    shape: str = "clamped-free"
+    segments: int | None = None
+    length: float | None = None
+    axis: tuple[float, float, float] | None = None
+    damping: float = 0.0
+    EI_transverse: float | None = None
+
+    def validate(self, link: str) -> None:
+        """Raise :class:`ParameterError` naming ``link`` when a value is non-physical."""
+        for name, value in (("EI", self.EI), ("EI_transverse", self.EI_transverse)):
+            if value is not None and not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(f"link {link!r}: {name} must be a finite value > 0 [N m^2], got {value}")
+        if not isinstance(self.modes, int) or self.modes < 1:
+            raise ParameterError(f"link {link!r}: modes must be an integer >= 1, got {self.modes}")
+        if self.segments is not None and (not isinstance(self.segments, int) or self.segments < 1):
+            raise ParameterError(f"link {link!r}: segments must be an integer >= 1, got {self.segments}")
+        if self.shape not in SHAPES:
+            raise ParameterError(
+                f"link {link!r}: unknown mode shape {self.shape!r}; valid shapes: {', '.join(SHAPES)}"
+            )
+        if self.length is not None and not (math.isfinite(self.length) and self.length > 0.0):
+            raise ParameterError(f"link {link!r}: length must be > 0 [m], got {self.length}")
+        if not (math.isfinite(self.damping) and self.damping >= 0.0):
+            raise ParameterError(f"link {link!r}: damping ratio must be >= 0, got {self.damping}")
+        if self.axis is not None and (
+            len(self.axis) != 3 or math.hypot(*self.axis) < 1e-9 or not all(map(math.isfinite, self.axis))
+        ):
+            raise ParameterError(f"link {link!r}: axis must be a non-zero 3-vector, got {self.axis}")
+
+    @property
+    def segment_count(self) -> int:
+        return self.segments if self.segments is not None else DEFAULT_SEGMENTS
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def to_element(link: str, spec: FlexibleLink) -> ET.Element:
+    """The ``<flexible>`` element for ``spec`` (attributes in a fixed order)."""
+    el = ET.Element(TAG)
+    el.set("link", link)
+    el.set("EI", _fmt(spec.EI))
+    if spec.EI_transverse is not None:
+        el.set("EI_transverse", _fmt(spec.EI_transverse))
+    el.set("modes", str(spec.modes))
+    el.set("shape", spec.shape)
+    if spec.segments is not None:
+        el.set("segments", str(spec.segments))
+    if spec.length is not None:
+        el.set("length", _fmt(spec.length))
+    if spec.axis is not None:
+        el.set("axis", " ".join(_fmt(a) for a in spec.axis))
+    el.set("damping", _fmt(spec.damping))
+    return el
+
+
+def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
+    """Parse one ``<flexible>`` element; raises :class:`URDFError` naming the bad attribute."""
+    link = el.get("link")
+    if not link:
+        raise URDFError("a <flexible> element has no 'link' attribute")
+    unknown = sorted(set(el.attrib) - {"link", *_FIELDS})
+    if unknown:
+        raise URDFError(
+            f"<flexible link={link!r}>: unknown attribute(s) {', '.join(unknown)}; valid: {', '.join(_FIELDS)}"
+        )
+
+    def num(name: str, cast: type = float) -> object:
+        raw = el.get(name)
+        if raw is None:
+            return None
+        try:
+            return cast(raw)
+        except ValueError:
+            raise URDFError(f"<flexible link={link!r}>: {name}={raw!r} is not a valid {cast.__name__}") from None
+
+    if el.get("EI") is None:
+        raise URDFError(f"<flexible link={link!r}> has no EI attribute (bending stiffness [N m^2])")
+    axis = None
+    if el.get("axis") is not None:
+        try:
+            axis = tuple(float(a) for a in el.get("axis", "").split())
+        except ValueError:
+            raise URDFError(f"<flexible link={link!r}>: axis={el.get('axis')!r} is not three numbers") from None
+    spec = FlexibleLink(
+        EI=num("EI"),  # type: ignore[arg-type]
+        EI_transverse=num("EI_transverse"),  # type: ignore[arg-type]
+        modes=num("modes", int) or 1,  # type: ignore[arg-type]
+        shape=el.get("shape", "clamped-free"),
+        segments=num("segments", int),  # type: ignore[arg-type]
+        length=num("length"),  # type: ignore[arg-type]
+        axis=axis,  # type: ignore[arg-type]
+        damping=num("damping") or 0.0,  # type: ignore[arg-type]
+    )
+    spec.validate(link)
+    return link, spec
+
+
+def parse_urdf(source: str | os.PathLike[str]) -> ET.ElementTree:
+    """Parse a URDF file (or XML text) into an ElementTree; raise :class:`URDFError` if malformed."""
+    text = str(source)
+    try:
+        if text.lstrip().startswith("<"):
+            root = ET.fromstring(text)
+            tree = ET.ElementTree(root)
+        else:
+            if not Path(text).is_file():
+                raise URDFError(f"URDF file not found: {text}")
+            tree = ET.parse(text)
+    except ET.ParseError as e:
+        raise URDFError(f"malformed URDF XML in {text if len(text) < 200 else 'text'}: {e}") from None
+    if tree.getroot().tag != "robot":
+        raise URDFError(f"URDF root element must be <robot>, got <{tree.getroot().tag}>")
+    return tree
+
+
+def read_flexible(tree: ET.ElementTree) -> dict[str, FlexibleLink]:
+    """All flexible links declared in a parsed URDF, by link name."""
+    out: dict[str, FlexibleLink] = {}
+    links = [lk.get("name", "") for lk in tree.getroot().findall("link")]
+    for el in tree.getroot().findall(TAG):
+        name, spec = from_element(el)
+        if name not in links:
+            raise LinkNotFound(name, links)
+        if name in out:
+            raise URDFError(f"link {name!r} has more than one <flexible> element")
+        out[name] = spec
+    return out
+
+
+def write_atomic(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename: never a partial file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def tree_bytes(tree: ET.ElementTree) -> bytes:
+    """Serialise a URDF tree deterministically (indented, UTF-8, with an XML declaration)."""
+    root = tree.getroot()
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
+
+
+def child_joints(root: ET.Element, link: str) -> list[ET.Element]:
+    """Joints whose parent is ``link``, in file order."""
+    return [j for j in root.findall("joint") if j.find("parent") is not None and j.find("parent").get("link") == link]  # type: ignore[union-attr]
+
+
+def flexify(
+    src_urdf: str | os.PathLike[str],
+    dst_urdf: str | os.PathLike[str],
+    links: dict[str, FlexibleLink],
+) -> None:
+    """Mark links of any URDF flexible and write the result to ``dst_urdf`` (atomically).
+
+    The source is validated with yourdfpy (a URDF that yourdfpy cannot load is rejected) and
+    edited as XML so everything else in it (materials, meshes, limits, extra tags) survives.
+    Existing ``<flexible>`` elements for the same links are replaced. Running it twice with the
+    same settings gives byte-identical files.
+
+    Args:
+        src_urdf: the source URDF path.
+        dst_urdf: where to write the flexified URDF.
+        links: link name -> :class:`FlexibleLink`.
+
+    Raises:
+        LinkNotFound: a name is not a link of the robot (the message lists the links).
+        URDFError: the link has no child joint and no ``length``, or is not movable.
+        ParameterError: a non-physical value.
+    """
+    from .expand import beam_geometry  # local: expand imports this module
+
+    tree = parse_urdf(src_urdf)
+    _check_with_yourdfpy(src_urdf)
+    root = tree.getroot()
+    names = [lk.get("name", "") for lk in root.findall("link")]
+    for name, spec in links.items():
+        if name not in names:
+            raise LinkNotFound(name, names)
+        spec.validate(name)
+        beam_geometry(root, name, spec)  # raises on missing length / fixed link / bad axis
+    for el in list(root.findall(TAG)):
+        if el.get("link") in links:
+            root.remove(el)
+    for name in sorted(links):
+        root.append(to_element(name, links[name]))
+    write_atomic(dst_urdf, tree_bytes(tree))
+
+
+def _check_with_yourdfpy(src: str | os.PathLike[str]) -> None:
+    import yourdfpy
+
+    try:
+        yourdfpy.URDF.load(str(src), load_meshes=False, build_scene_graph=False, build_collision_scene_graph=False)
+    except Exception as e:  # yourdfpy raises many kinds; report them as ours
+        raise URDFError(f"yourdfpy cannot load {src}: {e}") from None
+
+
+def override(spec: FlexibleLink, **changes: object) -> FlexibleLink:
+    """A copy of ``spec`` with the non-``None`` ``changes`` applied."""
+    return replace(spec, **{k: v for k, v in changes.items() if v is not None})

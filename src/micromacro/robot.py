@@ -1,0 +1,380 @@
+"""FlexibleRobot: the assumed-mode robot built on Pinocchio's rigid-segment model.
+
+Coordinates ``q = [theta; e]``: the rigid joint angles in chain order, then the modal amplitudes
+of the flexible links (``"<link>:mode<k>"``). Pinocchio sees the expanded rigid-segment model
+(``q_full = P q``, a constant projection, see :mod:`micromacro.expand`), so
+
+    M(q) = P^T M_full(P q) P,   h(q, q') = P^T rnea(P q, P q', 0) + K e + D e'      (eq. 1)
+
+M_full and rnea come from Pinocchio's CRBA and RNEA; K and D are the library's.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+from numpy.typing import NDArray
+
+from .exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
+from .expand import ExpandedLink, expand_tree, inertia_of, origin_of, with_mimic
+from .flexible import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
+from .modes import SHAPES
+
+Array = NDArray[np.float64]
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] when the URDF has no <gravity> element
+
+
+@dataclass(frozen=True)
+class _Source:
+    tree: ET.ElementTree
+    path: str | None
+
+
+class FlexibleRobot:
+    """A robot whose flexible links are described by assumed modes.
+
+    Build one with :func:`load_robot`. The model (geometry, inertia, modes, K, D, B) is fixed at
+    construction; Pinocchio's ``Data`` is the robot's private workspace (not thread-safe: use one
+    robot per thread or process).
+    """
+
+    def __init__(
+        self,
+        tree: ET.ElementTree,
+        *,
+        path: str | None = None,
+        gravity: bool = True,
+        modes: int | None = None,
+        shape: str | None = None,
+        segments: int | None = None,
+        rigid: bool = False,
+        end_effector: str | None = None,
+    ) -> None:
+        self._source = _Source(copy.deepcopy(tree), path)
+        self._options = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
+        if shape is not None and shape not in SHAPES:
+            raise ParameterError(f"unknown mode shape {shape!r}; valid shapes: {', '.join(SHAPES)}")
+        if modes is not None and (not isinstance(modes, int) or modes < 1):
+            raise ParameterError(f"modes must be an integer >= 1, got {modes}")
+        if segments is not None and (not isinstance(segments, int) or segments < 1):
+            raise ParameterError(f"segments must be an integer >= 1, got {segments}")
+        flexible = {} if rigid else read_flexible(tree)
+        flexible = {k: override(v, modes=modes, shape=shape, segments=segments) for k, v in flexible.items()}
+        self.flexible: dict[str, FlexibleLink] = flexible
+        expanded_tree, self.links = expand_tree(tree, flexible)
+        _continuous_to_revolute(expanded_tree.getroot())
+        self._expanded_tree = expanded_tree
+        xml = tree_bytes(copy.deepcopy(expanded_tree)).decode()
+        try:
+            self.model = pin.buildModelFromXML(xml)
+        except (RuntimeError, ValueError) as e:
+            raise URDFError(f"Pinocchio cannot build {path or 'the URDF'}: {e}") from None
+        for j in self.model.joints[1:]:
+            if j.nq != 1 or j.nv != 1:
+                name = self.model.names[j.id]
+                raise URDFError(f"joint {name!r} has {j.nq} configuration coordinates; only revolute and prismatic joints are supported")
+        g = _gravity_of(tree.getroot())
+        self.gravity_enabled = bool(gravity)
+        self.model.gravity.linear = np.asarray(g if gravity else (0.0, 0.0, 0.0), dtype=float)
+        self.data = self.model.createData()
+        virtual = {name for info in self.links for name in info.joints}
+        self.rigid_joints = [n for n in list(self.model.names)[1:] if n not in virtual]
+        self.n_rigid = len(self.rigid_joints)
+        self.n_elastic = sum(info.projection.shape[1] for info in self.links)
+        self.nq = self.n_rigid + self.n_elastic
+        self.coordinate_names = self.rigid_joints + [c for info in self.links for c in info.coordinates]
+        # q_full = P q  (constant projection)
+        p = np.zeros((self.model.nq, self.nq))
+        for i, name in enumerate(self.rigid_joints):
+            p[self.model.idx_qs[self.model.getJointId(name)], i] = 1.0
+        col = self.n_rigid
+        self.elastic_slices: dict[str, slice] = {}
+        for info in self.links:
+            k = info.projection.shape[1]
+            rows = [self.model.idx_qs[self.model.getJointId(n)] for n in info.joints]
+            p[rows, col : col + k] = info.projection
+            self.elastic_slices[info.name] = slice(col, col + k)
+            col += k
+        self.projection: Array = p
+        self._pt = np.ascontiguousarray(p.T)
+        k_mat = np.zeros((self.nq, self.nq))
+        for info in self.links:
+            s = self.elastic_slices[info.name]
+            k_mat[s, s] = info.stiffness
+        self.stiffness_matrix: Array = k_mat
+        self.actuation_matrix: Array = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
+        self.actuator_names = list(self.rigid_joints)
+        frames = [f.name for f in self.model.frames]
+        default = end_effector or ("end_effector" if "end_effector" in frames else frames[-1])
+        self.end_effector_frame = default
+        self._frame_id = self._frame(default)
+        self._zero_full = np.zeros(self.model.nv)
+        self.damping_matrix: Array = self._modal_damping()
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def name(self) -> str:
+        return self._source.tree.getroot().get("name", "robot")
+
+    @property
+    def source_path(self) -> str | None:
+        return self._source.path
+
+    @property
+    def source_xml(self) -> str:
+        return tree_bytes(copy.deepcopy(self._source.tree)).decode()
+
+    @property
+    def options(self) -> dict[str, object]:
+        return dict(self._options)
+
+    @property
+    def elastic_index(self) -> slice:
+        return slice(self.n_rigid, self.nq)
+
+    def _frame(self, name: str) -> int:
+        if not self.model.existFrame(name):
+            raise FrameNotFound(name, [f.name for f in self.model.frames if "__" not in f.name])
+        return self.model.getFrameId(name)
+
+    def _check(self, x: object, what: str) -> Array:
+        a = np.asarray(x, dtype=float)
+        if a.shape != (self.nq,):
+            raise StateError(f"{what} must have shape ({self.nq},) for coordinates {self.coordinate_names}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = [self.coordinate_names[i] for i in np.flatnonzero(~np.isfinite(a))]
+            raise StateError(f"{what} is not finite at {', '.join(bad)}")
+        return a
+
+    def full_configuration(self, q: Array) -> Array:
+        """The expanded model's configuration ``P q`` [rad], shape (model.nq,)."""
+        return self.projection @ self._check(q, "q")
+
+    def _modal_damping(self) -> Array:
+        """D from each link's modal damping ratio: D_LL = M_LL Phi diag(2 zeta w) Phi^T M_LL,
+        (Phi, w) the link's locked modes at the neutral configuration (others locked too)."""
+        d = np.zeros((self.nq, self.nq))
+        m = self.mass_matrix(self.neutral())
+        for info in self.links:
+            s = self.elastic_slices[info.name]
+            if info.spec.damping == 0.0:
+                continue
+            mll, kll = m[s, s], self.stiffness_matrix[s, s]
+            w2, phi = scipy.linalg.eigh(kll, mll)
+            mp = mll @ phi
+            d[s, s] = mp @ np.diag(2.0 * info.spec.damping * np.sqrt(w2)) @ mp.T
+        return d
+
+    # ------------------------------------------------------------------ API
+    def neutral(self) -> Array:
+        """Zero joint angles and zero deflection, shape (nq,)."""
+        return np.zeros(self.nq)
+
+    def mass_matrix(self, q: Array) -> Array:
+        """M(q) [kg m^2, kg m, kg], shape (nq, nq), from Pinocchio's CRBA (eq. 1)."""
+        qf = self.full_configuration(q)
+        mf = pin.crba(self.model, self.data, qf)
+        return self._pt @ mf @ self.projection
+
+    def nonlinear_effects(self, q: Array, v: Array) -> Array:
+        """h(q, q') = Coriolis/centrifugal + gravity (if on) + K e + D e' [N m, N], shape (nq,)."""
+        qf = self.full_configuration(q)
+        vf = self.projection @ self._check(v, "v")
+        h = self._pt @ pin.rnea(self.model, self.data, qf, vf, self._zero_full)
+        return h + self.stiffness_matrix @ q + self.damping_matrix @ v
+
+    def gravity_vector(self, q: Array) -> Array:
+        """Generalised gravity forces [N m, N], shape (nq,) (zero with gravity off)."""
+        qf = self.full_configuration(q)
+        return self._pt @ pin.computeGeneralizedGravity(self.model, self.data, qf)
+
+    def end_effector_position(self, q: Array, frame: str | None = None) -> Array:
+        """Position of the frame (default: the end-effector) in the world [m], shape (3,)."""
+        fid = self._frame_id if frame is None else self._frame(frame)
+        qf = self.full_configuration(q)
+        pin.framesForwardKinematics(self.model, self.data, qf)
+        return self.data.oMf[fid].translation.copy()
+
+    def end_effector_jacobian(self, q: Array, frame: str | None = None) -> Array:
+        """Jacobian of the frame's world position [m/rad, -], shape (3, nq)."""
+        fid = self._frame_id if frame is None else self._frame(frame)
+        qf = self.full_configuration(q)
+        j = pin.computeFrameJacobian(self.model, self.data, qf, fid, _LWA)
+        return j[:3] @ self.projection
+
+    def end_effector_bias_acceleration(self, q: Array, v: Array, frame: str | None = None) -> Array:
+        """Jdot q' [m/s^2], shape (3,): the frame's acceleration at zero q''."""
+        fid = self._frame_id if frame is None else self._frame(frame)
+        qf = self.full_configuration(q)
+        vf = self.projection @ self._check(v, "v")
+        pin.forwardKinematics(self.model, self.data, qf, vf, self._zero_full)
+        return pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear.copy()
+
+    def frame_placement(self, q: Array, frame: str) -> pin.SE3:
+        """World placement of any frame of the expanded model (segments included)."""
+        fid = self._frame(frame)
+        pin.framesForwardKinematics(self.model, self.data, self.full_configuration(q))
+        return self.data.oMf[fid].copy()
+
+    def energy(self, q: Array, v: Array) -> float:
+        """Total mechanical energy [J]: kinetic + gravity potential + elastic ``e^T K e / 2``."""
+        q = self._check(q, "q")
+        v = self._check(v, "v")
+        kinetic = 0.5 * float(v @ self.mass_matrix(q) @ v)
+        potential = float(pin.computePotentialEnergy(self.model, self.data, self.projection @ q))
+        return kinetic + potential + 0.5 * float(q @ self.stiffness_matrix @ q)
+
+    def natural_frequencies(self, q: Array, locked: bool = True) -> Array:
+        """Natural frequencies [Hz], ascending, linearised at ``q`` without gravity stiffness.
+
+        Args:
+            q: configuration, shape (nq,).
+            locked: clamp the actuated joints (the elastic block of M and K); otherwise the
+                joints are free and the zero frequencies of the rigid motion are dropped.
+        """
+        m = self.mass_matrix(q)
+        k = self.stiffness_matrix
+        if self.n_elastic == 0:
+            return np.zeros(0)
+        if locked:
+            s = self.elastic_index
+            w2 = scipy.linalg.eigh(k[s, s], m[s, s], eigvals_only=True)
+        else:
+            w2 = scipy.linalg.eigh(k, m, eigvals_only=True)
+            w2 = np.sort(w2)[self.n_rigid :]
+        return np.sqrt(np.maximum(w2, 0.0)) / (2.0 * np.pi)
+
+    def static_equilibrium(self, q: Array, tol: float = 1e-12, max_iter: int = 50) -> Array:
+        """``q`` with the elastic coordinates at rest under gravity, joints locked at ``q``'s
+        angles: solves ``K e + g_e(theta, e) = 0`` by Newton's method (finite-difference
+        Jacobian). ``tol`` [N] on the residual."""
+        q = self._check(q, "q").copy()
+        s = self.elastic_index
+        k = self.stiffness_matrix[s, s]
+        q[s] = 0.0
+        for _ in range(max_iter):
+            r = k @ q[s] + self.gravity_vector(q)[s]
+            if np.linalg.norm(r) < tol * max(1.0, np.linalg.norm(k)):
+                return q
+            jac = k.copy()
+            for i in range(self.n_elastic):
+                dq = q.copy()
+                dq[self.n_rigid + i] += 1e-7
+                jac[:, i] += (self.gravity_vector(dq)[s] - self.gravity_vector(q)[s]) / 1e-7
+            q[s] -= np.linalg.solve(jac, r)
+        raise ParameterError("static equilibrium did not converge: is the structure too soft for its load?")
+
+    def expanded_urdf(self, mimic: bool = True) -> str:
+        """The expanded rigid-segment URDF as text (with mimic tags where they can express the
+        projection, see :func:`micromacro.expand.with_mimic`)."""
+        tree = with_mimic(self._expanded_tree, self.links) if mimic else self._expanded_tree
+        return tree_bytes(copy.deepcopy(tree)).decode()
+
+    def rigid(self) -> FlexibleRobot:
+        """The same robot with every link rigid (Pinocchio's rigid model of the same URDF)."""
+        return FlexibleRobot(self._source.tree, path=self._source.path, gravity=self.gravity_enabled, rigid=True, end_effector=self.end_effector_frame)
+
+    def with_parameters(
+        self,
+        *,
+        masses: dict[str, float] | None = None,
+        lengths: dict[str, float] | None = None,
+        EI: dict[str, float] | None = None,
+        damping: dict[str, float] | None = None,
+        payload_mass: float | None = None,
+        gravity: bool | None = None,
+    ) -> FlexibleRobot:
+        """A copy with other physical parameters (the URDF is edited, then re-expanded).
+
+        Args:
+            masses: link -> mass [kg] (its inertia tensor scales with it).
+            lengths: link -> length [m]: a longer beam of the same material (mass, inertia,
+                visuals and everything attached beyond it follow; EI is unchanged).
+            EI: flexible link -> EI [N m^2].
+            damping: flexible link -> modal damping ratio [-].
+            payload_mass: mass [kg] of the link named ``payload``.
+            gravity: switch gravity on or off.
+        """
+        from .parameters import edit_tree
+
+        masses = dict(masses or {})
+        if payload_mass is not None:
+            masses["payload"] = payload_mass
+        tree = edit_tree(self._source.tree, masses=masses, lengths=lengths or {}, ei=EI or {}, damping=damping or {})
+        opts = dict(self._options)
+        if gravity is not None:
+            opts["gravity"] = gravity
+        return FlexibleRobot(tree, path=self._source.path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
+
+    def link_names(self) -> list[str]:
+        return [lk.get("name", "") for lk in self._source.tree.getroot().findall("link")]
+
+    def link_mass(self, link: str) -> float:
+        for lk in self._source.tree.getroot().findall("link"):
+            if lk.get("name") == link:
+                return float(inertia_of(lk).mass)
+        raise LinkNotFound(link, self.link_names())
+
+    def __repr__(self) -> str:
+        return f"FlexibleRobot({self.name!r}, coordinates={self.coordinate_names})"
+
+
+def _gravity_of(root: ET.Element) -> tuple[float, float, float]:
+    el = root.find("gravity")
+    if el is None:
+        return DEFAULT_GRAVITY
+    try:
+        g = tuple(float(v) for v in el.get("xyz", "").split())
+    except ValueError:
+        g = ()
+    if len(g) != 3:
+        raise URDFError(f"<gravity xyz={el.get('xyz')!r}> must hold three numbers [m/s^2]")
+    return g  # type: ignore[return-value]
+
+
+def _continuous_to_revolute(root: ET.Element) -> None:
+    """Pinocchio models a continuous joint with (cos, sin); we need one angle per joint."""
+    for j in root.findall("joint"):
+        if j.get("type") == "continuous":
+            j.set("type", "revolute")
+            if j.find("limit") is None:
+                ET.SubElement(j, "limit", lower="-1e3", upper="1e3", effort="0", velocity="0")
+            else:
+                j.find("limit").set("lower", "-1e3")  # type: ignore[union-attr]
+                j.find("limit").set("upper", "1e3")  # type: ignore[union-attr]
+
+
+def load_robot(
+    path: str | os.PathLike[str],
+    gravity: bool = True,
+    modes: int | None = None,
+    shape: str | None = None,
+    segments: int | None = None,
+    *,
+    rigid: bool = False,
+    end_effector: str | None = None,
+) -> FlexibleRobot:
+    """Load a URDF whose links may carry ``<flexible>`` descriptions.
+
+    Args:
+        path: a URDF file, or ``example-robot-data:<name>`` for a robot of that package.
+        gravity: include gravity (the URDF's ``<gravity xyz>``, default (0, 0, -9.81) m/s^2).
+        modes, shape, segments: when given, override every flexible link's own setting.
+        rigid: ignore the flexible descriptions (the rigid robot).
+        end_effector: the default frame of the end-effector methods.
+    """
+    text = str(path)
+    if text.startswith("example-robot-data:"):
+        from .robots import example_robot_urdf
+
+        text = str(example_robot_urdf(text.split(":", 1)[1]))
+    tree = parse_urdf(text)
+    return FlexibleRobot(tree, path=str(Path(text).resolve()), gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid, end_effector=end_effector)

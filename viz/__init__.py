@@ -1,0 +1,1 @@
+"""micromacro.viz: the browser viewer (meshcat). The core never imports this package."""
