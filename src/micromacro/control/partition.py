@@ -1,0 +1,295 @@
+"""Constraint torques C: the micro actuators as the artificial constraint forces, eqs. (4)-(17).
+
+With the actuators split as tau = [U; C] (the last p actuators, any choice of them, are C) and
+the coordinates split so that B22 (p x p) is the block of B coupling C to the coordinates it
+drives (rows 2), eq. (4):
+
+    M = [M1; M2],  h = [h1; h2],  B = [[B11, B12], [B21, B22]]
+    Mbar = M1 - B12 B22^-1 M2,  hbar = h1 - B12 B22^-1 h2,  Bbar = B11 - B12 B22^-1 B21   (6)
+    Mtilde = [Mbar; A],  htilde = [hbar; Adot q' - Edot],  Btilde = [Bbar; 0],  D = [0; I]  (10)
+    M' = M2 Mtilde^-1 D,  h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U               (12)
+    C = B22^-1 [ M' (-kv delta' - kp delta) - G + h' ]                                    (13, 17)
+
+A = dg/dq is the end-effector Jacobian's constrained rows, Adot q' its bias acceleration and
+Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import ControlError, OutOfReach, SingularPartition
+from ..paths import Path
+from ..robot import FlexibleRobot
+from .macro import MacroComputedTorque, MacroGains
+from .reference import RigidReference, solve_reference
+
+Array = NDArray[np.float64]
+MEASUREMENTS = ("endpoint", "nominal-kinematics")
+
+
+@dataclass(frozen=True)
+class ErrorGains:
+    """Gains of the designed error dynamics delta'' + kv delta' + kp delta = 0 (14).
+
+    Attributes:
+        kp: [1/s^2]; kv: [1/s]. Time constant of the slowest root: 2 / (kv - sqrt(kv^2 - 4 kp))
+        when over-damped, 2 / kv otherwise.
+    """
+
+    kp: float = 100.0
+    kv: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kv"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ControlError(f"error-dynamics gain {name} must be > 0, got {v}")
+
+    @property
+    def time_constant(self) -> float:
+        """Time constant [s] of the slowest pole of (14)."""
+        disc = self.kv**2 - 4 * self.kp
+        if disc <= 0:
+            return 2.0 / self.kv
+        return 2.0 / (self.kv - math.sqrt(disc))
+
+
+@dataclass
+class ControllerConfig:
+    """Everything the controller is built from (saved with each result).
+
+    Attributes:
+        constraint_joints: joints whose actuators act as constraint forces C (the micro joints).
+        micro_angles: fixed relative angles [rad] of the micro joints in the rigid reference.
+        error_gains: kp, kv of eq. (14).
+        macro_gains: PD of the macro computed torque.
+        axes: constrained world axes of the end-effector position (p = len(axes)).
+        measurement: ``endpoint`` (true end-effector position and velocity are measured) or
+            ``nominal-kinematics`` (delta from q through the nominal kinematics).
+        G: the gravity-compensation term of eq. (17) [N m], shape (p,); zero when ``None``.
+        sag_correction: correct the reference for the nominal static sag (default: with gravity).
+        singularity_ratio: stop when sigma_min of the micro arm's end-effector mobility falls
+            below this fraction of its value on the reference at t = 0.
+        reference_grid: grid intervals of the rigid reference.
+    """
+
+    constraint_joints: tuple[str, ...] = ("joint3", "joint4")
+    micro_angles: tuple[float, ...] = (-math.pi / 4, math.pi / 2)
+    error_gains: ErrorGains = field(default_factory=ErrorGains)
+    macro_gains: MacroGains = field(default_factory=MacroGains)
+    axes: tuple[int, ...] = (0, 1)
+    measurement: str = "endpoint"
+    G: tuple[float, ...] | None = None
+    sag_correction: bool | None = None
+    singularity_ratio: float = 0.05
+    reference_grid: int = 200
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "constraint_joints": list(self.constraint_joints),
+            "micro_angles": list(self.micro_angles),
+            "error_gains": {"kp": self.error_gains.kp, "kv": self.error_gains.kv},
+            "macro_gains": {"kp": self.macro_gains.kp, "kd": self.macro_gains.kd},
+            "axes": list(self.axes),
+            "measurement": self.measurement,
+            "G": None if self.G is None else list(self.G),
+            "sag_correction": self.sag_correction,
+            "singularity_ratio": self.singularity_ratio,
+            "reference_grid": self.reference_grid,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> ControllerConfig:
+        d = dict(d)
+        eg = d.pop("error_gains", {}) or {}
+        mg = d.pop("macro_gains", {}) or {}
+        out = cls(
+            error_gains=ErrorGains(**eg),  # type: ignore[arg-type]
+            macro_gains=MacroGains(**mg),  # type: ignore[arg-type]
+        )
+        for k, v in d.items():
+            if not hasattr(out, k):
+                raise ControlError(f"unknown controller setting {k!r}")
+            if k in ("constraint_joints", "micro_angles", "axes", "G") and v is not None:
+                v = tuple(v)  # type: ignore[arg-type]
+            setattr(out, k, v)
+        return out
+
+
+class ConstraintController:
+    """The paper's controller: macro computed torque U plus constraint torques C (eq. 13/17).
+
+    Args:
+        nominal: the controller's model of the robot (flexible).
+        path: the desired end-effector path.
+        config: see :class:`ControllerConfig`.
+        reference: a precomputed rigid reference (solved from ``config`` when ``None``).
+    """
+
+    def __init__(
+        self,
+        nominal: FlexibleRobot,
+        path: Path,
+        config: ControllerConfig | None = None,
+        reference: RigidReference | None = None,
+    ) -> None:
+        self.nominal = nominal
+        self.path = path
+        self.config = config = config or ControllerConfig()
+        if config.measurement not in MEASUREMENTS:
+            raise ControlError(f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}")
+        joints = nominal.rigid_joints
+        for j in config.constraint_joints:
+            if j not in joints:
+                raise ControlError(f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}")
+        self.p = p = len(config.axes)
+        if len(config.constraint_joints) != p:
+            raise SingularPartition(
+                f"{len(config.constraint_joints)} constraint actuators for {p} constrained axes: "
+                f"choose exactly {p} of {', '.join(joints)}"
+            )
+        if len(config.micro_angles) != p:
+            raise ControlError(f"micro_angles needs {p} values (one per constraint joint), got {len(config.micro_angles)}")
+        b = nominal.actuation_matrix
+        n, m = b.shape
+        self.c_idx = [joints.index(j) for j in config.constraint_joints]
+        self.u_idx = [i for i in range(m) if i not in self.c_idx]
+        bc = b[:, self.c_idx]
+        rows2 = [i for i in range(n) if np.any(bc[i] != 0.0)]
+        if len(rows2) != p:
+            raise SingularPartition(
+                f"the constraint actuators {list(config.constraint_joints)} drive {len(rows2)} coordinates, need {p}"
+            )
+        self.r2 = rows2
+        self.r1 = [i for i in range(n) if i not in rows2]
+        b11, b12 = b[np.ix_(self.r1, self.u_idx)], b[np.ix_(self.r1, self.c_idx)]
+        b21, b22 = b[np.ix_(self.r2, self.u_idx)], b[np.ix_(self.r2, self.c_idx)]
+        if abs(np.linalg.det(b22)) < 1e-12:
+            raise SingularPartition(f"B22 of constraint joints {list(config.constraint_joints)} is singular")
+        self.B22_inv = np.linalg.inv(b22)
+        self.B12_B22inv = b12 @ self.B22_inv
+        self.Bbar = b11 - self.B12_B22inv @ b21  # (6)
+        self.B21 = b21
+        self._simple = not np.any(b12) and not np.any(b21)  # the paper robot: B = [I; 0]
+        self.ax = list(config.axes)
+        self.G = np.zeros(p) if config.G is None else np.asarray(config.G, dtype=float)
+        if self.G.shape != (p,):
+            raise ControlError(f"G must have {p} entries, got {self.G.shape}")
+        self.gains = config.error_gains
+        micro = list(self.c_idx)
+        macro = [i for i in range(nominal.n_rigid) if i not in micro]
+        self.reference = reference or solve_reference(
+            nominal,
+            path,
+            macro,
+            micro,
+            np.asarray(config.micro_angles, float),
+            axes=config.axes,
+            sag_correction=config.sag_correction,
+            grid=config.reference_grid,
+        )
+        self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
+        self.mobility0 = self.mobility(self.reference.configuration(0.0))
+
+    # ---------------------------------------------------------------------------------------
+    def with_G(self, G: Array) -> ConstraintController:
+        """The same controller (same reference) with another gravity-compensation term G."""
+        cfg = ControllerConfig(**{**self.config.__dict__, "G": tuple(float(g) for g in G)})
+        return ConstraintController(self.nominal, self.path, cfg, reference=self.reference)
+
+    def mobility(self, q: Array) -> float:
+        """sigma_min of M'^-1 [m/s^2 per N m]: how strongly the C actuators move the
+        end-effector (M' of eq. 12 is the end-effector inertia they see; zero at singularity)."""
+        return float(np.linalg.svd(np.linalg.inv(self.effective_inertia(q)), compute_uv=False).min())
+
+    def effective_inertia(self, q: Array) -> Array:
+        """M' = M2 Mtilde^-1 D (12), shape (p, p), from the nominal model at rest in ``q``."""
+        m = self.nominal.mass_matrix(q)
+        a = self.nominal.end_effector_jacobian(q)[self.ax]
+        mt = self._mtilde(m, a)
+        d = np.zeros((m.shape[0], self.p))
+        d[-self.p :] = np.eye(self.p)
+        try:
+            x = np.linalg.solve(mt, d)
+        except np.linalg.LinAlgError:
+            raise SingularPartition("Mtilde is singular: the micro arm cannot move the end-effector") from None
+        return m[self.r2] @ x
+
+    def _mtilde(self, m: Array, a: Array) -> Array:
+        mbar = m[self.r1] if self._simple else m[self.r1] - self.B12_B22inv @ m[self.r2]
+        return np.vstack([mbar, a])
+
+    def torques(self, t: float, q: Array, v: Array, delta: Array, ddelta: Array) -> tuple[Array, Array, Array, Array]:
+        """Actuator torques at time ``t`` [s] in state (q, v).
+
+        Args:
+            delta: path error p_ee - p_d [m] on the constrained axes, shape (p,).
+            ddelta: its rate [m/s], shape (p,).
+
+        Returns:
+            (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,).
+        """
+        nom = self.nominal
+        m = nom.mass_matrix(q)
+        h = nom.nonlinear_effects(q, v)
+        a = nom.end_effector_jacobian(q)[self.ax]
+        adq = nom.end_effector_bias_acceleration(q, v)[self.ax]
+        edot = self.path.acceleration(t)[self.ax]
+        u = self.macro_law(t, q[: nom.n_rigid], v[: nom.n_rigid])
+        r1, r2 = self.r1, self.r2
+        if self._simple:
+            mbar, hbar = m[r1], h[r1]
+        else:
+            mbar = m[r1] - self.B12_B22inv @ m[r2]
+            hbar = h[r1] - self.B12_B22inv @ h[r2]
+        mt = np.vstack([mbar, a])  # (10)
+        ht = np.concatenate([hbar, adq - edot])
+        bt_u = np.concatenate([self.Bbar @ u, np.zeros(self.p)])
+        n = m.shape[0]
+        rhs = np.zeros((n, self.p + 1))
+        rhs[n - self.p :, : self.p] = np.eye(self.p)  # D
+        rhs[:, self.p] = bt_u - ht
+        try:
+            sol = np.linalg.solve(mt, rhs)
+        except np.linalg.LinAlgError:
+            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector") from None
+        m2 = m[r2]
+        m_prime = m2 @ sol[:, : self.p]  # (12)
+        h_prime = m2 @ sol[:, self.p] + h[r2] - (self.B21 @ u if not self._simple else 0.0)
+        g = self.gains
+        c = self.B22_inv @ (m_prime @ (-g.kv * ddelta - g.kp * delta) - self.G + h_prime)  # (13), (17)
+        tau = np.empty(len(self.u_idx) + self.p)
+        tau[self.u_idx] = u
+        tau[self.c_idx] = c
+        return tau, u, c, m_prime
+
+    def check_reach(self, t: float, q: Array, m_prime: Array) -> None:
+        """Raise :class:`OutOfReach` when the micro arm nears singularity (see config)."""
+        mob = 1.0 / max(np.linalg.svd(m_prime, compute_uv=False).max(), 1e-300)
+        if mob < self.config.singularity_ratio * self.mobility0:
+            raise OutOfReach(self._reach_message(t, q, mob), time=t, joint=self._worst_joint(q))
+
+    def _worst_joint(self, q: Array) -> str:
+        """The micro joint (after the first) whose angle is nearest to folding the arm straight."""
+        names = self.nominal.rigid_joints
+        micro = self.c_idx[1:] or self.c_idx
+        dist = [abs(math.remainder(float(q[i]), math.pi)) for i in micro]
+        return names[micro[int(np.argmin(dist))]]
+
+    def _reach_message(self, t: float, q: Array, mob: float) -> str:
+        names = self.nominal.rigid_joints
+        joint = self._worst_joint(q)
+        ang = float(q[names.index(joint)])
+        dist = math.degrees(abs(math.remainder(ang, math.pi)))
+        return (
+            f"the micro arm nears singularity at t = {t:.3f} s: {joint} = {math.degrees(ang):.1f} deg, "
+            f"{dist:.1f} deg from folding the micro arm straight; its end-effector mobility fell to "
+            f"{mob / self.mobility0:.3f} of its value at the start (limit {self.config.singularity_ratio}): "
+            "the macro arm deviates farther than the micro arm can reach - slow the motion (smaller w) "
+            "or soften the macro law"
+        )

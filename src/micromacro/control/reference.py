@@ -1,0 +1,154 @@
+"""The rigid reference the macro arm is driven along (NOTES.md, "U (macro torques)").
+
+The micro joints keep fixed relative angles, away from singularity; the macro joint angles are
+chosen so that the end-effector lies on the path. Under gravity the reference is corrected for
+the static sag of the nominal flexible model: the macro angles are those for which the flexible
+arm, at its elastic static equilibrium with the joints locked, puts the end-effector on the
+path (uncorrected, the macro arm sags farther than the micro arm reaches and no equilibrium
+exists). The reference is solved on a time grid and interpolated by cubic splines, which also
+give its velocity and acceleration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+
+from ..exceptions import PathError
+from ..paths import Path
+from ..robot import FlexibleRobot
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class RigidReference:
+    """q_r(t) for the rigid joints [rad] with its derivatives, and the nominal sag e_r(t).
+
+    Attributes:
+        times: grid [s], shape (N,).
+        joints: rigid joint angles on the grid [rad], shape (N, n_rigid).
+        elastic: nominal static elastic coordinates on the grid, shape (N, n_elastic).
+        macro: indices of the macro joints among the rigid joints.
+        micro_angles: the fixed micro joint angles [rad].
+        sag_corrected: whether the static sag was taken into account.
+    """
+
+    times: Array
+    joints: Array
+    elastic: Array
+    macro: list[int]
+    micro: list[int]
+    micro_angles: Array
+    sag_corrected: bool
+
+    def __post_init__(self) -> None:
+        self._spline = CubicSpline(self.times, self.joints, bc_type="clamped", axis=0)
+        self._d1 = self._spline.derivative(1)
+        self._d2 = self._spline.derivative(2)
+        self._t0, self._t1 = float(self.times[0]), float(self.times[-1])
+
+    def __call__(self, t: float) -> tuple[Array, Array, Array]:
+        """(q_r, q_r', q_r'') at ``t`` [s], each shape (n_rigid,); at rest outside the grid."""
+        if t <= self._t0:
+            return self.joints[0].copy(), np.zeros(self.joints.shape[1]), np.zeros(self.joints.shape[1])
+        if t >= self._t1:
+            return self.joints[-1].copy(), np.zeros(self.joints.shape[1]), np.zeros(self.joints.shape[1])
+        return self._spline(t), self._d1(t), self._d2(t)
+
+    def configuration(self, t: float) -> Array:
+        """The nominal flexible configuration [theta_r; e_r] at ``t`` (grid-interpolated)."""
+        th = self(t)[0]
+        e = np.array([np.interp(t, self.times, col) for col in self.elastic.T]) if self.elastic.size else np.zeros(0)
+        return np.concatenate([th, e])
+
+
+def solve_reference(
+    robot: FlexibleRobot,
+    path: Path,
+    macro: list[int],
+    micro: list[int],
+    micro_angles: Array,
+    *,
+    axes: tuple[int, ...] = (0, 1),
+    sag_correction: bool | None = None,
+    grid: int = 200,
+    initial_guess: Array | None = None,
+) -> RigidReference:
+    """Solve the rigid reference on ``grid + 1`` points of [0, motion_time].
+
+    Args:
+        robot: the controller's nominal flexible robot.
+        path: the desired end-effector path.
+        macro, micro: indices (among the rigid joints) of the macro and micro joints.
+        micro_angles: fixed relative angles of the micro joints [rad].
+        axes: world axes constrained by the path (p = len(axes)).
+        sag_correction: correct for the nominal static sag; default: when gravity is on.
+        grid: number of grid intervals.
+        initial_guess: macro joint angles [rad] to start the first solve from.
+    """
+    if len(macro) != len(axes):
+        raise PathError(
+            f"the rigid reference needs as many macro joints as constrained axes ({len(axes)}), got {len(macro)}"
+        )
+    sag = robot.gravity_enabled and robot.n_elastic > 0 if sag_correction is None else sag_correction
+    times = np.linspace(0.0, path.motion_time, grid + 1)
+    n = robot.n_rigid
+    th = np.zeros(n)
+    th[micro] = micro_angles
+    guess = np.asarray(initial_guess, dtype=float) if initial_guess is not None else _initial_guess(robot, path, macro, micro_angles, micro, axes)
+    th[macro] = guess
+    joints = np.zeros((len(times), n))
+    elastic = np.zeros((len(times), robot.n_elastic))
+    for k, t in enumerate(times):
+        target = path.position(float(t))[list(axes)]
+        th, e = _solve_point(robot, th, macro, target, axes, sag, float(t))
+        joints[k], elastic[k] = th, e
+    return RigidReference(times, joints, elastic, list(macro), list(micro), np.asarray(micro_angles, float), sag)
+
+
+def _configuration(robot: FlexibleRobot, th: Array, sag: bool) -> Array:
+    q = np.concatenate([th, np.zeros(robot.n_elastic)])
+    return robot.static_equilibrium(q) if sag else q
+
+
+def _solve_point(
+    robot: FlexibleRobot, th: Array, macro: list[int], target: Array, axes: tuple[int, ...], sag: bool, t: float
+) -> tuple[Array, Array]:
+    ax = list(axes)
+    th = th.copy()
+    for _ in range(60):
+        q = _configuration(robot, th, sag)
+        r = robot.end_effector_position(q)[ax] - target
+        if np.linalg.norm(r) < 1e-12:
+            return th, q[robot.n_rigid :]
+        jac = np.empty((len(ax), len(macro)))
+        for i, j in enumerate(macro):
+            d = th.copy()
+            d[j] += 1e-7
+            jac[:, i] = (robot.end_effector_position(_configuration(robot, d, sag))[ax] - r - target) / 1e-7
+        try:
+            step = np.linalg.solve(jac, r)
+        except np.linalg.LinAlgError:
+            step = np.linalg.lstsq(jac, r, rcond=None)[0]
+        th[macro] -= np.clip(step, -0.3, 0.3)
+    raise PathError(
+        f"the path point {np.round(target, 4).tolist()} m at t = {t:.3f} s is outside the workspace of the macro arm "
+        f"with the micro joints held at their reference angles (residual {np.linalg.norm(r):.3g} m)"
+    )
+
+
+def _initial_guess(
+    robot: FlexibleRobot, path: Path, macro: list[int], micro_angles: Array, micro: list[int], axes: tuple[int, ...]
+) -> Array:
+    """Macro angles pointing the arm at the first path point, with a small elbow bend."""
+    p0 = path.position(0.0)
+    ang = float(np.arctan2(p0[axes[1]], p0[axes[0]]))
+    guess = np.zeros(len(macro))
+    guess[0] = ang - 0.3
+    if len(macro) > 1:
+        guess[1:] = 0.6 / (len(macro) - 1)
+    return guess

@@ -1,0 +1,123 @@
+"""End-effector paths: the protocol any path follows, the rest-to-rest arc of eq. (20), a line.
+
+A path gives the desired end-effector position p_d(t) [m], velocity p_d'(t) [m/s] and
+acceleration p_d''(t) [m/s^2] in the world frame, each shape (3,). ``Edot = p_d''`` in eq. (8).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import PathError
+
+Array = NDArray[np.float64]
+
+
+@runtime_checkable
+class Path(Protocol):
+    """What the controller needs of a path. ``motion_time`` [s]: the path is at rest after it."""
+
+    motion_time: float
+
+    def position(self, t: float) -> Array: ...
+    def velocity(self, t: float) -> Array: ...
+    def acceleration(self, t: float) -> Array: ...
+
+
+def sample(path: Path, times: Array) -> Array:
+    """p_d at each of ``times`` [s], shape (len(times), 3)."""
+    return np.array([path.position(float(t)) for t in times])
+
+
+def _profile(t: float, w: float) -> tuple[float, float, float]:
+    """s(t) = (1 - cos w t) / 2 on [0, pi/w], rest outside; returns (s, s', s'')."""
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= math.pi / w:
+        return 1.0, 0.0, 0.0
+    c, s = math.cos(w * t), math.sin(w * t)
+    return 0.5 * (1.0 - c), 0.5 * w * s, 0.5 * w * w * c
+
+
+def _check_w(w: float) -> float:
+    if not (math.isfinite(w) and w > 0):
+        raise PathError(f"path frequency w must be > 0 [rad/s], got {w}")
+    return float(w)
+
+
+@dataclass(frozen=True)
+class ArcPath:
+    """The rest-to-rest circular arc of eq. (20) in the x-y plane.
+
+    phi(t) = phi0 + (theta_f / 2)(1 - cos w t) for 0 <= t <= pi / w, then phi0 + theta_f.
+
+    Attributes:
+        radius: r [m] (2.25 in the paper).
+        theta_f: swept angle theta_f [rad] (pi / 4).
+        w: w [rad/s] (0.2 pi for the gravity cases).
+        phi0: start angle [rad].
+        centre: circle centre [m], shape (3,).
+    """
+
+    radius: float = 2.25
+    theta_f: float = math.pi / 4
+    w: float = 0.2 * math.pi
+    phi0: float = 0.0
+    centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _check_w(self.w)
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise PathError(f"arc radius must be > 0 [m], got {self.radius}")
+
+    @property
+    def motion_time(self) -> float:
+        return math.pi / self.w
+
+    def _phi(self, t: float) -> tuple[float, float, float]:
+        s, ds, dds = _profile(t, self.w)
+        return self.phi0 + self.theta_f * s, self.theta_f * ds, self.theta_f * dds
+
+    def position(self, t: float) -> Array:
+        phi = self._phi(t)[0]
+        return np.array(self.centre) + self.radius * np.array([math.cos(phi), math.sin(phi), 0.0])
+
+    def velocity(self, t: float) -> Array:
+        phi, dphi, _ = self._phi(t)
+        return self.radius * dphi * np.array([-math.sin(phi), math.cos(phi), 0.0])
+
+    def acceleration(self, t: float) -> Array:
+        phi, dphi, ddphi = self._phi(t)
+        c, s = math.cos(phi), math.sin(phi)
+        return self.radius * (ddphi * np.array([-s, c, 0.0]) - dphi * dphi * np.array([c, s, 0.0]))
+
+
+@dataclass(frozen=True)
+class LinePath:
+    """A straight line from ``start`` to ``end`` [m] with the arc's rest-to-rest timing."""
+
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    w: float = 0.2 * math.pi
+
+    def __post_init__(self) -> None:
+        _check_w(self.w)
+
+    @property
+    def motion_time(self) -> float:
+        return math.pi / self.w
+
+    def position(self, t: float) -> Array:
+        s = _profile(t, self.w)[0]
+        return np.array(self.start) + s * (np.array(self.end) - np.array(self.start))
+
+    def velocity(self, t: float) -> Array:
+        return _profile(t, self.w)[1] * (np.array(self.end) - np.array(self.start))
+
+    def acceleration(self, t: float) -> Array:
+        return _profile(t, self.w)[2] * (np.array(self.end) - np.array(self.start))

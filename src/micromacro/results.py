@@ -1,0 +1,135 @@
+"""Simulation results: one object, saved as ``.npz`` (arrays) plus ``.json`` (metadata), atomically."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import ResultFileError
+from .flexible import write_atomic
+
+Array = NDArray[np.float64]
+ARRAYS = (
+    "t",
+    "q",
+    "v",
+    "U",
+    "C",
+    "delta",
+    "ddelta",
+    "ee",
+    "desired",
+    "macro_tip",
+    "macro_tip_rigid",
+    "reference_macro_tip",
+    "mtilde_sigma_min",
+    "mtilde_cond",
+)
+
+
+@dataclass
+class SimulationResult:
+    """A closed-loop run (python-control's TimeResponseData in spirit).
+
+    Attributes (N output times, n coordinates, p constrained axes):
+        t: times [s], shape (N,).
+        q, v: coordinates [rad, m] and rates, shape (N, n).
+        U: macro torques [N m], shape (N, m - p); C: constraint torques [N m], shape (N, p).
+        delta, ddelta: path error [m] and its rate [m/s] on the constrained axes, shape (N, p).
+        ee: end-effector position [m], shape (N, 3); desired: p_d(t), shape (N, 3).
+        macro_tip: the macro tip (first micro joint) [m], shape (N, 3).
+        macro_tip_rigid: where the macro tip would be with rigid macro links at the same joint
+            angles [m], shape (N, 3).
+        reference_macro_tip: the rigid reference's macro tip [m], shape (N, 3).
+        mtilde_sigma_min, mtilde_cond: smallest singular value and condition number of Mtilde.
+        metadata: configuration (robots, controller, path, integrator) and statistics.
+    """
+
+    t: Array
+    q: Array
+    v: Array
+    U: Array
+    C: Array
+    delta: Array
+    ddelta: Array
+    ee: Array
+    desired: Array
+    macro_tip: Array
+    macro_tip_rigid: Array
+    reference_macro_tip: Array
+    mtilde_sigma_min: Array
+    mtilde_cond: Array
+    metadata: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def error(self) -> Array:
+        """|delta| [m], shape (N,)."""
+        return np.linalg.norm(self.delta, axis=1)
+
+    @property
+    def macro_deviation(self) -> Array:
+        """Distance [m] between the macro tip and its rigid-link position, shape (N,)."""
+        return np.linalg.norm(self.macro_tip - self.macro_tip_rigid, axis=1)
+
+    def summary(self) -> dict[str, float]:
+        """Peak and final end-effector error [m], peak macro-tip deviation [m], min sigma(Mtilde)."""
+        return {
+            "peak_error_m": float(self.error.max()),
+            "final_error_m": float(self.error[-1]),
+            "peak_macro_deviation_m": float(self.macro_deviation.max()),
+            "min_Mtilde_singular_value": float(self.mtilde_sigma_min.min()),
+            "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write ``path`` (.npz) and its ``.json`` metadata beside it, each atomically."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(".npz")
+        buf = io.BytesIO()
+        np.savez(buf, **{k: getattr(self, k) for k in ARRAYS})
+        meta = json.dumps(self.metadata, indent=2, sort_keys=True, default=_json_default).encode()
+        write_atomic(path.with_suffix(".json"), meta + b"\n")
+        write_atomic(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
+        """Read a result written by :meth:`save`; :class:`ResultFileError` if missing or corrupt."""
+        path = Path(path)
+        meta_path = path.with_suffix(".json")
+        if not path.is_file():
+            raise ResultFileError(f"result file not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [k for k in ARRAYS if k not in z.files]
+                if missing:
+                    raise ResultFileError(f"{path} is not a micromacro result: missing {', '.join(missing)}")
+                arrays = {k: np.asarray(z[k]) for k in ARRAYS}
+        except ResultFileError:
+            raise
+        except Exception as e:  # numpy raises several kinds for a corrupt archive
+            raise ResultFileError(f"{path} is corrupt or not an .npz file: {e}") from None
+        try:
+            metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        except (OSError, json.JSONDecodeError) as e:
+            raise ResultFileError(f"{meta_path} is corrupt: {e}") from None
+        n = len(arrays["t"])
+        bad = [k for k, a in arrays.items() if a.shape[:1] != (n,)]
+        if bad:
+            raise ResultFileError(f"{path} is inconsistent: {', '.join(bad)} do not have {n} rows")
+        return cls(**arrays, metadata=metadata)
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

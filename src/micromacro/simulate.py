@@ -1,0 +1,233 @@
+"""Closed-loop simulation: the actual robot (plant) under the controller built on the nominal one.
+
+    M_a(q) q'' + h_a(q, q') = B tau,  tau = [U; C] = controller(t, q, q', delta, delta')   (1)
+
+integrated with scipy's ``solve_ivp``. The default method is Radau: the closed loop is stiff
+(explicit Runge-Kutta needs ~1e5 evaluations per simulated second here, see benchmarks/).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from . import __version__
+from .control.partition import ConstraintController
+from .exceptions import MicromacroError, SimulationError, StateError
+from .paths import Path, sample
+from .results import SimulationResult
+from .robot import FlexibleRobot
+
+Array = NDArray[np.float64]
+DEFAULT_METHOD = "Radau"
+DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
+
+
+class _Budget(Exception):
+    pass
+
+
+class ClosedLoop:
+    """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,))."""
+
+    def __init__(self, plant: FlexibleRobot, controller: ConstraintController, path: Path) -> None:
+        if plant.coordinate_names != controller.nominal.coordinate_names:
+            raise StateError(
+                f"plant coordinates {plant.coordinate_names} differ from the controller's "
+                f"{controller.nominal.coordinate_names}: the plant and the nominal model must share their structure"
+            )
+        self.plant = plant
+        self.controller = controller
+        self.path = path
+        self.n = plant.nq
+        self.ax = controller.ax
+        self.B = plant.actuation_matrix
+        self.nominal_kinematics = controller.config.measurement == "nominal-kinematics"
+        self.evaluations = 0
+        self.budget = math.inf
+
+    def measure(self, t: float, q: Array, v: Array) -> tuple[Array, Array]:
+        """(delta, delta') [m, m/s] as the controller measures them."""
+        robot = self.controller.nominal if self.nominal_kinematics else self.plant
+        p = robot.end_effector_position(q)[self.ax]
+        dp = (robot.end_effector_jacobian(q) @ v)[self.ax]
+        return p - self.path.position(t)[self.ax], dp - self.path.velocity(t)[self.ax]
+
+    def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
+        """(q'', tau, M', delta) at (t, q, v)."""
+        delta, ddelta = self.measure(t, q, v)
+        tau, _, _, m_prime = self.controller.torques(t, q, v, delta, ddelta)
+        m = self.plant.mass_matrix(q)
+        h = self.plant.nonlinear_effects(q, v)
+        qdd = np.linalg.solve(m, self.B @ tau - h)
+        return qdd, tau, m_prime, delta
+
+    def __call__(self, t: float, x: Array) -> Array:
+        self.evaluations += 1
+        if self.evaluations > self.budget:
+            raise _Budget
+        n = self.n
+        q, v = x[:n], x[n:]
+        if not np.all(np.isfinite(x)) or np.abs(v).max() > DIVERGENCE_LIMIT:
+            raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
+        qdd, _, m_prime, _ = self.accelerations(t, q, v)
+        self.controller.check_reach(t, q, m_prime)
+        return np.concatenate([v, qdd])
+
+
+def _state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
+    n = robot.nq
+    parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))
+    return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n:]).max():.3g}"
+
+
+def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Array:
+    """Rest at the reference's start: joints at q_r(0), elastic coordinates at the plant's own
+    static equilibrium there (zero without gravity)."""
+    th = controller.reference(0.0)[0]
+    q = np.concatenate([th, np.zeros(plant.n_elastic)])
+    if plant.gravity_enabled and plant.n_elastic:
+        q = plant.static_equilibrium(q)
+    return np.concatenate([q, np.zeros(plant.nq)])
+
+
+def simulate(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    path: Path | None = None,
+    t_final: float | None = None,
+    *,
+    x0: Array | None = None,
+    t0: float = 0.0,
+    method: str = DEFAULT_METHOD,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    output_dt: float = 0.01,
+    max_evaluations: int | None = None,
+    min_step: float = 1e-12,
+) -> SimulationResult:
+    """Integrate the closed loop from ``t0`` to ``t_final`` [s].
+
+    Args:
+        plant: the actual robot.
+        controller: the controller, built on the nominal robot.
+        path: the desired path (default: the controller's).
+        t_final: end time [s] (default: the path's motion time + 10 s).
+        x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
+        method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
+        rtol, atol: integrator tolerances (atol in [rad, m]).
+        output_dt: spacing [s] of the output samples.
+        max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
+            second + 20000); exceeding it raises :class:`SimulationError`.
+        min_step: a step below this [s] counts as a stalled integration.
+
+    Raises:
+        SimulationError: failed, diverged, stalled or over budget (says when and in which state).
+        OutOfReach: the micro arm left its reach or neared singularity.
+    """
+    path = path or controller.path
+    if path is not controller.path:
+        controller = ConstraintController(controller.nominal, path, controller.config)
+    t_final = float(path.motion_time + 10.0 if t_final is None else t_final)
+    if not (math.isfinite(t_final) and t_final > t0):
+        raise SimulationError(f"t_final must be > t0 = {t0} s, got {t_final}")
+    loop = ClosedLoop(plant, controller, path)
+    x0 = initial_state(plant, controller) if x0 is None else np.asarray(x0, dtype=float)
+    if x0.shape != (2 * plant.nq,):
+        raise StateError(f"x0 must have shape ({2 * plant.nq},), got {x0.shape}")
+    duration = t_final - t0
+    loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
+    t_eval = np.linspace(t0, t_final, int(round(duration / output_dt)) + 1)
+    wall = time.perf_counter()
+    try:
+        sol = solve_ivp(loop, (t0, t_final), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, first_step=1e-4 if method in ("Radau", "BDF") else None)
+    except _Budget:
+        raise SimulationError(
+            f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations "
+            f"with {method} (a stall, or a non-stiff method on this stiff loop: use Radau)",
+        ) from None
+    wall = time.perf_counter() - wall
+    if sol.status != 0:
+        tl = float(sol.t[-1]) if sol.t.size else t0
+        xl = sol.y[:, -1] if sol.y.size else x0
+        raise SimulationError(_state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
+    result = _collect(loop, sol.t, sol.y.T)
+    result.metadata.update(
+        {
+            "integrator": {"method": method, "rtol": rtol, "atol": atol, "nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "rhs_evaluations": loop.evaluations},
+            "wall_s": wall,
+            "t_final": t_final,
+        }
+    )
+    return result
+
+
+def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
+    """Recompute the torques and diagnostics at the output times."""
+    plant, ctrl, n = loop.plant, loop.controller, loop.n
+    N, p = len(t), ctrl.p
+    out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
+    U = np.zeros((N, len(ctrl.u_idx)))
+    C = np.zeros((N, p))
+    delta = np.zeros((N, p))
+    ddelta = np.zeros((N, p))
+    smin = np.zeros(N)
+    cond = np.zeros(N)
+    tip = ctrl.config.constraint_joints[0]
+    rigid_nominal = ctrl.macro_law.rigid
+    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
+        q, v = xi[:n], xi[n:]
+        delta[i], ddelta[i] = loop.measure(ti, q, v)
+        tau, U[i], C[i], _ = ctrl.torques(ti, q, v, delta[i], ddelta[i])
+        out["ee"][i] = plant.end_effector_position(q)
+        out["desired"][i] = loop.path.position(ti)
+        out["macro_tip"][i] = plant.end_effector_position(q, frame=tip)
+        q_rigid = q.copy()
+        q_rigid[plant.n_rigid :] = 0.0
+        out["macro_tip_rigid"][i] = plant.end_effector_position(q_rigid, frame=tip)
+        out["reference_macro_tip"][i] = rigid_nominal.end_effector_position(ctrl.reference(ti)[0], frame=tip)
+        mt = ctrl._mtilde(ctrl.nominal.mass_matrix(q), ctrl.nominal.end_effector_jacobian(q)[ctrl.ax])
+        s = np.linalg.svd(mt, compute_uv=False)
+        smin[i], cond[i] = s.min(), s.max() / max(s.min(), 1e-300)
+    meta = {
+        "micromacro_version": __version__,
+        "coordinates": plant.coordinate_names,
+        "plant": describe_robot(plant),
+        "nominal": describe_robot(ctrl.nominal),
+        "controller": ctrl.config.to_dict(),
+        "path": describe_path(loop.path),
+        "macro_tip_frame": tip,
+        "end_effector_frame": plant.end_effector_frame,
+    }
+    return SimulationResult(t=t, q=x[:, :n], v=x[:, n:], U=U, C=C, delta=delta, ddelta=ddelta, mtilde_sigma_min=smin, mtilde_cond=cond, metadata=meta, **out)
+
+
+def describe_robot(robot: FlexibleRobot) -> dict[str, object]:
+    """What rebuilds ``robot``: its URDF (path and full text) and load options."""
+    return {"urdf": robot.source_path, "urdf_xml": robot.source_xml, "options": robot.options, "end_effector": robot.end_effector_frame}
+
+
+def describe_path(path: Path) -> dict[str, object]:
+    if dataclasses.is_dataclass(path):
+        return {"type": type(path).__name__, **dataclasses.asdict(path)}  # type: ignore[call-overload]
+    return {"type": type(path).__name__}
+
+
+def robot_from_description(d: dict[str, object]) -> FlexibleRobot:
+    """Rebuild the robot saved by :func:`describe_robot`."""
+    from .flexible import parse_urdf
+
+    try:
+        tree = parse_urdf(str(d["urdf_xml"]))
+        opts = dict(d.get("options", {}))  # type: ignore[call-overload]
+        return FlexibleRobot(tree, path=d.get("urdf"), end_effector=d.get("end_effector"), **opts)  # type: ignore[arg-type]
+    except KeyError as e:
+        raise MicromacroError(f"the result's robot description lacks {e}") from None
+
+
+__all__ = ["ClosedLoop", "initial_state", "sample", "simulate"]
