@@ -21,9 +21,7 @@ class LinkNotFound(URDFError):
     def __init__(self, name: str, available: list[str], what: str = "link") -> None:
         self.name = name
         self.available = list(available)
-        super().__init__(
-            f"unknown {what} {name!r}; the robot has: {', '.join(self.available) or '(none)'}"
-        )
+        super().__init__(f"unknown {what} {name!r}; the robot has: {', '.join(self.available) or '(none)'}")
 
 
 class FrameNotFound(LinkNotFound):

@@ -320,13 +320,17 @@ def expand_tree(
         for j in range(n_seg + 1):
             for f, (axis, _) in enumerate(geom.families):
                 last = f == n_fam - 1
-                child = (f"{name}__seg{j}" if j < n_seg else f"{name}__tip") if last else f"{name}__node{j}f{f}"
+                child = (
+                    (f"{name}__seg{j}" if j < n_seg else f"{name}__tip") if last else f"{name}__node{j}f{f}"
+                )
                 lk = ET.SubElement(root, "link", name=child)
                 if last and j < n_seg:
                     segments.append(lk)
                     seg_frame = pin.SE3(np.eye(3), geom.direction * (j * h))
                     _set_inertial(lk, seg_frame.actInv(pieces[j]))
-                jn = ET.SubElement(root, "joint", name=f"{name}__flex{j}" + ("" if f == 0 else f"f{f}"), type="revolute")
+                jn = ET.SubElement(
+                    root, "joint", name=f"{name}__flex{j}" + ("" if f == 0 else f"f{f}"), type="revolute"
+                )
                 ET.SubElement(jn, "parent", link=prev)
                 ET.SubElement(jn, "child", link=child)
                 offset = geom.direction * (h if (j > 0 and f == 0) else 0.0)

@@ -120,7 +120,9 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
         try:
             return cast(raw)
         except ValueError:
-            raise URDFError(f"<flexible link={link!r}>: {name}={raw!r} is not a valid {cast.__name__}") from None
+            raise URDFError(
+                f"<flexible link={link!r}>: {name}={raw!r} is not a valid {cast.__name__}"
+            ) from None
 
     if el.get("EI") is None:
         raise URDFError(f"<flexible link={link!r}> has no EI attribute (bending stiffness [N m^2])")
@@ -129,11 +131,13 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
         try:
             axis = tuple(float(a) for a in el.get("axis", "").split())
         except ValueError:
-            raise URDFError(f"<flexible link={link!r}>: axis={el.get('axis')!r} is not three numbers") from None
+            raise URDFError(
+                f"<flexible link={link!r}>: axis={el.get('axis')!r} is not three numbers"
+            ) from None
     spec = FlexibleLink(
         EI=num("EI"),  # type: ignore[arg-type]
         EI_transverse=num("EI_transverse"),  # type: ignore[arg-type]
-        modes=num("modes", int) or 1,  # type: ignore[arg-type]
+        modes=1 if el.get("modes") is None else num("modes", int),  # type: ignore[arg-type]
         shape=el.get("shape", "clamped-free"),
         segments=num("segments", int),  # type: ignore[arg-type]
         length=num("length"),  # type: ignore[arg-type]
@@ -200,7 +204,11 @@ def tree_bytes(tree: ET.ElementTree) -> bytes:
 
 def child_joints(root: ET.Element, link: str) -> list[ET.Element]:
     """Joints whose parent is ``link``, in file order."""
-    return [j for j in root.findall("joint") if j.find("parent") is not None and j.find("parent").get("link") == link]  # type: ignore[union-attr]
+    return [
+        j
+        for j in root.findall("joint")
+        if j.find("parent") is not None and j.find("parent").get("link") == link
+    ]  # type: ignore[union-attr]
 
 
 def flexify(
@@ -248,7 +256,9 @@ def _check_with_yourdfpy(src: str | os.PathLike[str]) -> None:
     import yourdfpy
 
     try:
-        yourdfpy.URDF.load(str(src), load_meshes=False, build_scene_graph=False, build_collision_scene_graph=False)
+        yourdfpy.URDF.load(
+            str(src), load_meshes=False, build_scene_graph=False, build_collision_scene_graph=False
+        )
     except Exception as e:  # yourdfpy raises many kinds; report them as ours
         raise URDFError(f"yourdfpy cannot load {src}: {e}") from None
 

@@ -146,9 +146,7 @@ class ModeSet:
         return d2.T @ (w[:, None] * d2)
 
 
-def mode_set(
-    shape: str, count: int, length: float, rho: float, tip: TipBody | None = None
-) -> ModeSet:
+def mode_set(shape: str, count: int, length: float, rho: float, tip: TipBody | None = None) -> ModeSet:
     """Build ``count`` modes of the family ``shape`` for a beam of ``length`` [m] and ``rho``
     [kg/m]; ``tip`` is used by ``clamped-mass`` only."""
     if shape not in SHAPES:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import math
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -12,7 +13,6 @@ import pinocchio as pin
 from .exceptions import LinkNotFound, ParameterError, URDFError
 from .expand import _set_inertial, _set_origin, _vec, beam_geometry, inertia_of, origin_of
 from .flexible import TAG, FlexibleLink, child_joints, from_element, to_element
-from dataclasses import replace
 
 
 def _links(root: ET.Element) -> dict[str, ET.Element]:
@@ -81,9 +81,13 @@ def _scale_length(root: ET.Element, name: str, length: float, flex_el: ET.Elemen
     if geom is not None:
         old, u = geom.length, geom.direction
     else:
-        far = max((origin_of(c).translation for c in children), key=lambda p: float(np.linalg.norm(p)), default=None)
+        far = max(
+            (origin_of(c).translation for c in children), key=lambda p: float(np.linalg.norm(p)), default=None
+        )
         if far is None or np.linalg.norm(far) < 1e-9:
-            raise URDFError(f"cannot change the length of {name!r}: it has no child joint to define its length")
+            raise URDFError(
+                f"cannot change the length of {name!r}: it has no child joint to define its length"
+            )
         old, u = float(np.linalg.norm(far)), far / np.linalg.norm(far)
     r = length / old
 

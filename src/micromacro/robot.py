@@ -23,7 +23,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from .exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
-from .expand import ExpandedLink, expand_tree, inertia_of, origin_of, with_mimic
+from .expand import expand_tree, inertia_of, with_mimic
 from .flexible import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
 from .modes import SHAPES
 
@@ -80,7 +80,9 @@ class FlexibleRobot:
         for j in self.model.joints[1:]:
             if j.nq != 1 or j.nv != 1:
                 name = self.model.names[j.id]
-                raise URDFError(f"joint {name!r} has {j.nq} configuration coordinates; only revolute and prismatic joints are supported")
+                raise URDFError(
+                    f"joint {name!r} has {j.nq} configuration coordinates; only revolute and prismatic joints are supported"
+                )
         g = _gravity_of(tree.getroot())
         self.gravity_enabled = bool(gravity)
         self.model.gravity.linear = np.asarray(g if gravity else (0.0, 0.0, 0.0), dtype=float)
@@ -110,7 +112,9 @@ class FlexibleRobot:
             s = self.elastic_slices[info.name]
             k_mat[s, s] = info.stiffness
         self.stiffness_matrix: Array = k_mat
-        self.actuation_matrix: Array = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
+        self.actuation_matrix: Array = np.vstack(
+            [np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))]
+        )
         self.actuator_names = list(self.rigid_joints)
         frames = [f.name for f in self.model.frames]
         default = end_effector or ("end_effector" if "end_effector" in frames else frames[-1])
@@ -146,9 +150,14 @@ class FlexibleRobot:
         return self.model.getFrameId(name)
 
     def _check(self, x: object, what: str) -> Array:
-        a = np.asarray(x, dtype=float)
+        try:
+            a = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise StateError(f"{what} must be a numeric array of shape ({self.nq},), got {x!r}") from None
         if a.shape != (self.nq,):
-            raise StateError(f"{what} must have shape ({self.nq},) for coordinates {self.coordinate_names}, got {a.shape}")
+            raise StateError(
+                f"{what} must have shape ({self.nq},) for coordinates {self.coordinate_names}, got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             bad = [self.coordinate_names[i] for i in np.flatnonzero(~np.isfinite(a))]
             raise StateError(f"{what} is not finite at {', '.join(bad)}")
@@ -280,7 +289,13 @@ class FlexibleRobot:
 
     def rigid(self) -> FlexibleRobot:
         """The same robot with every link rigid (Pinocchio's rigid model of the same URDF)."""
-        return FlexibleRobot(self._source.tree, path=self._source.path, gravity=self.gravity_enabled, rigid=True, end_effector=self.end_effector_frame)
+        return FlexibleRobot(
+            self._source.tree,
+            path=self._source.path,
+            gravity=self.gravity_enabled,
+            rigid=True,
+            end_effector=self.end_effector_frame,
+        )
 
     def with_parameters(
         self,
@@ -308,7 +323,9 @@ class FlexibleRobot:
         masses = dict(masses or {})
         if payload_mass is not None:
             masses["payload"] = payload_mass
-        tree = edit_tree(self._source.tree, masses=masses, lengths=lengths or {}, ei=EI or {}, damping=damping or {})
+        tree = edit_tree(
+            self._source.tree, masses=masses, lengths=lengths or {}, ei=EI or {}, damping=damping or {}
+        )
         opts = dict(self._options)
         if gravity is not None:
             opts["gravity"] = gravity
@@ -377,4 +394,13 @@ def load_robot(
 
         text = str(example_robot_urdf(text.split(":", 1)[1]))
     tree = parse_urdf(text)
-    return FlexibleRobot(tree, path=str(Path(text).resolve()), gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid, end_effector=end_effector)
+    return FlexibleRobot(
+        tree,
+        path=str(Path(text).resolve()),
+        gravity=gravity,
+        modes=modes,
+        shape=shape,
+        segments=segments,
+        rigid=rigid,
+        end_effector=end_effector,
+    )

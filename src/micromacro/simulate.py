@@ -74,7 +74,9 @@ class ClosedLoop:
         n = self.n
         q, v = x[:n], x[n:]
         if not np.all(np.isfinite(x)) or np.abs(v).max() > DIVERGENCE_LIMIT:
-            raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
+            raise SimulationError(
+                _state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy()
+            )
         qdd, _, m_prime, _ = self.accelerations(t, q, v)
         self.controller.check_reach(t, q, m_prime)
         return np.concatenate([v, qdd])
@@ -105,8 +107,8 @@ def simulate(
     x0: Array | None = None,
     t0: float = 0.0,
     method: str = DEFAULT_METHOD,
-    rtol: float = 1e-8,
-    atol: float = 1e-10,
+    rtol: float = 1e-6,
+    atol: float | tuple[float, float] = (1e-8, 1e-5),
     output_dt: float = 0.01,
     max_evaluations: int | None = None,
     min_step: float = 1e-12,
@@ -120,7 +122,10 @@ def simulate(
         t_final: end time [s] (default: the path's motion time + 10 s).
         x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
         method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
-        rtol, atol: integrator tolerances (atol in [rad, m]).
+        rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
+            rates [rad/s, m/s]). The rates' default 1e-5 matters: at rest, rounding noise of the
+            stiff loop's accelerations exceeds a tighter Newton tolerance and every implicit
+            method stalls (measured: Radau, BDF and LSODA with 1e-8 on the rates).
         output_dt: spacing [s] of the output samples.
         max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
             second + 20000); exceeding it raises :class:`SimulationError`.
@@ -142,10 +147,24 @@ def simulate(
         raise StateError(f"x0 must have shape ({2 * plant.nq},), got {x0.shape}")
     duration = t_final - t0
     loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
+    atol_vec = (
+        np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])])
+        if isinstance(atol, tuple)
+        else atol
+    )
     t_eval = np.linspace(t0, t_final, int(round(duration / output_dt)) + 1)
     wall = time.perf_counter()
     try:
-        sol = solve_ivp(loop, (t0, t_final), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, first_step=1e-4 if method in ("Radau", "BDF") else None)
+        sol = solve_ivp(
+            loop,
+            (t0, t_final),
+            x0,
+            method=method,
+            t_eval=t_eval,
+            rtol=rtol,
+            atol=atol_vec,
+            first_step=1e-4 if method in ("Radau", "BDF") else None,
+        )
     except _Budget:
         raise SimulationError(
             f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations "
@@ -155,11 +174,21 @@ def simulate(
     if sol.status != 0:
         tl = float(sol.t[-1]) if sol.t.size else t0
         xl = sol.y[:, -1] if sol.y.size else x0
-        raise SimulationError(_state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
+        raise SimulationError(
+            _state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl
+        )
     result = _collect(loop, sol.t, sol.y.T)
     result.metadata.update(
         {
-            "integrator": {"method": method, "rtol": rtol, "atol": atol, "nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "rhs_evaluations": loop.evaluations},
+            "integrator": {
+                "method": method,
+                "rtol": rtol,
+                "atol": list(atol) if isinstance(atol, tuple) else atol,
+                "nfev": int(sol.nfev),
+                "njev": int(sol.njev),
+                "nlu": int(sol.nlu),
+                "rhs_evaluations": loop.evaluations,
+            },
             "wall_s": wall,
             "t_final": t_final,
         }
@@ -171,7 +200,9 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     """Recompute the torques and diagnostics at the output times."""
     plant, ctrl, n = loop.plant, loop.controller, loop.n
     N, p = len(t), ctrl.p
-    out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
+    out = {
+        k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")
+    }
     U = np.zeros((N, len(ctrl.u_idx)))
     C = np.zeros((N, p))
     delta = np.zeros((N, p))
@@ -204,12 +235,29 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
         "macro_tip_frame": tip,
         "end_effector_frame": plant.end_effector_frame,
     }
-    return SimulationResult(t=t, q=x[:, :n], v=x[:, n:], U=U, C=C, delta=delta, ddelta=ddelta, mtilde_sigma_min=smin, mtilde_cond=cond, metadata=meta, **out)
+    return SimulationResult(
+        t=t,
+        q=x[:, :n],
+        v=x[:, n:],
+        U=U,
+        C=C,
+        delta=delta,
+        ddelta=ddelta,
+        mtilde_sigma_min=smin,
+        mtilde_cond=cond,
+        metadata=meta,
+        **out,
+    )
 
 
 def describe_robot(robot: FlexibleRobot) -> dict[str, object]:
     """What rebuilds ``robot``: its URDF (path and full text) and load options."""
-    return {"urdf": robot.source_path, "urdf_xml": robot.source_xml, "options": robot.options, "end_effector": robot.end_effector_frame}
+    return {
+        "urdf": robot.source_path,
+        "urdf_xml": robot.source_xml,
+        "options": robot.options,
+        "end_effector": robot.end_effector_frame,
+    }
 
 
 def describe_path(path: Path) -> dict[str, object]:

@@ -142,11 +142,15 @@ class ConstraintController:
         self.path = path
         self.config = config = config or ControllerConfig()
         if config.measurement not in MEASUREMENTS:
-            raise ControlError(f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}")
+            raise ControlError(
+                f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}"
+            )
         joints = nominal.rigid_joints
         for j in config.constraint_joints:
             if j not in joints:
-                raise ControlError(f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}")
+                raise ControlError(
+                    f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}"
+                )
         self.p = p = len(config.axes)
         if len(config.constraint_joints) != p:
             raise SingularPartition(
@@ -154,7 +158,9 @@ class ConstraintController:
                 f"choose exactly {p} of {', '.join(joints)}"
             )
         if len(config.micro_angles) != p:
-            raise ControlError(f"micro_angles needs {p} values (one per constraint joint), got {len(config.micro_angles)}")
+            raise ControlError(
+                f"micro_angles needs {p} values (one per constraint joint), got {len(config.micro_angles)}"
+            )
         b = nominal.actuation_matrix
         n, m = b.shape
         self.c_idx = [joints.index(j) for j in config.constraint_joints]
@@ -217,14 +223,18 @@ class ConstraintController:
         try:
             x = np.linalg.solve(mt, d)
         except np.linalg.LinAlgError:
-            raise SingularPartition("Mtilde is singular: the micro arm cannot move the end-effector") from None
+            raise SingularPartition(
+                "Mtilde is singular: the micro arm cannot move the end-effector"
+            ) from None
         return m[self.r2] @ x
 
     def _mtilde(self, m: Array, a: Array) -> Array:
         mbar = m[self.r1] if self._simple else m[self.r1] - self.B12_B22inv @ m[self.r2]
         return np.vstack([mbar, a])
 
-    def torques(self, t: float, q: Array, v: Array, delta: Array, ddelta: Array) -> tuple[Array, Array, Array, Array]:
+    def torques(
+        self, t: float, q: Array, v: Array, delta: Array, ddelta: Array
+    ) -> tuple[Array, Array, Array, Array]:
         """Actuator torques at time ``t`` [s] in state (q, v).
 
         Args:
@@ -257,7 +267,9 @@ class ConstraintController:
         try:
             sol = np.linalg.solve(mt, rhs)
         except np.linalg.LinAlgError:
-            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector") from None
+            raise SingularPartition(
+                f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector"
+            ) from None
         m2 = m[r2]
         m_prime = m2 @ sol[:, : self.p]  # (12)
         h_prime = m2 @ sol[:, self.p] + h[r2] - (self.B21 @ u if not self._simple else 0.0)

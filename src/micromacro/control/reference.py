@@ -62,7 +62,11 @@ class RigidReference:
     def configuration(self, t: float) -> Array:
         """The nominal flexible configuration [theta_r; e_r] at ``t`` (grid-interpolated)."""
         th = self(t)[0]
-        e = np.array([np.interp(t, self.times, col) for col in self.elastic.T]) if self.elastic.size else np.zeros(0)
+        e = (
+            np.array([np.interp(t, self.times, col) for col in self.elastic.T])
+            if self.elastic.size
+            else np.zeros(0)
+        )
         return np.concatenate([th, e])
 
 
@@ -99,7 +103,11 @@ def solve_reference(
     n = robot.n_rigid
     th = np.zeros(n)
     th[micro] = micro_angles
-    guess = np.asarray(initial_guess, dtype=float) if initial_guess is not None else _initial_guess(robot, path, macro, micro_angles, micro, axes)
+    guess = (
+        np.asarray(initial_guess, dtype=float)
+        if initial_guess is not None
+        else _initial_guess(robot, path, macro, micro_angles, micro, axes)
+    )
     th[macro] = guess
     joints = np.zeros((len(times), n))
     elastic = np.zeros((len(times), robot.n_elastic))
@@ -107,7 +115,9 @@ def solve_reference(
         target = path.position(float(t))[list(axes)]
         th, e = _solve_point(robot, th, macro, target, axes, sag, float(t))
         joints[k], elastic[k] = th, e
-    return RigidReference(times, joints, elastic, list(macro), list(micro), np.asarray(micro_angles, float), sag)
+    return RigidReference(
+        times, joints, elastic, list(macro), list(micro), np.asarray(micro_angles, float), sag
+    )
 
 
 def _configuration(robot: FlexibleRobot, th: Array, sag: bool) -> Array:
@@ -116,7 +126,13 @@ def _configuration(robot: FlexibleRobot, th: Array, sag: bool) -> Array:
 
 
 def _solve_point(
-    robot: FlexibleRobot, th: Array, macro: list[int], target: Array, axes: tuple[int, ...], sag: bool, t: float
+    robot: FlexibleRobot,
+    th: Array,
+    macro: list[int],
+    target: Array,
+    axes: tuple[int, ...],
+    sag: bool,
+    t: float,
 ) -> tuple[Array, Array]:
     ax = list(axes)
     th = th.copy()
@@ -142,7 +158,12 @@ def _solve_point(
 
 
 def _initial_guess(
-    robot: FlexibleRobot, path: Path, macro: list[int], micro_angles: Array, micro: list[int], axes: tuple[int, ...]
+    robot: FlexibleRobot,
+    path: Path,
+    macro: list[int],
+    micro_angles: Array,
+    micro: list[int],
+    axes: tuple[int, ...],
 ) -> Array:
     """Macro angles pointing the arm at the first path point, with a small elbow bend."""
     p0 = path.position(0.0)

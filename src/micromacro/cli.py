@@ -1,0 +1,55 @@
+"""The ``micromacro`` command line: ``get_argument_parser()``, one module per sub-command, and
+``main(argv=None)``. Each sub-command module defines ``add_parser(subparsers)`` and keeps its
+heavy imports inside the function that runs it."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .exceptions import MicromacroError
+
+# sub-command -> module defining add_parser(subparsers) (which sets ``func``)
+COMMANDS = {
+    "reproduce": "micromacro.cli_reproduce",
+    "expand": "micromacro.cli_expand",
+    "view": "micromacro.cli_view",
+    "flexify": "micromacro.cli_robot",
+    "inspect": "micromacro.cli_robot",
+    "sweep": "micromacro.cli_sweep",
+}
+
+
+def get_argument_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="micromacro", description="Flexible micro-macro manipulators: model, control, simulate, view."
+    )
+    parser.add_argument("--version", action="version", version=f"micromacro {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    done: set[str] = set()
+    for name, module in COMMANDS.items():
+        if module in done:
+            continue
+        done.add(module)
+        importlib.import_module(module).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 ok, 1 a case failed, 2 bad input)."""
+    parser = get_argument_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MicromacroError as e:
+        print(f"micromacro {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"micromacro {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""``micromacro expand IN.urdf -o OUT.urdf``: write the expanded rigid-segment URDF."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("expand", help="write the expanded rigid-segment URDF of a flexible robot")
+    p.add_argument("urdf", help="URDF with <flexible> links (or example-robot-data:<name>)")
+    p.add_argument("-o", "--output", required=True, help="where to write the expanded URDF")
+    p.add_argument("--modes", type=int, help="override every flexible link's number of modes")
+    p.add_argument("--shape", choices=["clamped-free", "clamped-mass"], help="override the mode shape")
+    p.add_argument("--segments", type=int, help="override the number of segments")
+    p.add_argument("--no-mimic", action="store_true", help="do not write <mimic> tags")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .flexible import write_atomic
+    from .robot import load_robot
+
+    robot = load_robot(args.urdf, modes=args.modes, shape=args.shape, segments=args.segments)
+    write_atomic(args.output, robot.expanded_urdf(mimic=not args.no_mimic).encode())
+    n_joints = robot.model.njoints - 1
+    print(
+        f"wrote {args.output}: {n_joints} joints ({robot.n_rigid} rigid, {n_joints - robot.n_rigid} virtual) for coordinates {', '.join(robot.coordinate_names)}"
+    )
+    return 0

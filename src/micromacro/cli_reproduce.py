@@ -1,0 +1,84 @@
+"""``micromacro reproduce [CASE ...] [--out DIR] [--json] [--view]``: the paper's figures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("reproduce", help="run the paper's cases (default: all) and write results and figures")
+    p.add_argument(
+        "cases", nargs="*", help="case names or scenario .toml files (default: every shipped case)"
+    )
+    p.add_argument("--out", default="results", help="output directory (default: results/)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    p.add_argument("--view", action="store_true", help="open the (last) result in the viewer when done")
+    p.set_defaults(func=run)
+
+
+KEYS = ("peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_singular_value", "wall_s")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from .plots import plot_result
+    from .scenarios import PAPER_CASES, Scenario, available_cases
+    from .scenarios import run as run_case
+
+    cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
+    scenarios = [Scenario.load(c) for c in cases]  # fails fast on an unknown case
+    out = Path(args.out)
+    report: dict[str, dict[str, object]] = {}
+    failed = 0
+    last = None
+    bar = tqdm(scenarios, desc="reproduce", unit="case", file=sys.stderr, disable=args.json)
+    for sc in bar:
+        bar.set_postfix_str(sc.name)
+        o = run_case(sc)
+        entry: dict[str, object] = {"status": o.status}
+        if o.message:
+            entry["message"] = o.message
+        entry.update(o.summary)
+        if o.result is not None:
+            npz = o.result.save(out / f"{sc.name}.npz")
+            plot_result(
+                o.result, out / f"{sc.name}.png", title=f"{sc.name}: {sc.data.get('description', '')}"
+            )
+            entry["result"] = str(npz)
+            last = npz
+        entry.setdefault("wall_s", o.wall_s)
+        report[sc.name] = entry
+        failed += not o.expected
+    if args.json:
+        print(json.dumps({"cases": report}, indent=2, sort_keys=True))
+    else:
+        _print_table(report)
+    if args.view and last is not None:
+        from micromacro.viz.command import view_result  # the viewer, imported only here
+
+        view_result(str(last))
+    return 1 if failed else 0
+
+
+def _print_table(report: dict[str, dict[str, object]]) -> None:
+    head = f"{'case':18s} {'status':12s} {'peak err [m]':>13s} {'final err [m]':>13s} {'macro dev [m]':>13s} {'min s(Mt)':>10s} {'delta_st [m]':>12s} {'delta_ss [m]':>12s} {'wall [s]':>8s}"
+    print(head)
+    print("-" * len(head))
+
+    def f(v: object, fmt: str = ".3e") -> str:
+        return format(v, fmt) if isinstance(v, float) else "-"
+
+    for name, e in report.items():
+        print(
+            f"{name:18s} {e['status']!s:12s} {f(e.get('peak_error_m')):>13s} {f(e.get('final_error_m')):>13s} "
+            f"{f(e.get('peak_macro_deviation_m'), '.3f'):>13s} {f(e.get('min_Mtilde_singular_value'), '.2e'):>10s} "
+            f"{f(e.get('delta_st_m')):>12s} {f(e.get('delta_ss_m')):>12s} {f(e.get('wall_s'), '.1f'):>8s}"
+        )
+    for name, e in report.items():
+        if e.get("message"):
+            print(f"{name}: {e['status']}: {e['message']}")

@@ -1,0 +1,153 @@
+"""The paper's gravity-compensation procedure, eqs. (17)-(19), as NOTES.md reads it.
+
+1. Run the uncompensated loop (G = 0) until the arm is at rest at the final point of the
+   maneuver; delta_st is the rest error there, and G1 = M' kp delta_st (18), M' of eq. (12) from
+   that rest state.
+2. Run with G1; delta_ss is the rest error left at the final point; G2 = G1 + M' kp delta_ss
+   (19), M' from that rest state.
+3. The compensated runs are the ones with G1 (Fig. 5) and G2 (Fig. 6).
+
+"At rest" means every coordinate rate below ``rest_velocity``: the macro arm needs about ten
+seconds after the motion to settle, longer than the paper's "four time constants" of (14). The
+closed-loop static equilibrium at the final point is also available as a direct nonlinear solve
+(:func:`closed_loop_equilibrium`); the two must agree.
+
+This module sits above the simulator: the controller never imports it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import root
+
+from .control.partition import ConstraintController
+from .exceptions import SimulationError
+from .results import SimulationResult
+from .robot import FlexibleRobot
+from .simulate import ClosedLoop, simulate
+
+Array = NDArray[np.float64]
+DEFAULT_REST_VELOCITY = 1e-6  # [rad/s, m/s] every coordinate rate below this counts as at rest
+DEFAULT_SETTLE = 15.0  # [s] simulated after the motion before checking for rest
+
+
+def run_to_rest(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    *,
+    settle: float = DEFAULT_SETTLE,
+    rest_velocity: float = DEFAULT_REST_VELOCITY,
+    max_settle: float = 120.0,
+    **simulate_options: object,
+) -> SimulationResult:
+    """Simulate the maneuver and then until the arm is at rest (doubling ``settle`` [s] up to
+    ``max_settle`` [s]); raise :class:`SimulationError` if it never comes to rest."""
+    while True:
+        t_final = controller.path.motion_time + settle
+        result = simulate(plant, controller, t_final=t_final, **simulate_options)  # type: ignore[arg-type]
+        speed = float(np.abs(result.v[-1]).max())
+        if speed < rest_velocity:
+            result.metadata["rest"] = {
+                "velocity_tolerance": rest_velocity,
+                "final_max_velocity": speed,
+                "settle_s": settle,
+            }
+            return result
+        if settle * 2 > max_settle:
+            raise SimulationError(
+                f"the arm is not at rest {settle:.0f} s after the motion (max rate {speed:.3g} > {rest_velocity:.1g}); "
+                "raise max_settle or the structural damping",
+                time=t_final,
+                state=np.concatenate([result.q[-1], result.v[-1]]),
+            )
+        settle *= 2
+
+
+@dataclass
+class Compensation:
+    """The outcome of the procedure.
+
+    Attributes:
+        delta_st: rest error of the uncompensated loop at the final point [m], shape (p,).
+        delta_ss: rest error of the G1 loop at the final point [m], shape (p,).
+        G1, G2: the compensation terms of (18) and (19) [N m], shape (p,).
+        runs: ``uncompensated``, ``G1`` and (with two stages) ``G2`` results.
+    """
+
+    delta_st: Array
+    delta_ss: Array | None
+    G1: Array
+    G2: Array | None
+    runs: dict[str, SimulationResult] = field(default_factory=dict)
+
+
+def gravity_term(controller: ConstraintController, rest: SimulationResult, delta: Array) -> Array:
+    """M' kp delta [N m] with M' (12) of the controller's model at the rest state of ``rest``."""
+    m_prime = controller.effective_inertia(rest.q[-1])
+    return m_prime @ (controller.gains.kp * np.asarray(delta))
+
+
+def compensate(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    *,
+    stages: int = 2,
+    **rest_options: object,
+) -> Compensation:
+    """Run the paper's procedure: ``stages`` = 1 estimates G from delta_st (Fig. 5), 2 from
+    delta_st and delta_ss (Fig. 6). The controller's own G is ignored (started from zero)."""
+    if stages not in (1, 2):
+        raise ValueError(f"stages must be 1 or 2, got {stages}")
+    base = controller.with_G(np.zeros(controller.p))
+    first = run_to_rest(plant, base, **rest_options)  # type: ignore[arg-type]
+    delta_st = first.delta[-1].copy()
+    g1 = gravity_term(base, first, delta_st)  # (18)
+    second = run_to_rest(plant, base.with_G(g1), **rest_options)  # type: ignore[arg-type]
+    out = Compensation(
+        delta_st=delta_st, delta_ss=None, G1=g1, G2=None, runs={"uncompensated": first, "G1": second}
+    )
+    if stages == 2:
+        delta_ss = second.delta[-1].copy()
+        g2 = g1 + gravity_term(base, second, delta_ss)  # (19)
+        out.delta_ss, out.G2 = delta_ss, g2
+        out.runs["G2"] = run_to_rest(plant, base.with_G(g2), **rest_options)  # type: ignore[arg-type]
+    return out
+
+
+def closed_loop_equilibrium(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    q_guess: Array | None = None,
+    t: float | None = None,
+) -> tuple[Array, Array]:
+    """The closed loop's static equilibrium at the final point, by a nonlinear solve.
+
+    Solves ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q) at ``t`` (default: after the
+    motion). Returns (q, delta) [rad/m, m].
+    """
+    t = controller.path.motion_time + 1.0 if t is None else t
+    loop = ClosedLoop(plant, controller, controller.path)
+    n = plant.nq
+    zero = np.zeros(n)
+    if q_guess is None:
+        q_guess = controller.reference.configuration(t)
+        if plant.gravity_enabled:
+            q_guess = plant.static_equilibrium(q_guess)
+
+    def residual(q: Array) -> Array:
+        qdd, *_ = loop.accelerations(t, q, zero)
+        return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
+
+    scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
+    sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
+    if np.abs(residual(sol.x)).max() > 1e-9 * scale:
+        raise SimulationError(
+            f"no closed-loop static equilibrium found near the final point: {sol.message}",
+            time=t,
+            state=sol.x,
+        )
+    delta, _ = loop.measure(t, sol.x, zero)
+    return sol.x, delta

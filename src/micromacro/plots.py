@@ -1,0 +1,76 @@
+"""Figures with the paper's content (matplotlib, written as PNG)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .flexible import write_atomic
+from .results import SimulationResult
+
+
+def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
+    """Three panels: the end-effector path against the desired path in the workspace, the macro
+    tip against the rigid reference's macro tip, and the tracking error against time."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    ax = axes[0]
+    ax.plot(result.desired[:, 0], result.desired[:, 1], "k--", lw=2, label="desired path")
+    ax.plot(result.ee[:, 0], result.ee[:, 1], "C0", lw=1.2, label="end-effector")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("end-effector in the workspace")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[1]
+    ax.plot(
+        result.reference_macro_tip[:, 0],
+        result.reference_macro_tip[:, 1],
+        "k--",
+        lw=2,
+        label="rigid reference macro tip",
+    )
+    ax.plot(
+        result.macro_tip_rigid[:, 0],
+        result.macro_tip_rigid[:, 1],
+        "C2:",
+        lw=1.2,
+        label="macro tip if links were rigid",
+    )
+    ax.plot(result.macro_tip[:, 0], result.macro_tip[:, 1], "C3", lw=1.2, label="actual macro tip")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"macro tip (peak deviation {1e3 * result.macro_deviation.max():.0f} mm)")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[2]
+    err = np.maximum(result.error, 1e-16)
+    ax.semilogy(result.t, err, "C0", label="|delta| end-effector")
+    ax.semilogy(
+        result.t, np.maximum(result.macro_deviation, 1e-16), "C3", alpha=0.7, label="macro-tip deviation"
+    )
+    motion = result.metadata.get("path", {}).get("w")  # type: ignore[union-attr]
+    if motion:
+        ax.axvline(np.pi / float(motion), color="0.6", ls=":", label="end of motion")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[m]")
+    ax.set_title(f"tracking error (final {result.error[-1]:.2e} m)")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    path = Path(path)
+    write_atomic(path, buf.getvalue())
+    return path

@@ -1,0 +1,326 @@
+"""Scenarios: the paper's cases as data files (``models/<case>.toml``), and running them.
+
+A scenario names the robot file, the actual plant's parameters (relative to the nominal model),
+the controller's gains, the path, the compensation procedure and the integrator. Copy one of the
+shipped files, edit it, and pass its path wherever a case name is accepted.
+
+Parameters a sweep can vary (:data:`Scenario.parameter_names`): ``payload_mass`` [kg],
+``<link>_length`` [m] and ``<link>_EI`` [N m^2] of the actual plant, ``damping`` [-] (every
+flexible link's modal damping ratio), the error gains ``kp`` [1/s^2], ``kv`` [1/s], the macro gains
+``macro_kp``, ``macro_kd``, and the path's ``motion_time`` [s] (w = pi / motion_time).
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from .compensation import (
+    DEFAULT_REST_VELOCITY,
+    DEFAULT_SETTLE,
+    closed_loop_equilibrium,
+    compensate,
+    run_to_rest,
+)
+from .control.macro import MacroGains
+from .control.partition import ConstraintController, ControllerConfig, ErrorGains
+from .exceptions import MicromacroError, OutOfReach, ScenarioError, SimulationError, SingularPartition
+from .flexible import parse_urdf, read_flexible
+from .paths import ArcPath, LinePath, Path
+from .results import SimulationResult
+from .robot import FlexibleRobot, load_robot
+
+COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
+EXPECTATIONS = ("ok", "infeasible")
+PAPER_CASES = (
+    "nominal",
+    "fig3a",
+    "fig3b",
+    "fig3-paper-speed",
+    "fig4a",
+    "fig4b",
+    "fig5a",
+    "fig5b",
+    "fig6a",
+    "fig6b",
+)
+
+
+def models_dir() -> FilePath:
+    """The shipped models directory (installed as the package ``micromacro.models``)."""
+    return FilePath(str(importlib.resources.files("micromacro.models")))
+
+
+def available_cases() -> list[str]:
+    return sorted(p.stem for p in models_dir().glob("*.toml"))
+
+
+@dataclass
+class Scenario:
+    """A parsed scenario file (``data`` is its TOML content; ``source`` its path)."""
+
+    name: str
+    data: dict[str, object]
+    source: FilePath
+
+    # -------------------------------------------------------------- construction
+    @classmethod
+    def load(cls, case: str) -> Scenario:
+        """A shipped case by name, or a scenario file by path."""
+        p = FilePath(case)
+        if not (p.suffix == ".toml" and p.is_file()):
+            p = models_dir() / f"{case}.toml"
+            if not p.is_file():
+                raise ScenarioError(
+                    f"unknown case {case!r}; available: {', '.join(available_cases())} (or a .toml path)"
+                )
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ScenarioError(f"scenario file {p} is malformed: {e}") from None
+        name = str(data.get("name", p.stem))
+        sc = cls(name=name, data=data, source=p)
+        sc._validate()
+        return sc
+
+    def _validate(self) -> None:
+        d = self.data
+        if d.get("compensation", "none") not in COMPENSATIONS:
+            raise ScenarioError(f"{self.source}: compensation must be one of {', '.join(COMPENSATIONS)}")
+        if d.get("expect", "ok") not in EXPECTATIONS:
+            raise ScenarioError(f"{self.source}: expect must be one of {', '.join(EXPECTATIONS)}")
+        if "robot" not in d:
+            raise ScenarioError(f"{self.source}: no 'robot' (the URDF file, relative to the scenario)")
+
+    @property
+    def robot_path(self) -> FilePath:
+        r = str(self.data["robot"])
+        if r.startswith("example-robot-data:"):
+            return FilePath(r)
+        return (self.source.parent / r).resolve()
+
+    def section(self, name: str) -> dict[str, object]:
+        return dict(self.data.get(name, {}) or {})  # type: ignore[call-overload]
+
+    # -------------------------------------------------------------- parameters
+    @property
+    def parameter_names(self) -> list[str]:
+        tree = (
+            parse_urdf(str(self.robot_path))
+            if not str(self.robot_path).startswith("example-robot-data:")
+            else None
+        )
+        links: list[str] = []
+        flex: list[str] = []
+        if tree is not None:
+            root = tree.getroot()
+            parents = {
+                j.find("parent").get("link") for j in root.findall("joint") if j.get("type") != "fixed"
+            }  # type: ignore[union-attr]
+            links = [lk.get("name", "") for lk in root.findall("link") if lk.get("name") in parents]
+            flex = list(read_flexible(tree))
+        names = ["payload_mass", "damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time"]
+        names += [f"{lk}_length" for lk in links] + [f"{lk}_EI" for lk in flex]
+        return names
+
+    def with_values(self, values: dict[str, float]) -> Scenario:
+        """A copy with the named parameters set (see the module docstring)."""
+        valid = self.parameter_names
+        data = copy.deepcopy(self.data)
+        plant = data.setdefault("plant", {})
+        ctrl = data.setdefault("controller", {})
+        path = data.setdefault("path", {})
+        for name, value in values.items():
+            if name not in valid:
+                raise ScenarioError(f"unknown parameter {name!r}; valid: {', '.join(valid)}")
+            value = float(value)
+            if name == "payload_mass":
+                plant["payload_mass"] = value  # type: ignore[index]
+            elif name == "damping":
+                plant["damping"] = value  # type: ignore[index]
+            elif name in ("kp", "kv", "macro_kp", "macro_kd"):
+                ctrl[name] = value  # type: ignore[index]
+            elif name == "motion_time":
+                if not value > 0:
+                    raise ScenarioError(f"motion_time must be > 0 [s], got {value}")
+                path["w_over_pi"] = 1.0 / value  # type: ignore[index]
+            elif name.endswith("_length"):
+                plant.setdefault("lengths", {})[name[: -len("_length")]] = value  # type: ignore[union-attr]
+            elif name.endswith("_EI"):
+                plant.setdefault("EI", {})[name[: -len("_EI")]] = value  # type: ignore[union-attr]
+        return Scenario(name=self.name, data=data, source=self.source)
+
+    # -------------------------------------------------------------- building
+    def nominal_robot(self) -> FlexibleRobot:
+        nom = self.section("nominal")
+        return load_robot(
+            str(self.robot_path),
+            gravity=bool(nom.get("gravity", True)),
+            modes=nom.get("modes"),
+            shape=nom.get("shape"),
+            segments=nom.get("segments"),
+        )  # type: ignore[arg-type]
+
+    def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
+        p = self.section("plant")
+        flex = list(nominal.flexible)
+        damping = p.get("damping")
+        return nominal.with_parameters(
+            payload_mass=p.get("payload_mass"),  # type: ignore[arg-type]
+            masses=p.get("masses"),  # type: ignore[arg-type]
+            lengths=p.get("lengths"),  # type: ignore[arg-type]
+            EI=p.get("EI"),  # type: ignore[arg-type]
+            damping={k: float(damping) for k in flex} if damping is not None else None,  # type: ignore[arg-type]
+            gravity=p.get("gravity"),  # type: ignore[arg-type]
+        )
+
+    def path(self) -> Path:
+        p = self.section("path")
+        kind = p.get("type", "arc")
+        w = math.pi * float(p.get("w_over_pi", 0.2))  # type: ignore[arg-type]
+        if kind == "arc":
+            return ArcPath(
+                radius=float(p.get("radius", 2.25)),  # type: ignore[arg-type]
+                theta_f=math.radians(float(p.get("theta_f_deg", 45.0))),  # type: ignore[arg-type]
+                w=w,
+                phi0=math.radians(float(p.get("phi0_deg", 0.0))),  # type: ignore[arg-type]
+                centre=tuple(p.get("centre", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+            )
+        if kind == "line":
+            return LinePath(start=tuple(p["start"]), end=tuple(p["end"]), w=w)  # type: ignore[arg-type]
+        raise ScenarioError(f"{self.source}: unknown path type {kind!r}; valid: arc, line")
+
+    def controller_config(self) -> ControllerConfig:
+        c = self.section("controller")
+        cfg = ControllerConfig(
+            error_gains=ErrorGains(kp=float(c.get("kp", 100.0)), kv=float(c.get("kv", 20.0))),  # type: ignore[arg-type]
+            macro_gains=MacroGains(kp=float(c.get("macro_kp", 25.0)), kd=float(c.get("macro_kd", 10.0))),  # type: ignore[arg-type]
+        )
+        if "constraint_joints" in c:
+            cfg.constraint_joints = tuple(c["constraint_joints"])  # type: ignore[arg-type]
+        if "micro_angles_deg" in c:
+            cfg.micro_angles = tuple(math.radians(a) for a in c["micro_angles_deg"])  # type: ignore[union-attr]
+        if "axes" in c:
+            cfg.axes = tuple(c["axes"])  # type: ignore[arg-type]
+        for key in ("measurement", "sag_correction", "singularity_ratio", "reference_grid"):
+            if key in c:
+                setattr(cfg, key, c[key])
+        return cfg
+
+    def integrator(self) -> dict[str, object]:
+        i = self.section("integrator")
+        out: dict[str, object] = {}
+        if "method" in i:
+            out["method"] = i["method"]
+        if "rtol" in i:
+            out["rtol"] = float(i["rtol"])  # type: ignore[arg-type]
+        if "atol" in i:
+            a = i["atol"]
+            out["atol"] = tuple(a) if isinstance(a, list) else float(a)  # type: ignore[arg-type]
+        return out
+
+    def build(self) -> tuple[FlexibleRobot, FlexibleRobot, ConstraintController]:
+        """(plant, nominal, controller)."""
+        nominal = self.nominal_robot()
+        plant = self.plant_robot(nominal)
+        controller = ConstraintController(nominal, self.path(), self.controller_config())
+        return plant, nominal, controller
+
+
+@dataclass
+class Outcome:
+    """What running a scenario gave.
+
+    Attributes:
+        case: the scenario name.
+        status: ``ok``, ``infeasible`` (the expected failure of a case marked so),
+            ``out-of-reach``, ``singular``, ``diverged`` or ``error``.
+        message: the error message when not ``ok``.
+        result: the final run (compensated when the case compensates).
+        summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
+            static_final_error_m, rest_mismatch_m).
+        runs: every run of the procedure, by stage.
+    """
+
+    case: str
+    status: str
+    message: str = ""
+    result: SimulationResult | None = None
+    summary: dict[str, float] = field(default_factory=dict)
+    runs: dict[str, SimulationResult] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    @property
+    def expected(self) -> bool:
+        return self.status in ("ok", "infeasible")
+
+
+def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
+    """Run a scenario's whole procedure; failures become an :class:`Outcome` with a status."""
+    sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
+    start = time.perf_counter()
+    expect = sc.data.get("expect", "ok")
+    rest = sc.section("rest")
+    rest_opts = {
+        "settle": float(rest.get("settle", DEFAULT_SETTLE)),  # type: ignore[arg-type]
+        "rest_velocity": float(rest.get("velocity", DEFAULT_REST_VELOCITY)),  # type: ignore[arg-type]
+        **sc.integrator(),
+    }
+    try:
+        plant, _, controller = sc.build()
+        comp_kind = sc.data.get("compensation", "none")
+        summary: dict[str, float] = {}
+        if comp_kind == "none":
+            result = run_to_rest(plant, controller, **rest_opts)  # type: ignore[arg-type]
+            runs = {"uncompensated": result}
+            final_ctrl = controller
+        else:
+            comp = compensate(plant, controller, stages=1 if comp_kind == "delta_st" else 2, **rest_opts)  # type: ignore[arg-type]
+            runs = comp.runs
+            result = runs["G1"] if comp_kind == "delta_st" else runs["G2"]
+            final_ctrl = controller.with_G(comp.G1 if comp_kind == "delta_st" else comp.G2)  # type: ignore[arg-type]
+            summary["delta_st_m"] = float(np.linalg.norm(comp.delta_st))
+            if comp.delta_ss is not None:
+                summary["delta_ss_m"] = float(np.linalg.norm(comp.delta_ss))
+            result.metadata["compensation"] = {
+                "procedure": comp_kind,
+                "delta_st": comp.delta_st.tolist(),
+                "delta_ss": None if comp.delta_ss is None else comp.delta_ss.tolist(),
+                "G1": comp.G1.tolist(),
+                "G2": None if comp.G2 is None else comp.G2.tolist(),
+            }
+        summary = {**result.summary(), **summary}
+        if check_static:
+            _, d_static = closed_loop_equilibrium(plant, final_ctrl, q_guess=result.q[-1])
+            summary["static_final_error_m"] = float(np.linalg.norm(d_static))
+            summary["rest_mismatch_m"] = float(np.linalg.norm(result.delta[-1] - d_static))
+        result.metadata["scenario"] = {"name": sc.name, "source": str(sc.source), "data": sc.data}
+        wall = time.perf_counter() - start
+        summary["wall_s"] = wall
+        if expect == "infeasible":
+            return Outcome(
+                sc.name,
+                "error",
+                "the case is marked infeasible but ran to completion",
+                result,
+                summary,
+                runs,
+                wall,
+            )
+        return Outcome(sc.name, "ok", "", result, summary, runs, wall)
+    except OutOfReach as e:
+        status = "infeasible" if expect == "infeasible" else "out-of-reach"
+        return Outcome(sc.name, status, str(e), wall_s=time.perf_counter() - start)
+    except SingularPartition as e:
+        return Outcome(sc.name, "singular", str(e), wall_s=time.perf_counter() - start)
+    except SimulationError as e:
+        return Outcome(sc.name, "diverged", str(e), wall_s=time.perf_counter() - start)
+    except MicromacroError as e:
+        return Outcome(sc.name, "error", str(e), wall_s=time.perf_counter() - start)

@@ -1,0 +1,333 @@
+"""Bad inputs raise the library's own exceptions, with a message naming the offending item."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from conftest import PAPER_URDF, cantilever_urdf
+
+import micromacro as mm
+from micromacro import FlexibleLink
+from micromacro.exceptions import (
+    FrameNotFound,
+    LinkNotFound,
+    MicromacroError,
+    ParameterError,
+    StateError,
+    URDFError,
+)
+
+PAPER_LINKS = "base, link1, motor2, link2, motor3, link3, motor4, link4, payload, end_effector"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return mm.load_robot(PAPER_URDF)
+
+
+# ---------------------------------------------------------------- unknown names
+@pytest.mark.parametrize(
+    ("call", "exc", "match"),
+    [
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"nope": FlexibleLink(EI=1.0)}),
+            LinkNotFound,
+            f"unknown link 'nope'; the robot has: {PAPER_LINKS}",
+        ),
+        (
+            lambda r, d: r.with_parameters(EI={"link3": 1.0}),
+            LinkNotFound,
+            "unknown flexible link 'link3'; the robot has: link1, link2",
+        ),
+        (
+            lambda r, d: r.with_parameters(damping={"nope": 0.1}),
+            LinkNotFound,
+            "unknown flexible link 'nope'; the robot has: link1, link2",
+        ),
+        (
+            lambda r, d: r.with_parameters(masses={"nope": 1.0}),
+            LinkNotFound,
+            f"unknown link 'nope'; the robot has: {PAPER_LINKS}",
+        ),
+        (
+            lambda r, d: r.with_parameters(lengths={"nope": 1.0}),
+            LinkNotFound,
+            f"unknown link 'nope'; the robot has: {PAPER_LINKS}",
+        ),
+        (lambda r, d: r.link_mass("nope"), LinkNotFound, "unknown link 'nope'"),
+        (
+            lambda r, d: r.end_effector_position(r.neutral(), "nope"),
+            FrameNotFound,
+            "unknown frame 'nope'; the robot has: .*end_effector",
+        ),
+        (lambda r, d: r.end_effector_jacobian(r.neutral(), "nope"), FrameNotFound, "unknown frame 'nope'"),
+        (
+            lambda r, d: r.end_effector_bias_acceleration(r.neutral(), r.neutral(), "nope"),
+            FrameNotFound,
+            "unknown frame 'nope'",
+        ),
+        (lambda r, d: r.frame_placement(r.neutral(), "nope"), FrameNotFound, "unknown frame 'nope'"),
+        (lambda r, d: mm.load_robot(PAPER_URDF, end_effector="nope"), FrameNotFound, "unknown frame 'nope'"),
+    ],
+    ids=[
+        "flexify-link",
+        "with_parameters-EI-rigid-link",
+        "with_parameters-damping",
+        "with_parameters-mass",
+        "with_parameters-length",
+        "link_mass",
+        "frame-position",
+        "frame-jacobian",
+        "frame-bias",
+        "frame-placement",
+        "frame-load",
+    ],
+)
+def test_unknown_names(robot, tmp_path, call, exc, match):
+    with pytest.raises(exc, match=match) as info:
+        call(robot, tmp_path)
+    assert info.value.name in ("nope", "link3")
+    assert info.value.available  # the valid names travel with the exception
+
+
+def test_frame_not_found_is_a_link_not_found():
+    assert issubclass(FrameNotFound, LinkNotFound) and issubclass(LinkNotFound, MicromacroError)
+
+
+# ---------------------------------------------------------------- bad <flexible> values in a URDF
+def _with_attribute(text: str, attribute: str, value: str) -> str:
+    """The cantilever URDF with one attribute of its <flexible> element set (or added)."""
+    head, flex = text.split("<flexible ", 1)
+    if re.search(rf'\b{attribute}="', flex):
+        flex = re.sub(rf'\b{attribute}="[^"]*"', f'{attribute}="{value}"', flex, count=1)
+    else:
+        flex = f'{attribute}="{value}" ' + flex
+    return head + "<flexible " + flex
+
+
+@pytest.mark.parametrize(
+    ("attribute", "value", "exc", "match"),
+    [
+        ("EI", "0", ParameterError, r"link 'beam': EI must be a finite value > 0 \[N m\^2\], got 0"),
+        ("EI", "-5", ParameterError, r"link 'beam': EI must be .* got -5"),
+        ("EI", "nan", ParameterError, r"link 'beam': EI must be a finite value"),
+        ("EI", "inf", ParameterError, r"link 'beam': EI must be a finite value"),
+        ("EI", "stiff", URDFError, r"<flexible link='beam'>: EI='stiff' is not a valid float"),
+        ("EI_transverse", "-1", ParameterError, r"link 'beam': EI_transverse must be"),
+        ("length", "0", ParameterError, r"link 'beam': length must be > 0 \[m\], got 0"),
+        ("length", "-1", ParameterError, r"link 'beam': length must be > 0"),
+        (
+            "length",
+            "0.8",
+            URDFError,
+            r"flexible link 'beam': length 0.8 m is inconsistent with its child joint at 1 m",
+        ),
+        ("modes", "0", ParameterError, r"link 'beam': modes must be an integer >= 1, got 0"),
+        ("modes", "-1", ParameterError, r"link 'beam': modes must be an integer >= 1, got -1"),
+        ("modes", "1.5", URDFError, r"<flexible link='beam'>: modes='1.5' is not a valid int"),
+        ("segments", "0", ParameterError, r"link 'beam': segments must be an integer >= 1, got 0"),
+        ("segments", "-3", ParameterError, r"link 'beam': segments must be an integer >= 1"),
+        (
+            "shape",
+            "pinned-free",
+            ParameterError,
+            r"link 'beam': unknown mode shape 'pinned-free'; valid shapes: ",
+        ),
+        ("damping", "-0.1", ParameterError, r"link 'beam': damping ratio must be >= 0"),
+        ("axis", "1 0 0", URDFError, r"flexible link 'beam': the bending axis is parallel to the beam"),
+        ("axis", "0 0", ParameterError, r"link 'beam': axis must be a non-zero 3-vector"),
+        ("stiffness", "3", URDFError, r"<flexible link='beam'>: unknown attribute\(s\) stiffness; valid: EI"),
+        ("link", "bam", LinkNotFound, r"unknown link 'bam'; the robot has: base, beam, tip_frame"),
+    ],
+)
+def test_bad_flexible_element(write_urdf, attribute, value, exc, match):
+    path = write_urdf(_with_attribute(cantilever_urdf(), attribute, value))
+    with pytest.raises(exc, match=match):
+        mm.load_robot(path)
+
+
+def test_flexible_element_without_ei(write_urdf):
+    path = write_urdf(re.sub(r' EI="[^"]*"', "", cantilever_urdf()))
+    with pytest.raises(URDFError, match=r"<flexible link='beam'> has no EI attribute"):
+        mm.load_robot(path)
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (
+            lambda t: t.replace('<mass value="2.0"/>', '<mass value="0.0"/>'),
+            "flexible link 'beam' has no mass",
+        ),
+        (
+            lambda t: re.sub(r"(<link name=\"beam\">)\s*<inertial>.*?</inertial>", r"\1", t, flags=re.S),
+            "'beam' has no mass",
+        ),
+    ],
+    ids=["zero-mass", "no-inertial"],
+)
+def test_flexible_link_without_mass(write_urdf, edit, match):
+    path = write_urdf(edit(cantilever_urdf()))
+    with pytest.raises(ParameterError, match=match):
+        mm.load_robot(path)
+    rigid = write_urdf(edit(cantilever_urdf(flexible=False)), "rigid.urdf")
+    with pytest.raises(ParameterError, match=match):
+        mm.flexify(rigid, rigid.with_name("out.urdf"), {"beam": FlexibleLink(EI=10.0)})
+
+
+def test_flexible_link_on_a_fixed_joint(tmp_path):
+    with pytest.raises(URDFError, match="flexible link 'payload' hangs on the fixed joint 'payload_mount'"):
+        mm.flexify(PAPER_URDF, tmp_path / "o.urdf", {"payload": FlexibleLink(EI=10.0)})
+
+
+# ---------------------------------------------------------------- bad values through the API
+@pytest.mark.parametrize(
+    ("call", "exc", "match"),
+    [
+        (
+            lambda r, d: r.with_parameters(EI={"link1": 0.0}),
+            ParameterError,
+            r"EI of 'link1' must be a finite value > 0",
+        ),
+        (
+            lambda r, d: r.with_parameters(EI={"link2": -3.0}),
+            ParameterError,
+            r"EI of 'link2' must be .* got -3",
+        ),
+        (lambda r, d: r.with_parameters(EI={"link1": float("nan")}), ParameterError, r"EI of 'link1'"),
+        (
+            lambda r, d: r.with_parameters(lengths={"link1": 0.0}),
+            ParameterError,
+            r"length of 'link1' must be",
+        ),
+        (
+            lambda r, d: r.with_parameters(lengths={"link2": -1.0}),
+            ParameterError,
+            r"length of 'link2' must be",
+        ),
+        (lambda r, d: r.with_parameters(masses={"link3": 0.0}), ParameterError, r"mass of 'link3' must be"),
+        (
+            lambda r, d: r.with_parameters(damping={"link1": -0.5}),
+            ParameterError,
+            r"damping ratio of 'link1'",
+        ),
+        (
+            lambda r, d: mm.load_robot(PAPER_URDF, modes=0),
+            ParameterError,
+            r"modes must be an integer >= 1, got 0",
+        ),
+        (
+            lambda r, d: mm.load_robot(PAPER_URDF, segments=0),
+            ParameterError,
+            r"segments must be an integer >= 1",
+        ),
+        (lambda r, d: mm.load_robot(PAPER_URDF, shape="free"), ParameterError, r"unknown mode shape 'free'"),
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"link3": FlexibleLink(EI=0.0)}),
+            ParameterError,
+            r"link 'link3': EI must be a finite value > 0",
+        ),
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"link3": FlexibleLink(EI=1.0, modes=0)}),
+            ParameterError,
+            r"link 'link3': modes must be an integer >= 1",
+        ),
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"link3": FlexibleLink(EI=1.0, segments=0)}),
+            ParameterError,
+            r"link 'link3': segments must be an integer >= 1",
+        ),
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"link3": FlexibleLink(EI=1.0, shape="x")}),
+            ParameterError,
+            r"link 'link3': unknown mode shape 'x'",
+        ),
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"link3": FlexibleLink(EI=1.0, length=-0.25)}),
+            ParameterError,
+            r"link 'link3': length must be > 0",
+        ),
+        (
+            lambda r, d: mm.flexify(PAPER_URDF, d / "o.urdf", {"link3": FlexibleLink(EI=1.0, length=0.3)}),
+            URDFError,
+            r"flexible link 'link3': length 0.3 m is inconsistent with its child joint at 0.25 m",
+        ),
+    ],
+)
+def test_bad_parameters(robot, tmp_path, call, exc, match):
+    with pytest.raises(exc, match=match):
+        call(robot, tmp_path)
+
+
+# ---------------------------------------------------------------- malformed files
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        (cantilever_urdf()[:-40], r"malformed URDF XML in .*robot.urdf"),
+        ("<robot name='x'><link name='a'></robot>", r"malformed URDF XML"),
+        ("<robo name='x'/>", r"URDF root element must be <robot>, got <robo>"),
+        (
+            cantilever_urdf(gravity=(0.0, -9.81, 0.0)).replace("-9.81 0.0", "down"),
+            r"<gravity xyz='0.0 down'>",
+        ),
+    ],
+    ids=["truncated", "unclosed-tag", "not-a-robot", "bad-gravity"],
+)
+def test_malformed_urdf(write_urdf, text, match):
+    path = write_urdf(text)
+    with pytest.raises(URDFError, match=match):
+        mm.load_robot(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(URDFError, match=r"URDF file not found: .*missing\.urdf"):
+        mm.load_robot(tmp_path / "missing.urdf")
+
+
+# ---------------------------------------------------------------- bad states
+COORDS = r"\['joint1', 'joint2', 'joint3', 'joint4', 'link1:mode1', 'link2:mode1'\]"
+Q0 = np.zeros(6)
+STATE_CALLS = {
+    "mass_matrix": lambda r, q, v: r.mass_matrix(q),
+    "nonlinear_effects": lambda r, q, v: r.nonlinear_effects(q, v),
+    "gravity_vector": lambda r, q, v: r.gravity_vector(q),
+    "energy": lambda r, q, v: r.energy(q, v),
+    "end_effector_position": lambda r, q, v: r.end_effector_position(q),
+    "end_effector_jacobian": lambda r, q, v: r.end_effector_jacobian(q),
+    "end_effector_bias_acceleration": lambda r, q, v: r.end_effector_bias_acceleration(q, v),
+    "natural_frequencies": lambda r, q, v: r.natural_frequencies(q),
+    "static_equilibrium": lambda r, q, v: r.static_equilibrium(q),
+    "full_configuration": lambda r, q, v: r.full_configuration(q),
+}
+BAD_Q = [
+    (np.zeros(5), rf"q must have shape \(6,\) for coordinates {COORDS}, got \(5,\)"),
+    (np.zeros(7), r"q must have shape \(6,\) .* got \(7,\)"),
+    (np.zeros((1, 6)), r"q must have shape \(6,\) .* got \(1, 6\)"),
+    (np.array([0, 0, 0, 0, 0, np.nan]), r"q is not finite at link2:mode1"),
+    (np.array([np.inf, 0, 0, 0, -np.inf, 0]), r"q is not finite at joint1, link1:mode1"),
+    (["a"] * 6, r"q must be a numeric array of shape \(6,\)"),
+]
+
+
+@pytest.mark.parametrize("method", sorted(STATE_CALLS))
+@pytest.mark.parametrize(("q", "match"), BAD_Q, ids=["short", "long", "2d", "nan", "inf", "text"])
+def test_bad_configuration(robot, method, q, match):
+    with pytest.raises(StateError, match=match):
+        STATE_CALLS[method](robot, q, Q0)
+
+
+@pytest.mark.parametrize("method", ["nonlinear_effects", "energy", "end_effector_bias_acceleration"])
+@pytest.mark.parametrize(
+    ("v", "match"),
+    [
+        (np.zeros(3), r"v must have shape \(6,\) .* got \(3,\)"),
+        (np.array([0, 0, np.nan, 0, 0, 0]), r"v is not finite at joint3"),
+        (None, r"v must (be a numeric array|have shape)"),
+    ],
+    ids=["short", "nan", "none"],
+)
+def test_bad_velocity(robot, method, v, match):
+    with pytest.raises(StateError, match=match):
+        STATE_CALLS[method](robot, Q0, v)

@@ -1,0 +1,256 @@
+"""Identities the model must satisfy whatever its parameters: the rigid limit equals Pinocchio's
+rigid model of the same URDF, M is symmetric positive definite, free undamped motion conserves
+energy, the end-effector Jacobian and Jdot q' agree with finite differences, and the expanded
+URDF is a valid URDF for Pinocchio and yourdfpy.
+
+References are computed here: Pinocchio models built directly from the URDF text, finite
+differences, and the exact modal stiffness from the test's own mode shapes (tests/conftest.py).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yourdfpy
+from conftest import PAPER_GRAVITY, PAPER_URDF, cantilever_modal_matrices
+from scipy.integrate import solve_ivp
+
+import micromacro as mm
+
+N_RIGID = 4  # joints of the paper robot
+MODE_CASES = [(1, "clamped-free"), (2, "clamped-free"), (3, "clamped-free")]
+MODE_CASES += [(1, "clamped-mass"), (2, "clamped-mass"), (3, "clamped-mass")]
+
+
+def _random_state(robot: mm.FlexibleRobot, rng: np.random.Generator, elastic: float = 0.02):
+    """Joint angles in [-pi, pi], rates ~ N(0, 1); modal amplitudes / rates of size ``elastic``."""
+    q = np.concatenate([rng.uniform(-np.pi, np.pi, robot.n_rigid), rng.normal(0.0, elastic, robot.n_elastic)])
+    v = np.concatenate([rng.normal(0.0, 1.0, robot.n_rigid), rng.normal(0.0, 10 * elastic, robot.n_elastic)])
+    return q, v
+
+
+def _symmetrised(m: np.ndarray) -> np.ndarray:
+    """Pinocchio's CRBA fills the upper triangle; make the full matrix from it."""
+    return np.triu(m) + np.triu(m, 1).T
+
+
+# ---------------------------------------------------------------- 3. rigid limit
+RIGID_EI = 1e9  # [N m^2] on both flexible links
+TOL_RIGID_ZERO = 1e-10  # relative, elastic coordinates exactly zero: the segments sum to the link
+TOL_RIGID_STATIC = 1e-6  # relative, elastic coordinates at their (tiny) static deflection
+
+
+@pytest.mark.parametrize(("modes", "shape"), [(1, "clamped-free"), (2, "clamped-mass")])
+def test_rigid_limit_matches_pinocchio_rigid_model(modes, shape):
+    """With EI = 1e9 the rigid-coordinate blocks of M and h equal those of Pinocchio's own rigid
+    model of the same URDF file (pinocchio.buildModelFromUrdf, gravity (0, -9.81, 0)): to 1e-10
+    with zero deflection and to 1e-6 with the elastic coordinates at static equilibrium (elastic
+    velocities zero), at six random configurations."""
+    robot = mm.load_robot(PAPER_URDF, modes=modes, shape=shape).with_parameters(
+        EI={"link1": RIGID_EI, "link2": RIGID_EI}
+    )
+    rigid = pin.buildModelFromUrdf(str(PAPER_URDF))
+    rigid.gravity.linear = PAPER_GRAVITY
+    data = rigid.createData()
+    assert list(rigid.names)[1:] == robot.rigid_joints
+    assert robot.model.gravity.linear == pytest.approx(PAPER_GRAVITY)
+    rng = np.random.default_rng(20240601)
+    r = slice(0, N_RIGID)
+    for _ in range(6):
+        theta, w = rng.uniform(-np.pi, np.pi, N_RIGID), rng.normal(0.0, 1.5, N_RIGID)
+        m_ref = _symmetrised(pin.crba(rigid, data, theta).copy())
+        h_ref = pin.rnea(rigid, data, theta, w, np.zeros(N_RIGID)).copy()
+        v = np.concatenate([w, np.zeros(robot.n_elastic)])
+        q0 = np.concatenate([theta, np.zeros(robot.n_elastic)])
+        q_static = robot.static_equilibrium(q0)
+        assert 0 < np.abs(q_static[robot.elastic_index]).max() < 1e-6  # [m] nearly rigid
+        for q, tol in ((q0, TOL_RIGID_ZERO), (q_static, TOL_RIGID_STATIC)):
+            m, h = robot.mass_matrix(q), robot.nonlinear_effects(q, v)
+            np.testing.assert_allclose(m[r, r], m_ref, rtol=0, atol=tol * np.abs(m_ref).max())
+            np.testing.assert_allclose(h[r], h_ref, rtol=0, atol=tol * np.abs(h_ref).max())
+
+
+# ---------------------------------------------------------------- 4. M symmetric positive definite
+@pytest.mark.parametrize(("modes", "shape"), MODE_CASES)
+def test_mass_matrix_symmetric_positive_definite(modes, shape):
+    """M(q) is symmetric (to 1e-12 relative) and positive definite (Cholesky succeeds, smallest
+    eigenvalue > 1e-9 times the largest) at eight seeded random configurations, and equals the
+    projected Pinocchio CRBA P^T M_full P of the expanded model."""
+    robot = mm.load_robot(PAPER_URDF, modes=modes, shape=shape)
+    rng = np.random.default_rng(1000 + 10 * modes + len(shape))
+    p = robot.projection
+    data = robot.model.createData()
+    for _ in range(8):
+        q, _ = _random_state(robot, rng)
+        m = robot.mass_matrix(q)
+        assert m.shape == (robot.nq, robot.nq)
+        scale = np.abs(m).max()
+        np.testing.assert_allclose(m, m.T, rtol=0, atol=1e-12 * scale)
+        np.linalg.cholesky(m)
+        eig = np.linalg.eigvalsh(0.5 * (m + m.T))
+        assert eig[0] > 1e-9 * eig[-1], eig
+        m_full = _symmetrised(pin.crba(robot.model, data, p @ q).copy())
+        np.testing.assert_allclose(m, p.T @ m_full @ p, rtol=0, atol=1e-12 * scale)
+
+
+# ---------------------------------------------------------------- 5. energy conservation
+TOL_ENERGY_DRIFT = 1e-6  # relative to the largest kinetic energy along the motion
+TOL_ENERGY_AGREE = 1e-9  # library energy vs independent energy, relative
+
+
+def test_free_undamped_motion_conserves_energy():
+    """Undamped free motion of the paper robot under gravity, q'' = solve(M, -h), integrated
+    10 s with DOP853 (rtol 1e-11, atol 1e-12) from a non-equilibrium state: the energy drifts by
+    less than 1e-6 of the largest kinetic energy (observed about 1e-10). The energy is checked
+    both with robot.energy and with an independent computation: Pinocchio's kinetic and
+    potential energy of a model built from robot.expanded_urdf(mimic=False) at P q, P q', plus
+    e^T K e / 2 with K = EI int phi'' phi'' dx from the test's own mode shapes."""
+    robot = mm.load_robot(PAPER_URDF).with_parameters(damping={"link1": 0.0, "link2": 0.0})
+    assert not robot.damping_matrix.any()
+    n = robot.nq
+
+    model = pin.buildModelFromXML(robot.expanded_urdf(mimic=False))
+    model.gravity.linear = PAPER_GRAVITY
+    data = model.createData()
+    assert list(model.names) == list(robot.model.names)
+    k_elastic = np.diag([cantilever_modal_matrices(1, 1.0, 10.0, ei)[1][0, 0] for ei in (1120.0, 560.0)])
+    p = robot.projection
+
+    def independent(q, v):
+        kinetic = pin.computeKineticEnergy(model, data, p @ q, p @ v)
+        potential = pin.computePotentialEnergy(model, data, p @ q)
+        e = q[robot.elastic_index]
+        return kinetic, kinetic + potential + 0.5 * e @ k_elastic @ e
+
+    def rhs(_t, x):
+        q, v = x[:n], x[n:]
+        return np.concatenate([v, np.linalg.solve(robot.mass_matrix(q), -robot.nonlinear_effects(q, v))])
+
+    q0 = np.array([0.3, -0.5, 0.8, 0.2, 0.02, -0.015])  # away from equilibrium, beams deflected
+    v0 = np.array([0.2, -0.3, 0.5, 1.0, 0.0, 0.1])
+    sol = solve_ivp(
+        rhs,
+        (0.0, 10.0),
+        np.concatenate([q0, v0]),
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+        t_eval=np.linspace(0.0, 10.0, 101),
+    )
+    assert sol.status == 0
+    lib = np.array([robot.energy(x[:n], x[n:]) for x in sol.y.T])
+    kin, ind = np.array([independent(x[:n], x[n:]) for x in sol.y.T]).T
+    scale = kin.max()
+    assert scale > 1.0  # [J] a real motion
+    assert np.ptp(sol.y[N_RIGID:n], axis=1).min() > 0.01  # the beams vibrate
+    np.testing.assert_allclose(lib, ind, rtol=0, atol=TOL_ENERGY_AGREE * scale)
+    drift_lib = np.abs(lib - lib[0]).max() / scale
+    drift_ind = np.abs(ind - ind[0]).max() / scale
+    print(
+        f"\nmax kinetic energy {scale:.4g} J, relative drift {drift_lib:.3e} (robot.energy), {drift_ind:.3e}"
+    )
+    assert drift_lib < TOL_ENERGY_DRIFT
+    assert drift_ind < TOL_ENERGY_DRIFT
+
+
+# ---------------------------------------------------------------- 6. Jacobian and Jdot q'
+TOL_JAC = 1e-7  # relative to max |J|, central differences with step 1e-6
+TOL_JDOT = 1e-6  # relative to |Jdot q'|
+
+
+@pytest.mark.parametrize(("modes", "shape"), [(1, "clamped-free"), (2, "clamped-mass"), (3, "clamped-free")])
+@pytest.mark.parametrize("frame", [None, "motor3", "link1__seg3"])
+def test_jacobian_and_bias_acceleration_match_finite_differences(modes, shape, frame):
+    """At five random states: J against central differences of end_effector_position (step 1e-6,
+    1e-7 relative); Jdot q' (end_effector_bias_acceleration) against (a) the central difference
+    of J(q + t q') q' (t = 1e-5), (b) the end-effector velocity along the trajectory
+    q(t) = q + q' t + a t^2 / 2: d/dt (J q') = J a + Jdot q' (t = 1e-5), and (c) the second
+    difference of the position along q + t q' (t = 3e-4), all to 1e-6 relative (observed < 5e-8,
+    (c) being the least accurate)."""
+    robot = mm.load_robot(PAPER_URDF, modes=modes, shape=shape)
+    rng = np.random.default_rng(7 + modes)
+
+    def pos(q):
+        return robot.end_effector_position(q, frame)
+
+    def jac(q):
+        return robot.end_effector_jacobian(q, frame)
+
+    for _ in range(5):
+        q, v = _random_state(robot, rng, elastic=0.03)
+        a = rng.normal(0.0, 1.0, robot.nq)
+        j = jac(q)
+        step = 1e-6
+        j_fd = np.column_stack(
+            [(pos(q + step * e) - pos(q - step * e)) / (2 * step) for e in np.eye(robot.nq)]
+        )
+        np.testing.assert_allclose(j, j_fd, rtol=0, atol=TOL_JAC * np.abs(j).max())
+
+        bias = robot.end_effector_bias_acceleration(q, v, frame)
+        scale = np.linalg.norm(bias)
+        assert scale > 1e-3
+        t = 1e-5
+        fd_a = (jac(q + t * v) @ v - jac(q - t * v) @ v) / (2 * t)
+
+        xdot = [jac(q + v * s + 0.5 * a * s**2) @ (v + a * s) for s in (t, -t)]  # along q(s)
+        fd_b = (xdot[0] - xdot[1]) / (2 * t) - j @ a
+        t2 = 3e-4
+        fd_c = (pos(q + t2 * v) - 2 * pos(q) + pos(q - t2 * v)) / t2**2
+        for fd in (fd_a, fd_b, fd_c):
+            assert np.linalg.norm(bias - fd) < TOL_JDOT * scale, (bias, fd)
+
+
+# ---------------------------------------------------------------- expanded URDF is a valid URDF
+def _fk_yourdfpy(urdf: yourdfpy.URDF, joint_values: dict[str, float], frame: str) -> np.ndarray:
+    urdf.update_cfg(np.array([joint_values[name] for name in urdf.actuated_joint_names]))
+    return urdf.get_transform(frame)[:3, 3]
+
+
+@pytest.mark.parametrize(("modes", "shape"), [(1, "clamped-free"), (2, "clamped-mass")])
+def test_expanded_urdf_is_valid_urdf(tmp_path, modes, shape):
+    """robot.expanded_urdf() (what ``micromacro expand`` writes) loads with
+    pinocchio.buildModelFromXML (same joints as the robot's model; with mimic=True, one
+    coordinate per rigid joint and mode when the projection is a mimic) and with yourdfpy (valid,
+    and its forward kinematics of the end-effector, driven by the joint values that the file
+    itself gives through <mimic> or <flexible_projection>, equals robot.end_effector_position to
+    1e-9 m). The source URDF with its <flexible> and <gravity> elements also loads in both."""
+    robot = mm.load_robot(PAPER_URDF, modes=modes, shape=shape)
+    text = robot.expanded_urdf()
+    path = tmp_path / "expanded.urdf"
+    path.write_text(text)
+
+    model = pin.buildModelFromXML(text)
+    assert list(model.names) == list(robot.model.names)
+    assert model.nq == robot.model.nq
+    if modes == 1:
+        assert pin.buildModelFromXML(text, True).nq == robot.nq  # mimic joints: P has rank nq
+
+    urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_collision_scene_graph=False)
+    assert urdf.validate()
+    root = ET.fromstring(text)
+    rng = np.random.default_rng(99)
+    for _ in range(3):
+        q, _ = _random_state(robot, rng, elastic=0.05)
+        values = dict(zip(robot.rigid_joints, q[: robot.n_rigid], strict=True))
+        for note in root.findall("flexible_projection"):
+            link = note.get("link")
+            e = q[robot.elastic_slices[link]]
+            if note.get("coordinate") is not None:  # one mode: the lead joint, the rest mimic it
+                values[f"{link}__flex0"] = float(note.get("lead_joint_per_unit_amplitude")) * e[0]
+            else:
+                joints = note.get("joints").split()
+                t = np.array([float(x) for x in note.text.split()]).reshape(len(joints), len(e))
+                values.update(zip(joints, t @ e, strict=True))
+        assert set(urdf.actuated_joint_names) <= set(values)
+        np.testing.assert_allclose(
+            _fk_yourdfpy(urdf, values, "end_effector"), robot.end_effector_position(q), atol=1e-9
+        )
+
+    source = pin.buildModelFromXML(PAPER_URDF.read_text())
+    assert source.nq == N_RIGID
+    assert yourdfpy.URDF.load(
+        str(PAPER_URDF), load_meshes=False, build_collision_scene_graph=False
+    ).validate()
