@@ -9,9 +9,7 @@ import sys
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("reproduce", help="run the paper's cases (default: all) and write results and figures")
-    p.add_argument(
-        "cases", nargs="*", help="case names or scenario .toml files (default: every shipped case)"
-    )
+    p.add_argument("cases", nargs="*", help="case names or scenario .toml files (default: every shipped case)")
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--view", action="store_true", help="open the (last) result in the viewer when done")
@@ -46,9 +44,7 @@ def run(args: argparse.Namespace) -> int:
         entry.update(o.summary)
         if o.result is not None:
             npz = o.result.save(out / f"{sc.name}.npz")
-            plot_result(
-                o.result, out / f"{sc.name}.png", title=f"{sc.name}: {sc.data.get('description', '')}"
-            )
+            plot_result(o.result, out / f"{sc.name}.png", title=f"{sc.name}: {sc.data.get('description', '')}")
             entry["result"] = str(npz)
             last = npz
         entry.setdefault("wall_s", o.wall_s)

@@ -10,9 +10,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("result", help="a result .npz written by simulate / reproduce")
     p.add_argument("--html", metavar="OUT.html", help="write one self-contained HTML file instead of serving")
     p.add_argument("--port", type=int, default=None, help="port of the meshcat server (default: a free one)")
-    p.add_argument(
-        "--magnify", type=float, default=None, help="deflection magnification factor (default: automatic)"
-    )
+    p.add_argument("--magnify", type=float, default=None, help="deflection magnification factor (default: automatic)")
     p.set_defaults(func=run)
 
 

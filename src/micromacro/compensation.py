@@ -21,13 +21,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import root
 
 from .control.partition import ConstraintController
 from .exceptions import SimulationError
 from .results import SimulationResult
 from .robot import FlexibleRobot
-from .simulate import ClosedLoop, simulate
+from .simulate import closed_loop_equilibrium, simulate
 
 Array = NDArray[np.float64]
 DEFAULT_REST_VELOCITY = 1e-6  # [rad/s, m/s] every coordinate rate below this counts as at rest
@@ -106,9 +105,7 @@ def compensate(
     delta_st = first.delta[-1].copy()
     g1 = gravity_term(base, first, delta_st)  # (18)
     second = run_to_rest(plant, base.with_G(g1), **rest_options)  # type: ignore[arg-type]
-    out = Compensation(
-        delta_st=delta_st, delta_ss=None, G1=g1, G2=None, runs={"uncompensated": first, "G1": second}
-    )
+    out = Compensation(delta_st=delta_st, delta_ss=None, G1=g1, G2=None, runs={"uncompensated": first, "G1": second})
     if stages == 2:
         delta_ss = second.delta[-1].copy()
         g2 = g1 + gravity_term(base, second, delta_ss)  # (19)
@@ -117,37 +114,4 @@ def compensate(
     return out
 
 
-def closed_loop_equilibrium(
-    plant: FlexibleRobot,
-    controller: ConstraintController,
-    q_guess: Array | None = None,
-    t: float | None = None,
-) -> tuple[Array, Array]:
-    """The closed loop's static equilibrium at the final point, by a nonlinear solve.
-
-    Solves ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q) at ``t`` (default: after the
-    motion). Returns (q, delta) [rad/m, m].
-    """
-    t = controller.path.motion_time + 1.0 if t is None else t
-    loop = ClosedLoop(plant, controller, controller.path)
-    n = plant.nq
-    zero = np.zeros(n)
-    if q_guess is None:
-        q_guess = controller.reference.configuration(t)
-        if plant.gravity_enabled:
-            q_guess = plant.static_equilibrium(q_guess)
-
-    def residual(q: Array) -> Array:
-        qdd, *_ = loop.accelerations(t, q, zero)
-        return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
-
-    scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
-    sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
-    if np.abs(residual(sol.x)).max() > 1e-9 * scale:
-        raise SimulationError(
-            f"no closed-loop static equilibrium found near the final point: {sol.message}",
-            time=t,
-            state=sol.x,
-        )
-    delta, _ = loop.measure(t, sol.x, zero)
-    return sol.x, delta
+__all__ = ["Compensation", "closed_loop_equilibrium", "compensate", "gravity_term", "run_to_rest"]

@@ -274,19 +274,22 @@ def _spread_inertia(inertia: pin.Inertia, geom: BeamGeometry, n: int) -> list[pi
     spread_unit = m * (L**2 / 12.0) * (1.0 - 1.0 / n**2)  # inertia of the spread per alpha^2
     alpha = 1.0
     if spread_unit > 0:
-        # largest alpha keeping every segment's own inertia positive semi-definite
+        # largest alpha keeping every segment's own inertia positive semi-definite: with I > 0,
+        # I - mu T >= 0 iff mu <= 1 / lambda_max(I^-1 T) (T couples to the beam axis when the
+        # link's principal axes are not aligned with the beam, e.g. a tilted beam)
         evals = np.linalg.eigvalsh(inertia.inertia - spread_unit * transverse)
         if evals.min() < 0:
-            plane = np.linalg.svd(transverse)[0][:, :2]
-            lam = np.linalg.eigvalsh(plane.T @ inertia.inertia @ plane).min()
-            alpha = math.sqrt(max(lam, 0.0) / spread_unit)
+            lam_i = np.linalg.eigvalsh(inertia.inertia)
+            if lam_i.min() <= 1e-12 * max(lam_i.max(), 1e-300):
+                alpha = 0.0
+            else:
+                mu = 1.0 / np.linalg.eigvals(np.linalg.solve(inertia.inertia, transverse)).real.max()
+                alpha = math.sqrt(max(mu * (1.0 - 1e-9), 0.0) / spread_unit)
     own = (inertia.inertia - alpha**2 * spread_unit * transverse) / n
     return [pin.Inertia(m / n, c + alpha * sj * u, own) for sj in s]
 
 
-def expand_tree(
-    tree: ET.ElementTree, flexible: dict[str, FlexibleLink]
-) -> tuple[ET.ElementTree, list[ExpandedLink]]:
+def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tuple[ET.ElementTree, list[ExpandedLink]]:
     """Expand every flexible link of ``tree`` (a parsed URDF); returns the rigid-segment URDF tree
     (no ``<flexible>`` elements, no mimic tags) and one :class:`ExpandedLink` per flexible link in
     file order of their links."""
@@ -320,9 +323,7 @@ def expand_tree(
         for j in range(n_seg + 1):
             for f, (axis, _) in enumerate(geom.families):
                 last = f == n_fam - 1
-                child = (
-                    (f"{name}__seg{j}" if j < n_seg else f"{name}__tip") if last else f"{name}__node{j}f{f}"
-                )
+                child = (f"{name}__seg{j}" if j < n_seg else f"{name}__tip") if last else f"{name}__node{j}f{f}"
                 lk = ET.SubElement(root, "link", name=child)
                 if last and j < n_seg:
                     segments.append(lk)

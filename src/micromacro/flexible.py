@@ -62,9 +62,7 @@ class FlexibleLink:
         if self.segments is not None and (not isinstance(self.segments, int) or self.segments < 1):
             raise ParameterError(f"link {link!r}: segments must be an integer >= 1, got {self.segments}")
         if self.shape not in SHAPES:
-            raise ParameterError(
-                f"link {link!r}: unknown mode shape {self.shape!r}; valid shapes: {', '.join(SHAPES)}"
-            )
+            raise ParameterError(f"link {link!r}: unknown mode shape {self.shape!r}; valid shapes: {', '.join(SHAPES)}")
         if self.length is not None and not (math.isfinite(self.length) and self.length > 0.0):
             raise ParameterError(f"link {link!r}: length must be > 0 [m], got {self.length}")
         if not (math.isfinite(self.damping) and self.damping >= 0.0):
@@ -120,9 +118,7 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
         try:
             return cast(raw)
         except ValueError:
-            raise URDFError(
-                f"<flexible link={link!r}>: {name}={raw!r} is not a valid {cast.__name__}"
-            ) from None
+            raise URDFError(f"<flexible link={link!r}>: {name}={raw!r} is not a valid {cast.__name__}") from None
 
     if el.get("EI") is None:
         raise URDFError(f"<flexible link={link!r}> has no EI attribute (bending stiffness [N m^2])")
@@ -131,9 +127,7 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
         try:
             axis = tuple(float(a) for a in el.get("axis", "").split())
         except ValueError:
-            raise URDFError(
-                f"<flexible link={link!r}>: axis={el.get('axis')!r} is not three numbers"
-            ) from None
+            raise URDFError(f"<flexible link={link!r}>: axis={el.get('axis')!r} is not three numbers") from None
     spec = FlexibleLink(
         EI=num("EI"),  # type: ignore[arg-type]
         EI_transverse=num("EI_transverse"),  # type: ignore[arg-type]
@@ -204,11 +198,7 @@ def tree_bytes(tree: ET.ElementTree) -> bytes:
 
 def child_joints(root: ET.Element, link: str) -> list[ET.Element]:
     """Joints whose parent is ``link``, in file order."""
-    return [
-        j
-        for j in root.findall("joint")
-        if j.find("parent") is not None and j.find("parent").get("link") == link
-    ]  # type: ignore[union-attr]
+    return [j for j in root.findall("joint") if j.find("parent") is not None and j.find("parent").get("link") == link]  # type: ignore[union-attr]
 
 
 def flexify(
@@ -256,9 +246,7 @@ def _check_with_yourdfpy(src: str | os.PathLike[str]) -> None:
     import yourdfpy
 
     try:
-        yourdfpy.URDF.load(
-            str(src), load_meshes=False, build_scene_graph=False, build_collision_scene_graph=False
-        )
+        yourdfpy.URDF.load(str(src), load_meshes=False, build_scene_graph=False, build_collision_scene_graph=False)
     except Exception as e:  # yourdfpy raises many kinds; report them as ours
         raise URDFError(f"yourdfpy cannot load {src}: {e}") from None
 

@@ -77,9 +77,7 @@ def _tip_matrix(beta: float, length: float, rho: float, tip: TipBody) -> NDArray
     return np.array([moment / (beta**2 * scale), shear / (beta**3 * scale)])
 
 
-def frequency_parameters(
-    count: int, length: float, rho: float, tip: TipBody | None = None
-) -> NDArray[np.float64]:
+def frequency_parameters(count: int, length: float, rho: float, tip: TipBody | None = None) -> NDArray[np.float64]:
     """The first ``count`` roots b_k [1/m] of the beam's frequency equation (ascending).
 
     Args:

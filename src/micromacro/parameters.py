@@ -81,13 +81,9 @@ def _scale_length(root: ET.Element, name: str, length: float, flex_el: ET.Elemen
     if geom is not None:
         old, u = geom.length, geom.direction
     else:
-        far = max(
-            (origin_of(c).translation for c in children), key=lambda p: float(np.linalg.norm(p)), default=None
-        )
+        far = max((origin_of(c).translation for c in children), key=lambda p: float(np.linalg.norm(p)), default=None)
         if far is None or np.linalg.norm(far) < 1e-9:
-            raise URDFError(
-                f"cannot change the length of {name!r}: it has no child joint to define its length"
-            )
+            raise URDFError(f"cannot change the length of {name!r}: it has no child joint to define its length")
         old, u = float(np.linalg.norm(far)), far / np.linalg.norm(far)
     r = length / old
 

@@ -54,9 +54,7 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     ax = axes[2]
     err = np.maximum(result.error, 1e-16)
     ax.semilogy(result.t, err, "C0", label="|delta| end-effector")
-    ax.semilogy(
-        result.t, np.maximum(result.macro_deviation, 1e-16), "C3", alpha=0.7, label="macro-tip deviation"
-    )
+    ax.semilogy(result.t, np.maximum(result.macro_deviation, 1e-16), "C3", alpha=0.7, label="macro-tip deviation")
     motion = result.metadata.get("path", {}).get("w")  # type: ignore[union-attr]
     if motion:
         ax.axvline(np.pi / float(motion), color="0.6", ls=":", label="end of motion")

@@ -30,6 +30,7 @@ ARRAYS = (
     "reference_macro_tip",
     "mtilde_sigma_min",
     "mtilde_cond",
+    "reach_fraction",
 )
 
 
@@ -48,6 +49,8 @@ class SimulationResult:
             angles [m], shape (N, 3).
         reference_macro_tip: the rigid reference's macro tip [m], shape (N, 3).
         mtilde_sigma_min, mtilde_cond: smallest singular value and condition number of Mtilde.
+        reach_fraction: distance from the macro tip to the desired point over the micro arm's
+            reach [-], shape (N,): 1 is the edge of the micro arm's workspace.
         metadata: configuration (robots, controller, path, integrator) and statistics.
     """
 
@@ -65,6 +68,7 @@ class SimulationResult:
     reference_macro_tip: Array
     mtilde_sigma_min: Array
     mtilde_cond: Array
+    reach_fraction: Array
     metadata: dict[str, object] = field(default_factory=dict)
 
     @property
@@ -84,6 +88,7 @@ class SimulationResult:
             "final_error_m": float(self.error[-1]),
             "peak_macro_deviation_m": float(self.macro_deviation.max()),
             "min_Mtilde_singular_value": float(self.mtilde_sigma_min.min()),
+            "max_reach_fraction": float(self.reach_fraction.max()),
             "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
         }
 

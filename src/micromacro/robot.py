@@ -112,9 +112,7 @@ class FlexibleRobot:
             s = self.elastic_slices[info.name]
             k_mat[s, s] = info.stiffness
         self.stiffness_matrix: Array = k_mat
-        self.actuation_matrix: Array = np.vstack(
-            [np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))]
-        )
+        self.actuation_matrix: Array = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
         self.actuator_names = list(self.rigid_joints)
         frames = [f.name for f in self.model.frames]
         default = end_effector or ("end_effector" if "end_effector" in frames else frames[-1])
@@ -323,9 +321,7 @@ class FlexibleRobot:
         masses = dict(masses or {})
         if payload_mass is not None:
             masses["payload"] = payload_mass
-        tree = edit_tree(
-            self._source.tree, masses=masses, lengths=lengths or {}, ei=EI or {}, damping=damping or {}
-        )
+        tree = edit_tree(self._source.tree, masses=masses, lengths=lengths or {}, ei=EI or {}, damping=damping or {})
         opts = dict(self._options)
         if gravity is not None:
             opts["gravity"] = gravity
@@ -382,7 +378,8 @@ def load_robot(
     """Load a URDF whose links may carry ``<flexible>`` descriptions.
 
     Args:
-        path: a URDF file, or ``example-robot-data:<name>`` for a robot of that package.
+        path: a URDF file, or ``example-robot-data:<name>`` for a robot of that package. Mesh
+            filenames (``package://``, relative) that name existing files become absolute paths.
         gravity: include gravity (the URDF's ``<gravity xyz>``, default (0, 0, -9.81) m/s^2).
         modes, shape, segments: when given, override every flexible link's own setting.
         rigid: ignore the flexible descriptions (the rigid robot).
@@ -394,6 +391,9 @@ def load_robot(
 
         text = str(example_robot_urdf(text.split(":", 1)[1]))
     tree = parse_urdf(text)
+    from .robots import resolve_mesh_paths
+
+    resolve_mesh_paths(tree, Path(text).resolve().parent)  # package:// and relative meshes -> files
     return FlexibleRobot(
         tree,
         path=str(Path(text).resolve()),

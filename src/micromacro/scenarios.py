@@ -112,18 +112,12 @@ class Scenario:
     # -------------------------------------------------------------- parameters
     @property
     def parameter_names(self) -> list[str]:
-        tree = (
-            parse_urdf(str(self.robot_path))
-            if not str(self.robot_path).startswith("example-robot-data:")
-            else None
-        )
+        tree = parse_urdf(str(self.robot_path)) if not str(self.robot_path).startswith("example-robot-data:") else None
         links: list[str] = []
         flex: list[str] = []
         if tree is not None:
             root = tree.getroot()
-            parents = {
-                j.find("parent").get("link") for j in root.findall("joint") if j.get("type") != "fixed"
-            }  # type: ignore[union-attr]
+            parents = {j.find("parent").get("link") for j in root.findall("joint") if j.get("type") != "fixed"}  # type: ignore[union-attr]
             links = [lk.get("name", "") for lk in root.findall("link") if lk.get("name") in parents]
             flex = list(read_flexible(tree))
         names = ["payload_mass", "damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time"]

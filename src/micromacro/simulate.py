@@ -2,8 +2,11 @@
 
     M_a(q) q'' + h_a(q, q') = B tau,  tau = [U; C] = controller(t, q, q', delta, delta')   (1)
 
-integrated with scipy's ``solve_ivp``. The default method is Radau: the closed loop is stiff
-(explicit Runge-Kutta needs ~1e5 evaluations per simulated second here, see benchmarks/).
+integrated with scipy's ``solve_ivp``. The closed loop is stiff: the macro PD acts through the rigid
+model's inertia on joints whose own inertia in the flexible plant is small (an eigenvalue near
+-1.4e4 1/s on the paper robot), so explicit Runge-Kutta needs ~1e5 evaluations per simulated
+second. The default is BDF with our own finite-difference Jacobian: among Radau, BDF and LSODA it
+needed the fewest evaluations on every paper case (measured, see benchmarks/ and the README).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from scipy.optimize import root
 
 from . import __version__
 from .control.partition import ConstraintController
@@ -24,7 +28,9 @@ from .results import SimulationResult
 from .robot import FlexibleRobot
 
 Array = NDArray[np.float64]
-DEFAULT_METHOD = "Radau"
+DEFAULT_METHOD = "BDF"
+_JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
+IMPLICIT = ("Radau", "BDF", "LSODA")
 DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
 
 
@@ -74,12 +80,25 @@ class ClosedLoop:
         n = self.n
         q, v = x[:n], x[n:]
         if not np.all(np.isfinite(x)) or np.abs(v).max() > DIVERGENCE_LIMIT:
-            raise SimulationError(
-                _state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy()
-            )
+            raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
         qdd, _, m_prime, _ = self.accelerations(t, q, v)
         self.controller.check_reach(t, q, m_prime)
         return np.concatenate([v, qdd])
+
+    def jacobian(self, t: float, x: Array) -> Array:
+        """df/dx by forward differences with a fixed relative step (1e-7 max(1, |x_i|)).
+
+        scipy's own adaptive finite differences pick steps near 1e-13 for rates close to zero,
+        where rounding dominates; with that Jacobian Radau, BDF and LSODA all stall once the
+        arm is at rest (measured on fig4a / fig4b). This fixed step does not."""
+        f0 = self(t, x)
+        jac = np.empty((x.size, x.size))
+        for i in range(x.size):
+            xi = x.copy()
+            step = _JAC_STEP * max(1.0, abs(x[i]))
+            xi[i] += step
+            jac[:, i] = (self(t, xi) - f0) / step
+        return jac
 
 
 def _state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
@@ -89,13 +108,46 @@ def _state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
 
 
 def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Array:
-    """Rest at the reference's start: joints at q_r(0), elastic coordinates at the plant's own
-    static equilibrium there (zero without gravity)."""
-    th = controller.reference(0.0)[0]
-    q = np.concatenate([th, np.zeros(plant.n_elastic)])
-    if plant.gravity_enabled and plant.n_elastic:
-        q = plant.static_equilibrium(q)
+    """Rest at the start point under the controller ("rest before t = 0", eq. 20): the closed
+    loop's static equilibrium at t = 0 (:func:`closed_loop_equilibrium`), so that the motion
+    starts from where the actual robot rests, not from a state the controller would first pull
+    in. Without gravity that rest state is on the path (G = 0 at constant q, NOTES.md)."""
+    q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
     return np.concatenate([q, np.zeros(plant.nq)])
+
+
+def closed_loop_equilibrium(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    q_guess: Array | None = None,
+    t: float | None = None,
+) -> tuple[Array, Array]:
+    """The closed loop's static equilibrium at time ``t`` [s] (default: after the motion), by a
+    nonlinear solve of ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q).
+
+    Returns (q, delta) [rad/m, m]. Raises :class:`SimulationError` if no equilibrium is found.
+    """
+    path = controller.path
+    t = path.motion_time + 1.0 if t is None else t
+    loop = ClosedLoop(plant, controller, path)
+    zero = np.zeros(plant.nq)
+    if q_guess is None:
+        q_guess = controller.reference.configuration(t)
+        if plant.gravity_enabled and plant.n_elastic:
+            q_guess = plant.static_equilibrium(q_guess)
+
+    def residual(q: Array) -> Array:
+        qdd, *_ = loop.accelerations(t, q, zero)
+        return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
+
+    scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
+    sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
+    if np.abs(residual(sol.x)).max() > 1e-9 * scale:
+        raise SimulationError(
+            f"no closed-loop static equilibrium found at t = {t:.3f} s: {sol.message}", time=t, state=sol.x
+        )
+    delta, _ = loop.measure(t, sol.x, zero)
+    return sol.x, delta
 
 
 def simulate(
@@ -148,9 +200,7 @@ def simulate(
     duration = t_final - t0
     loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
     atol_vec = (
-        np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])])
-        if isinstance(atol, tuple)
-        else atol
+        np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol
     )
     t_eval = np.linspace(t0, t_final, int(round(duration / output_dt)) + 1)
     wall = time.perf_counter()
@@ -163,20 +213,19 @@ def simulate(
             t_eval=t_eval,
             rtol=rtol,
             atol=atol_vec,
-            first_step=1e-4 if method in ("Radau", "BDF") else None,
+            first_step=1e-4 if method in IMPLICIT else None,
+            **({"jac": loop.jacobian} if method in IMPLICIT else {}),
         )
     except _Budget:
         raise SimulationError(
             f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations "
-            f"with {method} (a stall, or a non-stiff method on this stiff loop: use Radau)",
+            f"with {method} (a stall, or a non-stiff method on this stiff loop: use BDF or Radau)",
         ) from None
     wall = time.perf_counter() - wall
     if sol.status != 0:
         tl = float(sol.t[-1]) if sol.t.size else t0
         xl = sol.y[:, -1] if sol.y.size else x0
-        raise SimulationError(
-            _state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl
-        )
+        raise SimulationError(_state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
     result = _collect(loop, sol.t, sol.y.T)
     result.metadata.update(
         {
@@ -200,15 +249,14 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     """Recompute the torques and diagnostics at the output times."""
     plant, ctrl, n = loop.plant, loop.controller, loop.n
     N, p = len(t), ctrl.p
-    out = {
-        k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")
-    }
+    out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
     U = np.zeros((N, len(ctrl.u_idx)))
     C = np.zeros((N, p))
     delta = np.zeros((N, p))
     ddelta = np.zeros((N, p))
     smin = np.zeros(N)
     cond = np.zeros(N)
+    reach = np.zeros(N)
     tip = ctrl.config.constraint_joints[0]
     rigid_nominal = ctrl.macro_law.rigid
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
@@ -225,6 +273,7 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
         mt = ctrl._mtilde(ctrl.nominal.mass_matrix(q), ctrl.nominal.end_effector_jacobian(q)[ctrl.ax])
         s = np.linalg.svd(mt, compute_uv=False)
         smin[i], cond[i] = s.min(), s.max() / max(s.min(), 1e-300)
+        reach[i] = ctrl.reach_fraction(ti, q)
     meta = {
         "micromacro_version": __version__,
         "coordinates": plant.coordinate_names,
@@ -245,6 +294,7 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
         ddelta=ddelta,
         mtilde_sigma_min=smin,
         mtilde_cond=cond,
+        reach_fraction=reach,
         metadata=meta,
         **out,
     )
@@ -278,4 +328,4 @@ def robot_from_description(d: dict[str, object]) -> FlexibleRobot:
         raise MicromacroError(f"the result's robot description lacks {e}") from None
 
 
-__all__ = ["ClosedLoop", "initial_state", "sample", "simulate"]
+__all__ = ["ClosedLoop", "closed_loop_equilibrium", "initial_state", "sample", "simulate"]

@@ -45,9 +45,7 @@ class MacroGains:
 class MacroComputedTorque:
     """The macro law. ``rigid`` is the rigid version of the controller's nominal robot."""
 
-    def __init__(
-        self, rigid: FlexibleRobot, reference: RigidReference, macro: list[int], gains: MacroGains
-    ) -> None:
+    def __init__(self, rigid: FlexibleRobot, reference: RigidReference, macro: list[int], gains: MacroGains) -> None:
         self.rigid = rigid
         self.reference = reference
         self.macro = list(macro)

@@ -75,11 +75,13 @@ class ControllerConfig:
         sag_correction: correct the reference for the nominal static sag (default: with gravity).
         singularity_ratio: stop when sigma_min of the micro arm's end-effector mobility falls
             below this fraction of its value on the reference at t = 0.
+        reach_ratio: stop when the desired end-effector point is farther from the macro tip than
+            this fraction of the micro arm's reach (the sum of its link lengths).
         reference_grid: grid intervals of the rigid reference.
     """
 
     constraint_joints: tuple[str, ...] = ("joint3", "joint4")
-    micro_angles: tuple[float, ...] = (-math.pi / 4, math.pi / 2)
+    micro_angles: tuple[float, ...] = (math.radians(-70.0), math.radians(110.0))
     error_gains: ErrorGains = field(default_factory=ErrorGains)
     macro_gains: MacroGains = field(default_factory=MacroGains)
     axes: tuple[int, ...] = (0, 1)
@@ -87,6 +89,7 @@ class ControllerConfig:
     G: tuple[float, ...] | None = None
     sag_correction: bool | None = None
     singularity_ratio: float = 0.05
+    reach_ratio: float = 0.97
     reference_grid: int = 200
 
     def to_dict(self) -> dict[str, object]:
@@ -100,6 +103,7 @@ class ControllerConfig:
             "G": None if self.G is None else list(self.G),
             "sag_correction": self.sag_correction,
             "singularity_ratio": self.singularity_ratio,
+            "reach_ratio": self.reach_ratio,
             "reference_grid": self.reference_grid,
         }
 
@@ -142,15 +146,11 @@ class ConstraintController:
         self.path = path
         self.config = config = config or ControllerConfig()
         if config.measurement not in MEASUREMENTS:
-            raise ControlError(
-                f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}"
-            )
+            raise ControlError(f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}")
         joints = nominal.rigid_joints
         for j in config.constraint_joints:
             if j not in joints:
-                raise ControlError(
-                    f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}"
-                )
+                raise ControlError(f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}")
         self.p = p = len(config.axes)
         if len(config.constraint_joints) != p:
             raise SingularPartition(
@@ -201,6 +201,8 @@ class ConstraintController:
         )
         self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
+        self.macro_tip_frame = joints[self.c_idx[0]]
+        self.micro_reach = self._micro_reach()
 
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
@@ -223,18 +225,14 @@ class ConstraintController:
         try:
             x = np.linalg.solve(mt, d)
         except np.linalg.LinAlgError:
-            raise SingularPartition(
-                "Mtilde is singular: the micro arm cannot move the end-effector"
-            ) from None
+            raise SingularPartition("Mtilde is singular: the micro arm cannot move the end-effector") from None
         return m[self.r2] @ x
 
     def _mtilde(self, m: Array, a: Array) -> Array:
         mbar = m[self.r1] if self._simple else m[self.r1] - self.B12_B22inv @ m[self.r2]
         return np.vstack([mbar, a])
 
-    def torques(
-        self, t: float, q: Array, v: Array, delta: Array, ddelta: Array
-    ) -> tuple[Array, Array, Array, Array]:
+    def torques(self, t: float, q: Array, v: Array, delta: Array, ddelta: Array) -> tuple[Array, Array, Array, Array]:
         """Actuator torques at time ``t`` [s] in state (q, v).
 
         Args:
@@ -280,8 +278,37 @@ class ConstraintController:
         tau[self.c_idx] = c
         return tau, u, c, m_prime
 
+    def _micro_reach(self) -> float:
+        """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
+        from the last to the end-effector (rigid nominal robot at zero angles)."""
+        rigid = self.nominal.rigid()
+        q0 = rigid.neutral()
+        names = [self.nominal.rigid_joints[i] for i in sorted(self.c_idx)]
+        points = [rigid.end_effector_position(q0, frame=n) for n in names] + [rigid.end_effector_position(q0)]
+        return float(sum(np.linalg.norm(b - a) for a, b in zip(points[:-1], points[1:], strict=True)))
+
+    def reach_fraction(self, t: float, q: Array) -> float:
+        """|p_d(t) - macro tip| / micro reach [-] (nominal kinematics at q): 1 is the edge."""
+        tip = self.nominal.end_effector_position(q, frame=self.macro_tip_frame)
+        return float(np.linalg.norm((self.path.position(t) - tip)[self.ax])) / self.micro_reach
+
     def check_reach(self, t: float, q: Array, m_prime: Array) -> None:
-        """Raise :class:`OutOfReach` when the micro arm nears singularity (see config)."""
+        """Raise :class:`OutOfReach` when the desired point leaves the micro arm's reach or the
+        micro arm nears singularity (thresholds in the config)."""
+        frac = self.reach_fraction(t, q)
+        if frac > self.config.reach_ratio:
+            joint = self._worst_joint(q)
+            ang = float(q[self.nominal.rigid_joints.index(joint)])
+            raise OutOfReach(
+                f"the desired path leaves the micro arm's reach at t = {t:.3f} s: the path point is "
+                f"{frac * self.micro_reach:.3f} m from the macro tip, {100 * frac:.1f}% of the micro arm's "
+                f"{self.micro_reach:.3f} m reach (limit {100 * self.config.reach_ratio:.0f}%); {joint} = "
+                f"{math.degrees(ang):.1f} deg, {math.degrees(abs(math.remainder(ang, math.pi))):.1f} deg from "
+                "folding the micro arm straight: the macro arm deviates farther than the micro arm reaches - "
+                "slow the motion (smaller w)",
+                time=t,
+                joint=joint,
+            )
         mob = 1.0 / max(np.linalg.svd(m_prime, compute_uv=False).max(), 1e-300)
         if mob < self.config.singularity_ratio * self.mobility0:
             raise OutOfReach(self._reach_message(t, q, mob), time=t, joint=self._worst_joint(q))

@@ -62,11 +62,7 @@ class RigidReference:
     def configuration(self, t: float) -> Array:
         """The nominal flexible configuration [theta_r; e_r] at ``t`` (grid-interpolated)."""
         th = self(t)[0]
-        e = (
-            np.array([np.interp(t, self.times, col) for col in self.elastic.T])
-            if self.elastic.size
-            else np.zeros(0)
-        )
+        e = np.array([np.interp(t, self.times, col) for col in self.elastic.T]) if self.elastic.size else np.zeros(0)
         return np.concatenate([th, e])
 
 
@@ -115,9 +111,7 @@ def solve_reference(
         target = path.position(float(t))[list(axes)]
         th, e = _solve_point(robot, th, macro, target, axes, sag, float(t))
         joints[k], elastic[k] = th, e
-    return RigidReference(
-        times, joints, elastic, list(macro), list(micro), np.asarray(micro_angles, float), sag
-    )
+    return RigidReference(times, joints, elastic, list(macro), list(micro), np.asarray(micro_angles, float), sag)
 
 
 def _configuration(robot: FlexibleRobot, th: Array, sag: bool) -> Array:
