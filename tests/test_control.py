@@ -1,0 +1,236 @@
+"""The controller and the paper's claims (issue 3), each against theory or an independent computation.
+
+- Exact model: the path error follows the designed dynamics delta'' + kv delta' + kp delta = 0 (14),
+  compared with its closed-form solution.
+- Uncertain model: the paper's claims on Figs. 3-6, asserted on the shipped scenarios; the
+  simulated rest error is compared with the closed loop's static equilibrium (a nonlinear solve,
+  no simulation).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import micromacro as mm
+from micromacro.cli import main
+from micromacro.control import ConstraintController, ControllerConfig, ErrorGains, MacroGains
+from micromacro.paths import ArcPath, LinePath
+from micromacro.results import SimulationResult
+from micromacro.scenarios import PAPER_CASES, Scenario, run
+from micromacro.simulate import simulate
+
+from conftest import PAPER_URDF
+
+
+def closed_form(t: np.ndarray, d0: np.ndarray, v0: np.ndarray, kp: float, kv: float) -> np.ndarray:
+    """Solution of delta'' + kv delta' + kp delta = 0 from delta(0) = d0, delta'(0) = v0."""
+    disc = kv * kv - 4.0 * kp
+    t = t[:, None]
+    if abs(disc) < 1e-12:
+        r = -kv / 2.0
+        return (d0 + (v0 - r * d0) * t) * np.exp(r * t)
+    if disc > 0:
+        r1, r2 = (-kv + math.sqrt(disc)) / 2.0, (-kv - math.sqrt(disc)) / 2.0
+        a = (v0 - r2 * d0) / (r1 - r2)
+        return a * np.exp(r1 * t) + (d0 - a) * np.exp(r2 * t)
+    a, w = -kv / 2.0, math.sqrt(-disc) / 2.0
+    return np.exp(a * t) * (d0 * np.cos(w * t) + (v0 - a * d0) / w * np.sin(w * t))
+
+
+@pytest.mark.parametrize("gravity", [False, True])
+@pytest.mark.parametrize(
+    ("gains", "measurement"),
+    [((100.0, 20.0), "endpoint"), ((64.0, 10.0), "nominal-kinematics"), ((25.0, 12.0), "endpoint")],
+)
+def test_exact_model_error_follows_designed_dynamics(gravity, gains, measurement):
+    """Plant identical to the controller's model, started off the path at rest: delta(t) equals
+    the closed-form solution of (14) to 1e-6 m, during and after the motion."""
+    robot = mm.load_robot(PAPER_URDF, gravity=gravity)
+    path = ArcPath(w=(0.2 if gravity else 0.5) * math.pi)
+    cfg = ControllerConfig(error_gains=ErrorGains(*gains), measurement=measurement)
+    ctrl = ConstraintController(robot, path, cfg)
+    q0 = ctrl.reference.configuration(0.0)
+    if gravity:
+        q0 = robot.static_equilibrium(q0)
+    q0[2] += 0.03  # [rad] joint3 off its reference: the end-effector starts ~1 cm off the path
+    q0[3] -= 0.02
+    x0 = np.concatenate([q0, np.zeros(robot.nq)])
+    res = simulate(robot, ctrl, t_final=path.motion_time + 1.0, x0=x0, rtol=1e-9, atol=(1e-11, 1e-8), output_dt=0.02)
+    d0 = res.delta[0]
+    assert np.linalg.norm(d0) > 5e-3  # really off the path
+    expected = closed_form(res.t, d0, res.ddelta[0], *gains)
+    assert np.abs(res.delta - expected).max() < 1e-6
+    assert res.macro_deviation.max() > 0.02  # while the macro arm really deflects [m]
+
+
+@pytest.fixture(scope="module")
+def outcomes():
+    """Every paper case, run once for the module."""
+    return {case: run(case) for case in PAPER_CASES}
+
+
+def test_nominal_stays_on_path_while_macro_deviates(outcomes):
+    o = outcomes["nominal"]
+    assert o.status == "ok"
+    assert o.summary["peak_error_m"] < 1e-6
+    assert o.summary["peak_macro_deviation_m"] > 0.1  # visibly [m]
+
+
+@pytest.mark.parametrize("case", ["fig3a", "fig3b"])
+def test_fig3_error_much_smaller_than_macro_deviation(outcomes, case):
+    """Peak end-effector error during the motion at least 10x smaller than the macro-tip deviation."""
+    o = outcomes[case]
+    assert o.status == "ok", o.message
+    res = o.result
+    moving = res.t <= math.pi / res.metadata["path"]["w"]
+    peak_error = res.error[moving].max()
+    peak_dev = res.macro_deviation[moving].max()
+    assert peak_error > 0  # uncertainty leaves a transient error
+    assert peak_error * 10 <= peak_dev
+
+
+@pytest.mark.parametrize("letter", ["a", "b"])
+def test_gravity_compensation_claims(outcomes, letter):
+    """Fig. 4: clearly non-zero rest error; Fig. 5: below 10% of Fig. 4, still non-zero; Fig. 6:
+    below 1% of Fig. 4 and below a fifth of Fig. 5."""
+    f4, f5, f6 = (outcomes[f"fig{k}{letter}"].summary["final_error_m"] for k in (4, 5, 6))
+    assert f4 > 5e-3  # [m]
+    assert 0 < f5 < 0.1 * f4 and f5 > 1e-5
+    assert f6 < 0.01 * f4 and f6 < f5 / 5
+
+
+@pytest.mark.parametrize("case", [c for c in PAPER_CASES if c != "fig3-paper-speed"])
+def test_rest_error_equals_static_equilibrium(outcomes, case):
+    """Simulated rest error at the final point = the closed-loop static equilibrium's, to 1e-6 m."""
+    o = outcomes[case]
+    assert o.status == "ok", o.message
+    assert o.summary["rest_mismatch_m"] < 1e-6
+    assert abs(o.summary["final_error_m"] - o.summary["static_final_error_m"]) < 1e-6
+
+
+@pytest.mark.parametrize("case", [c for c in PAPER_CASES if c != "fig3-paper-speed"])
+def test_micro_arm_stays_in_reach_and_away_from_singularity(outcomes, case):
+    res = outcomes[case].result
+    assert res.reach_fraction.max() < 0.9
+    # the C actuators' end-effector mobility stays far from zero: sigma_min(Mtilde) stays above
+    # a third of its value at the start
+    assert res.mtilde_sigma_min.min() > res.mtilde_sigma_min[0] / 3
+
+
+def test_compensated_cases_report_both_measurements(outcomes):
+    for case in ("fig6a", "fig6b"):
+        comp = outcomes[case].result.metadata["compensation"]
+        assert np.linalg.norm(comp["delta_st"]) > np.linalg.norm(comp["delta_ss"]) > 0
+        assert outcomes[case].summary["delta_st_m"] == pytest.approx(outcomes[f"fig4{case[-1]}"].summary["final_error_m"])
+    assert "delta_ss_m" not in outcomes["fig5a"].summary
+
+
+def test_paper_speed_is_infeasible_with_a_clear_message(outcomes):
+    o = outcomes["fig3-paper-speed"]
+    assert o.status == "infeasible"
+    assert "reach" in o.message and "joint4" in o.message and "t = 0." in o.message
+    with pytest.raises(mm.OutOfReach) as err:
+        plant, _, ctrl = Scenario.load("fig3-paper-speed").build()
+        simulate(plant, ctrl, t_final=2.0)
+    assert err.value.time < 0.5 and err.value.joint == "joint4"  # during the first half second [s]
+
+
+def test_gains_move_the_error_ratio():
+    """Larger kp, smaller tracking error under the same uncertainty (fig3a settings, first 2 s)."""
+    peaks = []
+    for kp in (25.0, 100.0, 400.0):
+        sc = Scenario.load("fig3a").with_values({"kp": kp, "kv": 2 * math.sqrt(kp)})
+        plant, _, ctrl = sc.build()
+        peaks.append(simulate(plant, ctrl, t_final=2.0).error.max())
+    assert peaks[0] > peaks[1] > peaks[2]
+
+
+# ------------------------------------------------------------------------------- bad input
+@pytest.fixture(scope="module")
+def robot_nog():
+    return mm.load_robot(PAPER_URDF, gravity=False)
+
+
+def test_path_outside_workspace(robot_nog):
+    with pytest.raises(mm.PathError, match="outside the workspace"):
+        ConstraintController(robot_nog, ArcPath(radius=3.2))
+
+
+def test_singular_partition_wrong_count(robot_nog):
+    with pytest.raises(mm.SingularPartition, match="choose exactly 2"):
+        ConstraintController(robot_nog, ArcPath(w=0.5 * math.pi), ControllerConfig(constraint_joints=("joint4",), micro_angles=(0.5,)))
+
+
+def test_singular_partition_micro_arm_straight(robot_nog):
+    """Micro links folded straight: Mtilde is singular, the micro arm cannot move the end-effector
+    along the arm."""
+    with pytest.raises(mm.SingularPartition):
+        ConstraintController(robot_nog, ArcPath(w=0.5 * math.pi), ControllerConfig(micro_angles=(0.0, 0.0)))
+
+
+def test_unknown_constraint_joint(robot_nog):
+    with pytest.raises(mm.ControlError, match="joint9.*actuated: joint1, joint2, joint3, joint4"):
+        ConstraintController(robot_nog, ArcPath(), ControllerConfig(constraint_joints=("joint3", "joint9")))
+
+
+@pytest.mark.parametrize(("make", "match"), [(lambda: ErrorGains(kp=0.0), "kp"), (lambda: ErrorGains(kv=-1.0), "kv"), (lambda: MacroGains(kd=0.0), "kd")])
+def test_non_positive_gains(make, match):
+    with pytest.raises(mm.ControlError, match=match):
+        make()
+
+
+def test_bad_paths():
+    with pytest.raises(mm.PathError, match="w must be > 0"):
+        ArcPath(w=0.0)
+    with pytest.raises(mm.PathError, match="radius"):
+        ArcPath(radius=-1.0)
+    with pytest.raises(mm.PathError, match="w must be > 0"):
+        LinePath((0, 0, 0), (1, 0, 0), w=-1.0)
+
+
+def test_unknown_case_name(capsys):
+    with pytest.raises(mm.ScenarioError, match="unknown case 'fig9'.*fig3a"):
+        Scenario.load("fig9")
+    assert main(["reproduce", "fig9", "--out", "/tmp/unused-micromacro"]) == 2
+    assert "unknown case 'fig9'" in capsys.readouterr().err
+
+
+def test_result_files(tmp_path, outcomes):
+    res = outcomes["fig3a"].result
+    path = res.save(tmp_path / "r.npz")
+    back = SimulationResult.load(path)
+    np.testing.assert_array_equal(back.q, res.q)
+    assert back.metadata["controller"] == json.loads(json.dumps(res.metadata["controller"]))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "r.npz"]  # no temporary left
+    with pytest.raises(mm.ResultFileError, match="not found"):
+        SimulationResult.load(tmp_path / "missing.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    with pytest.raises(mm.ResultFileError, match="corrupt"):
+        SimulationResult.load(bad)
+
+
+def test_path_derivatives_are_consistent():
+    """Analytic velocity and acceleration of eq. (20) against central differences of position."""
+    for path in (ArcPath(w=0.5 * math.pi), LinePath((2.0, 0.0, 0.0), (1.5, 1.0, 0.0), w=0.5 * math.pi)):
+        for t in np.linspace(0.05, path.motion_time - 0.05, 9):
+            h = 1e-5
+            dp = (path.position(t + h) - path.position(t - h)) / (2 * h)
+            ddp = (path.velocity(t + h) - path.velocity(t - h)) / (2 * h)
+            np.testing.assert_allclose(path.velocity(t), dp, atol=1e-8)
+            np.testing.assert_allclose(path.acceleration(t), ddp, atol=1e-7)
+        np.testing.assert_array_equal(path.velocity(path.motion_time + 1), 0.0)
+
+
+def test_reproduce_cli_json(tmp_path, capsys):
+    assert main(["reproduce", "fig3-paper-speed", "fig3b", "--out", str(tmp_path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)["cases"]
+    assert report["fig3-paper-speed"]["status"] == "infeasible"
+    entry = report["fig3b"]
+    for key in ("peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_singular_value", "wall_s"):
+        assert isinstance(entry[key], float)
+    assert (tmp_path / "fig3b.npz").is_file() and (tmp_path / "fig3b.png").stat().st_size > 10_000
