@@ -2,6 +2,8 @@
 
 import os as _os
 
+__version__ = "0.1.0"
+
 # The library works on small dense matrices (n < 100), where BLAS threads only add overhead and,
 # on a 2-core machine running several workers, oversubscribe the cores (measured: a 6x6 solve
 # took 1.8 ms instead of 5 us). Only a default: set these variables yourself to override, and
@@ -46,4 +48,30 @@ __all__ = [
     "flexify",
     "load_robot",
 ]
-__version__ = "0.1.0"
+
+# heavier parts of the API, imported on first use (nothing heavy at ``import micromacro``)
+_LAZY = {
+    "simulate": ("micromacro.simulate", "simulate"),
+    "closed_loop_equilibrium": ("micromacro.simulate", "closed_loop_equilibrium"),
+    "SimulationResult": ("micromacro.results", "SimulationResult"),
+    "ConstraintController": ("micromacro.control", "ConstraintController"),
+    "ControllerConfig": ("micromacro.control", "ControllerConfig"),
+    "ErrorGains": ("micromacro.control", "ErrorGains"),
+    "MacroGains": ("micromacro.control", "MacroGains"),
+    "ArcPath": ("micromacro.paths", "ArcPath"),
+    "LinePath": ("micromacro.paths", "LinePath"),
+    "compensate": ("micromacro.compensation", "compensate"),
+    "Scenario": ("micromacro.scenarios", "Scenario"),
+    "run_scenario": ("micromacro.scenarios", "run"),
+    "sweep": ("micromacro.sweep", "sweep"),
+}
+__all__ += sorted(_LAZY)
+
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'micromacro' has no attribute {name!r}")
