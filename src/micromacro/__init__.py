@@ -11,7 +11,7 @@ __version__ = "0.1.0"
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
-from .exceptions import (
+from .exceptions import (  # noqa: E402 (after the BLAS thread defaults)
     ControlError,
     FrameNotFound,
     LinkNotFound,
@@ -26,8 +26,8 @@ from .exceptions import (
     StateError,
     URDFError,
 )
-from .flexible import FlexibleLink, flexify
-from .robot import FlexibleRobot, load_robot
+from .flexible import FlexibleLink, flexify  # noqa: E402
+from .robot import FlexibleRobot, load_robot  # noqa: E402
 
 __all__ = [
     "ControlError",

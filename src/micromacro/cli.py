@@ -29,7 +29,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"micromacro {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     done: set[str] = set()
-    for name, module in COMMANDS.items():
+    for module in COMMANDS.values():
         if module in done:
             continue
         done.add(module)

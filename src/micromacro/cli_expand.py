@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.urdf, modes=args.modes, shape=args.shape, segments=args.segments)
     write_atomic(args.output, robot.expanded_urdf(mimic=not args.no_mimic).encode())
     n_joints = robot.model.njoints - 1
-    print(
-        f"wrote {args.output}: {n_joints} joints ({robot.n_rigid} rigid, {n_joints - robot.n_rigid} virtual) for coordinates {', '.join(robot.coordinate_names)}"
-    )
+    virtual = n_joints - robot.n_rigid
+    print(f"wrote {args.output}: {n_joints} joints ({robot.n_rigid} rigid, {virtual} virtual)")
+    print(f"coordinates: {', '.join(robot.coordinate_names)}")
     return 0

@@ -62,7 +62,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_table(report: dict[str, dict[str, object]]) -> None:
-    head = f"{'case':18s} {'status':12s} {'peak err [m]':>13s} {'final err [m]':>13s} {'macro dev [m]':>13s} {'min s(Mt)':>10s} {'delta_st [m]':>12s} {'delta_ss [m]':>12s} {'wall [s]':>8s}"
+    cols = ("peak err [m]", "final err [m]", "macro dev [m]", "min s(Mt)", "delta_st [m]", "delta_ss [m]", "wall [s]")
+    widths = (13, 13, 13, 10, 12, 12, 8)
+    head = f"{'case':18s} {'status':12s} " + " ".join(f"{c:>{w}s}" for c, w in zip(cols, widths, strict=True))
     print(head)
     print("-" * len(head))
 

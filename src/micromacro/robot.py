@@ -16,6 +16,7 @@ import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -29,7 +30,26 @@ from .modes import SHAPES
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_WORLD = pin.Convention.WORLD  # CRBA in the world convention also leaves oMi and the joint Jacobians data.J
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] when the URDF has no <gravity> element
+
+
+class DynamicsTerms(NamedTuple):
+    """Everything one evaluation of eq. (1) and the end-effector kinematics needs, from one pass.
+
+    Attributes:
+        mass_matrix: M(q), shape (nq, nq).
+        nonlinear_effects: h(q, q') [N m, N], shape (nq,).
+        position: the frame's world position [m], shape (3,).
+        jacobian: the Jacobian of that position [m/rad, -], shape (3, nq).
+        bias_acceleration: Jdot q' [m/s^2], shape (3,).
+    """
+
+    mass_matrix: Array
+    nonlinear_effects: Array
+    position: Array
+    jacobian: Array
+    bias_acceleration: Array
 
 
 @dataclass(frozen=True)
@@ -81,7 +101,8 @@ class FlexibleRobot:
             if j.nq != 1 or j.nv != 1:
                 name = self.model.names[j.id]
                 raise URDFError(
-                    f"joint {name!r} has {j.nq} configuration coordinates; only revolute and prismatic joints are supported"
+                    f"joint {name!r} has {j.nq} configuration coordinates; "
+                    "only revolute, continuous and prismatic joints are supported"
                 )
         g = _gravity_of(tree.getroot())
         self.gravity_enabled = bool(gravity)
@@ -120,6 +141,7 @@ class FlexibleRobot:
         self._frame_id = self._frame(default)
         self._zero_full = np.zeros(self.model.nv)
         self.damping_matrix: Array = self._modal_damping()
+        self._kd = np.hstack([self.stiffness_matrix, self.damping_matrix])  # K q + D q' = [K D] [q; q']
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -224,6 +246,49 @@ class FlexibleRobot:
         vf = self.projection @ self._check(v, "v")
         pin.forwardKinematics(self.model, self.data, qf, vf, self._zero_full)
         return pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear.copy()
+
+    def dynamics_terms(self, q: Array, v: Array, frame: str | None = None) -> DynamicsTerms:
+        """M, h, the frame's position, Jacobian and Jdot q' at (q, q') from one Pinocchio pass
+        (the same numbers as :meth:`mass_matrix`, :meth:`nonlinear_effects`,
+        :meth:`end_effector_position`, :meth:`end_effector_jacobian` and
+        :meth:`end_effector_bias_acceleration`, which make five passes)."""
+        fid = self._frame_id if frame is None else self._frame(frame)
+        x = np.concatenate([self._check(q, "q"), self._check(v, "v")])
+        m, h = self._dynamics(x, self._full_state(x), bias=True)
+        return DynamicsTerms(m, h, self._frame_position(fid), self._frame_jacobian(fid), self._frame_bias(fid))
+
+    # ------------------------------------------------------------------ hot path
+    # The closed loop's right-hand side calls these directly: no argument checks, one Pinocchio
+    # pass per model and evaluation. ``x = [q; q']`` (contiguous, shape (2 nq,)).
+    def _full_state(self, x: Array) -> Array:
+        """[P q; P q'] as the two rows of a (2, model.nq) array."""
+        return x.reshape(2, self.nq) @ self._pt
+
+    def _dynamics(self, x: Array, xf: Array, bias: bool = False) -> tuple[Array, Array]:
+        """(M, h) of eq. (1) at x; ``xf = self._full_state(x)``. Leaves in ``data`` what the frame
+        queries below read: the world placements and joint Jacobians (CRBA, world convention),
+        the joint velocities (RNEA) and, with ``bias``, the accelerations at q'' = 0."""
+        model, data = self.model, self.data
+        qf, vf = xf[0], xf[1]
+        if bias:
+            pin.forwardKinematics(model, data, qf, vf, self._zero_full)  # data.a: Jdot q'
+        mf = pin.crba(model, data, qf, _WORLD)
+        tau = pin.nonLinearEffects(model, data, qf, vf)  # rnea(P q, P q', 0)
+        return self._pt @ mf @ self.projection, self._pt @ tau + self._kd @ x  # (1)
+
+    def _frame_position(self, fid: int) -> Array:
+        return pin.updateFramePlacement(self.model, self.data, fid).translation
+
+    def _frame_velocity(self, fid: int) -> Array:
+        """J q' [m/s] of the frame (its classical linear velocity)."""
+        return pin.getFrameVelocity(self.model, self.data, fid, _LWA).linear
+
+    def _frame_jacobian(self, fid: int) -> Array:
+        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)[:3] @ self.projection
+
+    def _frame_bias(self, fid: int) -> Array:
+        """Jdot q' [m/s^2] (needs ``_dynamics(..., bias=True)``)."""
+        return pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear
 
     def frame_placement(self, q: Array, frame: str) -> pin.SE3:
         """World placement of any frame of the expanded model (segments included)."""

@@ -202,7 +202,7 @@ def simulate(
     atol_vec = (
         np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol
     )
-    t_eval = np.linspace(t0, t_final, int(round(duration / output_dt)) + 1)
+    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
     wall = time.perf_counter()
     try:
         sol = solve_ivp(
@@ -262,7 +262,7 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
         q, v = xi[:n], xi[n:]
         delta[i], ddelta[i] = loop.measure(ti, q, v)
-        tau, U[i], C[i], _ = ctrl.torques(ti, q, v, delta[i], ddelta[i])
+        _, U[i], C[i], _ = ctrl.torques(ti, q, v, delta[i], ddelta[i])
         out["ee"][i] = plant.end_effector_position(q)
         out["desired"][i] = loop.path.position(ti)
         out["macro_tip"][i] = plant.end_effector_position(q, frame=tip)
