@@ -131,11 +131,15 @@ def run_flexify(args: argparse.Namespace) -> int:
             write_atomic(staged, tree_bytes(tree))
             src = str(staged)
         # write beside the output, check that it loads, then move it in place
-        fd, candidate = tempfile.mkstemp(dir=out.parent if str(out.parent) else ".", suffix=".urdf")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, candidate = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".urdf")
         os.close(fd)
         try:
             flexify(src, candidate, links)
             robot = load_robot(candidate)
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(candidate, 0o666 & ~mask)  # a normal file, not the 0600 of a temporary one
             os.replace(candidate, out)
         finally:
             if os.path.exists(candidate):
@@ -203,7 +207,9 @@ def describe(robot: Any) -> dict[str, Any]:
     """What ``micromacro inspect`` prints, as a JSON-ready dict."""
     import numpy as np
 
-    root = robot._source.tree.getroot()
+    from .flexible import parse_urdf
+
+    root = parse_urdf(robot.source_xml).getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}
     q0 = robot.neutral()
     coords: list[dict[str, Any]] = []
@@ -339,7 +345,8 @@ def _print(d: dict[str, Any]) -> None:
             )
             for fam in f["families"]:
                 print(
-                    f"    bending about {vec(fam['axis'])}: EI = {fam['EI_Nm2']:g} N m^2  ({', '.join(fam['coordinates'])})"
+                    f"    bending about {vec(fam['axis'])}: EI = {fam['EI_Nm2']:g} N m^2  "
+                    f"({', '.join(fam['coordinates'])})"
                 )
     else:
         print("\nflexible links: none (rigid robot)")
