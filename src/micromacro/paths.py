@@ -83,18 +83,24 @@ class ArcPath:
         s, ds, dds = _profile(t, self.w)
         return self.phi0 + self.theta_f * s, self.theta_f * ds, self.theta_f * dds
 
+    # component by component in floats (one array per call: the closed loop calls these at every
+    # right-hand side): centre + r (cos, sin, 0), r phi' (-sin, cos, 0), r (phi'' (-sin, cos, 0) - phi'^2 (cos, sin, 0))
     def position(self, t: float) -> Array:
         phi = self._phi(t)[0]
-        return np.array(self.centre) + self.radius * np.array([math.cos(phi), math.sin(phi), 0.0])
+        cx, cy, cz = self.centre
+        r = self.radius
+        return np.array((cx + r * math.cos(phi), cy + r * math.sin(phi), cz + r * 0.0))
 
     def velocity(self, t: float) -> Array:
         phi, dphi, _ = self._phi(t)
-        return self.radius * dphi * np.array([-math.sin(phi), math.cos(phi), 0.0])
+        k = self.radius * dphi
+        return np.array((k * -math.sin(phi), k * math.cos(phi), k * 0.0))
 
     def acceleration(self, t: float) -> Array:
         phi, dphi, ddphi = self._phi(t)
         c, s = math.cos(phi), math.sin(phi)
-        return self.radius * (ddphi * np.array([-s, c, 0.0]) - dphi * dphi * np.array([c, s, 0.0]))
+        r, d2 = self.radius, dphi * dphi
+        return np.array((r * (ddphi * -s - d2 * c), r * (ddphi * c - d2 * s), r * (ddphi * 0.0 - d2 * 0.0)))
 
 
 @dataclass(frozen=True)

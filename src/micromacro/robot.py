@@ -262,7 +262,7 @@ class FlexibleRobot:
     # pass per model and evaluation. ``x = [q; q']`` (contiguous, shape (2 nq,)).
     def _full_state(self, x: Array) -> Array:
         """[P q; P q'] as the two rows of a (2, model.nq) array."""
-        return x.reshape(2, self.nq) @ self._pt
+        return x.reshape(2, self.nq).dot(self._pt)  # (.dot: less call overhead than @ at this size)
 
     def _dynamics(self, x: Array, xf: Array, bias: bool = False) -> tuple[Array, Array]:
         """(M, h) of eq. (1) at x; ``xf = self._full_state(x)``. Leaves in ``data`` what the frame
@@ -274,7 +274,8 @@ class FlexibleRobot:
             pin.forwardKinematics(model, data, qf, vf, self._zero_full)  # data.a: Jdot q'
         mf = pin.crba(model, data, qf, _WORLD)
         tau = pin.nonLinearEffects(model, data, qf, vf)  # rnea(P q, P q', 0)
-        return self._pt @ mf @ self.projection, self._pt @ tau + self._kd @ x  # (1)
+        pt = self._pt
+        return pt.dot(mf).dot(self.projection), pt.dot(tau) + self._kd.dot(x)  # (1)
 
     def _frame_position(self, fid: int) -> Array:
         return pin.updateFramePlacement(self.model, self.data, fid).translation
@@ -283,8 +284,9 @@ class FlexibleRobot:
         """J q' [m/s] of the frame (its classical linear velocity)."""
         return pin.getFrameVelocity(self.model, self.data, fid, _LWA).linear
 
-    def _frame_jacobian(self, fid: int) -> Array:
-        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)[:3] @ self.projection
+    def _frame_jacobian(self, fid: int, rows: slice | Array = slice(0, 3)) -> Array:
+        """The rows (world axes) of the frame's position Jacobian, shape (len(rows), nq)."""
+        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)[rows].dot(self.projection)
 
     def _frame_bias(self, fid: int) -> Array:
         """Jdot q' [m/s^2] (needs ``_dynamics(..., bias=True)``)."""

@@ -5,8 +5,9 @@
 integrated with scipy's ``solve_ivp``. The closed loop is stiff: the macro PD acts through the rigid
 model's inertia on joints whose own inertia in the flexible plant is small (an eigenvalue near
 -1.4e4 1/s on the paper robot), so explicit Runge-Kutta needs ~1e5 evaluations per simulated
-second. The default is BDF with our own finite-difference Jacobian: among Radau, BDF and LSODA it
-needed the fewest evaluations on every paper case (measured, see benchmarks/ and the README).
+second. The default is BDF with our own finite-difference Jacobian: at an end-effector accuracy of
+1e-6 m on fig6a's compensated motion it needs the fewest right-hand-side evaluations of RK23, RK45,
+DOP853, LSODA, Radau and BDF, or within 10 % of Radau's (``python benchmarks/run.py``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import root
 
 from . import __version__
@@ -56,6 +58,14 @@ class ClosedLoop:
         self.nominal_kinematics = controller.config.measurement == "nominal-kinematics"
         self.evaluations = 0
         self.budget = math.inf
+        # hot path: the plant and the nominal model share q_full = P q when their P agree; B = [I; 0]
+        # (rigid joints first) adds tau to the first rows of -h
+        self._shared_projection = np.array_equal(plant.projection, controller.nominal.projection)
+        self._sensor = controller.nominal if self.nominal_kinematics else plant
+        m = self.B.shape[1]
+        self._b_identity = np.array_equal(self.B, np.eye(self.n, m))
+        self._path_t: float | None = None
+        self._path_state: tuple[Array, Array, Array] = (np.zeros(3), np.zeros(3), np.zeros(3))
 
     def measure(self, t: float, q: Array, v: Array) -> tuple[Array, Array]:
         """(delta, delta') [m, m/s] as the controller measures them."""
@@ -66,24 +76,64 @@ class ClosedLoop:
 
     def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """(q'', tau, M', delta) at (t, q, v)."""
-        delta, ddelta = self.measure(t, q, v)
-        tau, _, _, m_prime = self.controller.torques(t, q, v, delta, ddelta)
-        m = self.plant.mass_matrix(q)
-        h = self.plant.nonlinear_effects(q, v)
-        qdd = np.linalg.solve(m, self.B @ tau - h)
+        x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
+        qdd, u, c, m_prime, delta, _, _ = self._evaluate(t, x)
+        ctrl = self.controller
+        tau = np.empty(len(ctrl.u_idx) + ctrl.p)
+        tau[ctrl._u] = u
+        tau[ctrl._c] = c
         return qdd, tau, m_prime, delta
+
+    def _path_at(self, t: float) -> tuple[Array, Array, Array]:
+        """(p_d, p_d', p_d'') at t; kept for the evaluations at the same t (Jacobian, Newton)."""
+        if t != self._path_t:
+            path = self.path
+            self._path_state = (path.position(t), path.velocity(t), path.acceleration(t))
+            self._path_t = t
+        return self._path_state
+
+    def _evaluate(self, t: float, x: Array) -> tuple[Array, Array, Array, Array, Array, Array, Array]:
+        """The work of one right-hand side at x = [q; q'] (contiguous): one Pinocchio pass per
+        model (plant, controller model, rigid macro model), then eqs. (5)-(17) and (1).
+
+        Returns (q'', U, C, M', delta, p_d, macro tip of the controller's model)."""
+        plant, ctrl = self.plant, self.controller
+        ax = ctrl._ax
+        p_d, v_d, a_d = self._path_at(t)
+        xf = plant._full_state(x)
+        m_n, h_n, a, adq = ctrl._nominal_terms(x, xf if self._shared_projection else ctrl.nominal._full_state(x))
+        tip = ctrl.nominal._frame_position(ctrl._tip_fid)
+        m, h = plant._dynamics(x, xf)
+        sensor = self._sensor
+        delta = (sensor._frame_position(sensor._frame_id) - p_d)[ax]
+        ddelta = (sensor._frame_velocity(sensor._frame_id) - v_d)[ax]
+        u, c, m_prime = ctrl._partition(t, x, m_n, h_n, a, adq, a_d[ax], delta, ddelta)
+        f = -h  # B tau - h (1)
+        if self._b_identity:
+            f[ctrl._u] += u
+            f[ctrl._c] += c
+        else:
+            tau = np.empty(len(ctrl.u_idx) + ctrl.p)
+            tau[ctrl._u] = u
+            tau[ctrl._c] = c
+            f += self.B @ tau
+        _, qdd, info = _dposv(m, f)  # Cholesky of the plant's M
+        if info != 0:
+            qdd = np.linalg.solve(m, f)
+        return qdd, u, c, m_prime, delta, p_d, tip
 
     def __call__(self, t: float, x: Array) -> Array:
         self.evaluations += 1
         if self.evaluations > self.budget:
             raise _Budget
         n = self.n
-        q, v = x[:n], x[n:]
-        if not np.all(np.isfinite(x)) or np.abs(v).max() > DIVERGENCE_LIMIT:
+        xs = x.tolist()  # the divergence test on Python floats: cheaper than numpy at this size
+        if not math.isfinite(sum(xs)) or max(map(abs, xs[n:])) > DIVERGENCE_LIMIT:
             raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
-        qdd, _, m_prime, _ = self.accelerations(t, q, v)
-        self.controller.check_reach(t, q, m_prime)
-        return np.concatenate([v, qdd])
+        qdd, _, _, m_prime, _, p_d, tip = self._evaluate(t, x)
+        if not self.controller._reach_ok(p_d, tip, m_prime):
+            self.controller.check_reach(t, x[:n], m_prime)  # raises OutOfReach with the diagnosis
+        return np.concatenate((x[n:], qdd))
 
     def jacobian(self, t: float, x: Array) -> Array:
         """df/dx by forward differences with a fixed relative step (1e-7 max(1, |x_i|)).
@@ -160,7 +210,7 @@ def simulate(
     t0: float = 0.0,
     method: str = DEFAULT_METHOD,
     rtol: float = 1e-6,
-    atol: float | tuple[float, float] = (1e-8, 1e-5),
+    atol: float | tuple[float, float] = (1e-8, 1e-6),
     output_dt: float = 0.01,
     max_evaluations: int | None = None,
     min_step: float = 1e-12,
@@ -175,9 +225,9 @@ def simulate(
         x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
         method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
         rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
-            rates [rad/s, m/s]). The rates' default 1e-5 matters: at rest, rounding noise of the
-            stiff loop's accelerations exceeds a tighter Newton tolerance and every implicit
-            method stalls (measured: Radau, BDF and LSODA with 1e-8 on the rates).
+            rates [rad/s, m/s]). The rates' tolerance must not exceed the rest tolerance of
+            :func:`micromacro.compensation.run_to_rest` (1e-6): with 1e-5 the integrated rates
+            hover at ~5e-5 long after the true motion has decayed (measured on a fig6a variant).
         output_dt: spacing [s] of the output samples.
         max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
             second + 20000); exceeding it raises :class:`SimulationError`.
@@ -213,7 +263,7 @@ def simulate(
             t_eval=t_eval,
             rtol=rtol,
             atol=atol_vec,
-            first_step=1e-4 if method in IMPLICIT else None,
+            first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
             **({"jac": loop.jacobian} if method in IMPLICIT else {}),
         )
     except _Budget:

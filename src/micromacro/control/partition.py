@@ -16,11 +16,14 @@ Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..exceptions import ControlError, OutOfReach, SingularPartition
 from ..paths import Path
@@ -199,16 +202,41 @@ class ConstraintController:
             sag_correction=config.sag_correction,
             grid=config.reference_grid,
         )
+        self._check_micro_rank(self.reference.configuration(0.0))
         self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
         self.macro_tip_frame = joints[self.c_idx[0]]
         self.micro_reach = self._micro_reach()
+        self._hot_path(b22)
 
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
         """The same controller (same reference) with another gravity-compensation term G."""
         cfg = ControllerConfig(**{**self.config.__dict__, "G": tuple(float(g) for g in G)})
         return ConstraintController(self.nominal, self.path, cfg, reference=self.reference)
+
+    def _check_micro_rank(self, q: Array, rtol: float = 1e-6) -> None:
+        """Raise :class:`SingularPartition` when the constraint joints cannot move the
+        end-effector in some constrained direction at ``q``: their end-effector Jacobian columns
+        have rank < p. The message gives the direction(s) (world unit vectors)."""
+        jac = self.nominal.end_effector_jacobian(q)[np.ix_(self.ax, self.c_idx)]
+        u, s, _ = np.linalg.svd(jac)
+        weak = [k for k in range(self.p) if s[k] <= rtol * max(s[0], 1e-9)]
+        if not weak:
+            return
+        dirs = []
+        for k in weak:
+            w = np.zeros(3)
+            w[self.ax] = u[:, k]
+            w *= np.sign(w[np.argmax(np.abs(w))])
+            dirs.append([round(float(x), 4) + 0.0 for x in w])
+        raise SingularPartition(
+            f"the constraint joints {list(self.config.constraint_joints)} cannot move the end-effector "
+            f"{self.nominal.end_effector_frame!r} in the direction {' or '.join(map(str, dirs))} (world) at "
+            f"the start of the reference: their end-effector Jacobian columns have rank {self.p - len(weak)} "
+            f"< p = {self.p} (singular values {np.array2string(s, precision=3)} m/rad); choose other "
+            "constraint joints, micro angles or end-effector frame"
+        )
 
     def mobility(self, q: Array) -> float:
         """sigma_min of M'^-1 [m/s^2 per N m]: how strongly the C actuators move the
@@ -242,41 +270,88 @@ class ConstraintController:
         Returns:
             (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,).
         """
-        nom = self.nominal
-        m = nom.mass_matrix(q)
-        h = nom.nonlinear_effects(q, v)
-        a = nom.end_effector_jacobian(q)[self.ax]
-        adq = nom.end_effector_bias_acceleration(q, v)[self.ax]
-        edot = self.path.acceleration(t)[self.ax]
-        u = self.macro_law(t, q[: nom.n_rigid], v[: nom.n_rigid])
-        r1, r2 = self.r1, self.r2
-        if self._simple:
-            mbar, hbar = m[r1], h[r1]
-        else:
-            mbar = m[r1] - self.B12_B22inv @ m[r2]
-            hbar = h[r1] - self.B12_B22inv @ h[r2]
-        mt = np.vstack([mbar, a])  # (10)
-        ht = np.concatenate([hbar, adq - edot])
-        bt_u = np.concatenate([self.Bbar @ u, np.zeros(self.p)])
-        n = m.shape[0]
-        rhs = np.zeros((n, self.p + 1))
-        rhs[n - self.p :, : self.p] = np.eye(self.p)  # D
-        rhs[:, self.p] = bt_u - ht
-        try:
-            sol = np.linalg.solve(mt, rhs)
-        except np.linalg.LinAlgError:
-            raise SingularPartition(
-                f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector"
-            ) from None
-        m2 = m[r2]
-        m_prime = m2 @ sol[:, : self.p]  # (12)
-        h_prime = m2 @ sol[:, self.p] + h[r2] - (self.B21 @ u if not self._simple else 0.0)
-        g = self.gains
-        c = self.B22_inv @ (m_prime @ (-g.kv * ddelta - g.kp * delta) - self.G + h_prime)  # (13), (17)
+        x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
+        m, h, a, adq = self._nominal_terms(x, self.nominal._full_state(x))
+        u, c, m_prime = self._partition(t, x, m, h, a, adq, self.path.acceleration(t)[self._ax], delta, ddelta)
         tau = np.empty(len(self.u_idx) + self.p)
-        tau[self.u_idx] = u
-        tau[self.c_idx] = c
+        tau[self._u] = u
+        tau[self._c] = c
         return tau, u, c, m_prime
+
+    # ------------------------------------------------------------------ hot path
+    def _hot_path(self, b22: Array) -> None:
+        """Constants and buffers of :meth:`_partition`, which the closed loop calls directly."""
+        n, p = self.nominal.nq, self.p
+        self._fid = self.nominal._frame_id
+        self._tip_fid = self.nominal._frame(self.macro_tip_frame)
+        self._ax, self._r2, self._u, self._c = (_index(i) for i in (self.ax, self.r2, self.u_idx, self.c_idx))
+        self._r1 = np.array(self.r1, dtype=np.intp)
+        # B = [I; 0] (simple): Bbar U puts each U in the row of Mtilde's top block its actuator drives
+        unit = self._simple and all(np.count_nonzero(col) == 1 and col.sum() == 1.0 for col in self.Bbar.T)
+        self._bu = _index([int(np.flatnonzero(col)[0]) for col in self.Bbar.T]) if unit else None
+        self._b22 = None if self._simple and np.array_equal(b22, np.eye(p)) else scipy.linalg.lu_factor(b22)
+        self._mt = np.empty((n, n))  # Mtilde (10)
+        self._rhs = np.zeros((n, p + 1))  # [D, Btilde U - htilde] (10), (12)
+        self._rhs[n - p :, :p] = np.eye(p)  # D = [0; I]
+
+    def _nominal_terms(self, x: Array, xf: Array) -> tuple[Array, Array, Array, Array]:
+        """(M, h, A, Adot q') of the controller's model at x = [q; q'] (one Pinocchio pass)."""
+        nom = self.nominal
+        m, h = nom._dynamics(x, xf, bias=True)
+        return m, h, nom._frame_jacobian(self._fid, self._ax), nom._frame_bias(self._fid)[self._ax]
+
+    def _partition(
+        self, t: float, x: Array, m: Array, h: Array, a: Array, adq: Array, edot: Array, delta: Array, ddelta: Array
+    ) -> tuple[Array, Array, Array]:
+        """(U, C, M') from the controller model's terms at x = [q; q'], eqs. (5)-(17)."""
+        nr, n, p = self.nominal.n_rigid, m.shape[0], self.p
+        k = n - p
+        u = self.macro_law(t, x[:nr], x[n : n + nr])
+        mt, rhs, r1, r2 = self._mt, self._rhs, self._r1, self._r2
+        if self._simple:  # B12 = B21 = 0: Mbar = M1, hbar = h1 (6)
+            mt[:k] = m.take(r1, axis=0)
+            bt_u = -h.take(r1)
+            if self._bu is None:
+                bt_u += self.Bbar.dot(u)
+            else:
+                bt_u[self._bu] += u
+        else:
+            mt[:k] = m.take(r1, axis=0) - self.B12_B22inv @ m[r2]  # (6)
+            bt_u = self.Bbar @ u - (h.take(r1) - self.B12_B22inv @ h[r2])
+        mt[k:] = a  # Mtilde = [Mbar; A] (10)
+        g = self.gains
+        w = -g.kv * ddelta - g.kp * delta  # the designed error dynamics (14)
+        # (12) and (13) at once: M' w + h' = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2, so the LU of
+        # Mtilde solves for [Mtilde^-1 D, Mtilde^-1 (D w + Btilde U - htilde)]: M' and M' w + h' - h2
+        rhs[:k, p] = bt_u  # Btilde U - htilde, htilde = [hbar; Adot q' - Edot] (10)
+        rhs[k:, p] = edot - adq + w
+        sol, info = _dgesv(mt, rhs)[2:]
+        if info > 0:
+            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")
+        y = m[r2].dot(sol)
+        m_prime = y[:, :p]  # M' (12)
+        c = y[:, p] + h[r2] - self.G  # B22 C = M' w + h' - G (13), (17)
+        if not self._simple:
+            c -= self.B21.dot(u)  # h' of (12)
+        if self._b22 is not None:
+            c = scipy.linalg.lu_solve(self._b22, c)
+        return u, c, m_prime
+
+    def _reach_ok(self, p_d: Array, tip: Array, m_prime: Array) -> bool:
+        """Both tests of :meth:`check_reach`, cheaply (``tip``: the macro tip of the nominal model
+        at the state; sigma_max(M') in closed form for p = 2): False when check_reach may raise."""
+        cfg = self.config
+        d = (p_d - tip)[self._ax].tolist()
+        if math.fsum(di * di for di in d) > (cfg.reach_ratio * self.micro_reach) ** 2:
+            return False
+        if self.p == 2:
+            a, b, c, e = m_prime.ravel().tolist()
+            s = a * a + b * b + c * c + e * e
+            det = a * e - b * c
+            smax = math.sqrt(0.5 * (s + math.sqrt(max(s * s - 4.0 * det * det, 0.0))))
+        else:
+            smax = float(np.linalg.svd(m_prime, compute_uv=False)[0])
+        return 1.0 / max(smax, 1e-300) >= cfg.singularity_ratio * self.mobility0
 
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
@@ -285,7 +360,7 @@ class ConstraintController:
         q0 = rigid.neutral()
         names = [self.nominal.rigid_joints[i] for i in sorted(self.c_idx)]
         points = [rigid.end_effector_position(q0, frame=n) for n in names] + [rigid.end_effector_position(q0)]
-        return float(sum(np.linalg.norm(b - a) for a, b in zip(points[:-1], points[1:], strict=True)))
+        return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
 
     def reach_fraction(self, t: float, q: Array) -> float:
         """|p_d(t) - macro tip| / micro reach [-] (nominal kinematics at q): 1 is the edge."""
@@ -332,3 +407,11 @@ class ConstraintController:
             "the macro arm deviates farther than the micro arm can reach - slow the motion (smaller w) "
             "or soften the macro law"
         )
+
+
+def _index(idx: list[int] | tuple[int, ...]) -> slice | NDArray[np.intp]:
+    """A slice for consecutive indices (a view, no gather), an index array otherwise."""
+    idx = [int(i) for i in idx]
+    if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return np.array(idx, dtype=np.intp)
