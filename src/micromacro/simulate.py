@@ -210,7 +210,7 @@ def simulate(
     t0: float = 0.0,
     method: str = DEFAULT_METHOD,
     rtol: float = 1e-6,
-    atol: float | tuple[float, float] = (1e-8, 1e-6),
+    atol: float | tuple[float, float] = (1e-9, 1e-7),
     output_dt: float = 0.01,
     max_evaluations: int | None = None,
     min_step: float = 1e-12,
@@ -225,9 +225,10 @@ def simulate(
         x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
         method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
         rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
-            rates [rad/s, m/s]). The rates' tolerance must not exceed the rest tolerance of
-            :func:`micromacro.compensation.run_to_rest` (1e-6): with 1e-5 the integrated rates
-            hover at ~5e-5 long after the true motion has decayed (measured on a fig6a variant).
+            rates [rad/s, m/s]). The rates' tolerance must stay well below the rest tolerance of
+            :func:`micromacro.compensation.run_to_rest` (1e-6): the integrated rates of the
+            settled arm hover at a few times their atol (measured: ~5e-5 with 1e-5 and ~8e-6
+            with 1e-6 on fig5a / fig6a variants, long after the true motion has decayed).
         output_dt: spacing [s] of the output samples.
         max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
             second + 20000); exceeding it raises :class:`SimulationError`.
