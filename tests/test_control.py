@@ -125,7 +125,9 @@ def test_compensated_cases_report_both_measurements(outcomes):
     for case in ("fig6a", "fig6b"):
         comp = outcomes[case].result.metadata["compensation"]
         assert np.linalg.norm(comp["delta_st"]) > np.linalg.norm(comp["delta_ss"]) > 0
-        assert outcomes[case].summary["delta_st_m"] == pytest.approx(outcomes[f"fig4{case[-1]}"].summary["final_error_m"])
+        assert outcomes[case].summary["delta_st_m"] == pytest.approx(
+            outcomes[f"fig4{case[-1]}"].summary["final_error_m"]
+        )
     assert "delta_ss_m" not in outcomes["fig5a"].summary
 
 
@@ -162,7 +164,9 @@ def test_path_outside_workspace(robot_nog):
 
 def test_singular_partition_wrong_count(robot_nog):
     with pytest.raises(mm.SingularPartition, match="choose exactly 2"):
-        ConstraintController(robot_nog, ArcPath(w=0.5 * math.pi), ControllerConfig(constraint_joints=("joint4",), micro_angles=(0.5,)))
+        ConstraintController(
+            robot_nog, ArcPath(w=0.5 * math.pi), ControllerConfig(constraint_joints=("joint4",), micro_angles=(0.5,))
+        )
 
 
 def test_singular_partition_micro_arm_straight(robot_nog):
@@ -177,7 +181,10 @@ def test_unknown_constraint_joint(robot_nog):
         ConstraintController(robot_nog, ArcPath(), ControllerConfig(constraint_joints=("joint3", "joint9")))
 
 
-@pytest.mark.parametrize(("make", "match"), [(lambda: ErrorGains(kp=0.0), "kp"), (lambda: ErrorGains(kv=-1.0), "kv"), (lambda: MacroGains(kd=0.0), "kd")])
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [(lambda: ErrorGains(kp=0.0), "kp"), (lambda: ErrorGains(kv=-1.0), "kv"), (lambda: MacroGains(kd=0.0), "kd")],
+)
 def test_non_positive_gains(make, match):
     with pytest.raises(mm.ControlError, match=match):
         make()
@@ -234,3 +241,24 @@ def test_reproduce_cli_json(tmp_path, capsys):
     for key in ("peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_singular_value", "wall_s"):
         assert isinstance(entry[key], float)
     assert (tmp_path / "fig3b.npz").is_file() and (tmp_path / "fig3b.png").stat().st_size > 10_000
+
+
+def test_budget_exceeded_says_when_and_where(robot_nog):
+    """A non-stiff method on this stiff loop runs out of its evaluation budget: the error names
+    the time and the state."""
+    ctrl = ConstraintController(robot_nog, ArcPath(w=0.5 * math.pi))
+    with pytest.raises(
+        mm.SimulationError, match=r"budget of 3000 .* RK45 .* at t = 0\.\d+ s in state q = \[joint1="
+    ) as err:
+        simulate(robot_nog, ctrl, t_final=2.0, method="RK45", max_evaluations=3000)
+    assert 0 < err.value.time < 2.0 and err.value.state.shape == (12,)
+
+
+def test_expand_command_writes_a_loadable_urdf(tmp_path, capsys):
+    import pinocchio as pin
+
+    out = tmp_path / "expanded.urdf"
+    assert main(["expand", str(PAPER_URDF), "-o", str(out), "--segments", "4"]) == 0
+    assert "joints (4 rigid, 10 virtual)" in capsys.readouterr().out
+    model = pin.buildModelFromUrdf(str(out))  # mimic tags: 1 independent virtual joint per link
+    assert model.njoints - 1 == 14 and "<mimic" in out.read_text()

@@ -37,7 +37,8 @@ DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverg
 
 
 class _Budget(Exception):
-    pass
+    def __init__(self, t: float, x: Array) -> None:
+        self.t, self.x = t, x
 
 
 class ClosedLoop:
@@ -125,7 +126,7 @@ class ClosedLoop:
     def __call__(self, t: float, x: Array) -> Array:
         self.evaluations += 1
         if self.evaluations > self.budget:
-            raise _Budget
+            raise _Budget(t, x.copy())
         n = self.n
         xs = x.tolist()  # the divergence test on Python floats: cheaper than numpy at this size
         if not math.isfinite(sum(xs)) or max(map(abs, xs[n:])) > DIVERGENCE_LIMIT:
@@ -267,11 +268,12 @@ def simulate(
             first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
             **({"jac": loop.jacobian} if method in IMPLICIT else {}),
         )
-    except _Budget:
-        raise SimulationError(
-            f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations "
-            f"with {method} (a stall, or a non-stiff method on this stiff loop: use BDF or Radau)",
-        ) from None
+    except _Budget as stop:
+        what = (
+            f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations with {method} "
+            "(a stall, or a non-stiff method on this stiff loop: use BDF or Radau)"
+        )
+        raise SimulationError(_state_message(what, stop.t, stop.x, plant), time=stop.t, state=stop.x) from None
     wall = time.perf_counter() - wall
     if sol.status != 0:
         tl = float(sol.t[-1]) if sol.t.size else t0
