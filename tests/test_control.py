@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import PAPER_URDF
 
 import micromacro as mm
 from micromacro.cli import main
@@ -22,8 +23,6 @@ from micromacro.paths import ArcPath, LinePath
 from micromacro.results import SimulationResult
 from micromacro.scenarios import PAPER_CASES, Scenario, run
 from micromacro.simulate import simulate
-
-from conftest import PAPER_URDF
 
 
 def closed_form(t: np.ndarray, d0: np.ndarray, v0: np.ndarray, kp: float, kv: float) -> np.ndarray:
@@ -177,7 +176,7 @@ def test_singular_partition_micro_arm_straight(robot_nog):
 
 
 def test_unknown_constraint_joint(robot_nog):
-    with pytest.raises(mm.ControlError, match="joint9.*actuated: joint1, joint2, joint3, joint4"):
+    with pytest.raises(mm.ControlError, match=r"joint9.*actuated: joint1, joint2, joint3, joint4"):
         ConstraintController(robot_nog, ArcPath(), ControllerConfig(constraint_joints=("joint3", "joint9")))
 
 
@@ -200,7 +199,7 @@ def test_bad_paths():
 
 
 def test_unknown_case_name(capsys):
-    with pytest.raises(mm.ScenarioError, match="unknown case 'fig9'.*fig3a"):
+    with pytest.raises(mm.ScenarioError, match=r"unknown case 'fig9'.*fig3a"):
         Scenario.load("fig9")
     assert main(["reproduce", "fig9", "--out", "/tmp/unused-micromacro"]) == 2
     assert "unknown case 'fig9'" in capsys.readouterr().err
