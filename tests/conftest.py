@@ -110,9 +110,7 @@ def tip_frequency_equation(lam: float, mu: float, j: float) -> float:
     (c, s = cos, sin lam; C, S = cosh, sinh lam), divided by cosh^2 to stay O(1). It is half the
     determinant of :func:`tip_boundary_determinant` with ``s = 0`` (expanded by hand)."""
     c, s, C, S = np.cos(lam), np.sin(lam), np.cosh(lam), np.sinh(lam)
-    value = (
-        1 + c * C + mu * lam * (c * S - s * C) - j * lam**3 * (C * s + S * c) + mu * j * lam**4 * (1 - c * C)
-    )
+    value = 1 + c * C + mu * lam * (c * S - s * C) - j * lam**3 * (C * s + S * c) + mu * j * lam**4 * (1 - c * C)
     return float(value / C**2)
 
 
@@ -182,9 +180,7 @@ def cantilever_mode(lam: float):
     return (lambda x: raw(x) / n), (lambda x: raw(x, 2) / n)
 
 
-def cantilever_modal_matrices(
-    count: int, length: float, rho: float, EI: float
-) -> tuple[np.ndarray, np.ndarray]:
+def cantilever_modal_matrices(count: int, length: float, rho: float, EI: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact modal mass rho int phi_k phi_l dx and stiffness EI int phi_k'' phi_l'' dx of the
     first ``count`` clamped-free modes (phi(L) = 1), by adaptive quadrature (scipy.quad)."""
     shapes = [cantilever_mode(lam) for lam in CANTILEVER_LAMBDAS[:count]]
@@ -192,10 +188,6 @@ def cantilever_modal_matrices(
     k = np.zeros((count, count))
     for a, (phi_a, d2_a) in enumerate(shapes):
         for b, (phi_b, d2_b) in enumerate(shapes):
-            m[a, b] = (
-                rho * length * quad(lambda x, f=phi_a, g=phi_b: f(x) * g(x), 0, 1, epsabs=1e-12, limit=200)[0]
-            )
-            k[a, b] = (
-                EI / length**3 * quad(lambda x, f=d2_a, g=d2_b: f(x) * g(x), 0, 1, epsabs=1e-10, limit=200)[0]
-            )
+            m[a, b] = rho * length * quad(lambda x, f=phi_a, g=phi_b: f(x) * g(x), 0, 1, epsabs=1e-12, limit=200)[0]
+            k[a, b] = EI / length**3 * quad(lambda x, f=d2_a, g=d2_b: f(x) * g(x), 0, 1, epsabs=1e-10, limit=200)[0]
     return m, k

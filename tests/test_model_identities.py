@@ -149,9 +149,7 @@ def test_free_undamped_motion_conserves_energy():
     np.testing.assert_allclose(lib, ind, rtol=0, atol=TOL_ENERGY_AGREE * scale)
     drift_lib = np.abs(lib - lib[0]).max() / scale
     drift_ind = np.abs(ind - ind[0]).max() / scale
-    print(
-        f"\nmax kinetic energy {scale:.4g} J, relative drift {drift_lib:.3e} (robot.energy), {drift_ind:.3e}"
-    )
+    print(f"\nmax kinetic energy {scale:.4g} J, relative drift {drift_lib:.3e} (robot.energy), {drift_ind:.3e}")
     assert drift_lib < TOL_ENERGY_DRIFT
     assert drift_ind < TOL_ENERGY_DRIFT
 
@@ -184,9 +182,7 @@ def test_jacobian_and_bias_acceleration_match_finite_differences(modes, shape, f
         a = rng.normal(0.0, 1.0, robot.nq)
         j = jac(q)
         step = 1e-6
-        j_fd = np.column_stack(
-            [(pos(q + step * e) - pos(q - step * e)) / (2 * step) for e in np.eye(robot.nq)]
-        )
+        j_fd = np.column_stack([(pos(q + step * e) - pos(q - step * e)) / (2 * step) for e in np.eye(robot.nq)])
         np.testing.assert_allclose(j, j_fd, rtol=0, atol=TOL_JAC * np.abs(j).max())
 
         bias = robot.end_effector_bias_acceleration(q, v, frame)
@@ -251,6 +247,4 @@ def test_expanded_urdf_is_valid_urdf(tmp_path, modes, shape):
 
     source = pin.buildModelFromXML(PAPER_URDF.read_text())
     assert source.nq == N_RIGID
-    assert yourdfpy.URDF.load(
-        str(PAPER_URDF), load_meshes=False, build_collision_scene_graph=False
-    ).validate()
+    assert yourdfpy.URDF.load(str(PAPER_URDF), load_meshes=False, build_collision_scene_graph=False).validate()

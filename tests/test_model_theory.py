@@ -166,9 +166,7 @@ def test_clamped_mass_modes_are_orthogonal(write_urdf, mu, rotary, offset):
     kwargs, _ = _tip_case(mu, rotary, offset)
     coupling = []
     for n in (20, 80):
-        robot = mm.load_robot(
-            write_urdf(cantilever_urdf(**kwargs)), modes=3, shape="clamped-mass", segments=n
-        )
+        robot = mm.load_robot(write_urdf(cantilever_urdf(**kwargs)), modes=3, shape="clamped-mass", segments=n)
         s = robot.elastic_index
         assert _normalised_off_diagonal(robot.stiffness_matrix[s, s]) < 1e-10
         coupling.append(_normalised_off_diagonal(robot.mass_matrix(robot.neutral())[s, s]))
