@@ -5,9 +5,12 @@
 integrated with scipy's ``solve_ivp``. The closed loop is stiff: the macro PD acts through the rigid
 model's inertia on joints whose own inertia in the flexible plant is small (an eigenvalue near
 -1.4e4 1/s on the paper robot), so explicit Runge-Kutta needs ~1e5 evaluations per simulated
-second. The default is BDF with our own finite-difference Jacobian: at an end-effector accuracy of
-1e-6 m on fig6a's compensated motion it needs the fewest right-hand-side evaluations of RK23, RK45,
-DOP853, LSODA, Radau and BDF, or within 10 % of Radau's (``python benchmarks/run.py``).
+second. The default is Radau with our own finite-difference Jacobian: at an end-effector accuracy
+of 1e-6 m on fig6a's compensated motion it needs the fewest right-hand-side evaluations of RK23,
+RK45, DOP853, LSODA, Radau and BDF (``python benchmarks/run.py``; BDF is within 10 %), and, being
+A-stable, it lets the settled arm come to rest: BDF's higher orders are not stable near the
+imaginary axis, and on lightly damped closed loops (a fig6a variant: poles -0.25 +- 6.8i 1/s)
+its large rest-phase steps sustain a 1e-5 rad/s oscillation that never decays.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from .results import SimulationResult
 from .robot import FlexibleRobot
 
 Array = NDArray[np.float64]
-DEFAULT_METHOD = "BDF"
+DEFAULT_METHOD = "Radau"
 _JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
 IMPLICIT = ("Radau", "BDF", "LSODA")
 DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
