@@ -27,7 +27,7 @@ from scipy.optimize import root
 
 from . import __version__
 from .control.partition import ConstraintController
-from .exceptions import MicromacroError, SimulationError, StateError
+from .exceptions import MicromacroError, OutOfReach, SimulationError, StateError
 from .paths import Path, sample
 from .results import SimulationResult
 from .robot import FlexibleRobot
@@ -36,6 +36,7 @@ Array = NDArray[np.float64]
 DEFAULT_METHOD = "Radau"
 _JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
 IMPLICIT = ("Radau", "BDF", "LSODA")
+PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
 DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
 
 
@@ -165,8 +166,22 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
     """Rest at the start point under the controller ("rest before t = 0", eq. 20): the closed
     loop's static equilibrium at t = 0 (:func:`closed_loop_equilibrium`), so that the motion
     starts from where the actual robot rests, not from a state the controller would first pull
-    in. Without gravity that rest state is on the path (G = 0 at constant q, NOTES.md)."""
-    q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
+    in. Without gravity that rest state is on the path (G = 0 at constant q, NOTES.md).
+
+    When the nonlinear solve does not converge from its first guess (joints on the reference,
+    links at the plant's own sag), the loop is first let settle from that guess with the path
+    held at its start (``PRESETTLE`` seconds before t = 0) and the solve restarted from there."""
+    try:
+        q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
+    except OutOfReach:
+        raise
+    except SimulationError:
+        guess = controller.reference.configuration(0.0)
+        if plant.gravity_enabled and plant.n_elastic:
+            guess = plant.static_equilibrium(guess)
+        x = np.concatenate([guess, np.zeros(plant.nq)])
+        settled = simulate(plant, controller, t0=-PRESETTLE, t_final=0.0, x0=x, output_dt=1.0)
+        q, _ = closed_loop_equilibrium(plant, controller, q_guess=settled.q[-1], t=0.0)
     return np.concatenate([q, np.zeros(plant.nq)])
 
 
@@ -197,6 +212,16 @@ def closed_loop_equilibrium(
     scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
     sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
     if np.abs(residual(sol.x)).max() > 1e-9 * scale:
+        # no rest state: most often because the path point is beyond the micro arm's reach there
+        frac = max(controller.reach_fraction(t, q_guess), controller.reach_fraction(t, sol.x))
+        if frac > controller.config.reach_ratio:
+            raise OutOfReach(
+                f"no closed-loop rest state at t = {t:.3f} s: the path point is {frac * controller.micro_reach:.3f} m "
+                f"from the macro tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
+                f"(limit {100 * controller.config.reach_ratio:.0f}%)",
+                time=t,
+                joint=controller.nominal.rigid_joints[controller.c_idx[-1]],
+            )
         raise SimulationError(
             f"no closed-loop static equilibrium found at t = {t:.3f} s: {sol.message}", time=t, state=sol.x
         )
