@@ -63,7 +63,7 @@ _LAZY = {
     "compensate": ("micromacro.compensation", "compensate"),
     "Scenario": ("micromacro.scenarios", "Scenario"),
     "run_scenario": ("micromacro.scenarios", "run"),
-    "sweep": ("micromacro.sweep", "sweep"),
+    "sweep": ("micromacro.sweeps", "sweep"),
 }
 __all__ += sorted(_LAZY)
 

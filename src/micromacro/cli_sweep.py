@@ -1,0 +1,92 @@
+"""``micromacro sweep SCENARIO --vary NAME=LO:HI:N [--vary ...] --out DIR``: a parameter sweep
+or Monte Carlo study of a scenario on Dask (see :mod:`micromacro.sweeps`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "sweep",
+        help="run a scenario over a grid or random samples of parameters, on a local or existing Dask cluster",
+        description=(
+            "Run a scenario's whole procedure at every point of a grid (the product of the --vary ranges) "
+            "or at --samples random points in their box, on Dask: a local cluster of process workers by "
+            "default, or the cluster of --scheduler. Writes DIR/sweep.json (the arguments), "
+            "DIR/checkpoints/ (one file per finished point), DIR/sweep.parquet and DIR/sweep.png. "
+            "An existing DIR is refused unless it holds this very sweep and --resume is given."
+        ),
+    )
+    p.add_argument("scenario", help="a case name (e.g. fig6a) or a scenario .toml file")
+    p.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NAME=LO:HI:N",
+        help="a varied parameter: N values np.linspace(LO, HI, N) (with --samples: NAME=LO:HI, N ignored); "
+        "repeat for a grid",
+    )
+    p.add_argument("--samples", type=int, metavar="K", help="K points drawn uniformly in the box instead of a grid")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the samples (default 0)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler (tcp://HOST:PORT) instead of a local cluster",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="how long to try to reach --scheduler (default 10 s)",
+    )
+    p.add_argument("--workers", type=int, metavar="W", help="local cluster size (default: one per core)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--resume", action="store_true", help="continue the sweep in DIR: run only its missing points")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object (no progress bar)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .sweeps import SweepError, sweep
+
+    if args.scheduler is not None and args.workers is not None:
+        raise SweepError("--workers sets the size of the local cluster; it cannot be used with --scheduler")
+    if not args.vary:
+        raise SweepError("nothing to vary: give at least one --vary NAME=LO:HI:N")
+    try:
+        res = sweep(
+            args.scenario,
+            args.vary,
+            samples=args.samples,
+            seed=args.seed,
+            client=args.scheduler,
+            out=args.out,
+            resume=args.resume,
+            workers=args.workers,
+            progress=not args.json,
+            timeout=args.timeout,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"micromacro sweep: the finished points are in {args.out}/checkpoints; "
+            "rerun the same command with --resume to continue",
+            file=sys.stderr,
+        )
+        raise
+    s = res.summary
+    if args.json:
+        print(json.dumps(s, sort_keys=True))
+        return 0
+    statuses = ", ".join(f"{n} {k}" for k, n in s["statuses"].items())  # type: ignore[attr-defined]
+    print(f"{s['points']} points ({statuses}); ran {s['ran']}, resumed {s['resumed']}")
+    if s["median_final_error_m"] is not None:
+        print(
+            f"final error over the ok points: median {s['median_final_error_m']:.3e} m, "
+            f"worst {s['worst_final_error_m']:.3e} m"
+        )
+    print(f"wrote {args.out}/sweep.parquet and {args.out}/sweep.png")
+    return 0
