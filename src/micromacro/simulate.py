@@ -338,7 +338,7 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     smin = np.zeros(N)
     cond = np.zeros(N)
     reach = np.zeros(N)
-    tip = ctrl.config.constraint_joints[0]
+    tip = ctrl.macro_tip_frame
     rigid_nominal = ctrl.macro_law.rigid
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
         q, v = xi[:n], xi[n:]

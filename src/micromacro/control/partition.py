@@ -241,7 +241,7 @@ class ConstraintController:
     def mobility(self, q: Array) -> float:
         """sigma_min of M'^-1 [m/s^2 per N m]: how strongly the C actuators move the
         end-effector (M' of eq. 12 is the end-effector inertia they see; zero at singularity)."""
-        return float(np.linalg.svd(np.linalg.inv(self.effective_inertia(q)), compute_uv=False).min())
+        return _mobility(self.effective_inertia(q))
 
     def effective_inertia(self, q: Array) -> Array:
         """M' = M2 Mtilde^-1 D (12), shape (p, p), from the nominal model at rest in ``q``."""
@@ -384,7 +384,7 @@ class ConstraintController:
                 time=t,
                 joint=joint,
             )
-        mob = 1.0 / max(np.linalg.svd(m_prime, compute_uv=False).max(), 1e-300)
+        mob = _mobility(m_prime)
         if mob < self.config.singularity_ratio * self.mobility0:
             raise OutOfReach(self._reach_message(t, q, mob), time=t, joint=self._worst_joint(q))
 
@@ -407,6 +407,11 @@ class ConstraintController:
             "the macro arm deviates farther than the micro arm can reach - slow the motion (smaller w) "
             "or soften the macro law"
         )
+
+
+def _mobility(m_prime: Array) -> float:
+    """sigma_min(M'^-1) = 1 / sigma_max(M') [m/s^2 per N m] (zero at singularity)."""
+    return 1.0 / max(float(np.linalg.svd(m_prime, compute_uv=False).max()), 1e-300)
 
 
 def _index(idx: list[int] | tuple[int, ...]) -> slice | NDArray[np.intp]:
