@@ -29,6 +29,15 @@ class Path(Protocol):
     def acceleration(self, t: float) -> Array: ...
 
 
+def kinematics(path: Path, t: float) -> Array:
+    """Rows p_d, p_d', p_d'' at ``t`` [s], shape (3, 3) [m, m/s, m/s^2]; one call of the path's
+    own ``kinematics`` when it has one (the closed loop needs all three at every evaluation)."""
+    own = getattr(path, "kinematics", None)
+    if own is not None:
+        return own(t)
+    return np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+
+
 def sample(path: Path, times: Array) -> Array:
     """p_d at each of ``times`` [s], shape (len(times), 3)."""
     return np.array([path.position(float(t)) for t in times])
@@ -102,6 +111,15 @@ class ArcPath:
         r, d2 = self.radius, dphi * dphi
         return np.array((r * (ddphi * -s - d2 * c), r * (ddphi * c - d2 * s), r * (ddphi * 0.0 - d2 * 0.0)))
 
+    def kinematics(self, t: float) -> Array:
+        """Rows position, velocity, acceleration (3, 3): the three methods above in one."""
+        phi, dphi, ddphi = self._phi(t)
+        c, s = math.cos(phi), math.sin(phi)
+        (cx, cy, cz), r = self.centre, self.radius
+        k, d2 = r * dphi, dphi * dphi
+        rows = (cx + r * c, cy + r * s, cz + r * 0.0, -k * s, k * c, k * 0.0, r * (-ddphi * s - d2 * c))
+        return np.array((*rows, r * (ddphi * c - d2 * s), r * (ddphi * 0.0 - d2 * 0.0))).reshape(3, 3)
+
 
 @dataclass(frozen=True)
 class LinePath:
@@ -127,3 +145,9 @@ class LinePath:
 
     def acceleration(self, t: float) -> Array:
         return _profile(t, self.w)[2] * (np.array(self.end) - np.array(self.start))
+
+    def kinematics(self, t: float) -> Array:
+        """Rows position, velocity, acceleration (3, 3)."""
+        a, d = np.array(self.start), np.array(self.end) - np.array(self.start)
+        s = _profile(t, self.w)
+        return np.array((a + s[0] * d, s[1] * d, s[2] * d))

@@ -20,15 +20,15 @@ import math
 import time
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
-from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import root
 
-from . import __version__
+from . import __version__, kernels
 from .control.partition import ConstraintController
-from .exceptions import MicromacroError, OutOfReach, SimulationError, StateError
-from .paths import Path, sample
+from .exceptions import ControlError, MicromacroError, OutOfReach, SimulationError, SingularPartition, StateError
+from .paths import ArcPath, LinePath, Path, kinematics, sample
 from .results import SimulationResult
 from .robot import FlexibleRobot
 
@@ -45,8 +45,93 @@ class _Budget(Exception):
         self.t, self.x = t, x
 
 
+_WORLD = pin.Convention.WORLD
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def loop_constants(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    projections: tuple[Array, Array] | None = None,
+) -> tuple[Array, NDArray[np.int64]]:
+    """The closed loop's constants packed for :mod:`micromacro.kernels`: (cf, ci).
+
+    ``projections``: (P of the plant, P of the nominal model), each mapping the modal coordinates
+    to the engine's segment joints (default: the robots' own, in Pinocchio's joint order)."""
+    nom, law = controller.nominal, controller.macro_law
+    pp, pn = projections or (plant.projection, nom.projection)
+    if law._pieces is None:
+        raise ControlError("the macro law's reference has no spline: build it with solve_reference")
+    n, m, p = plant.nq, plant.actuation_matrix.shape[1], controller.p
+    lay = kernels.Layout()
+    csc_p, csc_n = kernels.csc(pp), kernels.csc(pn)
+    kind, params = _compiled_path(controller.path)
+    lay.ci[: kernels.PATH_KIND + 1] = [
+        n,
+        m,
+        p,
+        nom.n_rigid,
+        pp.shape[0],
+        pn.shape[0],
+        len(csc_p[1]),
+        len(csc_n[1]),
+        int(controller._simple),
+        len(law._knots),
+        kind,
+    ]
+    lay.cf[kernels.KP], lay.cf[kernels.KV] = controller.gains.kp, controller.gains.kv
+    lay.cf[kernels.REACH2] = (controller.config.reach_ratio * controller.micro_reach) ** 2
+    lay.cf[kernels.MOBILITY_MIN] = controller.config.singularity_ratio * controller.mobility0
+    lay.cf[kernels.DIVERGENCE] = DIVERGENCE_LIMIT
+    lay.float_array(kernels.PROJ_PLANT, pp)
+    lay.float_array(kernels.PROJ_NOM, pn)
+    for (ptr, rows, val), slots in ((csc_p, kernels.PTR_PLANT), (csc_n, kernels.PTR_NOM)):
+        lay.int_array(slots, ptr)
+        lay.int_array(slots + 1, rows)
+        lay.float_array(slots + 2, val)
+    lay.float_array(kernels.KD_PLANT, plant._kd)
+    lay.float_array(kernels.KD_NOM, nom._kd)
+    lay.float_array(kernels.B, plant.actuation_matrix)
+    lay.float_array(kernels.B12_B22INV, controller.B12_B22inv)
+    lay.float_array(kernels.BBAR, controller.Bbar)
+    lay.float_array(kernels.B21, controller.B21)
+    lay.float_array(kernels.B22INV, controller.B22_inv)
+    lay.float_array(kernels.G, controller.G)
+    knots = law._knots
+    rest = [law._feedforward(knots[0] - 1.0), law._feedforward(knots[-1] + 1.0)]  # at rest outside the grid
+    lay.float_array(kernels.KNOTS, np.concatenate([knots, law._pieces.ravel(), *rest, law._kp, law._kd]))
+    for slot, idx in (
+        (kernels.AX, controller.ax),
+        (kernels.R1, controller.r1),
+        (kernels.R2, controller.r2),
+        (kernels.U_IDX, controller.u_idx),
+        (kernels.C_IDX, controller.c_idx),
+        (kernels.MACRO, law.macro),
+    ):
+        lay.int_array(slot, idx)
+    lay.float_array(kernels.PATH, params)
+    return lay.pack()
+
+
+def _compiled_path(path: Path) -> tuple[int, list[float]]:
+    """(kind, parameters) of a path the kernel evaluates itself (the library's own, exactly
+    their types), else the kind that has Python pass the path in."""
+    if type(path) is ArcPath:
+        return kernels.PATH_ARC, [path.w, path.radius, path.theta_f, path.phi0, *path.centre]
+    if type(path) is LinePath:
+        return kernels.PATH_LINE, [path.w, *path.start, *path.end]
+    return kernels.PATH_PYTHON, [0.0]
+
+
 class ClosedLoop:
-    """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,))."""
+    """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)).
+
+    One evaluation: :func:`micromacro.kernels.prepare` (segment-joint states, the macro law's
+    acceleration), Pinocchio's passes on the nominal model, the plant and the rigid macro model
+    (each on the loop's own ``Data``), then :func:`micromacro.kernels.closed_loop` (eqs. 1,
+    5-17). The readable numpy form of the same equations is
+    :meth:`~micromacro.control.partition.ConstraintController.torques` with the robots' public
+    ``mass_matrix`` and ``nonlinear_effects`` (:meth:`reference_rhs`)."""
 
     def __init__(self, plant: FlexibleRobot, controller: ConstraintController, path: Path) -> None:
         if plant.coordinate_names != controller.nominal.coordinate_names:
@@ -54,6 +139,8 @@ class ClosedLoop:
                 f"plant coordinates {plant.coordinate_names} differ from the controller's "
                 f"{controller.nominal.coordinate_names}: the plant and the nominal model must share their structure"
             )
+        if path is not controller.path:
+            raise StateError("the closed loop's path must be its controller's: build the controller on this path")
         self.plant = plant
         self.controller = controller
         self.path = path
@@ -63,14 +150,42 @@ class ClosedLoop:
         self.nominal_kinematics = controller.config.measurement == "nominal-kinematics"
         self.evaluations = 0
         self.budget = math.inf
-        # hot path: the plant and the nominal model share q_full = P q when their P agree; B = [I; 0]
-        # (rigid joints first) adds tau to the first rows of -h
-        self._shared_projection = np.array_equal(plant.projection, controller.nominal.projection)
-        self._sensor = controller.nominal if self.nominal_kinematics else plant
-        m = self.B.shape[1]
-        self._b_identity = np.array_equal(self.B, np.eye(self.n, m))
-        self._path_t: float | None = None
-        self._path_state: tuple[Array, Array, Array] = (np.zeros(3), np.zeros(3), np.zeros(3))
+        self._cf, self._ci = loop_constants(plant, controller)
+        nom, law = controller.nominal, controller.macro_law
+        # private workspaces: the robots' own Data stay free for the user's queries
+        self._mp, self._dp = plant.model, plant.model.createData()
+        self._mn, self._dn = nom.model, nom.model.createData()
+        self._mr, self._dr = law._model, law._model.createData()
+        self._fid_n, self._tip = nom._frame_id, controller._tip_fid
+        self._fid_p = plant._frame_id
+        if self.nominal_kinematics:
+            self._ms, self._ds, self._fid_s = self._mn, self._dn, self._fid_n
+        else:
+            self._ms, self._ds, self._fid_s = self._mp, self._dp, self._fid_p
+        nvp, nvn, nr, p = plant.model.nv, nom.model.nv, nom.n_rigid, controller.p
+        self._work = w = np.zeros(2 * nvp + 2 * nvn + 3 * nr + 9)  # kernels.prepare's output, as views:
+        self._qp, self._vp = w[:nvp], w[nvp : 2 * nvp]
+        o = 2 * nvp
+        self._qn, self._vn = w[o : o + nvn], w[o + nvn : o + 2 * nvn]
+        o += 2 * nvn
+        self._th, self._dth, self._acc = w[o : o + nr], w[o + nr : o + 2 * nr], w[o + 2 * nr : o + 3 * nr]
+        self._compiled_path = self._ci[kernels.PATH_KIND] != kernels.PATH_PYTHON
+        self._path_rows = w[o + 3 * nr :].reshape(3, 3)  # the path at t, when prepare evaluates it
+        self._zero_n = np.zeros(nvn)
+        nu = len(controller.u_idx)
+        self._aux = a = np.zeros(nu + 2 * p + p * p + p)  # [U | C | M' | delta | delta']
+        self._u, self._c = a[:nu], a[nu : nu + p]
+        self._m_prime = a[nu + p : nu + p + p * p].reshape(p, p)
+        self._delta = a[nu + p + p * p : nu + 2 * p + p * p]
+        self._ws = np.zeros(kernels.workspace_size(self.n, nu + p, p, max(nvp, nvn)))
+        self._paths: dict[float, Array] = {}
+        self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
+            self._cf, self._ci, self._work,
+            self._mn, self._dn, self._qn, self._vn, self._zero_n, self._fid_n, self._tip,
+            self._mp, self._dp, self._qp, self._vp,
+            self._ms, self._ds, self._fid_s,
+            self._mr, self._dr, self._th, self._dth, self._acc,
+        )  # fmt: skip
 
     def measure(self, t: float, q: Array, v: Array) -> tuple[Array, Array]:
         """(delta, delta') [m, m/s] as the controller measures them."""
@@ -82,63 +197,76 @@ class ClosedLoop:
     def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """(q'', tau, M', delta) at (t, q, v)."""
         x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
-        qdd, u, c, m_prime, delta, _, _ = self._evaluate(t, x)
+        qdd = self._rhs(t, x)[self.n :]
         ctrl = self.controller
         tau = np.empty(len(ctrl.u_idx) + ctrl.p)
-        tau[ctrl._u] = u
-        tau[ctrl._c] = c
-        return qdd, tau, m_prime, delta
+        tau[ctrl._u] = self._u
+        tau[ctrl._c] = self._c
+        return qdd, tau, self._m_prime.copy(), self._delta.copy()
 
-    def _path_at(self, t: float) -> tuple[Array, Array, Array]:
-        """(p_d, p_d', p_d'') at t; kept for the evaluations at the same t (Jacobian, Newton)."""
-        if t != self._path_t:
-            path = self.path
-            self._path_state = (path.position(t), path.velocity(t), path.acceleration(t))
-            self._path_t = t
-        return self._path_state
+    def reference_rhs(self, t: float, x: Array) -> Array:
+        """The same right-hand side in numpy from the public API (eq. 1 with the controller's
+        :meth:`~micromacro.control.partition.ConstraintController.torques`): slow, readable, and an
+        independent check of the compiled one."""
+        n = self.n
+        q, v = x[:n], x[n:]
+        delta, ddelta = self.measure(t, q, v)
+        tau, *_ = self.controller.torques(t, q, v, delta, ddelta)
+        f = self.B @ tau - self.plant.nonlinear_effects(q, v)
+        return np.concatenate([v, np.linalg.solve(self.plant.mass_matrix(q), f)])
 
-    def _evaluate(self, t: float, x: Array) -> tuple[Array, Array, Array, Array, Array, Array, Array]:
-        """The work of one right-hand side at x = [q; q'] (contiguous): one Pinocchio pass per
-        model (plant, controller model, rigid macro model), then eqs. (5)-(17) and (1).
+    def _path_at(self, t: float) -> Array:
+        """Rows p_d, p_d', p_d'' at t, kept for the evaluations at the same t (Radau's stages,
+        the Jacobian's columns)."""
+        rows = self._paths.get(t)
+        if rows is None:
+            if len(self._paths) > 16:
+                self._paths.clear()
+            rows = self._paths[t] = kinematics(self.path, t)
+        return rows
 
-        Returns (q'', U, C, M', delta, p_d, macro tip of the controller's model)."""
-        plant, ctrl = self.plant, self.controller
-        ax = ctrl._ax
-        p_d, v_d, a_d = self._path_at(t)
-        xf = plant._full_state(x)
-        m_n, h_n, a, adq = ctrl._nominal_terms(x, xf if self._shared_projection else ctrl.nominal._full_state(x))
-        tip = ctrl.nominal._frame_position(ctrl._tip_fid)
-        m, h = plant._dynamics(x, xf)
-        sensor = self._sensor
-        delta = (sensor._frame_position(sensor._frame_id) - p_d)[ax]
-        ddelta = (sensor._frame_velocity(sensor._frame_id) - v_d)[ax]
-        u, c, m_prime = ctrl._partition(t, x, m_n, h_n, a, adq, a_d[ax], delta, ddelta)
-        f = -h  # B tau - h (1)
-        if self._b_identity:
-            f[ctrl._u] += u
-            f[ctrl._c] += c
-        else:
-            tau = np.empty(len(ctrl.u_idx) + ctrl.p)
-            tau[ctrl._u] = u
-            tau[ctrl._c] = c
-            f += self.B @ tau
-        _, qdd, info = _dposv(m, f)  # Cholesky of the plant's M
-        if info != 0:
-            qdd = np.linalg.solve(m, f)
-        return qdd, u, c, m_prime, delta, p_d, tip
+    def _rhs(self, t: float, x: Array) -> Array:
+        """One evaluation (x contiguous); leaves U, C, M' and delta in the loop's buffers."""
+        cf, ci, work, mn, dn, qn, vn, zero, fid, tip, mp, dp, qp, vp, ms, ds, fs, mr, dr, th, dth, acc = self._bound
+        if not kernels.prepare(x, t, cf, ci, work):
+            raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
+        pin.forwardKinematics(mn, dn, qn, vn, zero)  # data.a: Jdot q'
+        m_nom = pin.crba(mn, dn, qn, _WORLD)  # placements and joint Jacobians too
+        h_nom = pin.nonLinearEffects(mn, dn, qn, vn)
+        jac = pin.getFrameJacobian(mn, dn, fid, _LWA)
+        bias = pin.getFrameClassicalAcceleration(mn, dn, fid, _LWA).linear
+        tip_nom = pin.updateFramePlacement(mn, dn, tip).translation
+        m_pl = pin.crba(mp, dp, qp, _WORLD)
+        h_pl = pin.nonLinearEffects(mp, dp, qp, vp)
+        p_s = pin.updateFramePlacement(ms, ds, fs).translation
+        v_s = pin.getFrameVelocity(ms, ds, fs, _LWA).linear
+        tau_r = pin.rnea(mr, dr, th, dth, acc)
+        out = np.empty(2 * self.n)
+        path = self._path_rows if self._compiled_path else self._path_at(t)
+        status = kernels.closed_loop(
+            x, m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
+        )
+        if status != kernels.OK:
+            self._failed(status, t, x)
+        return out
+
+    def _failed(self, status: int, t: float, x: Array) -> None:
+        """Raise the error a kernel status stands for (reach: after the exact check)."""
+        if status == kernels.MTILDE_SINGULAR:
+            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")
+        if status == kernels.PLANT_NOT_PD:
+            raise SimulationError(
+                _state_message("the plant's mass matrix is not positive definite", t, x, self.plant),
+                time=t,
+                state=x.copy(),
+            )
+        self.controller.check_reach(t, x[: self.n], self._m_prime)  # raises OutOfReach with the diagnosis
 
     def __call__(self, t: float, x: Array) -> Array:
         self.evaluations += 1
         if self.evaluations > self.budget:
             raise _Budget(t, x.copy())
-        n = self.n
-        xs = x.tolist()  # the divergence test on Python floats: cheaper than numpy at this size
-        if not math.isfinite(sum(xs)) or max(map(abs, xs[n:])) > DIVERGENCE_LIMIT:
-            raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
-        qdd, _, _, m_prime, _, p_d, tip = self._evaluate(t, x)
-        if not self.controller._reach_ok(p_d, tip, m_prime):
-            self.controller.check_reach(t, x[:n], m_prime)  # raises OutOfReach with the diagnosis
-        return np.concatenate((x[n:], qdd))
+        return self._rhs(t, x)
 
     def jacobian(self, t: float, x: Array) -> Array:
         """df/dx by forward differences with a fixed relative step (1e-7 max(1, |x_i|)).

@@ -21,9 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..exceptions import ControlError, OutOfReach, SingularPartition
 from ..paths import Path
@@ -180,7 +178,8 @@ class ConstraintController:
         b21, b22 = b[np.ix_(self.r2, self.u_idx)], b[np.ix_(self.r2, self.c_idx)]
         if abs(np.linalg.det(b22)) < 1e-12:
             raise SingularPartition(f"B22 of constraint joints {list(config.constraint_joints)} is singular")
-        self.B22_inv = np.linalg.inv(b22)
+        self.B22 = b22
+        self.B22_inv = np.linalg.inv(b22)  # constant p x p, inverted once
         self.B12_B22inv = b12 @ self.B22_inv
         self.Bbar = b11 - self.B12_B22inv @ b21  # (6)
         self.B21 = b21
@@ -207,7 +206,7 @@ class ConstraintController:
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
         self.macro_tip_frame = joints[self.c_idx[0]]
         self.micro_reach = self._micro_reach()
-        self._hot_path(b22)
+        self._hot_path()
 
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
@@ -261,7 +260,10 @@ class ConstraintController:
         return np.vstack([mbar, a])
 
     def torques(self, t: float, q: Array, v: Array, delta: Array, ddelta: Array) -> tuple[Array, Array, Array, Array]:
-        """Actuator torques at time ``t`` [s] in state (q, v).
+        """Actuator torques at time ``t`` [s] in state (q, v), eqs. (5)-(17) in numpy.
+
+        This is the readable form; the closed loop evaluates the same equations compiled
+        (:mod:`micromacro.kernels`), and the tests hold the two together.
 
         Args:
             delta: path error p_ee - p_d [m] on the constrained axes, shape (p,).
@@ -270,88 +272,38 @@ class ConstraintController:
         Returns:
             (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,).
         """
-        x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
-        m, h, a, adq = self._nominal_terms(x, self.nominal._full_state(x))
-        u, c, m_prime = self._partition(t, x, m, h, a, adq, self.path.acceleration(t)[self._ax], delta, ddelta)
-        tau = np.empty(len(self.u_idx) + self.p)
+        nom, p, r2 = self.nominal, self.p, self.r2
+        terms = nom.dynamics_terms(q, v)
+        m, h = terms.mass_matrix, terms.nonlinear_effects
+        a, adq = terms.jacobian[self.ax], terms.bias_acceleration[self.ax]  # A, Adot q'
+        nr = nom.n_rigid
+        u = self.macro_law(t, np.asarray(q[:nr], float), np.asarray(v[:nr], float))
+        hbar = h[self.r1] - self.B12_B22inv @ h[r2]  # (6)
+        htilde = np.concatenate([hbar, adq - self.path.acceleration(t)[self.ax]])  # (10), Edot = p_d''
+        bt_u = np.concatenate([self.Bbar @ u, np.zeros(p)])  # Btilde U (10)
+        d = np.zeros((m.shape[0], p))
+        d[-p:] = np.eye(p)  # D = [0; I] (10)
+        try:
+            sol = np.linalg.solve(self._mtilde(m, a), np.column_stack([d, bt_u - htilde]))
+        except np.linalg.LinAlgError:
+            raise SingularPartition(
+                f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector"
+            ) from None
+        m_prime = m[r2] @ sol[:, :p]  # M' = M2 Mtilde^-1 D (12)
+        h_prime = m[r2] @ sol[:, p] + h[r2] - self.B21 @ u  # h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12)
+        w = -self.gains.kv * np.asarray(ddelta, float) - self.gains.kp * np.asarray(delta, float)  # (14)
+        c = np.linalg.solve(self.B22, m_prime @ w + h_prime - self.G)  # (13), (17)
+        tau = np.empty(len(self.u_idx) + p)
         tau[self._u] = u
         tau[self._c] = c
         return tau, u, c, m_prime
 
     # ------------------------------------------------------------------ hot path
-    def _hot_path(self, b22: Array) -> None:
-        """Constants and buffers of :meth:`_partition`, which the closed loop calls directly."""
-        n, p = self.nominal.nq, self.p
+    def _hot_path(self) -> None:
+        """Indices the closed loop reads (:func:`micromacro.simulate.loop_constants`)."""
         self._fid = self.nominal._frame_id
         self._tip_fid = self.nominal._frame(self.macro_tip_frame)
-        self._ax, self._r2, self._u, self._c = (_index(i) for i in (self.ax, self.r2, self.u_idx, self.c_idx))
-        self._r1 = np.array(self.r1, dtype=np.intp)
-        # B = [I; 0] (simple): Bbar U puts each U in the row of Mtilde's top block its actuator drives
-        unit = self._simple and all(np.count_nonzero(col) == 1 and col.sum() == 1.0 for col in self.Bbar.T)
-        self._bu = _index([int(np.flatnonzero(col)[0]) for col in self.Bbar.T]) if unit else None
-        self._b22 = None if self._simple and np.array_equal(b22, np.eye(p)) else scipy.linalg.lu_factor(b22)
-        self._mt = np.empty((n, n))  # Mtilde (10)
-        self._rhs = np.zeros((n, p + 1))  # [D, Btilde U - htilde] (10), (12)
-        self._rhs[n - p :, :p] = np.eye(p)  # D = [0; I]
-
-    def _nominal_terms(self, x: Array, xf: Array) -> tuple[Array, Array, Array, Array]:
-        """(M, h, A, Adot q') of the controller's model at x = [q; q'] (one Pinocchio pass)."""
-        nom = self.nominal
-        m, h = nom._dynamics(x, xf, bias=True)
-        return m, h, nom._frame_jacobian(self._fid, self._ax), nom._frame_bias(self._fid)[self._ax]
-
-    def _partition(
-        self, t: float, x: Array, m: Array, h: Array, a: Array, adq: Array, edot: Array, delta: Array, ddelta: Array
-    ) -> tuple[Array, Array, Array]:
-        """(U, C, M') from the controller model's terms at x = [q; q'], eqs. (5)-(17)."""
-        nr, n, p = self.nominal.n_rigid, m.shape[0], self.p
-        k = n - p
-        u = self.macro_law(t, x[:nr], x[n : n + nr])
-        mt, rhs, r1, r2 = self._mt, self._rhs, self._r1, self._r2
-        if self._simple:  # B12 = B21 = 0: Mbar = M1, hbar = h1 (6)
-            mt[:k] = m.take(r1, axis=0)
-            bt_u = -h.take(r1)
-            if self._bu is None:
-                bt_u += self.Bbar.dot(u)
-            else:
-                bt_u[self._bu] += u
-        else:
-            mt[:k] = m.take(r1, axis=0) - self.B12_B22inv @ m[r2]  # (6)
-            bt_u = self.Bbar @ u - (h.take(r1) - self.B12_B22inv @ h[r2])
-        mt[k:] = a  # Mtilde = [Mbar; A] (10)
-        g = self.gains
-        w = -g.kv * ddelta - g.kp * delta  # the designed error dynamics (14)
-        # (12) and (13) at once: M' w + h' = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2, so the LU of
-        # Mtilde solves for [Mtilde^-1 D, Mtilde^-1 (D w + Btilde U - htilde)]: M' and M' w + h' - h2
-        rhs[:k, p] = bt_u  # Btilde U - htilde, htilde = [hbar; Adot q' - Edot] (10)
-        rhs[k:, p] = edot - adq + w
-        sol, info = _dgesv(mt, rhs)[2:]
-        if info > 0:
-            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")
-        y = m[r2].dot(sol)
-        m_prime = y[:, :p]  # M' (12)
-        c = y[:, p] + h[r2] - self.G  # B22 C = M' w + h' - G (13), (17)
-        if not self._simple:
-            c -= self.B21.dot(u)  # h' of (12)
-        if self._b22 is not None:
-            c = scipy.linalg.lu_solve(self._b22, c)
-        return u, c, m_prime
-
-    def _reach_ok(self, p_d: Array, tip: Array, m_prime: Array) -> bool:
-        """Both tests of :meth:`check_reach`, cheaply (``tip``: the macro tip of the nominal model
-        at the state; sigma_max(M') in closed form for p = 2): False when check_reach may raise."""
-        cfg = self.config
-        d = (p_d - tip)[self._ax].tolist()
-        if math.fsum(di * di for di in d) > (cfg.reach_ratio * self.micro_reach) ** 2:
-            return False
-        if self.p == 2:
-            a, b, c, e = m_prime.ravel().tolist()
-            s = a * a + b * b + c * c + e * e
-            det = a * e - b * c
-            smax = math.sqrt(0.5 * (s + math.sqrt(max(s * s - 4.0 * det * det, 0.0))))
-        else:
-            smax = float(np.linalg.svd(m_prime, compute_uv=False)[0])
-        return 1.0 / max(smax, 1e-300) >= cfg.singularity_ratio * self.mobility0
+        self._ax, self._u, self._c = (_index(i) for i in (self.ax, self.u_idx, self.c_idx))
 
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and

@@ -1,0 +1,472 @@
+"""Compiled kernels of the closed loop's right-hand side (numba, cached on disk).
+
+One evaluation of x' = f(t, x) is Pinocchio's passes (called from Python by
+:class:`micromacro.simulate.ClosedLoop`) and the algebra around them. At the paper robot's size
+(6 coordinates, 22 segment joints) that algebra is some fifty small array operations; in numpy
+each costs a fixed ~0.5 us of interpreter overhead, together about twice Pinocchio's own time.
+Here it is two compiled calls: :func:`prepare` before the passes and :func:`closed_loop` after.
+
+The equations are the same as in :mod:`micromacro.control.partition` (eqs. 5-17, written there
+in numpy as the readable reference) and :mod:`micromacro.robot` (eq. 1); the tests check the two
+against each other. Shapes: n coordinates, nv segment joints of a model, m actuators, p
+constrained axes, k = n - p, nr rigid joints.
+
+Constants travel in two flat arrays (one dispatch argument each instead of a dozen): ``cf``
+(float64) and ``ci`` (int64), laid out by :class:`Layout`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+# status codes of closed_loop()
+OK = 0
+DIVERGED = 1  # non-finite state or a rate beyond the divergence limit
+MTILDE_SINGULAR = 2  # eq. (10)'s Mtilde has a zero pivot
+PLANT_NOT_PD = 3  # the plant's mass matrix is not positive definite
+OUT_OF_REACH = 4  # the path point is beyond reach_ratio of the micro arm's reach
+NEAR_SINGULAR = 5  # 1 / sigma_max(M') below the singularity threshold (exact, p <= 2)
+CHECK_MOBILITY = 6  # p > 2 and the Frobenius bound is inconclusive: decide in Python
+
+# Layout of the constants. ci (int64) starts with these header entries, then holds one slot per
+# array below: the array's offset in cf (float arrays) or in ci (index arrays).
+N, M, P, NR, NV_PLANT, NV_NOM, NNZ_PLANT, NNZ_NOM, SIMPLE, N_KNOTS, PATH_KIND = range(11)
+# path kinds: evaluated in Python and passed in, or one of the library's own, evaluated in prepare()
+PATH_PYTHON, PATH_ARC, PATH_LINE = range(3)
+(
+    PROJ_PLANT,  # cf: P of the plant, dense (nv_plant, n)
+    PROJ_NOM,  # cf: P of the nominal model, dense (nv_nom, n)
+    PTR_PLANT,  # ci: the plant's P by columns (n + 1,), then its rows (nnz,); values in cf
+    ROW_PLANT,
+    VAL_PLANT,
+    PTR_NOM,
+    ROW_NOM,
+    VAL_NOM,
+    KD_PLANT,  # cf: [K D] (n, 2 n) of the plant
+    KD_NOM,
+    B,  # cf: B (n, m)
+    B12_B22INV,  # cf: B12 B22^-1 (k, p)      (6)
+    BBAR,  # cf: Bbar (k, m - p)              (6)
+    B21,  # cf: B21 (p, m - p)
+    B22INV,  # cf: B22^-1 (p, p)
+    G,  # cf: the gravity term G (p,)          (17)
+    KNOTS,  # cf: the reference's knots (n_knots,), then its feedforward pieces (n_knots - 1, nr, 4),
+    #         the rest feedforward before and after the grid (2, nr), Kp (nr,), Kd (nr,)
+    AX,  # ci: constrained axes (p,)
+    R1,  # ci: rows 1 (k,)
+    R2,  # ci: rows 2 (p,)
+    U_IDX,  # ci: the U actuators (m - p,)
+    C_IDX,  # ci: the C actuators (p,)
+    MACRO,  # ci: the macro joints in the rigid model (m - p,)
+    PATH,  # cf: the path's parameters: arc (w, r, theta_f, phi0, centre (3,)), line (w, start (3,), end (3,))
+) = range(11, 35)
+HEADER = 35
+# cf starts with these scalars
+KP, KV, REACH2, MOBILITY_MIN, DIVERGENCE = range(5)
+SCALARS = 5
+
+
+class Layout:
+    """Builds (cf, ci): appends each constant array to the flat float64 or int64 buffer and
+    records its offset in its ci slot."""
+
+    def __init__(self) -> None:
+        self.ci = [0] * HEADER
+        self.cf: list[float] = [0.0] * SCALARS
+        self.ci_tail: list[int] = []
+
+    def float_array(self, slot: int, a: object) -> None:
+        self.ci[slot] = len(self.cf)
+        self.cf += np.asarray(a, dtype=np.float64).ravel().tolist()
+
+    def int_array(self, slot: int, a: object) -> None:
+        self.ci[slot] = HEADER + len(self.ci_tail)
+        self.ci_tail += [int(v) for v in np.asarray(a).ravel()]
+
+    def pack(self) -> tuple[Array, NDArray[np.int64]]:
+        return np.array(self.cf, np.float64), np.array(self.ci + self.ci_tail, np.int64)
+
+
+def csc(p: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+    """The projection q_full = P q (shape (nv, n)) by columns: (column pointers (n + 1,), rows, values).
+    A rigid joint's column has one entry; a mode's column has one per segment joint of its link."""
+    ptr, rows, vals = [0], [], []
+    for column in p.T:
+        nz = np.flatnonzero(column)
+        rows += nz.tolist()
+        vals += column[nz].tolist()
+        ptr.append(len(rows))
+    return np.array(ptr, np.int64), np.array(rows, np.int64), np.array(vals, np.float64)
+
+
+# ----------------------------------------------------------------------------- linear algebra
+@njit(cache=True)
+def _project(mf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array, tmp: Array) -> None:
+    """out = P^T mf P (n x n) for symmetric mf (nv x nv), P by columns (csc); tmp: (n, nv) workspace."""
+    n, nv = tmp.shape
+    tmp[:, :] = 0.0
+    for b in range(n):  # tmp = P^T mf: row b = sum over column b of P[j, b] mf[j, :]
+        for e in range(ptr[b], ptr[b + 1]):
+            j, w = row[e], val[e]
+            for i in range(nv):
+                tmp[b, i] += w * mf[j, i]
+    for a in range(n):  # out = tmp P, symmetric: the upper triangle, mirrored
+        for b in range(a, n):
+            s = 0.0
+            for e in range(ptr[b], ptr[b + 1]):
+                s += tmp[a, row[e]] * val[e]
+            out[a, b] = s
+            out[b, a] = s
+
+
+@njit(cache=True)
+def _project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array) -> None:
+    """out = P^T hf."""
+    for a in range(out.shape[0]):
+        s = 0.0
+        for e in range(ptr[a], ptr[a + 1]):
+            s += val[e] * hf[row[e]]
+        out[a] = s
+
+
+@njit(cache=True)
+def lu_solve(a: Array, b: Array) -> bool:
+    """Solve a X = b in place (a: (n, n) overwritten by its LU factors, b: (n, r) by X) by
+    Gaussian elimination with partial pivoting. False when a pivot is zero (a singular)."""
+    n = a.shape[0]
+    r = b.shape[1]
+    for kk in range(n):
+        piv = kk
+        big = abs(a[kk, kk])
+        for i in range(kk + 1, n):
+            if abs(a[i, kk]) > big:
+                big, piv = abs(a[i, kk]), i
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        if piv != kk:
+            for j in range(n):
+                a[kk, j], a[piv, j] = a[piv, j], a[kk, j]
+            for j in range(r):
+                b[kk, j], b[piv, j] = b[piv, j], b[kk, j]
+        inv = 1.0 / a[kk, kk]
+        for i in range(kk + 1, n):
+            f = a[i, kk] * inv
+            if f != 0.0:
+                for j in range(kk + 1, n):
+                    a[i, j] -= f * a[kk, j]
+                for j in range(r):
+                    b[i, j] -= f * b[kk, j]
+    for kk in range(n - 1, -1, -1):
+        for j in range(r):
+            s = b[kk, j]
+            for i in range(kk + 1, n):
+                s -= a[kk, i] * b[i, j]
+            b[kk, j] = s / a[kk, kk]
+    return True
+
+
+@njit(cache=True)
+def cholesky_solve(a: Array, b: Array) -> bool:
+    """Solve a x = b in place for symmetric positive definite a (n, n; overwritten by its
+    Cholesky factor L in the lower triangle) and b (n,). False when a is not positive definite."""
+    n = a.shape[0]
+    for j in range(n):
+        s = a[j, j]
+        for kk in range(j):
+            s -= a[j, kk] * a[j, kk]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for kk in range(j):
+                s -= a[i, kk] * a[j, kk]
+            a[i, j] = s / d
+    for i in range(n):  # L y = b
+        s = b[i]
+        for kk in range(i):
+            s -= a[i, kk] * b[kk]
+        b[i] = s / a[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        s = b[i]
+        for kk in range(i + 1, n):
+            s -= a[kk, i] * b[kk]
+        b[i] = s / a[i, i]
+    return True
+
+
+# ----------------------------------------------------------------------------- the closed loop
+@njit(cache=True)
+def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -> bool:
+    """Before Pinocchio's passes: the segment-joint states of both models and the macro law's
+    joint-space acceleration (see :class:`micromacro.control.macro.MacroComputedTorque`):
+
+        work = [P_plant q | P_plant q' | P_nom q | P_nom q' | theta | theta' | acc | path (3, 3)]
+        acc  = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (feedforward: a cubic in t)
+        path = rows p_d, p_d', p_d'' of :class:`~micromacro.paths.ArcPath` (eq. 20) or
+               :class:`~micromacro.paths.LinePath` (the same formulas as there)
+
+    False (and nothing written) when x is not finite or a rate exceeds the divergence limit."""
+    n, nr = ci[N], ci[NR]
+    lim = cf[DIVERGENCE]
+    for i in range(2 * n):
+        xi = x[i]
+        if not math.isfinite(xi) or (i >= n and abs(xi) > lim):
+            return False
+    w = 0
+    for off, nv in ((ci[PROJ_PLANT], ci[NV_PLANT]), (ci[PROJ_NOM], ci[NV_NOM])):
+        for i in range(nv):  # q_full = P q, q_full' = P q'
+            s, sd = 0.0, 0.0
+            for j in range(n):
+                pij = cf[off + i * n + j]
+                s += pij * x[j]
+                sd += pij * x[n + j]
+            work[w + i] = s
+            work[w + nv + i] = sd
+        w += 2 * nv
+    th, acc = w, w + 2 * nr
+    for i in range(nr):
+        work[th + i] = x[i]
+        work[th + nr + i] = x[n + i]
+    n_knots = ci[N_KNOTS]
+    o_knots = ci[KNOTS]
+    o_pieces = o_knots + n_knots
+    o_rest = o_pieces + (n_knots - 1) * nr * 4
+    o_kp = o_rest + 2 * nr
+    o_kd = o_kp + nr
+    if t <= cf[o_knots] or t >= cf[o_knots + n_knots - 1]:  # at rest outside the grid: Kp q_r(t0 or t1)
+        r = o_rest if t <= cf[o_knots] else o_rest + nr
+        for i in range(nr):
+            work[acc + i] = cf[r + i]
+    else:
+        lo, hi = 0, n_knots - 1  # bisection for the piece: knots[lo] <= t < knots[lo + 1]
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if cf[o_knots + mid] <= t:
+                lo = mid
+            else:
+                hi = mid
+        dt = t - cf[o_knots + lo]
+        base = o_pieces + lo * nr * 4
+        for i in range(nr):
+            c = base + 4 * i  # coefficients of dt^3, dt^2, dt, 1
+            work[acc + i] = ((cf[c] * dt + cf[c + 1]) * dt + cf[c + 2]) * dt + cf[c + 3]
+    for i in range(nr):
+        work[acc + i] -= cf[o_kp + i] * x[i] + cf[o_kd + i] * x[n + i]
+    kind = ci[PATH_KIND]
+    if kind != PATH_PYTHON:
+        _path_rows(t, kind, cf[ci[PATH] :], work[acc + nr : acc + nr + 9])
+    return True
+
+
+@njit(cache=True)
+def _path_rows(t: float, kind: int, c: Array, out: Array) -> None:
+    """Rows p_d, p_d', p_d'' (flat, 9) of the arc (20) or the line; c: the path's parameters."""
+    w = c[0]
+    if t <= 0.0:  # s(t) = (1 - cos w t) / 2 on [0, pi / w], at rest outside
+        s, ds, dds = 0.0, 0.0, 0.0
+    elif t >= math.pi / w:
+        s, ds, dds = 1.0, 0.0, 0.0
+    else:
+        cw, sw = math.cos(w * t), math.sin(w * t)
+        s, ds, dds = 0.5 * (1.0 - cw), 0.5 * w * sw, 0.5 * w * w * cw
+    if kind == PATH_ARC:  # phi = phi0 + theta_f s; centre + r (cos, sin, 0)
+        r, th = c[1], c[2]
+        phi, dphi, ddphi = c[3] + th * s, th * ds, th * dds
+        cp, sp = math.cos(phi), math.sin(phi)
+        out[0], out[1], out[2] = c[4] + r * cp, c[5] + r * sp, c[6]
+        out[3], out[4], out[5] = -r * dphi * sp, r * dphi * cp, 0.0
+        d2 = dphi * dphi
+        out[6], out[7], out[8] = r * (-ddphi * sp - d2 * cp), r * (ddphi * cp - d2 * sp), 0.0
+    else:  # start + s (end - start)
+        for i in range(3):
+            d = c[4 + i] - c[1 + i]
+            out[i] = c[1 + i] + s * d
+            out[3 + i] = ds * d
+            out[6 + i] = dds * d
+
+
+@njit(cache=True)
+def _modal(
+    x: Array,
+    mf: Array,
+    hf: Array,
+    cf: Array,
+    ci: NDArray[np.int64],
+    nv: int,
+    nnz: int,
+    s_ptr: int,
+    s_kd: int,
+    m: Array,
+    h: Array,
+    tmp: Array,
+) -> None:
+    """(M, h) of eq. (1) in modal coordinates into m, h: M = P^T M_full P, h = P^T h_full + K q + D q'."""
+    n = ci[N]
+    o_ptr = ci[s_ptr]
+    ptr = ci[o_ptr : o_ptr + n + 1]
+    row = ci[ci[s_ptr + 1] : ci[s_ptr + 1] + nnz]
+    val = cf[ci[s_ptr + 2] : ci[s_ptr + 2] + nnz]
+    _project(mf, ptr, row, val, m, tmp[: n * nv].reshape(n, nv))
+    _project_vector(hf, ptr, row, val, h)
+    o_kd = ci[s_kd]
+    for a in range(n):
+        s = 0.0
+        for j in range(2 * n):
+            s += cf[o_kd + a * 2 * n + j] * x[j]
+        h[a] += s
+
+
+def workspace_size(n: int, m: int, p: int, nv_max: int) -> int:
+    """Length of closed_loop()'s float64 workspace."""
+    return 3 * n * n + 2 * n + n * (p + 1) + p + m + nv_max * n
+
+
+@njit(cache=True)
+def closed_loop(
+    x: Array,
+    m_nom: Array,
+    h_nom: Array,
+    jac_nom: Array,
+    bias_nom: Array,
+    tip_nom: Array,
+    m_plant: Array,
+    h_plant: Array,
+    p_sensor: Array,
+    v_sensor: Array,
+    path: Array,
+    tau_rigid: Array,
+    cf: Array,
+    ci: NDArray[np.int64],
+    out: Array,
+    aux: Array,
+    ws: Array,
+) -> int:
+    """After Pinocchio's passes: eqs. (1), (5)-(17) and the reach test; returns a status code.
+
+    Args:
+        x: state [q; q'] (2 n,).
+        m_nom, h_nom: the nominal model's CRBA (nv, nv) and RNEA at q'' = 0 (nv,), segment joints.
+        jac_nom: its end-effector Jacobian (6, nv), world-aligned; bias_nom: Jdot q' (3,) [m/s^2].
+        tip_nom: its macro tip position (3,) [m].
+        m_plant, h_plant: the plant's CRBA and RNEA, segment joints.
+        p_sensor, v_sensor: the measured end-effector position [m] and velocity [m/s] (3,).
+        path: rows p_d, p_d', p_d'' (3, 3) at t [m, m/s, m/s^2].
+        tau_rigid: RNEA of the rigid macro model at (theta, theta', acc) (nr,) [N m].
+        out: x' = [q'; q''] (2 n,), written.
+        aux: [U (m - p) | C (p) | M' (p, p) | delta (p) | delta' (p)], written.
+        ws: workspace, :func:`workspace_size` long.
+    """
+    n, m, p = ci[N], ci[M], ci[P]
+    k, nu = n - p, m - p
+    simple = ci[SIMPLE] == 1
+    ax, r1, r2 = ci[ci[AX] : ci[AX] + p], ci[ci[R1] : ci[R1] + k], ci[ci[R2] : ci[R2] + p]
+    u_idx, c_idx, macro = ci[ci[U_IDX] : ci[U_IDX] + nu], ci[ci[C_IDX] : ci[C_IDX] + p], ci[ci[MACRO] : ci[MACRO] + nu]
+    o_u, o_c, o_mp, o_d, o_dd = 0, nu, nu + p, nu + p + p * p, nu + 2 * p + p * p
+
+    nn = n * n
+    mn, mp, mt = ws[:nn].reshape(n, n), ws[nn : 2 * nn].reshape(n, n), ws[2 * nn : 3 * nn].reshape(n, n)
+    o = 3 * nn
+    hn, hp, rhs = ws[o : o + n], ws[o + n : o + 2 * n], ws[o + 2 * n : o + 2 * n + n * (p + 1)].reshape(n, p + 1)
+    o += 2 * n + n * (p + 1)
+    rest, tau, tmp = ws[o : o + p], ws[o + p : o + p + m], ws[o + p + m :]
+    _modal(x, m_nom, h_nom, cf, ci, ci[NV_NOM], ci[NNZ_NOM], PTR_NOM, KD_NOM, mn, hn, tmp)  # (1), nominal
+    _modal(x, m_plant, h_plant, cf, ci, ci[NV_PLANT], ci[NNZ_PLANT], PTR_PLANT, KD_PLANT, mp, hp, tmp)  # plant
+    for r in range(p):  # the measured error delta = p_ee - p_d and its rate, constrained axes
+        aux[o_d + r] = p_sensor[ax[r]] - path[0, ax[r]]
+        aux[o_dd + r] = v_sensor[ax[r]] - path[1, ax[r]]
+    for i in range(nu):  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
+        aux[o_u + i] = tau_rigid[macro[i]]
+    u = aux[o_u : o_u + nu]
+
+    # Mtilde = [Mbar; A] (10), Mbar = M1 - B12 B22^-1 M2 (6); right-hand sides [D, Btilde U - htilde]
+    rhs[:, :] = 0.0
+    o_b12, o_bbar = ci[B12_B22INV], ci[BBAR]
+    for i in range(k):
+        for j in range(n):
+            mt[i, j] = mn[r1[i], j]
+        rhs[i, p] = -hn[r1[i]]  # -hbar, hbar = h1 - B12 B22^-1 h2 (6)
+        if not simple:
+            for r in range(p):
+                b = cf[o_b12 + i * p + r]
+                for j in range(n):
+                    mt[i, j] -= b * mn[r2[r], j]
+                rhs[i, p] += b * hn[r2[r]]
+        for jj in range(nu):  # + Bbar U
+            rhs[i, p] += cf[o_bbar + i * nu + jj] * u[jj]
+    for r in range(p):
+        for j in range(n):
+            mt[k + r, j] = 0.0
+        rhs[k + r, r] = 1.0  # D = [0; I]
+        w = -cf[KV] * aux[o_dd + r] - cf[KP] * aux[o_d + r]  # the designed error dynamics (14)
+        rhs[k + r, p] = path[2, ax[r]] - bias_nom[ax[r]] + w  # D w - htilde's lower block Adot q' - Edot
+    o_ptr, o_row, o_val = ci[PTR_NOM], ci[ROW_NOM], ci[VAL_NOM]
+    for b in range(n):  # A = the constrained rows of J P
+        for e in range(ci[o_ptr + b], ci[o_ptr + b + 1]):
+            j, wv = ci[o_row + e], cf[o_val + e]
+            for r in range(p):
+                mt[k + r, b] += jac_nom[ax[r], j] * wv
+
+    # (12), (13) at once: Mtilde^-1 [D, D w + Btilde U - htilde] = [Mtilde^-1 D, ...], then M2 times it
+    if not lu_solve(mt, rhs):
+        return MTILDE_SINGULAR
+    o_b21, o_b22i, o_g = ci[B21], ci[B22INV], ci[G]
+    for r in range(p):
+        for c in range(p + 1):
+            s = 0.0
+            for j in range(n):
+                s += mn[r2[r], j] * rhs[j, c]
+            if c < p:
+                aux[o_mp + r * p + c] = s  # M' = M2 Mtilde^-1 D (12)
+            else:  # M' w + h' - G = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2 - B21 U - G (12), (17)
+                rest[r] = s + hn[r2[r]] - cf[o_g + r]
+                if not simple:
+                    for jj in range(nu):
+                        rest[r] -= cf[o_b21 + r * nu + jj] * u[jj]
+    for r in range(p):  # C = B22^-1 (M' w + h' - G) (13)
+        s = 0.0
+        for c in range(p):
+            s += cf[o_b22i + r * p + c] * rest[c]
+        aux[o_c + r] = s
+
+    # (1): M_plant q'' = B tau - h_plant, tau = [U; C] in actuator order
+    for i in range(nu):
+        tau[u_idx[i]] = u[i]
+    for r in range(p):
+        tau[c_idx[r]] = aux[o_c + r]
+    o_b = ci[B]
+    for i in range(n):
+        s = -hp[i]
+        for j in range(m):
+            s += cf[o_b + i * m + j] * tau[j]
+        out[n + i] = s
+        out[i] = x[n + i]
+    if not cholesky_solve(mp, out[n:]):
+        return PLANT_NOT_PD
+
+    # reach: |p_d - macro tip| on the constrained axes, and the micro arm's mobility 1 / sigma_max(M')
+    d2 = 0.0
+    for r in range(p):
+        d = path[0, ax[r]] - tip_nom[ax[r]]
+        d2 += d * d
+    if d2 > cf[REACH2]:
+        return OUT_OF_REACH
+    fro2 = 0.0
+    for i in range(p * p):
+        fro2 += aux[o_mp + i] ** 2
+    mob2 = cf[MOBILITY_MIN] ** 2
+    if p == 2:  # sigma_max^2 of a 2 x 2 matrix in closed form
+        det = aux[o_mp] * aux[o_mp + 3] - aux[o_mp + 1] * aux[o_mp + 2]
+        smax2 = 0.5 * (fro2 + math.sqrt(max(fro2 * fro2 - 4.0 * det * det, 0.0)))
+    elif p == 1:
+        smax2 = fro2
+    else:  # sigma_max <= |M'|_F: conclusive only when the bound passes
+        return CHECK_MOBILITY if fro2 * mob2 > 1.0 else OK
+    return NEAR_SINGULAR if smax2 * mob2 > 1.0 else OK
