@@ -11,9 +11,9 @@ bodies). Gravity is the robot's. Per evaluation and model: mj_kinematics, mj_com
 (inertia), mj_fullM (dense M), mj_comVel, mj_rne (bias forces at zero acceleration = qfrc_bias),
 mj_jacBody and mj_jacDot for the end-effector; M, h and J are projected on the modal coordinates
 with the same q_full = P q (rows in MuJoCo's dof order). The loop is the library's own
-:class:`~micromacro.simulate.ClosedLoop` (the same Python, the same control law and plant solve)
-with MuJoCo-backed models in place of the Pinocchio ones: the comparison is of the two engines as
-used from Python.
+:class:`~micromacro.simulate.ClosedLoop` (the same compiled kernels, control law and plant solve)
+with MuJoCo's calls in place of Pinocchio's: the comparison is of the two engines as used from
+Python.
 """
 
 from __future__ import annotations
@@ -22,23 +22,21 @@ import micromacro  # noqa: F401  (first: sets OPENBLAS_NUM_THREADS=1 before nump
 
 # isort: split
 
-import copy
-
 import mujoco
 import numpy as np
 from fixtures import Fig6a, interleaved_medians
 from rhs_cost import rhs_call
 
+from micromacro import kernels
 from micromacro.robot import FlexibleRobot
-from micromacro.simulate import ClosedLoop
+from micromacro.simulate import ClosedLoop, loop_constants
 
 COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" boundmass="1e-12" boundinertia="1e-12"/></mujoco>'
 
 
 class MujocoRobot:
-    """A FlexibleRobot's expanded model on MuJoCo, in the robot's modal coordinates: the hot-path
-    interface the closed loop calls (``_full_state``, ``_dynamics``, ``_frame_*``), so that the
-    MuJoCo loop is ours with only the engine swapped."""
+    """A FlexibleRobot's expanded model on MuJoCo: its dynamics terms on the segment joints (MuJoCo's
+    dof order) and the kinematics of the bodies that carry the robot's frames."""
 
     def __init__(self, robot: FlexibleRobot, pipeline: str = "forward") -> None:
         xml = robot.expanded_urdf(mimic=False)
@@ -58,17 +56,14 @@ class MujocoRobot:
         self.projection[dof] = robot.projection[[robot.model.idx_qs[robot.model.getJointId(n)] for n in names]]
         self._pt = np.ascontiguousarray(self.projection.T)
         self._kd = robot._kd
-        self.nq, self.n_rigid = robot.nq, robot.n_rigid
-        self.coordinate_names = robot.coordinate_names
-        self._M = np.zeros((nv, nv))
-        self._bias = np.zeros(nv)
-        self._jac = np.zeros((3, nv))
-        self._jacdot = np.zeros((3, nv))
+        self.M = np.zeros((nv, nv))
+        self.bias = np.zeros(nv)
+        self.jac = np.zeros((3, nv))
+        self.jacdot = np.zeros((3, nv))
         # Pinocchio frame id -> the MuJoCo body whose origin that frame is (a link, or a joint's child link)
-        self._frame_id = robot._frame_id
-        self._bodies = {i: self._body(robot, f.name) for i, f in enumerate(robot.model.frames) if i > 0}
+        self.bodies = {i: self._body(f.name) for i, f in enumerate(robot.model.frames) if i > 0}
 
-    def _body(self, robot: FlexibleRobot, frame: str) -> int:
+    def _body(self, frame: str) -> int:
         try:
             return int(self.m.body(frame).id)
         except KeyError:
@@ -77,50 +72,47 @@ class MujocoRobot:
             except KeyError:
                 return -1
 
-    def _full_state(self, x: np.ndarray) -> np.ndarray:
-        return x.reshape(2, self.nq).dot(self._pt)
-
-    def _dynamics(self, x: np.ndarray, xf: np.ndarray, bias: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """(M, h) of eq. (1) at x = [q; q'], from MuJoCo's CRB and RNE."""
+    def terms(self, qf: np.ndarray, vf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M, h) on the segment joints [MuJoCo dof order] at (qf, vf)."""
         m, d = self.m, self.d
-        d.qpos[:] = xf[0]
-        d.qvel[:] = xf[1]
-        pt = self._pt
+        d.qpos[:] = qf
+        d.qvel[:] = vf
         if self.pipeline == "forward":  # the documented way: mj_forward, then qM and qfrc_bias
             mujoco.mj_forward(m, d)
-            mujoco.mj_fullM(m, d, self._M)
-            return pt.dot(self._M).dot(self.projection), pt.dot(d.qfrc_bias) + self._kd.dot(x)
+            mujoco.mj_fullM(m, d, self.M)
+            return self.M, d.qfrc_bias
         mujoco.mj_kinematics(m, d)  # only the stages the terms need
         mujoco.mj_comPos(m, d)
         mujoco.mj_crb(m, d)
-        mujoco.mj_fullM(m, d, self._M)
+        mujoco.mj_fullM(m, d, self.M)
         mujoco.mj_comVel(m, d)
-        mujoco.mj_rne(m, d, 0, self._bias)  # = qfrc_bias
-        return pt.dot(self._M).dot(self.projection), pt.dot(self._bias) + self._kd.dot(x)
+        mujoco.mj_rne(m, d, 0, self.bias)  # = qfrc_bias
+        return self.M, self.bias
 
-    def _frame_position(self, fid: int) -> np.ndarray:
-        return self.d.xpos[self._bodies[fid]].copy()
+    def modal_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M, h) of eq. (1) in the robot's modal coordinates at x = [q; q'] (for the cross-check)."""
+        xf = x.reshape(2, -1).dot(self._pt)
+        mf, hf = self.terms(xf[0], xf[1])
+        return self._pt.dot(mf).dot(self.projection), self._pt.dot(hf) + self._kd.dot(x)
 
-    def _frame_velocity(self, fid: int) -> np.ndarray:
-        mujoco.mj_jacBody(self.m, self.d, self._jac, None, self._bodies[fid])
-        return self._jac.dot(self.d.qvel)
+    def position(self, body: int) -> np.ndarray:
+        return self.d.xpos[body]
 
-    def _frame_jacobian(self, fid: int, rows=slice(0, 3)) -> np.ndarray:
-        mujoco.mj_jacBody(self.m, self.d, self._jac, None, self._bodies[fid])
-        return self._jac[rows].dot(self.projection)
+    def jacobian(self, body: int) -> np.ndarray:
+        """The body origin's position Jacobian (3, nv) [MuJoCo dof order]."""
+        mujoco.mj_jacBody(self.m, self.d, self.jac, None, body)
+        return self.jac
 
-    def _frame_bias(self, fid: int) -> np.ndarray:
+    def bias_acceleration(self, body: int) -> np.ndarray:
         """Jdot q' [m/s^2] at the body origin."""
-        body = self._bodies[fid]
-        mujoco.mj_jacDot(self.m, self.d, self._jacdot, None, self.d.xpos[body], body)
-        return self._jacdot.dot(self.d.qvel)
+        mujoco.mj_jacDot(self.m, self.d, self.jacdot, None, self.d.xpos[body], body)
+        return self.jacdot.dot(self.d.qvel)
 
 
 class MujocoMacro:
-    """The macro law of :class:`micromacro.control.macro.MacroComputedTorque` with MuJoCo's RNE."""
+    """RNEA of the macro law's rigid model on MuJoCo."""
 
     def __init__(self, law, pipeline: str = "forward") -> None:
-        self.law = law
         self.mj = MujocoRobot(law.rigid, pipeline)
         self.pipeline = pipeline
         self.out = np.zeros(self.mj.m.nv)
@@ -128,40 +120,69 @@ class MujocoMacro:
         if dof != list(range(len(dof))):
             raise RuntimeError("the rigid model's dofs are not in joint order")
 
-    def __call__(self, t: float, theta: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
-        law, m, d = self.law, self.mj.m, self.mj.d
+    def rnea(self, theta: np.ndarray, dtheta: np.ndarray, acc: np.ndarray) -> np.ndarray:
+        m, d = self.mj.m, self.mj.d
         d.qpos[:] = theta
         d.qvel[:] = dtheta
-        d.qacc[:] = law._feedforward(t) - law._kp * theta - law._kd * dtheta
+        d.qacc[:] = acc
         if self.pipeline == "forward":  # inverse dynamics the documented way
             mujoco.mj_inverse(m, d)
-            return d.qfrc_inverse[law._macro]
+            return d.qfrc_inverse
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_comVel(m, d)
         mujoco.mj_rne(m, d, 1, self.out)
-        return self.out[law._macro]
+        return self.out
 
 
-def mujoco_loop(loop: ClosedLoop, pipeline: str = "forward") -> ClosedLoop:
+class MujocoLoop(ClosedLoop):
     """``loop`` with MuJoCo as the engine of the plant, the controller model and the macro law.
 
     ``pipeline``: ``forward`` (mj_forward, then mj_fullM and qfrc_bias; mj_inverse for the macro
     law: MuJoCo's documented way to its mass matrix and bias forces) or ``stages`` (only the
-    pipeline stages those terms need, called one by one)."""
-    out = copy.copy(loop)
-    ctrl = copy.copy(loop.controller)
-    ctrl.nominal = MujocoRobot(loop.controller.nominal, pipeline)  # type: ignore[assignment]
-    ctrl.macro_law = MujocoMacro(loop.controller.macro_law, pipeline)  # type: ignore[assignment]
-    out.controller = ctrl
-    out.plant = MujocoRobot(loop.plant, pipeline)  # type: ignore[assignment]
-    out._sensor = ctrl.nominal if loop.nominal_kinematics else out.plant
-    out._shared_projection = np.array_equal(out.plant.projection, ctrl.nominal.projection)
-    return out
+    pipeline stages those terms need, called one by one). Everything else is the library's loop:
+    the same kernels, constants and control law, with the projections in MuJoCo's dof order."""
+
+    def __init__(self, loop: ClosedLoop, pipeline: str = "forward") -> None:
+        super().__init__(loop.plant, loop.controller, loop.path)
+        ctrl = loop.controller
+        self.mj_plant = MujocoRobot(loop.plant, pipeline)
+        self.mj_nominal = MujocoRobot(ctrl.nominal, pipeline)
+        self.mj_macro = MujocoMacro(ctrl.macro_law, pipeline)
+        self._cf, self._ci = loop_constants(
+            loop.plant, ctrl, projections=(self.mj_plant.projection, self.mj_nominal.projection)
+        )
+        # the work buffer's views stay: MuJoCo has as many dofs as Pinocchio (checked), in its own order
+        self._body_n = self.mj_nominal.bodies[ctrl.nominal._frame_id]
+        self._tip_body = self.mj_nominal.bodies[ctrl._tip_fid]
+        self._sensor = self.mj_nominal if self.nominal_kinematics else self.mj_plant
+        self._body_s = self._sensor.bodies[(ctrl.nominal if self.nominal_kinematics else loop.plant)._frame_id]
+
+    def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        cf, ci, work = self._cf, self._ci, self._work
+        if not kernels.prepare(x, t, cf, ci, work):
+            raise RuntimeError(f"diverged at t = {t}")
+        nom, plant, sensor = self.mj_nominal, self.mj_plant, self._sensor
+        m_nom, h_nom = nom.terms(self._qn, self._vn)
+        jac = nom.jacobian(self._body_n)
+        bias = nom.bias_acceleration(self._body_n)
+        tip = nom.position(self._tip_body)
+        m_pl, h_pl = plant.terms(self._qp, self._vp)
+        p_s = sensor.position(self._body_s)
+        v_s = sensor.jacobian(self._body_s).dot(sensor.d.qvel)
+        tau_r = self.mj_macro.rnea(self._th, self._dth, self._acc)
+        out = np.empty(2 * self.n)
+        path = self._path_rows if self._compiled_path else self._path_at(t)
+        status = kernels.closed_loop(
+            x, m_nom, h_nom, jac, bias, tip, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
+        )
+        if status != kernels.OK:
+            self._failed(status, t, x)
+        return out
 
 
 def peer(fx: Fig6a, rounds: int, configurations: int = 5) -> dict[str, object]:
-    loops = {p: mujoco_loop(fx.loop, p) for p in ("forward", "stages")}
+    loops = {p: MujocoLoop(fx.loop, p) for p in ("forward", "stages")}
     mj = loops["forward"]
     plant = fx.plant
     # the mass matrices, ours and MuJoCo's projected, at states of the motion and random ones
@@ -171,9 +192,9 @@ def peer(fx: Fig6a, rounds: int, configurations: int = 5) -> dict[str, object]:
     m_diff, h_diff = 0.0, 0.0
     for x in picks:
         q, v = x[: plant.nq], x[plant.nq :]
-        for robot, mjr in ((plant, mj.plant), (fx.nominal, mj.controller.nominal)):
+        for robot, mjr in ((plant, mj.mj_plant), (fx.nominal, mj.mj_nominal)):
             m_ours, h_ours = robot.mass_matrix(q), robot.nonlinear_effects(q, v)
-            m_mj, h_mj = mjr._dynamics(x, mjr._full_state(x))
+            m_mj, h_mj = mjr.modal_terms(x)
             m_diff = max(m_diff, float(np.abs(m_mj - m_ours).max() / np.abs(m_ours).max()))
             h_diff = max(h_diff, float(np.abs(h_mj - h_ours).max() / np.abs(h_ours).max()))
     rhs_diff = max(

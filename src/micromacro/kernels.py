@@ -325,8 +325,9 @@ def _modal(
 
 
 def workspace_size(n: int, m: int, p: int, nv_max: int) -> int:
-    """Length of closed_loop()'s float64 workspace."""
-    return 3 * n * n + 2 * n + n * (p + 1) + p + m + nv_max * n
+    """Length of closed_loop()'s float64 workspace. It starts with the nominal model's modal M
+    (n, n), then Mtilde (n, n) as built (before its factorisation), for diagnostics."""
+    return 4 * n * n + 2 * n + n * (p + 1) + p + m + nv_max * n
 
 
 @njit(cache=True)
@@ -372,8 +373,9 @@ def closed_loop(
     o_u, o_c, o_mp, o_d, o_dd = 0, nu, nu + p, nu + p + p * p, nu + 2 * p + p * p
 
     nn = n * n
-    mn, mp, mt = ws[:nn].reshape(n, n), ws[nn : 2 * nn].reshape(n, n), ws[2 * nn : 3 * nn].reshape(n, n)
-    o = 3 * nn
+    mn, mtilde = ws[:nn].reshape(n, n), ws[nn : 2 * nn].reshape(n, n)
+    mp, mt = ws[2 * nn : 3 * nn].reshape(n, n), ws[3 * nn : 4 * nn].reshape(n, n)
+    o = 4 * nn
     hn, hp, rhs = ws[o : o + n], ws[o + n : o + 2 * n], ws[o + 2 * n : o + 2 * n + n * (p + 1)].reshape(n, p + 1)
     o += 2 * n + n * (p + 1)
     rest, tau, tmp = ws[o : o + p], ws[o + p : o + p + m], ws[o + p + m :]
@@ -415,6 +417,7 @@ def closed_loop(
                 mt[k + r, b] += jac_nom[ax[r], j] * wv
 
     # (12), (13) at once: Mtilde^-1 [D, D w + Btilde U - htilde] = [Mtilde^-1 D, ...], then M2 times it
+    mtilde[:, :] = mt
     if not lu_solve(mt, rhs):
         return MTILDE_SINGULAR
     o_b21, o_b22i, o_g = ci[B21], ci[B22INV], ci[G]

@@ -173,11 +173,13 @@ class ClosedLoop:
         self._path_rows = w[o + 3 * nr :].reshape(3, 3)  # the path at t, when prepare evaluates it
         self._zero_n = np.zeros(nvn)
         nu = len(controller.u_idx)
-        self._aux = a = np.zeros(nu + 2 * p + p * p + p)  # [U | C | M' | delta | delta']
+        self._aux = a = np.zeros(nu + 3 * p + p * p)  # [U | C | M' | delta | delta']
         self._u, self._c = a[:nu], a[nu : nu + p]
         self._m_prime = a[nu + p : nu + p + p * p].reshape(p, p)
         self._delta = a[nu + p + p * p : nu + 2 * p + p * p]
+        self._ddelta = a[nu + 2 * p + p * p :]
         self._ws = np.zeros(kernels.workspace_size(self.n, nu + p, p, max(nvp, nvn)))
+        self._mtilde = self._ws[self.n**2 : 2 * self.n**2].reshape(self.n, self.n)  # eq. (10), as evaluated
         self._paths: dict[float, Array] = {}
         self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
             self._cf, self._ci, self._work,
@@ -225,8 +227,9 @@ class ClosedLoop:
             rows = self._paths[t] = kinematics(self.path, t)
         return rows
 
-    def _rhs(self, t: float, x: Array) -> Array:
-        """One evaluation (x contiguous); leaves U, C, M' and delta in the loop's buffers."""
+    def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
+        """One evaluation (x contiguous); leaves U, C, M', delta, delta' and Mtilde in the loop's
+        buffers. ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
         cf, ci, work, mn, dn, qn, vn, zero, fid, tip, mp, dp, qp, vp, ms, ds, fs, mr, dr, th, dth, acc = self._bound
         if not kernels.prepare(x, t, cf, ci, work):
             raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
@@ -246,7 +249,7 @@ class ClosedLoop:
         status = kernels.closed_loop(
             x, m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
         )
-        if status != kernels.OK:
+        if status != kernels.OK and (diagnose or status < kernels.OUT_OF_REACH):
             self._failed(status, t, x)
         return out
 
@@ -455,8 +458,10 @@ def simulate(
 
 
 def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
-    """Recompute the torques and diagnostics at the output times."""
+    """The torques and diagnostics at the output times: one loop evaluation per sample (U, C,
+    delta, delta', Mtilde as the integration saw them) and the frames' world positions."""
     plant, ctrl, n = loop.plant, loop.controller, loop.n
+    x = np.ascontiguousarray(x, dtype=float)
     N, p = len(t), ctrl.p
     out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
     U = np.zeros((N, len(ctrl.u_idx)))
@@ -467,22 +472,29 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     cond = np.zeros(N)
     reach = np.zeros(N)
     tip = ctrl.macro_tip_frame
+    fid_ee, fid_tip = plant._frame_id, plant._frame(tip)
+    rigid_data = plant.model.createData()  # the plant with its links held straight
     rigid_nominal = ctrl.macro_law.rigid
+    ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal._frame(tip)
+    straight = np.ones(n)
+    straight[plant.n_rigid :] = 0.0
+    ax = ctrl.ax
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
-        q, v = xi[:n], xi[n:]
-        delta[i], ddelta[i] = loop.measure(ti, q, v)
-        _, U[i], C[i], _ = ctrl.torques(ti, q, v, delta[i], ddelta[i])
-        out["ee"][i] = plant.end_effector_position(q)
-        out["desired"][i] = loop.path.position(ti)
-        out["macro_tip"][i] = plant.end_effector_position(q, frame=tip)
-        q_rigid = q.copy()
-        q_rigid[plant.n_rigid :] = 0.0
-        out["macro_tip_rigid"][i] = plant.end_effector_position(q_rigid, frame=tip)
-        out["reference_macro_tip"][i] = rigid_nominal.end_effector_position(ctrl.reference(ti)[0], frame=tip)
-        mt = ctrl._mtilde(ctrl.nominal.mass_matrix(q), ctrl.nominal.end_effector_jacobian(q)[ctrl.ax])
-        s = np.linalg.svd(mt, compute_uv=False)
+        ti = float(ti)
+        loop._rhs(ti, xi, diagnose=False)
+        U[i], C[i], delta[i], ddelta[i] = loop._u, loop._c, loop._delta, loop._ddelta
+        s = np.linalg.svd(loop._mtilde, compute_uv=False)
         smin[i], cond[i] = s.min(), s.max() / max(s.min(), 1e-300)
-        reach[i] = ctrl.reach_fraction(ti, q)
+        out["ee"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_ee).translation
+        out["macro_tip"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_tip).translation
+        pd = loop.path.position(ti)
+        out["desired"][i] = pd
+        pin.forwardKinematics(plant.model, rigid_data, plant.projection.dot(xi[:n] * straight))
+        out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
+        pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(ctrl.reference(ti)[0]))
+        out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
+        tip_nom = loop._dn.oMf[ctrl._tip_fid].translation  # placed by the evaluation
+        reach[i] = float(np.linalg.norm((pd - tip_nom)[ax])) / ctrl.micro_reach
     meta = {
         "micromacro_version": __version__,
         "coordinates": plant.coordinate_names,
