@@ -257,9 +257,9 @@ class FlexibleRobot:
         m, h = self._dynamics(x, self._full_state(x), bias=True)
         return DynamicsTerms(m, h, self._frame_position(fid), self._frame_jacobian(fid), self._frame_bias(fid))
 
-    # ------------------------------------------------------------------ hot path
-    # The closed loop's right-hand side calls these directly: no argument checks, one Pinocchio
-    # pass per model and evaluation. ``x = [q; q']`` (contiguous, shape (2 nq,)).
+    # ------------------------------------------------------------------ one pass
+    # dynamics_terms' pieces: no argument checks, one Pinocchio pass. ``x = [q; q']`` (shape (2 nq,)).
+    # (The closed loop calls Pinocchio itself on its own Data: micromacro.simulate.ClosedLoop.)
     def _full_state(self, x: Array) -> Array:
         """[P q; P q'] as the two rows of a (2, model.nq) array."""
         return x.reshape(2, self.nq).dot(self._pt)  # (.dot: less call overhead than @ at this size)
@@ -279,10 +279,6 @@ class FlexibleRobot:
 
     def _frame_position(self, fid: int) -> Array:
         return pin.updateFramePlacement(self.model, self.data, fid).translation
-
-    def _frame_velocity(self, fid: int) -> Array:
-        """J q' [m/s] of the frame (its classical linear velocity)."""
-        return pin.getFrameVelocity(self.model, self.data, fid, _LWA).linear
 
     def _frame_jacobian(self, fid: int, rows: slice | Array = slice(0, 3)) -> Array:
         """The rows (world axes) of the frame's position Jacobian, shape (len(rows), nq)."""

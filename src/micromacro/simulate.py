@@ -351,7 +351,7 @@ def closed_loop_equilibrium(
                 f"from the macro tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
                 f"(limit {100 * controller.config.reach_ratio:.0f}%)",
                 time=t,
-                joint=controller.nominal.rigid_joints[controller.c_idx[-1]],
+                joint=controller.nominal.rigid_joints[max(controller.c_idx)],
             )
         raise SimulationError(
             f"no closed-loop static equilibrium found at t = {t:.3f} s: {sol.message}", time=t, state=sol.x

@@ -204,9 +204,10 @@ class ConstraintController:
         self._check_micro_rank(self.reference.configuration(0.0))
         self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
-        self.macro_tip_frame = joints[self.c_idx[0]]
+        self.macro_tip_frame = joints[min(self.c_idx)]  # the first constraint joint along the chain
         self.micro_reach = self._micro_reach()
-        self._hot_path()
+        self._tip_fid = nominal._frame(self.macro_tip_frame)
+        self._u, self._c = _index(self.u_idx), _index(self.c_idx)  # tau[_u] = U, tau[_c] = C
 
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
@@ -298,13 +299,6 @@ class ConstraintController:
         tau[self._c] = c
         return tau, u, c, m_prime
 
-    # ------------------------------------------------------------------ hot path
-    def _hot_path(self) -> None:
-        """Indices the closed loop reads (:func:`micromacro.simulate.loop_constants`)."""
-        self._fid = self.nominal._frame_id
-        self._tip_fid = self.nominal._frame(self.macro_tip_frame)
-        self._ax, self._u, self._c = (_index(i) for i in (self.ax, self.u_idx, self.c_idx))
-
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
         from the last to the end-effector (rigid nominal robot at zero angles)."""
@@ -343,7 +337,8 @@ class ConstraintController:
     def _worst_joint(self, q: Array) -> str:
         """The micro joint (after the first) whose angle is nearest to folding the arm straight."""
         names = self.nominal.rigid_joints
-        micro = self.c_idx[1:] or self.c_idx
+        chain = sorted(self.c_idx)
+        micro = chain[1:] or chain
         dist = [abs(math.remainder(float(q[i]), math.pi)) for i in micro]
         return names[micro[int(np.argmin(dist))]]
 

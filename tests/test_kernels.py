@@ -1,0 +1,575 @@
+"""The compiled closed loop (:mod:`micromacro.kernels`) against its readable numpy form.
+
+- The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals
+  ``ClosedLoop.reference_rhs`` (public API: ``ConstraintController.torques``, ``mass_matrix``,
+  ``nonlinear_effects``) to a relative 1e-9 (max abs difference / max abs value) on random states
+  near the reference, before, during and after the motion, for: exact and uncertain models,
+  gravity, a nonzero G (17), the nominal-kinematics measurement, other constraint joints, a
+  coupled actuation matrix (B21 != 0, B22 != I) and the 3D UR5 (p = 3, a line).
+- ``ClosedLoop.accelerations`` agrees with ``controller.torques`` and ``loop.measure`` (1e-9).
+- A path the kernel cannot evaluate itself (a subclass or a wrapper of the library's paths) gives
+  the same right-hand side as the path itself (1e-12); the kernel's path rows equal the paths'
+  own methods (1e-14 absolute).
+- The kernels' linear algebra against numpy (1e-10 relative) and their failure flags.
+- Error paths: divergence, out of reach, near singularity (exact for p = 2, the Frobenius bound
+  then Python for p = 3); no evaluation returns non-finite values.
+- The loop's finite-difference Jacobian against central differences of the readable form (1e-4).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from micromacro import kernels
+from micromacro.control import ConstraintController
+from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
+from micromacro.paths import ArcPath, LinePath, Path, kinematics
+from micromacro.robot import FlexibleRobot
+from micromacro.scenarios import Scenario
+from micromacro.simulate import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
+
+Array = NDArray[np.float64]
+
+RHS_RTOL = 1e-9  # kernel vs readable form, relative to the largest entry
+PATH_RTOL = 1e-12  # compiled path vs the same path evaluated in Python
+LINALG_RTOL = 1e-10  # lu_solve / cholesky_solve vs numpy on well-conditioned systems
+JAC_RTOL = 1e-4  # forward-difference Jacobian vs central differences of the readable form
+
+
+# ----------------------------------------------------------------------------- helpers
+@dataclass(frozen=True)
+class Case:
+    """A closed loop with what it was built from."""
+
+    plant: FlexibleRobot
+    nominal: FlexibleRobot
+    controller: ConstraintController
+    loop: ClosedLoop
+
+
+def relative_difference(a: Array, b: Array) -> float:
+    """max |a - b| / max |b| (b: the readable reference)."""
+    scale = float(np.abs(b).max())
+    return float(np.abs(a - b).max()) / max(scale, 1e-300)
+
+
+def sample_times(path: Path, controller: ConstraintController) -> list[float]:
+    """Before the motion, its boundaries, inside it (on and between the reference's knots), after it."""
+    T = path.motion_time
+    knots = controller.macro_law._knots
+    return [-0.5, 0.0, 0.137 * T, float(knots[len(knots) // 3]), 0.61 * T, T, T + 1.0]
+
+
+def near_reference_state(
+    controller: ConstraintController,
+    t: float,
+    rng: np.random.Generator,
+    joint: float = 0.02,
+    elastic: float = 5e-3,
+    rate: float = 0.2,
+) -> Array:
+    """x = [q; q']: the reference configuration at t plus uniform perturbations of the joints
+    [rad] and elastic coordinates, and random rates [rad/s, m/s] of the given sizes."""
+    q = controller.reference.configuration(t)
+    nr = controller.nominal.n_rigid
+    dq = np.concatenate([rng.uniform(-joint, joint, nr), rng.uniform(-elastic, elastic, q.size - nr)])
+    return np.concatenate([q + dq, rng.uniform(-rate, rate, q.size)])
+
+
+def variant(case: Case, path: Path | None = None, **config: object) -> Case:
+    """The case's loop with a modified controller config (same reference) and/or another path."""
+    ctrl = case.controller
+    cfg = dataclasses.replace(ctrl.config, **config)  # type: ignore[arg-type]
+    new = ConstraintController(case.nominal, path or ctrl.path, cfg, reference=ctrl.reference)
+    return Case(case.plant, case.nominal, new, ClosedLoop(case.plant, new, new.path))
+
+
+def assert_matches_reference(case: Case, seed: int, states_per_time: int = 3) -> None:
+    """Kernel rhs == readable rhs to RHS_RTOL at random states near the reference."""
+    rng = np.random.default_rng(seed)
+    loop, ctrl = case.loop, case.controller
+    for t in sample_times(ctrl.path, ctrl):
+        for _ in range(states_per_time):
+            x = near_reference_state(ctrl, t, rng)
+            fast, slow = loop(t, x), loop.reference_rhs(t, x)
+            assert np.isfinite(fast).all()
+            err = relative_difference(fast, slow)
+            assert err < RHS_RTOL, f"t = {t}: kernel vs readable {err:.3g} at x = {x.tolist()}"
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def scenario() -> Callable[[str], Case]:
+    """``scenario(name)``: the shipped scenario's closed loop, built once for the module."""
+    cache: dict[str, Case] = {}
+
+    def get(name: str) -> Case:
+        if name not in cache:
+            plant, nominal, controller = Scenario.load(name).build()
+            cache[name] = Case(plant, nominal, controller, ClosedLoop(plant, controller, controller.path))
+        return cache[name]
+
+    return get
+
+
+G_FIG6 = np.array([4.0, -15.0])  # [N m] a nonzero gravity-compensation term (17)
+
+
+def with_g(base: Case) -> Case:
+    """The case's controller with G = G_FIG6 (same reference)."""
+    ctrl = base.controller.with_G(G_FIG6)
+    return Case(base.plant, base.nominal, ctrl, ClosedLoop(base.plant, ctrl, ctrl.path))
+
+
+def joints_2_3(base: Case) -> Case:
+    """Constraint joints joint2, joint3 (macro joints 1 and 4): a reference solved anew (coarse grid)."""
+    cfg = dataclasses.replace(
+        base.controller.config, constraint_joints=("joint2", "joint3"), micro_angles=(0.8, -1.2), reference_grid=60
+    )
+    ctrl = ConstraintController(base.nominal, base.controller.path, cfg)
+    return Case(base.plant, base.nominal, ctrl, ClosedLoop(base.plant, ctrl, ctrl.path))
+
+
+def coupled_actuation(base: Case) -> Case:
+    """fig3a with a coupled actuation matrix: the joint2 actuator also drives joint3's coordinate
+    (B21 != 0: the kernel's non-simple branch), joint4's actuator also joint3's (B22 != I) and
+    joint2's also joint1's (Bbar != I). Fresh robots: the shared fixture stays untouched."""
+    sc = Scenario.load("fig3a")
+    nominal = sc.nominal_robot()
+    plant = sc.plant_robot(nominal)
+    for robot in (nominal, plant):
+        b = robot.actuation_matrix.copy()
+        b[2, 1], b[2, 3], b[0, 1] = 0.4, -0.3, 0.2
+        robot.actuation_matrix = b
+    ref = base.controller
+    ctrl = ConstraintController(nominal, ref.path, ref.config, reference=ref.reference)
+    assert not ctrl._simple and np.any(ctrl.B21) and not np.allclose(ctrl.B22, np.eye(2))
+    return Case(plant, nominal, ctrl, ClosedLoop(plant, ctrl, ctrl.path))
+
+
+Builder = Callable[[Callable[[str], Case]], Case]
+VARIANTS: dict[str, Builder] = {
+    "fig3a": lambda s: s("fig3a"),
+    "fig4a": lambda s: s("fig4a"),  # plant differs from nominal (payload), gravity
+    "fig6a-G": lambda s: with_g(s("fig6a")),
+    "ur5-flex": lambda s: s("ur5-flex"),  # p = 3, LinePath, 3D
+    "fig4b-nominal-kinematics": lambda s: variant(s("fig4b"), measurement="nominal-kinematics"),
+    "fig3a-joints-4-3": lambda s: variant(  # C in reverse order: B22 a permutation
+        s("fig3a"), constraint_joints=("joint4", "joint3"), micro_angles=(math.radians(110.0), math.radians(-70.0))
+    ),
+    "fig3a-joints-2-3": lambda s: joints_2_3(s("fig3a")),
+    "fig3a-coupled-B": lambda s: coupled_actuation(s("fig3a")),
+}
+
+
+@pytest.fixture(scope="module")
+def variants(scenario: Callable[[str], Case]) -> Callable[[str], Case]:
+    """``variants(name)``: the closed loops of :data:`VARIANTS`, built once for the module."""
+    cache: dict[str, Case] = {}
+
+    def get(name: str) -> Case:
+        if name not in cache:
+            cache[name] = VARIANTS[name](scenario)
+        return cache[name]
+
+    return get
+
+
+# ----------------------------------------------------------------------------- 1. kernel vs readable
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_kernel_matches_readable_form(variants: Callable[[str], Case], name: str) -> None:
+    """loop(t, x) == loop.reference_rhs(t, x) to a relative 1e-9, 3 random states at each of 7
+    times (t < 0, t = 0, inside on and off a knot, t = motion_time, after)."""
+    assert_matches_reference(variants(name), seed=sum(map(ord, name)))
+
+
+def test_variants_really_differ(variants: Callable[[str], Case]) -> None:
+    """The variants change the right-hand side far beyond 1e-9 (else a constant the kernel
+    ignores would go unnoticed): G, the measurement, the actuation coupling."""
+    rng = np.random.default_rng(7)
+    for name, base in (("fig6a-G", "fig4a"), ("fig4b-nominal-kinematics", None), ("fig3a-coupled-B", "fig3a")):
+        case = variants(name)
+        t = 0.4 * case.controller.path.motion_time
+        x = near_reference_state(case.controller, t, rng)
+        if base is None:  # the measurement: the plant's longer link1 moves the true end-effector
+            n = case.plant.nq
+            endpoint = case.plant.end_effector_position(x[:n])[case.controller.ax]
+            nominal = case.nominal.end_effector_position(x[:n])[case.controller.ax]
+            assert np.abs(endpoint - nominal).max() > 1e-2  # [m]
+            other = ClosedLoop(case.plant, variant(case, measurement="endpoint").controller, case.controller.path)
+        else:
+            other = variants(base).loop
+        assert relative_difference(case.loop(t, x), other(t, x)) > 1e-4
+
+
+# ----------------------------------------------------------------------------- 2. accelerations
+@pytest.mark.parametrize("name", ["fig4a", "fig6a-G", "ur5-flex", "fig4b-nominal-kinematics", "fig3a-joints-4-3"])
+def test_accelerations_consistent_with_torques(variants: Callable[[str], Case], name: str) -> None:
+    """loop.accelerations(t, q, v) -> (q'', tau, M', delta): tau and M' equal controller.torques
+    at loop.measure's (delta, delta'), delta equals loop.measure's, q'' the readable rhs (all 1e-9
+    relative); the returned arrays are copies (a later evaluation leaves them unchanged)."""
+    case = variants(name)
+    loop, ctrl, n = case.loop, case.controller, case.plant.nq
+    rng = np.random.default_rng(11)
+    for t in (-0.3, 0.45 * ctrl.path.motion_time, ctrl.path.motion_time + 0.5):
+        x = near_reference_state(ctrl, t, rng)
+        q, v = x[:n], x[n:]
+        qdd, tau, m_prime, delta = loop.accelerations(t, q, v)
+        d_ref, dd_ref = loop.measure(t, q, v)
+        tau_ref, u_ref, c_ref, mp_ref = ctrl.torques(t, q, v, d_ref, dd_ref)
+        assert relative_difference(delta, d_ref) < RHS_RTOL
+        assert relative_difference(tau, tau_ref) < RHS_RTOL
+        assert relative_difference(tau[ctrl.u_idx], u_ref) < RHS_RTOL
+        assert relative_difference(tau[ctrl.c_idx], c_ref) < RHS_RTOL
+        assert relative_difference(m_prime, mp_ref) < RHS_RTOL
+        assert relative_difference(qdd, loop.reference_rhs(t, x)[n:]) < RHS_RTOL
+        kept = (qdd.copy(), tau.copy(), m_prime.copy(), delta.copy())
+        loop(t + 0.01, near_reference_state(ctrl, t + 0.01, rng))
+        for a, b in zip((qdd, tau, m_prime, delta), kept, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+# ----------------------------------------------------------------------------- 3. paths
+class ShiftedArc(ArcPath):
+    """An ArcPath subclass: not exactly the library's type, so the kernel leaves it to Python."""
+
+
+class Delegating:
+    """A path wrapper with only the protocol's methods (no ``kinematics``)."""
+
+    def __init__(self, inner: Path) -> None:
+        self.inner = inner
+        self.motion_time = inner.motion_time
+
+    def position(self, t: float) -> Array:
+        return self.inner.position(t)
+
+    def velocity(self, t: float) -> Array:
+        return self.inner.velocity(t)
+
+    def acceleration(self, t: float) -> Array:
+        return self.inner.acceleration(t)
+
+
+def test_compiled_path_kinds() -> None:
+    """Exactly ArcPath and LinePath are compiled; subclasses and wrappers fall back to Python."""
+    arc, line = ArcPath(), LinePath((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    assert _compiled_path(arc)[0] == kernels.PATH_ARC
+    assert _compiled_path(line)[0] == kernels.PATH_LINE
+    for p in (ShiftedArc(), Delegating(arc), Delegating(line)):
+        assert _compiled_path(p)[0] == kernels.PATH_PYTHON
+
+
+def _python_path_of(path: Path, kind: str) -> Path:
+    if kind == "delegating":
+        return Delegating(path)
+    assert isinstance(path, ArcPath)
+    return ShiftedArc(**dataclasses.asdict(path))
+
+
+@pytest.mark.parametrize(("name", "kind"), [("fig3a", "subclass"), ("fig3a", "delegating"), ("ur5-flex", "delegating")])
+def test_python_path_matches_compiled_path(scenario: Callable[[str], Case], name: str, kind: str) -> None:
+    """A loop on a path the kernel cannot evaluate (PATH_PYTHON) equals the loop on the compiled
+    path (same reference) to a relative 1e-12, before, during and after the motion, and keeps
+    matching when times repeat (the Python path's cache of rows by t)."""
+    case = scenario(name)
+    python_path = _python_path_of(case.controller.path, kind)
+    slow = variant(case, path=python_path)
+    assert slow.loop._ci[kernels.PATH_KIND] == kernels.PATH_PYTHON
+    assert case.loop._ci[kernels.PATH_KIND] != kernels.PATH_PYTHON
+    rng = np.random.default_rng(5)
+    times = sample_times(case.controller.path, case.controller)
+    for t in times + times[::-1]:
+        x = near_reference_state(case.controller, t, rng)
+        err = relative_difference(slow.loop(t, x), case.loop(t, x))
+        assert err < PATH_RTOL, f"t = {t}: python path vs compiled {err:.3g}"
+        assert relative_difference(slow.loop.reference_rhs(t, x), case.loop.reference_rhs(t, x)) < PATH_RTOL
+
+
+PATHS = [
+    ArcPath(),
+    ArcPath(radius=1.7, theta_f=-0.9, w=0.5 * math.pi, phi0=0.4, centre=(0.2, -0.1, 0.3)),
+    LinePath((0.70, 0.12, -0.02), (0.45, 0.42, 0.18)),
+    LinePath((2.0, 0.0, 0.0), (1.5, 1.0, 0.0), w=0.5 * math.pi),
+]
+
+
+@pytest.mark.parametrize("path", PATHS, ids=lambda p: type(p).__name__)
+def test_path_rows(path: ArcPath | LinePath) -> None:
+    """paths.kinematics(path, t) and the kernel's own rows (kernels._path_rows with the
+    parameters _compiled_path packs) equal position, velocity, acceleration to 1e-14 absolute,
+    at t < 0, t = 0, inside, t = motion_time and after; at rest outside the motion."""
+    T = path.motion_time
+    kind, params = _compiled_path(path)
+    for t in (-1.0, 0.0, 1e-3 * T, 0.3 * T, 0.5 * T, 0.999 * T, T, T + 2.0):
+        expected = np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+        np.testing.assert_allclose(kinematics(path, t), expected, rtol=0, atol=1e-14)
+        rows = np.full(9, np.nan)
+        kernels._path_rows(float(t), kind, np.array(params, dtype=np.float64), rows)
+        np.testing.assert_allclose(rows.reshape(3, 3), expected, rtol=0, atol=1e-14)
+        if t <= 0.0 or t >= T:
+            np.testing.assert_array_equal(expected[1:], 0.0)
+
+
+# ----------------------------------------------------------------------------- 4. linear algebra
+def _well_conditioned(n: int, rng: np.random.Generator) -> Array:
+    """A random (n, n) matrix with singular values in [1, 10] (condition number <= 10)."""
+    u, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    v, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return (u * rng.uniform(1.0, 10.0, n)) @ v.T
+
+
+@pytest.mark.parametrize("n", range(1, 13))
+def test_lu_solve_matches_numpy(n: int) -> None:
+    """lu_solve(a, b) solves a X = b (1, 2 and 5 right-hand sides) to a relative 1e-10 of
+    numpy.linalg.solve, including a matrix whose first pivot is zero (needs the row swap)."""
+    rng = np.random.default_rng(100 + n)
+    mats = [_well_conditioned(n, rng) for _ in range(3)]
+    if n > 1:
+        perm = np.roll(np.eye(n), 1, axis=0) @ _well_conditioned(n, rng)
+        perm[0, 0] = 0.0
+        mats.append(perm)
+    for a in mats:
+        for r in (1, 2, 5):
+            b = rng.standard_normal((n, r))
+            expected = np.linalg.solve(a, b)
+            a_work, x = a.copy(), b.copy()
+            assert kernels.lu_solve(a_work, x)
+            assert relative_difference(x, expected) < LINALG_RTOL
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 9])
+def test_lu_solve_flags_singular(n: int) -> None:
+    """An exactly singular matrix (a zero column, a zero row) or a NaN entry: False, and the
+    right-hand side holds no NaN or infinity (nothing is divided by the zero pivot)."""
+    rng = np.random.default_rng(200 + n)
+    for spoil in ("column", "row", "nan"):
+        for where in range(n):
+            a = _well_conditioned(n, rng)
+            if spoil == "column":
+                a[:, where] = 0.0
+            elif spoil == "row":
+                a[where] = 0.0
+            else:
+                a[where, (where + 1) % n] = np.nan
+            b = rng.standard_normal((n, 2))
+            assert not kernels.lu_solve(a, b), (spoil, where)
+            if spoil != "nan":
+                assert np.isfinite(b).all()
+
+
+@pytest.mark.parametrize("n", range(1, 13))
+def test_cholesky_solve_matches_numpy(n: int) -> None:
+    """cholesky_solve(a, b) solves a x = b for SPD a (condition <= 100) to a relative 1e-10."""
+    rng = np.random.default_rng(300 + n)
+    for _ in range(3):
+        u, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        a = (u * rng.uniform(0.1, 10.0, n)) @ u.T
+        a = 0.5 * (a + a.T)
+        b = rng.standard_normal(n)
+        expected = np.linalg.solve(a, b)
+        x = b.copy()
+        assert kernels.cholesky_solve(a.copy(), x)
+        assert relative_difference(x, expected) < LINALG_RTOL
+
+
+@pytest.mark.parametrize("n", [1, 2, 6, 10])
+def test_cholesky_solve_flags_not_positive_definite(n: int) -> None:
+    """Symmetric with one negative or zero eigenvalue, or a NaN on the diagonal: False."""
+    rng = np.random.default_rng(400 + n)
+    u, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    for bad in (-1.0, 0.0):
+        lam = rng.uniform(1.0, 5.0, n)
+        lam[rng.integers(n)] = bad
+        a = (u * lam) @ u.T
+        a = 0.5 * (a + a.T)
+        if bad == 0.0:  # exactly semidefinite: a zero row and column
+            a = np.diag(lam)
+        assert not kernels.cholesky_solve(a, rng.standard_normal(n))
+    a = np.eye(n)
+    a[n - 1, n - 1] = np.nan
+    assert not kernels.cholesky_solve(a, np.ones(n))
+
+
+def _dense_from_csc(ptr: NDArray[np.int64], rows: NDArray[np.int64], vals: Array, shape: tuple[int, int]) -> Array:
+    out = np.zeros(shape)
+    for col in range(shape[1]):
+        for e in range(ptr[col], ptr[col + 1]):
+            out[rows[e], col] += vals[e]
+    return out
+
+
+def test_csc_reconstructs_projection(scenario: Callable[[str], Case]) -> None:
+    """csc(P) holds exactly P's nonzeros, by columns with ascending rows: the robots' projections
+    (rigid joints one entry, modes one per segment joint) and a random matrix with an empty column."""
+    rng = np.random.default_rng(9)
+    rand = rng.standard_normal((7, 5)) * (rng.random((7, 5)) < 0.4)
+    rand[:, 2] = 0.0
+    mats = [scenario(s).plant.projection for s in ("fig3a", "ur5-flex")] + [scenario("fig4b").nominal.projection, rand]
+    for p in mats:
+        ptr, rows, vals = kernels.csc(p)
+        assert ptr[0] == 0 and ptr[-1] == len(rows) == len(vals) == np.count_nonzero(p)
+        assert np.all(np.diff(ptr) >= 0)
+        for col in range(p.shape[1]):
+            assert np.all(np.diff(rows[ptr[col] : ptr[col + 1]]) > 0)
+        np.testing.assert_array_equal(_dense_from_csc(ptr, rows, vals, p.shape), p)
+
+
+# ----------------------------------------------------------------------------- 5. error paths
+@pytest.mark.parametrize(
+    "spoil",
+    ["nan-position", "nan-rate", "inf-position", "rate-above-limit", "negative-rate-above-limit"],
+)
+def test_divergence_raises_with_time(scenario: Callable[[str], Case], spoil: str) -> None:
+    """A non-finite state or a rate beyond DIVERGENCE_LIMIT: SimulationError saying "diverged"
+    and "t = <t> s", with .time = t and .state = x."""
+    case = scenario("fig3a")
+    n, t = case.plant.nq, 0.8123
+    x = near_reference_state(case.controller, t, np.random.default_rng(1))
+    if spoil == "nan-position":
+        x[4] = np.nan
+    elif spoil == "nan-rate":
+        x[n + 1] = np.nan
+    elif spoil == "inf-position":
+        x[0] = np.inf
+    elif spoil == "rate-above-limit":
+        x[n + 2] = 1.01 * DIVERGENCE_LIMIT
+    else:
+        x[-1] = -1.5 * DIVERGENCE_LIMIT
+    with pytest.raises(SimulationError, match=r"diverged.*t = 0\.8123 s") as err:
+        case.loop(t, x)
+    assert err.value.time == t
+    np.testing.assert_array_equal(err.value.state, x)
+
+
+def test_rate_below_divergence_limit_evaluates(scenario: Callable[[str], Case]) -> None:
+    """A rate just below DIVERGENCE_LIMIT is evaluated (finite, equal to the readable form)."""
+    case = scenario("fig3a")
+    n, t = case.plant.nq, 0.5
+    x = near_reference_state(case.controller, t, np.random.default_rng(2))
+    x[n + 2] = 0.99 * DIVERGENCE_LIMIT
+    out = case.loop(t, x)
+    assert np.isfinite(out).all()
+    assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+
+
+@pytest.mark.parametrize(("name", "offset"), [("fig3a", 0.4), ("fig4a", -0.3), ("ur5-flex", -0.5)])
+def test_out_of_reach_raises(scenario: Callable[[str], Case], name: str, offset: float) -> None:
+    """The first macro joint far off its reference puts the path point beyond the micro arm's
+    reach: OutOfReach naming the reach and t; the loop then evaluates a good state correctly
+    (no stale buffers)."""
+    case = scenario(name)
+    ctrl, t = case.controller, 0.3 * case.controller.path.motion_time
+    x = near_reference_state(ctrl, t, np.random.default_rng(3))
+    good = x.copy()
+    x[ctrl.macro_law.macro[0]] += offset  # [rad]
+    assert ctrl.reach_fraction(t, x[: case.plant.nq]) > ctrl.config.reach_ratio
+    with pytest.raises(OutOfReach, match=rf"reach at t = {t:.3f} s") as err:
+        case.loop(t, x)
+    assert err.value.time == t and err.value.joint in ctrl.nominal.rigid_joints
+    assert relative_difference(case.loop(t, good), case.loop.reference_rhs(t, good)) < RHS_RTOL
+
+
+@pytest.mark.parametrize(
+    ("name", "ratio", "raises"),
+    [("fig3a", 0.97, False), ("fig3a", 1.03, True), ("ur5-flex", 0.97, False), ("ur5-flex", 1.03, True)],
+)
+def test_singularity_threshold(scenario: Callable[[str], Case], name: str, ratio: float, raises: bool) -> None:
+    """At the reference's start configuration (t < 0, at rest) the mobility 1 / sigma_max(M')
+    equals mobility0: a singularity_ratio of 0.97 passes, 1.03 raises OutOfReach ("singularity").
+    For p = 2 the kernel's sigma_max is exact; for p = 3 a ratio of 0.97 makes its Frobenius bound
+    inconclusive (checked here) and Python decides, and the rhs still equals the readable form."""
+    case = variant(scenario(name), singularity_ratio=ratio)
+    ctrl, t = case.controller, -0.2
+    x = np.concatenate([ctrl.reference.configuration(t), np.zeros(case.plant.nq)])
+    mob_min = ratio * ctrl.mobility0
+    m_prime = ctrl.effective_inertia(x[: case.plant.nq])
+    if ctrl.p == 3 and not raises:
+        assert np.linalg.norm(m_prime) * mob_min > 1.0  # the kernel returns CHECK_MOBILITY here
+    if raises:
+        with pytest.raises(OutOfReach, match=r"singularity at t = -0\.200 s"):
+            case.loop(t, x)
+    else:
+        out = case.loop(t, x)
+        assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+
+
+def test_evaluations_never_silently_non_finite(scenario: Callable[[str], Case]) -> None:
+    """Hostile states (large joint offsets, rates up to 0.9 DIVERGENCE_LIMIT, large elastic
+    coordinates): each evaluation either raises a MicromacroError or returns finite values equal
+    to the readable form (1e-9); both outcomes occur."""
+    rng = np.random.default_rng(13)
+    returned = raised = 0
+    for name in ("fig3a", "ur5-flex"):
+        case = scenario(name)
+        ctrl, n, nr = case.controller, case.plant.nq, case.plant.n_rigid
+        for _ in range(25):
+            t = float(rng.uniform(-1.0, ctrl.path.motion_time + 1.0))
+            q = ctrl.reference.configuration(t)
+            q[:nr] += rng.uniform(-0.3, 0.3, nr) * rng.random()
+            q[nr:] += rng.uniform(-0.2, 0.2, n - nr) * rng.random()
+            v = rng.standard_normal(n) * 10 ** rng.uniform(-2, math.log10(0.9 * DIVERGENCE_LIMIT / 3))
+            x = np.concatenate([q, v])
+            try:
+                out = case.loop(t, x)
+            except MicromacroError:
+                raised += 1
+                continue
+            returned += 1
+            assert np.isfinite(out).all(), x.tolist()
+            assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+    assert returned > 5 and raised > 5, (returned, raised)
+
+
+def test_straight_micro_arm_is_evaluated_or_refused(scenario: Callable[[str], Case]) -> None:
+    """joint4 folded straight (0 rad): a ControlError or a finite rhs equal to the readable form."""
+    case = scenario("fig3a")
+    t = 0.5
+    x = near_reference_state(case.controller, t, np.random.default_rng(17))
+    x[3] = 0.0
+    try:
+        out = case.loop(t, x)
+    except ControlError:
+        return
+    assert np.isfinite(out).all()
+    assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+
+
+# ----------------------------------------------------------------------------- 6. Jacobian
+def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -> None:
+    """loop.jacobian(t, x) (forward differences of the kernel rhs) equals central differences of
+    reference_rhs (step 1e-6 max(1, |x_i|)) to a relative 1e-4 of its largest entry on a fig3a
+    state mid-motion; it costs 2 n + 1 evaluations (x.size + 1)."""
+    case = scenario("fig3a")
+    loop, t = case.loop, 0.7
+    x = near_reference_state(case.controller, t, np.random.default_rng(19))
+    before = loop.evaluations
+    jac = loop.jacobian(t, x)
+    assert loop.evaluations - before == x.size + 1
+    central = np.empty_like(jac)
+    for i in range(x.size):
+        h = 1e-6 * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        central[:, i] = (loop.reference_rhs(t, xp) - loop.reference_rhs(t, xm)) / (2 * h)
+    assert np.isfinite(jac).all()
+    assert relative_difference(jac, central) < JAC_RTOL
+
+
+def test_macro_tip_is_the_first_constraint_joint_along_the_chain(variants: Callable[[str], Case]) -> None:
+    """Listing the constraint joints in reverse (joint4, joint3) names the same macro tip (joint3) and
+    gives the same reach fraction as (joint3, joint4): reach is measured from the micro arm's base."""
+    straight, reverse = variants("fig3a"), variants("fig3a-joints-4-3")
+    assert straight.controller.macro_tip_frame == reverse.controller.macro_tip_frame == "joint3"
+    for t in (0.0, 1.3, 4.0):
+        q = straight.controller.reference.configuration(t)
+        a, b = straight.controller.reach_fraction(t, q), reverse.controller.reach_fraction(t, q)
+        assert abs(a - b) < 1e-12, f"t = {t}: reach fraction {a} vs {b} with the joints reversed"
