@@ -129,6 +129,7 @@ def _with_attribute(text: str, attribute: str, value: str) -> str:
         ("modes", "1.5", URDFError, r"<flexible link='beam'>: modes='1.5' is not a valid int"),
         ("segments", "0", ParameterError, r"link 'beam': segments must be an integer >= 1, got 0"),
         ("segments", "-3", ParameterError, r"link 'beam': segments must be an integer >= 1"),
+        ("segments", "1", ParameterError, r"link 'beam': 1 mode\(s\) need at least 2 segments, got 1"),
         (
             "shape",
             "pinned-free",
@@ -146,6 +147,17 @@ def test_bad_flexible_element(write_urdf, attribute, value, exc, match):
     path = write_urdf(_with_attribute(cantilever_urdf(), attribute, value))
     with pytest.raises(exc, match=match):
         mm.load_robot(path)
+
+
+@pytest.mark.parametrize(("segments", "modes"), [(3, 3), (4, 5)])
+def test_no_more_modes_than_segments_allow(segments, modes):
+    """With segments <= modes the mass matrix is singular (measured: min/max eigenvalue ~1e-17);
+    the model refuses it at load time, naming the link and the segment count that would do."""
+    with pytest.raises(ParameterError, match=rf"link 'link1': {modes} mode\(s\) need at least {modes + 1} segments"):
+        mm.load_robot(PAPER_URDF, segments=segments, modes=modes)
+    robot = mm.load_robot(PAPER_URDF, segments=modes + 1, modes=modes)
+    q = robot.static_equilibrium(robot.neutral())
+    assert np.linalg.eigvalsh(robot.mass_matrix(q)).min() > 0.0
 
 
 def test_flexible_element_without_ei(write_urdf):

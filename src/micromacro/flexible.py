@@ -61,6 +61,12 @@ class FlexibleLink:
             raise ParameterError(f"link {link!r}: modes must be an integer >= 1, got {self.modes}")
         if self.segments is not None and (not isinstance(self.segments, int) or self.segments < 1):
             raise ParameterError(f"link {link!r}: segments must be an integer >= 1, got {self.segments}")
+        if self.segment_count <= self.modes:
+            raise ParameterError(
+                f"link {link!r}: {self.modes} mode(s) need at least {self.modes + 1} segments, got "
+                f"{self.segment_count}: with no more segments than modes the segments' rotations cannot hold "
+                "that many independent shapes and the mass matrix is singular"
+            )
         if self.shape not in SHAPES:
             raise ParameterError(f"link {link!r}: unknown mode shape {self.shape!r}; valid shapes: {', '.join(SHAPES)}")
         if self.length is not None and not (math.isfinite(self.length) and self.length > 0.0):
