@@ -18,6 +18,7 @@ from conftest import PAPER_URDF
 
 import micromacro as mm
 from micromacro.cli import main
+from micromacro.compensation import run_to_rest
 from micromacro.control import ConstraintController, ControllerConfig, ErrorGains, MacroGains
 from micromacro.paths import ArcPath, LinePath
 from micromacro.results import SimulationResult
@@ -261,3 +262,32 @@ def test_expand_command_writes_a_loadable_urdf(tmp_path, capsys):
     assert "joints (4 rigid, 10 virtual)" in capsys.readouterr().out
     model = pin.buildModelFromUrdf(str(out))  # mimic tags: 1 independent virtual joint per link
     assert model.njoints - 1 == 14 and "<mimic" in out.read_text()
+
+
+def test_scenario_files_refuse_unknown_keys(tmp_path):
+    """A typo in a scenario file is an error naming the key, its section and the valid keys."""
+    source = Scenario.load("fig3a").source
+    text = source.read_text()
+    (tmp_path / "micro_macro_4link.urdf").write_text((source.parent / "micro_macro_4link.urdf").read_text())
+    bad = tmp_path / "typo.toml"
+    bad.write_text(text.replace("kv = ", "kvv = ", 1))
+    with pytest.raises(mm.ScenarioError, match=r"unknown key\(s\) 'kvv' in \[controller\]; valid: kp, kv, "):
+        Scenario.load(bad)
+    bad.write_text("compensaton = 'none'\n" + text)
+    with pytest.raises(mm.ScenarioError, match=r"unknown key 'compensaton'; valid: name, .*compensation.*\[rest\]"):
+        Scenario.load(bad)
+    bad.write_text("rest = 3\n" + text.split("[rest]")[0])
+    with pytest.raises(mm.ScenarioError, match=r"'rest' must be a \[rest\] section"):
+        Scenario.load(bad)
+
+
+def test_a_run_that_never_comes_to_rest_is_unsettled():
+    """run_to_rest gives up after max_settle with NotAtRest; the scenario's status says so
+    (not 'diverged': the integration itself is fine)."""
+    sc = Scenario.load("fig3a")
+    data = {**sc.data, "rest": {"settle": 0.25, "max_settle": 0.4, "velocity": 1e-12}}
+    out = run(Scenario(name="fig3a-impatient", data=data, source=sc.source), check_static=False)
+    assert out.status == "unsettled", out.message
+    assert "not at rest 0 s after the motion" in out.message
+    with pytest.raises(mm.NotAtRest, match="raise max_settle"):
+        run_to_rest(*sc.build()[::2], settle=0.25, max_settle=0.4, rest_velocity=1e-12)

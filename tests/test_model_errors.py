@@ -149,6 +149,11 @@ def test_bad_flexible_element(write_urdf, attribute, value, exc, match):
         mm.load_robot(path)
 
 
+def test_ei_transverse_of_a_one_plane_link(robot):
+    with pytest.raises(ParameterError, match=r"flexible link 'link1' bends in one plane only: EI_transverse"):
+        robot.with_parameters(EI_transverse={"link1": 100.0})
+
+
 @pytest.mark.parametrize(("segments", "modes"), [(3, 3), (4, 5)])
 def test_no_more_modes_than_segments_allow(segments, modes):
     """With segments <= modes the mass matrix is singular (measured: min/max eigenvalue ~1e-17);

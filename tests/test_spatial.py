@@ -115,6 +115,15 @@ def test_real_link_matches_euler_bernoulli_in_each_plane(tmp_path, link):
         theory = frequencies_hz(CANTILEVER_LAMBDAS[:1], length, rho, ei)[0]
         assert freqs[mode] == pytest.approx(theory, rel=0.02)
         assert freqs[mode] == pytest.approx(theory, rel=1e-3)  # 16 segments: 0.03 % measured
+    # EI_transverse x 4 doubles the transverse family's frequency (K linear in EI, M unchanged)
+    # and leaves the first plane's alone; EI x 4 the other way round
+    for key, k in (("EI_transverse", 1), ("EI", 0)):
+        edited = robot.with_parameters(**{key: {link: 4.0 * (EI, EI_t)[k]}})
+        f2 = edited.natural_frequencies(edited.neutral(), locked=True)
+        mode = int(np.argmax(np.abs(vecs[k])))
+        other = 1 - mode
+        assert f2[np.argmin(np.abs(f2 - 2.0 * freqs[mode]))] == pytest.approx(2.0 * freqs[mode], rel=1e-9)
+        assert np.min(np.abs(f2 - freqs[other])) < 1e-9 * freqs[other]
 
 
 # ---------------------------------------------------------------- controller with p = 3

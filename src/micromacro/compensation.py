@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .control.partition import ConstraintController
-from .exceptions import SimulationError
+from .exceptions import ControlError, NotAtRest
 from .results import SimulationResult
 from .robot import FlexibleRobot
 from .simulate import closed_loop_equilibrium, simulate
@@ -31,6 +31,7 @@ from .simulate import closed_loop_equilibrium, simulate
 Array = NDArray[np.float64]
 DEFAULT_REST_VELOCITY = 1e-6  # [rad/s, m/s] every coordinate rate below this counts as at rest
 DEFAULT_SETTLE = 15.0  # [s] simulated after the motion before checking for rest
+DEFAULT_MAX_SETTLE = 120.0  # [s] the longest settle tried (doubling from DEFAULT_SETTLE)
 
 
 def run_to_rest(
@@ -39,11 +40,11 @@ def run_to_rest(
     *,
     settle: float = DEFAULT_SETTLE,
     rest_velocity: float = DEFAULT_REST_VELOCITY,
-    max_settle: float = 120.0,
+    max_settle: float = DEFAULT_MAX_SETTLE,
     **simulate_options: object,
 ) -> SimulationResult:
     """Simulate the maneuver and then until the arm is at rest (doubling ``settle`` [s] up to
-    ``max_settle`` [s]); raise :class:`SimulationError` if it never comes to rest."""
+    ``max_settle`` [s]); raise :class:`NotAtRest` if it never comes to rest."""
     while True:
         t_final = controller.path.motion_time + settle
         result = simulate(plant, controller, t_final=t_final, **simulate_options)  # type: ignore[arg-type]
@@ -56,7 +57,7 @@ def run_to_rest(
             }
             return result
         if settle * 2 > max_settle:
-            raise SimulationError(
+            raise NotAtRest(
                 f"the arm is not at rest {settle:.0f} s after the motion (max rate {speed:.3g} > {rest_velocity:.1g}); "
                 "raise max_settle or the structural damping",
                 time=t_final,
@@ -99,7 +100,7 @@ def compensate(
     """Run the paper's procedure: ``stages`` = 1 estimates G from delta_st (Fig. 5), 2 from
     delta_st and delta_ss (Fig. 6). The controller's own G is ignored (started from zero)."""
     if stages not in (1, 2):
-        raise ValueError(f"stages must be 1 or 2, got {stages}")
+        raise ControlError(f"compensation stages must be 1 (delta_st, Fig. 5) or 2 (delta_ss, Fig. 6), got {stages}")
     base = controller.with_G(np.zeros(controller.p))
     first = run_to_rest(plant, base, **rest_options)  # type: ignore[arg-type]
     delta_st = first.delta[-1].copy()

@@ -75,6 +75,12 @@ class SimulationError(MicromacroError):
         super().__init__(message)
 
 
+class NotAtRest(SimulationError):
+    """The arm is still moving when the rest error is to be measured (eqs. 18-19 need it at rest).
+
+    ``time`` [s] is the end of the longest settle tried and ``state`` the state there."""
+
+
 class ResultFileError(MicromacroError):
     """A result file is missing, corrupt, or does not match what was expected."""
 

@@ -32,6 +32,7 @@ def edit_tree(
     lengths: dict[str, float],
     ei: dict[str, float],
     damping: dict[str, float],
+    ei_transverse: dict[str, float] | None = None,
 ) -> ET.ElementTree:
     """A copy of ``tree`` with the given parameters changed (see FlexibleRobot.with_parameters)."""
     out = ET.ElementTree(copy.deepcopy(tree.getroot()))
@@ -52,13 +53,20 @@ def edit_tree(
         if name not in links:
             raise LinkNotFound(name, list(links))
         _scale_length(root, name, _positive(name, "length", length, "[m]"), flex.get(name))
-    for kind, values in (("EI", ei), ("damping", damping)):
+    for kind, values in (("EI", ei), ("EI_transverse", ei_transverse or {}), ("damping", damping)):
         for name, value in values.items():
             if name not in flex:
                 raise LinkNotFound(name, sorted(flex), what="flexible link")
             _, spec = from_element(flex[name])
             if kind == "EI":
                 spec = replace(spec, EI=_positive(name, "EI", value, "[N m^2]"))
+            elif kind == "EI_transverse":
+                if spec.EI_transverse is None:
+                    raise ParameterError(
+                        f"flexible link {name!r} bends in one plane only: EI_transverse would add a second "
+                        "bending family (new coordinates); flexify it with EI_transverse instead"
+                    )
+                spec = replace(spec, EI_transverse=_positive(name, "EI_transverse", value, "[N m^2]"))
             else:
                 if not (math.isfinite(value) and value >= 0):
                     raise ParameterError(f"damping ratio of {name!r} must be >= 0, got {value}")

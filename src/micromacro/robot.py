@@ -367,6 +367,7 @@ class FlexibleRobot:
         damping: dict[str, float] | None = None,
         payload_mass: float | None = None,
         gravity: bool | None = None,
+        EI_transverse: dict[str, float] | None = None,
     ) -> FlexibleRobot:
         """A copy with other physical parameters (the URDF is edited, then re-expanded).
 
@@ -374,17 +375,27 @@ class FlexibleRobot:
             masses: link -> mass [kg] (its inertia tensor scales with it).
             lengths: link -> length [m]: a longer beam of the same material (mass, inertia,
                 visuals and everything attached beyond it follow; EI is unchanged).
-            EI: flexible link -> EI [N m^2].
+            EI: flexible link -> EI [N m^2] of its (first) bending plane. A link that also bends
+                out of that plane keeps its ``EI_transverse``: set it too to change both.
             damping: flexible link -> modal damping ratio [-].
             payload_mass: mass [kg] of the link named ``payload``.
             gravity: switch gravity on or off.
+            EI_transverse: flexible link -> EI [N m^2] of its second bending plane (a link
+                flexified with two bending families: ``micromacro flexify --EI-transverse``).
         """
         from .parameters import edit_tree
 
         masses = dict(masses or {})
         if payload_mass is not None:
             masses["payload"] = payload_mass
-        tree = edit_tree(self._source.tree, masses=masses, lengths=lengths or {}, ei=EI or {}, damping=damping or {})
+        tree = edit_tree(
+            self._source.tree,
+            masses=masses,
+            lengths=lengths or {},
+            ei=EI or {},
+            damping=damping or {},
+            ei_transverse=EI_transverse or {},
+        )
         opts = dict(self._options)
         if gravity is not None:
             opts["gravity"] = gravity

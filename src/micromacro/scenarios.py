@@ -23,6 +23,7 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from .compensation import (
+    DEFAULT_MAX_SETTLE,
     DEFAULT_REST_VELOCITY,
     DEFAULT_SETTLE,
     closed_loop_equilibrium,
@@ -31,13 +32,35 @@ from .compensation import (
 )
 from .control.macro import MacroGains
 from .control.partition import ConstraintController, ControllerConfig, ErrorGains
-from .exceptions import MicromacroError, OutOfReach, ScenarioError, SimulationError, SingularPartition
+from .exceptions import MicromacroError, NotAtRest, OutOfReach, ScenarioError, SimulationError, SingularPartition
 from .flexible import parse_urdf, read_flexible
 from .paths import ArcPath, LinePath, Path
 from .results import SimulationResult
 from .robot import FlexibleRobot, load_robot
 
 COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
+# every key a scenario file may have, by section ("" is the top level)
+KEYS: dict[str, tuple[str, ...]] = {
+    "": ("name", "description", "robot", "compensation", "expect"),
+    "nominal": ("gravity", "modes", "shape", "segments"),
+    "plant": ("gravity", "payload_mass", "masses", "lengths", "EI", "damping"),
+    "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end"),
+    "controller": (
+        "kp",
+        "kv",
+        "macro_kp",
+        "macro_kd",
+        "constraint_joints",
+        "micro_angles_deg",
+        "axes",
+        "measurement",
+        "sag_correction",
+        "singularity_ratio",
+        "reference_grid",
+    ),
+    "integrator": ("method", "rtol", "atol"),
+    "rest": ("settle", "velocity", "max_settle"),
+}
 EXPECTATIONS = ("ok", "infeasible")
 PAPER_CASES = (
     "nominal",
@@ -92,6 +115,20 @@ class Scenario:
 
     def _validate(self) -> None:
         d = self.data
+        for key, value in d.items():
+            if key not in KEYS or key == "":
+                if key not in KEYS[""]:
+                    valid = ", ".join([*KEYS[""], *(f"[{s}]" for s in KEYS if s)])
+                    raise ScenarioError(f"{self.source}: unknown key {key!r}; valid: {valid}")
+            elif not isinstance(value, dict):
+                raise ScenarioError(f"{self.source}: {key!r} must be a [{key}] section")
+            else:
+                unknown = [k for k in value if k not in KEYS[key]]
+                if unknown:
+                    raise ScenarioError(
+                        f"{self.source}: unknown key(s) {', '.join(map(repr, unknown))} in [{key}]; "
+                        f"valid: {', '.join(KEYS[key])}"
+                    )
         if d.get("compensation", "none") not in COMPENSATIONS:
             raise ScenarioError(f"{self.source}: compensation must be one of {', '.join(COMPENSATIONS)}")
         if d.get("expect", "ok") not in EXPECTATIONS:
@@ -235,7 +272,8 @@ class Outcome:
     Attributes:
         case: the scenario name.
         status: ``ok``, ``infeasible`` (the expected failure of a case marked so),
-            ``out-of-reach``, ``singular``, ``diverged`` or ``error``.
+            ``out-of-reach``, ``singular``, ``diverged``, ``unsettled`` (never came to rest
+            within the settle limit) or ``error``.
         message: the error message when not ``ok``.
         result: the final run (compensated when the case compensates).
         summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
@@ -265,6 +303,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     rest_opts = {
         "settle": float(rest.get("settle", DEFAULT_SETTLE)),  # type: ignore[arg-type]
         "rest_velocity": float(rest.get("velocity", DEFAULT_REST_VELOCITY)),  # type: ignore[arg-type]
+        "max_settle": float(rest.get("max_settle", DEFAULT_MAX_SETTLE)),  # type: ignore[arg-type]
         **sc.integrator(),
     }
     try:
@@ -314,6 +353,8 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         return Outcome(sc.name, status, str(e), wall_s=time.perf_counter() - start)
     except SingularPartition as e:
         return Outcome(sc.name, "singular", str(e), wall_s=time.perf_counter() - start)
+    except NotAtRest as e:
+        return Outcome(sc.name, "unsettled", str(e), wall_s=time.perf_counter() - start)
     except SimulationError as e:
         return Outcome(sc.name, "diverged", str(e), wall_s=time.perf_counter() - start)
     except MicromacroError as e:

@@ -20,8 +20,8 @@ Rules for an existing ``DIR``: a ``sweep.json`` with other arguments is refused 
 ``DIR``); one with the same arguments is refused unless ``resume=True``, which runs only the
 points that have no checkpoint (and, when none is missing, only rewrites the table and figure).
 ``resume=True`` on a new ``DIR`` simply starts the sweep. A point whose procedure fails is a row
-with its status (``out-of-reach``, ``diverged``, ``singular``, ``error`` for an unexpected
-exception). A point whose worker dies is run again on another worker by the scheduler (up to
+with its status (``out-of-reach``, ``diverged``, ``unsettled``, ``singular``, ``error`` for an
+unexpected exception). A point whose worker dies is run again on another worker by the scheduler (up to
 ``distributed.scheduler.allowed-failures`` times, 3 by default; the tasks are also submitted with
 ``retries=2`` for failures outside the point's own code, which catches every exception). A point
 lost even so (its worker died every time, or the connection to the cluster broke) is a row with
@@ -79,7 +79,7 @@ METRICS = (
     "static_final_error_m",
     "rest_mismatch_m",
 )
-STATUSES = ("ok", "infeasible", "out-of-reach", "singular", "diverged", "error")
+STATUSES = ("ok", "infeasible", "out-of-reach", "singular", "diverged", "unsettled", "error")
 DEFAULT_TIMEOUT = 10.0  # [s] to connect to a scheduler
 MAX_POINTS = 1_000_000
 SPEC_VERSION = 1
@@ -742,6 +742,7 @@ _UNITS = {
 _FAILED_STYLE = {
     "out-of-reach": ("x", "tab:red"),
     "diverged": ("X", "black"),
+    "unsettled": ("s", "tab:gray"),
     "singular": ("+", "tab:purple"),
     "infeasible": ("x", "tab:orange"),
     "error": ("*", "tab:orange"),
