@@ -1,7 +1,7 @@
 """The benchmarked closed loop: fig6a with its two-stage gravity compensation (G2), and timing helpers.
 
 G2 comes from the closed loop's static equilibria at the final point (eqs. 18-19 with delta_st and
-delta_ss of the direct nonlinear solve, :func:`micromacro.simulate.closed_loop_equilibrium`), which
+delta_ss of the direct nonlinear solve, :func:`micromacro.simulation.closed_loop_equilibrium`), which
 the compensation procedure's runs to rest must agree with: the same loop as fig6a's compensated
 run, without its three minute-long simulations.
 """
@@ -24,7 +24,7 @@ import scipy
 from micromacro.control.partition import ConstraintController
 from micromacro.robot import FlexibleRobot
 from micromacro.scenarios import Scenario
-from micromacro.simulate import ClosedLoop, closed_loop_equilibrium, simulate
+from micromacro.simulation import ClosedLoop, closed_loop_equilibrium, simulate
 
 CASE = "fig6a"
 

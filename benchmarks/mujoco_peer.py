@@ -11,7 +11,7 @@ bodies). Gravity is the robot's. Per evaluation and model: mj_kinematics, mj_com
 (inertia), mj_fullM (dense M), mj_comVel, mj_rne (bias forces at zero acceleration = qfrc_bias),
 mj_jacBody and mj_jacDot for the end-effector; M, h and J are projected on the modal coordinates
 with the same q_full = P q (rows in MuJoCo's dof order). The loop is the library's own
-:class:`~micromacro.simulate.ClosedLoop` (the same compiled kernels, control law and plant solve)
+:class:`~micromacro.simulation.ClosedLoop` (the same compiled kernels, control law and plant solve)
 with MuJoCo's calls in place of Pinocchio's: the comparison is of the two engines as used from
 Python.
 """
@@ -29,7 +29,7 @@ from rhs_cost import rhs_call
 
 from micromacro import kernels
 from micromacro.robot import FlexibleRobot
-from micromacro.simulate import ClosedLoop, loop_constants
+from micromacro.simulation import ClosedLoop, loop_constants
 
 COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" boundmass="1e-12" boundinertia="1e-12"/></mujoco>'
 

@@ -16,7 +16,7 @@ from micromacro.control.partition import ConstraintController
 from micromacro.control.reference import RigidReference
 from micromacro.exceptions import MicromacroError
 from micromacro.scenarios import Scenario
-from micromacro.simulate import ClosedLoop
+from micromacro.simulation import ClosedLoop
 
 _W = pin.Convention.WORLD
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

@@ -23,7 +23,7 @@ from micromacro.control import ConstraintController, ControllerConfig, ErrorGain
 from micromacro.paths import ArcPath, LinePath
 from micromacro.results import SimulationResult
 from micromacro.scenarios import PAPER_CASES, Scenario, run
-from micromacro.simulate import simulate
+from micromacro.simulation import initial_state, simulate
 
 
 def closed_form(t: np.ndarray, d0: np.ndarray, v0: np.ndarray, kp: float, kv: float) -> np.ndarray:
@@ -291,3 +291,24 @@ def test_a_run_that_never_comes_to_rest_is_unsettled():
     assert "not at rest 0 s after the motion" in out.message
     with pytest.raises(mm.NotAtRest, match="raise max_settle"):
         run_to_rest(*sc.build()[::2], settle=0.25, max_settle=0.4, rest_velocity=1e-12)
+
+
+def test_rest_state_of_a_longer_link_is_found():
+    """fig6a with link 1 10 % longer and an 11 kg payload has a rest state at the start (the
+    static solve's iterates pass beyond the micro arm's reach on the way, which must not stop it)."""
+    sc = Scenario.load("fig6a").with_values({"payload_mass": 11.0, "link1_length": 1.1})
+    plant, _, ctrl = sc.build()
+    x0 = initial_state(plant, ctrl)
+    assert np.all(np.isfinite(x0))
+    assert ctrl.reach_fraction(0.0, x0[: plant.nq]) < ctrl.config.reach_ratio
+
+
+def test_package_functions_stay_functions_after_their_modules_load():
+    """mm.simulate and friends are the functions, also once every submodule is imported (a
+    submodule named like a function would replace it on the package)."""
+    import importlib
+
+    for module in ("simulation", "sweeps", "compensation", "scenarios", "control", "paths", "results"):
+        importlib.import_module(f"micromacro.{module}")
+    for name in ("simulate", "sweep", "compensate", "closed_loop_equilibrium", "run_scenario"):
+        assert callable(getattr(mm, name)) and not isinstance(getattr(mm, name), type(mm)), name

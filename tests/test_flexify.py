@@ -40,6 +40,7 @@ UR5_FLEX_COMMAND = (
 # a URDF with everything a flexify must keep: materials, meshes, limits, dynamics, extra tags
 EXTRAS_URDF = """<?xml version="1.0"?>
 <robot name="extras">
+  <!-- the vendor's note: kept by flexify -->
   <material name="steel"><color rgba="0.6 0.6 0.65 1"/></material>
   <link name="base">
     <visual><geometry>
@@ -155,7 +156,14 @@ def test_flexify_round_trip_keeps_everything_else(tmp_path):
         "arm": FlexibleLink(EI=300.0, EI_transverse=120.0, modes=2, segments=6, damping=0.01)
     }
     text = out.read_text()
-    for kept in ('<material name="steel">', "safety_controller", "my_vendor_tag", "kept verbatim", "mu1"):
+    for kept in (
+        '<material name="steel">',
+        "safety_controller",
+        "my_vendor_tag",
+        "kept verbatim",
+        "mu1",
+        "<!-- the vendor's note: kept by flexify -->",
+    ):
         assert kept in text
     # yourdfpy and Pinocchio's rigid parser load it as the rigid robot
     y = yourdfpy.URDF.load(str(out), load_meshes=False, build_collision_scene_graph=False)

@@ -33,7 +33,7 @@ from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, Sim
 from micromacro.paths import ArcPath, LinePath, Path, kinematics
 from micromacro.robot import FlexibleRobot
 from micromacro.scenarios import Scenario
-from micromacro.simulate import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
+from micromacro.simulation import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
 
 Array = NDArray[np.float64]
 
@@ -475,6 +475,10 @@ def test_out_of_reach_raises(scenario: Callable[[str], Case], name: str, offset:
         case.loop(t, x)
     assert err.value.time == t and err.value.joint in ctrl.nominal.rigid_joints
     assert relative_difference(case.loop(t, good), case.loop.reference_rhs(t, good)) < RHS_RTOL
+    # accelerations() serves the rest-state solve, whose iterates may pass out of reach: no reach test
+    n = case.plant.nq
+    qdd, *_ = case.loop.accelerations(t, x[:n], x[n:])
+    assert relative_difference(qdd, case.loop.reference_rhs(t, x)[n:]) < RHS_RTOL
 
 
 @pytest.mark.parametrize(

@@ -23,7 +23,7 @@ from micromacro.expand import _link_el, _set_inertial, inertia_of
 from micromacro.flexible import tree_bytes
 from micromacro.paths import LinePath
 from micromacro.scenarios import Scenario
-from micromacro.simulate import initial_state, simulate
+from micromacro.simulation import initial_state, simulate
 
 UR5_FLEX = REPO / "models" / "ur5_flex.urdf"
 WRIST = ("wrist_1_joint", "wrist_2_joint", "wrist_3_joint")

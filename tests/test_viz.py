@@ -36,7 +36,7 @@ from micromacro.exceptions import MicromacroError, ResultFileError
 from micromacro.results import SimulationResult
 from micromacro.robot import FlexibleRobot
 from micromacro.scenarios import Scenario
-from micromacro.simulate import simulate
+from micromacro.simulation import simulate
 
 
 @pytest.fixture(scope="module")
@@ -265,7 +265,7 @@ def test_model_missing_or_not_matching(short_result, tmp_path):
 
     # another robot (link1 0.2 m longer, same coordinates): the saved path does not follow
     def longer(r):
-        from micromacro.simulate import describe_robot, robot_from_description
+        from micromacro.simulation import describe_robot, robot_from_description
 
         r.metadata["plant"] = describe_robot(
             robot_from_description(r.metadata["plant"]).with_parameters(lengths={"link1": 1.2})
@@ -351,7 +351,7 @@ def test_served_viewer(short_result, tmp_path):
 
 def test_core_does_not_import_the_viewer():
     code = (
-        "import sys, micromacro, micromacro.cli, micromacro.simulate, micromacro.scenarios, micromacro.cli_view; "
+        "import sys, micromacro, micromacro.cli, micromacro.simulation, micromacro.scenarios, micromacro.cli_view; "
         "print(any(m.startswith('micromacro.viz') or m == 'meshcat' for m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -21,7 +21,7 @@ from PIL import Image
 
 from micromacro.results import SimulationResult
 from micromacro.scenarios import Scenario
-from micromacro.simulate import simulate
+from micromacro.simulation import simulate
 
 WINDOW = (1000, 640)
 FLAGS = [

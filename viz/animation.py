@@ -2,7 +2,7 @@
 
 Frames. The animation plays in real time: frame ``k`` is shown at ``k / fps`` seconds after the
 result's first sample. When the result's samples are evenly spaced (every result of
-:func:`micromacro.simulate.simulate` is), the frames are every ``stride``-th sample, ``stride``
+:func:`micromacro.simulation.simulate` is), the frames are every ``stride``-th sample, ``stride``
 chosen so that the frame rate is nearest the requested one (30 fps from 100 Hz samples gives
 every 3rd sample, 33.3 fps): the frames are the result's own samples, nothing is interpolated.
 Otherwise the coordinates are interpolated linearly onto a uniform grid.

@@ -77,7 +77,7 @@ def plant_robot(result: SimulationResult, where: str = "the result") -> Flexible
 
 def _robot_from(desc: dict[str, object], where: str, which: str) -> FlexibleRobot:
     from micromacro.robot import load_robot
-    from micromacro.simulate import robot_from_description
+    from micromacro.simulation import robot_from_description
 
     try:
         if desc.get("urdf_xml"):
@@ -114,7 +114,7 @@ def reference_joints(result: SimulationResult, times: Array, where: str = "the r
 
 
 def path_from_description(d: dict[str, object]) -> object:
-    """The path saved by :func:`micromacro.simulate.describe_path` (ArcPath or LinePath)."""
+    """The path saved by :func:`micromacro.simulation.describe_path` (ArcPath or LinePath)."""
     from micromacro import paths
 
     d = dict(d)

@@ -53,8 +53,8 @@ __all__ = [
 
 # heavier parts of the API, imported on first use (nothing heavy at ``import micromacro``)
 _LAZY = {
-    "simulate": ("micromacro.simulate", "simulate"),
-    "closed_loop_equilibrium": ("micromacro.simulate", "closed_loop_equilibrium"),
+    "simulate": ("micromacro.simulation", "simulate"),
+    "closed_loop_equilibrium": ("micromacro.simulation", "closed_loop_equilibrium"),
     "SimulationResult": ("micromacro.results", "SimulationResult"),
     "ConstraintController": ("micromacro.control", "ConstraintController"),
     "ControllerConfig": ("micromacro.control", "ControllerConfig"),

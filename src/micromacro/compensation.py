@@ -26,7 +26,7 @@ from .control.partition import ConstraintController
 from .exceptions import ControlError, NotAtRest
 from .results import SimulationResult
 from .robot import FlexibleRobot
-from .simulate import closed_loop_equilibrium, simulate
+from .simulation import closed_loop_equilibrium, simulate
 
 Array = NDArray[np.float64]
 DEFAULT_REST_VELOCITY = 1e-6  # [rad/s, m/s] every coordinate rate below this counts as at rest

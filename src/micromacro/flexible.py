@@ -148,17 +148,19 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
     return link, spec
 
 
-def parse_urdf(source: str | os.PathLike[str]) -> ET.ElementTree:
-    """Parse a URDF file (or XML text) into an ElementTree; raise :class:`URDFError` if malformed."""
+def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.ElementTree:
+    """Parse a URDF file (or XML text) into an ElementTree; raise :class:`URDFError` if malformed.
+    ``comments``: keep the XML comments inside ``<robot>`` (for files written back for the user)."""
     text = str(source)
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)) if comments else None
     try:
         if text.lstrip().startswith("<"):
-            root = ET.fromstring(text)
+            root = ET.fromstring(text, parser=parser)
             tree = ET.ElementTree(root)
         else:
             if not Path(text).is_file():
                 raise URDFError(f"URDF file not found: {text}")
-            tree = ET.parse(text)
+            tree = ET.parse(text, parser=parser)
     except ET.ParseError as e:
         raise URDFError(f"malformed URDF XML in {text if len(text) < 200 else 'text'}: {e}") from None
     if tree.getroot().tag != "robot":
@@ -218,7 +220,8 @@ def flexify(
     """Mark links of any URDF flexible and write the result to ``dst_urdf`` (atomically).
 
     The source is validated with yourdfpy (a URDF that yourdfpy cannot load is rejected) and
-    edited as XML so everything else in it (materials, meshes, limits, extra tags) survives.
+    edited as XML so everything else in it (materials, meshes, limits, extra tags, comments inside
+    ``<robot>``) survives.
     Existing ``<flexible>`` elements for the same links are replaced. Running it twice with the
     same settings gives byte-identical files.
 
@@ -234,7 +237,7 @@ def flexify(
     """
     from .expand import beam_geometry  # local: expand imports this module
 
-    tree = parse_urdf(src_urdf)
+    tree = parse_urdf(src_urdf, comments=True)
     _check_with_yourdfpy(src_urdf)
     root = tree.getroot()
     names = [lk.get("name", "") for lk in root.findall("link")]

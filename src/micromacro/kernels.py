@@ -1,7 +1,7 @@
 """Compiled kernels of the closed loop's right-hand side (numba, cached on disk).
 
 One evaluation of x' = f(t, x) is Pinocchio's passes (called from Python by
-:class:`micromacro.simulate.ClosedLoop`) and the algebra around them. At the paper robot's size
+:class:`micromacro.simulation.ClosedLoop`) and the algebra around them. At the paper robot's size
 (6 coordinates, 22 segment joints) that algebra is some fifty small array operations; in numpy
 each costs a fixed ~0.5 us of interpreter overhead, together about twice Pinocchio's own time.
 Here it is two compiled calls: :func:`prepare` before the passes and :func:`closed_loop` after.

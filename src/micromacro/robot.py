@@ -259,7 +259,7 @@ class FlexibleRobot:
 
     # ------------------------------------------------------------------ one pass
     # dynamics_terms' pieces: no argument checks, one Pinocchio pass. ``x = [q; q']`` (shape (2 nq,)).
-    # (The closed loop calls Pinocchio itself on its own Data: micromacro.simulate.ClosedLoop.)
+    # (The closed loop calls Pinocchio itself on its own Data: micromacro.simulation.ClosedLoop.)
     def _full_state(self, x: Array) -> Array:
         """[P q; P q'] as the two rows of a (2, model.nq) array."""
         return x.reshape(2, self.nq).dot(self._pt)  # (.dot: less call overhead than @ at this size)

@@ -199,7 +199,7 @@ class ClosedLoop:
     def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """(q'', tau, M', delta) at (t, q, v)."""
         x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
-        qdd = self._rhs(t, x)[self.n :]
+        qdd = self._rhs(t, x, diagnose=False)[self.n :]  # no reach test: solvers probe far-off states
         ctrl = self.controller
         tau = np.empty(len(ctrl.u_idx) + ctrl.p)
         tau[ctrl._u] = self._u
