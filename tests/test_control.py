@@ -312,3 +312,24 @@ def test_package_functions_stay_functions_after_their_modules_load():
         importlib.import_module(f"micromacro.{module}")
     for name in ("simulate", "sweep", "compensate", "closed_loop_equilibrium", "run_scenario"):
         assert callable(getattr(mm, name)) and not isinstance(getattr(mm, name), type(mm)), name
+
+
+def test_figure_shows_the_plane_of_the_motion(outcomes, tmp_path):
+    """The planar arm is drawn in x-y; the same motion turned into the y-z plane is drawn in y-z.
+    The PNG is written whole (its signature and IEND chunk) and a failed write leaves nothing."""
+    import dataclasses
+
+    from micromacro.plots import plot_result, view_plane
+
+    res = outcomes["fig3a"].result
+    assert view_plane(res) == (0, 1)
+    roll = {k: np.roll(getattr(res, k), 1, axis=1) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid")}
+    turned = dataclasses.replace(res, reference_macro_tip=np.roll(res.reference_macro_tip, 1, axis=1), **roll)
+    assert view_plane(turned) == (1, 2)
+    png = plot_result(turned, tmp_path / "turned.png", title="turned").read_bytes()
+    assert png.startswith(b"\x89PNG\r\n\x1a\n") and png.rstrip().endswith(b"IEND\xaeB`\x82")
+    (tmp_path / "a-file").write_text("")
+    before = sorted(tmp_path.iterdir())
+    with pytest.raises(OSError):
+        plot_result(res, tmp_path / "a-file" / "x.png")  # the parent is a file
+    assert sorted(tmp_path.iterdir()) == before

@@ -10,10 +10,22 @@ import numpy as np
 from .flexible import write_atomic
 from .results import SimulationResult
 
+_AXES = "xyz"
+
+
+def view_plane(result: SimulationResult) -> tuple[int, int]:
+    """The two world axes (indices, ascending) along which the desired path, the end-effector and
+    the macro tip range farthest: x-y for a planar arm, the plane of the motion otherwise."""
+    points = np.vstack([result.desired, result.ee, result.macro_tip, result.reference_macro_tip])
+    spread = np.ptp(points, axis=0)
+    i, j = sorted(int(k) for k in np.argsort(-spread, kind="stable")[:2])
+    return i, j
+
 
 def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
     """Three panels: the end-effector path against the desired path in the workspace, the macro
-    tip against the rigid reference's macro tip, and the tracking error against time."""
+    tip against the rigid reference's macro tip (both in :func:`view_plane`), and the tracking
+    error against time."""
     import io
 
     import matplotlib
@@ -21,34 +33,35 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    a, b = view_plane(result)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     ax = axes[0]
-    ax.plot(result.desired[:, 0], result.desired[:, 1], "k--", lw=2, label="desired path")
-    ax.plot(result.ee[:, 0], result.ee[:, 1], "C0", lw=1.2, label="end-effector")
+    ax.plot(result.desired[:, a], result.desired[:, b], "k--", lw=2, label="desired path")
+    ax.plot(result.ee[:, a], result.ee[:, b], "C0", lw=1.2, label="end-effector")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel(f"{_AXES[a]} [m]")
+    ax.set_ylabel(f"{_AXES[b]} [m]")
     ax.set_title("end-effector in the workspace")
     ax.legend(loc="best", fontsize=8)
     ax = axes[1]
     ax.plot(
-        result.reference_macro_tip[:, 0],
-        result.reference_macro_tip[:, 1],
+        result.reference_macro_tip[:, a],
+        result.reference_macro_tip[:, b],
         "k--",
         lw=2,
         label="rigid reference macro tip",
     )
     ax.plot(
-        result.macro_tip_rigid[:, 0],
-        result.macro_tip_rigid[:, 1],
+        result.macro_tip_rigid[:, a],
+        result.macro_tip_rigid[:, b],
         "C2:",
         lw=1.2,
         label="macro tip if links were rigid",
     )
-    ax.plot(result.macro_tip[:, 0], result.macro_tip[:, 1], "C3", lw=1.2, label="actual macro tip")
+    ax.plot(result.macro_tip[:, a], result.macro_tip[:, b], "C3", lw=1.2, label="actual macro tip")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel(f"{_AXES[a]} [m]")
+    ax.set_ylabel(f"{_AXES[b]} [m]")
     ax.set_title(f"macro tip (peak deviation {1e3 * result.macro_deviation.max():.0f} mm)")
     ax.legend(loc="best", fontsize=8)
     ax = axes[2]
