@@ -46,17 +46,16 @@ def view_result(
         print(f"wrote {out} ({scene.name}, {scene.label}, {scene.duration:.1f} s)")
         return 0
     server = Server(port)
-    try:
+    try:  # Ctrl-C at any point from here on (even right after the URL is printed) stops cleanly
         vis = server.visualizer()
         scene.send_to(vis)
         print(
             f"micromacro view: {result_path} ({scene.label}) at {server.web_url} - press Ctrl-C to stop",
             flush=True,
         )
-        try:
-            server.wait()
-        except KeyboardInterrupt:
-            print("micromacro view: stopped", file=sys.stderr)
+        server.wait()
+    except KeyboardInterrupt:
+        print("micromacro view: stopped", file=sys.stderr)
     finally:
         server.close()
     return 0

@@ -322,23 +322,26 @@ class FlexibleRobot:
             w2 = np.sort(w2)[self.n_rigid :]
         return np.sqrt(np.maximum(w2, 0.0)) / (2.0 * np.pi)
 
-    def static_equilibrium(self, q: Array, tol: float = 1e-12, max_iter: int = 50) -> Array:
+    def static_equilibrium(self, q: Array, tol: float = 1e-12, max_iter: int = 50, warm: bool = False) -> Array:
         """``q`` with the elastic coordinates at rest under gravity, joints locked at ``q``'s
-        angles: solves ``K e + g_e(theta, e) = 0`` by Newton's method (finite-difference
-        Jacobian). ``tol`` [N] on the residual."""
+        angles: solves ``K e + g_e(theta, e) = 0`` by Newton's method with the exact Jacobian
+        ``K + P^T (dg/dq_full) P`` (Pinocchio's gravity derivatives). ``tol`` [N] on the
+        residual; ``warm``: start from ``q``'s own elastic coordinates instead of zero."""
         q = self._check(q, "q").copy()
         s = self.elastic_index
         k = self.stiffness_matrix[s, s]
-        q[s] = 0.0
+        if not warm:
+            q[s] = 0.0
+        model, data, p, pt = self.model, self.data, self.projection[:, s], self._pt[s]
+        scale = tol * max(1.0, float(np.linalg.norm(k)))
         for _ in range(max_iter):
-            r = k @ q[s] + self.gravity_vector(q)[s]
-            if np.linalg.norm(r) < tol * max(1.0, np.linalg.norm(k)):
+            qf = p.dot(q[s]) + self.projection[:, : self.n_rigid].dot(q[: self.n_rigid])
+            r = k.dot(q[s]) + pt.dot(pin.computeGeneralizedGravity(model, data, qf))
+            if not np.all(np.isfinite(r)):
+                break
+            if np.linalg.norm(r) < scale:
                 return q
-            jac = k.copy()
-            for i in range(self.n_elastic):
-                dq = q.copy()
-                dq[self.n_rigid + i] += 1e-7
-                jac[:, i] += (self.gravity_vector(dq)[s] - self.gravity_vector(q)[s]) / 1e-7
+            jac = k + pt.dot(pin.computeGeneralizedGravityDerivatives(model, data, qf)).dot(p)
             q[s] -= np.linalg.solve(jac, r)
         raise ParameterError("static equilibrium did not converge: is the structure too soft for its load?")
 

@@ -468,8 +468,6 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     C = np.zeros((N, p))
     delta = np.zeros((N, p))
     ddelta = np.zeros((N, p))
-    smin = np.zeros(N)
-    cond = np.zeros(N)
     reach = np.zeros(N)
     tip = ctrl.macro_tip_frame
     fid_ee, fid_tip = plant._frame_id, plant._frame(tip)
@@ -479,22 +477,24 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     straight = np.ones(n)
     straight[plant.n_rigid :] = 0.0
     ax = ctrl.ax
+    mtilde = np.empty((N, n, n))
+    q_ref = ctrl.reference.joint_angles(t)
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
         ti = float(ti)
         loop._rhs(ti, xi, diagnose=False)
-        U[i], C[i], delta[i], ddelta[i] = loop._u, loop._c, loop._delta, loop._ddelta
-        s = np.linalg.svd(loop._mtilde, compute_uv=False)
-        smin[i], cond[i] = s.min(), s.max() / max(s.min(), 1e-300)
+        U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop._u, loop._c, loop._delta, loop._ddelta, loop._mtilde
         out["ee"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_ee).translation
         out["macro_tip"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_tip).translation
         pd = loop.path.position(ti)
         out["desired"][i] = pd
         pin.forwardKinematics(plant.model, rigid_data, plant.projection.dot(xi[:n] * straight))
         out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
-        pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(ctrl.reference(ti)[0]))
+        pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
         out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
         tip_nom = loop._dn.oMf[ctrl._tip_fid].translation  # placed by the evaluation
         reach[i] = float(np.linalg.norm((pd - tip_nom)[ax])) / ctrl.micro_reach
+    s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
+    smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
     meta = {
         "micromacro_version": __version__,
         "coordinates": plant.coordinate_names,

@@ -59,6 +59,11 @@ class RigidReference:
             return self.joints[-1].copy(), np.zeros(self.joints.shape[1]), np.zeros(self.joints.shape[1])
         return self._spline(t), self._d1(t), self._d2(t)
 
+    def joint_angles(self, times: Array) -> Array:
+        """q_r at each of ``times`` [s], shape (len(times), n_rigid): one spline evaluation (the
+        grid's end values outside it, as :meth:`__call__`)."""
+        return self._spline(np.clip(np.asarray(times, dtype=float), self._t0, self._t1))
+
     def configuration(self, t: float) -> Array:
         """The nominal flexible configuration [theta_r; e_r] at ``t`` (grid-interpolated)."""
         th = self(t)[0]
@@ -114,9 +119,10 @@ def solve_reference(
     return RigidReference(times, joints, elastic, list(macro), list(micro), np.asarray(micro_angles, float), sag)
 
 
-def _configuration(robot: FlexibleRobot, th: Array, sag: bool) -> Array:
-    q = np.concatenate([th, np.zeros(robot.n_elastic)])
-    return robot.static_equilibrium(q) if sag else q
+def _configuration(robot: FlexibleRobot, th: Array, sag: bool, e0: Array | None = None) -> Array:
+    """[th; e]: e the static sag at th (started from e0, the sag of a nearby configuration), or 0."""
+    q = np.concatenate([th, np.zeros(robot.n_elastic) if e0 is None else e0])
+    return robot.static_equilibrium(q, warm=e0 is not None) if sag else q
 
 
 def _solve_point(
@@ -130,16 +136,18 @@ def _solve_point(
 ) -> tuple[Array, Array]:
     ax = list(axes)
     th = th.copy()
+    e = None
     for _ in range(60):
-        q = _configuration(robot, th, sag)
+        q = _configuration(robot, th, sag, e)
+        e = q[robot.n_rigid :]
         r = robot.end_effector_position(q)[ax] - target
         if np.linalg.norm(r) < 1e-12:
-            return th, q[robot.n_rigid :]
+            return th, e
         jac = np.empty((len(ax), len(macro)))
         for i, j in enumerate(macro):
             d = th.copy()
             d[j] += 1e-7
-            jac[:, i] = (robot.end_effector_position(_configuration(robot, d, sag))[ax] - r - target) / 1e-7
+            jac[:, i] = (robot.end_effector_position(_configuration(robot, d, sag, e))[ax] - r - target) / 1e-7
         try:
             step = np.linalg.solve(jac, r)
         except np.linalg.LinAlgError:
