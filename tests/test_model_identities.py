@@ -248,3 +248,22 @@ def test_expanded_urdf_is_valid_urdf(tmp_path, modes, shape):
     source = pin.buildModelFromXML(PAPER_URDF.read_text())
     assert source.nq == N_RIGID
     assert yourdfpy.URDF.load(str(PAPER_URDF), load_meshes=False, build_collision_scene_graph=False).validate()
+
+
+# ---------------------------------------------------------------- static sag
+@pytest.mark.parametrize(("modes", "shape"), [(1, "clamped-free"), (3, "clamped-mass")])
+def test_static_equilibrium_balances_gravity(modes, shape):
+    """The sag solves K e + g_e(theta, e) = 0 (residual from the public gravity_vector, to 1e-10 N),
+    leaves the joint angles alone, and a warm start from a perturbed sag finds the same one."""
+    robot = mm.load_robot(PAPER_URDF, modes=modes, shape=shape)
+    rng = np.random.default_rng(7)
+    s = robot.elastic_index
+    for _ in range(4):
+        q0 = np.concatenate([rng.uniform(-np.pi, np.pi, robot.n_rigid), np.zeros(robot.n_elastic)])
+        q = robot.static_equilibrium(q0)
+        residual = robot.stiffness_matrix[s, s] @ q[s] + robot.gravity_vector(q)[s]
+        assert np.abs(residual).max() < 1e-10 * max(1.0, np.abs(robot.gravity_vector(q)).max())
+        np.testing.assert_array_equal(q[: robot.n_rigid], q0[: robot.n_rigid])
+        start = q.copy()
+        start[s] *= 1.0 + rng.uniform(-0.2, 0.2, robot.n_elastic)
+        np.testing.assert_allclose(robot.static_equilibrium(start, warm=True), q, rtol=0, atol=1e-9)  # [m]
