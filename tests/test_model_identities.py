@@ -262,7 +262,7 @@ def test_static_equilibrium_balances_gravity(modes, shape):
         q0 = np.concatenate([rng.uniform(-np.pi, np.pi, robot.n_rigid), np.zeros(robot.n_elastic)])
         q = robot.static_equilibrium(q0)
         residual = robot.stiffness_matrix[s, s] @ q[s] + robot.gravity_vector(q)[s]
-        assert np.abs(residual).max() < 1e-10 * max(1.0, np.abs(robot.gravity_vector(q)).max())
+        assert np.abs(residual).max() < 1e-10 * max(1.0, np.abs(robot.gravity_vector(q)).max())  # [N]
         np.testing.assert_array_equal(q[: robot.n_rigid], q0[: robot.n_rigid])
         start = q.copy()
         start[s] *= 1.0 + rng.uniform(-0.2, 0.2, robot.n_elastic)

@@ -325,21 +325,22 @@ class FlexibleRobot:
     def static_equilibrium(self, q: Array, tol: float = 1e-12, max_iter: int = 50, warm: bool = False) -> Array:
         """``q`` with the elastic coordinates at rest under gravity, joints locked at ``q``'s
         angles: solves ``K e + g_e(theta, e) = 0`` by Newton's method with the exact Jacobian
-        ``K + P^T (dg/dq_full) P`` (Pinocchio's gravity derivatives). ``tol`` [N] on the
-        residual; ``warm``: start from ``q``'s own elastic coordinates instead of zero."""
+        ``K + P^T (dg/dq_full) P`` (Pinocchio's gravity derivatives). ``tol``: on the residual,
+        relative to the elastic gravity load (and at least 1 N); ``warm``: start from ``q``'s own
+        elastic coordinates instead of zero."""
         q = self._check(q, "q").copy()
         s = self.elastic_index
         k = self.stiffness_matrix[s, s]
         if not warm:
             q[s] = 0.0
         model, data, p, pt = self.model, self.data, self.projection[:, s], self._pt[s]
-        scale = tol * max(1.0, float(np.linalg.norm(k)))
         for _ in range(max_iter):
             qf = p.dot(q[s]) + self.projection[:, : self.n_rigid].dot(q[: self.n_rigid])
-            r = k.dot(q[s]) + pt.dot(pin.computeGeneralizedGravity(model, data, qf))
+            g = pt.dot(pin.computeGeneralizedGravity(model, data, qf))
+            r = k.dot(q[s]) + g
             if not np.all(np.isfinite(r)):
                 break
-            if np.linalg.norm(r) < scale:
+            if np.linalg.norm(r) < tol * max(1.0, float(np.linalg.norm(g))):
                 return q
             jac = k + pt.dot(pin.computeGeneralizedGravityDerivatives(model, data, qf)).dot(p)
             q[s] -= np.linalg.solve(jac, r)
