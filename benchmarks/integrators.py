@@ -21,7 +21,7 @@ import time
 import numpy as np
 from fixtures import Fig6a
 
-from micromacro import simulate as sim
+from micromacro import simulation as sim
 from micromacro.exceptions import MicromacroError
 from micromacro.simulation import initial_state, simulate
 

@@ -158,10 +158,11 @@ class MujocoLoop(ClosedLoop):
         self._sensor = self.mj_nominal if self.nominal_kinematics else self.mj_plant
         self._body_s = self._sensor.bodies[(ctrl.nominal if self.nominal_kinematics else loop.plant)._frame_id]
 
-    def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+    def _rhs(self, t: float, x: np.ndarray, diagnose: bool = True) -> np.ndarray:
         cf, ci, work = self._cf, self._ci, self._work
-        if not kernels.prepare(x, t, cf, ci, work):
-            raise RuntimeError(f"diverged at t = {t}")
+        status = kernels.prepare(x, t, cf, ci, work)
+        if status != kernels.OK:
+            self._failed(status, t, x)
         nom, plant, sensor = self.mj_nominal, self.mj_plant, self._sensor
         m_nom, h_nom = nom.terms(self._qn, self._vn)
         jac = nom.jacobian(self._body_n)
@@ -176,7 +177,7 @@ class MujocoLoop(ClosedLoop):
         status = kernels.closed_loop(
             x, m_nom, h_nom, jac, bias, tip, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
         )
-        if status != kernels.OK:
+        if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
         return out
 

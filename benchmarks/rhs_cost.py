@@ -21,13 +21,13 @@ from micromacro.simulation import ClosedLoop
 _W = pin.Convention.WORLD
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
-# what one right-hand side evaluation needs from Pinocchio, exactly as ClosedLoop._evaluate calls it
+# what one right-hand side evaluation needs from Pinocchio, exactly as ClosedLoop._rhs calls it
 FLOOR_CALLS = [
     "controller model: forwardKinematics(q, v, 0) (bias accelerations), crba(q, WORLD) (M, placements, "
     "joint Jacobians), nonLinearEffects(q, v) (RNEA at zero acceleration), getFrameJacobian(end-effector), "
     "getFrameClassicalAcceleration(end-effector) (Jdot v), updateFramePlacement(macro tip)",
-    "plant: crba(q, WORLD), nonLinearEffects(q, v), updateFramePlacement(end-effector), "
-    "getFrameVelocity(end-effector) (J v)",
+    "plant: crba(q, WORLD), nonLinearEffects(q, v); the measured model (the plant, or the nominal one with "
+    "nominal kinematics): updateFramePlacement(end-effector), getFrameVelocity(end-effector) (J v)",
     "rigid macro model: rnea(theta, theta', theta'') (the computed torque U)",
 ]
 
@@ -38,7 +38,9 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
     nom, macro = ctrl.nominal, ctrl.macro_law
     mp, dp, mn, dn = plant.model, plant.data, nom.model, nom.data
     mr, dr = macro._model, macro._data
-    fid_p, fid_n, tip = plant._frame_id, nom._frame_id, ctrl._tip_fid
+    fid_n, tip = nom._frame_id, ctrl._tip_fid
+    # the measured end-effector: the plant's, or the nominal model's with nominal kinematics
+    ms, ds, fid_s = (mn, dn, fid_n) if loop.nominal_kinematics else (mp, dp, plant._frame_id)
     zero = np.zeros(mn.nv)
     nr, n = nom.n_rigid, nom.nq
     inputs = []
@@ -58,8 +60,8 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
         pin.updateFramePlacement(mn, dn, tip)
         pin.crba(mp, dp, qp, _W)
         pin.nonLinearEffects(mp, dp, qp, vp)
-        pin.updateFramePlacement(mp, dp, fid_p)
-        pin.getFrameVelocity(mp, dp, fid_p, _LWA)
+        pin.updateFramePlacement(ms, ds, fid_s)
+        pin.getFrameVelocity(ms, ds, fid_s, _LWA)
         pin.rnea(mr, dr, th, dth, acc)
 
     return call

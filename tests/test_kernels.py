@@ -577,3 +577,126 @@ def test_macro_tip_is_the_first_constraint_joint_along_the_chain(variants: Calla
         q = straight.controller.reference.configuration(t)
         a, b = straight.controller.reach_fraction(t, q), reverse.controller.reach_fraction(t, q)
         assert abs(a - b) < 1e-12, f"t = {t}: reach fraction {a} vs {b} with the joints reversed"
+
+
+# ----------------------------------------------------------------------------- review findings
+@dataclass(frozen=True)
+class LiftedArc(ArcPath):
+    """An arc whose position alone is overridden (raised 5 cm in y): its inherited ``kinematics``
+    would ignore that; the loop must use the overriding methods."""
+
+    def position(self, t: float) -> NDArray[np.float64]:
+        return super().position(t) + np.array([0.0, 0.05, 0.0])
+
+
+class SharedBuffer:
+    """A path whose ``kinematics`` fills one buffer it keeps (the loop must copy what it caches)."""
+
+    def __init__(self, path: ArcPath) -> None:
+        self.path, self.motion_time, self.buf = path, path.motion_time, np.zeros((3, 3))
+
+    def position(self, t: float) -> NDArray[np.float64]:
+        return self.path.position(t)
+
+    def velocity(self, t: float) -> NDArray[np.float64]:
+        return self.path.velocity(t)
+
+    def acceleration(self, t: float) -> NDArray[np.float64]:
+        return self.path.acceleration(t)
+
+    def kinematics(self, t: float) -> NDArray[np.float64]:
+        self.buf[:] = self.path.kinematics(t)
+        return self.buf
+
+
+def _on_path(case: Case, path: Path) -> ClosedLoop:
+    ctrl = ConstraintController(case.nominal, path, case.controller.config, reference=case.controller.reference)
+    return ClosedLoop(case.plant, ctrl, path)
+
+
+def test_a_subclass_overriding_position_is_tracked_as_overridden(scenario: Callable[[str], Case]) -> None:
+    """kinematics() of a subclass that overrides position() uses the override; the loop's error
+    then equals measure() (0.05 m off in y) and the rhs equals the readable form."""
+    base = scenario("fig3a")
+    lifted = LiftedArc(**dataclasses.asdict(base.controller.path))
+    np.testing.assert_allclose(kinematics(lifted, 1.0)[0], lifted.position(1.0), rtol=0, atol=1e-15)
+    loop = _on_path(base, lifted)
+    x = near_reference_state(base.controller, 1.0, np.random.default_rng(11))
+    n = base.plant.nq
+    _, _, _, delta = loop.accelerations(1.0, x[:n], x[n:])
+    np.testing.assert_allclose(delta, loop.measure(1.0, x[:n], x[n:])[0], rtol=0, atol=1e-12)
+    assert relative_difference(loop(1.0, x), loop.reference_rhs(1.0, x)) < RHS_RTOL
+
+
+def test_cached_path_rows_are_copies(scenario: Callable[[str], Case]) -> None:
+    """Evaluations at t = 1, 1.05, then 1 again: the third equals the first although the path
+    reuses one buffer for every t."""
+    base = scenario("fig3a")
+    loop = _on_path(base, SharedBuffer(base.controller.path))
+    x = near_reference_state(base.controller, 1.0, np.random.default_rng(12))
+    first = loop(1.0, x)
+    assert np.abs(loop(1.05, x) - first).max() > 1e-3 * np.abs(first).max()  # another t, another rhs
+    np.testing.assert_array_equal(loop(1.0, x), first)
+    assert relative_difference(first, loop.reference_rhs(1.0, x)) < RHS_RTOL
+
+
+def test_malformed_state_or_time_is_refused_or_converted(scenario: Callable[[str], Case]) -> None:
+    """A state of the wrong length is a StateError naming the shape; a list, a float32 array, a
+    strided view and an integer time give the float64 result."""
+    from micromacro.exceptions import StateError
+
+    case = scenario("fig3a")
+    x = near_reference_state(case.controller, 1.0, np.random.default_rng(13))
+    for bad in (x[:6], np.concatenate([x, [0.0]])):
+        with pytest.raises(StateError, match=rf"shape \(12,\), got \({bad.size},\)"):
+            case.loop(1.0, bad)
+    expected = case.loop(1.0, x)
+    strided = np.zeros((2, x.size))
+    strided[0] = x
+    for same in (x.tolist(), strided.T[:, 0]):
+        np.testing.assert_array_equal(case.loop(1, same), expected)
+    assert relative_difference(case.loop(1.0, x.astype(np.float32)), expected) < 1e-5  # float32 input rounding
+
+
+def test_non_finite_inputs_are_named(scenario: Callable[[str], Case]) -> None:
+    """A non-finite G is refused when the controller is built; a non-finite time or path value
+    gives a SimulationError that says so (no NaN right-hand side)."""
+    case = scenario("fig3a")
+    with pytest.raises(ControlError, match=r"G must be finite"):
+        case.controller.with_G([math.nan, 0.0])
+    x = near_reference_state(case.controller, 1.0, np.random.default_rng(14))
+    with pytest.raises(SimulationError, match=r"non-finite right-hand side from a finite state.*check the path"):
+        case.loop(math.nan, x)
+    assert not case.controller.G.flags.writeable  # the loop copied it: changing it needs with_G
+
+
+def test_actuators_must_match_between_plant_and_controller(scenario: Callable[[str], Case]) -> None:
+    """A plant with an extra actuator column (on a modal coordinate) is refused with the shapes."""
+    case = scenario("fig3a")
+    plant = Scenario.load("fig3a").build()[0]
+    plant.actuation_matrix = np.hstack([plant.actuation_matrix, np.eye(plant.nq)[:, [plant.n_rigid]]])
+    with pytest.raises(ControlError, match=r"actuation matrix B has shape \(6, 5\), the controller's model \(6, 4\)"):
+        ClosedLoop(plant, case.controller, case.controller.path)
+
+
+def test_kernels_compile_uncached_with_a_warning_when_no_cache_is_writable(monkeypatch: pytest.MonkeyPatch) -> None:
+    """numba refuses cache=True when no cache location is writable (RuntimeError at decoration):
+    the kernel is then compiled without a cache, with one RuntimeWarning saying what to set."""
+    import numba
+
+    real = numba.njit
+
+    def refusing(*args: object, **kwargs: object) -> object:
+        if kwargs.get("cache"):
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'kernels.py'")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(numba, "njit", refusing)
+    monkeypatch.setattr(kernels.njit, "warned", False, raising=False)
+
+    def twice(a: float) -> float:
+        return 2.0 * a
+
+    with pytest.warns(RuntimeWarning, match=r"cannot cache its kernels .* set NUMBA_CACHE_DIR"):
+        compiled = kernels.njit(twice)
+    assert compiled(1.5) == 3.0 and hasattr(compiled, "py_func")

@@ -18,58 +18,159 @@ Constants travel in two flat arrays (one dispatch argument each instead of a doz
 from __future__ import annotations
 
 import math
+import warnings
+from collections.abc import Callable
+from typing import Any
 
+import numba
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
-# status codes of closed_loop()
+
+def njit(f: Callable[..., Any]) -> Any:
+    """numba's njit, cached on disk (next to this file, or in the user's cache when the package
+    directory is read-only); uncached, with one warning, when no cache location is writable."""
+    try:
+        return numba.njit(cache=True)(f)
+    except RuntimeError as e:  # numba: "cannot cache function ...: no locator available"
+        if not getattr(njit, "warned", False):
+            warnings.warn(
+                f"micromacro: numba cannot cache its kernels ({e}); they are compiled anew in every process "
+                "(about 10 s): set NUMBA_CACHE_DIR to a writable directory",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            njit.warned = True  # type: ignore[attr-defined]
+        return numba.njit(f)
+
+
+# status codes of prepare() and closed_loop(): errors, then (from REACH on) the reach tests,
+# which leave a complete, finite right-hand side behind
 OK = 0
 DIVERGED = 1  # non-finite state or a rate beyond the divergence limit
-MTILDE_SINGULAR = 2  # eq. (10)'s Mtilde has a zero pivot
-PLANT_NOT_PD = 3  # the plant's mass matrix is not positive definite
-OUT_OF_REACH = 4  # the path point is beyond reach_ratio of the micro arm's reach
-NEAR_SINGULAR = 5  # 1 / sigma_max(M') below the singularity threshold (exact, p <= 2)
-CHECK_MOBILITY = 6  # p > 2 and the Frobenius bound is inconclusive: decide in Python
+BAD_SHAPE = 2  # x is not of length 2 n
+MTILDE_SINGULAR = 3  # eq. (10)'s Mtilde has a zero pivot
+PLANT_NOT_PD = 4  # the plant's mass matrix is not positive definite
+NON_FINITE = 5  # a non-finite right-hand side from a finite state (a non-finite G, t or path)
+REACH = 10
+OUT_OF_REACH = 10  # the path point is beyond reach_ratio of the micro arm's reach
+NEAR_SINGULAR = 11  # 1 / sigma_max(M') below the singularity threshold (exact, p <= 2)
+CHECK_MOBILITY = 12  # p > 2 and the Frobenius bound is inconclusive: decide in Python
 
 # Layout of the constants. ci (int64) starts with these header entries, then holds one slot per
 # array below: the array's offset in cf (float arrays) or in ci (index arrays).
-N, M, P, NR, NV_PLANT, NV_NOM, NNZ_PLANT, NNZ_NOM, SIMPLE, N_KNOTS, PATH_KIND = range(11)
+(
+    N_COORD,  # n: coordinates (rigid joints, then modal amplitudes)
+    N_ACT,  # m: actuators
+    N_AX,  # p: constrained axes
+    N_RIGID,  # nr: rigid joints
+    NV_PLANT,  # segment joints of the plant's and the nominal model's Pinocchio models
+    NV_NOM,
+    NNZ_PLANT,  # non-zeros of their projections P
+    NNZ_NOM,
+    SIMPLE,  # 1 when B12 = B21 = 0 (then Mbar = M1, hbar = h1: a shortcut, not a different law)
+    N_KNOTS,  # knots of the rigid reference's spline
+    PATH_KIND,  # one of PATH_PYTHON, PATH_ARC, PATH_LINE
+) = range(11)
 # path kinds: evaluated in Python and passed in, or one of the library's own, evaluated in prepare()
 PATH_PYTHON, PATH_ARC, PATH_LINE = range(3)
+_SLOTS = (
+    "PROJ_PLANT",  # cf: P of the plant, dense (nv_plant, n)
+    "PROJ_NOM",  # cf: P of the nominal model, dense (nv_nom, n)
+    "PTR_PLANT",  # ci: the plant's P by columns (n + 1,); these three slots stay consecutive
+    "ROW_PLANT",  # ci: its rows (nnz,)
+    "VAL_PLANT",  # cf: its values (nnz,)
+    "PTR_NOM",  # the same for the nominal model
+    "ROW_NOM",
+    "VAL_NOM",
+    "KD_PLANT",  # cf: [K D] (n, 2 n) of the plant
+    "KD_NOM",
+    "B_MAT",  # cf: B (n, m)
+    "B12_B22INV",  # cf: B12 B22^-1 (k, p)      (6)
+    "BBAR",  # cf: Bbar (k, m - p)              (6)
+    "B21",  # cf: B21 (p, m - p)
+    "B22INV",  # cf: B22^-1 (p, p)
+    "G_TERM",  # cf: the gravity term G (p,)     (17)
+    "KNOTS",  # cf: the reference's knots (n_knots,)
+    "PIECES",  # cf: q_r'' + Kp q_r + Kd q_r' per knot interval, coefficients of dt^3..1 (n_knots - 1, nr, 4)
+    "REST_FF",  # cf: that feedforward at rest before and after the grid (2, nr)
+    "MACRO_KP",  # cf: the macro law's Kp (nr,), zero on the micro joints
+    "MACRO_KD",  # cf: its Kd (nr,)
+    "AX",  # ci: constrained axes (p,)
+    "R1",  # ci: rows 1 (k,)
+    "R2",  # ci: rows 2 (p,)
+    "U_IDX",  # ci: the U actuators (m - p,)
+    "C_IDX",  # ci: the C actuators (p,)
+    "MACRO",  # ci: the macro joints in the rigid model (m - p,)
+    "PATH",  # cf: the path's parameters: arc (w, r, theta_f, phi0, centre (3,)), line (w, start (3,), end (3,))
+)
 (
-    PROJ_PLANT,  # cf: P of the plant, dense (nv_plant, n)
-    PROJ_NOM,  # cf: P of the nominal model, dense (nv_nom, n)
-    PTR_PLANT,  # ci: the plant's P by columns (n + 1,), then its rows (nnz,); values in cf
+    PROJ_PLANT,
+    PROJ_NOM,
+    PTR_PLANT,
     ROW_PLANT,
     VAL_PLANT,
     PTR_NOM,
     ROW_NOM,
     VAL_NOM,
-    KD_PLANT,  # cf: [K D] (n, 2 n) of the plant
+    KD_PLANT,
     KD_NOM,
-    B,  # cf: B (n, m)
-    B12_B22INV,  # cf: B12 B22^-1 (k, p)      (6)
-    BBAR,  # cf: Bbar (k, m - p)              (6)
-    B21,  # cf: B21 (p, m - p)
-    B22INV,  # cf: B22^-1 (p, p)
-    G,  # cf: the gravity term G (p,)          (17)
-    KNOTS,  # cf: the reference's knots (n_knots,), then its feedforward pieces (n_knots - 1, nr, 4),
-    #         the rest feedforward before and after the grid (2, nr), Kp (nr,), Kd (nr,)
-    AX,  # ci: constrained axes (p,)
-    R1,  # ci: rows 1 (k,)
-    R2,  # ci: rows 2 (p,)
-    U_IDX,  # ci: the U actuators (m - p,)
-    C_IDX,  # ci: the C actuators (p,)
-    MACRO,  # ci: the macro joints in the rigid model (m - p,)
-    PATH,  # cf: the path's parameters: arc (w, r, theta_f, phi0, centre (3,)), line (w, start (3,), end (3,))
-) = range(11, 35)
-HEADER = 35
+    B_MAT,
+    B12_B22INV,
+    BBAR,
+    B21,
+    B22INV,
+    G_TERM,
+    KNOTS,
+    PIECES,
+    REST_FF,
+    MACRO_KP,
+    MACRO_KD,
+    AX,
+    R1,
+    R2,
+    U_IDX,
+    C_IDX,
+    MACRO,
+    PATH,
+) = range(PATH_KIND + 1, PATH_KIND + 1 + len(_SLOTS))
+HEADER = PATH + 1
 # cf starts with these scalars
 KP, KV, REACH2, MOBILITY_MIN, DIVERGENCE = range(5)
 SCALARS = 5
+
+
+def work_views(work: Array, nv_plant: int, nv_nom: int, nr: int) -> dict[str, Array]:
+    """Named views of :func:`prepare`'s output buffer (length :func:`work_size`)."""
+    sizes = {"q_plant": nv_plant, "v_plant": nv_plant, "q_nom": nv_nom, "v_nom": nv_nom}
+    sizes |= {"theta": nr, "dtheta": nr, "acc": nr, "path": 9}
+    return _views(work, sizes, {"path": (3, 3)})
+
+
+def work_size(nv_plant: int, nv_nom: int, nr: int) -> int:
+    return 2 * nv_plant + 2 * nv_nom + 3 * nr + 9
+
+
+def aux_views(aux: Array, nu: int, p: int) -> dict[str, Array]:
+    """Named views of :func:`closed_loop`'s diagnostic output (length :func:`aux_size`)."""
+    return _views(aux, {"U": nu, "C": p, "M_prime": p * p, "delta": p, "ddelta": p}, {"M_prime": (p, p)})
+
+
+def aux_size(nu: int, p: int) -> int:
+    return nu + 3 * p + p * p
+
+
+def _views(buf: Array, sizes: dict[str, int], shapes: dict[str, tuple[int, int]]) -> dict[str, Array]:
+    out, o = {}, 0
+    for name, size in sizes.items():
+        view = buf[o : o + size]
+        out[name] = view.reshape(shapes[name]) if name in shapes else view
+        o += size
+    if o != buf.size:
+        raise ValueError(f"buffer of {buf.size} for a layout of {o}")
+    return out
 
 
 class Layout:
@@ -106,7 +207,7 @@ def csc(p: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
 
 
 # ----------------------------------------------------------------------------- linear algebra
-@njit(cache=True)
+@njit
 def _project(mf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array, tmp: Array) -> None:
     """out = P^T mf P (n x n) for symmetric mf (nv x nv), P by columns (csc); tmp: (n, nv) workspace."""
     n, nv = tmp.shape
@@ -125,7 +226,7 @@ def _project(mf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Arr
             out[b, a] = s
 
 
-@njit(cache=True)
+@njit
 def _project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array) -> None:
     """out = P^T hf."""
     for a in range(out.shape[0]):
@@ -135,7 +236,7 @@ def _project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], v
         out[a] = s
 
 
-@njit(cache=True)
+@njit
 def lu_solve(a: Array, b: Array) -> bool:
     """Solve a X = b in place (a: (n, n) overwritten by its LU factors, b: (n, r) by X) by
     Gaussian elimination with partial pivoting. False when a pivot is zero (a singular)."""
@@ -171,7 +272,7 @@ def lu_solve(a: Array, b: Array) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit
 def cholesky_solve(a: Array, b: Array) -> bool:
     """Solve a x = b in place for symmetric positive definite a (n, n; overwritten by its
     Cholesky factor L in the lower triangle) and b (n,). False when a is not positive definite."""
@@ -203,23 +304,28 @@ def cholesky_solve(a: Array, b: Array) -> bool:
 
 
 # ----------------------------------------------------------------------------- the closed loop
-@njit(cache=True)
-def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -> bool:
+@njit
+def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -> int:
     """Before Pinocchio's passes: the segment-joint states of both models and the macro law's
-    joint-space acceleration (see :class:`micromacro.control.macro.MacroComputedTorque`):
+    joint-space acceleration (see :class:`micromacro.control.macro.MacroComputedTorque`), in
+    ``work`` (:func:`work_views`):
 
-        work = [P_plant q | P_plant q' | P_nom q | P_nom q' | theta | theta' | acc | path (3, 3)]
-        acc  = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (feedforward: a cubic in t)
-        path = rows p_d, p_d', p_d'' of :class:`~micromacro.paths.ArcPath` (eq. 20) or
-               :class:`~micromacro.paths.LinePath` (the same formulas as there)
+        q_plant, v_plant = P_plant q, P_plant q';  q_nom, v_nom = P_nom q, P_nom q'
+        theta, dtheta    = the rigid joints' angles and rates
+        acc              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (feedforward: a cubic in t)
+        path             = rows p_d, p_d', p_d'' of :class:`~micromacro.paths.ArcPath` (eq. 20) or
+                           :class:`~micromacro.paths.LinePath` (the same formulas as there)
 
-    False (and nothing written) when x is not finite or a rate exceeds the divergence limit."""
-    n, nr = ci[N], ci[NR]
+    Returns OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond the divergence limit;
+    nothing written)."""
+    n, nr = ci[N_COORD], ci[N_RIGID]
+    if x.shape[0] != 2 * n:
+        return BAD_SHAPE
     lim = cf[DIVERGENCE]
     for i in range(2 * n):
         xi = x[i]
         if not math.isfinite(xi) or (i >= n and abs(xi) > lim):
-            return False
+            return DIVERGED
     w = 0
     for off, nv in ((ci[PROJ_PLANT], ci[NV_PLANT]), (ci[PROJ_NOM], ci[NV_NOM])):
         for i in range(nv):  # q_full = P q, q_full' = P q'
@@ -235,12 +341,7 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
     for i in range(nr):
         work[th + i] = x[i]
         work[th + nr + i] = x[n + i]
-    n_knots = ci[N_KNOTS]
-    o_knots = ci[KNOTS]
-    o_pieces = o_knots + n_knots
-    o_rest = o_pieces + (n_knots - 1) * nr * 4
-    o_kp = o_rest + 2 * nr
-    o_kd = o_kp + nr
+    n_knots, o_knots, o_rest = ci[N_KNOTS], ci[KNOTS], ci[REST_FF]
     if t <= cf[o_knots] or t >= cf[o_knots + n_knots - 1]:  # at rest outside the grid: Kp q_r(t0 or t1)
         r = o_rest if t <= cf[o_knots] else o_rest + nr
         for i in range(nr):
@@ -254,19 +355,20 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
             else:
                 hi = mid
         dt = t - cf[o_knots + lo]
-        base = o_pieces + lo * nr * 4
+        base = ci[PIECES] + lo * nr * 4
         for i in range(nr):
             c = base + 4 * i  # coefficients of dt^3, dt^2, dt, 1
             work[acc + i] = ((cf[c] * dt + cf[c + 1]) * dt + cf[c + 2]) * dt + cf[c + 3]
+    o_kp, o_kd = ci[MACRO_KP], ci[MACRO_KD]
     for i in range(nr):
         work[acc + i] -= cf[o_kp + i] * x[i] + cf[o_kd + i] * x[n + i]
     kind = ci[PATH_KIND]
     if kind != PATH_PYTHON:
         _path_rows(t, kind, cf[ci[PATH] :], work[acc + nr : acc + nr + 9])
-    return True
+    return OK
 
 
-@njit(cache=True)
+@njit
 def _path_rows(t: float, kind: int, c: Array, out: Array) -> None:
     """Rows p_d, p_d', p_d'' (flat, 9) of the arc (20) or the line; c: the path's parameters."""
     w = c[0]
@@ -293,7 +395,7 @@ def _path_rows(t: float, kind: int, c: Array, out: Array) -> None:
             out[6 + i] = dds * d
 
 
-@njit(cache=True)
+@njit
 def _modal(
     x: Array,
     mf: Array,
@@ -309,7 +411,7 @@ def _modal(
     tmp: Array,
 ) -> None:
     """(M, h) of eq. (1) in modal coordinates into m, h: M = P^T M_full P, h = P^T h_full + K q + D q'."""
-    n = ci[N]
+    n = ci[N_COORD]
     o_ptr = ci[s_ptr]
     ptr = ci[o_ptr : o_ptr + n + 1]
     row = ci[ci[s_ptr + 1] : ci[s_ptr + 1] + nnz]
@@ -330,7 +432,12 @@ def workspace_size(n: int, m: int, p: int, nv_max: int) -> int:
     return 4 * n * n + 2 * n + n * (p + 1) + p + m + nv_max * n
 
 
-@njit(cache=True)
+def mtilde_view(ws: Array, n: int) -> Array:
+    """Mtilde (10) as the last :func:`closed_loop` call built it, a view of its workspace."""
+    return ws[n * n : 2 * n * n].reshape(n, n)
+
+
+@njit
 def closed_loop(
     x: Array,
     m_nom: Array,
@@ -365,7 +472,7 @@ def closed_loop(
         aux: [U (m - p) | C (p) | M' (p, p) | delta (p) | delta' (p)], written.
         ws: workspace, :func:`workspace_size` long.
     """
-    n, m, p = ci[N], ci[M], ci[P]
+    n, m, p = ci[N_COORD], ci[N_ACT], ci[N_AX]
     k, nu = n - p, m - p
     simple = ci[SIMPLE] == 1
     ax, r1, r2 = ci[ci[AX] : ci[AX] + p], ci[ci[R1] : ci[R1] + k], ci[ci[R2] : ci[R2] + p]
@@ -408,6 +515,7 @@ def closed_loop(
             mt[k + r, j] = 0.0
         rhs[k + r, r] = 1.0  # D = [0; I]
         w = -cf[KV] * aux[o_dd + r] - cf[KP] * aux[o_d + r]  # the designed error dynamics (14)
+        # the lower rows: A q'' = Edot - Adot q' + w, the constraint's second derivative (8) with (14)
         rhs[k + r, p] = path[2, ax[r]] - bias_nom[ax[r]] + w  # D w - htilde's lower block Adot q' - Edot
     o_ptr, o_row, o_val = ci[PTR_NOM], ci[ROW_NOM], ci[VAL_NOM]
     for b in range(n):  # A = the constrained rows of J P
@@ -420,7 +528,7 @@ def closed_loop(
     mtilde[:, :] = mt
     if not lu_solve(mt, rhs):
         return MTILDE_SINGULAR
-    o_b21, o_b22i, o_g = ci[B21], ci[B22INV], ci[G]
+    o_b21, o_b22i, o_g = ci[B21], ci[B22INV], ci[G_TERM]
     for r in range(p):
         for c in range(p + 1):
             s = 0.0
@@ -444,7 +552,7 @@ def closed_loop(
         tau[u_idx[i]] = u[i]
     for r in range(p):
         tau[c_idx[r]] = aux[o_c + r]
-    o_b = ci[B]
+    o_b = ci[B_MAT]
     for i in range(n):
         s = -hp[i]
         for j in range(m):
@@ -453,6 +561,9 @@ def closed_loop(
         out[i] = x[n + i]
     if not cholesky_solve(mp, out[n:]):
         return PLANT_NOT_PD
+    for i in range(2 * n):
+        if not math.isfinite(out[i]):
+            return NON_FINITE
 
     # reach: |p_d - macro tip| on the constrained axes, and the micro arm's mobility 1 / sigma_max(M')
     d2 = 0.0

@@ -30,12 +30,20 @@ class Path(Protocol):
 
 
 def kinematics(path: Path, t: float) -> Array:
-    """Rows p_d, p_d', p_d'' at ``t`` [s], shape (3, 3) [m, m/s, m/s^2]; one call of the path's
-    own ``kinematics`` when it has one (the closed loop needs all three at every evaluation)."""
-    own = getattr(path, "kinematics", None)
-    if own is not None:
-        return own(t)
+    """Rows p_d, p_d', p_d'' at ``t`` [s], shape (3, 3) [m, m/s, m/s^2]: one call of the path's
+    own ``kinematics`` when the class that defines it also defines the three methods (a subclass
+    that overrides ``position`` alone is evaluated through its methods)."""
+    if _defined_by(type(path), "kinematics") is not None and all(
+        _defined_by(type(path), m) is _defined_by(type(path), "kinematics")
+        for m in ("position", "velocity", "acceleration")
+    ):
+        return path.kinematics(t)  # type: ignore[attr-defined, no-any-return]
     return np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+
+
+def _defined_by(cls: type, name: str) -> type | None:
+    """The class in ``cls``'s MRO whose own namespace defines ``name``."""
+    return next((c for c in cls.__mro__ if name in c.__dict__), None)
 
 
 def sample(path: Path, times: Array) -> Array:

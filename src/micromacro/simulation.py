@@ -27,7 +27,15 @@ from scipy.optimize import root
 
 from . import __version__, kernels
 from .control.partition import ConstraintController
-from .exceptions import ControlError, MicromacroError, OutOfReach, SimulationError, SingularPartition, StateError
+from .exceptions import (
+    ControlError,
+    MicromacroError,
+    OutOfReach,
+    PathError,
+    SimulationError,
+    SingularPartition,
+    StateError,
+)
 from .paths import ArcPath, LinePath, Path, kinematics, sample
 from .results import SimulationResult
 from .robot import FlexibleRobot
@@ -45,6 +53,7 @@ class _Budget(Exception):
         self.t, self.x = t, x
 
 
+_F64 = np.dtype(np.float64)
 _WORLD = pin.Convention.WORLD
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -62,6 +71,18 @@ def loop_constants(
     pp, pn = projections or (plant.projection, nom.projection)
     if law._pieces is None:
         raise ControlError("the macro law's reference has no spline: build it with solve_reference")
+    if plant.actuation_matrix.shape != nom.actuation_matrix.shape:
+        raise ControlError(
+            f"the plant's actuation matrix B has shape {plant.actuation_matrix.shape}, the controller's model "
+            f"{nom.actuation_matrix.shape}: they must drive the same coordinates with the same actuators"
+        )
+    if len(law.macro) != len(controller.u_idx):
+        raise ControlError(
+            f"{len(controller.u_idx)} U actuators but {len(law.macro)} macro joints: the macro law drives one "
+            "actuator per macro joint (the actuators must be the rigid joints)"
+        )
+    if not np.all(np.isfinite(controller.G)):
+        raise ControlError(f"the gravity term G must be finite, got {controller.G.tolist()}")
     n, m, p = plant.nq, plant.actuation_matrix.shape[1], controller.p
     lay = kernels.Layout()
     csc_p, csc_n = kernels.csc(pp), kernels.csc(pn)
@@ -91,15 +112,18 @@ def loop_constants(
         lay.float_array(slots + 2, val)
     lay.float_array(kernels.KD_PLANT, plant._kd)
     lay.float_array(kernels.KD_NOM, nom._kd)
-    lay.float_array(kernels.B, plant.actuation_matrix)
+    lay.float_array(kernels.B_MAT, plant.actuation_matrix)
     lay.float_array(kernels.B12_B22INV, controller.B12_B22inv)
     lay.float_array(kernels.BBAR, controller.Bbar)
     lay.float_array(kernels.B21, controller.B21)
     lay.float_array(kernels.B22INV, controller.B22_inv)
-    lay.float_array(kernels.G, controller.G)
+    lay.float_array(kernels.G_TERM, controller.G)
     knots = law._knots
-    rest = [law._feedforward(knots[0] - 1.0), law._feedforward(knots[-1] + 1.0)]  # at rest outside the grid
-    lay.float_array(kernels.KNOTS, np.concatenate([knots, law._pieces.ravel(), *rest, law._kp, law._kd]))
+    lay.float_array(kernels.KNOTS, knots)
+    lay.float_array(kernels.PIECES, law._pieces)
+    lay.float_array(kernels.REST_FF, [law._feedforward(knots[0] - 1.0), law._feedforward(knots[-1] + 1.0)])
+    lay.float_array(kernels.MACRO_KP, law._kp)
+    lay.float_array(kernels.MACRO_KD, law._kd)
     for slot, idx in (
         (kernels.AX, controller.ax),
         (kernels.R1, controller.r1),
@@ -131,7 +155,11 @@ class ClosedLoop:
     (each on the loop's own ``Data``), then :func:`micromacro.kernels.closed_loop` (eqs. 1,
     5-17). The readable numpy form of the same equations is
     :meth:`~micromacro.control.partition.ConstraintController.torques` with the robots' public
-    ``mass_matrix`` and ``nonlinear_effects`` (:meth:`reference_rhs`)."""
+    ``mass_matrix`` and ``nonlinear_effects`` (:meth:`reference_rhs`).
+
+    The loop copies its constants (gains, G, B, K, D, the path's parameters) when it is built:
+    build a new loop after changing any of them. It owns its buffers and Pinocchio ``Data``:
+    use one loop per thread."""
 
     def __init__(self, plant: FlexibleRobot, controller: ConstraintController, path: Path) -> None:
         if plant.coordinate_names != controller.nominal.coordinate_names:
@@ -163,23 +191,21 @@ class ClosedLoop:
         else:
             self._ms, self._ds, self._fid_s = self._mp, self._dp, self._fid_p
         nvp, nvn, nr, p = plant.model.nv, nom.model.nv, nom.n_rigid, controller.p
-        self._work = w = np.zeros(2 * nvp + 2 * nvn + 3 * nr + 9)  # kernels.prepare's output, as views:
-        self._qp, self._vp = w[:nvp], w[nvp : 2 * nvp]
-        o = 2 * nvp
-        self._qn, self._vn = w[o : o + nvn], w[o + nvn : o + 2 * nvn]
-        o += 2 * nvn
-        self._th, self._dth, self._acc = w[o : o + nr], w[o + nr : o + 2 * nr], w[o + 2 * nr : o + 3 * nr]
+        self._work = np.zeros(kernels.work_size(nvp, nvn, nr))  # kernels.prepare's output, as views:
+        w = kernels.work_views(self._work, nvp, nvn, nr)
+        self._qp, self._vp, self._qn, self._vn = w["q_plant"], w["v_plant"], w["q_nom"], w["v_nom"]
+        self._th, self._dth, self._acc = w["theta"], w["dtheta"], w["acc"]
         self._compiled_path = self._ci[kernels.PATH_KIND] != kernels.PATH_PYTHON
-        self._path_rows = w[o + 3 * nr :].reshape(3, 3)  # the path at t, when prepare evaluates it
+        self._path_rows = w["path"]  # the path at t, when prepare evaluates it
         self._zero_n = np.zeros(nvn)
         nu = len(controller.u_idx)
-        self._aux = a = np.zeros(nu + 3 * p + p * p)  # [U | C | M' | delta | delta']
-        self._u, self._c = a[:nu], a[nu : nu + p]
-        self._m_prime = a[nu + p : nu + p + p * p].reshape(p, p)
-        self._delta = a[nu + p + p * p : nu + 2 * p + p * p]
-        self._ddelta = a[nu + 2 * p + p * p :]
+        self._aux = np.zeros(kernels.aux_size(nu, p))
+        a = kernels.aux_views(self._aux, nu, p)
+        self._u, self._c, self._m_prime, self._delta, self._ddelta = (
+            a[k] for k in ("U", "C", "M_prime", "delta", "ddelta")
+        )
         self._ws = np.zeros(kernels.workspace_size(self.n, nu + p, p, max(nvp, nvn)))
-        self._mtilde = self._ws[self.n**2 : 2 * self.n**2].reshape(self.n, self.n)  # eq. (10), as evaluated
+        self._mtilde = kernels.mtilde_view(self._ws, self.n)  # eq. (10), as evaluated
         self._paths: dict[float, Array] = {}
         self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
             self._cf, self._ci, self._work,
@@ -199,7 +225,7 @@ class ClosedLoop:
     def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """(q'', tau, M', delta) at (t, q, v)."""
         x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
-        qdd = self._rhs(t, x, diagnose=False)[self.n :]  # no reach test: solvers probe far-off states
+        qdd = self._rhs(float(t), x, diagnose=False)[self.n :]  # no reach test: solvers probe far-off states
         ctrl = self.controller
         tau = np.empty(len(ctrl.u_idx) + ctrl.p)
         tau[ctrl._u] = self._u
@@ -224,15 +250,22 @@ class ClosedLoop:
         if rows is None:
             if len(self._paths) > 16:
                 self._paths.clear()
-            rows = self._paths[t] = kinematics(self.path, t)
+            rows = np.array(kinematics(self.path, t), dtype=np.float64, order="C")  # a copy: the cache owns it
+            if rows.shape != (3, 3):
+                raise PathError(
+                    f"the path's kinematics at t = {t} s has shape {rows.shape}: position, velocity and "
+                    "acceleration must each be 3 values [m, m/s, m/s^2]"
+                )
+            self._paths[t] = rows
         return rows
 
     def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
         """One evaluation (x contiguous); leaves U, C, M', delta, delta' and Mtilde in the loop's
         buffers. ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
         cf, ci, work, mn, dn, qn, vn, zero, fid, tip, mp, dp, qp, vp, ms, ds, fs, mr, dr, th, dth, acc = self._bound
-        if not kernels.prepare(x, t, cf, ci, work):
-            raise SimulationError(_state_message("the integration diverged", t, x, self.plant), time=t, state=x.copy())
+        status = kernels.prepare(x, t, cf, ci, work)
+        if status != kernels.OK:
+            self._failed(status, t, x)
         pin.forwardKinematics(mn, dn, qn, vn, zero)  # data.a: Jdot q'
         m_nom = pin.crba(mn, dn, qn, _WORLD)  # placements and joint Jacobians too
         h_nom = pin.nonLinearEffects(mn, dn, qn, vn)
@@ -249,27 +282,47 @@ class ClosedLoop:
         status = kernels.closed_loop(
             x, m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
         )
-        if status != kernels.OK and (diagnose or status < kernels.OUT_OF_REACH):
+        if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
         return out
 
     def _failed(self, status: int, t: float, x: Array) -> None:
         """Raise the error a kernel status stands for (reach: after the exact check)."""
+        if status == kernels.BAD_SHAPE:
+            raise StateError(f"the state x = [q; q'] must have shape ({2 * self.n},), got {np.shape(x)}")
+        if status == kernels.DIVERGED:
+            what = f"diverged: a non-finite state or a rate above {DIVERGENCE_LIMIT:g} rad/s"
+            raise SimulationError(_state_message(what, t, x, self.plant), time=t, state=x.copy())
         if status == kernels.MTILDE_SINGULAR:
-            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")
+            raise SingularPartition(
+                _state_message("Mtilde (10) is singular: the micro arm cannot move the end-effector", t, x, self.plant)
+                + "; choose other constraint joints or micro angles, or slow the motion"
+            )
         if status == kernels.PLANT_NOT_PD:
             raise SimulationError(
-                _state_message("the plant's mass matrix is not positive definite", t, x, self.plant),
+                _state_message("the plant's mass matrix is not positive definite", t, x, self.plant)
+                + ": a body without mass or inertia, or a flexible link with too few segments for its modes",
+                time=t,
+                state=x.copy(),
+            )
+        if status == kernels.NON_FINITE:
+            raise SimulationError(
+                _state_message("a non-finite right-hand side from a finite state", t, x, self.plant)
+                + f": check the path at t (p_d = {self.path.position(t).tolist()} m) and G = "
+                + f"{self.controller.G.tolist()}",
                 time=t,
                 state=x.copy(),
             )
         self.controller.check_reach(t, x[: self.n], self._m_prime)  # raises OutOfReach with the diagnosis
 
     def __call__(self, t: float, x: Array) -> Array:
+        """x' [rad/s, m/s; rad/s^2, m/s^2], shape (2 n,), at time ``t`` [s] and state ``x``."""
         self.evaluations += 1
         if self.evaluations > self.budget:
             raise _Budget(t, x.copy())
-        return self._rhs(t, x)
+        if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=np.float64)  # one compiled signature: float64, contiguous
+        return self._rhs(float(t), x)
 
     def jacobian(self, t: float, x: Array) -> Array:
         """df/dx by forward differences with a fixed relative step (1e-7 max(1, |x_i|)).
@@ -397,6 +450,7 @@ def simulate(
     Raises:
         SimulationError: failed, diverged, stalled or over budget (says when and in which state).
         OutOfReach: the micro arm left its reach or neared singularity.
+        SingularPartition: Mtilde became singular (the micro arm cannot move the end-effector).
     """
     path = path or controller.path
     if path is not controller.path:

@@ -185,9 +185,12 @@ class ConstraintController:
         self.B21 = b21
         self._simple = not np.any(b12) and not np.any(b21)  # the paper robot: B = [I; 0]
         self.ax = list(config.axes)
-        self.G = np.zeros(p) if config.G is None else np.asarray(config.G, dtype=float)
+        self.G = np.zeros(p) if config.G is None else np.array(config.G, dtype=float)
         if self.G.shape != (p,):
             raise ControlError(f"G must have {p} entries, got {self.G.shape}")
+        if not np.all(np.isfinite(self.G)):
+            raise ControlError(f"G must be finite [N m], got {self.G.tolist()}")
+        self.G.setflags(write=False)  # a closed loop copies it when built: change it with with_G()
         self.gains = config.error_gains
         micro = list(self.c_idx)
         macro = [i for i in range(nominal.n_rigid) if i not in micro]
