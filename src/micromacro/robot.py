@@ -353,14 +353,18 @@ class FlexibleRobot:
         return tree_bytes(copy.deepcopy(tree)).decode()
 
     def rigid(self) -> FlexibleRobot:
-        """The same robot with every link rigid (Pinocchio's rigid model of the same URDF)."""
-        return FlexibleRobot(
-            self._source.tree,
-            path=self._source.path,
-            gravity=self.gravity_enabled,
-            rigid=True,
-            end_effector=self.end_effector_frame,
-        )
+        """The same robot with every link rigid (Pinocchio's rigid model of the same URDF); built
+        once per robot and shared (its model is fixed; its ``data`` is a workspace like this one's)."""
+        cached = self.__dict__.get("_rigid")
+        if cached is None:
+            cached = self.__dict__["_rigid"] = FlexibleRobot(
+                self._source.tree,
+                path=self._source.path,
+                gravity=self.gravity_enabled,
+                rigid=True,
+                end_effector=self.end_effector_frame,
+            )
+        return cached
 
     def with_parameters(
         self,
