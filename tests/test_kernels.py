@@ -700,3 +700,29 @@ def test_kernels_compile_uncached_with_a_warning_when_no_cache_is_writable(monke
     with pytest.warns(RuntimeWarning, match=r"cannot cache its kernels .* set NUMBA_CACHE_DIR"):
         compiled = kernels.njit(twice)
     assert compiled(1.5) == 3.0 and hasattr(compiled, "py_func")
+
+
+def test_a_slow_first_evaluation_is_announced(
+    scenario: Callable[[str], Case], monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The first loop of a process evaluates once when built; when that takes over half a second
+    (numba compiling) the 'micromacro' logger says so, and only then."""
+    import time
+
+    import micromacro.simulation as simulation
+
+    case = scenario("fig3a")
+    real = kernels.prepare
+
+    def slow(*args: object) -> int:
+        time.sleep(0.8)
+        return real(*args)
+
+    for delay, announced in ((slow, True), (real, False)):
+        monkeypatch.setattr(simulation, "_warmed", False)
+        monkeypatch.setattr(kernels, "prepare", delay)
+        caplog.clear()
+        with caplog.at_level("INFO", logger="micromacro"):
+            ClosedLoop(case.plant, case.controller, case.controller.path)
+        assert any("compiling the closed loop's kernels" in r.getMessage() for r in caplog.records) == announced
+        assert simulation._warmed

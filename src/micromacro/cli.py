@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 from . import __version__
@@ -41,6 +42,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 ok, 1 a case failed, 2 bad input)."""
     parser = get_argument_parser()
     args = parser.parse_args(argv)
+    log = logging.getLogger("micromacro")  # the library's notices (e.g. a first-run compilation) on stderr
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("micromacro: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
     try:
         return int(args.func(args) or 0)
     except MicromacroError as e:

@@ -16,7 +16,9 @@ its large rest-phase steps sustain a 1e-5 rad/s oscillation that never decays.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
+import threading
 import time
 
 import numpy as np
@@ -54,6 +56,30 @@ class _Budget(Exception):
 
 
 _F64 = np.dtype(np.float64)
+_log = logging.getLogger("micromacro")
+_warmed = False  # the kernels have run once in this process (compiled, or loaded from numba's cache)
+
+
+def _warm_up(loop: ClosedLoop) -> None:
+    """One evaluation of the first loop a process builds, so that numba's compilation (seconds,
+    on the first run after installation only) happens here, announced on the ``micromacro``
+    logger when it takes longer than half a second."""
+    global _warmed
+    _warmed = True
+    timer = threading.Timer(
+        0.5, _log.info, ("compiling the closed loop's kernels (numba: once, then cached on disk) ...",)
+    )
+    timer.daemon = True
+    timer.start()
+    try:
+        x = np.concatenate([loop.controller.reference.configuration(0.0), np.zeros(loop.n)])
+        loop._rhs(0.0, x, diagnose=False)
+    except MicromacroError:
+        pass  # a state the loop cannot evaluate: the compilation has happened all the same
+    finally:
+        timer.cancel()
+
+
 _WORLD = pin.Convention.WORLD
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -214,6 +240,8 @@ class ClosedLoop:
             self._ms, self._ds, self._fid_s,
             self._mr, self._dr, self._th, self._dth, self._acc,
         )  # fmt: skip
+        if not _warmed:
+            _warm_up(self)
 
     def measure(self, t: float, q: Array, v: Array) -> tuple[Array, Array]:
         """(delta, delta') [m, m/s] as the controller measures them."""
