@@ -55,7 +55,7 @@ class MujocoRobot:
         self.projection = np.zeros((nv, robot.nq))  # q_full = P q in MuJoCo's dof order
         self.projection[dof] = robot.projection[[robot.model.idx_qs[robot.model.getJointId(n)] for n in names]]
         self._pt = np.ascontiguousarray(self.projection.T)
-        self._kd = robot._kd
+        self._kd = np.hstack([robot.stiffness_matrix, robot.damping_matrix])  # [K D]
         self.M = np.zeros((nv, nv))
         self.bias = np.zeros(nv)
         self.jac = np.zeros((3, nv))
@@ -159,6 +159,7 @@ class MujocoLoop(ClosedLoop):
         self._body_s = self._sensor.bodies[(ctrl.nominal if self.nominal_kinematics else loop.plant)._frame_id]
 
     def _rhs(self, t: float, x: np.ndarray, diagnose: bool = True) -> np.ndarray:
+        """ClosedLoop._rhs with MuJoCo's calls in place of Pinocchio's (the same kernels around them)."""
         cf, ci, work = self._cf, self._ci, self._work
         status = kernels.prepare(x, t, cf, ci, work)
         if status != kernels.OK:
@@ -166,6 +167,8 @@ class MujocoLoop(ClosedLoop):
         nom, plant, sensor = self.mj_nominal, self.mj_plant, self._sensor
         m_nom, h_nom = nom.terms(self._qn, self._vn)
         jac = nom.jacobian(self._body_n)
+        if sensor is nom:  # nominal kinematics: the sensor's Jacobian below reuses nom's buffer
+            jac = jac.copy()
         bias = nom.bias_acceleration(self._body_n)
         tip = nom.position(self._tip_body)
         m_pl, h_pl = plant.terms(self._qp, self._vp)
@@ -175,7 +178,7 @@ class MujocoLoop(ClosedLoop):
         out = np.empty(2 * self.n)
         path = self._path_rows if self._compiled_path else self._path_at(t)
         status = kernels.closed_loop(
-            x, m_nom, h_nom, jac, bias, tip, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
+            x, m_nom, h_nom, jac, bias, tip, m_pl, h_pl, p_s, v_s, tau_r, path, cf, ci, out, self._aux, self._ws
         )
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)

@@ -45,7 +45,7 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
     nr, n = nom.n_rigid, nom.nq
     inputs = []
     for t, x in states:
-        xp, xn = plant._full_state(x), nom._full_state(x)
+        xp, xn = x.reshape(2, -1) @ plant.projection.T, x.reshape(2, -1) @ nom.projection.T  # [P q; P q']
         th, dth = x[:nr].copy(), x[n : n + nr].copy()
         acc = macro._feedforward(t) - macro._kp * th - macro._kd * dth
         inputs.append((xn[0].copy(), xn[1].copy(), xp[0].copy(), xp[1].copy(), th, dth, acc))

@@ -605,7 +605,7 @@ class SharedBuffer:
         return self.path.acceleration(t)
 
     def kinematics(self, t: float) -> NDArray[np.float64]:
-        self.buf[:] = self.path.kinematics(t)
+        self.buf[:] = kinematics(self.path, t)
         return self.buf
 
 

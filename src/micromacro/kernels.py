@@ -77,8 +77,6 @@ CHECK_MOBILITY = 12  # p > 2 and the Frobenius bound is inconclusive: decide in 
 # path kinds: evaluated in Python and passed in, or one of the library's own, evaluated in prepare()
 PATH_PYTHON, PATH_ARC, PATH_LINE = range(3)
 _SLOTS = (
-    "PROJ_PLANT",  # cf: P of the plant, dense (nv_plant, n)
-    "PROJ_NOM",  # cf: P of the nominal model, dense (nv_nom, n)
     "PTR_PLANT",  # ci: the plant's P by columns (n + 1,); these three slots stay consecutive
     "ROW_PLANT",  # ci: its rows (nnz,)
     "VAL_PLANT",  # cf: its values (nnz,)
@@ -107,8 +105,6 @@ _SLOTS = (
     "PATH",  # cf: the path's parameters: arc (w, r, theta_f, phi0, centre (3,)), line (w, start (3,), end (3,))
 )
 (
-    PROJ_PLANT,
-    PROJ_NOM,
     PTR_PLANT,
     ROW_PLANT,
     VAL_PLANT,
@@ -327,15 +323,15 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
         if not math.isfinite(xi) or (i >= n and abs(xi) > lim):
             return DIVERGED
     w = 0
-    for off, nv in ((ci[PROJ_PLANT], ci[NV_PLANT]), (ci[PROJ_NOM], ci[NV_NOM])):
-        for i in range(nv):  # q_full = P q, q_full' = P q'
-            s, sd = 0.0, 0.0
-            for j in range(n):
-                pij = cf[off + i * n + j]
-                s += pij * x[j]
-                sd += pij * x[n + j]
-            work[w + i] = s
-            work[w + nv + i] = sd
+    for s_ptr, nv in ((PTR_PLANT, ci[NV_PLANT]), (PTR_NOM, ci[NV_NOM])):
+        o_ptr, o_row, o_val = ci[s_ptr], ci[s_ptr + 1], ci[s_ptr + 2]
+        for i in range(2 * nv):
+            work[w + i] = 0.0
+        for b in range(n):  # q_full = P q, q_full' = P q' (P by columns)
+            for e in range(ci[o_ptr + b], ci[o_ptr + b + 1]):
+                row, val = ci[o_row + e], cf[o_val + e]
+                work[w + row] += val * x[b]
+                work[w + nv + row] += val * x[n + b]
         w += 2 * nv
     th, acc = w, w + 2 * nr
     for i in range(nr):
@@ -449,8 +445,8 @@ def closed_loop(
     h_plant: Array,
     p_sensor: Array,
     v_sensor: Array,
-    path: Array,
     tau_rigid: Array,
+    path: Array,
     cf: Array,
     ci: NDArray[np.int64],
     out: Array,
@@ -466,8 +462,8 @@ def closed_loop(
         tip_nom: its macro tip position (3,) [m].
         m_plant, h_plant: the plant's CRBA and RNEA, segment joints.
         p_sensor, v_sensor: the measured end-effector position [m] and velocity [m/s] (3,).
-        path: rows p_d, p_d', p_d'' (3, 3) at t [m, m/s, m/s^2].
         tau_rigid: RNEA of the rigid macro model at (theta, theta', acc) (nr,) [N m].
+        path: rows p_d, p_d', p_d'' (3, 3) at t [m, m/s, m/s^2].
         out: x' = [q'; q''] (2 n,), written.
         aux: [U (m - p) | C (p) | M' (p, p) | delta (p) | delta' (p)], written.
         ws: workspace, :func:`workspace_size` long.

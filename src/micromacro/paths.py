@@ -119,15 +119,6 @@ class ArcPath:
         r, d2 = self.radius, dphi * dphi
         return np.array((r * (ddphi * -s - d2 * c), r * (ddphi * c - d2 * s), r * (ddphi * 0.0 - d2 * 0.0)))
 
-    def kinematics(self, t: float) -> Array:
-        """Rows position, velocity, acceleration (3, 3): the three methods above in one."""
-        phi, dphi, ddphi = self._phi(t)
-        c, s = math.cos(phi), math.sin(phi)
-        (cx, cy, cz), r = self.centre, self.radius
-        k, d2 = r * dphi, dphi * dphi
-        rows = (cx + r * c, cy + r * s, cz + r * 0.0, -k * s, k * c, k * 0.0, r * (-ddphi * s - d2 * c))
-        return np.array((*rows, r * (ddphi * c - d2 * s), r * (ddphi * 0.0 - d2 * 0.0))).reshape(3, 3)
-
 
 @dataclass(frozen=True)
 class LinePath:
@@ -153,9 +144,3 @@ class LinePath:
 
     def acceleration(self, t: float) -> Array:
         return _profile(t, self.w)[2] * (np.array(self.end) - np.array(self.start))
-
-    def kinematics(self, t: float) -> Array:
-        """Rows position, velocity, acceleration (3, 3)."""
-        a, d = np.array(self.start), np.array(self.end) - np.array(self.start)
-        s = _profile(t, self.w)
-        return np.array((a + s[0] * d, s[1] * d, s[2] * d))

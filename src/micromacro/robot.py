@@ -141,7 +141,6 @@ class FlexibleRobot:
         self._frame_id = self._frame(default)
         self._zero_full = np.zeros(self.model.nv)
         self.damping_matrix: Array = self._modal_damping()
-        self._kd = np.hstack([self.stiffness_matrix, self.damping_matrix])  # K q + D q' = [K D] [q; q']
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -253,40 +252,19 @@ class FlexibleRobot:
         :meth:`end_effector_position`, :meth:`end_effector_jacobian` and
         :meth:`end_effector_bias_acceleration`, which make five passes)."""
         fid = self._frame_id if frame is None else self._frame(frame)
-        x = np.concatenate([self._check(q, "q"), self._check(v, "v")])
-        m, h = self._dynamics(x, self._full_state(x), bias=True)
-        return DynamicsTerms(m, h, self._frame_position(fid), self._frame_jacobian(fid), self._frame_bias(fid))
-
-    # ------------------------------------------------------------------ one pass
-    # dynamics_terms' pieces: no argument checks, one Pinocchio pass. ``x = [q; q']`` (shape (2 nq,)).
-    # (The closed loop calls Pinocchio itself on its own Data: micromacro.simulation.ClosedLoop.)
-    def _full_state(self, x: Array) -> Array:
-        """[P q; P q'] as the two rows of a (2, model.nq) array."""
-        return x.reshape(2, self.nq).dot(self._pt)  # (.dot: less call overhead than @ at this size)
-
-    def _dynamics(self, x: Array, xf: Array, bias: bool = False) -> tuple[Array, Array]:
-        """(M, h) of eq. (1) at x; ``xf = self._full_state(x)``. Leaves in ``data`` what the frame
-        queries below read: the world placements and joint Jacobians (CRBA, world convention),
-        the joint velocities (RNEA) and, with ``bias``, the accelerations at q'' = 0."""
-        model, data = self.model, self.data
-        qf, vf = xf[0], xf[1]
-        if bias:
-            pin.forwardKinematics(model, data, qf, vf, self._zero_full)  # data.a: Jdot q'
-        mf = pin.crba(model, data, qf, _WORLD)
-        tau = pin.nonLinearEffects(model, data, qf, vf)  # rnea(P q, P q', 0)
-        pt = self._pt
-        return pt.dot(mf).dot(self.projection), pt.dot(tau) + self._kd.dot(x)  # (1)
-
-    def _frame_position(self, fid: int) -> Array:
-        return pin.updateFramePlacement(self.model, self.data, fid).translation
-
-    def _frame_jacobian(self, fid: int, rows: slice | Array = slice(0, 3)) -> Array:
-        """The rows (world axes) of the frame's position Jacobian, shape (len(rows), nq)."""
-        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)[rows].dot(self.projection)
-
-    def _frame_bias(self, fid: int) -> Array:
-        """Jdot q' [m/s^2] (needs ``_dynamics(..., bias=True)``)."""
-        return pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear
+        q, v = self._check(q, "q"), self._check(v, "v")
+        model, data, p, pt = self.model, self.data, self.projection, self._pt
+        qf, vf = p @ q, p @ v
+        pin.forwardKinematics(model, data, qf, vf, self._zero_full)  # data.a: Jdot q'
+        mf = pin.crba(model, data, qf, _WORLD)  # also the world placements and joint Jacobians
+        hf = pin.nonLinearEffects(model, data, qf, vf)  # rnea(P q, P q', 0)
+        return DynamicsTerms(
+            pt @ mf @ p,
+            pt @ hf + self.stiffness_matrix @ q + self.damping_matrix @ v,  # (1)
+            pin.updateFramePlacement(model, data, fid).translation.copy(),
+            pin.getFrameJacobian(model, data, fid, _LWA)[:3] @ p,
+            pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear.copy(),
+        )
 
     def frame_placement(self, q: Array, frame: str) -> pin.SE3:
         """World placement of any frame of the expanded model (segments included)."""

@@ -107,8 +107,6 @@ def loop_constants(
             f"{len(controller.u_idx)} U actuators but {len(law.macro)} macro joints: the macro law drives one "
             "actuator per macro joint (the actuators must be the rigid joints)"
         )
-    if not np.all(np.isfinite(controller.G)):
-        raise ControlError(f"the gravity term G must be finite, got {controller.G.tolist()}")
     n, m, p = plant.nq, plant.actuation_matrix.shape[1], controller.p
     lay = kernels.Layout()
     csc_p, csc_n = kernels.csc(pp), kernels.csc(pn)
@@ -130,14 +128,12 @@ def loop_constants(
     lay.cf[kernels.REACH2] = (controller.config.reach_ratio * controller.micro_reach) ** 2
     lay.cf[kernels.MOBILITY_MIN] = controller.config.singularity_ratio * controller.mobility0
     lay.cf[kernels.DIVERGENCE] = DIVERGENCE_LIMIT
-    lay.float_array(kernels.PROJ_PLANT, pp)
-    lay.float_array(kernels.PROJ_NOM, pn)
     for (ptr, rows, val), slots in ((csc_p, kernels.PTR_PLANT), (csc_n, kernels.PTR_NOM)):
         lay.int_array(slots, ptr)
         lay.int_array(slots + 1, rows)
         lay.float_array(slots + 2, val)
-    lay.float_array(kernels.KD_PLANT, plant._kd)
-    lay.float_array(kernels.KD_NOM, nom._kd)
+    for slot, robot in ((kernels.KD_PLANT, plant), (kernels.KD_NOM, nom)):  # K q + D q' = [K D] [q; q']
+        lay.float_array(slot, np.hstack([robot.stiffness_matrix, robot.damping_matrix]))
     lay.float_array(kernels.B_MAT, plant.actuation_matrix)
     lay.float_array(kernels.B12_B22INV, controller.B12_B22inv)
     lay.float_array(kernels.BBAR, controller.Bbar)
@@ -289,7 +285,10 @@ class ClosedLoop:
 
     def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
         """One evaluation (x contiguous); leaves U, C, M', delta, delta' and Mtilde in the loop's
-        buffers. ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
+        buffers. ``diagnose=False``: no reach or singularity error (re-evaluating stored states).
+
+        The hot path, written out: Pinocchio's calls sit inline between the two kernels (a method
+        of their own costs 2 % of an evaluation); benchmarks/mujoco_peer.py swaps them for MuJoCo's."""
         cf, ci, work, mn, dn, qn, vn, zero, fid, tip, mp, dp, qp, vp, ms, ds, fs, mr, dr, th, dth, acc = self._bound
         status = kernels.prepare(x, t, cf, ci, work)
         if status != kernels.OK:
@@ -308,7 +307,7 @@ class ClosedLoop:
         out = np.empty(2 * self.n)
         path = self._path_rows if self._compiled_path else self._path_at(t)
         status = kernels.closed_loop(
-            x, m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, path, tau_r, cf, ci, out, self._aux, self._ws
+            x, m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, tau_r, path, cf, ci, out, self._aux, self._ws
         )
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
