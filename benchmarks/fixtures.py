@@ -21,10 +21,12 @@ import numpy as np
 import pinocchio as pin
 import scipy
 
-from micromacro.control.partition import ConstraintController
-from micromacro.robot import FlexibleRobot
-from micromacro.scenarios import Scenario
-from micromacro.simulation import ClosedLoop, closed_loop_equilibrium, simulate
+from micromacro.control.controller import ConstraintController
+from micromacro.model.robot import FlexibleRobot
+from micromacro.simulation.equilibrium import closed_loop_equilibrium
+from micromacro.simulation.integrate import simulate
+from micromacro.simulation.loop import ClosedLoop
+from micromacro.studies.scenarios import Scenario
 
 CASE = "fig6a"
 

@@ -23,7 +23,7 @@ from fixtures import Fig6a
 
 from micromacro import simulation as sim
 from micromacro.exceptions import MicromacroError
-from micromacro.simulation import initial_state, simulate
+from micromacro.simulation.integrate import initial_state, simulate
 
 METHODS = ("RK23", "RK45", "DOP853", "LSODA", "Radau", "BDF")
 LADDER = tuple(10.0 ** (-k / 4) for k in range(12, 41))  # 1e-3 ... 1e-10, four per decade

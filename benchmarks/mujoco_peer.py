@@ -27,9 +27,9 @@ import numpy as np
 from fixtures import Fig6a, interleaved_medians
 from rhs_cost import rhs_call
 
-from micromacro import kernels
-from micromacro.robot import FlexibleRobot
-from micromacro.simulation import ClosedLoop, loop_constants
+from micromacro.model.robot import FlexibleRobot
+from micromacro.simulation import kernels
+from micromacro.simulation.loop import ClosedLoop, loop_constants
 
 COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" boundmass="1e-12" boundinertia="1e-12"/></mujoco>'
 

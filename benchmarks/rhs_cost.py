@@ -12,11 +12,11 @@ import numpy as np
 import pinocchio as pin
 from fixtures import Fig6a, interleaved_medians
 
-from micromacro.control.partition import ConstraintController
+from micromacro.control.controller import ConstraintController
 from micromacro.control.reference import RigidReference
 from micromacro.exceptions import MicromacroError
-from micromacro.scenarios import Scenario
-from micromacro.simulation import ClosedLoop
+from micromacro.simulation.loop import ClosedLoop
+from micromacro.studies.scenarios import Scenario
 
 _W = pin.Convention.WORLD
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

@@ -51,9 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args(argv)
 
-    from micromacro.scenarios import Scenario, run
+    from micromacro.studies.scenarios import Scenario, run
 
-    sw = importlib.import_module("micromacro.sweeps")
+    sw = importlib.import_module("micromacro.studies.sweeps")
     with tempfile.TemporaryDirectory() as tmp:
         scenario = args.scenario or str(short_fig3a(Path(tmp)))
         base = Scenario.load(scenario)

@@ -18,12 +18,12 @@ from conftest import PAPER_URDF
 
 import micromacro as mm
 from micromacro.cli import main
-from micromacro.compensation import run_to_rest
 from micromacro.control import ConstraintController, ControllerConfig, ErrorGains, MacroGains
-from micromacro.paths import ArcPath, LinePath
-from micromacro.results import SimulationResult
-from micromacro.scenarios import PAPER_CASES, Scenario, run
-from micromacro.simulation import initial_state, simulate
+from micromacro.control.paths import ArcPath, LinePath
+from micromacro.results.result import SimulationResult
+from micromacro.simulation.integrate import initial_state, simulate
+from micromacro.studies.compensation import run_to_rest
+from micromacro.studies.scenarios import PAPER_CASES, Scenario, run
 
 
 def closed_form(t: np.ndarray, d0: np.ndarray, v0: np.ndarray, kp: float, kv: float) -> np.ndarray:
@@ -308,7 +308,15 @@ def test_package_functions_stay_functions_after_their_modules_load():
     submodule named like a function would replace it on the package)."""
     import importlib
 
-    for module in ("simulation", "sweeps", "compensation", "scenarios", "control", "paths", "results"):
+    for module in (
+        "simulation",
+        "studies.sweeps",
+        "studies.compensation",
+        "studies.scenarios",
+        "control",
+        "control.paths",
+        "results",
+    ):
         importlib.import_module(f"micromacro.{module}")
     for name in ("simulate", "sweep", "compensate", "closed_loop_equilibrium", "run_scenario"):
         assert callable(getattr(mm, name)) and not isinstance(getattr(mm, name), type(mm)), name
@@ -319,7 +327,7 @@ def test_figure_shows_the_plane_of_the_motion(outcomes, tmp_path):
     The PNG is written whole (its signature and IEND chunk) and a failed write leaves nothing."""
     import dataclasses
 
-    from micromacro.plots import plot_result, view_plane
+    from micromacro.results.plots import plot_result, view_plane
 
     res = outcomes["fig3a"].result
     assert view_plane(res) == (0, 1)

@@ -20,10 +20,11 @@ import yourdfpy
 from conftest import REPO
 
 import micromacro as mm
-from micromacro import FlexibleLink, cli_robot
+from micromacro import FlexibleLink
+from micromacro.cli import robot as cli_robot
 from micromacro.exceptions import LinkNotFound, ParameterError, URDFError
-from micromacro.flexible import TAG, child_joints, parse_urdf, read_flexible, tree_bytes
-from micromacro.robots import available_robots, data_dir, example_robot_urdf, source_urdf
+from micromacro.model.example_robots import available_robots, data_dir, example_robot_urdf, source_urdf
+from micromacro.model.urdf import TAG, child_joints, parse_urdf, read_flexible, tree_bytes
 
 UR5_FLEX = REPO / "models" / "ur5_flex.urdf"
 UR5_LINKS = (
@@ -299,7 +300,7 @@ def test_cli_bad_groups(tmp_path, capsys):
 def test_cli_registry_maps_both_commands():
     from micromacro.cli import COMMANDS
 
-    assert COMMANDS["flexify"] == COMMANDS["inspect"] == "micromacro.cli_robot"
+    assert COMMANDS["flexify"] == COMMANDS["inspect"] == "micromacro.cli.robot"
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     cli_robot.add_parser(sub)

@@ -1,4 +1,4 @@
-"""The compiled closed loop (:mod:`micromacro.kernels`) against its readable numpy form.
+"""The compiled closed loop (:mod:`micromacro.simulation.kernels`) against its readable numpy form.
 
 - The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals
   ``ClosedLoop.reference_rhs`` (public API: ``ConstraintController.torques``, ``mass_matrix``,
@@ -27,13 +27,13 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from micromacro import kernels
 from micromacro.control import ConstraintController
+from micromacro.control.paths import ArcPath, LinePath, Path, kinematics
 from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
-from micromacro.paths import ArcPath, LinePath, Path, kinematics
-from micromacro.robot import FlexibleRobot
-from micromacro.scenarios import Scenario
-from micromacro.simulation import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
+from micromacro.model.robot import FlexibleRobot
+from micromacro.simulation import kernels
+from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
+from micromacro.studies.scenarios import Scenario
 
 Array = NDArray[np.float64]
 
@@ -709,7 +709,7 @@ def test_a_slow_first_evaluation_is_announced(
     (numba compiling) the 'micromacro' logger says so, and only then."""
     import time
 
-    import micromacro.simulation as simulation
+    import micromacro.simulation.loop as simulation
 
     case = scenario("fig3a")
     real = kernels.prepare

@@ -10,14 +10,7 @@ from conftest import PAPER_URDF, cantilever_urdf
 
 import micromacro as mm
 from micromacro import FlexibleLink
-from micromacro.exceptions import (
-    FrameNotFound,
-    LinkNotFound,
-    MicromacroError,
-    ParameterError,
-    StateError,
-    URDFError,
-)
+from micromacro.exceptions import FrameNotFound, LinkNotFound, MicromacroError, ParameterError, StateError, URDFError
 
 PAPER_LINKS = "base, link1, motor2, link2, motor3, link3, motor4, link4, payload, end_effector"
 

@@ -18,12 +18,12 @@ from test_flexify import trimmed_ur5
 import micromacro as mm
 from micromacro import FlexibleLink
 from micromacro.control import ConstraintController
+from micromacro.control.paths import LinePath
 from micromacro.exceptions import SingularPartition
-from micromacro.expand import _link_el, _set_inertial, inertia_of
-from micromacro.flexible import tree_bytes
-from micromacro.paths import LinePath
-from micromacro.scenarios import Scenario
-from micromacro.simulation import initial_state, simulate
+from micromacro.model.expand import _link_el, _set_inertial, inertia_of
+from micromacro.model.urdf import tree_bytes
+from micromacro.simulation.integrate import initial_state, simulate
+from micromacro.studies.scenarios import Scenario
 
 UR5_FLEX = REPO / "models" / "ur5_flex.urdf"
 WRIST = ("wrist_1_joint", "wrist_2_joint", "wrist_3_joint")
@@ -164,7 +164,7 @@ def test_exact_model_error_dynamics_in_space(scenario, constraint, micro_deg):
 
 
 def test_ur5_flex_scenario_runs_to_rest():
-    from micromacro.scenarios import run
+    from micromacro.studies.scenarios import run
 
     out = run("ur5-flex", check_static=False)
     assert out.status == "ok", out.message

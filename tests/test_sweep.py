@@ -1,4 +1,4 @@
-"""Parameter sweeps on Dask (micromacro.sweeps, ``micromacro sweep``).
+"""Parameter sweeps on Dask (micromacro.studies.sweeps, ``micromacro sweep``).
 
 The closed-loop tests use a cheap copy of fig3a (2 s of settling, rest at 1e-2 rad/s): one point
 takes about 2 s; points with a short motion time leave the micro arm's reach within 0.2 s.
@@ -23,10 +23,10 @@ import pytest
 
 import micromacro as mm
 from micromacro import cli
-from micromacro.scenarios import Outcome, Scenario
-from micromacro.scenarios import run as run_scenario
+from micromacro.studies.scenarios import Outcome, Scenario
+from micromacro.studies.scenarios import run as run_scenario
 
-sw = importlib.import_module("micromacro.sweeps")  # the module; ``micromacro.sweep`` is the function
+sw = importlib.import_module("micromacro.studies.sweeps")  # the module; ``micromacro.sweep`` is the function
 REPO = Path(__file__).resolve().parents[1]
 METRIC_COLUMNS = list(sw.METRICS)
 QUIET = {"silence_logs": 40, "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}  # no dashboard, no port 8787
@@ -151,9 +151,9 @@ def test_failed_points_are_rows_with_their_status(cheap, client2, tmp_path):
 
 def _crash_once(marker: str) -> None:
     """Installed on every worker: the first point to start (on any worker) kills its worker."""
-    from micromacro.scenarios import run
+    from micromacro.studies.scenarios import run
 
-    s = importlib.import_module("micromacro.sweeps")
+    s = importlib.import_module("micromacro.studies.sweeps")
 
     def crashing(sc):  # type: ignore[no-untyped-def]
         try:
@@ -177,7 +177,7 @@ def test_point_of_a_dead_worker_is_retried(cheap, client2, tmp_path):
         vary = {"payload_mass": (12.0, 14.0, 3), "motion_time": (1.0, 1.0, 1)}  # out of reach at 0.2 s
         res = mm.sweep(str(cheap), vary, client=client2, out=tmp_path / "s")
     finally:
-        client2.run(lambda: setattr(sys.modules["micromacro.sweeps"], "_run_scenario", None))
+        client2.run(lambda: setattr(sys.modules["micromacro.studies.sweeps"], "_run_scenario", None))
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     assert marker.exists()  # a worker died while running a point
     t = res.table

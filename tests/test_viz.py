@@ -33,10 +33,10 @@ from micromacro.viz.robots import link_visuals, plant_robot, slice_flexible
 
 from micromacro import cli
 from micromacro.exceptions import MicromacroError, ResultFileError
-from micromacro.results import SimulationResult
-from micromacro.robot import FlexibleRobot
-from micromacro.scenarios import Scenario
-from micromacro.simulation import simulate
+from micromacro.model.robot import FlexibleRobot
+from micromacro.results.result import SimulationResult
+from micromacro.simulation.integrate import simulate
+from micromacro.studies.scenarios import Scenario
 
 
 @pytest.fixture(scope="module")
@@ -190,7 +190,7 @@ def test_flexible_link_visuals_bend_with_the_segments(write_urdf):
         '</link>\n  <joint name="tip_frame_mount"',
     )
     path = write_urdf(text)
-    from micromacro.robot import load_robot
+    from micromacro.model.robot import load_robot
 
     robot: FlexibleRobot = load_robot(path)
     visuals = slice_flexible(robot, link_visuals(robot._expanded_tree, str(path), []))
@@ -216,7 +216,7 @@ def test_missing_mesh_is_skipped_with_a_warning(write_urdf):
     import trimesh
 
     trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(path.parent / "base.stl")
-    from micromacro.flexible import parse_urdf
+    from micromacro.model.urdf import parse_urdf
 
     warnings: list[str] = []
     visuals = link_visuals(parse_urdf(str(path)), str(path), warnings)
@@ -265,7 +265,7 @@ def test_model_missing_or_not_matching(short_result, tmp_path):
 
     # another robot (link1 0.2 m longer, same coordinates): the saved path does not follow
     def longer(r):
-        from micromacro.simulation import describe_robot, robot_from_description
+        from micromacro.results.schema import describe_robot, robot_from_description
 
         r.metadata["plant"] = describe_robot(
             robot_from_description(r.metadata["plant"]).with_parameters(lengths={"link1": 1.2})
@@ -296,7 +296,7 @@ def test_port_in_use(short_result):
 
 def test_command_line_errors_are_one_line(short_result, tmp_path, monkeypatch, capsys):
     """``micromacro view`` prints each error as one line (no traceback) and exits with 2."""
-    monkeypatch.setattr(cli, "COMMANDS", {"view": "micromacro.cli_view"})
+    monkeypatch.setattr(cli, "COMMANDS", {"view": "micromacro.cli.view"})
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"\x00" * 10)
     with socket.socket() as s:
@@ -316,7 +316,7 @@ def test_command_line_errors_are_one_line(short_result, tmp_path, monkeypatch, c
 
 
 def test_command_line_writes_html(short_result, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(cli, "COMMANDS", {"view": "micromacro.cli_view"})
+    monkeypatch.setattr(cli, "COMMANDS", {"view": "micromacro.cli.view"})
     out = tmp_path / "v.html"
     assert cli.main(["view", str(short_result), "--html", str(out), "--magnify", "20"]) == 0
     assert "deflection \u00d720" in out.read_text()
@@ -351,7 +351,8 @@ def test_served_viewer(short_result, tmp_path):
 
 def test_core_does_not_import_the_viewer():
     code = (
-        "import sys, micromacro, micromacro.cli, micromacro.simulation, micromacro.scenarios, micromacro.cli_view; "
+        "import sys, micromacro, micromacro.cli, micromacro.simulation, micromacro.studies.scenarios, "
+        "micromacro.cli.view; "
         "print(any(m.startswith('micromacro.viz') or m == 'meshcat' for m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -19,9 +19,9 @@ import pytest
 from micromacro.viz import build_scene, export_html
 from PIL import Image
 
-from micromacro.results import SimulationResult
-from micromacro.scenarios import Scenario
-from micromacro.simulation import simulate
+from micromacro.results.result import SimulationResult
+from micromacro.simulation.integrate import simulate
+from micromacro.studies.scenarios import Scenario
 
 WINDOW = (1000, 640)
 FLAGS = [

@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from micromacro.exceptions import ParameterError
-from micromacro.results import SimulationResult
-from micromacro.robot import FlexibleRobot
+from micromacro.model.robot import FlexibleRobot
+from micromacro.results.result import SimulationResult
 
 Array = NDArray[np.float64]
 DEFAULT_FPS = 30.0

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import umsgpack
 
-from micromacro.flexible import write_atomic
+from micromacro.files import write_atomic
 
 if TYPE_CHECKING:
     from .scene import ViewerScene
@@ -123,7 +123,7 @@ def export_html(
     magnify: float | None = None,
     **options: object,
 ) -> Path:
-    """Write the animation of ``result`` (a :class:`~micromacro.results.SimulationResult`, a
+    """Write the animation of ``result`` (a :class:`~micromacro.results.result.SimulationResult`, a
     result path or a :class:`~micromacro.viz.scene.ViewerScene`) as one self-contained HTML
     file ``out``, atomically; returns its path. ``options`` go to
     :func:`~micromacro.viz.scene.build_scene` (fps, speed, loop, reference)."""

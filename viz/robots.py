@@ -1,6 +1,6 @@
 """What the viewer rebuilds from a result: the plant robot, the rigid reference, the URDF visuals.
 
-A :class:`~micromacro.results.SimulationResult` stores the plant's and the nominal robot's URDF
+A :class:`~micromacro.results.result.SimulationResult` stores the plant's and the nominal robot's URDF
 text and load options (``metadata["plant"]``, ``metadata["nominal"]``), the controller settings
 and the path, so the scene is rebuilt from the result alone: no file outside it is needed except
 the mesh files a URDF may reference.
@@ -20,8 +20,8 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from micromacro.exceptions import MicromacroError, ResultFileError
-from micromacro.results import SimulationResult
-from micromacro.robot import FlexibleRobot
+from micromacro.model.robot import FlexibleRobot
+from micromacro.results.result import SimulationResult
 
 from .errors import RobotModelError
 
@@ -76,8 +76,8 @@ def plant_robot(result: SimulationResult, where: str = "the result") -> Flexible
 
 
 def _robot_from(desc: dict[str, object], where: str, which: str) -> FlexibleRobot:
-    from micromacro.robot import load_robot
-    from micromacro.simulation import robot_from_description
+    from micromacro.model.robot import load_robot
+    from micromacro.results.schema import robot_from_description
 
     try:
         if desc.get("urdf_xml"):
@@ -115,7 +115,7 @@ def reference_joints(result: SimulationResult, times: Array, where: str = "the r
 
 def path_from_description(d: dict[str, object]) -> object:
     """The path saved by :func:`micromacro.simulation.describe_path` (ArcPath or LinePath)."""
-    from micromacro import paths
+    from micromacro.control import paths
 
     d = dict(d)
     kind = d.pop("type", None)
@@ -136,7 +136,7 @@ class Visual:
 
     Attributes:
         link: the link (a link of the expanded model: a segment ``<link>__seg<j>`` for the box
-            slices :mod:`micromacro.expand` made, or a piece made by :func:`slice_flexible`).
+            slices :mod:`micromacro.model.expand` made, or a piece made by :func:`slice_flexible`).
         origin: placement of the visual in the link frame (4x4).
         kind: ``box``, ``sphere``, ``cylinder``, ``mesh`` (a file) or ``triangles``.
         size: box size, (radius,), (radius, length) or a mesh's scale.
@@ -256,7 +256,7 @@ def _visual(
 
 def slice_flexible(robot: FlexibleRobot, visuals: list[Visual]) -> list[Visual]:
     """Cut the visuals that stay on a flexible link's root (meshes, cylinders, spheres, boxes
-    across the beam: :mod:`micromacro.expand` slices only boxes along it) into pieces, one per
+    across the beam: :mod:`micromacro.model.expand` slices only boxes along it) into pieces, one per
     segment, so that they bend with the segments: the triangles are cut by the planes normal to
     the beam at the segment joints (exact cuts, no gap at rest); each piece is expressed in its
     segment's frame at rest (before the root: the link's root frame; past the tip: the tip frame)."""
@@ -336,13 +336,13 @@ def _origin(el: ET.Element) -> Array:
 
 
 def resolve_mesh(filename: str, base_dir: Path | None) -> Path | None:
-    """The file a URDF mesh ``filename`` names (:func:`micromacro.robots.resolve_mesh_uri`:
+    """The file a URDF mesh ``filename`` names (:func:`micromacro.model.example_robots.resolve_mesh_uri`:
     absolute, ``file://``, relative to the URDF, ``package://`` in example-robot-data or
     ROS_PACKAGE_PATH; then ``package://pkg/rest`` with ``pkg`` searched in AMENT_PREFIX_PATH/share
     and the URDF's parent directories). ``None`` when it does not resolve to an existing file."""
     if not filename:
         return None
-    from micromacro.robots import resolve_mesh_uri
+    from micromacro.model.example_robots import resolve_mesh_uri
 
     found = resolve_mesh_uri(filename, base_dir)
     if found is not None:

@@ -33,8 +33,8 @@ from meshcat.commands import SetAnimation
 from numpy.typing import NDArray
 
 from micromacro.exceptions import ParameterError
-from micromacro.results import SimulationResult
-from micromacro.robot import FlexibleRobot
+from micromacro.model.robot import FlexibleRobot
+from micromacro.results.result import SimulationResult
 
 from .animation import (
     DEFAULT_FPS,

@@ -1,17 +1,20 @@
-"""micromacro: modelling, control and simulation of flexible micro-macro manipulators."""
+"""micromacro: modelling, control and simulation of flexible micro-macro manipulators.
 
-import os as _os
+``import micromacro`` is light (the exceptions only); every other name below is imported from
+its subpackage on first use, so that a command-line call or a worker process pays only for what
+it touches. The subpackages follow the method: :mod:`micromacro.model` (URDF, modes, the
+assumed-mode robot), :mod:`micromacro.control` (paths, reference, the law, the controller),
+:mod:`micromacro.simulation` (the closed loop and its integration), :mod:`micromacro.results`,
+:mod:`micromacro.studies` (scenarios, compensation, sweeps) and :mod:`micromacro.cli`.
+"""
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-# The library works on small dense matrices (n < 100), where BLAS threads only add overhead and,
-# on a 2-core machine running several workers, oversubscribe the cores (measured: a 6x6 solve
-# took 1.8 ms instead of 5 us). Only a default: set these variables yourself to override, and
-# they take effect only if micromacro is imported before numpy.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
+import importlib
+from typing import TYPE_CHECKING
 
-from .exceptions import (  # noqa: E402 (after the BLAS thread defaults)
+from .exceptions import (
+    BudgetExceeded,
     ControlError,
     FrameNotFound,
     LinkNotFound,
@@ -27,53 +30,87 @@ from .exceptions import (  # noqa: E402 (after the BLAS thread defaults)
     StateError,
     URDFError,
 )
-from .flexible import FlexibleLink, flexify  # noqa: E402
-from .robot import FlexibleRobot, load_robot  # noqa: E402
+
+__version__ = "0.1.0"
+
+if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
+    from .control import ConstraintController, ControllerConfig, ErrorGains, MacroGains
+    from .control.paths import ArcPath, LinePath
+    from .model.robot import FlexibleRobot, load_robot
+    from .model.urdf import FlexibleLink, flexify
+    from .results.result import SimulationResult
+    from .simulation import closed_loop_equilibrium, simulate
+    from .studies.compensation import compensate
+    from .studies.scenarios import Scenario
+    from .studies.scenarios import run as run_scenario
+    from .studies.sweeps import sweep
+
+# name -> (module, attribute), imported on first use
+_LAZY = {
+    "FlexibleRobot": ("micromacro.model.robot", "FlexibleRobot"),
+    "load_robot": ("micromacro.model.robot", "load_robot"),
+    "FlexibleLink": ("micromacro.model.urdf", "FlexibleLink"),
+    "flexify": ("micromacro.model.urdf", "flexify"),
+    "simulate": ("micromacro.simulation", "simulate"),
+    "closed_loop_equilibrium": ("micromacro.simulation", "closed_loop_equilibrium"),
+    "SimulationResult": ("micromacro.results.result", "SimulationResult"),
+    "ConstraintController": ("micromacro.control", "ConstraintController"),
+    "ControllerConfig": ("micromacro.control", "ControllerConfig"),
+    "ErrorGains": ("micromacro.control", "ErrorGains"),
+    "MacroGains": ("micromacro.control", "MacroGains"),
+    "ArcPath": ("micromacro.control.paths", "ArcPath"),
+    "LinePath": ("micromacro.control.paths", "LinePath"),
+    "compensate": ("micromacro.studies.compensation", "compensate"),
+    "Scenario": ("micromacro.studies.scenarios", "Scenario"),
+    "run_scenario": ("micromacro.studies.scenarios", "run"),
+    "sweep": ("micromacro.studies.sweeps", "sweep"),
+}
 
 __all__ = [
+    "ArcPath",
+    "BudgetExceeded",
+    "ConstraintController",
     "ControlError",
+    "ControllerConfig",
+    "ErrorGains",
     "FlexibleLink",
     "FlexibleRobot",
     "FrameNotFound",
+    "LinePath",
     "LinkNotFound",
+    "MacroGains",
     "MicromacroError",
     "NotAtRest",
     "OutOfReach",
     "ParameterError",
     "PathError",
     "ResultFileError",
+    "Scenario",
     "ScenarioError",
     "SimulationError",
+    "SimulationResult",
     "SingularPartition",
     "StateError",
     "URDFError",
+    "__version__",
+    "closed_loop_equilibrium",
+    "compensate",
     "flexify",
     "load_robot",
+    "run_scenario",
+    "simulate",
+    "sweep",
 ]
-
-# heavier parts of the API, imported on first use (nothing heavy at ``import micromacro``)
-_LAZY = {
-    "simulate": ("micromacro.simulation", "simulate"),
-    "closed_loop_equilibrium": ("micromacro.simulation", "closed_loop_equilibrium"),
-    "SimulationResult": ("micromacro.results", "SimulationResult"),
-    "ConstraintController": ("micromacro.control", "ConstraintController"),
-    "ControllerConfig": ("micromacro.control", "ControllerConfig"),
-    "ErrorGains": ("micromacro.control", "ErrorGains"),
-    "MacroGains": ("micromacro.control", "MacroGains"),
-    "ArcPath": ("micromacro.paths", "ArcPath"),
-    "LinePath": ("micromacro.paths", "LinePath"),
-    "compensate": ("micromacro.compensation", "compensate"),
-    "Scenario": ("micromacro.scenarios", "Scenario"),
-    "run_scenario": ("micromacro.scenarios", "run"),
-    "sweep": ("micromacro.sweeps", "sweep"),
-}
-__all__ += sorted(_LAZY)
 
 
 def __getattr__(name: str) -> object:
     if name in _LAZY:
-        import importlib
-
         module, attr = _LAZY[name]
-        return getattr(importlib.import_module(module), attr)
+        value = getattr(importlib.import_module(module), attr)
+        globals()[name] = value  # later lookups skip this function
+        return value
     raise AttributeError(f"module 'micromacro' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

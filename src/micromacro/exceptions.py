@@ -75,6 +75,11 @@ class SimulationError(MicromacroError):
         super().__init__(message)
 
 
+class BudgetExceeded(SimulationError):
+    """The integration used up its budget of right-hand-side evaluations (a stall, or a non-stiff
+    method on a stiff loop). ``time`` and ``state`` as in :class:`SimulationError`."""
+
+
 class NotAtRest(SimulationError):
     """The arm is still moving when the rest error is to be measured (eqs. 18-19 need it at rest).
 

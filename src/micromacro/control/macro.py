@@ -20,7 +20,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..exceptions import ControlError
-from ..robot import FlexibleRobot
+from ..model.robot import FlexibleRobot
 from .reference import RigidReference
 
 Array = NDArray[np.float64]

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
 from ..exceptions import PathError
-from ..paths import Path
-from ..robot import FlexibleRobot
+from ..model.robot import FlexibleRobot
+from .paths import Path
 
 Array = NDArray[np.float64]
 

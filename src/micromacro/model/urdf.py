@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from .exceptions import LinkNotFound, ParameterError, URDFError
+from ..exceptions import LinkNotFound, ParameterError, URDFError
+from ..files import write_atomic
 from .modes import SHAPES
 
 TAG = "flexible"
@@ -180,24 +180,6 @@ def read_flexible(tree: ET.ElementTree) -> dict[str, FlexibleLink]:
             raise URDFError(f"link {name!r} has more than one <flexible> element")
         out[name] = spec
     return out
-
-
-def write_atomic(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename: never a partial file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def tree_bytes(tree: ET.ElementTree) -> bytes:

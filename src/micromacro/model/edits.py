@@ -10,9 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import LinkNotFound, ParameterError, URDFError
+from ..exceptions import LinkNotFound, ParameterError, URDFError
 from .expand import _set_inertial, _set_origin, _vec, beam_geometry, inertia_of, origin_of
-from .flexible import TAG, FlexibleLink, child_joints, from_element, to_element
+from .urdf import TAG, FlexibleLink, child_joints, from_element, to_element
 
 
 def _links(root: ET.Element) -> dict[str, ET.Element]:

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq
 
-from .exceptions import ParameterError
+from ..exceptions import ParameterError
 
 SHAPES = ("clamped-free", "clamped-mass")
 _GAUSS_POINTS = 400  # Gauss-Legendre points for the stiffness integrals (exact to ~1e-13)

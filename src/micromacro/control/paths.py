@@ -13,7 +13,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import PathError
+from ..exceptions import PathError
 
 Array = NDArray[np.float64]
 

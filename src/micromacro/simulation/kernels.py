@@ -6,8 +6,8 @@ One evaluation of x' = f(t, x) is Pinocchio's passes (called from Python by
 each costs a fixed ~0.5 us of interpreter overhead, together about twice Pinocchio's own time.
 Here it is two compiled calls: :func:`prepare` before the passes and :func:`closed_loop` after.
 
-The equations are the same as in :mod:`micromacro.control.partition` (eqs. 5-17, written there
-in numpy as the readable reference) and :mod:`micromacro.robot` (eq. 1); the tests check the two
+The equations are the same as in :mod:`micromacro.control.controller` (eqs. 5-17, written there
+in numpy as the readable reference) and :mod:`micromacro.model.robot` (eq. 1); the tests check the two
 against each other. Shapes: n coordinates, nv segment joints of a model, m actuators, p
 constrained axes, k = n - p, nr rigid joints.
 
@@ -309,8 +309,8 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
         q_plant, v_plant = P_plant q, P_plant q';  q_nom, v_nom = P_nom q, P_nom q'
         theta, dtheta    = the rigid joints' angles and rates
         acc              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (feedforward: a cubic in t)
-        path             = rows p_d, p_d', p_d'' of :class:`~micromacro.paths.ArcPath` (eq. 20) or
-                           :class:`~micromacro.paths.LinePath` (the same formulas as there)
+        path             = rows p_d, p_d', p_d'' of :class:`~micromacro.control.paths.ArcPath` (eq. 20) or
+                           :class:`~micromacro.control.paths.LinePath` (the same formulas as there)
 
     Returns OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond the divergence limit;
     nothing written)."""

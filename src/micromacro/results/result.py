@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import ResultFileError
-from .flexible import write_atomic
+from ..exceptions import ResultFileError
+from ..files import write_atomic
 
 Array = NDArray[np.float64]
 ARRAYS = (

@@ -27,9 +27,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .exceptions import ParameterError, URDFError
-from .flexible import TAG, FlexibleLink, child_joints
+from ..exceptions import ParameterError, URDFError
 from .modes import ModeSet, TipBody, mode_set
+from .urdf import TAG, FlexibleLink, child_joints
 
 _LENGTH_TOL = 1e-6  # [m] tolerance between a declared length and the child joint distance
 _BIG_LIMIT = "1e3"  # [rad] joint limits of the virtual joints (no limit in practice)

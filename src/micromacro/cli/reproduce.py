@@ -24,9 +24,9 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from .plots import plot_result
-    from .scenarios import PAPER_CASES, Scenario, available_cases
-    from .scenarios import run as run_case
+    from ..results.plots import plot_result
+    from ..studies.scenarios import PAPER_CASES, Scenario, available_cases
+    from ..studies.scenarios import run as run_case
 
     cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
     scenarios = [Scenario.load(c) for c in cases]  # fails fast on an unknown case

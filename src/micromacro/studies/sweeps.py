@@ -1,6 +1,6 @@
 """Parameter sweeps and Monte Carlo studies of a scenario, run on Dask.
 
-:func:`sweep` runs a scenario's whole procedure (:func:`micromacro.scenarios.run`) at every point
+:func:`sweep` runs a scenario's whole procedure (:func:`micromacro.studies.scenarios.run`) at every point
 of a grid (the product of ``np.linspace(lo, hi, n)`` ranges) or at ``samples`` points drawn
 uniformly in the box ``[lo, hi]`` (a seeded ``numpy`` Generator: the same seed gives the same
 points). The points run on ``dask.distributed``: a :class:`~distributed.LocalCluster` of process
@@ -61,8 +61,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .exceptions import MicromacroError
-from .flexible import write_atomic
+from ..exceptions import MicromacroError
+from ..files import write_atomic
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
@@ -300,7 +300,7 @@ def _cached_scenario_class() -> type:
     robot and the controller (they depend neither on the plant nor on the run's settings), and
     the plant when a point does not change it. (Defined on first use: importing micromacro
     must not import the scenarios.)"""
-    from .control.partition import ConstraintController
+    from ..control.controller import ConstraintController
     from .scenarios import Scenario
 
     class CachedScenario(Scenario):
@@ -512,7 +512,7 @@ def _check_out(out: Path, arguments: dict[str, object], resume: bool, points: li
 
 
 def _write_spec(out: Path, arguments: dict[str, object]) -> None:
-    from . import __version__
+    from .. import __version__
 
     info = {"arguments": arguments, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "micromacro": __version__}
     write_atomic(out / "sweep.json", (json.dumps(info, indent=2) + "\n").encode())

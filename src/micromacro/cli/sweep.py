@@ -1,5 +1,5 @@
 """``micromacro sweep SCENARIO --vary NAME=LO:HI:N [--vary ...] --out DIR``: a parameter sweep
-or Monte Carlo study of a scenario on Dask (see :mod:`micromacro.sweeps`)."""
+or Monte Carlo study of a scenario on Dask (see :mod:`micromacro.studies.sweeps`)."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from .sweeps import SweepError, sweep
+    from ..studies.sweeps import SweepError, sweep
 
     if args.scheduler is not None and args.workers is not None:
         raise SweepError("--workers sets the size of the local cluster; it cannot be used with --scheduler")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .flexible import write_atomic
-from .results import SimulationResult
+from ..files import write_atomic
+from .result import SimulationResult
 
 _AXES = "xyz"
 

@@ -2,7 +2,7 @@
 
 Coordinates ``q = [theta; e]``: the rigid joint angles in chain order, then the modal amplitudes
 of the flexible links (``"<link>:mode<k>"``). Pinocchio sees the expanded rigid-segment model
-(``q_full = P q``, a constant projection, see :mod:`micromacro.expand`), so
+(``q_full = P q``, a constant projection, see :mod:`micromacro.model.expand`), so
 
     M(q) = P^T M_full(P q) P,   h(q, q') = P^T rnea(P q, P q', 0) + K e + D e'      (eq. 1)
 
@@ -23,10 +23,10 @@ import pinocchio as pin
 import scipy.linalg
 from numpy.typing import NDArray
 
-from .exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
+from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
 from .expand import expand_tree, inertia_of, with_mimic
-from .flexible import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
 from .modes import SHAPES
+from .urdf import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -326,7 +326,7 @@ class FlexibleRobot:
 
     def expanded_urdf(self, mimic: bool = True) -> str:
         """The expanded rigid-segment URDF as text (with mimic tags where they can express the
-        projection, see :func:`micromacro.expand.with_mimic`)."""
+        projection, see :func:`micromacro.model.expand.with_mimic`)."""
         tree = with_mimic(self._expanded_tree, self.links) if mimic else self._expanded_tree
         return tree_bytes(copy.deepcopy(tree)).decode()
 
@@ -369,7 +369,7 @@ class FlexibleRobot:
             EI_transverse: flexible link -> EI [N m^2] of its second bending plane (a link
                 flexified with two bending families: ``micromacro flexify --EI-transverse``).
         """
-        from .parameters import edit_tree
+        from .edits import edit_tree
 
         masses = dict(masses or {})
         if payload_mass is not None:
@@ -447,11 +447,11 @@ def load_robot(
     """
     text = str(path)
     if text.startswith("example-robot-data:"):
-        from .robots import example_robot_urdf
+        from .example_robots import example_robot_urdf
 
         text = str(example_robot_urdf(text.split(":", 1)[1]))
     tree = parse_urdf(text)
-    from .robots import resolve_mesh_paths
+    from .example_robots import resolve_mesh_paths
 
     resolve_mesh_paths(tree, Path(text).resolve().parent)  # package:// and relative meshes -> files
     return FlexibleRobot(

@@ -22,6 +22,13 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
+from ..control.controller import ConstraintController, ControllerConfig, ErrorGains
+from ..control.macro import MacroGains
+from ..control.paths import ArcPath, LinePath, Path
+from ..exceptions import MicromacroError, NotAtRest, OutOfReach, ScenarioError, SimulationError, SingularPartition
+from ..model.robot import FlexibleRobot, load_robot
+from ..model.urdf import parse_urdf, read_flexible
+from ..results.result import SimulationResult
 from .compensation import (
     DEFAULT_MAX_SETTLE,
     DEFAULT_REST_VELOCITY,
@@ -30,13 +37,6 @@ from .compensation import (
     compensate,
     run_to_rest,
 )
-from .control.macro import MacroGains
-from .control.partition import ConstraintController, ControllerConfig, ErrorGains
-from .exceptions import MicromacroError, NotAtRest, OutOfReach, ScenarioError, SimulationError, SingularPartition
-from .flexible import parse_urdf, read_flexible
-from .paths import ArcPath, LinePath, Path
-from .results import SimulationResult
-from .robot import FlexibleRobot, load_robot
 
 COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
 # every key a scenario file may have, by section ("" is the top level)

@@ -9,17 +9,17 @@ import importlib
 import logging
 import sys
 
-from . import __version__
-from .exceptions import MicromacroError
+from .. import __version__
+from ..exceptions import MicromacroError
 
 # sub-command -> module defining add_parser(subparsers) (which sets ``func``)
 COMMANDS = {
-    "reproduce": "micromacro.cli_reproduce",
-    "expand": "micromacro.cli_expand",
-    "view": "micromacro.cli_view",
-    "flexify": "micromacro.cli_robot",
-    "inspect": "micromacro.cli_robot",
-    "sweep": "micromacro.cli_sweep",
+    "reproduce": "micromacro.cli.reproduce",
+    "expand": "micromacro.cli.expand",
+    "view": "micromacro.cli.view",
+    "flexify": "micromacro.cli.robot",
+    "inspect": "micromacro.cli.robot",
+    "sweep": "micromacro.cli.sweep",
 }
 
 

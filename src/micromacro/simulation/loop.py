@@ -15,44 +15,31 @@ its large rest-phase steps sustain a 1e-5 rad/s oscillation that never decays.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import threading
-import time
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
-from scipy.optimize import root
 
-from . import __version__, kernels
-from .control.partition import ConstraintController
-from .exceptions import (
+from ..control.controller import ConstraintController
+from ..control.paths import ArcPath, LinePath, Path, kinematics
+from ..exceptions import (
+    BudgetExceeded,
     ControlError,
     MicromacroError,
-    OutOfReach,
     PathError,
     SimulationError,
     SingularPartition,
     StateError,
 )
-from .paths import ArcPath, LinePath, Path, kinematics, sample
-from .results import SimulationResult
-from .robot import FlexibleRobot
+from ..model.robot import FlexibleRobot
+from . import kernels
 
 Array = NDArray[np.float64]
-DEFAULT_METHOD = "Radau"
 _JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
-IMPLICIT = ("Radau", "BDF", "LSODA")
-PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
 DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
-
-
-class _Budget(Exception):
-    def __init__(self, t: float, x: Array) -> None:
-        self.t, self.x = t, x
 
 
 _F64 = np.dtype(np.float64)
@@ -89,7 +76,7 @@ def loop_constants(
     controller: ConstraintController,
     projections: tuple[Array, Array] | None = None,
 ) -> tuple[Array, NDArray[np.int64]]:
-    """The closed loop's constants packed for :mod:`micromacro.kernels`: (cf, ci).
+    """The closed loop's constants packed for :mod:`micromacro.simulation.kernels`: (cf, ci).
 
     ``projections``: (P of the plant, P of the nominal model), each mapping the modal coordinates
     to the engine's segment joints (default: the robots' own, in Pinocchio's joint order)."""
@@ -172,11 +159,11 @@ def _compiled_path(path: Path) -> tuple[int, list[float]]:
 class ClosedLoop:
     """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)).
 
-    One evaluation: :func:`micromacro.kernels.prepare` (segment-joint states, the macro law's
+    One evaluation: :func:`micromacro.simulation.kernels.prepare` (segment-joint states, the macro law's
     acceleration), Pinocchio's passes on the nominal model, the plant and the rigid macro model
-    (each on the loop's own ``Data``), then :func:`micromacro.kernels.closed_loop` (eqs. 1,
+    (each on the loop's own ``Data``), then :func:`micromacro.simulation.kernels.closed_loop` (eqs. 1,
     5-17). The readable numpy form of the same equations is
-    :meth:`~micromacro.control.partition.ConstraintController.torques` with the robots' public
+    :meth:`~micromacro.control.controller.ConstraintController.torques` with the robots' public
     ``mass_matrix`` and ``nonlinear_effects`` (:meth:`reference_rhs`).
 
     The loop copies its constants (gains, G, B, K, D, the path's parameters) when it is built:
@@ -258,7 +245,7 @@ class ClosedLoop:
 
     def reference_rhs(self, t: float, x: Array) -> Array:
         """The same right-hand side in numpy from the public API (eq. 1 with the controller's
-        :meth:`~micromacro.control.partition.ConstraintController.torques`): slow, readable, and an
+        :meth:`~micromacro.control.controller.ConstraintController.torques`): slow, readable, and an
         independent check of the compiled one."""
         n = self.n
         q, v = x[:n], x[n:]
@@ -319,22 +306,22 @@ class ClosedLoop:
             raise StateError(f"the state x = [q; q'] must have shape ({2 * self.n},), got {np.shape(x)}")
         if status == kernels.DIVERGED:
             what = f"diverged: a non-finite state or a rate above {DIVERGENCE_LIMIT:g} rad/s"
-            raise SimulationError(_state_message(what, t, x, self.plant), time=t, state=x.copy())
+            raise SimulationError(state_message(what, t, x, self.plant), time=t, state=x.copy())
         if status == kernels.MTILDE_SINGULAR:
             raise SingularPartition(
-                _state_message("Mtilde (10) is singular: the micro arm cannot move the end-effector", t, x, self.plant)
+                state_message("Mtilde (10) is singular: the micro arm cannot move the end-effector", t, x, self.plant)
                 + "; choose other constraint joints or micro angles, or slow the motion"
             )
         if status == kernels.PLANT_NOT_PD:
             raise SimulationError(
-                _state_message("the plant's mass matrix is not positive definite", t, x, self.plant)
+                state_message("the plant's mass matrix is not positive definite", t, x, self.plant)
                 + ": a body without mass or inertia, or a flexible link with too few segments for its modes",
                 time=t,
                 state=x.copy(),
             )
         if status == kernels.NON_FINITE:
             raise SimulationError(
-                _state_message("a non-finite right-hand side from a finite state", t, x, self.plant)
+                state_message("a non-finite right-hand side from a finite state", t, x, self.plant)
                 + f": check the path at t (p_d = {self.path.position(t).tolist()} m) and G = "
                 + f"{self.controller.G.tolist()}",
                 time=t,
@@ -346,7 +333,7 @@ class ClosedLoop:
         """x' [rad/s, m/s; rad/s^2, m/s^2], shape (2 n,), at time ``t`` [s] and state ``x``."""
         self.evaluations += 1
         if self.evaluations > self.budget:
-            raise _Budget(t, x.copy())
+            raise BudgetExceeded("budget", time=t, state=x.copy())
         if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
             x = np.ascontiguousarray(x, dtype=np.float64)  # one compiled signature: float64, contiguous
         return self._rhs(float(t), x)
@@ -367,267 +354,7 @@ class ClosedLoop:
         return jac
 
 
-def _state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
+def state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
     n = robot.nq
     parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))
     return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n:]).max():.3g}"
-
-
-def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Array:
-    """Rest at the start point under the controller ("rest before t = 0", eq. 20): the closed
-    loop's static equilibrium at t = 0 (:func:`closed_loop_equilibrium`), so that the motion
-    starts from where the actual robot rests, not from a state the controller would first pull
-    in. Without gravity that rest state is on the path (G = 0 at constant q, NOTES.md).
-
-    When the nonlinear solve does not converge from its first guess (joints on the reference,
-    links at the plant's own sag), the loop is first let settle from that guess with the path
-    held at its start (``PRESETTLE`` seconds before t = 0) and the solve restarted from there."""
-    try:
-        q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
-    except OutOfReach:
-        raise
-    except SimulationError:
-        guess = controller.reference.configuration(0.0)
-        if plant.gravity_enabled and plant.n_elastic:
-            guess = plant.static_equilibrium(guess)
-        x = np.concatenate([guess, np.zeros(plant.nq)])
-        settled = simulate(plant, controller, t0=-PRESETTLE, t_final=0.0, x0=x, output_dt=1.0)
-        q, _ = closed_loop_equilibrium(plant, controller, q_guess=settled.q[-1], t=0.0)
-    return np.concatenate([q, np.zeros(plant.nq)])
-
-
-def closed_loop_equilibrium(
-    plant: FlexibleRobot,
-    controller: ConstraintController,
-    q_guess: Array | None = None,
-    t: float | None = None,
-) -> tuple[Array, Array]:
-    """The closed loop's static equilibrium at time ``t`` [s] (default: after the motion), by a
-    nonlinear solve of ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q).
-
-    Returns (q, delta) [rad/m, m]. Raises :class:`SimulationError` if no equilibrium is found.
-    """
-    path = controller.path
-    t = path.motion_time + 1.0 if t is None else t
-    loop = ClosedLoop(plant, controller, path)
-    zero = np.zeros(plant.nq)
-    if q_guess is None:
-        q_guess = controller.reference.configuration(t)
-        if plant.gravity_enabled and plant.n_elastic:
-            q_guess = plant.static_equilibrium(q_guess)
-
-    def residual(q: Array) -> Array:
-        qdd, *_ = loop.accelerations(t, q, zero)
-        return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
-
-    scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
-    sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
-    if np.abs(residual(sol.x)).max() > 1e-9 * scale:
-        # no rest state: most often because the path point is beyond the micro arm's reach there
-        frac = max(controller.reach_fraction(t, q_guess), controller.reach_fraction(t, sol.x))
-        if frac > controller.config.reach_ratio:
-            raise OutOfReach(
-                f"no closed-loop rest state at t = {t:.3f} s: the path point is {frac * controller.micro_reach:.3f} m "
-                f"from the macro tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
-                f"(limit {100 * controller.config.reach_ratio:.0f}%)",
-                time=t,
-                joint=controller.nominal.rigid_joints[max(controller.c_idx)],
-            )
-        raise SimulationError(
-            f"no closed-loop static equilibrium found at t = {t:.3f} s: {sol.message}", time=t, state=sol.x
-        )
-    delta, _ = loop.measure(t, sol.x, zero)
-    return sol.x, delta
-
-
-def simulate(
-    plant: FlexibleRobot,
-    controller: ConstraintController,
-    path: Path | None = None,
-    t_final: float | None = None,
-    *,
-    x0: Array | None = None,
-    t0: float = 0.0,
-    method: str = DEFAULT_METHOD,
-    rtol: float = 1e-6,
-    atol: float | tuple[float, float] = (1e-9, 1e-7),
-    output_dt: float = 0.01,
-    max_evaluations: int | None = None,
-    min_step: float = 1e-12,
-) -> SimulationResult:
-    """Integrate the closed loop from ``t0`` to ``t_final`` [s].
-
-    Args:
-        plant: the actual robot.
-        controller: the controller, built on the nominal robot.
-        path: the desired path (default: the controller's).
-        t_final: end time [s] (default: the path's motion time + 10 s).
-        x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
-        method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
-        rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
-            rates [rad/s, m/s]). The rates' tolerance must stay well below the rest tolerance of
-            :func:`micromacro.compensation.run_to_rest` (1e-6): the integrated rates of the
-            settled arm hover at a few times their atol (measured: ~5e-5 with 1e-5 and ~8e-6
-            with 1e-6 on fig5a / fig6a variants, long after the true motion has decayed).
-        output_dt: spacing [s] of the output samples.
-        max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
-            second + 20000); exceeding it raises :class:`SimulationError`.
-        min_step: a step below this [s] counts as a stalled integration.
-
-    Raises:
-        SimulationError: failed, diverged, stalled or over budget (says when and in which state).
-        OutOfReach: the micro arm left its reach or neared singularity.
-        SingularPartition: Mtilde became singular (the micro arm cannot move the end-effector).
-    """
-    path = path or controller.path
-    if path is not controller.path:
-        controller = ConstraintController(controller.nominal, path, controller.config)
-    t_final = float(path.motion_time + 10.0 if t_final is None else t_final)
-    if not (math.isfinite(t_final) and t_final > t0):
-        raise SimulationError(f"t_final must be > t0 = {t0} s, got {t_final}")
-    loop = ClosedLoop(plant, controller, path)
-    x0 = initial_state(plant, controller) if x0 is None else np.asarray(x0, dtype=float)
-    if x0.shape != (2 * plant.nq,):
-        raise StateError(f"x0 must have shape ({2 * plant.nq},), got {x0.shape}")
-    duration = t_final - t0
-    loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
-    atol_vec = (
-        np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol
-    )
-    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
-    wall = time.perf_counter()
-    try:
-        sol = solve_ivp(
-            loop,
-            (t0, t_final),
-            x0,
-            method=method,
-            t_eval=t_eval,
-            rtol=rtol,
-            atol=atol_vec,
-            first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
-            **({"jac": loop.jacobian} if method in IMPLICIT else {}),
-        )
-    except _Budget as stop:
-        what = (
-            f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations with {method} "
-            "(a stall, or a non-stiff method on this stiff loop: use BDF or Radau)"
-        )
-        raise SimulationError(_state_message(what, stop.t, stop.x, plant), time=stop.t, state=stop.x) from None
-    wall = time.perf_counter() - wall
-    if sol.status != 0:
-        tl = float(sol.t[-1]) if sol.t.size else t0
-        xl = sol.y[:, -1] if sol.y.size else x0
-        raise SimulationError(_state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
-    result = _collect(loop, sol.t, sol.y.T)
-    result.metadata.update(
-        {
-            "integrator": {
-                "method": method,
-                "rtol": rtol,
-                "atol": list(atol) if isinstance(atol, tuple) else atol,
-                "nfev": int(sol.nfev),
-                "njev": int(sol.njev),
-                "nlu": int(sol.nlu),
-                "rhs_evaluations": loop.evaluations,
-            },
-            "wall_s": wall,
-            "t_final": t_final,
-        }
-    )
-    return result
-
-
-def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
-    """The torques and diagnostics at the output times: one loop evaluation per sample (U, C,
-    delta, delta', Mtilde as the integration saw them) and the frames' world positions."""
-    plant, ctrl, n = loop.plant, loop.controller, loop.n
-    x = np.ascontiguousarray(x, dtype=float)
-    N, p = len(t), ctrl.p
-    out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
-    U = np.zeros((N, len(ctrl.u_idx)))
-    C = np.zeros((N, p))
-    delta = np.zeros((N, p))
-    ddelta = np.zeros((N, p))
-    reach = np.zeros(N)
-    tip = ctrl.macro_tip_frame
-    fid_ee, fid_tip = plant._frame_id, plant._frame(tip)
-    rigid_data = plant.model.createData()  # the plant with its links held straight
-    rigid_nominal = ctrl.macro_law.rigid
-    ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal._frame(tip)
-    straight = np.ones(n)
-    straight[plant.n_rigid :] = 0.0
-    ax = ctrl.ax
-    mtilde = np.empty((N, n, n))
-    q_ref = ctrl.reference.joint_angles(t)
-    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
-        ti = float(ti)
-        loop._rhs(ti, xi, diagnose=False)
-        U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop._u, loop._c, loop._delta, loop._ddelta, loop._mtilde
-        out["ee"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_ee).translation
-        out["macro_tip"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_tip).translation
-        pd = loop.path.position(ti)
-        out["desired"][i] = pd
-        pin.forwardKinematics(plant.model, rigid_data, plant.projection.dot(xi[:n] * straight))
-        out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
-        pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
-        out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
-        tip_nom = loop._dn.oMf[ctrl._tip_fid].translation  # placed by the evaluation
-        reach[i] = float(np.linalg.norm((pd - tip_nom)[ax])) / ctrl.micro_reach
-    s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
-    smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
-    meta = {
-        "micromacro_version": __version__,
-        "coordinates": plant.coordinate_names,
-        "plant": describe_robot(plant),
-        "nominal": describe_robot(ctrl.nominal),
-        "controller": ctrl.config.to_dict(),
-        "path": describe_path(loop.path),
-        "macro_tip_frame": tip,
-        "end_effector_frame": plant.end_effector_frame,
-    }
-    return SimulationResult(
-        t=t,
-        q=x[:, :n],
-        v=x[:, n:],
-        U=U,
-        C=C,
-        delta=delta,
-        ddelta=ddelta,
-        mtilde_sigma_min=smin,
-        mtilde_cond=cond,
-        reach_fraction=reach,
-        metadata=meta,
-        **out,
-    )
-
-
-def describe_robot(robot: FlexibleRobot) -> dict[str, object]:
-    """What rebuilds ``robot``: its URDF (path and full text) and load options."""
-    return {
-        "urdf": robot.source_path,
-        "urdf_xml": robot.source_xml,
-        "options": robot.options,
-        "end_effector": robot.end_effector_frame,
-    }
-
-
-def describe_path(path: Path) -> dict[str, object]:
-    if dataclasses.is_dataclass(path):
-        return {"type": type(path).__name__, **dataclasses.asdict(path)}  # type: ignore[call-overload]
-    return {"type": type(path).__name__}
-
-
-def robot_from_description(d: dict[str, object]) -> FlexibleRobot:
-    """Rebuild the robot saved by :func:`describe_robot`."""
-    from .flexible import parse_urdf
-
-    try:
-        tree = parse_urdf(str(d["urdf_xml"]))
-        opts = dict(d.get("options", {}))  # type: ignore[call-overload]
-        return FlexibleRobot(tree, path=d.get("urdf"), end_effector=d.get("end_effector"), **opts)  # type: ignore[arg-type]
-    except KeyError as e:
-        raise MicromacroError(f"the result's robot description lacks {e}") from None
-
-
-__all__ = ["ClosedLoop", "closed_loop_equilibrium", "initial_state", "sample", "simulate"]

@@ -17,8 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from .flexible import write_atomic
-    from .robot import load_robot
+    from ..files import write_atomic
+    from ..model.robot import load_robot
 
     robot = load_robot(args.urdf, modes=args.modes, shape=args.shape, segments=args.segments)
     write_atomic(args.output, robot.expanded_urdf(mimic=not args.no_mimic).encode())

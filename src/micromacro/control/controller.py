@@ -24,9 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import ControlError, OutOfReach, SingularPartition
-from ..paths import Path
-from ..robot import FlexibleRobot
+from ..model.robot import FlexibleRobot
 from .macro import MacroComputedTorque, MacroGains
+from .paths import Path
 from .reference import RigidReference, solve_reference
 
 Array = NDArray[np.float64]
@@ -267,7 +267,7 @@ class ConstraintController:
         """Actuator torques at time ``t`` [s] in state (q, v), eqs. (5)-(17) in numpy.
 
         This is the readable form; the closed loop evaluates the same equations compiled
-        (:mod:`micromacro.kernels`), and the tests hold the two together.
+        (:mod:`micromacro.simulation.kernels`), and the tests hold the two together.
 
         Args:
             delta: path error p_ee - p_d [m] on the constrained axes, shape (p,).

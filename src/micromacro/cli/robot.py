@@ -109,9 +109,10 @@ def run_flexify(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from .exceptions import ParameterError
-    from .flexible import FlexibleLink, flexify, parse_urdf, tree_bytes, write_atomic
-    from .robot import load_robot
+    from ..exceptions import ParameterError
+    from ..files import write_atomic
+    from ..model.robot import load_robot
+    from ..model.urdf import FlexibleLink, flexify, parse_urdf, tree_bytes
 
     if not args.link_groups:
         raise ParameterError("give at least one --link NAME --EI VALUE")
@@ -153,7 +154,7 @@ def run_flexify(args: argparse.Namespace) -> int:
 
 
 def _axis_or_error(text: str, name: str) -> tuple[float, float, float]:
-    from .exceptions import ParameterError
+    from ..exceptions import ParameterError
 
     try:
         return _axis(text)
@@ -163,7 +164,7 @@ def _axis_or_error(text: str, name: str) -> tuple[float, float, float]:
 
 def _source_path(text: str) -> str:
     if text.startswith("example-robot-data:"):
-        from .robots import source_urdf
+        from ..model.example_robots import source_urdf
 
         return str(source_urdf(text.split(":", 1)[1]))
     return text
@@ -175,7 +176,7 @@ def add_fixed_frame(tree: Any, name: str, parent: str, xyz: tuple[float, float, 
     name is taken."""
     import xml.etree.ElementTree as ET
 
-    from .exceptions import LinkNotFound, URDFError
+    from ..exceptions import LinkNotFound, URDFError
 
     root = tree.getroot()
     links = [lk.get("name", "") for lk in root.findall("link")]
@@ -195,8 +196,8 @@ def add_fixed_frame(tree: Any, name: str, parent: str, xyz: tuple[float, float, 
 def _load_model(text: str):  # type: ignore[no-untyped-def]
     from pathlib import Path
 
-    from .robot import load_robot
-    from .scenarios import Scenario, available_cases
+    from ..model.robot import load_robot
+    from ..studies.scenarios import Scenario, available_cases
 
     if text.endswith(".toml") or (not Path(text).exists() and text in available_cases()):
         return Scenario.load(text).nominal_robot()
@@ -207,7 +208,7 @@ def describe(robot: Any) -> dict[str, Any]:
     """What ``micromacro inspect`` prints, as a JSON-ready dict."""
     import numpy as np
 
-    from .flexible import parse_urdf
+    from ..model.urdf import parse_urdf
 
     root = parse_urdf(robot.source_xml).getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}

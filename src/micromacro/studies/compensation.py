@@ -22,11 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .control.partition import ConstraintController
-from .exceptions import ControlError, NotAtRest
-from .results import SimulationResult
-from .robot import FlexibleRobot
-from .simulation import closed_loop_equilibrium, simulate
+from ..control.controller import ConstraintController
+from ..exceptions import ControlError, NotAtRest
+from ..model.robot import FlexibleRobot
+from ..results.result import SimulationResult
+from ..simulation.equilibrium import closed_loop_equilibrium
+from ..simulation.integrate import simulate
 
 Array = NDArray[np.float64]
 DEFAULT_REST_VELOCITY = 1e-6  # [rad/s, m/s] every coordinate rate below this counts as at rest

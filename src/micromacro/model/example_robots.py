@@ -24,7 +24,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from .exceptions import URDFError
+from ..exceptions import URDFError
 
 DISTRIBUTION = "example-robot-data"
 _SHARE_MARK = ("share", "example-robot-data", "package.xml")
@@ -203,7 +203,8 @@ def example_robot_urdf(name: str) -> Path:
     Raises:
         URDFError: unknown name (the message lists the available robots), or a malformed file.
     """
-    from .flexible import parse_urdf, tree_bytes, write_atomic
+    from ..files import write_atomic
+    from .urdf import parse_urdf, tree_bytes
 
     src = source_urdf(name)
     tree = parse_urdf(src)

@@ -1,0 +1,58 @@
+"""The closed loop's static equilibrium: the rest state the controller holds at a given time."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import root
+
+from ..control.controller import ConstraintController
+from ..exceptions import (
+    OutOfReach,
+    SimulationError,
+)
+from ..model.robot import FlexibleRobot
+from .loop import Array, ClosedLoop
+
+
+def closed_loop_equilibrium(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    q_guess: Array | None = None,
+    t: float | None = None,
+) -> tuple[Array, Array]:
+    """The closed loop's static equilibrium at time ``t`` [s] (default: after the motion), by a
+    nonlinear solve of ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q).
+
+    Returns (q, delta) [rad/m, m]. Raises :class:`SimulationError` if no equilibrium is found.
+    """
+    path = controller.path
+    t = path.motion_time + 1.0 if t is None else t
+    loop = ClosedLoop(plant, controller, path)
+    zero = np.zeros(plant.nq)
+    if q_guess is None:
+        q_guess = controller.reference.configuration(t)
+        if plant.gravity_enabled and plant.n_elastic:
+            q_guess = plant.static_equilibrium(q_guess)
+
+    def residual(q: Array) -> Array:
+        qdd, *_ = loop.accelerations(t, q, zero)
+        return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
+
+    scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
+    sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
+    if np.abs(residual(sol.x)).max() > 1e-9 * scale:
+        # no rest state: most often because the path point is beyond the micro arm's reach there
+        frac = max(controller.reach_fraction(t, q_guess), controller.reach_fraction(t, sol.x))
+        if frac > controller.config.reach_ratio:
+            raise OutOfReach(
+                f"no closed-loop rest state at t = {t:.3f} s: the path point is {frac * controller.micro_reach:.3f} m "
+                f"from the macro tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
+                f"(limit {100 * controller.config.reach_ratio:.0f}%)",
+                time=t,
+                joint=controller.nominal.rigid_joints[max(controller.c_idx)],
+            )
+        raise SimulationError(
+            f"no closed-loop static equilibrium found at t = {t:.3f} s: {sol.message}", time=t, state=sol.x
+        )
+    delta, _ = loop.measure(t, sol.x, zero)
+    return sol.x, delta

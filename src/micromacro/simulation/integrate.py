@@ -1,0 +1,216 @@
+"""Integrating the closed loop: the rest state before t = 0, ``simulate`` and the result's diagnostics."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pinocchio as pin
+from scipy.integrate import solve_ivp
+
+from .. import __version__
+from ..control.controller import ConstraintController
+from ..control.paths import Path
+from ..exceptions import (
+    BudgetExceeded,
+    OutOfReach,
+    SimulationError,
+    StateError,
+)
+from ..model.robot import FlexibleRobot
+from ..results.result import SimulationResult
+from ..results.schema import describe_path, describe_robot
+from .equilibrium import closed_loop_equilibrium
+from .loop import Array, ClosedLoop, state_message
+
+DEFAULT_METHOD = "Radau"
+IMPLICIT = ("Radau", "BDF", "LSODA")
+PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
+
+
+def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Array:
+    """Rest at the start point under the controller ("rest before t = 0", eq. 20): the closed
+    loop's static equilibrium at t = 0 (:func:`closed_loop_equilibrium`), so that the motion
+    starts from where the actual robot rests, not from a state the controller would first pull
+    in. Without gravity that rest state is on the path (G = 0 at constant q, NOTES.md).
+
+    When the nonlinear solve does not converge from its first guess (joints on the reference,
+    links at the plant's own sag), the loop is first let settle from that guess with the path
+    held at its start (``PRESETTLE`` seconds before t = 0) and the solve restarted from there."""
+    try:
+        q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
+    except OutOfReach:
+        raise
+    except SimulationError:
+        guess = controller.reference.configuration(0.0)
+        if plant.gravity_enabled and plant.n_elastic:
+            guess = plant.static_equilibrium(guess)
+        x = np.concatenate([guess, np.zeros(plant.nq)])
+        settled = simulate(plant, controller, t0=-PRESETTLE, t_final=0.0, x0=x, output_dt=1.0)
+        q, _ = closed_loop_equilibrium(plant, controller, q_guess=settled.q[-1], t=0.0)
+    return np.concatenate([q, np.zeros(plant.nq)])
+
+
+def simulate(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    path: Path | None = None,
+    t_final: float | None = None,
+    *,
+    x0: Array | None = None,
+    t0: float = 0.0,
+    method: str = DEFAULT_METHOD,
+    rtol: float = 1e-6,
+    atol: float | tuple[float, float] = (1e-9, 1e-7),
+    output_dt: float = 0.01,
+    max_evaluations: int | None = None,
+    min_step: float = 1e-12,
+) -> SimulationResult:
+    """Integrate the closed loop from ``t0`` to ``t_final`` [s].
+
+    Args:
+        plant: the actual robot.
+        controller: the controller, built on the nominal robot.
+        path: the desired path (default: the controller's).
+        t_final: end time [s] (default: the path's motion time + 10 s).
+        x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
+        method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
+        rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
+            rates [rad/s, m/s]). The rates' tolerance must stay well below the rest tolerance of
+            :func:`micromacro.studies.compensation.run_to_rest` (1e-6): the integrated rates of the
+            settled arm hover at a few times their atol (measured: ~5e-5 with 1e-5 and ~8e-6
+            with 1e-6 on fig5a / fig6a variants, long after the true motion has decayed).
+        output_dt: spacing [s] of the output samples.
+        max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
+            second + 20000); exceeding it raises :class:`SimulationError`.
+        min_step: a step below this [s] counts as a stalled integration.
+
+    Raises:
+        SimulationError: failed, diverged, stalled or over budget (says when and in which state).
+        OutOfReach: the micro arm left its reach or neared singularity.
+        SingularPartition: Mtilde became singular (the micro arm cannot move the end-effector).
+    """
+    path = path or controller.path
+    if path is not controller.path:
+        controller = ConstraintController(controller.nominal, path, controller.config)
+    t_final = float(path.motion_time + 10.0 if t_final is None else t_final)
+    if not (math.isfinite(t_final) and t_final > t0):
+        raise SimulationError(f"t_final must be > t0 = {t0} s, got {t_final}")
+    loop = ClosedLoop(plant, controller, path)
+    x0 = initial_state(plant, controller) if x0 is None else np.asarray(x0, dtype=float)
+    if x0.shape != (2 * plant.nq,):
+        raise StateError(f"x0 must have shape ({2 * plant.nq},), got {x0.shape}")
+    duration = t_final - t0
+    loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
+    atol_vec = (
+        np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol
+    )
+    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
+    wall = time.perf_counter()
+    try:
+        sol = solve_ivp(
+            loop,
+            (t0, t_final),
+            x0,
+            method=method,
+            t_eval=t_eval,
+            rtol=rtol,
+            atol=atol_vec,
+            first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
+            **({"jac": loop.jacobian} if method in IMPLICIT else {}),
+        )
+    except BudgetExceeded as stop:
+        what = (
+            f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations with {method} "
+            "(a stall, or a non-stiff method on this stiff loop: use BDF or Radau)"
+        )
+        raise SimulationError(
+            state_message(what, stop.time, stop.state, plant), time=stop.time, state=stop.state
+        ) from None
+    wall = time.perf_counter() - wall
+    if sol.status != 0:
+        tl = float(sol.t[-1]) if sol.t.size else t0
+        xl = sol.y[:, -1] if sol.y.size else x0
+        raise SimulationError(state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
+    result = _collect(loop, sol.t, sol.y.T)
+    result.metadata.update(
+        {
+            "integrator": {
+                "method": method,
+                "rtol": rtol,
+                "atol": list(atol) if isinstance(atol, tuple) else atol,
+                "nfev": int(sol.nfev),
+                "njev": int(sol.njev),
+                "nlu": int(sol.nlu),
+                "rhs_evaluations": loop.evaluations,
+            },
+            "wall_s": wall,
+            "t_final": t_final,
+        }
+    )
+    return result
+
+
+def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
+    """The torques and diagnostics at the output times: one loop evaluation per sample (U, C,
+    delta, delta', Mtilde as the integration saw them) and the frames' world positions."""
+    plant, ctrl, n = loop.plant, loop.controller, loop.n
+    x = np.ascontiguousarray(x, dtype=float)
+    N, p = len(t), ctrl.p
+    out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
+    U = np.zeros((N, len(ctrl.u_idx)))
+    C = np.zeros((N, p))
+    delta = np.zeros((N, p))
+    ddelta = np.zeros((N, p))
+    reach = np.zeros(N)
+    tip = ctrl.macro_tip_frame
+    fid_ee, fid_tip = plant._frame_id, plant._frame(tip)
+    rigid_data = plant.model.createData()  # the plant with its links held straight
+    rigid_nominal = ctrl.macro_law.rigid
+    ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal._frame(tip)
+    straight = np.ones(n)
+    straight[plant.n_rigid :] = 0.0
+    ax = ctrl.ax
+    mtilde = np.empty((N, n, n))
+    q_ref = ctrl.reference.joint_angles(t)
+    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
+        ti = float(ti)
+        loop._rhs(ti, xi, diagnose=False)
+        U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop._u, loop._c, loop._delta, loop._ddelta, loop._mtilde
+        out["ee"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_ee).translation
+        out["macro_tip"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_tip).translation
+        pd = loop.path.position(ti)
+        out["desired"][i] = pd
+        pin.forwardKinematics(plant.model, rigid_data, plant.projection.dot(xi[:n] * straight))
+        out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
+        pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
+        out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
+        tip_nom = loop._dn.oMf[ctrl._tip_fid].translation  # placed by the evaluation
+        reach[i] = float(np.linalg.norm((pd - tip_nom)[ax])) / ctrl.micro_reach
+    s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
+    smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
+    meta = {
+        "micromacro_version": __version__,
+        "coordinates": plant.coordinate_names,
+        "plant": describe_robot(plant),
+        "nominal": describe_robot(ctrl.nominal),
+        "controller": ctrl.config.to_dict(),
+        "path": describe_path(loop.path),
+        "macro_tip_frame": tip,
+        "end_effector_frame": plant.end_effector_frame,
+    }
+    return SimulationResult(
+        t=t,
+        q=x[:, :n],
+        v=x[:, n:],
+        U=U,
+        C=C,
+        delta=delta,
+        ddelta=ddelta,
+        mtilde_sigma_min=smin,
+        mtilde_cond=cond,
+        reach_fraction=reach,
+        metadata=meta,
+        **out,
+    )

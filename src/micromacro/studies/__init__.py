@@ -1,0 +1,2 @@
+"""Studies built on simulations: scenario files and the paper's cases, the gravity-compensation
+procedure, parameter sweeps on Dask."""
