@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from micromacro.control import ConstraintController
 from micromacro.control.paths import ArcPath, LinePath, Path, kinematics
 from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
+from micromacro.model import projection
 from micromacro.model.robot import FlexibleRobot
 from micromacro.simulation import kernels
 from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
@@ -414,7 +415,7 @@ def test_csc_reconstructs_projection(scenario: Callable[[str], Case]) -> None:
     rand[:, 2] = 0.0
     mats = [scenario(s).plant.projection for s in ("fig3a", "ur5-flex")] + [scenario("fig4b").nominal.projection, rand]
     for p in mats:
-        ptr, rows, vals = kernels.csc(p)
+        ptr, rows, vals = projection.csc(p)
         assert ptr[0] == 0 and ptr[-1] == len(rows) == len(vals) == np.count_nonzero(p)
         assert np.all(np.diff(ptr) >= 0)
         for col in range(p.shape[1]):

@@ -26,6 +26,8 @@ from numpy.typing import NDArray
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
 from .expand import expand_tree, inertia_of, with_mimic
 from .modes import SHAPES
+from .passes import dynamics_and_frame
+from .projection import csc, project_matrix, project_vector_of
 from .urdf import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
 
 Array = NDArray[np.float64]
@@ -127,7 +129,7 @@ class FlexibleRobot:
             self.elastic_slices[info.name] = slice(col, col + k)
             col += k
         self.projection: Array = p
-        self._pt = np.ascontiguousarray(p.T)
+        self._csc = csc(p)  # P by columns, for M = P^T M_full P and P^T h_full (1)
         k_mat = np.zeros((self.nq, self.nq))
         for info in self.links:
             s = self.elastic_slices[info.name]
@@ -209,20 +211,19 @@ class FlexibleRobot:
     def mass_matrix(self, q: Array) -> Array:
         """M(q) [kg m^2, kg m, kg], shape (nq, nq), from Pinocchio's CRBA (eq. 1)."""
         qf = self.full_configuration(q)
-        mf = pin.crba(self.model, self.data, qf)
-        return self._pt @ mf @ self.projection
+        return project_matrix(pin.crba(self.model, self.data, qf), self._csc)
 
     def nonlinear_effects(self, q: Array, v: Array) -> Array:
         """h(q, q') = Coriolis/centrifugal + gravity (if on) + K e + D e' [N m, N], shape (nq,)."""
         qf = self.full_configuration(q)
         vf = self.projection @ self._check(v, "v")
-        h = self._pt @ pin.rnea(self.model, self.data, qf, vf, self._zero_full)
+        h = project_vector_of(pin.rnea(self.model, self.data, qf, vf, self._zero_full), self._csc)
         return h + self.stiffness_matrix @ q + self.damping_matrix @ v
 
     def gravity_vector(self, q: Array) -> Array:
         """Generalised gravity forces [N m, N], shape (nq,) (zero with gravity off)."""
         qf = self.full_configuration(q)
-        return self._pt @ pin.computeGeneralizedGravity(self.model, self.data, qf)
+        return project_vector_of(pin.computeGeneralizedGravity(self.model, self.data, qf), self._csc)
 
     def end_effector_position(self, q: Array, frame: str | None = None) -> Array:
         """Position of the frame (default: the end-effector) in the world [m], shape (3,)."""
@@ -253,17 +254,14 @@ class FlexibleRobot:
         :meth:`end_effector_bias_acceleration`, which make five passes)."""
         fid = self._frame_id if frame is None else self._frame(frame)
         q, v = self._check(q, "q"), self._check(v, "v")
-        model, data, p, pt = self.model, self.data, self.projection, self._pt
-        qf, vf = p @ q, p @ v
-        pin.forwardKinematics(model, data, qf, vf, self._zero_full)  # data.a: Jdot q'
-        mf = pin.crba(model, data, qf, _WORLD)  # also the world placements and joint Jacobians
-        hf = pin.nonLinearEffects(model, data, qf, vf)  # rnea(P q, P q', 0)
+        qf, vf = self.projection @ q, self.projection @ v
+        mf, hf, jac, bias, pos = dynamics_and_frame(self.model, self.data, qf, vf, self._zero_full, fid)
         return DynamicsTerms(
-            pt @ mf @ p,
-            pt @ hf + self.stiffness_matrix @ q + self.damping_matrix @ v,  # (1)
-            pin.updateFramePlacement(model, data, fid).translation.copy(),
-            pin.getFrameJacobian(model, data, fid, _LWA)[:3] @ p,
-            pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear.copy(),
+            project_matrix(mf, self._csc),
+            project_vector_of(hf, self._csc) + self.stiffness_matrix @ q + self.damping_matrix @ v,  # (1)
+            pos.copy(),
+            jac[:3] @ self.projection,
+            bias.copy(),
         )
 
     def frame_placement(self, q: Array, frame: str) -> pin.SE3:
@@ -311,7 +309,7 @@ class FlexibleRobot:
         k = self.stiffness_matrix[s, s]
         if not warm:
             q[s] = 0.0
-        model, data, p, pt = self.model, self.data, self.projection[:, s], self._pt[s]
+        model, data, p, pt = self.model, self.data, self.projection[:, s], self.projection[:, s].T
         for _ in range(max_iter):
             qf = p.dot(q[s]) + self.projection[:, : self.n_rigid].dot(q[: self.n_rigid])
             g = pt.dot(pin.computeGeneralizedGravity(model, data, qf))

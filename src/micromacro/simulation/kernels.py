@@ -18,32 +18,14 @@ Constants travel in two flat arrays (one dispatch argument each instead of a doz
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Callable
-from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from ..jit import njit
+from ..model.projection import project, project_vector
+
 Array = NDArray[np.float64]
-
-
-def njit(f: Callable[..., Any]) -> Any:
-    """numba's njit, cached on disk (next to this file, or in the user's cache when the package
-    directory is read-only); uncached, with one warning, when no cache location is writable."""
-    try:
-        return numba.njit(cache=True)(f)
-    except RuntimeError as e:  # numba: "cannot cache function ...: no locator available"
-        if not getattr(njit, "warned", False):
-            warnings.warn(
-                f"micromacro: numba cannot cache its kernels ({e}); they are compiled anew in every process "
-                "(about 10 s): set NUMBA_CACHE_DIR to a writable directory",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            njit.warned = True  # type: ignore[attr-defined]
-        return numba.njit(f)
 
 
 # status codes of prepare() and closed_loop(): errors, then (from REACH on) the reach tests,
@@ -190,48 +172,7 @@ class Layout:
         return np.array(self.cf, np.float64), np.array(self.ci + self.ci_tail, np.int64)
 
 
-def csc(p: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
-    """The projection q_full = P q (shape (nv, n)) by columns: (column pointers (n + 1,), rows, values).
-    A rigid joint's column has one entry; a mode's column has one per segment joint of its link."""
-    ptr, rows, vals = [0], [], []
-    for column in p.T:
-        nz = np.flatnonzero(column)
-        rows += nz.tolist()
-        vals += column[nz].tolist()
-        ptr.append(len(rows))
-    return np.array(ptr, np.int64), np.array(rows, np.int64), np.array(vals, np.float64)
-
-
 # ----------------------------------------------------------------------------- linear algebra
-@njit
-def _project(mf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array, tmp: Array) -> None:
-    """out = P^T mf P (n x n) for symmetric mf (nv x nv), P by columns (csc); tmp: (n, nv) workspace."""
-    n, nv = tmp.shape
-    tmp[:, :] = 0.0
-    for b in range(n):  # tmp = P^T mf: row b = sum over column b of P[j, b] mf[j, :]
-        for e in range(ptr[b], ptr[b + 1]):
-            j, w = row[e], val[e]
-            for i in range(nv):
-                tmp[b, i] += w * mf[j, i]
-    for a in range(n):  # out = tmp P, symmetric: the upper triangle, mirrored
-        for b in range(a, n):
-            s = 0.0
-            for e in range(ptr[b], ptr[b + 1]):
-                s += tmp[a, row[e]] * val[e]
-            out[a, b] = s
-            out[b, a] = s
-
-
-@njit
-def _project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array) -> None:
-    """out = P^T hf."""
-    for a in range(out.shape[0]):
-        s = 0.0
-        for e in range(ptr[a], ptr[a + 1]):
-            s += val[e] * hf[row[e]]
-        out[a] = s
-
-
 @njit
 def lu_solve(a: Array, b: Array) -> bool:
     """Solve a X = b in place (a: (n, n) overwritten by its LU factors, b: (n, r) by X) by
@@ -412,8 +353,8 @@ def _modal(
     ptr = ci[o_ptr : o_ptr + n + 1]
     row = ci[ci[s_ptr + 1] : ci[s_ptr + 1] + nnz]
     val = cf[ci[s_ptr + 2] : ci[s_ptr + 2] + nnz]
-    _project(mf, ptr, row, val, m, tmp[: n * nv].reshape(n, nv))
-    _project_vector(hf, ptr, row, val, h)
+    project(mf, ptr, row, val, m, tmp[: n * nv].reshape(n, nv))
+    project_vector(hf, ptr, row, val, h)
     o_kd = ci[s_kd]
     for a in range(n):
         s = 0.0

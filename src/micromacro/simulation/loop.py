@@ -34,6 +34,7 @@ from ..exceptions import (
     SingularPartition,
     StateError,
 )
+from ..model.projection import csc
 from ..model.robot import FlexibleRobot
 from . import kernels
 
@@ -96,7 +97,7 @@ def loop_constants(
         )
     n, m, p = plant.nq, plant.actuation_matrix.shape[1], controller.p
     lay = kernels.Layout()
-    csc_p, csc_n = kernels.csc(pp), kernels.csc(pn)
+    csc_p, csc_n = csc(pp), csc(pn)
     kind, params = _compiled_path(controller.path)
     lay.ci[: kernels.PATH_KIND + 1] = [
         n,
