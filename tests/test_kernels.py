@@ -145,10 +145,9 @@ def coupled_actuation(base: Case) -> Case:
     sc = Scenario.load("fig3a")
     nominal = sc.nominal_robot()
     plant = sc.plant_robot(nominal)
-    for robot in (nominal, plant):
-        b = robot.actuation_matrix.copy()
-        b[2, 1], b[2, 3], b[0, 1] = 0.4, -0.3, 0.2
-        robot.actuation_matrix = b
+    b = nominal.actuation_matrix.copy()
+    b[2, 1], b[2, 3], b[0, 1] = 0.4, -0.3, 0.2
+    nominal, plant = nominal.with_actuation(b), plant.with_actuation(b)
     ref = base.controller
     ctrl = ConstraintController(nominal, ref.path, ref.config, reference=ref.reference)
     assert not ctrl._simple and np.any(ctrl.B21) and not np.allclose(ctrl.B22, np.eye(2))
@@ -675,7 +674,7 @@ def test_actuators_must_match_between_plant_and_controller(scenario: Callable[[s
     """A plant with an extra actuator column (on a modal coordinate) is refused with the shapes."""
     case = scenario("fig3a")
     plant = Scenario.load("fig3a").build()[0]
-    plant.actuation_matrix = np.hstack([plant.actuation_matrix, np.eye(plant.nq)[:, [plant.n_rigid]]])
+    plant = plant.with_actuation(np.hstack([plant.actuation_matrix, np.eye(plant.nq)[:, [plant.n_rigid]]]))
     with pytest.raises(ControlError, match=r"actuation matrix B has shape \(6, 5\), the controller's model \(6, 4\)"):
         ClosedLoop(plant, case.controller, case.controller.path)
 

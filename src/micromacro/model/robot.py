@@ -79,6 +79,7 @@ class FlexibleRobot:
         segments: int | None = None,
         rigid: bool = False,
         end_effector: str | None = None,
+        actuation: Array | None = None,
     ) -> None:
         self._source = _Source(copy.deepcopy(tree), path)
         self._options = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
@@ -136,6 +137,15 @@ class FlexibleRobot:
             k_mat[s, s] = info.stiffness
         self.stiffness_matrix: Array = k_mat
         self.actuation_matrix: Array = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
+        if actuation is not None:
+            b = np.array(actuation, dtype=float)
+            if b.ndim != 2 or b.shape[0] != self.nq or not np.all(np.isfinite(b)):
+                raise ParameterError(
+                    f"the actuation matrix B must be a finite ({self.nq}, m) array (one row per coordinate "
+                    f"{self.coordinate_names}), got shape {b.shape}"
+                )
+            self.actuation_matrix = b
+            self._options["actuation"] = b.tolist()
         self.actuator_names = list(self.rigid_joints)
         frames = [f.name for f in self.model.frames]
         default = end_effector or ("end_effector" if "end_effector" in frames else frames[-1])
@@ -164,6 +174,28 @@ class FlexibleRobot:
     @property
     def elastic_index(self) -> slice:
         return slice(self.n_rigid, self.nq)
+
+    def frame_id(self, name: str) -> int:
+        """Pinocchio's id of frame ``name`` in the expanded model; :class:`FrameNotFound` lists the
+        frames there are."""
+        return self._frame(name)
+
+    @property
+    def end_effector_frame_id(self) -> int:
+        """Pinocchio's id of the end-effector frame."""
+        return self._frame_id
+
+    def expanded_tree(self) -> ET.ElementTree:
+        """The expanded rigid-segment URDF tree (a copy: edit it freely)."""
+        return copy.deepcopy(self._expanded_tree)
+
+    def with_actuation(self, actuation: Array) -> FlexibleRobot:
+        """The same robot with another actuation matrix B (nq, m) of eq. (1) (default: one
+        actuator per rigid joint, B = [I; 0])."""
+        opts = {k: v for k, v in self._options.items() if k != "actuation"}
+        return FlexibleRobot(
+            self._source.tree, path=self._source.path, end_effector=self.end_effector_frame, actuation=actuation, **opts
+        )  # type: ignore[arg-type]
 
     def _frame(self, name: str) -> int:
         if not self.model.existFrame(name):
