@@ -20,7 +20,7 @@ from micromacro import FlexibleLink
 from micromacro.control import ConstraintController
 from micromacro.control.paths import LinePath
 from micromacro.exceptions import SingularPartition
-from micromacro.model.expand import _link_el, _set_inertial, inertia_of
+from micromacro.model.geometry import inertia_of, link_element, set_inertial
 from micromacro.model.urdf import tree_bytes
 from micromacro.simulation.integrate import initial_state, simulate
 from micromacro.studies.scenarios import Scenario
@@ -92,10 +92,10 @@ def test_real_link_matches_euler_bernoulli_in_each_plane(tmp_path, link):
     ET.SubElement(j, "origin", xyz=" ".join(repr(float(v)) for v in tip), rpy="0 0 0")
     length = float(np.linalg.norm(tip))
     u = tip / length
-    el = _link_el(root, link)
+    el = link_element(root, link)
     mass = inertia_of(el).mass
     rod = mass * length**2 / 12.0 * (np.eye(3) - np.outer(u, u)) + 1e-6 * np.outer(u, u)
-    _set_inertial(el, pin.Inertia(mass, u * length / 2.0, rod))
+    set_inertial(el, pin.Inertia(mass, u * length / 2.0, rod))
     plain = tmp_path / "link.urdf"
     plain.write_bytes(tree_bytes(full))
     flex = tmp_path / "link_flex.urdf"

@@ -11,8 +11,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import LinkNotFound, ParameterError, URDFError
-from .expand import _set_inertial, _set_origin, _vec, beam_geometry, inertia_of, origin_of
-from .urdf import TAG, FlexibleLink, child_joints, from_element, to_element
+from .geometry import beam_geometry, child_joints, inertia_of, origin_of, set_inertial, set_origin, vector_of
+from .urdf import TAG, FlexibleLink, from_element, to_element
 
 
 def _links(root: ET.Element) -> dict[str, ET.Element]:
@@ -48,7 +48,7 @@ def edit_tree(
             scaled = pin.Inertia(mass, inertia.lever, inertia.inertia * (mass / inertia.mass))
         else:
             scaled = pin.Inertia(mass, inertia.lever, np.zeros((3, 3)))
-        _set_inertial(links[name], scaled)
+        set_inertial(links[name], scaled)
     for name, length in lengths.items():
         if name not in links:
             raise LinkNotFound(name, list(links))
@@ -100,7 +100,7 @@ def _scale_length(root: ET.Element, name: str, length: float, flex_el: ET.Elemen
 
     for c in children:
         o = origin_of(c)
-        _set_origin(c, pin.SE3(o.rotation, stretch(o.translation)))
+        set_origin(c, pin.SE3(o.rotation, stretch(o.translation)))
     inertia = inertia_of(link)
     if inertia.mass > 0:
         transverse = np.eye(3) - np.outer(u, u)
@@ -110,13 +110,13 @@ def _scale_length(root: ET.Element, name: str, length: float, flex_el: ET.Elemen
         i_trans = i_c - i_axial
         # same material: mass ~ L, the rod part of the transverse inertia ~ m L^2 ~ L^3
         new_i = r * i_axial + r * (i_trans - rod * transverse) + r**3 * rod * transverse
-        _set_inertial(link, pin.Inertia(inertia.mass * r, stretch(inertia.lever), new_i))
+        set_inertial(link, pin.Inertia(inertia.mass * r, stretch(inertia.lever), new_i))
     for vis in link.findall("visual"):
         o = origin_of(vis)
-        _set_origin(vis, pin.SE3(o.rotation, stretch(o.translation)))
+        set_origin(vis, pin.SE3(o.rotation, stretch(o.translation)))
         box = vis.find("geometry/box")
         if box is not None and np.allclose(o.rotation, np.eye(3)):
-            size = _vec(box.get("size"))
+            size = vector_of(box.get("size"))
             axis = int(np.argmax(np.abs(u)))
             size[axis] *= r
             box.set("size", " ".join(repr(float(s)) for s in size))

@@ -27,153 +27,34 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from ..exceptions import ParameterError, URDFError
+from .geometry import (
+    LENGTH_TOL,
+    BeamGeometry,
+    beam_geometry,
+    child_joints,
+    inertia_of,
+    link_element,
+    origin_of,
+    set_inertial,
+    set_origin,
+    vector_of,
+)
 from .modes import ModeSet, TipBody, mode_set
-from .urdf import TAG, FlexibleLink, child_joints
+from .urdf import TAG, FlexibleLink
 
-_LENGTH_TOL = 1e-6  # [m] tolerance between a declared length and the child joint distance
+__all__ = [  # the URDF geometry helpers stay importable from here, as before
+    "BeamGeometry",
+    "ExpandedLink",
+    "beam_geometry",
+    "expand_tree",
+    "inertia_of",
+    "node_angles",
+    "origin_of",
+    "subtree_inertia",
+    "tip_body",
+    "with_mimic",
+]
 _BIG_LIMIT = "1e3"  # [rad] joint limits of the virtual joints (no limit in practice)
-
-
-def _vec(text: str | None, default: str = "0 0 0") -> NDArray[np.float64]:
-    return np.array([float(v) for v in (text or default).split()])
-
-
-def origin_of(el: ET.Element | None) -> pin.SE3:
-    """The ``<origin xyz rpy>`` child of ``el`` as an SE3 (identity if absent)."""
-    o = None if el is None else el.find("origin")
-    if o is None:
-        return pin.SE3.Identity()
-    rot = pin.rpy.rpyToMatrix(*_vec(o.get("rpy")))
-    return pin.SE3(rot, _vec(o.get("xyz")))
-
-
-def _set_origin(el: ET.Element, placement: pin.SE3) -> None:
-    o = el.find("origin")
-    if o is None:
-        o = ET.SubElement(el, "origin")
-    o.set("xyz", " ".join(repr(float(v)) for v in placement.translation))
-    o.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(placement.rotation)))
-
-
-def inertia_of(link_el: ET.Element) -> pin.Inertia:
-    """The link's spatial inertia in its own frame (zero if no ``<inertial>``)."""
-    inertial = link_el.find("inertial")
-    if inertial is None or inertial.find("mass") is None:
-        return pin.Inertia.Zero()
-    mass = float(inertial.find("mass").get("value", "0"))  # type: ignore[union-attr]
-    i = inertial.find("inertia")
-    get = (lambda k: float(i.get(k, "0"))) if i is not None else (lambda k: 0.0)
-    inertia = np.array(
-        [
-            [get("ixx"), get("ixy"), get("ixz")],
-            [get("ixy"), get("iyy"), get("iyz")],
-            [get("ixz"), get("iyz"), get("izz")],
-        ]
-    )
-    o = origin_of(inertial)
-    # URDF inertia is about the COM in the inertial frame's orientation
-    return pin.Inertia(mass, o.translation, o.rotation @ inertia @ o.rotation.T)
-
-
-def _set_inertial(link_el: ET.Element, inertia: pin.Inertia) -> None:
-    for old in link_el.findall("inertial"):
-        link_el.remove(old)
-    el = ET.Element("inertial")
-    ET.SubElement(el, "origin", xyz=" ".join(repr(float(v)) for v in inertia.lever), rpy="0 0 0")
-    ET.SubElement(el, "mass", value=repr(float(inertia.mass)))
-    i = inertia.inertia
-    ET.SubElement(
-        el,
-        "inertia",
-        ixx=repr(float(i[0, 0])),
-        ixy=repr(float(i[0, 1])),
-        ixz=repr(float(i[0, 2])),
-        iyy=repr(float(i[1, 1])),
-        iyz=repr(float(i[1, 2])),
-        izz=repr(float(i[2, 2])),
-    )
-    link_el.insert(0, el)
-
-
-def parent_joint(root: ET.Element, link: str) -> ET.Element | None:
-    for j in root.findall("joint"):
-        c = j.find("child")
-        if c is not None and c.get("link") == link:
-            return j
-    return None
-
-
-@dataclass(frozen=True)
-class BeamGeometry:
-    """Where a flexible link's beam lies in its own frame.
-
-    Attributes:
-        length: L [m].
-        direction: unit vector u along the beam, shape (3,).
-        families: (bending axis a, EI [N m^2]) per bending family.
-    """
-
-    length: float
-    direction: NDArray[np.float64]
-    families: tuple[tuple[NDArray[np.float64], float], ...]
-
-
-def beam_geometry(root: ET.Element, link: str, spec: FlexibleLink) -> BeamGeometry:
-    """Resolve a flexible link's length, beam direction and bending axes; validate them."""
-    pj = parent_joint(root, link)
-    if pj is None:
-        raise URDFError(f"flexible link {link!r} is the root link; only a link after a joint can bend")
-    if pj.get("type") in ("fixed", "floating", "planar"):
-        raise URDFError(
-            f"flexible link {link!r} hangs on the {pj.get('type')} joint {pj.get('name')!r}; "
-            "EI is only valid for a link after a revolute, continuous or prismatic joint"
-        )
-    if inertia_of(_link_el(root, link)).mass <= 0.0:
-        raise ParameterError(f"flexible link {link!r} has no mass; a bending link needs <inertial> mass > 0")
-    children = child_joints(root, link)
-    offsets = [origin_of(c).translation for c in children]
-    far = max(offsets, key=lambda p: float(np.linalg.norm(p)), default=None)
-    if far is not None and np.linalg.norm(far) > _LENGTH_TOL:
-        direction = far / np.linalg.norm(far)
-        distance = float(np.linalg.norm(far))
-        length = distance if spec.length is None else spec.length
-        if spec.length is not None and abs(spec.length - distance) > _LENGTH_TOL:
-            raise URDFError(
-                f"flexible link {link!r}: length {spec.length} m is inconsistent with its child joint at "
-                f"{distance:.6g} m; give length={distance:.6g} or omit it"
-            )
-    else:
-        if spec.length is None:
-            raise URDFError(
-                f"flexible link {link!r} has no child joint away from its origin and no length; "
-                "give length= (the beam runs along the link's x axis)"
-            )
-        length, direction = spec.length, np.array([1.0, 0.0, 0.0])
-    if spec.axis is not None:
-        axis = np.asarray(spec.axis, dtype=float)
-    else:
-        # a URDF joint axis is expressed in the joint frame, which is the child link's frame
-        axis_el = pj.find("axis")
-        axis = _vec(axis_el.get("xyz") if axis_el is not None else None, "1 0 0")
-    axis = axis - direction * float(axis @ direction)
-    if np.linalg.norm(axis) < 1e-6:
-        raise URDFError(
-            f"flexible link {link!r}: the bending axis is parallel to the beam {direction.round(6).tolist()}; "
-            "give axis= perpendicular to the beam"
-        )
-    axis = axis / np.linalg.norm(axis)
-    families = [(axis, float(spec.EI))]
-    if spec.EI_transverse is not None:
-        families.append((np.cross(direction, axis), float(spec.EI_transverse)))
-    return BeamGeometry(length=float(length), direction=direction, families=tuple(families))
-
-
-def _link_el(root: ET.Element, name: str) -> ET.Element:
-    for lk in root.findall("link"):
-        if lk.get("name") == name:
-            return lk
-    raise URDFError(f"no link {name!r}")
 
 
 def subtree_inertia(root: ET.Element, link: str, at: pin.SE3) -> pin.Inertia:
@@ -184,7 +65,7 @@ def subtree_inertia(root: ET.Element, link: str, at: pin.SE3) -> pin.Inertia:
     while stack:
         joint, placement = stack.pop()
         child = joint.find("child").get("link")  # type: ignore[union-attr]
-        total += (at.inverse() * placement).act(inertia_of(_link_el(root, child)))
+        total += (at.inverse() * placement).act(inertia_of(link_element(root, child)))
         stack.extend((c, placement * origin_of(c)) for c in child_joints(root, child))
     return total
 
@@ -250,7 +131,7 @@ def _slice_visuals(link_el: ET.Element, segments: list[ET.Element], geom: BeamGe
         o = origin_of(vis)
         if box is None or not np.allclose(o.rotation, np.eye(3), atol=1e-9):
             continue
-        size = _vec(box.get("size"))
+        size = vector_of(box.get("size"))
         along = int(np.argmax(np.abs(u)))
         if abs(abs(u[along]) - 1.0) > 1e-9 or size[along] < 0.5 * geom.length:
             continue
@@ -262,7 +143,7 @@ def _slice_visuals(link_el: ET.Element, segments: list[ET.Element], geom: BeamGe
             piece.find("geometry/box").set("size", " ".join(repr(float(s)) for s in piece_size))  # type: ignore[union-attr]
             centre = o.translation.copy()
             centre[along] = u[along] * (0.5 * h)
-            _set_origin(piece, pin.SE3(np.eye(3), centre))
+            set_origin(piece, pin.SE3(np.eye(3), centre))
             seg.append(piece)
 
 
@@ -306,7 +187,7 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
         geom = beam_geometry(src_root, name, spec)
         n_seg = spec.segment_count
         h = geom.length / n_seg
-        link_el = _link_el(root, name)
+        link_el = link_element(root, name)
         inertia = inertia_of(link_el)
         rho = inertia.mass / geom.length
         info = ExpandedLink(name=name, spec=spec, geometry=geom)
@@ -328,7 +209,7 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
                 if last and j < n_seg:
                     segments.append(lk)
                     seg_frame = pin.SE3(np.eye(3), geom.direction * (j * h))
-                    _set_inertial(lk, seg_frame.actInv(pieces[j]))
+                    set_inertial(lk, seg_frame.actInv(pieces[j]))
                 jn = ET.SubElement(
                     root, "joint", name=f"{name}__flex{j}" + ("" if f == 0 else f"f{f}"), type="revolute"
                 )
@@ -347,13 +228,13 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
                 continue
             placement = origin_of(cj)
             along = float(placement.translation @ geom.direction)
-            if along >= geom.length - _LENGTH_TOL:
+            if along >= geom.length - LENGTH_TOL:
                 parent, shift = f"{name}__tip", geom.length
             else:
                 k = min(max(int(along // h), 0), n_seg - 1)
                 parent, shift = f"{name}__seg{k}", k * h
             cj.find("parent").set("link", parent)  # type: ignore[union-attr]
-            _set_origin(cj, pin.SE3(np.eye(3), -geom.direction * shift) * placement)
+            set_origin(cj, pin.SE3(np.eye(3), -geom.direction * shift) * placement)
         # projection theta = T e, rows in info.joints order (node-major, family-minor)
         k = spec.modes
         t = np.zeros((len(info.joints), k * n_fam))

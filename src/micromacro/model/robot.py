@@ -24,7 +24,8 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
-from .expand import expand_tree, inertia_of, with_mimic
+from .expand import expand_tree, with_mimic
+from .geometry import inertia_of
 from .modes import SHAPES
 from .passes import dynamics_and_frame
 from .projection import csc, project_matrix, project_vector_of

@@ -20,6 +20,8 @@ from pathlib import Path
 
 from ..exceptions import LinkNotFound, ParameterError, URDFError
 from ..files import write_atomic
+from .geometry import beam_geometry
+from .geometry import child_joints as child_joints  # re-exported: it lived here before geometry.py
 from .modes import SHAPES
 
 TAG = "flexible"
@@ -189,11 +191,6 @@ def tree_bytes(tree: ET.ElementTree) -> bytes:
     return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
 
 
-def child_joints(root: ET.Element, link: str) -> list[ET.Element]:
-    """Joints whose parent is ``link``, in file order."""
-    return [j for j in root.findall("joint") if j.find("parent") is not None and j.find("parent").get("link") == link]  # type: ignore[union-attr]
-
-
 def flexify(
     src_urdf: str | os.PathLike[str],
     dst_urdf: str | os.PathLike[str],
@@ -217,8 +214,6 @@ def flexify(
         URDFError: the link has no child joint and no ``length``, or is not movable.
         ParameterError: a non-physical value.
     """
-    from .expand import beam_geometry  # local: expand imports this module
-
     tree = parse_urdf(src_urdf, comments=True)
     _check_with_yourdfpy(src_urdf)
     root = tree.getroot()

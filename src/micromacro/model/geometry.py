@@ -1,0 +1,181 @@
+"""Geometry and inertia read from URDF elements and written back, and where a flexible link's beam
+lies in its link's frame.
+
+Every helper works on a parsed URDF (``xml.etree.ElementTree``): ``<origin xyz rpy>`` as a
+Pinocchio SE3 (positions [m], angles [rad]), ``<inertial>`` as a spatial inertia (mass [kg],
+centre of mass [m], rotational inertia [kg m^2] about the centre of mass), the joints around a
+link, and :func:`beam_geometry`: a flexible link's length, beam direction and bending axes
+(NOTES.md, "Mode shapes"). :mod:`micromacro.model.urdf` (``flexify``), the expansion into
+segments (:mod:`micromacro.model.expand`) and the parameter edits (:mod:`micromacro.model.edits`)
+all read and write URDF geometry through this module, which imports none of them.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from ..exceptions import ParameterError, URDFError
+
+if TYPE_CHECKING:
+    from .urdf import FlexibleLink
+
+LENGTH_TOL = 1e-6  # [m] tolerance between a declared length and the child joint distance
+
+
+def vector_of(text: str | None, default: str = "0 0 0") -> NDArray[np.float64]:
+    """The numbers of a URDF attribute (``xyz``, ``rpy``, ``size``, ...) as an array; ``default``
+    when the attribute is absent or empty."""
+    return np.array([float(v) for v in (text or default).split()])
+
+
+def origin_of(el: ET.Element | None) -> pin.SE3:
+    """The ``<origin xyz rpy>`` child of ``el`` as an SE3 (identity if absent)."""
+    o = None if el is None else el.find("origin")
+    if o is None:
+        return pin.SE3.Identity()
+    rot = pin.rpy.rpyToMatrix(*vector_of(o.get("rpy")))
+    return pin.SE3(rot, vector_of(o.get("xyz")))
+
+
+def set_origin(el: ET.Element, placement: pin.SE3) -> None:
+    """Write ``placement`` as ``el``'s ``<origin xyz rpy>`` [m, rad] (added if absent)."""
+    o = el.find("origin")
+    if o is None:
+        o = ET.SubElement(el, "origin")
+    o.set("xyz", " ".join(repr(float(v)) for v in placement.translation))
+    o.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(placement.rotation)))
+
+
+def inertia_of(link_el: ET.Element) -> pin.Inertia:
+    """The link's spatial inertia in its own frame (zero if no ``<inertial>``)."""
+    inertial = link_el.find("inertial")
+    if inertial is None or inertial.find("mass") is None:
+        return pin.Inertia.Zero()
+    mass = float(inertial.find("mass").get("value", "0"))  # type: ignore[union-attr]
+    i = inertial.find("inertia")
+    get = (lambda k: float(i.get(k, "0"))) if i is not None else (lambda k: 0.0)
+    inertia = np.array(
+        [
+            [get("ixx"), get("ixy"), get("ixz")],
+            [get("ixy"), get("iyy"), get("iyz")],
+            [get("ixz"), get("iyz"), get("izz")],
+        ]
+    )
+    o = origin_of(inertial)
+    # URDF inertia is about the COM in the inertial frame's orientation
+    return pin.Inertia(mass, o.translation, o.rotation @ inertia @ o.rotation.T)
+
+
+def set_inertial(link_el: ET.Element, inertia: pin.Inertia) -> None:
+    """Replace the link's ``<inertial>`` by ``inertia`` (given in the link frame): mass [kg],
+    centre of mass [m] and the rotational inertia about it [kg m^2], written as the first child."""
+    for old in link_el.findall("inertial"):
+        link_el.remove(old)
+    el = ET.Element("inertial")
+    ET.SubElement(el, "origin", xyz=" ".join(repr(float(v)) for v in inertia.lever), rpy="0 0 0")
+    ET.SubElement(el, "mass", value=repr(float(inertia.mass)))
+    i = inertia.inertia
+    ET.SubElement(
+        el,
+        "inertia",
+        ixx=repr(float(i[0, 0])),
+        ixy=repr(float(i[0, 1])),
+        ixz=repr(float(i[0, 2])),
+        iyy=repr(float(i[1, 1])),
+        iyz=repr(float(i[1, 2])),
+        izz=repr(float(i[2, 2])),
+    )
+    link_el.insert(0, el)
+
+
+def parent_joint(root: ET.Element, link: str) -> ET.Element | None:
+    """The joint whose child is ``link`` (``None`` for the root link)."""
+    for j in root.findall("joint"):
+        c = j.find("child")
+        if c is not None and c.get("link") == link:
+            return j
+    return None
+
+
+@dataclass(frozen=True)
+class BeamGeometry:
+    """Where a flexible link's beam lies in its own frame.
+
+    Attributes:
+        length: L [m].
+        direction: unit vector u along the beam, shape (3,).
+        families: (bending axis a, EI [N m^2]) per bending family.
+    """
+
+    length: float
+    direction: NDArray[np.float64]
+    families: tuple[tuple[NDArray[np.float64], float], ...]
+
+
+def beam_geometry(root: ET.Element, link: str, spec: FlexibleLink) -> BeamGeometry:
+    """Resolve a flexible link's length, beam direction and bending axes; validate them."""
+    pj = parent_joint(root, link)
+    if pj is None:
+        raise URDFError(f"flexible link {link!r} is the root link; only a link after a joint can bend")
+    if pj.get("type") in ("fixed", "floating", "planar"):
+        raise URDFError(
+            f"flexible link {link!r} hangs on the {pj.get('type')} joint {pj.get('name')!r}; "
+            "EI is only valid for a link after a revolute, continuous or prismatic joint"
+        )
+    if inertia_of(link_element(root, link)).mass <= 0.0:
+        raise ParameterError(f"flexible link {link!r} has no mass; a bending link needs <inertial> mass > 0")
+    children = child_joints(root, link)
+    offsets = [origin_of(c).translation for c in children]
+    far = max(offsets, key=lambda p: float(np.linalg.norm(p)), default=None)
+    if far is not None and np.linalg.norm(far) > LENGTH_TOL:
+        direction = far / np.linalg.norm(far)
+        distance = float(np.linalg.norm(far))
+        length = distance if spec.length is None else spec.length
+        if spec.length is not None and abs(spec.length - distance) > LENGTH_TOL:
+            raise URDFError(
+                f"flexible link {link!r}: length {spec.length} m is inconsistent with its child joint at "
+                f"{distance:.6g} m; give length={distance:.6g} or omit it"
+            )
+    else:
+        if spec.length is None:
+            raise URDFError(
+                f"flexible link {link!r} has no child joint away from its origin and no length; "
+                "give length= (the beam runs along the link's x axis)"
+            )
+        length, direction = spec.length, np.array([1.0, 0.0, 0.0])
+    if spec.axis is not None:
+        axis = np.asarray(spec.axis, dtype=float)
+    else:
+        # a URDF joint axis is expressed in the joint frame, which is the child link's frame
+        axis_el = pj.find("axis")
+        axis = vector_of(axis_el.get("xyz") if axis_el is not None else None, "1 0 0")
+    axis = axis - direction * float(axis @ direction)
+    if np.linalg.norm(axis) < 1e-6:
+        raise URDFError(
+            f"flexible link {link!r}: the bending axis is parallel to the beam {direction.round(6).tolist()}; "
+            "give axis= perpendicular to the beam"
+        )
+    axis = axis / np.linalg.norm(axis)
+    families = [(axis, float(spec.EI))]
+    if spec.EI_transverse is not None:
+        families.append((np.cross(direction, axis), float(spec.EI_transverse)))
+    return BeamGeometry(length=float(length), direction=direction, families=tuple(families))
+
+
+def link_element(root: ET.Element, name: str) -> ET.Element:
+    """The ``<link>`` element named ``name``; :class:`URDFError` if there is none."""
+    for lk in root.findall("link"):
+        if lk.get("name") == name:
+            return lk
+    raise URDFError(f"no link {name!r}")
+
+
+def child_joints(root: ET.Element, link: str) -> list[ET.Element]:
+    """Joints whose parent is ``link``, in file order."""
+    return [j for j in root.findall("joint") if j.find("parent") is not None and j.find("parent").get("link") == link]  # type: ignore[union-attr]
