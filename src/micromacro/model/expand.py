@@ -21,12 +21,13 @@ from __future__ import annotations
 import copy
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from ..exceptions import ParameterError
 from .geometry import (
     LENGTH_TOL,
     BeamGeometry,
@@ -54,6 +55,7 @@ __all__ = [  # the URDF geometry helpers stay importable from here, as before
     "tip_body",
     "with_mimic",
 ]
+
 _BIG_LIMIT = "1e3"  # [rad] joint limits of the virtual joints (no limit in practice)
 
 
@@ -84,29 +86,78 @@ def _skew2(c: NDArray[np.float64]) -> NDArray[np.float64]:
     return float(c @ c) * np.eye(3) - np.outer(c, c)
 
 
-@dataclass
 class ExpandedLink:
-    """One flexible link after expansion.
+    """One flexible link after expansion; immutable (attributes cannot be set, arrays are
+    read-only, the name lists are new lists on each access).
 
     Attributes:
         name: the link.
         spec: its :class:`FlexibleLink`.
         geometry: its :class:`BeamGeometry`.
-        modes: one :class:`ModeSet` per bending family.
-        joints: virtual joint names, family-major then node order, shape (n_virtual,).
-        projection: theta = projection @ e, shape (n_virtual, n_link_modes).
+        modes: one :class:`ModeSet` per bending family (a tuple).
+        joints: virtual joint names, node-major then family order, length n_virtual.
+        projection: theta = projection @ e [rad/m], shape (n_virtual, n_link_modes).
         stiffness: K of the link's modal coordinates [N/m], shape (n_link_modes, n_link_modes).
-        coordinates: names of the link's modal coordinates.
+        coordinates: names of the link's modal coordinates, length n_link_modes.
     """
+
+    __slots__ = ("_coordinates", "_frozen", "_joints", "geometry", "modes", "name", "projection", "spec", "stiffness")
 
     name: str
     spec: FlexibleLink
     geometry: BeamGeometry
-    modes: list[ModeSet] = field(default_factory=list)
-    joints: list[str] = field(default_factory=list)
-    projection: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
-    stiffness: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
-    coordinates: list[str] = field(default_factory=list)
+    modes: tuple[ModeSet, ...]
+    projection: NDArray[np.float64]
+    stiffness: NDArray[np.float64]
+
+    def __init__(
+        self,
+        name: str,
+        spec: FlexibleLink,
+        geometry: BeamGeometry,
+        modes: Sequence[ModeSet],
+        joints: Sequence[str],
+        projection: NDArray[np.float64],
+        stiffness: NDArray[np.float64],
+        coordinates: Sequence[str],
+    ) -> None:
+        n_joints, n_modes = len(joints), len(coordinates)
+        self.name, self.spec, self.geometry, self.modes = name, spec, geometry, tuple(modes)
+        self._joints, self._coordinates = tuple(joints), tuple(coordinates)
+        self.projection = _read_only_copy(projection, (n_joints, n_modes), name, "projection")
+        self.stiffness = _read_only_copy(stiffness, (n_modes, n_modes), name, "stiffness")
+        self._frozen = True
+
+    @property
+    def joints(self) -> list[str]:
+        return list(self._joints)
+
+    @property
+    def coordinates(self) -> list[str]:
+        return list(self._coordinates)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"cannot set {name!r}: an ExpandedLink is immutable", name=name, obj=self)
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"cannot delete {name!r}: an ExpandedLink is immutable", name=name, obj=self)
+
+    def __reduce__(self) -> tuple[object, ...]:
+        args = (self.name, self.spec, self.geometry, self.modes, self._joints, self.projection, self.stiffness)
+        return (ExpandedLink, (*args, self._coordinates))
+
+    def __repr__(self) -> str:
+        return f"ExpandedLink({self.name!r}, coordinates={self.coordinates})"
+
+
+def _read_only_copy(value: object, shape: tuple[int, int], link: str, what: str) -> NDArray[np.float64]:
+    a = np.array(value, dtype=float)
+    if a.shape != shape:
+        raise ParameterError(f"link {link!r}: {what} must have shape {shape}, got {a.shape}")
+    a.setflags(write=False)
+    return a
 
 
 def node_angles(modes: ModeSet, segments: int) -> NDArray[np.float64]:
@@ -190,10 +241,11 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
         link_el = link_element(root, name)
         inertia = inertia_of(link_el)
         rho = inertia.mass / geom.length
-        info = ExpandedLink(name=name, spec=spec, geometry=geom)
+        modes: list[ModeSet] = []
+        joints: list[str] = []
         for axis, _ in geom.families:
             body = tip_body(src_root, name, geom, axis) if spec.shape == "clamped-mass" else None
-            info.modes.append(mode_set(spec.shape, spec.modes, geom.length, rho, body))
+            modes.append(mode_set(spec.shape, spec.modes, geom.length, rho, body))
         # links and joints of the chain: name -> seg0 -> ... -> seg(N-1) -> tip, with one
         # intermediate node link per extra family at each node
         pieces = _spread_inertia(inertia, geom, n_seg)
@@ -219,7 +271,7 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
                 ET.SubElement(jn, "origin", xyz=" ".join(repr(float(v)) for v in offset), rpy="0 0 0")
                 ET.SubElement(jn, "axis", xyz=" ".join(repr(float(v)) for v in axis))
                 ET.SubElement(jn, "limit", lower=f"-{_BIG_LIMIT}", upper=_BIG_LIMIT, effort="0", velocity="0")
-                info.joints.append(jn.get("name"))  # type: ignore[arg-type]
+                joints.append(jn.get("name"))  # type: ignore[arg-type]
                 prev = child
         # the joint list above is node-major; reorder the projection accordingly
         _slice_visuals(link_el, segments, geom)
@@ -235,17 +287,25 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
                 parent, shift = f"{name}__seg{k}", k * h
             cj.find("parent").set("link", parent)  # type: ignore[union-attr]
             set_origin(cj, pin.SE3(np.eye(3), -geom.direction * shift) * placement)
-        # projection theta = T e, rows in info.joints order (node-major, family-minor)
+        # projection theta = T e, rows in ``joints`` order (node-major, family-minor)
         k = spec.modes
-        t = np.zeros((len(info.joints), k * n_fam))
-        for f, ms in enumerate(info.modes):
+        t = np.zeros((len(joints), k * n_fam))
+        for f, ms in enumerate(modes):
             t[f::n_fam, f * k : (f + 1) * k] = node_angles(ms, n_seg)
-        info.projection = t
-        blocks = [ei * ms.curvature_gram() for (_, ei), ms in zip(geom.families, info.modes, strict=True)]
-        info.stiffness = _block_diag(blocks)
+        blocks = [ei * ms.curvature_gram() for (_, ei), ms in zip(geom.families, modes, strict=True)]
         suffix = ["", "b"]
-        info.coordinates = [f"{name}:mode{i + 1}{suffix[f]}" for f in range(n_fam) for i in range(k)]
-        expanded.append(info)
+        expanded.append(
+            ExpandedLink(
+                name=name,
+                spec=spec,
+                geometry=geom,
+                modes=tuple(modes),
+                joints=tuple(joints),
+                projection=t,
+                stiffness=_block_diag(blocks),
+                coordinates=tuple(f"{name}:mode{i + 1}{suffix[f]}" for f in range(n_fam) for i in range(k)),
+            )
+        )
     return out, expanded
 
 
@@ -259,7 +319,7 @@ def _block_diag(blocks: list[NDArray[np.float64]]) -> NDArray[np.float64]:
     return out
 
 
-def with_mimic(tree: ET.ElementTree, links: list[ExpandedLink]) -> ET.ElementTree:
+def with_mimic(tree: ET.ElementTree, links: Sequence[ExpandedLink]) -> ET.ElementTree:
     """A copy of an expanded tree for inspection: for a link with one mode and one bending family,
     every virtual joint mimics the first (``<mimic multiplier>``); otherwise the projection is
     written as a ``<flexible_projection>`` element (URDF mimic cannot express it)."""

@@ -105,17 +105,33 @@ def parent_joint(root: ET.Element, link: str) -> ET.Element | None:
 
 @dataclass(frozen=True)
 class BeamGeometry:
-    """Where a flexible link's beam lies in its own frame.
+    """Where a flexible link's beam lies in its own frame (its arrays are read-only copies).
 
     Attributes:
         length: L [m].
         direction: unit vector u along the beam, shape (3,).
-        families: (bending axis a, EI [N m^2]) per bending family.
+        families: (bending axis a (unit, shape (3,)), EI [N m^2]) per bending family.
     """
 
     length: float
     direction: NDArray[np.float64]
     families: tuple[tuple[NDArray[np.float64], float], ...]
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.length) and self.length > 0.0):
+            raise ParameterError(f"a beam's length must be a finite value > 0 [m], got {self.length}")
+        object.__setattr__(self, "length", float(self.length))
+        object.__setattr__(self, "direction", _read_only_vector(self.direction, "direction"))
+        families = tuple((_read_only_vector(a, "bending axis"), float(ei)) for a, ei in self.families)
+        object.__setattr__(self, "families", families)
+
+
+def _read_only_vector(v: object, what: str) -> NDArray[np.float64]:
+    a = np.array(v, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ParameterError(f"a beam's {what} must be a finite 3-vector, got {v!r}")
+    a.setflags(write=False)
+    return a
 
 
 def beam_geometry(root: ET.Element, link: str, spec: FlexibleLink) -> BeamGeometry:

@@ -20,6 +20,8 @@ deflection in metres. Tip boundary conditions with ``lam = omega^2 / EI = b^4 / 
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +47,14 @@ class TipBody:
     mass: float = 0.0
     first_moment: float = 0.0
     inertia: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, unit in (("mass", "[kg]"), ("first_moment", "[kg m]"), ("inertia", "[kg m^2]")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ParameterError(f"TipBody: {name} must be a finite number {unit}, got {value!r}")
+        if self.mass < 0.0:
+            raise ParameterError(f"TipBody: mass must be >= 0 [kg], got {self.mass}")
 
 
 def _basis(beta: float, x: NDArray[np.float64], order: int) -> tuple[NDArray, NDArray]:
@@ -108,7 +118,8 @@ def frequency_parameters(count: int, length: float, rho: float, tip: TipBody | N
 
 @dataclass(frozen=True)
 class ModeSet:
-    """Mode shapes phi_k of one beam, each normalised to phi_k(L) = 1.
+    """Mode shapes phi_k of one beam, each normalised to phi_k(L) = 1 (frozen; ``beta`` and
+    ``coef`` are read-only copies).
 
     Attributes:
         length: L [m].
@@ -121,6 +132,20 @@ class ModeSet:
     beta: NDArray[np.float64]
     coef: NDArray[np.float64]
     shape: str
+
+    def __post_init__(self) -> None:
+        beta = np.array(self.beta, dtype=float).reshape(-1)
+        coef = np.array(self.coef, dtype=float)
+        if coef.shape != (beta.size, 2):
+            raise ParameterError(
+                f"ModeSet: coef must have shape ({beta.size}, 2) (one (a1, a2) per mode), got {coef.shape}"
+            )
+        if self.shape not in SHAPES:
+            raise ParameterError(f"unknown mode shape {self.shape!r}; valid shapes: {', '.join(SHAPES)}")
+        beta.setflags(write=False)
+        coef.setflags(write=False)
+        object.__setattr__(self, "beta", beta)
+        object.__setattr__(self, "coef", coef)
 
     @property
     def count(self) -> int:

@@ -13,6 +13,7 @@ bending about ``beam x axis`` as well, with its own stiffness.
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
@@ -32,6 +33,10 @@ _FIELDS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "axis"
 @dataclass(frozen=True)
 class FlexibleLink:
     """How one link of a URDF bends (assumed modes, NOTES.md "Mode shapes").
+
+    Frozen. Construction checks the types (numbers are real numbers, ``axis`` three of them,
+    stored as a tuple of floats); :meth:`validate` checks the values, naming the link, when the
+    spec is attached to one (:func:`flexify`, :func:`from_element`, the expansion).
 
     Attributes:
         EI: bending stiffness [N m^2] about ``axis``.
@@ -53,6 +58,28 @@ class FlexibleLink:
     axis: tuple[float, float, float] | None = None
     damping: float = 0.0
     EI_transverse: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("EI", "EI_transverse", "length", "damping"):
+            value = getattr(self, name)
+            if value is None and name in ("EI_transverse", "length"):
+                continue
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ParameterError(f"FlexibleLink: {name} must be a real number, got {value!r}")
+        for name in ("modes", "segments"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
+                raise ParameterError(f"FlexibleLink: {name} must be an integer, got {value!r}")
+        if not isinstance(self.shape, str):
+            raise ParameterError(f"FlexibleLink: shape must be one of {', '.join(SHAPES)}, got {self.shape!r}")
+        if self.axis is not None:
+            try:
+                if isinstance(self.axis, str):
+                    raise TypeError(self.axis)
+                axis = tuple(float(a) for a in self.axis)
+            except (TypeError, ValueError):
+                raise ParameterError(f"FlexibleLink: axis must be three numbers, got {self.axis!r}") from None
+            object.__setattr__(self, "axis", axis)
 
     def validate(self, link: str) -> None:
         """Raise :class:`ParameterError` naming ``link`` when a value is non-physical."""
