@@ -6,17 +6,23 @@ of the flexible links (``"<link>:mode<k>"``). Pinocchio sees the expanded rigid-
 
     M(q) = P^T M_full(P q) P,   h(q, q') = P^T rnea(P q, P q', 0) + K e + D e'      (eq. 1)
 
-M_full and rnea come from Pinocchio's CRBA and RNEA; K and D are the library's.
+M_full and rnea come from Pinocchio's CRBA and RNEA; K and D are the library's. The robot is
+immutable; the Pinocchio ``Data`` its passes write into is a separate
+:class:`~micromacro.model.workspace.Workspace` (one per thread).
 """
 
 from __future__ import annotations
 
 import copy
 import os
+import threading
+import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from types import MappingProxyType
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -24,12 +30,13 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
-from .expand import expand_tree, with_mimic
+from .expand import ExpandedLink, expand_tree, with_mimic
 from .geometry import inertia_of
 from .modes import SHAPES
 from .passes import dynamics_and_frame
 from .projection import csc, project_matrix, project_vector_of
 from .urdf import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
+from .workspace import Workspace
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -61,13 +68,45 @@ class _Source:
     path: str | None
 
 
+_HOW_TO_CHANGE = (
+    "a FlexibleRobot is immutable after construction; build a changed copy with "
+    "robot.with_parameters(...), robot.with_actuation(B) or robot.rigid()"
+)
+_NOT_STATE = ("_local", "_rigid_lock", "_rigid_cache")  # workspaces, lock, cache: made anew on unpickling
+
+
+def _read_only(a: Array) -> Array:
+    a.setflags(write=False)
+    return a
+
+
 class FlexibleRobot:
     """A robot whose flexible links are described by assumed modes.
 
-    Build one with :func:`load_robot`. The model (geometry, inertia, modes, K, D, B) is fixed at
-    construction; Pinocchio's ``Data`` is the robot's private workspace (not thread-safe: use one
-    robot per thread or process).
+    Build one with :func:`load_robot`. The model (geometry, inertia, modes, P, K, D, B, names,
+    options) is fixed at construction: assigning or deleting any attribute afterwards raises
+    ``AttributeError`` (use :meth:`with_parameters`, :meth:`with_actuation` or :meth:`rigid` for
+    a changed robot), its arrays are read-only, ``flexible`` and ``elastic_slices`` are read-only
+    mappings, ``links`` a tuple, and the name lists are new lists on each access. The one write
+    after construction is the cache of :meth:`rigid`, set once under a lock.
+
+    Pinocchio's ``Data`` lives in a separate, mutable :class:`~micromacro.model.workspace.Workspace`:
+    :meth:`workspace` makes a new one for a caller that runs its own passes; the query methods
+    (:meth:`mass_matrix`, :meth:`dynamics_terms`, ...) use one per calling thread, created on first
+    use, so one robot may be queried from several threads at once. (``robot.model``, Pinocchio's
+    model, is shared: treat it as read-only.)
     """
+
+    model: Any
+    projection: Array
+    stiffness_matrix: Array
+    damping_matrix: Array
+    actuation_matrix: Array
+    gravity_enabled: bool
+    n_rigid: int
+    n_elastic: int
+    nq: int
+    end_effector_frame: str
 
     def __init__(
         self,
@@ -83,7 +122,7 @@ class FlexibleRobot:
         actuation: Array | None = None,
     ) -> None:
         self._source = _Source(copy.deepcopy(tree), path)
-        self._options = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
+        options: dict[str, object] = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
         if shape is not None and shape not in SHAPES:
             raise ParameterError(f"unknown mode shape {shape!r}; valid shapes: {', '.join(SHAPES)}")
         if modes is not None and (not isinstance(modes, int) or modes < 1):
@@ -92,68 +131,122 @@ class FlexibleRobot:
             raise ParameterError(f"segments must be an integer >= 1, got {segments}")
         flexible = {} if rigid else read_flexible(tree)
         flexible = {k: override(v, modes=modes, shape=shape, segments=segments) for k, v in flexible.items()}
-        self.flexible: dict[str, FlexibleLink] = flexible
-        expanded_tree, self.links = expand_tree(tree, flexible)
+        self._flexible: dict[str, FlexibleLink] = flexible
+        expanded_tree, links = expand_tree(tree, flexible)
+        self.links: tuple[ExpandedLink, ...] = tuple(links)
         _continuous_to_revolute(expanded_tree.getroot())
         self._expanded_tree = expanded_tree
         xml = tree_bytes(copy.deepcopy(expanded_tree)).decode()
         try:
-            self.model = pin.buildModelFromXML(xml)
+            model = pin.buildModelFromXML(xml)
         except (RuntimeError, ValueError) as e:
             raise URDFError(f"Pinocchio cannot build {path or 'the URDF'}: {e}") from None
-        for j in self.model.joints[1:]:
+        for j in model.joints[1:]:
             if j.nq != 1 or j.nv != 1:
-                name = self.model.names[j.id]
+                name = model.names[j.id]
                 raise URDFError(
                     f"joint {name!r} has {j.nq} configuration coordinates; "
                     "only revolute, continuous and prismatic joints are supported"
                 )
         g = _gravity_of(tree.getroot())
         self.gravity_enabled = bool(gravity)
-        self.model.gravity.linear = np.asarray(g if gravity else (0.0, 0.0, 0.0), dtype=float)
-        self.data = self.model.createData()
+        model.gravity.linear = np.asarray(g if gravity else (0.0, 0.0, 0.0), dtype=float)
+        self.model = model
+        self._local = threading.local()  # this thread's Workspace, created on first use
+        self._rigid_lock = threading.Lock()
         virtual = {name for info in self.links for name in info.joints}
-        self.rigid_joints = [n for n in list(self.model.names)[1:] if n not in virtual]
-        self.n_rigid = len(self.rigid_joints)
+        rigid_joints = tuple(n for n in list(model.names)[1:] if n not in virtual)
+        self._rigid_joints = rigid_joints
+        self.n_rigid = len(rigid_joints)
         self.n_elastic = sum(info.projection.shape[1] for info in self.links)
         self.nq = self.n_rigid + self.n_elastic
-        self.coordinate_names = self.rigid_joints + [c for info in self.links for c in info.coordinates]
+        self._coordinate_names = rigid_joints + tuple(c for info in self.links for c in info.coordinates)
         # q_full = P q  (constant projection)
-        p = np.zeros((self.model.nq, self.nq))
-        for i, name in enumerate(self.rigid_joints):
-            p[self.model.idx_qs[self.model.getJointId(name)], i] = 1.0
+        p = np.zeros((model.nq, self.nq))
+        for i, name in enumerate(rigid_joints):
+            p[model.idx_qs[model.getJointId(name)], i] = 1.0
         col = self.n_rigid
-        self.elastic_slices: dict[str, slice] = {}
+        elastic_slices: dict[str, slice] = {}
         for info in self.links:
             k = info.projection.shape[1]
-            rows = [self.model.idx_qs[self.model.getJointId(n)] for n in info.joints]
+            rows = [model.idx_qs[model.getJointId(n)] for n in info.joints]
             p[rows, col : col + k] = info.projection
-            self.elastic_slices[info.name] = slice(col, col + k)
+            elastic_slices[info.name] = slice(col, col + k)
             col += k
-        self.projection: Array = p
-        self._csc = csc(p)  # P by columns, for M = P^T M_full P and P^T h_full (1)
+        self._elastic_slices = elastic_slices
+        self.projection = _read_only(p)
+        self._csc = csc(p)  # P by columns, for M = P^T M_full P and P^T h_full (1); private, never handed out
         k_mat = np.zeros((self.nq, self.nq))
         for info in self.links:
-            s = self.elastic_slices[info.name]
+            s = elastic_slices[info.name]
             k_mat[s, s] = info.stiffness
-        self.stiffness_matrix: Array = k_mat
-        self.actuation_matrix: Array = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
+        self.stiffness_matrix = _read_only(k_mat)
+        b = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
         if actuation is not None:
             b = np.array(actuation, dtype=float)
             if b.ndim != 2 or b.shape[0] != self.nq or not np.all(np.isfinite(b)):
                 raise ParameterError(
                     f"the actuation matrix B must be a finite ({self.nq}, m) array (one row per coordinate "
-                    f"{self.coordinate_names}), got shape {b.shape}"
+                    f"{list(self._coordinate_names)}), got shape {b.shape}"
                 )
-            self.actuation_matrix = b
-            self._options["actuation"] = b.tolist()
-        self.actuator_names = list(self.rigid_joints)
-        frames = [f.name for f in self.model.frames]
+            options["actuation"] = b.tolist()
+        self.actuation_matrix = _read_only(b)
+        self._options = options
+        self._actuator_names = rigid_joints
+        frames = [f.name for f in model.frames]
         default = end_effector or ("end_effector" if "end_effector" in frames else frames[-1])
         self.end_effector_frame = default
         self._frame_id = self._frame(default)
-        self._zero_full = np.zeros(self.model.nv)
-        self.damping_matrix: Array = self._modal_damping()
+        self.damping_matrix = _read_only(self._modal_damping())
+        object.__setattr__(self, "_frozen", True)
+
+    # ------------------------------------------------------------------ immutability
+    def __setattr__(self, name: str, value: object) -> None:
+        if "_frozen" in self.__dict__:
+            raise AttributeError(f"cannot set {name!r}: {_HOW_TO_CHANGE}", name=name, obj=self)
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"cannot delete {name!r}: {_HOW_TO_CHANGE}", name=name, obj=self)
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickling / deepcopy: everything but the per-thread workspaces, the lock and the cache."""
+        return {k: v for k, v in self.__dict__.items() if k not in _NOT_STATE}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        for k, v in state.items():
+            if isinstance(v, np.ndarray):
+                v = _read_only(v)  # a deep copy of a read-only array is writable
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "_local", threading.local())
+        object.__setattr__(self, "_rigid_lock", threading.Lock())
+
+    # ------------------------------------------------------------------ workspaces
+    def workspace(self) -> Workspace:
+        """A new :class:`~micromacro.model.workspace.Workspace` (Pinocchio ``Data`` and zero
+        buffers) for this robot's expanded model: for a caller that runs its own Pinocchio passes
+        (a loop, a viewer). One per thread."""
+        return Workspace(self.model)
+
+    def _workspace(self) -> Workspace:
+        """The calling thread's workspace of the query methods (created on first use)."""
+        try:
+            return self._local.workspace  # type: ignore[no-any-return]
+        except AttributeError:
+            ws = self._local.workspace = Workspace(self.model)
+            return ws
+
+    @property
+    def data(self) -> Any:
+        """Deprecated: the calling thread's ``pinocchio.Data`` of the query methods (the next
+        query overwrites it). Use ``robot.workspace().data``, your own workspace."""
+        warnings.warn(
+            "FlexibleRobot.data is deprecated: use robot.workspace() (a Workspace of your own, "
+            "with .data and .zero); robot.data is the calling thread's workspace of the query methods",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self._workspace().data
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -170,7 +263,34 @@ class FlexibleRobot:
 
     @property
     def options(self) -> dict[str, object]:
-        return dict(self._options)
+        """The load options that rebuild this robot (a copy: gravity, modes, shape, segments,
+        rigid, and actuation when B is not the default)."""
+        return copy.deepcopy(self._options)
+
+    @property
+    def flexible(self) -> Mapping[str, FlexibleLink]:
+        """Flexible link -> its :class:`FlexibleLink` (with the load overrides), read-only."""
+        return MappingProxyType(self._flexible)
+
+    @property
+    def elastic_slices(self) -> Mapping[str, slice]:
+        """Flexible link -> the slice of its modal coordinates in ``q``, read-only."""
+        return MappingProxyType(self._elastic_slices)
+
+    @property
+    def rigid_joints(self) -> list[str]:
+        """The rigid (URDF) joints in chain order: the first ``n_rigid`` coordinates (a new list)."""
+        return list(self._rigid_joints)
+
+    @property
+    def coordinate_names(self) -> list[str]:
+        """Names of the ``nq`` coordinates: joints, then ``"<link>:mode<k>"`` (a new list)."""
+        return list(self._coordinate_names)
+
+    @property
+    def actuator_names(self) -> list[str]:
+        """Names of the columns of B (a new list)."""
+        return list(self._actuator_names)
 
     @property
     def elastic_index(self) -> slice:
@@ -213,7 +333,7 @@ class FlexibleRobot:
                 f"{what} must have shape ({self.nq},) for coordinates {self.coordinate_names}, got {a.shape}"
             )
         if not np.all(np.isfinite(a)):
-            bad = [self.coordinate_names[i] for i in np.flatnonzero(~np.isfinite(a))]
+            bad = [self._coordinate_names[i] for i in np.flatnonzero(~np.isfinite(a))]
             raise StateError(f"{what} is not finite at {', '.join(bad)}")
         return a
 
@@ -227,7 +347,7 @@ class FlexibleRobot:
         d = np.zeros((self.nq, self.nq))
         m = self.mass_matrix(self.neutral())
         for info in self.links:
-            s = self.elastic_slices[info.name]
+            s = self._elastic_slices[info.name]
             if info.spec.damping == 0.0:
                 continue
             mll, kll = m[s, s], self.stiffness_matrix[s, s]
@@ -244,32 +364,34 @@ class FlexibleRobot:
     def mass_matrix(self, q: Array) -> Array:
         """M(q) [kg m^2, kg m, kg], shape (nq, nq), from Pinocchio's CRBA (eq. 1)."""
         qf = self.full_configuration(q)
-        return project_matrix(pin.crba(self.model, self.data, qf), self._csc)
+        return project_matrix(pin.crba(self.model, self._workspace().data, qf), self._csc)
 
     def nonlinear_effects(self, q: Array, v: Array) -> Array:
         """h(q, q') = Coriolis/centrifugal + gravity (if on) + K e + D e' [N m, N], shape (nq,)."""
         qf = self.full_configuration(q)
         vf = self.projection @ self._check(v, "v")
-        h = project_vector_of(pin.rnea(self.model, self.data, qf, vf, self._zero_full), self._csc)
+        ws = self._workspace()
+        h = project_vector_of(pin.rnea(ws.model, ws.data, qf, vf, ws.zero), self._csc)
         return h + self.stiffness_matrix @ q + self.damping_matrix @ v
 
     def gravity_vector(self, q: Array) -> Array:
         """Generalised gravity forces [N m, N], shape (nq,) (zero with gravity off)."""
         qf = self.full_configuration(q)
-        return project_vector_of(pin.computeGeneralizedGravity(self.model, self.data, qf), self._csc)
+        return project_vector_of(pin.computeGeneralizedGravity(self.model, self._workspace().data, qf), self._csc)
 
     def end_effector_position(self, q: Array, frame: str | None = None) -> Array:
         """Position of the frame (default: the end-effector) in the world [m], shape (3,)."""
         fid = self._frame_id if frame is None else self._frame(frame)
         qf = self.full_configuration(q)
-        pin.framesForwardKinematics(self.model, self.data, qf)
-        return self.data.oMf[fid].translation.copy()
+        data = self._workspace().data
+        pin.framesForwardKinematics(self.model, data, qf)
+        return data.oMf[fid].translation.copy()
 
     def end_effector_jacobian(self, q: Array, frame: str | None = None) -> Array:
         """Jacobian of the frame's world position [m/rad, -], shape (3, nq)."""
         fid = self._frame_id if frame is None else self._frame(frame)
         qf = self.full_configuration(q)
-        j = pin.computeFrameJacobian(self.model, self.data, qf, fid, _LWA)
+        j = pin.computeFrameJacobian(self.model, self._workspace().data, qf, fid, _LWA)
         return j[:3] @ self.projection
 
     def end_effector_bias_acceleration(self, q: Array, v: Array, frame: str | None = None) -> Array:
@@ -277,8 +399,9 @@ class FlexibleRobot:
         fid = self._frame_id if frame is None else self._frame(frame)
         qf = self.full_configuration(q)
         vf = self.projection @ self._check(v, "v")
-        pin.forwardKinematics(self.model, self.data, qf, vf, self._zero_full)
-        return pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear.copy()
+        ws = self._workspace()
+        pin.forwardKinematics(ws.model, ws.data, qf, vf, ws.zero)
+        return pin.getFrameClassicalAcceleration(ws.model, ws.data, fid, _LWA).linear.copy()
 
     def dynamics_terms(self, q: Array, v: Array, frame: str | None = None) -> DynamicsTerms:
         """M, h, the frame's position, Jacobian and Jdot q' at (q, q') from one Pinocchio pass
@@ -288,7 +411,8 @@ class FlexibleRobot:
         fid = self._frame_id if frame is None else self._frame(frame)
         q, v = self._check(q, "q"), self._check(v, "v")
         qf, vf = self.projection @ q, self.projection @ v
-        mf, hf, jac, bias, pos = dynamics_and_frame(self.model, self.data, qf, vf, self._zero_full, fid)
+        ws = self._workspace()
+        mf, hf, jac, bias, pos = dynamics_and_frame(ws.model, ws.data, qf, vf, ws.zero, fid)
         return DynamicsTerms(
             project_matrix(mf, self._csc),
             project_vector_of(hf, self._csc) + self.stiffness_matrix @ q + self.damping_matrix @ v,  # (1)
@@ -300,15 +424,16 @@ class FlexibleRobot:
     def frame_placement(self, q: Array, frame: str) -> pin.SE3:
         """World placement of any frame of the expanded model (segments included)."""
         fid = self._frame(frame)
-        pin.framesForwardKinematics(self.model, self.data, self.full_configuration(q))
-        return self.data.oMf[fid].copy()
+        data = self._workspace().data
+        pin.framesForwardKinematics(self.model, data, self.full_configuration(q))
+        return data.oMf[fid].copy()
 
     def energy(self, q: Array, v: Array) -> float:
         """Total mechanical energy [J]: kinetic + gravity potential + elastic ``e^T K e / 2``."""
         q = self._check(q, "q")
         v = self._check(v, "v")
         kinetic = 0.5 * float(v @ self.mass_matrix(q) @ v)
-        potential = float(pin.computePotentialEnergy(self.model, self.data, self.projection @ q))
+        potential = float(pin.computePotentialEnergy(self.model, self._workspace().data, self.projection @ q))
         return kinetic + potential + 0.5 * float(q @ self.stiffness_matrix @ q)
 
     def natural_frequencies(self, q: Array, locked: bool = True) -> Array:
@@ -342,7 +467,7 @@ class FlexibleRobot:
         k = self.stiffness_matrix[s, s]
         if not warm:
             q[s] = 0.0
-        model, data, p, pt = self.model, self.data, self.projection[:, s], self.projection[:, s].T
+        model, data, p, pt = self.model, self._workspace().data, self.projection[:, s], self.projection[:, s].T
         for _ in range(max_iter):
             qf = p.dot(q[s]) + self.projection[:, : self.n_rigid].dot(q[: self.n_rigid])
             g = pt.dot(pin.computeGeneralizedGravity(model, data, qf))
@@ -363,17 +488,23 @@ class FlexibleRobot:
 
     def rigid(self) -> FlexibleRobot:
         """The same robot with every link rigid (Pinocchio's rigid model of the same URDF); built
-        once per robot and shared (its model is fixed; its ``data`` is a workspace like this one's)."""
-        cached = self.__dict__.get("_rigid")
+        on the first call and shared by every later call (it is immutable too). The cache is the
+        one attribute written after construction: set once, under a lock, so two threads asking
+        at once get the same robot."""
+        cached = self.__dict__.get("_rigid_cache")
         if cached is None:
-            cached = self.__dict__["_rigid"] = FlexibleRobot(
-                self._source.tree,
-                path=self._source.path,
-                gravity=self.gravity_enabled,
-                rigid=True,
-                end_effector=self.end_effector_frame,
-            )
-        return cached
+            with self._rigid_lock:
+                cached = self.__dict__.get("_rigid_cache")
+                if cached is None:
+                    cached = FlexibleRobot(
+                        self._source.tree,
+                        path=self._source.path,
+                        gravity=self.gravity_enabled,
+                        rigid=True,
+                        end_effector=self.end_effector_frame,
+                    )
+                    object.__setattr__(self, "_rigid_cache", cached)
+        return cached  # type: ignore[no-any-return]
 
     def with_parameters(
         self,
