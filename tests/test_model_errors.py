@@ -341,3 +341,122 @@ def test_bad_configuration(robot, method, q, match):
 def test_bad_velocity(robot, method, v, match):
     with pytest.raises(StateError, match=match):
         STATE_CALLS[method](robot, Q0, v)
+
+
+# ---------------------------------------------------------------- the built robot is immutable
+HOW_TO_CHANGE = (
+    r"immutable after construction; build a changed copy with "
+    r"robot\.with_parameters\(\.\.\.\), robot\.with_actuation\(B\) or robot\.rigid\(\)"
+)
+ASSIGNMENTS = {
+    "model": None,
+    "projection": np.zeros((1, 1)),
+    "stiffness_matrix": np.zeros((6, 6)),
+    "damping_matrix": np.zeros((6, 6)),
+    "actuation_matrix": np.eye(6),
+    "nq": 7,
+    "n_rigid": 3,
+    "rigid_joints": ["a"],
+    "coordinate_names": ["a"],
+    "end_effector_frame": "payload",
+    "gravity_enabled": False,
+    "flexible": {},
+    "links": (),
+    "elastic_slices": {},
+    "data": None,
+    "a_new_attribute": 1,
+    "_frame_id": 0,
+}
+
+
+@pytest.mark.parametrize("name", sorted(ASSIGNMENTS))
+def test_assigning_an_attribute_of_a_built_robot_raises(robot, name):
+    before = repr(getattr(robot, name, None)) if name not in ("data", "model") else None
+    with pytest.raises(AttributeError, match=rf"cannot set '{name}': a FlexibleRobot is {HOW_TO_CHANGE}"):
+        setattr(robot, name, ASSIGNMENTS[name])
+    with pytest.raises(AttributeError, match=rf"cannot delete '{name}': a FlexibleRobot is {HOW_TO_CHANGE}"):
+        delattr(robot, name)
+    if before is not None:
+        assert repr(getattr(robot, name, None)) == before
+    assert robot.nq == 6 and robot.end_effector_frame == "end_effector"
+
+
+@pytest.mark.parametrize("name", ["projection", "stiffness_matrix", "damping_matrix", "actuation_matrix"])
+def test_the_robots_arrays_are_read_only(robot, name):
+    a = getattr(robot, name)
+    before = a.copy()
+    assert a.any()
+    with pytest.raises(ValueError, match="read-only"):
+        a[np.unravel_index(np.argmax(np.abs(a)), a.shape)] = 123.0
+    with pytest.raises(ValueError, match="read-only"):
+        a *= 2.0
+    np.testing.assert_array_equal(getattr(robot, name), before)
+
+
+def test_the_robots_mappings_lists_and_links_cannot_change_it(robot):
+    """flexible and elastic_slices are read-only mappings, links a tuple of immutable links with
+    read-only arrays; the name lists and options are copies: editing them leaves the robot as it
+    was (and its M unchanged)."""
+    m = robot.mass_matrix(robot.neutral())
+    with pytest.raises(TypeError, match="does not support item assignment"):
+        robot.flexible["link1"] = FlexibleLink(EI=1.0)  # type: ignore[index]
+    with pytest.raises(TypeError, match="does not support item assignment"):
+        robot.elastic_slices["link1"] = slice(0, 1)  # type: ignore[index]
+    assert isinstance(robot.links, tuple) and [info.name for info in robot.links] == ["link1", "link2"]
+    info = robot.links[0]
+    with pytest.raises(AttributeError, match="cannot set 'projection': an ExpandedLink is immutable"):
+        info.projection = np.zeros((1, 1))  # type: ignore[misc]
+    for a in (info.projection, info.stiffness, info.geometry.direction, info.modes[0].beta, info.modes[0].coef):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 0.0
+    info.joints.append("x")
+    info.coordinates.clear()
+    assert info.coordinates == ["link1:mode1"] and "x" not in info.joints
+    robot.rigid_joints.clear()
+    robot.coordinate_names.append("x")
+    robot.actuator_names.pop()
+    robot.options["gravity"] = False
+    assert robot.rigid_joints == ["joint1", "joint2", "joint3", "joint4"] == robot.actuator_names
+    assert robot.coordinate_names[-1] == "link2:mode1" and robot.options["gravity"] is True
+    np.testing.assert_array_equal(robot.mass_matrix(robot.neutral()), m)
+
+
+def test_a_changed_robot_is_a_new_robot(robot):
+    """with_parameters, with_actuation and rigid() build new robots and leave this one as it was;
+    rigid() is built once and shared."""
+    k, b = robot.stiffness_matrix.copy(), robot.actuation_matrix.copy()
+    stiffer = robot.with_parameters(EI={"link1": 2240.0})
+    coupled = robot.with_actuation(np.vstack([np.eye(4), np.ones((2, 4))]))
+    assert stiffer.stiffness_matrix[4, 4] == pytest.approx(2.0 * k[4, 4], rel=1e-12)
+    assert coupled.actuation_matrix[5, 0] == 1.0 and not coupled.actuation_matrix.flags.writeable
+    np.testing.assert_array_equal(robot.stiffness_matrix, k)
+    np.testing.assert_array_equal(robot.actuation_matrix, b)
+    assert robot.rigid() is robot.rigid() and robot.rigid().n_elastic == 0
+
+
+def test_a_pickled_or_copied_robot_is_the_same_frozen_robot(robot):
+    import copy
+    import pickle
+
+    q = np.array([0.3, -0.2, 0.5, 0.1, 0.01, -0.02])
+    for other in (pickle.loads(pickle.dumps(robot)), copy.deepcopy(robot)):
+        np.testing.assert_array_equal(other.mass_matrix(q), robot.mass_matrix(q))
+        assert other.coordinate_names == robot.coordinate_names
+        assert not other.projection.flags.writeable and not other.damping_matrix.flags.writeable
+        with pytest.raises(AttributeError, match="cannot set 'nq'"):
+            other.nq = 3
+
+
+def test_flexible_link_is_frozen_and_checks_its_types():
+    spec = FlexibleLink(EI=10, axis=[0, 0, 1])  # type: ignore[arg-type]
+    assert spec.axis == (0.0, 0.0, 1.0) and hash(spec) == hash(FlexibleLink(EI=10.0, axis=(0.0, 0.0, 1.0)))
+    with pytest.raises(AttributeError, match="cannot assign to field 'EI'"):
+        spec.EI = 3.0  # type: ignore[misc]
+    with pytest.raises(ParameterError, match=r"FlexibleLink: EI must be a real number, got '10'"):
+        FlexibleLink(EI="10")  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match=r"FlexibleLink: axis must be three numbers, got 'z'"):
+        FlexibleLink(EI=1.0, axis="z")  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match=r"FlexibleLink: axis must be three numbers, got '001'"):
+        FlexibleLink(EI=1.0, axis="001")  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match=r"FlexibleLink: modes must be an integer, got '2'"):
+        FlexibleLink(EI=1.0, modes="2")  # type: ignore[arg-type]

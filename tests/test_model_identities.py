@@ -267,3 +267,125 @@ def test_static_equilibrium_balances_gravity(modes, shape):
         start = q.copy()
         start[s] *= 1.0 + rng.uniform(-0.2, 0.2, robot.n_elastic)
         np.testing.assert_allclose(robot.static_equilibrium(start, warm=True), q, rtol=0, atol=1e-9)  # [m]
+
+
+# ---------------------------------------------------------------- workspaces and threads
+THREAD_CALLS = 200  # states queried per thread and round
+THREAD_ROUNDS = 3  # concurrent rounds (with a shared Data, one round caught the race in 8 runs of 10)
+
+
+def _queries(robot: mm.FlexibleRobot, states: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """Per state: M(q), the end-effector position and Jdot q' (two passes each) and one
+    dynamics_terms pass (M, h, position, Jacobian, Jdot q') flattened."""
+    out = []
+    for q, v in states:
+        out.append(robot.mass_matrix(q))
+        out.append(robot.end_effector_position(q))
+        out.append(robot.end_effector_bias_acceleration(q, v))
+        out.append(np.concatenate([np.ravel(a) for a in robot.dynamics_terms(q, v)]))
+    return out
+
+
+def test_one_robot_queried_from_two_threads_gives_the_serial_numbers():
+    """Two threads query one robot at the same time, in three rounds, each at its own 200 seeded
+    states (the interpreter switching threads every microsecond, so the Pinocchio passes of the
+    two threads interleave): every M(q), end-effector position, Jdot q' and dynamics_terms(q, q')
+    equals, bit for bit, the serial result at that state. (With one Pinocchio Data shared by the
+    threads, as before the workspace split, this test failed in 10 runs out of 10.)"""
+    import sys
+    import threading
+
+    robot = mm.load_robot(PAPER_URDF)
+    rng = np.random.default_rng(4242)
+    states = [[_random_state(robot, rng, elastic=0.05) for _ in range(THREAD_CALLS)] for _ in range(2)]
+    serial = [_queries(robot, s) for s in states]
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # [s] switch threads as often as the interpreter can
+    try:
+        for _ in range(THREAD_ROUNDS):
+            results: list[list[np.ndarray] | None] = [None, None]
+            errors: list[BaseException] = []
+            barrier = threading.Barrier(2)
+
+            def work(i: int, results=results, errors=errors, barrier=barrier) -> None:
+                try:
+                    barrier.wait()
+                    results[i] = _queries(robot, states[i])
+                except BaseException as e:  # reported below, in the test's thread
+                    errors.append(e)
+
+            threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            assert not errors, errors
+            for got, want in zip(results, serial, strict=True):
+                assert got is not None and len(got) == 4 * THREAD_CALLS
+                for a, b in zip(got, want, strict=True):
+                    np.testing.assert_array_equal(a, b)
+    finally:
+        sys.setswitchinterval(old)
+    assert not np.array_equal(serial[0][0], serial[1][0])  # the two threads did ask different things
+
+
+def test_workspaces_are_independent():
+    """robot.workspace() gives a new Pinocchio Data each call: forward kinematics at q1 in one and
+    at q2 in another leave each with its own end-effector placement (the robot's own queries,
+    on the calling thread's workspace, change neither), and the zero buffer is zeros (nv,),
+    read-only."""
+    robot = mm.load_robot(PAPER_URDF)
+    ws1, ws2 = robot.workspace(), robot.workspace()
+    assert ws1.data is not ws2.data and ws1.model is robot.model
+    np.testing.assert_array_equal(ws1.zero, np.zeros(robot.model.nv))
+    with pytest.raises(ValueError, match="read-only"):
+        ws1.zero[0] = 1.0
+    rng = np.random.default_rng(5)
+    (q1, _), (q2, _) = _random_state(robot, rng), _random_state(robot, rng)
+    fid = robot.end_effector_frame_id
+    pin.framesForwardKinematics(ws1.model, ws1.data, robot.full_configuration(q1))
+    pin.framesForwardKinematics(ws2.model, ws2.data, robot.full_configuration(q2))
+    p1, p2 = robot.end_effector_position(q1), robot.end_effector_position(q2)
+    assert np.linalg.norm(p1 - p2) > 1e-3  # [m] distinct placements
+    np.testing.assert_allclose(ws1.data.oMf[fid].translation, p1, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(ws2.data.oMf[fid].translation, p2, rtol=0, atol=1e-14)
+
+
+def test_each_thread_has_its_own_query_workspace():
+    """The deprecated robot.data is the calling thread's workspace: another thread gets another
+    Data, and the same thread the same one."""
+    import threading
+
+    robot = mm.load_robot(PAPER_URDF)
+    with pytest.warns(DeprecationWarning, match=r"robot\.workspace\(\)"):
+        mine, again = robot.data, robot.data
+    theirs = []
+
+    def other() -> None:
+        with pytest.warns(DeprecationWarning):
+            theirs.append(robot.data)
+
+    t = threading.Thread(target=other)
+    t.start()
+    t.join()
+    assert mine is again and len(theirs) == 1 and theirs[0] is not mine
+
+
+def test_rigid_is_built_once_even_when_two_threads_ask_at_once():
+    import threading
+
+    robot = mm.load_robot(PAPER_URDF)
+    barrier = threading.Barrier(2)
+    got: list[mm.FlexibleRobot] = []
+
+    def ask() -> None:
+        barrier.wait()
+        got.append(robot.rigid())
+
+    threads = [threading.Thread(target=ask) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 2 and got[0] is got[1] is robot.rigid()
+    assert got[0].n_elastic == 0 and got[0].rigid_joints == robot.rigid_joints
