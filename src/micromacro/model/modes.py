@@ -292,7 +292,8 @@ def frequency_parameters(
 
 @dataclass(frozen=True)
 class ModeSet:
-    """Mode shapes phi_k of one beam, each normalised to phi_k(L) = 1.
+    """Mode shapes phi_k of one beam, each normalised to phi_k(L) = 1 (frozen; ``beta`` and
+    ``weights`` are read-only copies).
 
     Attributes:
         length: L [m].
@@ -306,6 +307,20 @@ class ModeSet:
     beta: NDArray[np.float64]
     weights: NDArray[np.float64]
     shape: str
+
+    def __post_init__(self) -> None:
+        beta = np.array(self.beta, dtype=float).reshape(-1)
+        weights = np.array(self.weights, dtype=float)
+        if weights.shape != (beta.size, 2):
+            raise ParameterError(
+                f"ModeSet: weights must have shape ({beta.size}, 2) (one (A, B) per mode), got {weights.shape}"
+            )
+        if self.shape not in SHAPES:
+            raise ParameterError(f"unknown mode shape {self.shape!r}; valid shapes: {', '.join(SHAPES)}")
+        beta.setflags(write=False)
+        weights.setflags(write=False)
+        object.__setattr__(self, "beta", beta)
+        object.__setattr__(self, "weights", weights)
 
     @property
     def count(self) -> int:

@@ -40,5 +40,3 @@ def robot_from_description(d: dict[str, object]) -> FlexibleRobot:
         return FlexibleRobot(tree, path=d.get("urdf"), end_effector=d.get("end_effector"), **opts)  # type: ignore[arg-type]
     except KeyError as e:
         raise MicromacroError(f"the result's robot description lacks {e}") from None
-
-
