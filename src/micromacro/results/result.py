@@ -1,9 +1,8 @@
-"""Simulation results: one object, saved as ``.npz`` (arrays) plus ``.json`` (metadata), atomically."""
+"""Simulation results: one object, saved as ``.npz`` (arrays) plus ``.json`` (metadata), atomically
+(the file format: :mod:`micromacro.results.schema`)."""
 
 from __future__ import annotations
 
-import io
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,27 +10,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import ResultFileError
-from ..files import write_atomic
+from .schema import ARRAYS, read_result, write_result
 
 Array = NDArray[np.float64]
-ARRAYS = (
-    "t",
-    "q",
-    "v",
-    "U",
-    "C",
-    "delta",
-    "ddelta",
-    "ee",
-    "desired",
-    "macro_tip",
-    "macro_tip_rigid",
-    "reference_macro_tip",
-    "mtilde_sigma_min",
-    "mtilde_cond",
-    "reach_fraction",
-)
 
 
 @dataclass
@@ -93,48 +74,13 @@ class SimulationResult:
         }
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``path`` (.npz) and its ``.json`` metadata beside it, each atomically."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        buf = io.BytesIO()
-        np.savez(buf, **{k: getattr(self, k) for k in ARRAYS})
-        meta = json.dumps(self.metadata, indent=2, sort_keys=True, default=_json_default).encode()
-        write_atomic(path.with_suffix(".json"), meta + b"\n")
-        write_atomic(path, buf.getvalue())
-        return path
+        """Write ``path`` (.npz) and its ``.json`` metadata beside it, each atomically (the format:
+        :mod:`micromacro.results.schema`); returns the ``.npz`` path."""
+        return write_result(path, {k: getattr(self, k) for k in ARRAYS}, self.metadata)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
-        """Read a result written by :meth:`save`; :class:`ResultFileError` if missing or corrupt."""
-        path = Path(path)
-        meta_path = path.with_suffix(".json")
-        if not path.is_file():
-            raise ResultFileError(f"result file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                missing = [k for k in ARRAYS if k not in z.files]
-                if missing:
-                    raise ResultFileError(f"{path} is not a micromacro result: missing {', '.join(missing)}")
-                arrays = {k: np.asarray(z[k]) for k in ARRAYS}
-        except ResultFileError:
-            raise
-        except Exception as e:  # numpy raises several kinds for a corrupt archive
-            raise ResultFileError(f"{path} is corrupt or not an .npz file: {e}") from None
-        try:
-            metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        except (OSError, json.JSONDecodeError) as e:
-            raise ResultFileError(f"{meta_path} is corrupt: {e}") from None
-        n = len(arrays["t"])
-        bad = [k for k, a in arrays.items() if a.shape[:1] != (n,)]
-        if bad:
-            raise ResultFileError(f"{path} is inconsistent: {', '.join(bad)} do not have {n} rows")
+        """Read a result written by :meth:`save`; :class:`~micromacro.exceptions.ResultFileError`
+        if missing or corrupt."""
+        arrays, metadata = read_result(path)
         return cls(**arrays, metadata=metadata)
-
-
-def _json_default(o: object) -> object:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

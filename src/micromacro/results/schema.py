@@ -1,0 +1,258 @@
+"""The result file format, defined once: what a result records and how it is read back.
+
+A result is two files, written by :func:`write_result` (each atomically) and read by
+:func:`read_result`:
+
+``RESULT.npz``
+    the arrays :data:`ARRAYS`, each with one row per output time (N rows); see
+    :class:`~micromacro.results.result.SimulationResult` for their units and shapes.
+``RESULT.json``
+    the metadata, a JSON object:
+
+    ========================  =================================================================
+    ``micromacro_version``    the version that wrote it
+    ``coordinates``           the names of the n coordinates (the columns of ``q`` and ``v``)
+    ``plant``, ``nominal``    the robots (:func:`describe_robot`: URDF path and text, load
+                              options, end-effector frame)
+    ``controller``            the controller settings (``ControllerConfig.to_dict()``)
+    ``path``                  the desired path (:func:`describe_path`)
+    ``macro_tip_frame``       the frame of the macro tip (the first constraint joint)
+    ``end_effector_frame``    the plant's end-effector frame
+    ``integrator``            method, tolerances and counts (added by ``simulate``)
+    ``wall_s``, ``t_final``   wall time [s] of the integration, its end time [s]
+    ``scenario``              ``{name, source, data}`` of the scenario that ran it (if any)
+    ``compensation``          the gravity compensation's procedure, delta_st, delta_ss, G1, G2
+    ========================  =================================================================
+
+The first eight entries are built by :func:`result_metadata`; the robots, the path and the
+controller are rebuilt from a result by :func:`robot_from_description`,
+:func:`path_from_description` and :func:`controller_from_metadata`. The viewer reads results
+through this module and :mod:`micromacro.results.result` only, never through the simulator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path as FilePath
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..exceptions import ResultFileError, RobotModelError
+from ..files import write_atomic
+
+if TYPE_CHECKING:
+    from ..control.controller import ConstraintController, ControllerConfig
+    from ..control.paths import Path
+    from ..model.robot import FlexibleRobot
+
+# the arrays of the .npz, in the order they are written (each has N rows)
+ARRAYS = (
+    "t",
+    "q",
+    "v",
+    "U",
+    "C",
+    "delta",
+    "ddelta",
+    "ee",
+    "desired",
+    "macro_tip",
+    "macro_tip_rigid",
+    "reference_macro_tip",
+    "mtilde_sigma_min",
+    "mtilde_cond",
+    "reach_fraction",
+)
+
+
+# ------------------------------------------------------------------------------ the two files
+def write_result(
+    path: str | os.PathLike[str], arrays: Mapping[str, object], metadata: Mapping[str, object]
+) -> FilePath:
+    """Write ``path`` (``.npz``, the :data:`ARRAYS` of ``arrays``) and its ``.json`` metadata
+    beside it, each atomically; returns the ``.npz`` path (``.npz`` is appended if missing)."""
+    path = FilePath(path)
+    if path.suffix != ".npz":
+        path = path.with_suffix(".npz")
+    buf = io.BytesIO()
+    np.savez(buf, **{k: arrays[k] for k in ARRAYS})
+    meta = json.dumps(metadata, indent=2, sort_keys=True, default=_json_default).encode()
+    write_atomic(path.with_suffix(".json"), meta + b"\n")
+    write_atomic(path, buf.getvalue())
+    return path
+
+
+def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    """(arrays, metadata) of a result written by :func:`write_result`; the metadata is empty when
+    the ``.json`` is missing. Raises :class:`ResultFileError` (``path`` set) for a missing,
+    corrupt or inconsistent file."""
+    path = FilePath(path)
+    meta_path = path.with_suffix(".json")
+    if not path.is_file():
+        raise ResultFileError(f"result file not found: {path}", path=str(path))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ARRAYS if k not in z.files]
+            if missing:
+                raise ResultFileError(
+                    f"{path} is not a micromacro result: missing {', '.join(missing)}", path=str(path)
+                )
+            arrays = {k: np.asarray(z[k]) for k in ARRAYS}
+    except ResultFileError:
+        raise
+    except Exception as e:  # numpy raises several kinds for a corrupt archive
+        raise ResultFileError(f"{path} is corrupt or not an .npz file: {e}", path=str(path)) from None
+    try:
+        metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    except (OSError, json.JSONDecodeError) as e:
+        raise ResultFileError(f"{meta_path} is corrupt: {e}", path=str(meta_path)) from None
+    n = len(arrays["t"])
+    bad = [k for k, a in arrays.items() if a.shape[:1] != (n,)]
+    if bad:
+        raise ResultFileError(f"{path} is inconsistent: {', '.join(bad)} do not have {n} rows", path=str(path))
+    return arrays, metadata
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# ------------------------------------------------------------------------------ the metadata
+def result_metadata(
+    plant: FlexibleRobot,
+    nominal: FlexibleRobot,
+    controller: ControllerConfig | Mapping[str, object],
+    path: Path,
+    macro_tip_frame: str,
+) -> dict[str, object]:
+    """The metadata of a run of ``plant`` under a controller built on ``nominal`` with the
+    settings ``controller`` (a ``ControllerConfig`` or its ``to_dict()``) along ``path``; the
+    macro tip is the frame ``macro_tip_frame``."""
+    from .. import __version__
+
+    settings = dict(controller) if isinstance(controller, Mapping) else controller.to_dict()
+    return {
+        "micromacro_version": __version__,
+        "coordinates": plant.coordinate_names,
+        "plant": describe_robot(plant),
+        "nominal": describe_robot(nominal),
+        "controller": settings,
+        "path": describe_path(path),
+        "macro_tip_frame": macro_tip_frame,
+        "end_effector_frame": plant.end_effector_frame,
+    }
+
+
+def scenario_name(metadata: Mapping[str, object]) -> str | None:
+    """The name of the scenario that ran the result (``metadata["scenario"]["name"]``), if any."""
+    scenario = metadata.get("scenario")
+    name = scenario.get("name") if isinstance(scenario, dict) else None
+    return str(name) if name else None
+
+
+# ------------------------------------------------------------------------------ robots
+def describe_robot(robot: FlexibleRobot) -> dict[str, object]:
+    """What rebuilds ``robot``: its URDF (path and full text) and load options."""
+    return {
+        "urdf": robot.source_path,
+        "urdf_xml": robot.source_xml,
+        "options": robot.options,
+        "end_effector": robot.end_effector_frame,
+    }
+
+
+def robot_from_description(
+    d: Mapping[str, object], *, robot: str = "plant", path: str | os.PathLike[str] | None = None
+) -> FlexibleRobot:
+    """Rebuild the robot saved by :func:`describe_robot`: from its URDF text, or, when the text
+    was not saved, from its URDF file with the saved load options.
+
+    Args:
+        d: the description (``metadata["plant"]`` or ``metadata["nominal"]``).
+        robot: which robot it is (``"plant"`` or ``"nominal"``), for the messages.
+        path: the result file it was read from (None: a result in memory), for the messages.
+
+    Raises:
+        RobotModelError: the robot cannot be rebuilt (bad URDF or options), or neither its URDF
+            text nor its URDF file is available.
+    """
+    from ..exceptions import MicromacroError
+    from ..model.robot import FlexibleRobot, load_robot
+    from ..model.urdf import parse_urdf
+
+    where = str(path) if path is not None else "the result"
+    urdf = d.get("urdf")
+    end_effector = d.get("end_effector")
+    try:
+        options = dict(d.get("options", {}) or {})  # type: ignore[call-overload]
+        if d.get("urdf_xml"):
+            tree = parse_urdf(str(d["urdf_xml"]))
+            return FlexibleRobot(tree, path=urdf, end_effector=end_effector, **options)  # type: ignore[arg-type]
+        if urdf and FilePath(str(urdf)).is_file():
+            return load_robot(str(urdf), end_effector=end_effector, **options)  # type: ignore[arg-type]
+    except (MicromacroError, TypeError) as e:  # TypeError: unexpected load options
+        raise RobotModelError(
+            f"the {robot} robot of {where} cannot be rebuilt: {e}",
+            path=None if path is None else str(path),
+            robot=robot,
+        ) from None
+    raise RobotModelError(
+        f"the {robot} robot model of {where} cannot be found: no URDF text saved and "
+        f"the URDF file {urdf!r} does not exist",
+        path=None if path is None else str(path),
+        robot=robot,
+    )
+
+
+# ------------------------------------------------------------------------------ the path
+def describe_path(path: Path) -> dict[str, object]:
+    """The path's type and its fields (the dataclass fields of ArcPath, LinePath)."""
+    if dataclasses.is_dataclass(path):
+        return {"type": type(path).__name__, **dataclasses.asdict(path)}  # type: ignore[call-overload]
+    return {"type": type(path).__name__}
+
+
+def path_from_description(d: Mapping[str, object]) -> Path:
+    """The path saved by :func:`describe_path` (ArcPath or LinePath); :class:`ResultFileError`
+    when it cannot be rebuilt."""
+    from ..control import paths
+
+    fields = dict(d)
+    kind = fields.pop("type", None)
+    cls = {"ArcPath": paths.ArcPath, "LinePath": paths.LinePath}.get(str(kind))
+    if cls is None:
+        raise ResultFileError(f"cannot rebuild a path of type {kind!r} (known: ArcPath, LinePath)")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    try:
+        return cls(**values)  # type: ignore[arg-type]
+    except TypeError as e:
+        raise ResultFileError(f"cannot rebuild the {kind}: {e}") from None
+
+
+# ------------------------------------------------------------------------------ the controller
+def controller_from_metadata(
+    metadata: Mapping[str, object], *, path: str | os.PathLike[str] | None = None
+) -> ConstraintController:
+    """The controller of the run, rebuilt from the saved nominal robot, path and controller
+    settings (it solves the same rigid reference as the run's controller did). ``path`` is the
+    result file, for the messages. Raises :class:`ResultFileError` when the metadata lacks them."""
+    from ..control.controller import ConstraintController, ControllerConfig
+
+    where = str(path) if path is not None else "the result"
+    desc, settings, path_desc = metadata.get("nominal"), metadata.get("controller"), metadata.get("path")
+    if not (isinstance(desc, dict) and isinstance(settings, dict) and isinstance(path_desc, dict)):
+        raise ResultFileError(
+            f"{where} lacks the nominal robot, controller or path needed to rebuild the controller",
+            path=None if path is None else str(path),
+        )
+    nominal = robot_from_description(desc, robot="nominal", path=path)
+    return ConstraintController(nominal, path_from_description(path_desc), ControllerConfig.from_dict(settings))
