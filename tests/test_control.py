@@ -310,7 +310,7 @@ def test_package_functions_stay_functions_after_their_modules_load():
 
     for module in (
         "simulation",
-        "studies.sweeps",
+        "studies.sweep",
         "studies.compensation",
         "studies.scenarios",
         "control",

@@ -1,4 +1,4 @@
-"""Parameter sweeps on Dask (micromacro.studies.sweeps, ``micromacro sweep``).
+"""Parameter sweeps on Dask (micromacro.studies.sweep, ``micromacro sweep``).
 
 The closed-loop tests use a cheap copy of fig3a (2 s of settling, rest at 1e-2 rad/s): one point
 takes about 2 s; points with a short motion time leave the micro arm's reach within 0.2 s.
@@ -26,7 +26,8 @@ from micromacro import cli
 from micromacro.studies.scenarios import Outcome, Scenario
 from micromacro.studies.scenarios import run as run_scenario
 
-sw = importlib.import_module("micromacro.studies.sweeps")  # the module; ``micromacro.sweep`` is the function
+sw = importlib.import_module("micromacro.studies.sweep")  # the package; ``micromacro.sweep`` is the function
+sw_worker = importlib.import_module("micromacro.studies.sweep.worker")  # where run_point looks up _run_scenario
 REPO = Path(__file__).resolve().parents[1]
 METRIC_COLUMNS = list(sw.METRICS)
 QUIET = {"silence_logs": 40, "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}  # no dashboard, no port 8787
@@ -153,7 +154,7 @@ def _crash_once(marker: str) -> None:
     """Installed on every worker: the first point to start (on any worker) kills its worker."""
     from micromacro.studies.scenarios import run
 
-    s = importlib.import_module("micromacro.studies.sweeps")
+    s = importlib.import_module("micromacro.studies.sweep.worker")
 
     def crashing(sc):  # type: ignore[no-untyped-def]
         try:
@@ -177,7 +178,7 @@ def test_point_of_a_dead_worker_is_retried(cheap, client2, tmp_path):
         vary = {"payload_mass": (12.0, 14.0, 3), "motion_time": (1.0, 1.0, 1)}  # out of reach at 0.2 s
         res = mm.sweep(str(cheap), vary, client=client2, out=tmp_path / "s")
     finally:
-        client2.run(lambda: setattr(sys.modules["micromacro.studies.sweeps"], "_run_scenario", None))
+        client2.run(lambda: setattr(sys.modules["micromacro.studies.sweep.worker"], "_run_scenario", None))
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     assert marker.exists()  # a worker died while running a point
     t = res.table
@@ -302,7 +303,7 @@ def test_unexpected_exception_is_an_error_row_and_the_sweep_goes_on(cheap, inpro
             raise RuntimeError("boom")
         return fake_run(sc)
 
-    monkeypatch.setattr(sw, "_run_scenario", run_or_raise)
+    monkeypatch.setattr(sw_worker, "_run_scenario", run_or_raise)
     res = mm.sweep(str(cheap), {"payload_mass": (10.0, 20.0, 6)}, client=inproc, out=tmp_path / "s")
     t = res.table
     assert t["status"].tolist() == ["ok", "error", "ok", "ok", "ok", "diverged"]
@@ -317,7 +318,7 @@ def test_unexpected_exception_is_an_error_row_and_the_sweep_goes_on(cheap, inpro
 
 
 def test_table_columns_and_json_summary(cheap, inproc, tmp_path, monkeypatch):
-    monkeypatch.setattr(sw, "_run_scenario", fake_run)
+    monkeypatch.setattr(sw_worker, "_run_scenario", fake_run)
     res = mm.sweep(str(cheap), {"payload_mass": (10.0, 20.0, 3), "kp": (50.0, 100.0, 2)}, client=inproc, out=tmp_path)
     t = pd.read_parquet(tmp_path / "sweep.parquet")
     assert list(t.columns) == ["point", "payload_mass", "kp", *sw.METRICS, "status", "message", "wall_s"]
@@ -344,7 +345,7 @@ def test_table_columns_and_json_summary(cheap, inproc, tmp_path, monkeypatch):
     ids=["one-parameter", "samples"],
 )
 def test_figures(cheap, inproc, tmp_path, monkeypatch, vary, samples):
-    monkeypatch.setattr(sw, "_run_scenario", fake_run)
+    monkeypatch.setattr(sw_worker, "_run_scenario", fake_run)
     mm.sweep(str(cheap), vary, samples=samples, client=inproc, out=tmp_path)
     assert (tmp_path / "sweep.png").stat().st_size > 10_000
 
@@ -423,7 +424,7 @@ def test_unreachable_scheduler(cheap, tmp_path, capsys):
 
 
 def test_output_directory_with_another_sweep(cheap, inproc, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(sw, "_run_scenario", fake_run)
+    monkeypatch.setattr(sw_worker, "_run_scenario", fake_run)
     out = tmp_path / "o"
     mm.sweep(str(cheap), {"payload_mass": (10.0, 20.0, 3)}, client=inproc, out=out)
     base = ["sweep", str(cheap), "--out", str(out)]
@@ -451,3 +452,45 @@ def test_output_directory_with_another_sweep(cheap, inproc, tmp_path, monkeypatc
     (stray / "point-000000.json").write_text("{}")
     err = cli_error(["sweep", str(cheap), "--out", str(stray.parent), "--vary", "kp=1:2:2"], capsys)
     assert "sweep.json is missing" in err
+
+
+# ------------------------------------------------------------------------------ status and errors
+def test_statuses_are_one_enum_written_as_their_strings(cheap, inproc, tmp_path, monkeypatch):
+    from micromacro.results.status import Status
+
+    assert [str(s) for s in Status] == [
+        "ok",
+        "infeasible",
+        "out-of-reach",
+        "singular",
+        "diverged",
+        "unsettled",
+        "error",
+    ]
+    assert Outcome("x", "diverged").status is Status.DIVERGED  # a string is converted
+    with pytest.raises(ValueError):
+        Outcome("x", "exploded")
+    monkeypatch.setattr(sw_worker, "_run_scenario", fake_run)
+    res = mm.sweep(str(cheap), {"payload_mass": (10.0, 20.0, 3)}, client=inproc, out=tmp_path)
+    assert res.table["status"].tolist() == ["ok", "ok", "diverged"]
+    records = [json.loads(p.read_text()) for p in sorted((tmp_path / "checkpoints").glob("point-*.json"))]
+    assert [r["status"] for r in records] == ["ok", "ok", "diverged"]  # plain JSON strings on disk
+    assert pd.read_parquet(tmp_path / "sweep.parquet")["status"].tolist() == ["ok", "ok", "diverged"]
+
+
+def test_sweep_errors_carry_their_context(cheap, tmp_path):
+    import pickle
+
+    with pytest.raises(sw.SweepError) as e:
+        mm.sweep(str(cheap), ["kp=2:1:2"])
+    assert e.value.argument == "kp" and "reversed range" in str(e.value)
+    with pytest.raises(sw.SweepError) as e:
+        mm.sweep(str(cheap), ["kp=1:2:2"], client="tcp://127.0.0.1:1", workers=2)
+    assert e.value.argument == "--workers"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(sw.SweepError) as e:
+        mm.sweep(str(cheap), ["kp=1:2:2"], out=tmp_path / "file")
+    assert e.value.out == str(tmp_path / "file")
+    again = pickle.loads(pickle.dumps(e.value))  # a Dask worker may send one back
+    assert type(again) is sw.SweepError and again.out == e.value.out and str(again) == str(e.value)
+    assert sw.SweepError("a message only").argument is None  # the context is optional

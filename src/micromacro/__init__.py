@@ -63,7 +63,7 @@ _LAZY = {
     "compensate": ("micromacro.studies.compensation", "compensate"),
     "Scenario": ("micromacro.studies.scenarios", "Scenario"),
     "run_scenario": ("micromacro.studies.scenarios", "run"),
-    "sweep": ("micromacro.studies.sweeps", "sweep"),
+    "sweep": ("micromacro.studies.sweep", "sweep"),
 }
 
 __all__ = [

@@ -1,5 +1,5 @@
 """``micromacro sweep SCENARIO --vary NAME=LO:HI:N [--vary ...] --out DIR``: a parameter sweep
-or Monte Carlo study of a scenario on Dask (see :mod:`micromacro.studies.sweeps`)."""
+or Monte Carlo study of a scenario on Dask (see :mod:`micromacro.studies.sweep`)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--timeout",
         type=float,
-        default=10.0,
+        default=10.0,  # [s] studies.sweep.DEFAULT_TIMEOUT (not imported: building the parser stays light)
         metavar="SECONDS",
         help="how long to try to reach --scheduler (default 10 s)",
     )
@@ -51,12 +51,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..studies.sweeps import SweepError, sweep
+    from ..exceptions import SweepError
+    from ..studies.sweep import sweep  # looked up when the command runs (tests replace it)
 
     if args.scheduler is not None and args.workers is not None:
-        raise SweepError("--workers sets the size of the local cluster; it cannot be used with --scheduler")
+        raise SweepError(
+            "--workers sets the size of the local cluster; it cannot be used with --scheduler", argument="--workers"
+        )
     if not args.vary:
-        raise SweepError("nothing to vary: give at least one --vary NAME=LO:HI:N")
+        raise SweepError("nothing to vary: give at least one --vary NAME=LO:HI:N", argument="--vary")
     try:
         res = sweep(
             args.scenario,

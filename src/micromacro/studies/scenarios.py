@@ -29,6 +29,7 @@ from ..exceptions import MicromacroError, NotAtRest, OutOfReach, ScenarioError, 
 from ..model.robot import FlexibleRobot, load_robot
 from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
+from ..results.status import Status
 from .compensation import (
     DEFAULT_MAX_SETTLE,
     DEFAULT_REST_VELOCITY,
@@ -61,7 +62,7 @@ KEYS: dict[str, tuple[str, ...]] = {
     "integrator": ("method", "rtol", "atol"),
     "rest": ("settle", "velocity", "max_settle"),
 }
-EXPECTATIONS = ("ok", "infeasible")
+EXPECTATIONS = (Status.OK, Status.INFEASIBLE)  # what a scenario file may expect (``expect = ...``)
 PAPER_CASES = (
     "nominal",
     "fig3a",
@@ -102,39 +103,50 @@ class Scenario:
             p = models_dir() / f"{case}.toml"
             if not p.is_file():
                 raise ScenarioError(
-                    f"unknown case {case!r}; available: {', '.join(available_cases())} (or a .toml path)"
+                    f"unknown case {case!r}; available: {', '.join(available_cases())} (or a .toml path)",
+                    scenario=case,
                 )
         try:
             data = tomllib.loads(p.read_text())
         except tomllib.TOMLDecodeError as e:
-            raise ScenarioError(f"scenario file {p} is malformed: {e}") from None
+            raise ScenarioError(f"scenario file {p} is malformed: {e}", scenario=str(p)) from None
         name = str(data.get("name", p.stem))
         sc = cls(name=name, data=data, source=p)
         sc._validate()
         return sc
 
     def _validate(self) -> None:
-        d = self.data
+        d, src = self.data, str(self.source)
         for key, value in d.items():
             if key not in KEYS or key == "":
                 if key not in KEYS[""]:
                     valid = ", ".join([*KEYS[""], *(f"[{s}]" for s in KEYS if s)])
-                    raise ScenarioError(f"{self.source}: unknown key {key!r}; valid: {valid}")
+                    raise ScenarioError(f"{self.source}: unknown key {key!r}; valid: {valid}", scenario=src, key=key)
             elif not isinstance(value, dict):
-                raise ScenarioError(f"{self.source}: {key!r} must be a [{key}] section")
+                raise ScenarioError(f"{self.source}: {key!r} must be a [{key}] section", scenario=src, key=key)
             else:
                 unknown = [k for k in value if k not in KEYS[key]]
                 if unknown:
                     raise ScenarioError(
                         f"{self.source}: unknown key(s) {', '.join(map(repr, unknown))} in [{key}]; "
-                        f"valid: {', '.join(KEYS[key])}"
+                        f"valid: {', '.join(KEYS[key])}",
+                        scenario=src,
+                        key=f"{key}.{unknown[0]}",
                     )
         if d.get("compensation", "none") not in COMPENSATIONS:
-            raise ScenarioError(f"{self.source}: compensation must be one of {', '.join(COMPENSATIONS)}")
-        if d.get("expect", "ok") not in EXPECTATIONS:
-            raise ScenarioError(f"{self.source}: expect must be one of {', '.join(EXPECTATIONS)}")
+            raise ScenarioError(
+                f"{self.source}: compensation must be one of {', '.join(COMPENSATIONS)}",
+                scenario=src,
+                key="compensation",
+            )
+        if d.get("expect", Status.OK) not in EXPECTATIONS:
+            raise ScenarioError(
+                f"{self.source}: expect must be one of {', '.join(EXPECTATIONS)}", scenario=src, key="expect"
+            )
         if "robot" not in d:
-            raise ScenarioError(f"{self.source}: no 'robot' (the URDF file, relative to the scenario)")
+            raise ScenarioError(
+                f"{self.source}: no 'robot' (the URDF file, relative to the scenario)", scenario=src, key="robot"
+            )
 
     @property
     def robot_path(self) -> FilePath:
@@ -170,7 +182,9 @@ class Scenario:
         path = data.setdefault("path", {})
         for name, value in values.items():
             if name not in valid:
-                raise ScenarioError(f"unknown parameter {name!r}; valid: {', '.join(valid)}")
+                raise ScenarioError(
+                    f"unknown parameter {name!r}; valid: {', '.join(valid)}", scenario=self.name, key=name
+                )
             value = float(value)
             if name == "payload_mass":
                 plant["payload_mass"] = value  # type: ignore[index]
@@ -180,7 +194,9 @@ class Scenario:
                 ctrl[name] = value  # type: ignore[index]
             elif name == "motion_time":
                 if not value > 0:
-                    raise ScenarioError(f"motion_time must be > 0 [s], got {value}")
+                    raise ScenarioError(
+                        f"motion_time must be > 0 [s], got {value}", scenario=self.name, key="motion_time"
+                    )
                 path["w_over_pi"] = 1.0 / value  # type: ignore[index]
             elif name.endswith("_length"):
                 plant.setdefault("lengths", {})[name[: -len("_length")]] = value  # type: ignore[union-attr]
@@ -226,7 +242,9 @@ class Scenario:
             )
         if kind == "line":
             return LinePath(start=tuple(p["start"]), end=tuple(p["end"]), w=w)  # type: ignore[arg-type]
-        raise ScenarioError(f"{self.source}: unknown path type {kind!r}; valid: arc, line")
+        raise ScenarioError(
+            f"{self.source}: unknown path type {kind!r}; valid: arc, line", scenario=str(self.source), key="path.type"
+        )
 
     def controller_config(self) -> ControllerConfig:
         c = self.section("controller")
@@ -271,9 +289,10 @@ class Outcome:
 
     Attributes:
         case: the scenario name.
-        status: ``ok``, ``infeasible`` (the expected failure of a case marked so),
-            ``out-of-reach``, ``singular``, ``diverged``, ``unsettled`` (never came to rest
-            within the settle limit) or ``error``.
+        status: a :class:`~micromacro.results.status.Status` (a string given here is converted):
+            ``ok``, ``infeasible`` (the expected failure of a case marked so), ``out-of-reach``,
+            ``singular``, ``diverged``, ``unsettled`` (never came to rest within the settle
+            limit) or ``error``.
         message: the error message when not ``ok``.
         result: the final run (compensated when the case compensates).
         summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
@@ -282,23 +301,27 @@ class Outcome:
     """
 
     case: str
-    status: str
+    status: Status
     message: str = ""
     result: SimulationResult | None = None
     summary: dict[str, float] = field(default_factory=dict)
     runs: dict[str, SimulationResult] = field(default_factory=dict)
     wall_s: float = 0.0
 
+    def __post_init__(self) -> None:
+        self.status = Status(self.status)
+
     @property
     def expected(self) -> bool:
-        return self.status in ("ok", "infeasible")
+        """True when the case ended as it should (``ok``, or ``infeasible`` when marked so)."""
+        return self.status.expected
 
 
 def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     """Run a scenario's whole procedure; failures become an :class:`Outcome` with a status."""
     sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
     start = time.perf_counter()
-    expect = sc.data.get("expect", "ok")
+    expect = sc.data.get("expect", Status.OK)
     rest = sc.section("rest")
     rest_opts = {
         "settle": float(rest.get("settle", DEFAULT_SETTLE)),  # type: ignore[arg-type]
@@ -337,25 +360,25 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         result.metadata["scenario"] = {"name": sc.name, "source": str(sc.source), "data": sc.data}
         wall = time.perf_counter() - start
         summary["wall_s"] = wall
-        if expect == "infeasible":
+        if expect == Status.INFEASIBLE:
             return Outcome(
                 sc.name,
-                "error",
+                Status.ERROR,
                 "the case is marked infeasible but ran to completion",
                 result,
                 summary,
                 runs,
                 wall,
             )
-        return Outcome(sc.name, "ok", "", result, summary, runs, wall)
+        return Outcome(sc.name, Status.OK, "", result, summary, runs, wall)
     except OutOfReach as e:
-        status = "infeasible" if expect == "infeasible" else "out-of-reach"
+        status = Status.INFEASIBLE if expect == Status.INFEASIBLE else Status.OUT_OF_REACH
         return Outcome(sc.name, status, str(e), wall_s=time.perf_counter() - start)
     except SingularPartition as e:
-        return Outcome(sc.name, "singular", str(e), wall_s=time.perf_counter() - start)
+        return Outcome(sc.name, Status.SINGULAR, str(e), wall_s=time.perf_counter() - start)
     except NotAtRest as e:
-        return Outcome(sc.name, "unsettled", str(e), wall_s=time.perf_counter() - start)
+        return Outcome(sc.name, Status.UNSETTLED, str(e), wall_s=time.perf_counter() - start)
     except SimulationError as e:
-        return Outcome(sc.name, "diverged", str(e), wall_s=time.perf_counter() - start)
+        return Outcome(sc.name, Status.DIVERGED, str(e), wall_s=time.perf_counter() - start)
     except MicromacroError as e:
-        return Outcome(sc.name, "error", str(e), wall_s=time.perf_counter() - start)
+        return Outcome(sc.name, Status.ERROR, str(e), wall_s=time.perf_counter() - start)

@@ -1,0 +1,172 @@
+"""Parameter sweeps and Monte Carlo studies of a scenario, run on Dask.
+
+:func:`sweep` runs a scenario's whole procedure (:func:`micromacro.studies.scenarios.run`) at every
+point of a grid (the product of ``np.linspace(lo, hi, n)`` ranges) or at ``samples`` points drawn
+uniformly in the box ``[lo, hi]`` (a seeded ``numpy`` Generator: the same seed gives the same
+points). The points run on ``dask.distributed``: a :class:`~distributed.LocalCluster` of process
+workers on this machine (one per core, one thread each) unless a client or a scheduler address is
+given; the code path is otherwise the same.
+
+The output directory ``DIR`` holds ``sweep.json`` (the arguments), ``checkpoints/`` (one file per
+finished point, written as it finishes), ``sweep.parquet`` (the table) and ``sweep.png`` (the
+figure); see :mod:`~micromacro.studies.sweep.store`.
+
+Rules for an existing ``DIR``: a ``sweep.json`` with other arguments is refused (choose another
+``DIR``); one with the same arguments is refused unless ``resume=True``, which runs only the
+points that have no checkpoint (and, when none is missing, only rewrites the table and figure).
+``resume=True`` on a new ``DIR`` simply starts the sweep. A point whose procedure fails is a row
+with its :class:`~micromacro.results.status.Status` (``out-of-reach``, ``diverged``,
+``unsettled``, ``singular``, ``error`` for an unexpected exception). A point whose worker dies is
+run again on another worker (see :mod:`~micromacro.studies.sweep.cluster`); a point lost even so
+is a row with status ``error`` and a message starting ``lost:``, but gets no checkpoint:
+``resume`` runs it again.
+
+On an existing cluster (``client`` or ``--scheduler``) the workers need micromacro installed (the
+same version); a shipped case is found in the workers' own installation, while a scenario file of
+your own is sent with the task, its robot file must be at the same path on the workers.
+
+Each worker process keeps the robot models and controllers it built, so the nominal model and
+the controller are built once per worker (:mod:`~micromacro.studies.sweep.worker`;
+:func:`worker_stats` counts the builds).
+
+Modules: ``spec`` (ranges, validation, points, arguments), ``worker`` (a point, the per-worker
+caches), ``cluster`` (the Dask lifecycle), ``store`` (output directory, checkpoints, table,
+summary), ``figure`` (``sweep.png``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ...exceptions import SweepError
+from .cluster import DEFAULT_TIMEOUT, RETRIES, check_cluster_arguments, client_of, connect, default_workers, run_points
+from .figure import plot_sweep
+from .spec import MAX_POINTS, SPEC_VERSION, Range, arguments, describe, make_points, parse_ranges, validate
+from .store import (
+    METRICS,
+    SweepResult,
+    check_out,
+    records_table,
+    summarize,
+    write_checkpoint,
+    write_spec,
+    write_table,
+)
+from .worker import WORKER_ENV_VARS, reset_worker_stats, run_point, worker_stats
+
+if TYPE_CHECKING:
+    from ..scenarios import Scenario
+
+__all__ = [
+    "DEFAULT_TIMEOUT",
+    "MAX_POINTS",
+    "METRICS",
+    "RETRIES",
+    "SPEC_VERSION",
+    "WORKER_ENV_VARS",
+    "Range",
+    "SweepError",
+    "SweepResult",
+    "connect",
+    "default_workers",
+    "make_points",
+    "parse_ranges",
+    "plot_sweep",
+    "records_table",
+    "reset_worker_stats",
+    "run_point",
+    "summarize",
+    "sweep",
+    "validate",
+    "worker_stats",
+]
+
+
+def sweep(
+    scenario: Scenario | str,
+    vary: Mapping[str, object] | list[str] | list[Range],
+    samples: int | None = None,
+    seed: int = 0,
+    client: Any = None,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    workers: int | None = None,
+    *,
+    progress: bool = False,
+    timeout: float = DEFAULT_TIMEOUT,
+    plot: bool = True,
+) -> SweepResult:
+    """Run ``scenario`` at every point of a grid or of ``samples`` random points.
+
+    Args:
+        scenario: a :class:`Scenario`, a shipped case name or a scenario ``.toml`` path.
+        vary: ``{name: (lo, hi, n)}`` (a grid axis ``np.linspace(lo, hi, n)``; ``(lo, hi)``
+            with ``samples``), or ``"LO:HI:N"`` strings; names from ``Scenario.parameter_names``,
+            values in their units.
+        samples, seed: draw ``samples`` points uniformly in the box instead of the grid.
+        client: a :class:`distributed.Client`, or a scheduler address ``tcp://HOST:PORT``
+            (connected within ``timeout`` [s]); default: a LocalCluster of ``workers``
+            process workers (default one per core), one thread each, closed at the end.
+        out: the output directory (see the module docstring); None: write nothing.
+        resume: continue the sweep already in ``out`` (same arguments): run the missing points.
+        progress: a progress bar on stderr.
+        plot: write ``sweep.png``.
+
+    Raises:
+        SweepError: bad arguments, an output directory holding another sweep (or this one
+            without ``resume``), a scheduler that cannot be reached.
+    """
+    from ..scenarios import Scenario
+
+    t0 = time.perf_counter()
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.load(str(scenario))
+    ranges = parse_ranges(vary)
+    validate(sc, ranges, samples)
+    check_cluster_arguments(client, workers)
+    points = make_points(ranges, samples, seed)
+    names = [r.name for r in ranges]
+    args = arguments(sc, ranges, samples, seed, len(points))
+    out_dir = Path(out) if out is not None else None
+    done, new = check_out(out_dir, args, resume, points) if out_dir is not None else ({}, False)
+    resumed = len(done)
+    records: dict[int, dict[str, object]] = dict(done)
+    todo = [i for i in range(len(points)) if i not in done]
+    startup = 0.0
+    builds = None
+    ck = out_dir / "checkpoints" if out_dir is not None else None
+    if todo:
+        t_start = time.perf_counter()
+        with client_of(client, workers, timeout) as cl:
+            startup = time.perf_counter() - t_start
+            if new:
+                write_spec(out_dir, args)  # type: ignore[arg-type]
+            ran, builds = run_points(
+                cl,
+                sc,
+                todo,
+                points,
+                finished=None if ck is None else lambda i, rec: write_checkpoint(ck, i, rec),
+                progress=progress,
+                total=len(points),
+                initial=resumed,
+            )
+            records.update(ran)
+    elif new:
+        write_spec(out_dir, args)  # type: ignore[arg-type]
+    t_fold = time.perf_counter()
+    table = records_table(list(records.values()), names)
+    summary = summarize(table, len(points))
+    summary["ran"] = len(todo)
+    summary["resumed"] = resumed
+    summary["model_builds"] = builds
+    if out_dir is not None:
+        write_table(out_dir, table)
+        if plot:
+            plot_sweep(table, ranges, samples, out_dir / "sweep.png", title=describe(args))
+        summary["out"] = str(out_dir)
+    now = time.perf_counter()
+    return SweepResult(table, summary, out_dir, len(todo), resumed, startup, now - t0, now - t_fold, args)
