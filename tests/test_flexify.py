@@ -21,7 +21,7 @@ from conftest import REPO
 
 import micromacro as mm
 from micromacro import FlexibleLink
-from micromacro.cli import robot as cli_robot
+from micromacro.cli import flexify as cli_robot
 from micromacro.exceptions import LinkNotFound, ParameterError, URDFError
 from micromacro.model.example_robots import available_robots, data_dir, example_robot_urdf, source_urdf
 from micromacro.model.urdf import TAG, child_joints, parse_urdf, read_flexible, tree_bytes

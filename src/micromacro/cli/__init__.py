@@ -1,6 +1,7 @@
 """The ``micromacro`` command line: ``get_argument_parser()``, one module per sub-command, and
 ``main(argv=None)``. Each sub-command module defines ``add_parser(subparsers)`` and keeps its
-heavy imports inside the function that runs it."""
+heavy imports inside the function that runs it. Sub-commands of other packages (the viewer's
+``view``) come through the entry-point group of :mod:`micromacro.cli.registry`."""
 
 from __future__ import annotations
 
@@ -11,14 +12,16 @@ import sys
 
 from .. import __version__
 from ..exceptions import MicromacroError
+from . import registry
 
-# sub-command -> module defining add_parser(subparsers) (which sets ``func``)
+# sub-command -> module defining add_parser(subparsers) (which sets ``func``); ``view`` plugs in
+# the viewer's command (or says that the viewer is missing)
 COMMANDS = {
     "reproduce": "micromacro.cli.reproduce",
     "expand": "micromacro.cli.expand",
     "view": "micromacro.cli.view",
-    "flexify": "micromacro.cli.robot",
-    "inspect": "micromacro.cli.robot",
+    "flexify": "micromacro.cli.flexify",
+    "inspect": "micromacro.cli.inspect",
     "sweep": "micromacro.cli.sweep",
 }
 
@@ -35,6 +38,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
             continue
         done.add(module)
         importlib.import_module(module).add_parser(sub)
+    for name in registry.plugin_commands():  # other packages' commands (not the core's own names)
+        if name not in COMMANDS:
+            registry.add_plugin(sub, name)
     return parser
 
 

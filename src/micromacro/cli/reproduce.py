@@ -55,9 +55,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_table(report)
     if args.view and last is not None:
-        from micromacro.viz.command import view_result  # the viewer, imported only here
+        from .view import view  # the viewer's own command, through the registry
 
-        view_result(str(last))
+        view(last)
     return 1 if failed else 0
 
 

@@ -1,20 +1,36 @@
-"""``micromacro view RESULT.npz [--html OUT.html]``: the browser viewer (micromacro.viz)."""
+"""``micromacro view RESULT.npz [--html OUT.html] [--port P] [--magnify K]``: the browser viewer.
+
+The command belongs to the viewer (``micromacro.viz``), which registers it in the entry-point
+group :data:`micromacro.cli.registry.GROUP`; this module plugs it in (the core never imports the
+viewer), or, when the viewer is not installed, a ``view`` command that says so in one line.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+
+from . import registry
+
+NAME = "view"
+MISSING = (
+    f"the viewer is not installed: no {NAME!r} command in the entry-point group {registry.GROUP} "
+    "(install micromacro with its viewer: pip install -e .)"
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("view", help="animate a simulation result in the browser (meshcat)")
-    p.add_argument("result", help="a result .npz written by simulate / reproduce")
-    p.add_argument("--html", metavar="OUT.html", help="write one self-contained HTML file instead of serving")
-    p.add_argument("--port", type=int, default=None, help="port of the meshcat server (default: a free one)")
-    p.add_argument("--magnify", type=float, default=None, help="deflection magnification factor (default: automatic)")
-    p.set_defaults(func=run)
+    if not registry.add_plugin(sub, NAME):
+        registry.add_unavailable(
+            sub, NAME, MISSING, summary="animate a simulation result in the browser (not installed)"
+        )
 
 
-def run(args: argparse.Namespace) -> int:
-    from micromacro.viz.command import view_result  # the viewer package, imported only here
-
-    return view_result(args.result, html=args.html, port=args.port, magnify=args.magnify)
+def view(result: str | os.PathLike[str]) -> int:
+    """Show the result file ``result`` as ``micromacro view RESULT`` does (``reproduce --view``);
+    returns the command's exit status. Raises what the command raises (a ``MicromacroError``
+    when the viewer is missing or cannot show the file)."""
+    parser = argparse.ArgumentParser(prog="micromacro")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args([NAME, os.fspath(result)])
+    return int(args.func(args) or 0)

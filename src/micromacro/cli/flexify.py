@@ -1,0 +1,156 @@
+"""``micromacro flexify``: mark links of any URDF flexible.
+
+    micromacro flexify IN.urdf --link NAME --EI VALUE [--EI-transverse V] [--modes K]
+        [--shape clamped-free|clamped-mass] [--segments N] [--length L] [--damping Z]
+        [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"] -o OUT.urdf
+
+Every option after a ``--link`` belongs to that link, up to the next ``--link``. ``IN`` may be
+``example-robot-data:<name>`` (the package's own file; its ``package://`` mesh paths are kept,
+they are resolved when the robot is loaded).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+_LINK_KEYS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "damping", "axis")
+
+
+class _LinkGroup(argparse.Action):
+    """``--link NAME`` opens a new group of per-link options."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+        groups = list(getattr(namespace, "link_groups", None) or [])
+        if any(g["link"] == values for g in groups):
+            parser.error(f"--link {values} is given twice")
+        groups.append({"link": values})
+        namespace.link_groups = groups
+
+
+class _LinkOption(argparse.Action):
+    """A per-link option: stored in the group of the last ``--link``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+        groups = getattr(namespace, "link_groups", None) or []
+        if not groups:
+            parser.error(f"{option_string} must follow a --link NAME")
+        if self.dest in groups[-1]:
+            parser.error(f"{option_string} is given twice for --link {groups[-1]['link']}")
+        groups[-1][self.dest] = values
+
+
+def _axis(text: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(a) for a in text.replace(",", " ").split())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not three numbers") from None
+    if len(v) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r} is not three numbers")
+    return v  # type: ignore[return-value]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "flexify",
+        help="mark links of a URDF flexible (adds <flexible> elements, keeps everything else)",
+        description="Mark links of any URDF flexible. Options after --link NAME belong to that link.",
+    )
+    p.add_argument("urdf", help="source URDF (or example-robot-data:<name>)")
+    p.add_argument("-o", "--output", required=True, help="where to write the flexified URDF")
+    p.add_argument("--link", action=_LinkGroup, metavar="NAME", help="a link to make flexible (repeatable)")
+    p.add_argument("--EI", action=_LinkOption, type=float, help="bending stiffness [N m^2] (required)")
+    p.add_argument(
+        "--EI-transverse",
+        dest="EI_transverse",
+        action=_LinkOption,
+        type=float,
+        help="stiffness [N m^2] of the second bending family (about beam x axis): spatial bending",
+    )
+    p.add_argument("--modes", action=_LinkOption, type=int, help="assumed modes per family (default 1)")
+    p.add_argument("--shape", action=_LinkOption, choices=["clamped-free", "clamped-mass"])
+    p.add_argument("--segments", action=_LinkOption, type=int, help="rigid segments (default 8)")
+    p.add_argument("--length", action=_LinkOption, type=float, help="beam length [m] (default: to the child joint)")
+    p.add_argument("--damping", action=_LinkOption, type=float, help="modal damping ratio [-] (default 0)")
+    p.add_argument(
+        "--axis",
+        action=_LinkOption,
+        type=_axis,
+        help='bending axis "X Y Z" in the link frame (default: the joint axis)',
+    )
+    p.add_argument(
+        "--add-frame",
+        nargs=3,
+        action="append",
+        default=[],
+        metavar=("NAME", "PARENT", "XYZ"),
+        help='add a massless link NAME on a fixed joint at "X Y Z" [m] of link PARENT (e.g. a tool '
+        "offset end_effector frame); repeatable",
+    )
+    p.set_defaults(func=run, link_groups=[])
+
+
+def run(args: argparse.Namespace) -> int:
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from ..exceptions import ParameterError
+    from ..files import write_atomic
+    from ..model.frames import add_fixed_frame
+    from ..model.robot import load_robot
+    from ..model.urdf import FlexibleLink, flexify, parse_urdf, tree_bytes
+
+    if not args.link_groups:
+        raise ParameterError("give at least one --link NAME --EI VALUE", name="--link")
+    links: dict[str, FlexibleLink] = {}
+    for g in args.link_groups:
+        if "EI" not in g:
+            raise ParameterError(f"--link {g['link']}: --EI VALUE is required (bending stiffness [N m^2])", name="--EI")
+        links[g["link"]] = FlexibleLink(**{k: g[k] for k in _LINK_KEYS if k in g})
+    src = _source_path(args.urdf)
+    out = Path(args.output)
+    with tempfile.TemporaryDirectory(prefix="micromacro-flexify-") as tmp:
+        if args.add_frame:
+            tree = parse_urdf(src)
+            for name, parent, xyz in args.add_frame:
+                add_fixed_frame(tree, name, parent, _axis_or_error(xyz, name))
+            staged = Path(tmp) / Path(src).name
+            write_atomic(staged, tree_bytes(tree))
+            src = str(staged)
+        # write beside the output, check that it loads, then move it in place
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, candidate = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".urdf")
+        os.close(fd)
+        try:
+            flexify(src, candidate, links)
+            robot = load_robot(candidate)
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(candidate, 0o666 & ~mask)  # a normal file, not the 0600 of a temporary one
+            os.replace(candidate, out)
+        finally:
+            if os.path.exists(candidate):
+                os.unlink(candidate)
+    names = ", ".join(
+        f"{lk} (EI {s.EI:g}" + (f", EI_transverse {s.EI_transverse:g}" if s.EI_transverse else "") + ")"
+        for lk, s in links.items()
+    )
+    print(f"wrote {out}: flexible {names}; coordinates {', '.join(robot.coordinate_names)}")
+    return 0
+
+
+def _axis_or_error(text: str, name: str) -> tuple[float, float, float]:
+    from ..exceptions import ParameterError
+
+    try:
+        return _axis(text)
+    except argparse.ArgumentTypeError as e:
+        raise ParameterError(f"--add-frame {name}: position {e}", name="--add-frame", value=text) from None
+
+
+def _source_path(text: str) -> str:
+    if text.startswith("example-robot-data:"):
+        from ..model.example_robots import source_urdf
+
+        return str(source_urdf(text.split(":", 1)[1]))
+    return text

@@ -1,0 +1,102 @@
+"""``micromacro inspect MODEL [--json]``: what a flexible robot is made of (coordinates, masses,
+flexible links, frequencies, gravity sag, actuators; :func:`micromacro.model.inspection.describe`).
+
+``MODEL`` is a URDF, ``example-robot-data:<name>``, or a scenario (a shipped case name or a
+``.toml`` file: its nominal robot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    q = sub.add_parser(
+        "inspect",
+        help="print a robot's coordinates, masses, flexible links, frequencies, gravity sag and actuators",
+    )
+    q.add_argument("model", help="URDF file, example-robot-data:<name>, or a scenario (case name or .toml)")
+    q.add_argument("--json", action="store_true", help="print one JSON object")
+    q.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..model.inspection import describe
+
+    d = describe(_load_model(args.model))
+    if args.json:
+        print(json.dumps(d, indent=2))
+        return 0
+    _print(d)
+    return 0
+
+
+def _load_model(text: str):  # type: ignore[no-untyped-def]
+    from pathlib import Path
+
+    from ..model.robot import load_robot
+    from ..studies.scenarios import Scenario, available_cases
+
+    if text.endswith(".toml") or (not Path(text).exists() and text in available_cases()):
+        return Scenario.load(text).nominal_robot()
+    return load_robot(text)
+
+
+def _print(d: dict[str, Any]) -> None:
+    def vec(v: list[float], fmt: str = ".4g") -> str:
+        return "(" + ", ".join(format(x, fmt) for x in v) + ")"
+
+    print(f"robot {d['robot']}  ({d['source']})")
+    print(f"\ncoordinates ({len(d['coordinates'])}):")
+    for c in d["coordinates"]:
+        if c["kind"] == "joint":
+            lim = "" if c["limits"] is None else f"  limits [{c['limits'][0]:.4g}, {c['limits'][1]:.4g}] {c['unit']}"
+            print(f"  {c['name']:32s} {c['type']} joint, axis {vec(c['axis'])}{lim}")
+        else:
+            print(f"  {c['name']:32s} modal amplitude of {c['link']} ({c['family']} bending) [m]")
+    print(f"\nlinks (total mass {d['total_mass_kg']:.4g} kg):")
+    for lk in d["links"]:
+        print(f"  {lk['name']:32s} {lk['mass_kg']:10.4g} kg" + ("  flexible" if lk["flexible"] else ""))
+    if d["flexible_links"]:
+        print("\nflexible links:")
+        for f in d["flexible_links"]:
+            print(
+                f"  {f['link']}: {f['shape']}, {f['modes_per_family']} mode(s) per family, {f['segments']} segments, "
+                f"L = {f['length_m']:.4g} m along {vec(f['direction'])}, rho A = {f['rhoA_kg_per_m']:.4g} kg/m, "
+                f"damping ratio {f['damping_ratio']:g}"
+            )
+            for fam in f["families"]:
+                print(
+                    f"    bending about {vec(fam['axis'])}: EI = {fam['EI_Nm2']:g} N m^2  "
+                    f"({', '.join(fam['coordinates'])})"
+                )
+    else:
+        print("\nflexible links: none (rigid robot)")
+    fr = d["natural_frequencies_locked_hz"]
+    if fr:
+        print("\nnatural frequencies, joints locked at the neutral configuration [Hz]:")
+        print("  " + ", ".join(f"{x:.4g}" for x in fr))
+    s = d["static_sag_at_neutral"]
+    if "end_effector_sag_m" in s:
+        print(f"\nstatic gravity sag at the neutral configuration (g = {vec(s['gravity_m_s2'])} m/s^2):")
+        for n, v in s["elastic_coordinates"].items():
+            print(f"  {n:32s} {v * 1e3:9.3f} mm")
+        print(
+            f"  end-effector {d['end_effector']['frame']} moves {s['end_effector_sag_m'] * 1e3:.3f} mm "
+            f"by {vec([x * 1e3 for x in s['end_effector_displacement_m']], '.3f')} mm"
+        )
+    elif d["flexible_links"]:
+        print("\nstatic gravity sag: gravity is off")
+    print(f"\nactuators ({len(d['actuators'])}):")
+    for a in d["actuators"]:
+        eff = (
+            ""
+            if a["effort_limit"] is None or not math.isfinite(a["effort_limit"])
+            else f"  effort limit {a['effort_limit']:g}"
+        )
+        print(f"  {a['name']:32s} drives {', '.join(a['drives'])}{eff}")
+    e = d["end_effector"]
+    print(f"\nend-effector frame {e['frame']} at {vec(e['position_at_neutral_m'])} m (neutral)")
