@@ -364,3 +364,88 @@ def test_magnify_must_be_positive(short_result):
         build_scene(short_result, magnify=0.0)
     meta = json.loads(Path(short_result).with_suffix(".json").read_text())
     assert "plant" in meta and os.path.exists(short_result)
+
+
+# ------------------------------------------------------------------------------ the registry
+def test_the_viewer_plugs_its_command_in_through_an_entry_point():
+    from micromacro.cli import registry
+
+    ep = registry.plugin_commands()["view"]
+    assert ep.group == registry.GROUP == "micromacro.commands" and ep.value == "micromacro.viz.cli:add_parser"
+    # building the command line loads the viewer's command module, not meshcat nor the scene
+    code = (
+        "import sys; from micromacro.cli import get_argument_parser; p = get_argument_parser(); "
+        "print('micromacro.viz.cli' in sys.modules, any(m in ('meshcat', 'micromacro.viz.scene') for m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "False"]
+
+
+@pytest.mark.parametrize("argv", [["view", "r.npz"], ["view", "--html", "x.html", "r.npz"], ["view", "--help"]])
+def test_without_the_viewer_view_says_so_in_one_line(monkeypatch, capsys, tmp_path, argv):
+    from micromacro.cli import registry
+    from micromacro.cli import view as cli_view
+
+    monkeypatch.setattr(registry, "plugin_commands", dict)
+    monkeypatch.setattr(cli, "COMMANDS", {"view": "micromacro.cli.view"})
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("micromacro view: error: the viewer is not installed"), err
+    with pytest.raises(MicromacroError, match="the viewer is not installed"):
+        cli_view.view(tmp_path / "r.npz")  # what reproduce --view calls
+
+
+def test_viewer_errors_carry_their_context(short_result, tmp_path):
+    from micromacro.exceptions import RobotModelError as CoreRobotModelError
+    from micromacro.exceptions import ViewerError as CoreViewerError
+
+    assert RobotModelError is CoreRobotModelError and ViewerError is CoreViewerError  # one definition
+    with socket.socket() as s:
+        s.bind(("", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ViewerError) as e:
+            view_result(short_result, port=port)
+        assert e.value.port == port
+    no_json = _copy_result(short_result, tmp_path / "a.npz", lambda r: None)
+    no_json.with_suffix(".json").unlink()
+    with pytest.raises(RobotModelError) as e:
+        build_scene(no_json)
+    assert e.value.path == str(no_json) and e.value.robot == "plant"
+    with pytest.raises(ResultFileError) as e:
+        build_scene(tmp_path / "nope.npz")
+    assert e.value.path == str(tmp_path / "nope.npz")
+
+
+def test_a_registered_command_that_cannot_load_fails_in_one_line(monkeypatch, capsys):
+    from importlib.metadata import EntryPoint
+
+    from micromacro.cli import registry
+
+    broken = EntryPoint(name="view", value="micromacro.no_such_module:add_parser", group=registry.GROUP)
+    monkeypatch.setattr(registry, "plugin_commands", lambda: {"view": broken})
+    monkeypatch.setattr(cli, "COMMANDS", {"view": "micromacro.cli.view"})
+    assert cli.main(["view", "r.npz"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot be loaded: ModuleNotFoundError" in err, err
+
+
+def test_the_result_schema_round_trips(short_result):
+    """What the simulator wrote is what :func:`result_metadata` builds from the robots, the
+    controller settings and the path rebuilt from it (one format, read and written by the
+    schema); the viewer's modules import no simulator to read it."""
+    from micromacro.results import schema
+
+    meta = SimulationResult.load(short_result).metadata
+    plant = schema.robot_from_description(meta["plant"])
+    nominal = schema.robot_from_description(meta["nominal"], robot="nominal")
+    path = schema.path_from_description(meta["path"])
+    built = schema.result_metadata(plant, nominal, meta["controller"], path, meta["macro_tip_frame"])
+    assert json.loads(json.dumps(built)) == {k: meta[k] for k in built}  # tuples are written as lists
+    assert schema.controller_from_metadata(meta).config.to_dict() == meta["controller"]
+    code = (
+        "import sys, micromacro.viz.scene, micromacro.viz.export, micromacro.viz.command; "
+        "print(sorted(m for m in sys.modules if m.startswith(('micromacro.simulation', 'micromacro.studies'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -22,13 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from meshcat.animation import AnimationClip, AnimationTrack
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from micromacro.exceptions import ParameterError
 from micromacro.model.robot import FlexibleRobot
 from micromacro.results.result import SimulationResult
+
+from .backend import AnimationClip, AnimationTrack
 
 Array = NDArray[np.float64]
 DEFAULT_FPS = 30.0
@@ -87,10 +88,12 @@ def drawn_configurations(robot: FlexibleRobot, q: Array, factor: float) -> Array
 
 def placements(robot: FlexibleRobot, q: Array, frames: list[str]) -> Array:
     """World placements (4x4) of the named frames of the expanded model at each configuration,
-    shape (F, len(frames), 4, 4): Pinocchio's forward kinematics at ``P q``."""
+    shape (F, len(frames), 4, 4): Pinocchio's forward kinematics at ``P q`` (in a Pinocchio
+    ``Data`` of its own: the robot's model is only read)."""
     ids = [frame_id(robot, f) for f in frames]
     out = np.empty((len(q), len(ids), 4, 4))
-    model, data = robot.model, robot.data
+    model = robot.model
+    data = model.createData()
     for k, qk in enumerate(q):
         pin.framesForwardKinematics(model, data, robot.projection @ qk)
         for j, fid in enumerate(ids):
@@ -103,16 +106,17 @@ def frame_id(robot: FlexibleRobot, name: str) -> int:
     model = robot.model
     if model.existFrame(name, pin.FrameType.BODY):
         return model.getFrameId(name, pin.FrameType.BODY)
-    return robot._frame(name)  # raises FrameNotFound with the valid names
+    return robot.frame_id(name)  # raises FrameNotFound with the valid names
 
 
 def arm_length(robot: FlexibleRobot) -> float:
     """Length [m] of the kinematic chain from the root to the end-effector at the neutral
     configuration: the sum of the distances between consecutive joint origins (segments
     included), plus the last joint to the end-effector frame."""
-    model, data = robot.model, robot.data
+    model = robot.model
+    data = model.createData()
     pin.framesForwardKinematics(model, data, np.zeros(model.nq))
-    fid = robot._frame(robot.end_effector_frame)
+    fid = robot.end_effector_frame_id
     chain = []
     j = model.frames[fid].parentJoint
     while j > 0:

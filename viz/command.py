@@ -15,8 +15,7 @@ import threading
 import time
 import warnings as _warnings
 
-import meshcat
-
+from .backend import meshcat
 from .errors import ViewerError
 from .export import export_html
 from .scene import ViewerScene, build_scene
@@ -64,7 +63,7 @@ def view_result(
 def check_port(port: int) -> None:
     """Raise :class:`ViewerError` when ``port`` is not a valid, free TCP port."""
     if not 0 < int(port) < 65536:
-        raise ViewerError(f"port {port} is not a valid TCP port (1-65535)")
+        raise ViewerError(f"port {port} is not a valid TCP port (1-65535)", port=port)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -72,9 +71,9 @@ def check_port(port: int) -> None:
         except OSError as e:
             if e.errno == errno.EADDRINUSE:
                 raise ViewerError(
-                    f"port {port} is in use: choose another --port, or omit --port to take a free one"
+                    f"port {port} is in use: choose another --port, or omit --port to take a free one", port=port
                 ) from None
-            raise ViewerError(f"cannot listen on port {port}: {e.strerror or e}") from None
+            raise ViewerError(f"cannot listen on port {port}: {e.strerror or e}", port=port) from None
 
 
 class Server:
@@ -82,6 +81,7 @@ class Server:
     so that Ctrl-C reaches only this process, which then stops the child."""
 
     def __init__(self, port: int | None = None) -> None:
+        self.port = port
         cmd = [sys.executable, "-u", "-m", "micromacro.viz.server"]
         if port is not None:
             cmd += ["--port", str(int(port))]
@@ -103,15 +103,17 @@ class Server:
                 line = self.lines.get(timeout=max(deadline - time.monotonic(), 0.0))
             except queue.Empty:
                 self.close()
-                raise ViewerError(f"the meshcat server did not start within {SERVER_START_TIMEOUT:.0f} s") from None
+                raise ViewerError(
+                    f"the meshcat server did not start within {SERVER_START_TIMEOUT:.0f} s", port=port
+                ) from None
             if line is None:
                 self.close()
-                raise ViewerError(f"the meshcat server exited before it was ready (port {port or 'auto'})")
+                raise ViewerError(f"the meshcat server exited before it was ready (port {port or 'auto'})", port=port)
             key, _, value = line.strip().partition("=")
             if key == "error":
                 self.close()
                 hint = ": choose another --port, or omit --port to take a free one" if "in use" in value else ""
-                raise ViewerError(value + hint)
+                raise ViewerError(value + hint, port=port)
             info[key] = value
         self.zmq_url, self.web_url = info["zmq_url"], info["web_url"]
 
@@ -128,7 +130,9 @@ class Server:
     def wait(self) -> None:
         while self.proc.poll() is None:
             time.sleep(0.25)
-        raise ViewerError(f"the meshcat server stopped unexpectedly (exit status {self.proc.returncode})")
+        raise ViewerError(
+            f"the meshcat server stopped unexpectedly (exit status {self.proc.returncode})", port=self.port
+        )
 
     def close(self) -> None:
         if self.proc.poll() is None:

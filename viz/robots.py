@@ -3,7 +3,8 @@
 A :class:`~micromacro.results.result.SimulationResult` stores the plant's and the nominal robot's URDF
 text and load options (``metadata["plant"]``, ``metadata["nominal"]``), the controller settings
 and the path, so the scene is rebuilt from the result alone: no file outside it is needed except
-the mesh files a URDF may reference.
+the mesh files a URDF may reference. The result is read through :mod:`micromacro.results`
+(``result`` and ``schema``) only.
 """
 
 from __future__ import annotations
@@ -14,16 +15,16 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from micromacro.exceptions import MicromacroError, ResultFileError
+from micromacro.exceptions import ResultFileError, RobotModelError
 from micromacro.model.robot import FlexibleRobot
 from micromacro.results.result import SimulationResult
+from micromacro.results.schema import controller_from_metadata, robot_from_description, scenario_name
 
-from .errors import RobotModelError
+from .backend import mg
 
 Array = NDArray[np.float64]
 DEFAULT_RGBA = (0.6, 0.6, 0.6, 1.0)
@@ -31,12 +32,11 @@ EE_TOLERANCE = 1e-6  # [m] the rebuilt plant must reproduce the saved end-effect
 
 
 def load_result(result: SimulationResult | str | os.PathLike[str]) -> tuple[SimulationResult, str]:
-    """(result, a name for it). A path is read with :meth:`SimulationResult.load`, which raises
-    :class:`~micromacro.exceptions.ResultFileError` for a missing or corrupt file."""
+    """(result, a name for it: its scenario's name, or its file's stem). A path is read with
+    :meth:`SimulationResult.load`, which raises :class:`~micromacro.exceptions.ResultFileError`
+    for a missing or corrupt file."""
     if isinstance(result, SimulationResult):
-        scenario = result.metadata.get("scenario")
-        name = scenario.get("name") if isinstance(scenario, dict) else None
-        return result, str(name or "result")
+        return result, scenario_name(result.metadata) or "result"
     path = Path(result)
     loaded = SimulationResult.load(path)
     return loaded, path.stem
@@ -45,88 +45,55 @@ def load_result(result: SimulationResult | str | os.PathLike[str]) -> tuple[Simu
 def plant_robot(result: SimulationResult, where: str = "the result") -> FlexibleRobot:
     """The plant robot the result was simulated with, checked against the result: same
     coordinates, and it reproduces the saved end-effector path (first, middle and last sample)
-    within :data:`EE_TOLERANCE`. Raises :class:`RobotModelError` otherwise."""
+    within :data:`EE_TOLERANCE`. Raises :class:`RobotModelError` otherwise. ``where`` names the
+    result (its path) in the messages."""
+    path = None if where == "the result" else where
     desc = result.metadata.get("plant")
     if not isinstance(desc, dict):
-        raise RobotModelError(f"{where} has no robot model (metadata 'plant' is missing: is its .json file beside it?)")
-    robot = _robot_from(desc, where, "plant")
+        raise RobotModelError(
+            f"{where} has no robot model (metadata 'plant' is missing: is its .json file beside it?)",
+            path=path,
+            robot="plant",
+        )
+    robot = robot_from_description(desc, robot="plant", path=path)
     n = result.q.shape[1] if result.q.ndim == 2 else -1
     if n != robot.nq:
         raise RobotModelError(
             f"{where} has {n} coordinates per sample but its robot model has {robot.nq} "
-            f"({', '.join(robot.coordinate_names)}): the result and its model do not match"
+            f"({', '.join(robot.coordinate_names)}): the result and its model do not match",
+            path=path,
+            robot="plant",
         )
     names = result.metadata.get("coordinates")
     if names is not None and list(names) != robot.coordinate_names:  # type: ignore[call-overload]
         raise RobotModelError(
             f"{where} names its coordinates {list(names)} but its robot model has "  # type: ignore[call-overload]
-            f"{robot.coordinate_names}: the result and its model do not match"
+            f"{robot.coordinate_names}: the result and its model do not match",
+            path=path,
+            robot="plant",
         )
     if not np.all(np.isfinite(result.q)):
-        raise ResultFileError(f"{where} holds non-finite coordinates")
+        raise ResultFileError(f"{where} holds non-finite coordinates", path=path)
     if len(result.t):
         idx = sorted({0, len(result.t) // 2, len(result.t) - 1})
         err = max(float(np.linalg.norm(robot.end_effector_position(result.q[i]) - result.ee[i])) for i in idx)
         if err > EE_TOLERANCE:
             raise RobotModelError(
                 f"the robot model rebuilt from {where} puts the end-effector {err:.3g} m away from the "
-                f"saved end-effector path: the result and its model do not match"
+                f"saved end-effector path: the result and its model do not match",
+                path=path,
+                robot="plant",
             )
     return robot
 
 
-def _robot_from(desc: dict[str, object], where: str, which: str) -> FlexibleRobot:
-    from micromacro.model.robot import load_robot
-    from micromacro.results.schema import robot_from_description
-
-    try:
-        if desc.get("urdf_xml"):
-            return robot_from_description(desc)
-        urdf = desc.get("urdf")
-        if urdf and Path(str(urdf)).is_file():
-            opts = dict(desc.get("options", {}) or {})  # type: ignore[call-overload]
-            return load_robot(str(urdf), end_effector=desc.get("end_effector"), **opts)  # type: ignore[arg-type]
-    except MicromacroError as e:
-        raise RobotModelError(f"the {which} robot of {where} cannot be rebuilt: {e}") from None
-    except TypeError as e:  # unexpected load options
-        raise RobotModelError(f"the {which} robot of {where} cannot be rebuilt: {e}") from None
-    raise RobotModelError(
-        f"the {which} robot model of {where} cannot be found: no URDF text saved and "
-        f"the URDF file {desc.get('urdf')!r} does not exist"
-    )
-
-
 def reference_joints(result: SimulationResult, times: Array, where: str = "the result") -> tuple[FlexibleRobot, Array]:
-    """The rigid nominal robot and the reference joint angles q_r(t) at ``times`` [s]: the
-    reference is re-solved from the saved nominal robot, path and controller settings (as the
+    """The rigid nominal robot and the reference joint angles q_r(t) [rad, m] at ``times`` [s]:
+    the reference is re-solved from the saved nominal robot, path and controller settings (as the
     controller solved it). Raises :class:`MicromacroError` when it cannot be."""
-    from micromacro.control import ConstraintController, ControllerConfig
-
-    meta = result.metadata
-    desc, ctrl, path_desc = meta.get("nominal"), meta.get("controller"), meta.get("path")
-    if not (isinstance(desc, dict) and isinstance(ctrl, dict) and isinstance(path_desc, dict)):
-        raise MicromacroError(f"{where} lacks the nominal robot, controller or path needed to rebuild the reference")
-    nominal = _robot_from(desc, where, "nominal")
-    path = path_from_description(path_desc)
-    controller = ConstraintController(nominal, path, ControllerConfig.from_dict(ctrl))
+    controller = controller_from_metadata(result.metadata, path=None if where == "the result" else where)
     joints = np.array([controller.reference(float(t))[0] for t in times])
     return controller.macro_law.rigid, joints
-
-
-def path_from_description(d: dict[str, object]) -> object:
-    """The path saved by :func:`micromacro.simulation.describe_path` (ArcPath or LinePath)."""
-    from micromacro.control import paths
-
-    d = dict(d)
-    kind = d.pop("type", None)
-    cls = {"ArcPath": paths.ArcPath, "LinePath": paths.LinePath}.get(str(kind))
-    if cls is None:
-        raise MicromacroError(f"cannot rebuild a path of type {kind!r} (known: ArcPath, LinePath)")
-    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-    try:
-        return cls(**fields)
-    except TypeError as e:
-        raise MicromacroError(f"cannot rebuild the {kind}: {e}") from None
 
 
 # ------------------------------------------------------------------------------ visuals

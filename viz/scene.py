@@ -25,11 +25,7 @@ import os
 import warnings as _warnings
 from dataclasses import dataclass, field
 
-import meshcat
-import meshcat.geometry as mg
 import numpy as np
-from meshcat.animation import Animation
-from meshcat.commands import SetAnimation
 from numpy.typing import NDArray
 
 from micromacro.exceptions import ParameterError
@@ -46,7 +42,10 @@ from .animation import (
     transform_clip,
     visibility_clip,
 )
+from .backend import Animation, SetAnimation, meshcat, mg
+from .page import page
 from .robots import Visual, link_visuals, load_result, plant_robot, reference_joints, slice_flexible
+from .theme import COLORS, REFERENCE_OPACITY
 
 Array = NDArray[np.float64]
 ROOT = "/meshcat"
@@ -56,13 +55,6 @@ PATHS = {
     "robot": f"{ROOT}/robot",
     "reference": f"{ROOT}/reference",
 }
-COLORS = {
-    "desired": 0xD62728,
-    "end_effector": 0x1F3F99,
-    "macro_tip": 0x8E2BB0,
-    "reference": 0x5B7FA6,
-}
-REFERENCE_OPACITY = 0.28
 MAX_TRAIL_PIECES = 150
 ASSUMED_ASPECT = 16 / 10  # width / height the camera distance is fitted for
 FOV_DEG = 30.0  # [deg] vertical field of view (meshcat's default 75 distorts a figure-like view)
@@ -83,8 +75,6 @@ class RecordingWindow:
         self.commands.append(command)
 
     def get_scene(self) -> str:
-        from .export import page
-
         return page(self.commands)
 
 
@@ -162,8 +152,6 @@ class ViewerScene:
 
     def html(self) -> str:
         """One self-contained HTML page (viewer JavaScript included) playing the animation."""
-        from .export import page
-
         return page(self.commands, scene=self)
 
     def send_to(self, vis: meshcat.Visualizer) -> meshcat.Visualizer:
@@ -212,7 +200,7 @@ def build_scene(
     q_draw = drawn_configurations(plant, frames.q, factor)
 
     # the plant: one node per link that carries visuals, plus the two markers
-    visuals = slice_flexible(plant, link_visuals(plant._expanded_tree, plant.source_path, warnings))
+    visuals = slice_flexible(plant, link_visuals(plant.expanded_tree(), plant.source_path, warnings))
     links = list(dict.fromkeys(v.link for v in visuals))
     tip_frame = str(res.metadata.get("macro_tip_frame") or _macro_tip_frame(res, plant))
     marker_frames = [plant.end_effector_frame, tip_frame]
@@ -226,7 +214,7 @@ def build_scene(
     if reference:
         try:
             rigid, joints = reference_joints(res, frames.times, where)
-            ghost_visuals = link_visuals(rigid._expanded_tree, rigid.source_path, None)
+            ghost_visuals = link_visuals(rigid.expanded_tree(), rigid.source_path, None)
             ghost_links = list(dict.fromkeys(v.link for v in ghost_visuals))
             ghost_mats = placements(rigid, joints, [*ghost_links, tip_frame])
             saved = np.column_stack([np.interp(frames.times, res.t, c) for c in res.reference_macro_tip.T])
