@@ -193,7 +193,7 @@ def test_flexible_link_visuals_bend_with_the_segments(write_urdf):
     from micromacro.model.robot import load_robot
 
     robot: FlexibleRobot = load_robot(path)
-    visuals = slice_flexible(robot, link_visuals(robot._expanded_tree, str(path), []))
+    visuals = slice_flexible(robot, link_visuals(robot.expanded_tree(), str(path), []))
     links = {v.link for v in visuals}
     assert {f"beam__seg{j}" for j in range(4)} <= links
     # every piece, placed by its segment at rest, lies in its quarter of the beam
