@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from micromacro.studies.scenarios import Scenario, run
 
-    sw = importlib.import_module("micromacro.studies.sweeps")
+    sw = importlib.import_module("micromacro.studies.sweep")
     with tempfile.TemporaryDirectory() as tmp:
         scenario = args.scenario or str(short_fig3a(Path(tmp)))
         base = Scenario.load(scenario)

@@ -21,7 +21,8 @@ from conftest import REPO
 
 import micromacro as mm
 from micromacro import FlexibleLink
-from micromacro.cli import robot as cli_robot
+from micromacro.cli import flexify as cli_flexify
+from micromacro.cli import inspect as cli_inspect
 from micromacro.exceptions import LinkNotFound, ParameterError, URDFError
 from micromacro.model.example_robots import available_robots, data_dir, example_robot_urdf, source_urdf
 from micromacro.model.urdf import TAG, child_joints, parse_urdf, read_flexible, tree_bytes
@@ -84,9 +85,11 @@ EXTRAS_URDF = """<?xml version="1.0"?>
 
 
 def cli(argv: list[str] | str) -> int:
-    """Run ``micromacro flexify`` / ``inspect`` through their own parser (cli_robot.add_parser)."""
+    """Run ``micromacro flexify`` / ``inspect`` through their own parsers (their add_parser)."""
     parser = argparse.ArgumentParser(prog="micromacro")
-    cli_robot.add_parser(parser.add_subparsers(dest="command", required=True))
+    sub = parser.add_subparsers(dest="command", required=True)
+    cli_flexify.add_parser(sub)
+    cli_inspect.add_parser(sub)
     args = parser.parse_args(shlex.split(argv) if isinstance(argv, str) else argv)
     return args.func(args)
 
@@ -300,10 +303,11 @@ def test_cli_bad_groups(tmp_path, capsys):
 def test_cli_registry_maps_both_commands():
     from micromacro.cli import COMMANDS
 
-    assert COMMANDS["flexify"] == COMMANDS["inspect"] == "micromacro.cli.robot"
+    assert COMMANDS["flexify"] == "micromacro.cli.flexify" and COMMANDS["inspect"] == "micromacro.cli.inspect"
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    cli_robot.add_parser(sub)
+    cli_flexify.add_parser(sub)
+    cli_inspect.add_parser(sub)
     assert set(sub.choices) == {"flexify", "inspect"}
     # copying the tree keeps it equal: a sanity check of the comparison used above
     tree = parse_urdf(source_urdf("ur5"))

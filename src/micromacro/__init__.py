@@ -24,11 +24,14 @@ from .exceptions import (
     ParameterError,
     PathError,
     ResultFileError,
+    RobotModelError,
     ScenarioError,
     SimulationError,
     SingularPartition,
     StateError,
+    SweepError,
     URDFError,
+    ViewerError,
 )
 
 __version__ = "0.1.0"
@@ -38,12 +41,14 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from .control.paths import ArcPath, LinePath
     from .model.robot import FlexibleRobot, load_robot
     from .model.urdf import FlexibleLink, flexify
+    from .model.workspace import Workspace
     from .results.result import SimulationResult
+    from .results.status import Status
     from .simulation import closed_loop_equilibrium, simulate
     from .studies.compensation import compensate
     from .studies.scenarios import Scenario
     from .studies.scenarios import run as run_scenario
-    from .studies.sweeps import sweep
+    from .studies.sweep import sweep
 
 # name -> (module, attribute), imported on first use
 _LAZY = {
@@ -54,6 +59,8 @@ _LAZY = {
     "simulate": ("micromacro.simulation", "simulate"),
     "closed_loop_equilibrium": ("micromacro.simulation", "closed_loop_equilibrium"),
     "SimulationResult": ("micromacro.results.result", "SimulationResult"),
+    "Status": ("micromacro.results.status", "Status"),
+    "Workspace": ("micromacro.model.workspace", "Workspace"),
     "ConstraintController": ("micromacro.control", "ConstraintController"),
     "ControllerConfig": ("micromacro.control", "ControllerConfig"),
     "ErrorGains": ("micromacro.control", "ErrorGains"),
@@ -63,7 +70,7 @@ _LAZY = {
     "compensate": ("micromacro.studies.compensation", "compensate"),
     "Scenario": ("micromacro.studies.scenarios", "Scenario"),
     "run_scenario": ("micromacro.studies.scenarios", "run"),
-    "sweep": ("micromacro.studies.sweeps", "sweep"),
+    "sweep": ("micromacro.studies.sweep", "sweep"),
 }
 
 __all__ = [
@@ -85,13 +92,18 @@ __all__ = [
     "ParameterError",
     "PathError",
     "ResultFileError",
+    "RobotModelError",
     "Scenario",
     "ScenarioError",
     "SimulationError",
     "SimulationResult",
     "SingularPartition",
     "StateError",
+    "Status",
+    "SweepError",
     "URDFError",
+    "ViewerError",
+    "Workspace",
     "__version__",
     "closed_loop_equilibrium",
     "compensate",
