@@ -296,6 +296,111 @@ def test_missing_file(tmp_path):
         mm.load_robot(tmp_path / "missing.urdf")
 
 
+# ---------------------------------------------------------------- the URDF graph
+_BODY = '<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>'
+_CHAIN_LINKS = ("a", "b", "c")
+_CHAIN_JOINTS = (("j1", "a", "b"), ("j2", "b", "c"))
+
+
+def graph_urdf(links=_CHAIN_LINKS, joints=_CHAIN_JOINTS) -> str:
+    """A URDF of ``links`` (1 kg each) joined by revolute ``joints`` (name, parent, child); a
+    parent or child of None leaves that element out."""
+    parts = [f'<link name="{lk}">{_BODY}</link>' for lk in links]
+    for name, parent, child in joints:
+        ends = "".join(f'<{end} link="{lk}"/>' for end, lk in (("parent", parent), ("child", child)) if lk)
+        parts.append(
+            f'<joint name="{name}" type="revolute">{ends}<origin xyz="0.5 0 0"/><axis xyz="0 0 1"/>'
+            '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+        )
+    return '<?xml version="1.0"?>\n<robot name="graph">\n  ' + "\n  ".join(parts) + "\n</robot>\n"
+
+
+GRAPH_CASES = {
+    # a link with two parent joints: Pinocchio built it silently, coordinates ['j1', 'j3', 'j3']
+    "two-parents": (
+        graph_urdf(joints=(*_CHAIN_JOINTS, ("j3", "a", "c"))),
+        "link 'c' is the child of two joints, 'j2' and 'j3'; a link has at most one parent joint (a URDF is a tree)",
+        ("c", "j3"),
+    ),
+    "missing-parent": (
+        graph_urdf(joints=(("j1", "a", "b"), ("j2", "bb", "c"))),
+        "joint 'j2' names the parent link 'bb', which does not exist; the links are: a, b, c",
+        ("bb", "j2"),
+    ),
+    "missing-child": (
+        graph_urdf(joints=(("j1", "a", "b"), ("j2", "b", "d"))),
+        "joint 'j2' names the child link 'd', which does not exist; the links are: a, b, c",
+        ("d", "j2"),
+    ),
+    "no-child-element": (
+        graph_urdf(joints=(("j1", "a", "b"), ("j2", "b", None))),
+        "joint 'j2' has no <child link=...>; a joint joins a parent link to a child link",
+        (None, "j2"),
+    ),
+    "joint-name-twice": (
+        graph_urdf(joints=(("j1", "a", "b"), ("j1", "b", "c"))),
+        "joint name 'j1' is used twice; every joint needs its own name",
+        (None, "j1"),
+    ),
+    "link-name-twice": (
+        graph_urdf(links=("a", "b", "b"), joints=(("j1", "a", "b"),)),
+        "link name 'b' is used twice; every link needs its own name",
+        ("b", None),
+    ),
+    "cycle": (
+        graph_urdf(links=("a", "b", "c", "d"), joints=(("j1", "a", "b"), ("j2", "c", "d"), ("j3", "d", "c"))),
+        "the joints 'j2', 'j3' form a cycle (c -> d -> c); a URDF is a tree: following parent links must end "
+        "at the root link",
+        ("c", "j2"),
+    ),
+    "self-loop": (
+        graph_urdf(joints=(*_CHAIN_JOINTS, ("j3", "a", "a"))),
+        "the joints 'j3' form a cycle (a -> a); a URDF is a tree: following parent links must end at the root link",
+        ("a", "j3"),
+    ),
+    "two-roots": (
+        graph_urdf(links=("a", "b", "c", "x"), joints=_CHAIN_JOINTS),
+        "more than one root link (a link that is no joint's child): 'a', 'x'; a URDF has one root: attach the "
+        "others to the tree by a joint each",
+        ("x", None),
+    ),
+    "no-link": (graph_urdf(links=(), joints=()), "no <link>; a URDF needs at least one link (its root)", (None, None)),
+}
+
+
+@pytest.mark.parametrize(("text", "message", "where"), GRAPH_CASES.values(), ids=GRAPH_CASES.keys())
+def test_a_urdf_that_is_not_one_tree_is_refused(write_urdf, text, message, where):
+    """Each bad graph is refused when the URDF is read, in one line naming the link or joint."""
+    path = write_urdf(text)
+    with pytest.raises(URDFError) as e:
+        mm.load_robot(path)
+    assert str(e.value) == f"URDF {path}: {message}"  # one line
+    assert (e.value.path, e.value.link, e.value.joint) == (str(path), *where)
+
+
+def test_the_graph_check_guards_every_way_in(write_urdf, tmp_path):
+    """parse_urdf (file or text), FlexibleRobot built from a tree in memory and flexify all refuse
+    the link with two parent joints; the same chain without the extra joint loads as j1, j2."""
+    import xml.etree.ElementTree as ET
+
+    from micromacro.model.robot import FlexibleRobot
+    from micromacro.model.urdf import parse_urdf
+
+    text = GRAPH_CASES["two-parents"][0]
+    path = write_urdf(text)
+    two_parents = "link 'c' is the child of two joints, 'j2' and 'j3'"
+    with pytest.raises(URDFError, match=f"^URDF {re.escape(str(path))}: {two_parents}"):
+        parse_urdf(path)
+    with pytest.raises(URDFError, match=f"^the URDF: {two_parents}"):
+        parse_urdf(text)
+    with pytest.raises(URDFError, match=f"^the URDF: {two_parents}"):
+        FlexibleRobot(ET.ElementTree(ET.fromstring(text)))
+    with pytest.raises(URDFError, match=two_parents):
+        mm.flexify(path, tmp_path / "out.urdf", {"b": FlexibleLink(EI=10.0)})
+    assert not (tmp_path / "out.urdf").exists()
+    assert mm.load_robot(write_urdf(graph_urdf(), "chain.urdf")).coordinate_names == ["j1", "j2"]
+
+
 # ---------------------------------------------------------------- bad states
 COORDS = r"\['joint1', 'joint2', 'joint3', 'joint4', 'link1:mode1', 'link2:mode1'\]"
 Q0 = np.zeros(6)

@@ -50,10 +50,14 @@ def _rebuild(cls: type[MicromacroError], message: str) -> MicromacroError:
 class URDFError(MicromacroError):
     """A URDF file is malformed, inconsistent or uses something the library does not support.
 
-    ``path`` is the URDF file when it is known."""
+    ``path`` is the URDF file, ``link`` and ``joint`` the link and joint concerned, when known."""
 
-    def __init__(self, message: str, *, path: str | None = None) -> None:
+    def __init__(
+        self, message: str, *, path: str | None = None, link: str | None = None, joint: str | None = None
+    ) -> None:
         self.path = path
+        self.link = link
+        self.joint = joint
         super().__init__(message)
 
 
@@ -64,7 +68,10 @@ class LinkNotFound(URDFError):
     def __init__(self, name: str, available: list[str], what: str = "link") -> None:
         self.name = name
         self.available = list(available)
-        super().__init__(f"unknown {what} {name!r}; the robot has: {', '.join(self.available) or '(none)'}")
+        super().__init__(
+            f"unknown {what} {name!r}; the robot has: {', '.join(self.available) or '(none)'}",
+            link=name if what == "link" else None,
+        )
 
 
 class FrameNotFound(LinkNotFound):

@@ -4,10 +4,11 @@ lies in its link's frame.
 Every helper works on a parsed URDF (``xml.etree.ElementTree``): ``<origin xyz rpy>`` as a
 Pinocchio SE3 (positions [m], angles [rad]), ``<inertial>`` as a spatial inertia (mass [kg],
 centre of mass [m], rotational inertia [kg m^2] about the centre of mass), the joints around a
-link, and :func:`beam_geometry`: a flexible link's length, beam direction and bending axes
-(NOTES.md, "Mode shapes"). :mod:`micromacro.model.urdf` (``flexify``), the expansion into
-segments (:mod:`micromacro.model.expand`) and the parameter edits (:mod:`micromacro.model.edits`)
-all read and write URDF geometry through this module, which imports none of them.
+link, :func:`check_graph` (the links and joints form one tree) and :func:`beam_geometry`: a
+flexible link's length, beam direction and bending axes (NOTES.md, "Mode shapes").
+:mod:`micromacro.model.urdf` (``parse_urdf``, ``flexify``), the expansion into segments
+(:mod:`micromacro.model.expand`) and the parameter edits (:mod:`micromacro.model.edits`) all read
+and write URDF geometry through this module, which imports none of them.
 """
 
 from __future__ import annotations
@@ -92,6 +93,101 @@ def set_inertial(link_el: ET.Element, inertia: pin.Inertia) -> None:
         izz=repr(float(i[2, 2])),
     )
     link_el.insert(0, el)
+
+
+def check_graph(tree: ET.ElementTree | ET.Element, source: str | None = None) -> None:
+    """Check that the URDF's links and joints form one tree, as a URDF must.
+
+    Every link and joint has a name, used once; every joint has a ``<parent link>`` and a
+    ``<child link>`` that exist; no link is the child of two joints; no chain of joints closes
+    on itself; exactly one link (the root) is no joint's child. Pinocchio checks none of this
+    (a link with two parent joints builds silently as a wrong model).
+
+    Args:
+        tree: the parsed URDF (or its ``<robot>`` element).
+        source: the URDF file, for the messages (``None``: text or a tree built in memory).
+
+    Raises:
+        URDFError: one line naming the offending link or joint and what is valid (``path`` is
+            ``source``, ``link`` / ``joint`` the item concerned).
+    """
+    root = tree.getroot() if isinstance(tree, ET.ElementTree) else tree
+    where = f"URDF {source}" if source else "the URDF"
+
+    def fail(message: str, *, link: str | None = None, joint: str | None = None) -> URDFError:
+        return URDFError(f"{where}: {message}", path=source, link=link, joint=joint)
+
+    links: list[str] = []  # in file order, for the messages
+    known: set[str] = set()
+    for i, lk in enumerate(root.findall("link"), start=1):
+        name = lk.get("name")
+        if not name:
+            raise fail(f"<link> number {i} has no name; every link needs a unique name=")
+        if name in known:
+            raise fail(f"link name {name!r} is used twice; every link needs its own name", link=name)
+        links.append(name)
+        known.add(name)
+    if not links:
+        raise fail("no <link>; a URDF needs at least one link (its root)")
+    joint_names: set[str] = set()
+    parent_of: dict[str, tuple[str, str]] = {}  # child link -> (joint, parent link)
+    for i, j in enumerate(root.findall("joint"), start=1):
+        name = j.get("name")
+        if not name:
+            raise fail(f"<joint> number {i} has no name; every joint needs a unique name=")
+        if name in joint_names:
+            raise fail(f"joint name {name!r} is used twice; every joint needs its own name", joint=name)
+        joint_names.add(name)
+        ends: dict[str, str] = {}
+        for end in ("parent", "child"):
+            el = j.find(end)
+            link = None if el is None else el.get("link")
+            if not link:
+                raise fail(
+                    f"joint {name!r} has no <{end} link=...>; a joint joins a parent link to a child link", joint=name
+                )
+            if link not in known:
+                raise fail(
+                    f"joint {name!r} names the {end} link {link!r}, which does not exist; the links are: "
+                    f"{', '.join(links)}",
+                    link=link,
+                    joint=name,
+                )
+            ends[end] = link
+        child = ends["child"]
+        if child in parent_of:
+            raise fail(
+                f"link {child!r} is the child of two joints, {parent_of[child][0]!r} and {name!r}; "
+                "a link has at most one parent joint (a URDF is a tree)",
+                link=child,
+                joint=name,
+            )
+        parent_of[child] = (name, ends["parent"])
+    reaches_root: set[str] = set()
+    for start in links:  # walk up from every link: a tree reaches its root, a cycle comes back
+        chain, on_chain, link = [start], {start}, start
+        while link in parent_of and link not in reaches_root:
+            link = parent_of[link][1]
+            if link in on_chain:
+                loop = chain[chain.index(link) :][::-1]  # parent to child
+                joints = [parent_of[lk][0] for lk in loop]
+                path = " -> ".join([link, *loop])
+                raise fail(
+                    f"the joints {', '.join(map(repr, joints))} form a cycle ({path}); a URDF is a tree: "
+                    "following parent links must end at the root link",
+                    link=link,
+                    joint=joints[0],
+                )
+            chain.append(link)
+            on_chain.add(link)
+        reaches_root.update(chain)
+    roots = [lk for lk in links if lk not in parent_of]
+    if len(roots) > 1:
+        raise fail(
+            f"more than one root link (a link that is no joint's child): {', '.join(map(repr, roots))}; a URDF "
+            f"has one root: attach the others to the tree by a joint each",
+            link=roots[1],
+        )
 
 
 def parent_joint(root: ET.Element, link: str) -> ET.Element | None:

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
 from .expand import ExpandedLink, expand_tree, with_mimic
-from .geometry import inertia_of
+from .geometry import check_graph, inertia_of
 from .modes import SHAPES
 from .passes import dynamics_and_frame
 from .projection import csc, project_matrix, project_vector_of
@@ -121,6 +121,7 @@ class FlexibleRobot:
         end_effector: str | None = None,
         actuation: Array | None = None,
     ) -> None:
+        check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
         options: dict[str, object] = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
         if shape is not None and shape not in SHAPES:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..exceptions import LinkNotFound, ParameterError, URDFError
 from ..files import write_atomic
-from .geometry import beam_geometry
+from .geometry import beam_geometry, check_graph
 from .geometry import child_joints as child_joints  # re-exported: it lived here before geometry.py
 from .modes import SHAPES
 
@@ -179,7 +179,10 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
 
 def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.ElementTree:
     """Parse a URDF file (or XML text) into an ElementTree; raise :class:`URDFError` if malformed.
-    ``comments``: keep the XML comments inside ``<robot>`` (for files written back for the user)."""
+    ``comments``: keep the XML comments inside ``<robot>`` (for files written back for the user).
+
+    Every URDF the library reads comes through here, so the links and joints are checked to form
+    one tree here (:func:`~micromacro.model.geometry.check_graph`)."""
     text = str(source)
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)) if comments else None
     try:
@@ -194,6 +197,7 @@ def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.Ele
         raise URDFError(f"malformed URDF XML in {text if len(text) < 200 else 'text'}: {e}") from None
     if tree.getroot().tag != "robot":
         raise URDFError(f"URDF root element must be <robot>, got <{tree.getroot().tag}>")
+    check_graph(tree, None if text.lstrip().startswith("<") else text)
     return tree
 
 
