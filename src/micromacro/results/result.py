@@ -1,5 +1,5 @@
-"""Simulation results: one object, saved as ``.npz`` (arrays) plus ``.json`` (metadata), atomically
-(the file format: :mod:`micromacro.results.schema`)."""
+"""Simulation results: one object, saved as ``.npz`` (arrays) plus ``.json`` (metadata), the two
+files written as one unit (the file format: :mod:`micromacro.results.schema`)."""
 
 from __future__ import annotations
 
@@ -74,13 +74,15 @@ class SimulationResult:
         }
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``path`` (.npz) and its ``.json`` metadata beside it, each atomically (the format:
-        :mod:`micromacro.results.schema`); returns the ``.npz`` path."""
+        """Write ``path`` (.npz) and its ``.json`` metadata beside it, as one unit: both files carry
+        the save's run id, and :meth:`load` refuses a pair from different saves (the format:
+        :mod:`micromacro.results.schema`); returns the ``.npz`` path. ``self`` is not changed."""
         return write_result(path, {k: getattr(self, k) for k in ARRAYS}, self.metadata)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
-        """Read a result written by :meth:`save`; :class:`~micromacro.exceptions.ResultFileError`
-        if missing or corrupt."""
+        """Read a result written by :meth:`save` (its metadata then holds the save's ``run_id``);
+        :class:`~micromacro.exceptions.ResultFileError` if a file is missing, corrupt or not a
+        result, or the ``.json`` and ``.npz`` come from different saves."""
         arrays, metadata = read_result(path)
         return cls(**arrays, metadata=metadata)

@@ -1,13 +1,14 @@
 """The result file format, defined once: what a result records and how it is read back.
 
-A result is two files, written by :func:`write_result` (each atomically) and read by
-:func:`read_result`:
+A result is two files, written by :func:`write_result` and read by :func:`read_result`:
 
 ``RESULT.npz``
     the arrays :data:`ARRAYS`, each with one row per output time (N rows); see
-    :class:`~micromacro.results.result.SimulationResult` for their units and shapes.
+    :class:`~micromacro.results.result.SimulationResult` for their units and shapes. Also
+    :data:`EMBEDDED_METADATA`: a copy of the ``.json``'s text (a 0-d string array), so that the
+    ``.npz`` alone is a complete record and names the save it belongs to.
 ``RESULT.json``
-    the metadata, a JSON object:
+    the metadata, a JSON object (:data:`RUN_ID` identifies the save, see below):
 
     ========================  =================================================================
     ``micromacro_version``    the version that wrote it
@@ -24,6 +25,14 @@ A result is two files, written by :func:`write_result` (each atomically) and rea
     ``compensation``          the gravity compensation's procedure, delta_st, delta_ss, G1, G2
     ========================  =================================================================
 
+The two files are one unit. Each save draws a new :data:`RUN_ID` and writes it into both; the
+``.json`` is written first, the ``.npz`` last, each through a temporary file, a rename and an
+fsync of the file and its directory. A save killed half-way therefore leaves either the previous
+pair or a new ``.json`` beside the previous ``.npz``, and :func:`read_result` refuses a pair whose
+run ids differ (:class:`~micromacro.exceptions.ResultFileError` naming both files). A pair written
+before run ids existed (neither file has one) reads as before; readers that predate them ignore
+the extra key and the extra array.
+
 The first eight entries are built by :func:`result_metadata`; the robots, the path and the
 controller are rebuilt from a result by :func:`robot_from_description`,
 :func:`path_from_description` and :func:`controller_from_metadata`. The viewer reads results
@@ -36,6 +45,8 @@ import dataclasses
 import io
 import json
 import os
+import uuid
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path as FilePath
 from typing import TYPE_CHECKING
@@ -70,52 +81,129 @@ ARRAYS = (
 )
 
 
+RUN_ID = "run_id"  # the metadata key (in both files) naming the save the pair comes from
+EMBEDDED_METADATA = "metadata_json"  # the .npz array holding a copy of the .json's text
+WHAT_A_RESULT_IS = "a result file is the .npz written by SimulationResult.save, with its .json beside it"
+
+
 # ------------------------------------------------------------------------------ the two files
 def write_result(
     path: str | os.PathLike[str], arrays: Mapping[str, object], metadata: Mapping[str, object]
 ) -> FilePath:
     """Write ``path`` (``.npz``, the :data:`ARRAYS` of ``arrays``) and its ``.json`` metadata
-    beside it, each atomically; returns the ``.npz`` path (``.npz`` is appended if missing)."""
+    beside it, as one unit (see the module docstring: a new :data:`RUN_ID` in both files, the
+    ``.json`` first and the ``.npz`` last, each atomic and fsynced); returns the ``.npz`` path
+    (``.npz`` is appended if missing). ``metadata[RUN_ID]``, if any, is replaced."""
     path = FilePath(path)
     if path.suffix != ".npz":
         path = path.with_suffix(".npz")
+    meta = json.dumps({**metadata, RUN_ID: uuid.uuid4().hex}, indent=2, sort_keys=True, default=_json_default)
     buf = io.BytesIO()
-    np.savez(buf, **{k: arrays[k] for k in ARRAYS})
-    meta = json.dumps(metadata, indent=2, sort_keys=True, default=_json_default).encode()
-    write_atomic(path.with_suffix(".json"), meta + b"\n")
+    np.savez(buf, **{k: arrays[k] for k in ARRAYS}, **{EMBEDDED_METADATA: np.array(meta)})
+    json_path = path.with_suffix(".json")
+    write_atomic(json_path, meta.encode() + b"\n")
+    _sync(json_path)  # the .json is on disk before the .npz that completes the pair replaces the old one
     write_atomic(path, buf.getvalue())
+    _sync(path)
     return path
 
 
+def _sync(path: FilePath) -> None:
+    """Flush ``path`` and its directory entry to the disk (a rename is durable only then)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    try:
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:  # a platform that cannot open a directory (Windows): the rename is all we have
+        return
+    try:
+        os.fsync(dir_fd)
+    except OSError:
+        pass  # some file systems refuse fsync on a directory
+    finally:
+        os.close(dir_fd)
+
+
 def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[str, object]]:
-    """(arrays, metadata) of a result written by :func:`write_result`; the metadata is empty when
-    the ``.json`` is missing. Raises :class:`ResultFileError` (``path`` set) for a missing,
-    corrupt or inconsistent file."""
+    """(arrays, metadata) of a result written by :func:`write_result`.
+
+    The metadata is the ``.json``'s (with its :data:`RUN_ID`); it is empty when the ``.json`` is
+    missing. Raises :class:`ResultFileError` (``path`` set), in one line, for a missing file, a
+    file that is not a result (not an ``.npz`` archive, or without the result's arrays), a corrupt
+    file, a ``.json`` and ``.npz`` from different saves (both named), or arrays of unequal length.
+    """
     path = FilePath(path)
     meta_path = path.with_suffix(".json")
+    where = str(path)
     if not path.is_file():
-        raise ResultFileError(f"result file not found: {path}", path=str(path))
+        raise ResultFileError(f"result file not found: {path}", path=where)
+    if not zipfile.is_zipfile(path):
+        raise ResultFileError(
+            f"{path} is not a result file or is corrupt (it is not an .npz archive); {WHAT_A_RESULT_IS}", path=where
+        )
+    member: str | None = None  # the array being read, for the message
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ARRAYS if k not in z.files]
             if missing:
                 raise ResultFileError(
-                    f"{path} is not a micromacro result: missing {', '.join(missing)}", path=str(path)
+                    f"{path} is not a micromacro result: missing {', '.join(missing)}; {WHAT_A_RESULT_IS}", path=where
                 )
-            arrays = {k: np.asarray(z[k]) for k in ARRAYS}
+            arrays: dict[str, np.ndarray] = {}
+            for member in ARRAYS:
+                arrays[member] = np.asarray(z[member])
+            member = EMBEDDED_METADATA
+            embedded = str(z[member][()]) if member in z.files else None
     except ResultFileError:
         raise
-    except Exception as e:  # numpy raises several kinds for a corrupt archive
-        raise ResultFileError(f"{path} is corrupt or not an .npz file: {e}", path=str(path)) from None
-    try:
-        metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-    except (OSError, json.JSONDecodeError) as e:
-        raise ResultFileError(f"{meta_path} is corrupt: {e}", path=str(meta_path)) from None
+    except Exception:  # numpy and zipfile raise many kinds (pickled objects, bad CRC, truncation, ...)
+        what = "its list of arrays" if member is None else f"its array {member!r}"
+        raise ResultFileError(
+            f"{path} is corrupt: {what} cannot be read (a damaged archive, or Python objects where numbers "
+            f"belong); {WHAT_A_RESULT_IS}",
+            path=where,
+        ) from None
+    npz_run = _run_id(_json_object(embedded, f"{path} ({EMBEDDED_METADATA})", where)) if embedded is not None else None
+    if not meta_path.is_file():
+        metadata: dict[str, object] = {}
+    else:
+        try:
+            text = meta_path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ResultFileError(f"{meta_path} cannot be read: {e.__class__.__name__}", path=str(meta_path)) from None
+        metadata = _json_object(text, str(meta_path), str(meta_path))
+        json_run = _run_id(metadata)
+        if json_run != npz_run:
+            raise ResultFileError(
+                f"{meta_path} and {path} are not from the same save (run id {json_run or 'none'} in the .json, "
+                f"{npz_run or 'none'} in the .npz): a save was interrupted or one file replaced; save the "
+                "result again",
+                path=where,
+            )
     n = len(arrays["t"])
     bad = [k for k, a in arrays.items() if a.shape[:1] != (n,)]
     if bad:
-        raise ResultFileError(f"{path} is inconsistent: {', '.join(bad)} do not have {n} rows", path=str(path))
+        raise ResultFileError(f"{path} is inconsistent: {', '.join(bad)} do not have {n} rows", path=where)
     return arrays, metadata
+
+
+def _json_object(text: str, what: str, where: str) -> dict[str, object]:
+    """The JSON object in ``text`` (the metadata of ``what``); :class:`ResultFileError` if it is not one."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ResultFileError(f"{what} is corrupt: not valid JSON ({e})", path=where) from None
+    if not isinstance(value, dict):
+        raise ResultFileError(f"{what} is corrupt: it holds a JSON {type(value).__name__}, not an object", path=where)
+    return value
+
+
+def _run_id(metadata: Mapping[str, object]) -> str | None:
+    run = metadata.get(RUN_ID)
+    return None if run is None else str(run)
 
 
 def _json_default(o: object) -> object:

@@ -1,0 +1,206 @@
+"""Hardening of the data the library reads and writes (issue 16): a result's two files are one
+unit, a file that is not a result is refused in one line, and a scenario's name is a plain file
+name. (The URDF graph checks are in ``test_model_errors.py``.)"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from micromacro.exceptions import ResultFileError
+from micromacro.results.result import SimulationResult
+from micromacro.results.schema import ARRAYS, EMBEDDED_METADATA, RUN_ID
+
+WHAT_A_RESULT_IS = "a result file is the .npz written by SimulationResult.save, with its .json beside it"
+
+
+def small_result(counter: int, rows: int = 4) -> SimulationResult:
+    """A result whose every array and whose metadata ``counter`` hold ``counter``."""
+    return SimulationResult(
+        **{k: np.full((rows, 3), float(counter)) for k in ARRAYS}, metadata={"counter": counter, "note": "x"}
+    )
+
+
+def on_disk(npz: Path) -> tuple[int, str | None, int | None, str | None]:
+    """(counter of the .json, its run id, counter of the .npz's arrays, the .npz's embedded run
+    id), read straight from the files, not through the library's reader."""
+    meta = json.loads(npz.with_suffix(".json").read_text())
+    with np.load(npz, allow_pickle=False) as z:
+        counter = int(z["t"][0, 0])
+        embedded = json.loads(str(z[EMBEDDED_METADATA][()])) if EMBEDDED_METADATA in z.files else {}
+    assert embedded.get("counter", counter) == counter  # the .npz's own copy agrees with its arrays
+    return meta["counter"], meta.get(RUN_ID), counter, embedded.get(RUN_ID)
+
+
+# ---------------------------------------------------------------- a result is one unit
+def test_a_saved_pair_shares_one_run_id_and_reads_back(tmp_path):
+    npz = small_result(3).save(tmp_path / "r")
+    assert npz == tmp_path / "r.npz"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "r.npz"]  # no temporary left
+    json_counter, json_run, npz_counter, npz_run = on_disk(npz)
+    assert (json_counter, npz_counter) == (3, 3) and json_run is not None and json_run == npz_run
+    back = SimulationResult.load(npz)
+    assert back.metadata == {"counter": 3, "note": "x", RUN_ID: json_run}
+    np.testing.assert_array_equal(back.q, np.full((4, 3), 3.0))
+    assert on_disk(back.save(tmp_path / "again.npz"))[1] != json_run  # every save is a new run
+
+
+def _mixed_pair(tmp_path: Path, json_from: Path, npz_from: Path) -> Path:
+    mixed = tmp_path / "mixed.npz"
+    shutil.copyfile(npz_from, mixed)
+    shutil.copyfile(json_from.with_suffix(".json"), mixed.with_suffix(".json"))
+    return mixed
+
+
+def test_a_json_and_npz_from_different_saves_are_refused(tmp_path):
+    """What an interrupted save leaves (the new .json beside the previous .npz), and the other way
+    round: refused in one line naming both files and both run ids."""
+    old = small_result(1).save(tmp_path / "old.npz")
+    new = small_result(2).save(tmp_path / "new.npz")
+    for json_from, npz_from in ((new, old), (old, new)):
+        mixed = _mixed_pair(tmp_path, json_from, npz_from)
+        with pytest.raises(ResultFileError) as e:
+            SimulationResult.load(mixed)
+        json_run, npz_run = on_disk(json_from)[1], on_disk(npz_from)[3]
+        assert str(e.value) == (
+            f"{mixed.with_suffix('.json')} and {mixed} are not from the same save (run id {json_run} in the .json, "
+            f"{npz_run} in the .npz): a save was interrupted or one file replaced; save the result again"
+        )
+        assert e.value.path == str(mixed)
+
+
+def _write_old_format(npz: Path, counter: int) -> None:
+    """A pair as written before run ids: the arrays alone in the .npz, the .json without run id."""
+    np.savez(npz, **{k: np.full((4, 3), float(counter)) for k in ARRAYS})
+    npz.with_suffix(".json").write_text(json.dumps({"counter": counter}))
+
+
+def test_an_old_pair_without_run_ids_still_loads_and_an_old_half_is_refused(tmp_path):
+    old = tmp_path / "old.npz"
+    _write_old_format(old, 5)
+    back = SimulationResult.load(old)
+    assert back.metadata == {"counter": 5} and back.t[0, 0] == 5.0
+    new = small_result(6).save(tmp_path / "new.npz")
+    for json_from, npz_from in ((new, old), (old, new)):  # one file has a run id, the other none
+        with pytest.raises(ResultFileError, match=r"are not from the same save \(run id (none|\w{32}) in the .json"):
+            SimulationResult.load(_mixed_pair(tmp_path, json_from, npz_from))
+
+
+def test_a_result_without_its_json_loads_with_empty_metadata(tmp_path):
+    """As before run ids: the .json is the metadata (the viewer then reports 'no robot model')."""
+    npz = small_result(4).save(tmp_path / "r.npz")
+    npz.with_suffix(".json").unlink()
+    assert SimulationResult.load(npz).metadata == {}
+
+
+_SAVE_LOOP = """
+import sys
+import numpy as np
+from micromacro.results.result import SimulationResult
+from micromacro.results.schema import ARRAYS
+
+out, rows, i = sys.argv[1], 20000, 0
+while True:  # every save differs: the counter is in the metadata and in every array
+    arrays = {k: np.full((rows, 3), float(i)) for k in ARRAYS}
+    SimulationResult(**arrays, metadata={"counter": i}).save(out)
+    if i == 0:
+        print("saved", flush=True)
+    i += 1
+"""
+
+
+def test_a_save_killed_at_any_time_never_leaves_a_pair_that_loads_wrong(tmp_path):
+    """A process saves a changing result in a loop and is killed (SIGKILL) at a random time, 20
+    times (seeded). After each kill ``load`` either refuses the pair (ResultFileError) or returns
+    one whose .json and .npz agree; a disagreeing pair is never accepted."""
+    if not hasattr(signal, "SIGKILL"):
+        pytest.skip("needs SIGKILL")
+    rng = random.Random(16)
+    for trial in range(20):
+        npz = tmp_path / f"trial{trial}" / "r.npz"
+        child = subprocess.Popen(
+            [sys.executable, "-c", _SAVE_LOOP, str(npz)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+        )
+        try:
+            line = child.stdout.readline()  # type: ignore[union-attr]
+            assert line == "saved\n", child.stderr.read()  # type: ignore[union-attr]
+            time.sleep(rng.uniform(0.0, 0.3))  # [s] when to kill it: seeded, so every run does the same
+        finally:
+            child.kill()  # SIGKILL: no cleanup, no finally blocks in the child
+            child.communicate()
+        json_counter, json_run, npz_counter, npz_run = on_disk(npz)
+        try:
+            back = SimulationResult.load(npz)
+        except ResultFileError as e:
+            assert "not from the same save" in str(e) and "\n" not in str(e)
+            assert (json_counter, json_run) != (npz_counter, npz_run)
+            continue
+        assert json_counter == npz_counter and json_run == npz_run, f"trial {trial}: accepted a mismatched pair"
+        assert back.metadata["counter"] == int(back.t[0, 0]) == npz_counter
+
+
+# ---------------------------------------------------------------- a file that is not a result
+def _not_results(tmp_path: Path) -> dict[str, Path]:
+    text = tmp_path / "text.npz"
+    text.write_text("t,q\n0,1\n")
+    npy = tmp_path / "array.npz"
+    with npy.open("wb") as f:
+        np.save(f, np.zeros(3))
+    pickled = tmp_path / "pickled.npz"
+    with pickled.open("wb") as f:
+        np.save(f, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    result = small_result(1).save(tmp_path / "real.npz")
+    other_zip = tmp_path / "other.npz"
+    with zipfile.ZipFile(other_zip, "w") as z:
+        z.writestr("readme.txt", "hello")
+    objects = tmp_path / "objects.npz"
+    np.savez(objects, **{k: np.zeros(4) for k in ARRAYS[:-1]}, reach_fraction=np.array([{}] * 4, dtype=object))
+    truncated = tmp_path / "truncated.npz"
+    data = result.read_bytes()
+    truncated.write_bytes(data[: len(data) // 2] + data[-200:])  # the index survives, the arrays do not
+    return {
+        "text": text,
+        "npy": npy,
+        "pickled-npy": pickled,
+        "the-json": result.with_suffix(".json"),
+        "other-zip": other_zip,
+        "object-array": objects,
+        "truncated": truncated,
+    }
+
+
+@pytest.mark.parametrize(
+    ("kind", "says"),
+    [
+        ("text", "is not a result file or is corrupt (it is not an .npz archive)"),
+        ("npy", "is not a result file or is corrupt (it is not an .npz archive)"),
+        ("pickled-npy", "is not a result file or is corrupt (it is not an .npz archive)"),
+        ("the-json", "is not a result file or is corrupt (it is not an .npz archive)"),
+        ("other-zip", "is not a micromacro result: missing t, q, v, U, C,"),
+        ("object-array", "is corrupt: its array 'reach_fraction' cannot be read"),
+        ("truncated", "is corrupt: its"),
+    ],
+)
+def test_a_file_that_is_not_a_result_is_refused_in_one_line(tmp_path, kind, says):
+    path = _not_results(tmp_path)[kind]
+    with pytest.raises(ResultFileError) as e:
+        SimulationResult.load(path)
+    message = str(e.value)
+    assert message.startswith(f"{path} {says}") and message.endswith(WHAT_A_RESULT_IS), message
+    assert "\n" not in message and "allow_pickle" not in message and "pickled data" not in message
+    assert e.value.path == str(path)
