@@ -204,3 +204,110 @@ def test_a_file_that_is_not_a_result_is_refused_in_one_line(tmp_path, kind, says
     assert message.startswith(f"{path} {says}") and message.endswith(WHAT_A_RESULT_IS), message
     assert "\n" not in message and "allow_pickle" not in message and "pickled data" not in message
     assert e.value.path == str(path)
+
+
+# ---------------------------------------------------------------- scenario names
+NAME_FORM = (
+    "a plain file name of 1-100 printable characters, no path separator, not '.' or '..', not starting with a "
+    "dot (best from A-Z a-z 0-9 . _ + -)"
+)
+
+
+def scenario_file(directory: Path, name: object | None, stem: str = "case") -> Path:
+    """A minimal scenario file (``name`` left out when None); loading it reads no robot."""
+    from micromacro.studies.scenarios import models_dir
+
+    line = "" if name is None else f"name = {json.dumps(name)}\n"
+    path = directory / f"{stem}.toml"
+    path.write_text(f'{line}robot = "{(models_dir() / "micro_macro_4link.urdf").as_posix()}"\n')
+    return path
+
+
+@pytest.mark.parametrize(
+    ("name", "problem"),
+    [
+        ("../../x", "holds a path separator"),
+        ("/tmp/x", "holds a path separator"),
+        ("sub/case", "holds a path separator"),
+        ("sub\\case", "holds a path separator"),
+        (".", "is a directory name"),
+        ("..", "is a directory name"),
+        (".hidden", "starts with a dot (a hidden file)"),
+        ("", "is empty"),
+        ("tab\there", "holds a non-printable character"),
+        ("x" * 101, "is 101 characters long"),
+        (3, "is not a string (int)"),
+    ],
+)
+def test_a_scenario_name_that_is_not_a_plain_file_name_is_refused(tmp_path, name, problem):
+    from micromacro.exceptions import ScenarioError
+    from micromacro.studies.scenarios import Scenario
+
+    path = scenario_file(tmp_path, name)
+    with pytest.raises(ScenarioError) as e:
+        Scenario.load(str(path))
+    shown = f"{name[:40]!r}..." if isinstance(name, str) and len(name) > 100 else repr(name)
+    assert str(e.value) == (
+        f"{path}: name = {shown} {problem}; a scenario's name is the file name of its results: use {NAME_FORM}"
+    )
+    assert (e.value.scenario, e.value.key) == (str(path), "name")
+    with pytest.raises(ScenarioError, match=problem.replace("(", r"\(").replace(")", r"\)")):
+        Scenario(name=name, data={}, source=path)  # type: ignore[arg-type]  # built in code, not loaded
+
+
+def test_a_name_taken_from_the_file_name_is_checked_too(tmp_path):
+    from micromacro.exceptions import ScenarioError
+    from micromacro.studies.scenarios import Scenario
+
+    path = scenario_file(tmp_path, None, stem=".hidden")
+    with pytest.raises(ScenarioError, match=r"the name '\.hidden' \(the file's own: it has no 'name' key\) starts"):
+        Scenario.load(str(path))
+
+
+@pytest.mark.parametrize("name", ["fig3a", "ur5-flex", "case_1.2+b", "x" * 100, "a b"])
+def test_a_plain_scenario_name_loads(tmp_path, name):
+    from micromacro.studies.scenarios import Scenario
+
+    assert Scenario.load(str(scenario_file(tmp_path, name))).name == name
+
+
+def test_reproduce_refuses_a_name_that_would_write_outside_out(tmp_path, capsys):
+    """The bug: ``name = "../x"`` wrote x.npz, x.json and x.png beside ``--out``, not in it."""
+    from micromacro.cli import main
+
+    (tmp_path / "cases").mkdir()
+    path = scenario_file(tmp_path / "cases", "../escaped")
+    assert main(["reproduce", str(path), "--out", str(tmp_path / "cases" / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path}: name = '../escaped' holds a path separator" in err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["case.toml", "cases"]  # nothing written
+
+
+def test_two_scenarios_with_one_name_are_refused(tmp_path):
+    from micromacro.exceptions import ScenarioError
+    from micromacro.studies.scenarios import Scenario, check_unique_names
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    first = Scenario.load(str(scenario_file(tmp_path / "a", "fig3a")))
+    same = Scenario.load(str(scenario_file(tmp_path / "b", "fig3a")))
+    other_case = Scenario.load(str(scenario_file(tmp_path / "b", "Fig3A", stem="upper")))
+    unique = Scenario.load(str(scenario_file(tmp_path / "b", "fig3b", stem="other")))
+    check_unique_names([first, unique])  # distinct names pass
+    tail = (
+        "; each case's results are written to <out>/<name>.npz, so every name must be unique (names that differ "
+        "only in case count as one)"
+    )
+    cases = [
+        ([first, unique, same], f"two scenarios are named 'fig3a': {first.source} and {same.source}{tail}"),
+        (
+            [first, other_case],
+            f"two scenarios are named 'fig3a' and 'Fig3A': {first.source} and {other_case.source}{tail}",
+        ),
+        ([first, first], f"scenario 'fig3a' ({first.source}) is given twice{tail}"),
+    ]
+    for scenarios, message in cases:
+        with pytest.raises(ScenarioError) as e:
+            check_unique_names(scenarios)
+        assert str(e.value) == message
+        assert e.value.key == "name"

@@ -17,6 +17,7 @@ import importlib.resources
 import math
 import time
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
@@ -77,6 +78,81 @@ PAPER_CASES = (
 )
 
 
+NAME_MAX = 100  # [characters] of a scenario's name: it becomes the file name of the case's results
+NAME_FORM = (
+    f"a plain file name of 1-{NAME_MAX} printable characters, no path separator, not '.' or '..', "
+    "not starting with a dot (best from A-Z a-z 0-9 . _ + -)"
+)
+
+
+def check_name(name: object, source: object, *, from_file_name: bool = False) -> str:
+    """``name`` when it is a valid scenario name (:data:`NAME_FORM`: a case's results are written
+    as ``<out>/<name>.npz``, ``.json`` and ``.png``, so a name such as ``../x`` or ``/tmp/x``
+    would write outside the output directory).
+
+    Args:
+        name: the name to check.
+        source: the scenario file, for the message.
+        from_file_name: the name is the file's stem (the file has no ``name`` key).
+
+    Raises:
+        ScenarioError: one line naming the file, the key ``name`` and the valid form.
+    """
+    problem = None
+    if not isinstance(name, str):
+        problem = f"is not a string ({type(name).__name__})"
+    elif not name:
+        problem = "is empty"
+    elif len(name) > NAME_MAX:
+        problem = f"is {len(name)} characters long"
+    elif not name.isprintable():
+        problem = "holds a non-printable character"
+    elif "/" in name or "\\" in name:  # both, whatever the platform: a scenario file is portable
+        problem = "holds a path separator"
+    elif name in (".", ".."):
+        problem = "is a directory name"
+    elif name.startswith("."):
+        problem = "starts with a dot (a hidden file)"
+    if problem is None:
+        return name  # type: ignore[return-value]
+    shown = f"{name[:40]!r}..." if isinstance(name, str) and len(name) > NAME_MAX else repr(name)
+    what = f"the name {shown} (the file's own: it has no 'name' key)" if from_file_name else f"name = {shown}"
+    raise ScenarioError(
+        f"{source}: {what} {problem}; a scenario's name is the file name of its results: use {NAME_FORM}",
+        scenario=str(source),
+        key="name",
+    )
+
+
+def check_unique_names(scenarios: Iterable[Scenario]) -> None:
+    """Refuse two scenarios with one name: their results would overwrite each other's files
+    (names that differ only in case count as one: they are one file on macOS and Windows).
+
+    Raises:
+        ScenarioError: one line naming the name and both scenario files.
+    """
+    seen: dict[str, Scenario] = {}
+    for sc in scenarios:
+        key = sc.name.casefold()
+        if key not in seen:
+            seen[key] = sc
+            continue
+        first = seen[key]
+        where = (
+            f"scenario {sc.name!r} ({sc.source}) is given twice"
+            if first.source == sc.source and first.name == sc.name
+            else f"two scenarios are named {first.name!r}"
+            + ("" if first.name == sc.name else f" and {sc.name!r}")
+            + f": {first.source} and {sc.source}"
+        )
+        raise ScenarioError(
+            f"{where}; each case's results are written to <out>/<name>.npz, so every name must be unique "
+            "(names that differ only in case count as one)",
+            scenario=str(sc.source),
+            key="name",
+        )
+
+
 def models_dir() -> FilePath:
     """The shipped models directory (installed as the package ``micromacro.models``)."""
     return FilePath(str(importlib.resources.files("micromacro.models")))
@@ -94,6 +170,9 @@ class Scenario:
     data: dict[str, object]
     source: FilePath
 
+    def __post_init__(self) -> None:
+        check_name(self.name, self.source)  # it becomes the results' file name
+
     # -------------------------------------------------------------- construction
     @classmethod
     def load(cls, case: str) -> Scenario:
@@ -110,7 +189,7 @@ class Scenario:
             data = tomllib.loads(p.read_text())
         except tomllib.TOMLDecodeError as e:
             raise ScenarioError(f"scenario file {p} is malformed: {e}", scenario=str(p)) from None
-        name = str(data.get("name", p.stem))
+        name = check_name(data.get("name", p.stem), p, from_file_name="name" not in data)
         sc = cls(name=name, data=data, source=p)
         sc._validate()
         return sc
