@@ -21,9 +21,8 @@ import time
 import numpy as np
 from fixtures import Fig6a
 
-from micromacro import simulation as sim
 from micromacro.exceptions import MicromacroError
-from micromacro.simulation.integrate import initial_state, simulate
+from micromacro.simulation.integrate import DEFAULT_METHOD, initial_state, simulate
 
 METHODS = ("RK23", "RK45", "DOP853", "LSODA", "Radau", "BDF")
 LADDER = tuple(10.0 ** (-k / 4) for k in range(12, 41))  # 1e-3 ... 1e-10, four per decade
@@ -69,9 +68,9 @@ def rhs_per_sim_s(fx: Fig6a, span: float, accuracy: float = 1e-6) -> dict[str, o
                 best = {**row, "rhs_per_sim_s": n_eval / span, "wall_s": wall, "sim_s_per_wall_s": span / wall}
                 break
         out[method] = {**(best or {"rhs_per_sim_s": None}), "tries": len(tries), "looser_settings": tries[:-1]}
-    res, wall = _run(fx, x0, span, sim.DEFAULT_METHOD, DEFAULT_RTOL, DEFAULT_ATOL)
+    res, wall = _run(fx, x0, span, DEFAULT_METHOD, DEFAULT_RTOL, DEFAULT_ATOL)
     default_setting = {
-        "method": sim.DEFAULT_METHOD,
+        "method": DEFAULT_METHOD,
         "rtol": DEFAULT_RTOL,
         "atol": list(DEFAULT_ATOL),
         "ee_error_m": float(np.linalg.norm(res.ee - ref.ee, axis=1).max()),
@@ -79,7 +78,7 @@ def rhs_per_sim_s(fx: Fig6a, span: float, accuracy: float = 1e-6) -> dict[str, o
     }
     passing = {m: r["rhs_per_sim_s"] for m, r in out.items() if r.get("rhs_per_sim_s")}
     best_method = min(passing, key=passing.get)  # type: ignore[arg-type]
-    default = sim.DEFAULT_METHOD
+    default = DEFAULT_METHOD
     return {
         "span_s": span,
         "accuracy_m": accuracy,
