@@ -341,3 +341,27 @@ def test_figure_shows_the_plane_of_the_motion(outcomes, tmp_path):
     with pytest.raises(OSError):
         plot_result(res, tmp_path / "a-file" / "x.png")  # the parent is a file
     assert sorted(tmp_path.iterdir()) == before
+
+
+def test_controller_config_is_frozen_validated_and_round_trips():
+    """ControllerConfig is frozen; from_dict validates (unknown keys, gains) and normalises the
+    sequences to tuples; to_dict / from_dict round-trip; replace() validates as from_dict does."""
+    import dataclasses
+
+    cfg = ControllerConfig.from_dict(
+        {"constraint_joints": ["joint3", "joint4"], "axes": [0, 1], "G": [1.0, -2.0], "error_gains": {"kp": 64.0}}
+    )
+    assert cfg.constraint_joints == ("joint3", "joint4") and cfg.axes == (0, 1) and cfg.G == (1.0, -2.0)
+    assert cfg.error_gains == ErrorGains(kp=64.0) and cfg.macro_gains == MacroGains()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.axes = (0,)  # type: ignore[misc]
+    assert ControllerConfig.from_dict(cfg.to_dict()) == cfg
+    assert ControllerConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    assert cfg.replace(micro_angles=[0.1, 0.2], measurement="nominal-kinematics").micro_angles == (0.1, 0.2)
+    assert cfg.replace(G=None).G is None and cfg.G == (1.0, -2.0)
+    with pytest.raises(mm.ControlError, match="unknown controller setting 'kpp'"):
+        ControllerConfig.from_dict({"kpp": 1.0})
+    with pytest.raises(mm.ControlError, match="unknown controller setting 'axis'"):
+        cfg.replace(axis=(0,))
+    with pytest.raises(mm.ControlError, match="gain kv must be > 0"):
+        ControllerConfig.from_dict({"error_gains": {"kp": 1.0, "kv": -1.0}})

@@ -147,9 +147,8 @@ def test_exact_model_error_dynamics_in_space(scenario, constraint, micro_deg):
     plant = scenario.plant_robot(nominal)
     cfg = scenario.controller_config()
     assert cfg.axes == (0, 1, 2) and cfg.constraint_joints == WRIST
-    cfg.constraint_joints = constraint
-    cfg.micro_angles = tuple(math.radians(a) for a in micro_deg)
-    cfg.reference_grid = 40
+    micro = [math.radians(a) for a in micro_deg]
+    cfg = cfg.replace(constraint_joints=constraint, micro_angles=micro, reference_grid=40)
     ctrl = ConstraintController(nominal, scenario.path(), cfg)
     x0 = initial_state(plant, ctrl)
     x0[:6] += [0.02, -0.015, 0.01, 0.03, -0.02, 0.025]
@@ -182,8 +181,7 @@ def test_partition_that_cannot_move_the_end_effector_names_the_direction():
     q[:6] = [0.0, -0.8, 1.4, 0.0, math.radians(150), math.radians(90)]
     p0 = robot.end_effector_position(robot.static_equilibrium(q))
     path = LinePath(start=tuple(p0), end=tuple(p0 + np.array([-0.1, 0.1, 0.1])))
-    cfg = Scenario.load("ur5-flex").controller_config()
-    cfg.reference_grid = 10
+    cfg = Scenario.load("ur5-flex").controller_config().replace(reference_grid=10)
     with pytest.raises(SingularPartition, match=r"cannot move the end-effector 'tool0' in the direction \[") as e:
         ConstraintController(robot, path, cfg)
     msg = str(e.value)

@@ -1,7 +1,8 @@
 """The paper's controller: macro computed torque (U) and constraint torques (C), eqs. (5)-(17)."""
 
-from .controller import ConstraintController, ControllerConfig, ErrorGains
-from .macro import MacroComputedTorque, MacroGains
+from .config import ControllerConfig, ErrorGains, MacroGains
+from .controller import ConstraintController
+from .macro import MacroComputedTorque
 from .reference import RigidReference, solve_reference
 
 __all__ = [

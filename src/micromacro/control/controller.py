@@ -16,114 +16,23 @@ Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import ControlError, OutOfReach, SingularPartition
 from ..model.robot import FlexibleRobot
-from .macro import MacroComputedTorque, MacroGains
+from .config import MEASUREMENTS, ControllerConfig, ErrorGains
+from .macro import MacroComputedTorque
 from .paths import Path
 from .reference import RigidReference, solve_reference
 
+__all__ = ["MEASUREMENTS", "ConstraintController", "ControllerConfig", "ErrorGains"]
+
 Array = NDArray[np.float64]
-MEASUREMENTS = ("endpoint", "nominal-kinematics")
-
-
-@dataclass(frozen=True)
-class ErrorGains:
-    """Gains of the designed error dynamics delta'' + kv delta' + kp delta = 0 (14).
-
-    Attributes:
-        kp: [1/s^2]; kv: [1/s]. Time constant of the slowest root: 2 / (kv - sqrt(kv^2 - 4 kp))
-        when over-damped, 2 / kv otherwise.
-    """
-
-    kp: float = 100.0
-    kv: float = 20.0
-
-    def __post_init__(self) -> None:
-        for name in ("kp", "kv"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ControlError(f"error-dynamics gain {name} must be > 0, got {v}")
-
-    @property
-    def time_constant(self) -> float:
-        """Time constant [s] of the slowest pole of (14)."""
-        disc = self.kv**2 - 4 * self.kp
-        if disc <= 0:
-            return 2.0 / self.kv
-        return 2.0 / (self.kv - math.sqrt(disc))
-
-
-@dataclass
-class ControllerConfig:
-    """Everything the controller is built from (saved with each result).
-
-    Attributes:
-        constraint_joints: joints whose actuators act as constraint forces C (the micro joints).
-        micro_angles: fixed relative angles [rad] of the micro joints in the rigid reference.
-        error_gains: kp, kv of eq. (14).
-        macro_gains: PD of the macro computed torque.
-        axes: constrained world axes of the end-effector position (p = len(axes)).
-        measurement: ``endpoint`` (true end-effector position and velocity are measured) or
-            ``nominal-kinematics`` (delta from q through the nominal kinematics).
-        G: the gravity-compensation term of eq. (17) [N m], shape (p,); zero when ``None``.
-        sag_correction: correct the reference for the nominal static sag (default: with gravity).
-        singularity_ratio: stop when sigma_min of the micro arm's end-effector mobility falls
-            below this fraction of its value on the reference at t = 0.
-        reach_ratio: stop when the desired end-effector point is farther from the macro tip than
-            this fraction of the micro arm's reach (the sum of its link lengths).
-        reference_grid: grid intervals of the rigid reference.
-    """
-
-    constraint_joints: tuple[str, ...] = ("joint3", "joint4")
-    micro_angles: tuple[float, ...] = (math.radians(-70.0), math.radians(110.0))
-    error_gains: ErrorGains = field(default_factory=ErrorGains)
-    macro_gains: MacroGains = field(default_factory=MacroGains)
-    axes: tuple[int, ...] = (0, 1)
-    measurement: str = "endpoint"
-    G: tuple[float, ...] | None = None
-    sag_correction: bool | None = None
-    singularity_ratio: float = 0.05
-    reach_ratio: float = 0.97
-    reference_grid: int = 200
-
-    def to_dict(self) -> dict[str, object]:
-        return {
-            "constraint_joints": list(self.constraint_joints),
-            "micro_angles": list(self.micro_angles),
-            "error_gains": {"kp": self.error_gains.kp, "kv": self.error_gains.kv},
-            "macro_gains": {"kp": self.macro_gains.kp, "kd": self.macro_gains.kd},
-            "axes": list(self.axes),
-            "measurement": self.measurement,
-            "G": None if self.G is None else list(self.G),
-            "sag_correction": self.sag_correction,
-            "singularity_ratio": self.singularity_ratio,
-            "reach_ratio": self.reach_ratio,
-            "reference_grid": self.reference_grid,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict[str, object]) -> ControllerConfig:
-        d = dict(d)
-        eg = d.pop("error_gains", {}) or {}
-        mg = d.pop("macro_gains", {}) or {}
-        out = cls(
-            error_gains=ErrorGains(**eg),  # type: ignore[arg-type]
-            macro_gains=MacroGains(**mg),  # type: ignore[arg-type]
-        )
-        for k, v in d.items():
-            if not hasattr(out, k):
-                raise ControlError(f"unknown controller setting {k!r}")
-            if k in ("constraint_joints", "micro_angles", "axes", "G") and v is not None:
-                v = tuple(v)  # type: ignore[arg-type]
-            setattr(out, k, v)
-        return out
 
 
 class ConstraintController:
@@ -214,8 +123,8 @@ class ConstraintController:
 
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
-        """The same controller (same reference) with another gravity-compensation term G."""
-        cfg = ControllerConfig(**{**self.config.__dict__, "G": tuple(float(g) for g in G)})
+        """The same controller (same reference) with another gravity-compensation term G [N m] (17)."""
+        cfg = dataclasses.replace(self.config, G=tuple(float(g) for g in G))
         return ConstraintController(self.nominal, self.path, cfg, reference=self.reference)
 
     def _check_micro_rank(self, q: Array, rtol: float = 1e-6) -> None:

@@ -12,37 +12,18 @@ combined once), so that U costs one spline piece and one RNEA per evaluation.
 from __future__ import annotations
 
 import bisect
-import math
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from ..exceptions import ControlError
 from ..model.robot import FlexibleRobot
+from .config import MacroGains
 from .reference import RigidReference
 
+__all__ = ["MacroComputedTorque", "MacroGains"]
+
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class MacroGains:
-    """PD gains of the macro joints' computed torque.
-
-    Attributes:
-        kp: stiffness [1/s^2] (acceleration per rad of joint error).
-        kd: damping [1/s].
-    """
-
-    kp: float = 25.0
-    kd: float = 10.0
-
-    def __post_init__(self) -> None:
-        for name in ("kp", "kd"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ControlError(f"macro gain {name} must be > 0, got {v}")
 
 
 class MacroComputedTorque:

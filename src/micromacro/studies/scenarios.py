@@ -234,16 +234,10 @@ class Scenario:
             error_gains=ErrorGains(kp=float(c.get("kp", 100.0)), kv=float(c.get("kv", 20.0))),  # type: ignore[arg-type]
             macro_gains=MacroGains(kp=float(c.get("macro_kp", 25.0)), kd=float(c.get("macro_kd", 10.0))),  # type: ignore[arg-type]
         )
-        if "constraint_joints" in c:
-            cfg.constraint_joints = tuple(c["constraint_joints"])  # type: ignore[arg-type]
         if "micro_angles_deg" in c:
-            cfg.micro_angles = tuple(math.radians(a) for a in c["micro_angles_deg"])  # type: ignore[union-attr]
-        if "axes" in c:
-            cfg.axes = tuple(c["axes"])  # type: ignore[arg-type]
-        for key in ("measurement", "sag_correction", "singularity_ratio", "reference_grid"):
-            if key in c:
-                setattr(cfg, key, c[key])
-        return cfg
+            cfg = cfg.replace(micro_angles=[math.radians(a) for a in c["micro_angles_deg"]])  # type: ignore[union-attr]
+        keys = ("constraint_joints", "axes", "measurement", "sag_correction", "singularity_ratio", "reference_grid")
+        return cfg.replace(**{key: c[key] for key in keys if key in c})
 
     def integrator(self) -> dict[str, object]:
         i = self.section("integrator")

@@ -1,0 +1,146 @@
+"""What the controller is built from: the gains and the settings, frozen values saved with each result.
+
+:class:`ControllerConfig` is built from validated input: :meth:`ControllerConfig.from_dict` (and
+:meth:`ControllerConfig.replace`) check every key and normalise the sequences to tuples before
+constructing it; it never changes afterwards.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from ..exceptions import ControlError
+
+MEASUREMENTS = ("endpoint", "nominal-kinematics")
+_TUPLES = ("constraint_joints", "micro_angles", "axes", "G")  # settings stored as tuples
+
+
+@dataclass(frozen=True)
+class ErrorGains:
+    """Gains of the designed error dynamics delta'' + kv delta' + kp delta = 0 (14).
+
+    Attributes:
+        kp: [1/s^2]; kv: [1/s]. Time constant of the slowest root: 2 / (kv - sqrt(kv^2 - 4 kp))
+        when over-damped, 2 / kv otherwise.
+    """
+
+    kp: float = 100.0
+    kv: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kv"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ControlError(f"error-dynamics gain {name} must be > 0, got {v}")
+
+    @property
+    def time_constant(self) -> float:
+        """Time constant [s] of the slowest pole of (14)."""
+        disc = self.kv**2 - 4 * self.kp
+        if disc <= 0:
+            return 2.0 / self.kv
+        return 2.0 / (self.kv - math.sqrt(disc))
+
+
+@dataclass(frozen=True)
+class MacroGains:
+    """PD gains of the macro joints' computed torque.
+
+    Attributes:
+        kp: stiffness [1/s^2] (acceleration per rad of joint error).
+        kd: damping [1/s].
+    """
+
+    kp: float = 25.0
+    kd: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ControlError(f"macro gain {name} must be > 0, got {v}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller is built from (saved with each result).
+
+    Attributes:
+        constraint_joints: joints whose actuators act as constraint forces C (the micro joints).
+        micro_angles: fixed relative angles [rad] of the micro joints in the rigid reference.
+        error_gains: kp, kv of eq. (14).
+        macro_gains: PD of the macro computed torque.
+        axes: constrained world axes of the end-effector position (p = len(axes)).
+        measurement: ``endpoint`` (true end-effector position and velocity are measured) or
+            ``nominal-kinematics`` (delta from q through the nominal kinematics).
+        G: the gravity-compensation term of eq. (17) [N m], shape (p,); zero when ``None``.
+        sag_correction: correct the reference for the nominal static sag (default: with gravity).
+        singularity_ratio: stop when sigma_min of the micro arm's end-effector mobility falls
+            below this fraction of its value on the reference at t = 0.
+        reach_ratio: stop when the desired end-effector point is farther from the macro tip than
+            this fraction of the micro arm's reach (the sum of its link lengths).
+        reference_grid: grid intervals of the rigid reference.
+    """
+
+    constraint_joints: tuple[str, ...] = ("joint3", "joint4")
+    micro_angles: tuple[float, ...] = (math.radians(-70.0), math.radians(110.0))
+    error_gains: ErrorGains = field(default_factory=ErrorGains)
+    macro_gains: MacroGains = field(default_factory=MacroGains)
+    axes: tuple[int, ...] = (0, 1)
+    measurement: str = "endpoint"
+    G: tuple[float, ...] | None = None
+    sag_correction: bool | None = None
+    singularity_ratio: float = 0.05
+    reach_ratio: float = 0.97
+    reference_grid: int = 200
+
+    def to_dict(self) -> dict[str, object]:
+        """The settings as plain JSON values (lists, dicts); :meth:`from_dict` inverts it."""
+        return {
+            "constraint_joints": list(self.constraint_joints),
+            "micro_angles": list(self.micro_angles),
+            "error_gains": {"kp": self.error_gains.kp, "kv": self.error_gains.kv},
+            "macro_gains": {"kp": self.macro_gains.kp, "kd": self.macro_gains.kd},
+            "axes": list(self.axes),
+            "measurement": self.measurement,
+            "G": None if self.G is None else list(self.G),
+            "sag_correction": self.sag_correction,
+            "singularity_ratio": self.singularity_ratio,
+            "reach_ratio": self.reach_ratio,
+            "reference_grid": self.reference_grid,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, object]) -> ControllerConfig:
+        """The config of ``d`` (keys as :meth:`to_dict` writes them, any subset; the rest default).
+
+        ``error_gains`` / ``macro_gains`` may be dicts ({"kp", "kv"} / {"kp", "kd"}) or gain
+        objects; sequences become tuples. Raises :class:`ControlError` on an unknown key."""
+        return cls(**_validated(d))
+
+    def replace(self, **changes: object) -> ControllerConfig:
+        """A copy with ``changes`` (validated and normalised as in :meth:`from_dict`)."""
+        return dataclasses.replace(self, **_validated(changes))  # type: ignore[arg-type]
+
+
+_FIELDS = {f.name for f in dataclasses.fields(ControllerConfig)}
+
+
+def _validated(d: Mapping[str, object]) -> dict[str, object]:
+    """Constructor arguments of :class:`ControllerConfig` from ``d``: unknown keys refused, gains
+    built from their dicts, sequences made tuples."""
+    out: dict[str, object] = {}
+    for k, v in d.items():
+        if k not in _FIELDS:
+            raise ControlError(f"unknown controller setting {k!r}")
+        if k == "error_gains" and not isinstance(v, ErrorGains):
+            v = ErrorGains(**(v or {}))  # type: ignore[arg-type]
+        elif k == "macro_gains" and not isinstance(v, MacroGains):
+            v = MacroGains(**(v or {}))  # type: ignore[arg-type]
+        elif k in _TUPLES and v is not None:
+            v = tuple(v)  # type: ignore[call-overload]
+        out[k] = v
+    return out
