@@ -8,8 +8,8 @@
   coupled actuation matrix (B21 != 0, B22 != I) and the 3D UR5 (p = 3, a line).
 - ``ClosedLoop.accelerations`` agrees with ``controller.torques`` and ``loop.measure`` (1e-9).
 - A path the kernel cannot evaluate itself (a subclass or a wrapper of the library's paths) gives
-  the same right-hand side as the path itself (1e-12); the kernel's path rows equal the paths'
-  own methods (1e-14 absolute).
+  the same right-hand side as the path itself (1e-12); the compiled path rows equal eq. (20) and
+  the line written out in numpy (1e-14 absolute).
 - The kernels' linear algebra against numpy (1e-10 relative) and their failure flags.
 - Error paths: divergence, out of reach, near singularity (exact for p = 2, the Frobenius bound
   then Python for p = 3); no evaluation returns non-finite values.
@@ -28,12 +28,13 @@ import pytest
 from numpy.typing import NDArray
 
 from micromacro.control import ConstraintController
-from micromacro.control.paths import ArcPath, LinePath, Path, kinematics
+from micromacro.control import paths as paths_module
+from micromacro.control.paths import ArcPath, LinePath, Path, compiled_path, kinematics
 from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
 from micromacro.model import projection
 from micromacro.model.robot import FlexibleRobot
 from micromacro.simulation import kernels
-from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
+from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop
 from micromacro.studies.scenarios import Scenario
 
 Array = NDArray[np.float64]
@@ -261,10 +262,10 @@ class Delegating:
 def test_compiled_path_kinds() -> None:
     """Exactly ArcPath and LinePath are compiled; subclasses and wrappers fall back to Python."""
     arc, line = ArcPath(), LinePath((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-    assert _compiled_path(arc)[0] == kernels.PATH_ARC
-    assert _compiled_path(line)[0] == kernels.PATH_LINE
+    assert compiled_path(arc)[0] == paths_module.PATH_ARC
+    assert compiled_path(line)[0] == paths_module.PATH_LINE
     for p in (ShiftedArc(), Delegating(arc), Delegating(line)):
-        assert _compiled_path(p)[0] == kernels.PATH_PYTHON
+        assert compiled_path(p)[0] == paths_module.PATH_PYTHON
 
 
 def _python_path_of(path: Path, kind: str) -> Path:
@@ -275,15 +276,15 @@ def _python_path_of(path: Path, kind: str) -> Path:
 
 
 @pytest.mark.parametrize(("name", "kind"), [("fig3a", "subclass"), ("fig3a", "delegating"), ("ur5-flex", "delegating")])
-def test_python_path_matches_compiled_path(scenario: Callable[[str], Case], name: str, kind: str) -> None:
+def test_python_path_matchescompiled_path(scenario: Callable[[str], Case], name: str, kind: str) -> None:
     """A loop on a path the kernel cannot evaluate (PATH_PYTHON) equals the loop on the compiled
     path (same reference) to a relative 1e-12, before, during and after the motion, and keeps
     matching when times repeat (the Python path's cache of rows by t)."""
     case = scenario(name)
     python_path = _python_path_of(case.controller.path, kind)
     slow = variant(case, path=python_path)
-    assert slow.loop._ci[kernels.PATH_KIND] == kernels.PATH_PYTHON
-    assert case.loop._ci[kernels.PATH_KIND] != kernels.PATH_PYTHON
+    assert slow.loop._ci[kernels.PATH_KIND] == paths_module.PATH_PYTHON
+    assert case.loop._ci[kernels.PATH_KIND] != paths_module.PATH_PYTHON
     rng = np.random.default_rng(5)
     times = sample_times(case.controller.path, case.controller)
     for t in times + times[::-1]:
@@ -301,19 +302,38 @@ PATHS = [
 ]
 
 
+def eq20_rows(path: ArcPath | LinePath, t: float) -> Array:
+    """p_d, p_d', p_d'' of the arc (20) or the line written out in numpy (independent of the library)."""
+    if 0.0 < t < math.pi / path.w:
+        c = math.cos(path.w * t)
+        s, ds, dds = 0.5 * (1.0 - c), 0.5 * path.w * math.sin(path.w * t), 0.5 * path.w**2 * c
+    else:
+        s, ds, dds = (0.0 if t <= 0.0 else 1.0), 0.0, 0.0
+    if isinstance(path, LinePath):
+        a, b = np.array(path.start), np.array(path.end)
+        return np.array([a + s * (b - a), ds * (b - a), dds * (b - a)])
+    phi, dphi, ddphi = path.phi0 + path.theta_f * s, path.theta_f * ds, path.theta_f * dds
+    e, de = np.array([math.cos(phi), math.sin(phi), 0.0]), np.array([-math.sin(phi), math.cos(phi), 0.0])
+    r = path.radius
+    return np.array([np.array(path.centre) + r * e, r * dphi * de, r * (ddphi * de - dphi**2 * e)])
+
+
 @pytest.mark.parametrize("path", PATHS, ids=lambda p: type(p).__name__)
 def test_path_rows(path: ArcPath | LinePath) -> None:
-    """paths.kinematics(path, t) and the kernel's own rows (kernels._path_rows with the
-    parameters _compiled_path packs) equal position, velocity, acceleration to 1e-14 absolute,
-    at t < 0, t = 0, inside, t = motion_time and after; at rest outside the motion."""
+    """paths.kinematics(path, t), the paths' position, velocity, acceleration and the kernel's own
+    rows (paths.path_rows with the parameters compiled_path packs) equal eq. (20) / the line in
+    numpy to 1e-14 absolute, at t < 0, t = 0, inside, t = motion_time and after; at rest outside
+    the motion."""
     T = path.motion_time
-    kind, params = _compiled_path(path)
+    kind, params = compiled_path(path)
     for t in (-1.0, 0.0, 1e-3 * T, 0.3 * T, 0.5 * T, 0.999 * T, T, T + 2.0):
-        expected = np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+        expected = eq20_rows(path, t)
         np.testing.assert_allclose(kinematics(path, t), expected, rtol=0, atol=1e-14)
-        rows = np.full(9, np.nan)
-        kernels._path_rows(float(t), kind, np.array(params, dtype=np.float64), rows)
-        np.testing.assert_allclose(rows.reshape(3, 3), expected, rtol=0, atol=1e-14)
+        methods = np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+        np.testing.assert_allclose(methods, expected, rtol=0, atol=1e-14)
+        rows = np.full((3, 3), np.nan)
+        paths_module.path_rows(float(t), kind, np.array(params, dtype=np.float64), rows)
+        np.testing.assert_allclose(rows, expected, rtol=0, atol=1e-14)
         if t <= 0.0 or t >= T:
             np.testing.assert_array_equal(expected[1:], 0.0)
 

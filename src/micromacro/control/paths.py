@@ -2,20 +2,31 @@
 
 A path gives the desired end-effector position p_d(t) [m], velocity p_d'(t) [m/s] and
 acceleration p_d''(t) [m/s^2] in the world frame, each shape (3,). ``Edot = p_d''`` in eq. (8).
+
+The arc's and the line's kinematics are one compiled function, :func:`path_rows`, which their
+methods call and which the closed loop's kernel calls with the parameters :func:`compiled_path`
+packs; any other path (a subclass, a wrapper, a user's own class) is evaluated through its
+methods (kind :data:`PATH_PYTHON`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import PathError
+from ..jit import njit
 
 Array = NDArray[np.float64]
+
+# kinds of path for the compiled loop: evaluated in Python and passed in, or the library's own arc
+# and line, evaluated by path_rows
+PATH_PYTHON, PATH_ARC, PATH_LINE = range(3)
 
 
 @runtime_checkable
@@ -51,14 +62,47 @@ def sample(path: Path, times: Array) -> Array:
     return np.array([path.position(float(t)) for t in times])
 
 
-def _profile(t: float, w: float) -> tuple[float, float, float]:
-    """s(t) = (1 - cos w t) / 2 on [0, pi/w], rest outside; returns (s, s', s'')."""
-    if t <= 0.0:
-        return 0.0, 0.0, 0.0
-    if t >= math.pi / w:
-        return 1.0, 0.0, 0.0
-    c, s = math.cos(w * t), math.sin(w * t)
-    return 0.5 * (1.0 - c), 0.5 * w * s, 0.5 * w * w * c
+@njit
+def path_rows(t: float, kind: int, c: Array, out: Array) -> None:
+    """Rows p_d [m], p_d' [m/s], p_d'' [m/s^2] at ``t`` [s] into ``out`` (3, 3), world frame.
+
+    Timing (both kinds): s(t) = (1 - cos w t) / 2 on [0, pi / w], at rest (s = 0 or 1) outside.
+
+    Args:
+        kind: :data:`PATH_ARC`: the arc of eq. (20), p_d = centre + r (cos phi, sin phi, 0) with
+            phi = phi0 + theta_f s, ``c`` = (w [rad/s], r [m], theta_f [rad], phi0 [rad], centre (3,) [m]);
+            :data:`PATH_LINE`: p_d = start + s (end - start), ``c`` = (w [rad/s], start (3,) [m], end (3,) [m]).
+    """
+    w = c[0]
+    if t <= 0.0:  # s(t) = (1 - cos w t) / 2 on [0, pi / w], at rest outside
+        s, ds, dds = 0.0, 0.0, 0.0
+    elif t >= math.pi / w:
+        s, ds, dds = 1.0, 0.0, 0.0
+    else:
+        cw, sw = math.cos(w * t), math.sin(w * t)
+        s, ds, dds = 0.5 * (1.0 - cw), 0.5 * w * sw, 0.5 * w * w * cw
+    if kind == PATH_ARC:  # (20): phi = phi0 + theta_f s; centre + r (cos, sin, 0)
+        r, th = c[1], c[2]
+        phi, dphi, ddphi = c[3] + th * s, th * ds, th * dds
+        cp, sp = math.cos(phi), math.sin(phi)
+        out[0, 0], out[0, 1], out[0, 2] = c[4] + r * cp, c[5] + r * sp, c[6]
+        out[1, 0], out[1, 1], out[1, 2] = -r * dphi * sp, r * dphi * cp, 0.0
+        d2 = dphi * dphi
+        out[2, 0], out[2, 1], out[2, 2] = r * (-ddphi * sp - d2 * cp), r * (ddphi * cp - d2 * sp), 0.0
+    else:  # start + s (end - start)
+        for i in range(3):
+            d = c[4 + i] - c[1 + i]
+            out[0, i] = c[1 + i] + s * d
+            out[1, i] = ds * d
+            out[2, i] = dds * d
+
+
+def compiled_path(path: Path) -> tuple[int, Array]:
+    """(kind, parameters) of a path :func:`path_rows` evaluates (the library's own paths, exactly
+    their types: a subclass may override a method), else (:data:`PATH_PYTHON`, [0.0])."""
+    if type(path) is ArcPath or type(path) is LinePath:
+        return path.kind, path.parameters.copy()
+    return PATH_PYTHON, np.zeros(1)
 
 
 def _check_w(w: float) -> float:
@@ -67,8 +111,37 @@ def _check_w(w: float) -> float:
     return float(w)
 
 
+class _Compiled:
+    """Position, velocity and acceleration of a path evaluated by :func:`path_rows`."""
+
+    kind: int
+
+    @cached_property
+    def parameters(self) -> Array:
+        """The parameters :func:`path_rows` reads (see there), float64."""
+        raise NotImplementedError
+
+    def kinematics(self, t: float) -> Array:
+        """Rows p_d [m], p_d' [m/s], p_d'' [m/s^2] at ``t`` [s], shape (3, 3)."""
+        out = np.empty((3, 3))
+        path_rows(float(t), self.kind, self.parameters, out)
+        return out
+
+    def position(self, t: float) -> Array:
+        """p_d(t) [m], shape (3,)."""
+        return self.kinematics(t)[0]
+
+    def velocity(self, t: float) -> Array:
+        """p_d'(t) [m/s], shape (3,)."""
+        return self.kinematics(t)[1]
+
+    def acceleration(self, t: float) -> Array:
+        """p_d''(t) [m/s^2], shape (3,)."""
+        return self.kinematics(t)[2]
+
+
 @dataclass(frozen=True)
-class ArcPath:
+class ArcPath(_Compiled):
     """The rest-to-rest circular arc of eq. (20) in the x-y plane.
 
     phi(t) = phi0 + (theta_f / 2)(1 - cos w t) for 0 <= t <= pi / w, then phi0 + theta_f.
@@ -86,6 +159,7 @@ class ArcPath:
     w: float = 0.2 * math.pi
     phi0: float = 0.0
     centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    kind = PATH_ARC
 
     def __post_init__(self) -> None:
         _check_w(self.w)
@@ -94,53 +168,33 @@ class ArcPath:
 
     @property
     def motion_time(self) -> float:
+        """pi / w [s]: at rest after it."""
         return math.pi / self.w
 
-    def _phi(self, t: float) -> tuple[float, float, float]:
-        s, ds, dds = _profile(t, self.w)
-        return self.phi0 + self.theta_f * s, self.theta_f * ds, self.theta_f * dds
-
-    # component by component in floats (one array per call: the closed loop calls these at every
-    # right-hand side): centre + r (cos, sin, 0), r phi' (-sin, cos, 0), r (phi'' (-sin, cos, 0) - phi'^2 (cos, sin, 0))
-    def position(self, t: float) -> Array:
-        phi = self._phi(t)[0]
-        cx, cy, cz = self.centre
-        r = self.radius
-        return np.array((cx + r * math.cos(phi), cy + r * math.sin(phi), cz + r * 0.0))
-
-    def velocity(self, t: float) -> Array:
-        phi, dphi, _ = self._phi(t)
-        k = self.radius * dphi
-        return np.array((k * -math.sin(phi), k * math.cos(phi), k * 0.0))
-
-    def acceleration(self, t: float) -> Array:
-        phi, dphi, ddphi = self._phi(t)
-        c, s = math.cos(phi), math.sin(phi)
-        r, d2 = self.radius, dphi * dphi
-        return np.array((r * (ddphi * -s - d2 * c), r * (ddphi * c - d2 * s), r * (ddphi * 0.0 - d2 * 0.0)))
+    @cached_property
+    def parameters(self) -> Array:
+        """(w [rad/s], r [m], theta_f [rad], phi0 [rad], centre (3,) [m]) for :func:`path_rows`."""
+        return np.array([self.w, self.radius, self.theta_f, self.phi0, *self.centre], dtype=np.float64)
 
 
 @dataclass(frozen=True)
-class LinePath:
+class LinePath(_Compiled):
     """A straight line from ``start`` to ``end`` [m] with the arc's rest-to-rest timing."""
 
     start: tuple[float, float, float]
     end: tuple[float, float, float]
     w: float = 0.2 * math.pi
+    kind = PATH_LINE
 
     def __post_init__(self) -> None:
         _check_w(self.w)
 
     @property
     def motion_time(self) -> float:
+        """pi / w [s]: at rest after it."""
         return math.pi / self.w
 
-    def position(self, t: float) -> Array:
-        s = _profile(t, self.w)[0]
-        return np.array(self.start) + s * (np.array(self.end) - np.array(self.start))
-
-    def velocity(self, t: float) -> Array:
-        return _profile(t, self.w)[1] * (np.array(self.end) - np.array(self.start))
-
-    def acceleration(self, t: float) -> Array:
-        return _profile(t, self.w)[2] * (np.array(self.end) - np.array(self.start))
+    @cached_property
+    def parameters(self) -> Array:
+        """(w [rad/s], start (3,) [m], end (3,) [m]) for :func:`path_rows`."""
+        return np.array([self.w, *self.start, *self.end], dtype=np.float64)

@@ -22,6 +22,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ..control.paths import PATH_PYTHON, path_rows
 from ..jit import njit
 from ..model.projection import project, project_vector
 
@@ -54,10 +55,8 @@ CHECK_MOBILITY = 12  # p > 2 and the Frobenius bound is inconclusive: decide in 
     NNZ_NOM,
     SIMPLE,  # 1 when B12 = B21 = 0 (then Mbar = M1, hbar = h1: a shortcut, not a different law)
     N_KNOTS,  # knots of the rigid reference's spline
-    PATH_KIND,  # one of PATH_PYTHON, PATH_ARC, PATH_LINE
+    PATH_KIND,  # micromacro.control.paths.PATH_PYTHON, PATH_ARC or PATH_LINE
 ) = range(11)
-# path kinds: evaluated in Python and passed in, or one of the library's own, evaluated in prepare()
-PATH_PYTHON, PATH_ARC, PATH_LINE = range(3)
 _SLOTS = (
     "PTR_PLANT",  # ci: the plant's P by columns (n + 1,); these three slots stay consecutive
     "ROW_PLANT",  # ci: its rows (nnz,)
@@ -251,7 +250,7 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
         theta, dtheta    = the rigid joints' angles and rates
         acc              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (feedforward: a cubic in t)
         path             = rows p_d, p_d', p_d'' of :class:`~micromacro.control.paths.ArcPath` (eq. 20) or
-                           :class:`~micromacro.control.paths.LinePath` (the same formulas as there)
+                           :class:`~micromacro.control.paths.LinePath`: their own path_rows
 
     Returns OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond the divergence limit;
     nothing written)."""
@@ -301,35 +300,8 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
         work[acc + i] -= cf[o_kp + i] * x[i] + cf[o_kd + i] * x[n + i]
     kind = ci[PATH_KIND]
     if kind != PATH_PYTHON:
-        _path_rows(t, kind, cf[ci[PATH] :], work[acc + nr : acc + nr + 9])
+        path_rows(t, kind, cf[ci[PATH] :], work[acc + nr : acc + nr + 9].reshape(3, 3))
     return OK
-
-
-@njit
-def _path_rows(t: float, kind: int, c: Array, out: Array) -> None:
-    """Rows p_d, p_d', p_d'' (flat, 9) of the arc (20) or the line; c: the path's parameters."""
-    w = c[0]
-    if t <= 0.0:  # s(t) = (1 - cos w t) / 2 on [0, pi / w], at rest outside
-        s, ds, dds = 0.0, 0.0, 0.0
-    elif t >= math.pi / w:
-        s, ds, dds = 1.0, 0.0, 0.0
-    else:
-        cw, sw = math.cos(w * t), math.sin(w * t)
-        s, ds, dds = 0.5 * (1.0 - cw), 0.5 * w * sw, 0.5 * w * w * cw
-    if kind == PATH_ARC:  # phi = phi0 + theta_f s; centre + r (cos, sin, 0)
-        r, th = c[1], c[2]
-        phi, dphi, ddphi = c[3] + th * s, th * ds, th * dds
-        cp, sp = math.cos(phi), math.sin(phi)
-        out[0], out[1], out[2] = c[4] + r * cp, c[5] + r * sp, c[6]
-        out[3], out[4], out[5] = -r * dphi * sp, r * dphi * cp, 0.0
-        d2 = dphi * dphi
-        out[6], out[7], out[8] = r * (-ddphi * sp - d2 * cp), r * (ddphi * cp - d2 * sp), 0.0
-    else:  # start + s (end - start)
-        for i in range(3):
-            d = c[4 + i] - c[1 + i]
-            out[i] = c[1 + i] + s * d
-            out[3 + i] = ds * d
-            out[6 + i] = dds * d
 
 
 @njit

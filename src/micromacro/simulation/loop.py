@@ -24,7 +24,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..control.controller import ConstraintController
-from ..control.paths import ArcPath, LinePath, Path, kinematics
+from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
 from ..exceptions import (
     BudgetExceeded,
     ControlError,
@@ -98,7 +98,7 @@ def loop_constants(
     n, m, p = plant.nq, plant.actuation_matrix.shape[1], controller.p
     lay = kernels.Layout()
     csc_p, csc_n = csc(pp), csc(pn)
-    kind, params = _compiled_path(controller.path)
+    kind, params = compiled_path(controller.path)
     lay.ci[: kernels.PATH_KIND + 1] = [
         n,
         m,
@@ -145,16 +145,6 @@ def loop_constants(
         lay.int_array(slot, idx)
     lay.float_array(kernels.PATH, params)
     return lay.pack()
-
-
-def _compiled_path(path: Path) -> tuple[int, list[float]]:
-    """(kind, parameters) of a path the kernel evaluates itself (the library's own, exactly
-    their types), else the kind that has Python pass the path in."""
-    if type(path) is ArcPath:
-        return kernels.PATH_ARC, [path.w, path.radius, path.theta_f, path.phi0, *path.centre]
-    if type(path) is LinePath:
-        return kernels.PATH_LINE, [path.w, *path.start, *path.end]
-    return kernels.PATH_PYTHON, [0.0]
 
 
 class ClosedLoop:
@@ -205,7 +195,7 @@ class ClosedLoop:
         w = kernels.work_views(self._work, nvp, nvn, nr)
         self._qp, self._vp, self._qn, self._vn = w["q_plant"], w["v_plant"], w["q_nom"], w["v_nom"]
         self._th, self._dth, self._acc = w["theta"], w["dtheta"], w["acc"]
-        self._compiled_path = self._ci[kernels.PATH_KIND] != kernels.PATH_PYTHON
+        self._compiled_path = self._ci[kernels.PATH_KIND] != PATH_PYTHON
         self._path_rows = w["path"]  # the path at t, when prepare evaluates it
         self._zero_n = np.zeros(nvn)
         nu = len(controller.u_idx)
