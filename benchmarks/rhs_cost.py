@@ -47,7 +47,7 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
     for t, x in states:
         xp, xn = x.reshape(2, -1) @ plant.projection.T, x.reshape(2, -1) @ nom.projection.T  # [P q; P q']
         th, dth = x[:nr].copy(), x[n : n + nr].copy()
-        acc = macro._feedforward(t) - macro._kp * th - macro._kd * dth
+        acc = macro.acceleration(t, th, dth)
         inputs.append((xn[0].copy(), xn[1].copy(), xp[0].copy(), xp[1].copy(), th, dth, acc))
 
     def call(i: int) -> None:

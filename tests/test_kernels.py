@@ -65,7 +65,7 @@ def relative_difference(a: Array, b: Array) -> float:
 def sample_times(path: Path, controller: ConstraintController) -> list[float]:
     """Before the motion, its boundaries, inside it (on and between the reference's knots), after it."""
     T = path.motion_time
-    knots = controller.macro_law._knots
+    knots = controller.macro_law.knots
     return [-0.5, 0.0, 0.137 * T, float(knots[len(knots) // 3]), 0.61 * T, T, T + 1.0]
 
 
@@ -746,3 +746,21 @@ def test_a_slow_first_evaluation_is_announced(
             ClosedLoop(case.plant, case.controller, case.controller.path)
         assert any("compiling the closed loop's kernels" in r.getMessage() for r in caplog.records) == announced
         assert simulation._warmed
+
+
+def test_macro_feedforward_equals_the_reference(scenario: Callable[[str], Case]) -> None:
+    """The macro law's compiled spline pieces q_r'' + Kp q_r + Kd q_r' equal the same sum of the
+    reference's own spline and its derivatives (1e-9 relative), on and between knots and at rest
+    outside the grid; its acceleration subtracts Kp theta + Kd theta'."""
+    ctrl = scenario("fig4a").controller
+    law_u, ref = ctrl.macro_law, ctrl.reference
+    kp, kd = np.zeros(ctrl.nominal.n_rigid), np.zeros(ctrl.nominal.n_rigid)
+    kp[law_u.macro], kd[law_u.macro] = law_u.gains.kp, law_u.gains.kd
+    rng = np.random.default_rng(4)
+    for t in (-1.0, 0.0, float(law_u.knots[7]), 0.37, 2.5, ctrl.path.motion_time, 9.0):
+        qr, dqr, ddqr = ref(t)
+        expected = ddqr + kp * qr + kd * dqr
+        assert relative_difference(law_u.feedforward(t), expected) < RHS_RTOL, t
+        theta, dtheta = qr + rng.uniform(-0.1, 0.1, qr.size), rng.uniform(-1, 1, qr.size)
+        acc = law_u.acceleration(t, theta, dtheta)
+        assert relative_difference(acc, expected - kp * theta - kd * dtheta) < RHS_RTOL, t

@@ -6,28 +6,87 @@ with M_r, h_r the rigid version of the nominal robot (Pinocchio's rigid model of
 gravity as the nominal model has it), theta the measured joint angles, and the PD acting on the
 macro joint errors only (Kp, Kd are zero on the micro joints). The bracket is one RNEA call; its
 reference part q_r'' + Kp q_r + Kd q_r' is a single cubic spline in t (the reference's splines,
-combined once), so that U costs one spline piece and one RNEA per evaluation.
+combined once), so that U costs one spline piece and one RNEA per evaluation. The joint-space
+acceleration is one compiled function, :func:`macro_acceleration`, which
+:class:`MacroComputedTorque` and the closed loop's kernel both call.
 """
 
 from __future__ import annotations
-
-import bisect
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from ..jit import njit
 from ..model.robot import FlexibleRobot
 from .config import MacroGains
 from .reference import RigidReference
 
-__all__ = ["MacroComputedTorque", "MacroGains"]
+__all__ = ["MacroComputedTorque", "MacroGains", "feedforward", "macro_acceleration"]
 
 Array = NDArray[np.float64]
 
 
+@njit
+def feedforward(t: float, knots: Array, pieces: Array, rest: Array, out: Array) -> None:
+    """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2] into ``out`` (nr,): the spline piece of ``t``.
+
+    Args:
+        t: time [s].
+        knots: the reference's grid (n_knots,) [s], ascending.
+        pieces: the combined spline, (n_knots - 1, nr, 4): on [knots[i], knots[i + 1]) the
+            coefficients of dt^3, dt^2, dt, 1 (dt = t - knots[i] [s]).
+        rest: its value at rest before and after the grid, (2, nr) (Kp q_r(t0), Kp q_r(t1)).
+    """
+    n_knots, nr = knots.shape[0], out.shape[0]
+    if t <= knots[0] or t >= knots[n_knots - 1]:  # at rest outside the grid
+        r = 0 if t <= knots[0] else 1
+        for i in range(nr):
+            out[i] = rest[r, i]
+        return
+    lo, hi = 0, n_knots - 1  # bisection for the piece: knots[lo] <= t < knots[lo + 1]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if knots[mid] <= t:
+            lo = mid
+        else:
+            hi = mid
+    dt = t - knots[lo]
+    for i in range(nr):
+        c = pieces[lo, i]
+        out[i] = ((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3]
+
+
+@njit
+def macro_acceleration(
+    t: float,
+    theta: Array,
+    dtheta: Array,
+    knots: Array,
+    pieces: Array,
+    rest: Array,
+    kp: Array,
+    kd: Array,
+    out: Array,
+) -> None:
+    """q_r'' + Kp (q_r - theta) + Kd (q_r' - theta') [rad/s^2] into ``out`` (nr,): the macro law's
+    joint-space acceleration from the measured angles ``theta`` [rad] and rates ``dtheta``
+    [rad/s] (nr,); ``kp`` [1/s^2], ``kd`` [1/s] (nr,), zero on the micro joints; the spline as in
+    :func:`feedforward`."""
+    feedforward(t, knots, pieces, rest, out)
+    for i in range(out.shape[0]):
+        out[i] -= kp[i] * theta[i] + kd[i] * dtheta[i]
+
+
 class MacroComputedTorque:
-    """The macro law. ``rigid`` is the rigid version of the controller's nominal robot."""
+    """The macro law. ``rigid`` is the rigid version of the controller's nominal robot.
+
+    Attributes:
+        rigid: that robot; its Pinocchio model is the one the law's RNEA runs on.
+        reference: the rigid reference q_r(t).
+        macro: the macro joints (indices among the rigid joints), one U actuator each.
+        gains: the PD gains.
+    """
 
     def __init__(self, rigid: FlexibleRobot, reference: RigidReference, macro: list[int], gains: MacroGains) -> None:
         self.rigid = rigid
@@ -45,32 +104,87 @@ class MacroComputedTorque:
         consecutive = bool(m) and m == list(range(m[0], m[0] + len(m)))
         self._macro = slice(m[0], m[0] + len(m)) if consecutive else np.array(m, dtype=np.intp)
         self._knots, self._pieces = self._feedforward_pieces()
+        self._rest = np.zeros((2, n))  # Kp q_r at rest before and after the grid
+        if self._knots.size:
+            self._rest[0], self._rest[1] = self._at_rest(self._knots[0] - 1.0), self._at_rest(self._knots[-1] + 1.0)
+        self._views = {k: _read_only(a) for k, a in (("kp", self._kp), ("kd", self._kd), ("knots", self._knots))}
+        self._views["rest"] = _read_only(self._rest)
 
-    def _feedforward_pieces(self) -> tuple[list[float], Array | None]:
+    # ------------------------------------------------------------------ read-only views
+    @property
+    def joint_kp(self) -> Array:
+        """Kp per rigid joint [1/s^2], shape (nr,): the gain on the macro joints, zero elsewhere."""
+        return self._views["kp"]
+
+    @property
+    def joint_kd(self) -> Array:
+        """Kd per rigid joint [1/s], shape (nr,)."""
+        return self._views["kd"]
+
+    @property
+    def knots(self) -> Array:
+        """The reference's grid [s], shape (n_knots,) (empty when it has no spline)."""
+        return self._views["knots"]
+
+    @property
+    def pieces(self) -> Array | None:
+        """q_r'' + Kp q_r + Kd q_r' on each grid interval, shape (n_knots - 1, nr, 4): coefficients
+        of dt^3, dt^2, dt, 1 (``None`` when the reference has no cubic spline)."""
+        return None if self._pieces is None else _read_only(self._pieces)
+
+    @property
+    def rest_feedforward(self) -> Array:
+        """Kp q_r [rad/s^2] at rest before and after the grid, shape (2, nr)."""
+        return self._views["rest"]
+
+    # ------------------------------------------------------------------ the law
+    def _feedforward_pieces(self) -> tuple[Array, Array | None]:
         """q_r'' + Kp q_r + Kd q_r' on each grid interval as (n, 4) coefficients of (dt^3, dt^2, dt, 1),
         from the reference's cubic spline q_r = c0 dt^3 + c1 dt^2 + c2 dt + c3 (None: no spline)."""
-        spline = getattr(self.reference, "_spline", None)
+        spline = getattr(self.reference, "spline", None)
         c = getattr(spline, "c", None)
         if c is None or c.ndim != 3 or c.shape[0] != 4:
-            return [], None
+            return np.zeros(0), None
         kp, kd = self._kp[:, None], self._kd[:, None]
         c0, c1, c2, c3 = (np.asarray(ci).T for ci in c)  # each (n, N - 1)
         pieces = np.stack([kp * c0, kp * c1 + 3 * kd * c0, kp * c2 + 2 * kd * c1 + 6 * c0, kp * c3 + kd * c2 + 2 * c1])
-        return [float(x) for x in spline.x], np.ascontiguousarray(pieces.transpose(2, 1, 0))  # (N - 1, n, 4)
+        knots = np.array(spline.x, dtype=np.float64)  # type: ignore[union-attr]
+        return knots, np.ascontiguousarray(pieces.transpose(2, 1, 0))  # (N - 1, n, 4)
 
-    def _feedforward(self, t: float) -> Array:
-        """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2]."""
-        knots = self._knots
-        if self._pieces is None or not knots[0] < t < knots[-1]:
-            qr, dqr, ddqr = self.reference(t)  # at rest outside the grid
-            return ddqr + self._kp * qr + self._kd * dqr
-        i = bisect.bisect_right(knots, t) - 1
-        dt = t - knots[i]
-        return self._pieces[i].dot(np.array((dt * dt * dt, dt * dt, dt, 1.0)))
+    def _at_rest(self, t: float) -> Array:
+        """q_r'' + Kp q_r + Kd q_r' [rad/s^2] from the reference itself (at rest outside the grid)."""
+        qr, dqr, ddqr = self.reference(t)
+        return np.asarray(ddqr + self._kp * qr + self._kd * dqr, dtype=np.float64)
+
+    def feedforward(self, t: float) -> Array:
+        """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2], shape (nr,)."""
+        if self._pieces is None:
+            return self._at_rest(t)
+        out = np.empty(self._kp.shape[0])
+        feedforward(float(t), self._knots, self._pieces, self._rest, out)
+        return out
+
+    def acceleration(self, t: float, theta: Array, dtheta: Array) -> Array:
+        """q_r'' + Kp (q_r - theta) + Kd (q_r' - theta') [rad/s^2], shape (nr,), from the measured
+        joint angles [rad] and rates [rad/s]."""
+        theta = np.ascontiguousarray(theta, dtype=np.float64)
+        dtheta = np.ascontiguousarray(dtheta, dtype=np.float64)
+        if self._pieces is None:
+            return self._at_rest(t) - self._kp * theta - self._kd * dtheta
+        out = np.empty(self._kp.shape[0])
+        macro_acceleration(float(t), theta, dtheta, self._knots, self._pieces, self._rest, self._kp, self._kd, out)
+        return out
 
     def __call__(self, t: float, theta: Array, dtheta: Array) -> Array:
         """U [N m], shape (len(macro),), from the measured joint angles [rad] and rates [rad/s]."""
-        # q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')
-        acc = self._feedforward(t) - self._kp * theta - self._kd * dtheta
-        tau = pin.rnea(self._model, self._data, theta, dtheta, acc)
+        theta = np.ascontiguousarray(theta, dtype=np.float64)
+        dtheta = np.ascontiguousarray(dtheta, dtype=np.float64)
+        tau = pin.rnea(self._model, self._data, theta, dtheta, self.acceleration(t, theta, dtheta))
         return tau[self._macro]
+
+
+def _read_only(a: Array) -> Array:
+    """A read-only view of ``a`` (the law keeps the writable original)."""
+    view = a.view()
+    view.setflags(write=False)
+    return view

@@ -51,6 +51,12 @@ class RigidReference:
         self._d2 = self._spline.derivative(2)
         self._t0, self._t1 = float(self.times[0]), float(self.times[-1])
 
+    @property
+    def spline(self) -> CubicSpline:
+        """q_r(t) as scipy's clamped cubic spline through the grid (``x`` the knots [s], ``c`` the
+        coefficients, shape (4, N - 1, n_rigid)); valid on the grid, at rest outside it."""
+        return self._spline
+
     def __call__(self, t: float) -> tuple[Array, Array, Array]:
         """(q_r, q_r', q_r'') at ``t`` [s], each shape (n_rigid,); at rest outside the grid."""
         if t <= self._t0:

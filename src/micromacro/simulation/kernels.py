@@ -22,6 +22,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ..control.macro import macro_acceleration
 from ..control.paths import PATH_PYTHON, path_rows
 from ..jit import njit
 from ..model.projection import project, project_vector
@@ -248,7 +249,7 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
 
         q_plant, v_plant = P_plant q, P_plant q';  q_nom, v_nom = P_nom q, P_nom q'
         theta, dtheta    = the rigid joints' angles and rates
-        acc              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (feedforward: a cubic in t)
+        acc              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')   (the macro law's macro_acceleration)
         path             = rows p_d, p_d', p_d'' of :class:`~micromacro.control.paths.ArcPath` (eq. 20) or
                            :class:`~micromacro.control.paths.LinePath`: their own path_rows
 
@@ -277,27 +278,18 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], work: Array) -
     for i in range(nr):
         work[th + i] = x[i]
         work[th + nr + i] = x[n + i]
-    n_knots, o_knots, o_rest = ci[N_KNOTS], ci[KNOTS], ci[REST_FF]
-    if t <= cf[o_knots] or t >= cf[o_knots + n_knots - 1]:  # at rest outside the grid: Kp q_r(t0 or t1)
-        r = o_rest if t <= cf[o_knots] else o_rest + nr
-        for i in range(nr):
-            work[acc + i] = cf[r + i]
-    else:
-        lo, hi = 0, n_knots - 1  # bisection for the piece: knots[lo] <= t < knots[lo + 1]
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if cf[o_knots + mid] <= t:
-                lo = mid
-            else:
-                hi = mid
-        dt = t - cf[o_knots + lo]
-        base = ci[PIECES] + lo * nr * 4
-        for i in range(nr):
-            c = base + 4 * i  # coefficients of dt^3, dt^2, dt, 1
-            work[acc + i] = ((cf[c] * dt + cf[c + 1]) * dt + cf[c + 2]) * dt + cf[c + 3]
-    o_kp, o_kd = ci[MACRO_KP], ci[MACRO_KD]
-    for i in range(nr):
-        work[acc + i] -= cf[o_kp + i] * x[i] + cf[o_kd + i] * x[n + i]
+    n_knots, o_knots, o_pieces, o_rest = ci[N_KNOTS], ci[KNOTS], ci[PIECES], ci[REST_FF]
+    macro_acceleration(  # q_r'' + Kp (q_r - theta) + Kd (q_r' - theta'), the macro law's
+        t,
+        work[th : th + nr],
+        work[th + nr : th + 2 * nr],
+        cf[o_knots : o_knots + n_knots],
+        cf[o_pieces : o_pieces + (n_knots - 1) * nr * 4].reshape(n_knots - 1, nr, 4),
+        cf[o_rest : o_rest + 2 * nr].reshape(2, nr),
+        cf[ci[MACRO_KP] : ci[MACRO_KP] + nr],
+        cf[ci[MACRO_KD] : ci[MACRO_KD] + nr],
+        work[acc : acc + nr],
+    )
     kind = ci[PATH_KIND]
     if kind != PATH_PYTHON:
         path_rows(t, kind, cf[ci[PATH] :], work[acc + nr : acc + nr + 9].reshape(3, 3))

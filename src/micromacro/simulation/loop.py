@@ -83,7 +83,7 @@ def loop_constants(
     to the engine's segment joints (default: the robots' own, in Pinocchio's joint order)."""
     nom, law = controller.nominal, controller.macro_law
     pp, pn = projections or (plant.projection, nom.projection)
-    if law._pieces is None:
+    if law.pieces is None:
         raise ControlError("the macro law's reference has no spline: build it with solve_reference")
     if plant.actuation_matrix.shape != nom.actuation_matrix.shape:
         raise ControlError(
@@ -109,7 +109,7 @@ def loop_constants(
         len(csc_p[1]),
         len(csc_n[1]),
         int(controller._simple),
-        len(law._knots),
+        len(law.knots),
         kind,
     ]
     lay.cf[kernels.KP], lay.cf[kernels.KV] = controller.gains.kp, controller.gains.kv
@@ -128,12 +128,11 @@ def loop_constants(
     lay.float_array(kernels.B21, controller.B21)
     lay.float_array(kernels.B22INV, controller.B22_inv)
     lay.float_array(kernels.G_TERM, controller.G)
-    knots = law._knots
-    lay.float_array(kernels.KNOTS, knots)
-    lay.float_array(kernels.PIECES, law._pieces)
-    lay.float_array(kernels.REST_FF, [law._feedforward(knots[0] - 1.0), law._feedforward(knots[-1] + 1.0)])
-    lay.float_array(kernels.MACRO_KP, law._kp)
-    lay.float_array(kernels.MACRO_KD, law._kd)
+    lay.float_array(kernels.KNOTS, law.knots)
+    lay.float_array(kernels.PIECES, law.pieces)
+    lay.float_array(kernels.REST_FF, law.rest_feedforward)
+    lay.float_array(kernels.MACRO_KP, law.joint_kp)
+    lay.float_array(kernels.MACRO_KD, law.joint_kd)
     for slot, idx in (
         (kernels.AX, controller.ax),
         (kernels.R1, controller.r1),
@@ -183,7 +182,8 @@ class ClosedLoop:
         # private workspaces: the robots' own Data stay free for the user's queries
         self._mp, self._dp = plant.model, plant.model.createData()
         self._mn, self._dn = nom.model, nom.model.createData()
-        self._mr, self._dr = law._model, law._model.createData()
+        self._mr = law.rigid.model
+        self._dr = self._mr.createData()
         self._fid_n, self._tip = nom._frame_id, controller._tip_fid
         self._fid_p = plant._frame_id
         if self.nominal_kinematics:
