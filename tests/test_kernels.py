@@ -1,19 +1,23 @@
-"""The compiled closed loop (:mod:`micromacro.simulation.kernels`) against its readable numpy form.
+"""The compiled closed loop (:mod:`micromacro.simulation.kernels`) against a numpy oracle.
 
-- The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals
-  ``ClosedLoop.reference_rhs`` (public API: ``ConstraintController.torques``, ``mass_matrix``,
-  ``nonlinear_effects``) to a relative 1e-9 (max abs difference / max abs value) on random states
-  near the reference, before, during and after the motion, for: exact and uncertain models,
-  gravity, a nonzero G (17), the nominal-kinematics measurement, other constraint joints, a
-  coupled actuation matrix (B21 != 0, B22 != I) and the 3D UR5 (p = 3, a line).
-- ``ClosedLoop.accelerations`` agrees with ``controller.torques`` and ``loop.measure`` (1e-9).
+The oracle (``tests/oracle.py``) writes eqs. (1), (2), (6)-(17) and the macro law out in numpy
+from the robots' separate public passes, independently of the library's implementations.
+
+- The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals the oracle's
+  to a relative 1e-9 (max abs difference / max abs value) on random states near the reference,
+  before, during and after the motion, for: exact and uncertain models, gravity, a nonzero G (17),
+  the nominal-kinematics measurement, other constraint joints, a coupled actuation matrix
+  (B21 != 0, B22 != I) and the 3D UR5 (p = 3, a line).
+- ``ClosedLoop.accelerations`` agrees with the oracle's torques and measurement (1e-9); the public
+  API (``ConstraintController.torques``, ``ClosedLoop.reference_rhs``, ``ClosedLoop.measure``)
+  does too.
 - A path the kernel cannot evaluate itself (a subclass or a wrapper of the library's paths) gives
   the same right-hand side as the path itself (1e-12); the compiled path rows equal eq. (20) and
   the line written out in numpy (1e-14 absolute).
 - The kernels' linear algebra against numpy (1e-10 relative) and their failure flags.
 - Error paths: divergence, out of reach, near singularity (exact for p = 2, the Frobenius bound
   then Python for p = 3); no evaluation returns non-finite values.
-- The loop's finite-difference Jacobian against central differences of the readable form (1e-4).
+- The loop's finite-difference Jacobian against central differences of the oracle (1e-4).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import oracle
 import pytest
 from numpy.typing import NDArray
 
@@ -39,10 +44,10 @@ from micromacro.studies.scenarios import Scenario
 
 Array = NDArray[np.float64]
 
-RHS_RTOL = 1e-9  # kernel vs readable form, relative to the largest entry
+RHS_RTOL = 1e-9  # kernel vs oracle form, relative to the largest entry
 PATH_RTOL = 1e-12  # compiled path vs the same path evaluated in Python
 LINALG_RTOL = 1e-10  # lu_solve / cholesky_solve vs numpy on well-conditioned systems
-JAC_RTOL = 1e-4  # forward-difference Jacobian vs central differences of the readable form
+JAC_RTOL = 1e-4  # forward-difference Jacobian vs central differences of the oracle
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -57,7 +62,7 @@ class Case:
 
 
 def relative_difference(a: Array, b: Array) -> float:
-    """max |a - b| / max |b| (b: the readable reference)."""
+    """max |a - b| / max |b| (b: the oracle)."""
     scale = float(np.abs(b).max())
     return float(np.abs(a - b).max()) / max(scale, 1e-300)
 
@@ -94,16 +99,16 @@ def variant(case: Case, path: Path | None = None, **config: object) -> Case:
 
 
 def assert_matches_reference(case: Case, seed: int, states_per_time: int = 3) -> None:
-    """Kernel rhs == readable rhs to RHS_RTOL at random states near the reference."""
+    """Kernel rhs == oracle rhs to RHS_RTOL at random states near the reference."""
     rng = np.random.default_rng(seed)
     loop, ctrl = case.loop, case.controller
     for t in sample_times(ctrl.path, ctrl):
         for _ in range(states_per_time):
             x = near_reference_state(ctrl, t, rng)
-            fast, slow = loop(t, x), loop.reference_rhs(t, x)
+            fast, slow = loop(t, x), oracle.rhs(loop, t, x)
             assert np.isfinite(fast).all()
             err = relative_difference(fast, slow)
-            assert err < RHS_RTOL, f"t = {t}: kernel vs readable {err:.3g} at x = {x.tolist()}"
+            assert err < RHS_RTOL, f"t = {t}: kernel vs oracle {err:.3g} at x = {x.tolist()}"
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -183,10 +188,10 @@ def variants(scenario: Callable[[str], Case]) -> Callable[[str], Case]:
     return get
 
 
-# ----------------------------------------------------------------------------- 1. kernel vs readable
+# ----------------------------------------------------------------------------- 1. kernel vs oracle
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_kernel_matches_readable_form(variants: Callable[[str], Case], name: str) -> None:
-    """loop(t, x) == loop.reference_rhs(t, x) to a relative 1e-9, 3 random states at each of 7
+    """loop(t, x) == oracle.rhs(loop, t, x) to a relative 1e-9, 3 random states at each of 7
     times (t < 0, t = 0, inside on and off a knot, t = motion_time, after)."""
     assert_matches_reference(variants(name), seed=sum(map(ord, name)))
 
@@ -213,8 +218,8 @@ def test_variants_really_differ(variants: Callable[[str], Case]) -> None:
 # ----------------------------------------------------------------------------- 2. accelerations
 @pytest.mark.parametrize("name", ["fig4a", "fig6a-G", "ur5-flex", "fig4b-nominal-kinematics", "fig3a-joints-4-3"])
 def test_accelerations_consistent_with_torques(variants: Callable[[str], Case], name: str) -> None:
-    """loop.accelerations(t, q, v) -> (q'', tau, M', delta): tau and M' equal controller.torques
-    at loop.measure's (delta, delta'), delta equals loop.measure's, q'' the readable rhs (all 1e-9
+    """loop.accelerations(t, q, v) -> (q'', tau, M', delta): tau and M' equal the oracle's torques
+    at the oracle's (delta, delta'), delta equals the oracle's, q'' the oracle's rhs (all 1e-9
     relative); the returned arrays are copies (a later evaluation leaves them unchanged)."""
     case = variants(name)
     loop, ctrl, n = case.loop, case.controller, case.plant.nq
@@ -223,18 +228,42 @@ def test_accelerations_consistent_with_torques(variants: Callable[[str], Case], 
         x = near_reference_state(ctrl, t, rng)
         q, v = x[:n], x[n:]
         qdd, tau, m_prime, delta = loop.accelerations(t, q, v)
-        d_ref, dd_ref = loop.measure(t, q, v)
-        tau_ref, u_ref, c_ref, mp_ref = ctrl.torques(t, q, v, d_ref, dd_ref)
+        d_ref, dd_ref = oracle.measure(loop, t, q, v)
+        tau_ref, u_ref, c_ref, mp_ref = oracle.torques(ctrl, t, q, v, d_ref, dd_ref)
         assert relative_difference(delta, d_ref) < RHS_RTOL
         assert relative_difference(tau, tau_ref) < RHS_RTOL
         assert relative_difference(tau[ctrl.u_idx], u_ref) < RHS_RTOL
         assert relative_difference(tau[ctrl.c_idx], c_ref) < RHS_RTOL
         assert relative_difference(m_prime, mp_ref) < RHS_RTOL
-        assert relative_difference(qdd, loop.reference_rhs(t, x)[n:]) < RHS_RTOL
+        assert relative_difference(qdd, oracle.rhs(loop, t, x)[n:]) < RHS_RTOL
         kept = (qdd.copy(), tau.copy(), m_prime.copy(), delta.copy())
         loop(t + 0.01, near_reference_state(ctrl, t + 0.01, rng))
         for a, b in zip((qdd, tau, m_prime, delta), kept, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_public_api_matches_oracle(variants: Callable[[str], Case], name: str) -> None:
+    """The public readable API (ConstraintController.torques, ClosedLoop.measure,
+    ClosedLoop.reference_rhs) equals the oracle to a relative 1e-9 at states before, during and
+    after the motion; effective_inertia at rest equals the oracle's M' at zero rates."""
+    case = variants(name)
+    loop, ctrl, n = case.loop, case.controller, case.plant.nq
+    rng = np.random.default_rng(sum(map(ord, name)) + 1)
+    for t in (-0.3, 0.45 * ctrl.path.motion_time, ctrl.path.motion_time + 0.5):
+        x = near_reference_state(ctrl, t, rng)
+        q, v = x[:n], x[n:]
+        d_ref, dd_ref = oracle.measure(loop, t, q, v)
+        for got, ref in zip(loop.measure(t, q, v), (d_ref, dd_ref), strict=True):
+            assert relative_difference(got, ref) < RHS_RTOL
+        for got, ref in zip(
+            ctrl.torques(t, q, v, d_ref, dd_ref), oracle.torques(ctrl, t, q, v, d_ref, dd_ref), strict=True
+        ):
+            assert relative_difference(got, ref) < RHS_RTOL
+        assert relative_difference(loop.reference_rhs(t, x), oracle.rhs(loop, t, x)) < RHS_RTOL
+        zero = np.zeros(ctrl.p)
+        mp_ref = oracle.torques(ctrl, t, q, np.zeros(n), zero, zero)[3]
+        assert relative_difference(ctrl.effective_inertia(q), mp_ref) < RHS_RTOL
 
 
 # ----------------------------------------------------------------------------- 3. paths
@@ -291,7 +320,7 @@ def test_python_path_matchescompiled_path(scenario: Callable[[str], Case], name:
         x = near_reference_state(case.controller, t, rng)
         err = relative_difference(slow.loop(t, x), case.loop(t, x))
         assert err < PATH_RTOL, f"t = {t}: python path vs compiled {err:.3g}"
-        assert relative_difference(slow.loop.reference_rhs(t, x), case.loop.reference_rhs(t, x)) < PATH_RTOL
+        assert relative_difference(oracle.rhs(slow.loop, t, x), oracle.rhs(case.loop, t, x)) < PATH_RTOL
 
 
 PATHS = [
@@ -470,14 +499,14 @@ def test_divergence_raises_with_time(scenario: Callable[[str], Case], spoil: str
 
 
 def test_rate_below_divergence_limit_evaluates(scenario: Callable[[str], Case]) -> None:
-    """A rate just below DIVERGENCE_LIMIT is evaluated (finite, equal to the readable form)."""
+    """A rate just below DIVERGENCE_LIMIT is evaluated (finite, equal to the oracle)."""
     case = scenario("fig3a")
     n, t = case.plant.nq, 0.5
     x = near_reference_state(case.controller, t, np.random.default_rng(2))
     x[n + 2] = 0.99 * DIVERGENCE_LIMIT
     out = case.loop(t, x)
     assert np.isfinite(out).all()
-    assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+    assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
 
 
 @pytest.mark.parametrize(("name", "offset"), [("fig3a", 0.4), ("fig4a", -0.3), ("ur5-flex", -0.5)])
@@ -494,11 +523,11 @@ def test_out_of_reach_raises(scenario: Callable[[str], Case], name: str, offset:
     with pytest.raises(OutOfReach, match=rf"reach at t = {t:.3f} s") as err:
         case.loop(t, x)
     assert err.value.time == t and err.value.joint in ctrl.nominal.rigid_joints
-    assert relative_difference(case.loop(t, good), case.loop.reference_rhs(t, good)) < RHS_RTOL
+    assert relative_difference(case.loop(t, good), oracle.rhs(case.loop, t, good)) < RHS_RTOL
     # accelerations() serves the rest-state solve, whose iterates may pass out of reach: no reach test
     n = case.plant.nq
     qdd, *_ = case.loop.accelerations(t, x[:n], x[n:])
-    assert relative_difference(qdd, case.loop.reference_rhs(t, x)[n:]) < RHS_RTOL
+    assert relative_difference(qdd, oracle.rhs(case.loop, t, x)[n:]) < RHS_RTOL
 
 
 @pytest.mark.parametrize(
@@ -509,7 +538,7 @@ def test_singularity_threshold(scenario: Callable[[str], Case], name: str, ratio
     """At the reference's start configuration (t < 0, at rest) the mobility 1 / sigma_max(M')
     equals mobility0: a singularity_ratio of 0.97 passes, 1.03 raises OutOfReach ("singularity").
     For p = 2 the kernel's sigma_max is exact; for p = 3 a ratio of 0.97 makes its Frobenius bound
-    inconclusive (checked here) and Python decides, and the rhs still equals the readable form."""
+    inconclusive (checked here) and Python decides, and the rhs still equals the oracle."""
     case = variant(scenario(name), singularity_ratio=ratio)
     ctrl, t = case.controller, -0.2
     x = np.concatenate([ctrl.reference.configuration(t), np.zeros(case.plant.nq)])
@@ -522,13 +551,13 @@ def test_singularity_threshold(scenario: Callable[[str], Case], name: str, ratio
             case.loop(t, x)
     else:
         out = case.loop(t, x)
-        assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+        assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
 
 
 def test_evaluations_never_silently_non_finite(scenario: Callable[[str], Case]) -> None:
     """Hostile states (large joint offsets, rates up to 0.9 DIVERGENCE_LIMIT, large elastic
     coordinates): each evaluation either raises a MicromacroError or returns finite values equal
-    to the readable form (1e-9); both outcomes occur."""
+    to the oracle (1e-9); both outcomes occur."""
     rng = np.random.default_rng(13)
     returned = raised = 0
     for name in ("fig3a", "ur5-flex"):
@@ -548,12 +577,12 @@ def test_evaluations_never_silently_non_finite(scenario: Callable[[str], Case]) 
                 continue
             returned += 1
             assert np.isfinite(out).all(), x.tolist()
-            assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+            assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
     assert returned > 5 and raised > 5, (returned, raised)
 
 
 def test_straight_micro_arm_is_evaluated_or_refused(scenario: Callable[[str], Case]) -> None:
-    """joint4 folded straight (0 rad): a ControlError or a finite rhs equal to the readable form."""
+    """joint4 folded straight (0 rad): a ControlError or a finite rhs equal to the oracle."""
     case = scenario("fig3a")
     t = 0.5
     x = near_reference_state(case.controller, t, np.random.default_rng(17))
@@ -563,13 +592,13 @@ def test_straight_micro_arm_is_evaluated_or_refused(scenario: Callable[[str], Ca
     except ControlError:
         return
     assert np.isfinite(out).all()
-    assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+    assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
 
 
 # ----------------------------------------------------------------------------- 6. Jacobian
 def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -> None:
     """loop.jacobian(t, x) (forward differences of the kernel rhs) equals central differences of
-    reference_rhs (step 1e-6 max(1, |x_i|)) to a relative 1e-4 of its largest entry on a fig3a
+    the oracle's rhs (step 1e-6 max(1, |x_i|)) to a relative 1e-4 of its largest entry on a fig3a
     state mid-motion; it costs 2 n + 1 evaluations (x.size + 1)."""
     case = scenario("fig3a")
     loop, t = case.loop, 0.7
@@ -583,7 +612,7 @@ def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -
         xp, xm = x.copy(), x.copy()
         xp[i] += h
         xm[i] -= h
-        central[:, i] = (loop.reference_rhs(t, xp) - loop.reference_rhs(t, xm)) / (2 * h)
+        central[:, i] = (oracle.rhs(loop, t, xp) - oracle.rhs(loop, t, xm)) / (2 * h)
     assert np.isfinite(jac).all()
     assert relative_difference(jac, central) < JAC_RTOL
 
@@ -636,7 +665,7 @@ def _on_path(case: Case, path: Path) -> ClosedLoop:
 
 def test_a_subclass_overriding_position_is_tracked_as_overridden(scenario: Callable[[str], Case]) -> None:
     """kinematics() of a subclass that overrides position() uses the override; the loop's error
-    then equals measure() (0.05 m off in y) and the rhs equals the readable form."""
+    then equals measure() (0.05 m off in y) and the rhs equals the oracle."""
     base = scenario("fig3a")
     lifted = LiftedArc(**dataclasses.asdict(base.controller.path))
     np.testing.assert_allclose(kinematics(lifted, 1.0)[0], lifted.position(1.0), rtol=0, atol=1e-15)
@@ -645,7 +674,7 @@ def test_a_subclass_overriding_position_is_tracked_as_overridden(scenario: Calla
     n = base.plant.nq
     _, _, _, delta = loop.accelerations(1.0, x[:n], x[n:])
     np.testing.assert_allclose(delta, loop.measure(1.0, x[:n], x[n:])[0], rtol=0, atol=1e-12)
-    assert relative_difference(loop(1.0, x), loop.reference_rhs(1.0, x)) < RHS_RTOL
+    assert relative_difference(loop(1.0, x), oracle.rhs(loop, 1.0, x)) < RHS_RTOL
 
 
 def test_cached_path_rows_are_copies(scenario: Callable[[str], Case]) -> None:
@@ -657,7 +686,7 @@ def test_cached_path_rows_are_copies(scenario: Callable[[str], Case]) -> None:
     first = loop(1.0, x)
     assert np.abs(loop(1.05, x) - first).max() > 1e-3 * np.abs(first).max()  # another t, another rhs
     np.testing.assert_array_equal(loop(1.0, x), first)
-    assert relative_difference(first, loop.reference_rhs(1.0, x)) < RHS_RTOL
+    assert relative_difference(first, oracle.rhs(loop, 1.0, x)) < RHS_RTOL
 
 
 def test_malformed_state_or_time_is_refused_or_converted(scenario: Callable[[str], Case]) -> None:
