@@ -12,8 +12,8 @@ bodies). Gravity is the robot's. Per evaluation and model: mj_kinematics, mj_com
 mj_jacBody and mj_jacDot for the end-effector; M, h and J are projected on the modal coordinates
 with the same q_full = P q (rows in MuJoCo's dof order). The loop is the library's own
 :class:`~micromacro.simulation.ClosedLoop` (the same compiled kernels, control law and plant solve)
-with MuJoCo's calls in place of Pinocchio's: the comparison is of the two engines as used from
-Python.
+with :class:`MujocoEngine` in place of its :class:`~micromacro.simulation.PinocchioEngine`: the
+comparison is of the two engines as used from Python.
 """
 
 from __future__ import annotations
@@ -27,9 +27,11 @@ import numpy as np
 from fixtures import Fig6a, interleaved_medians
 from rhs_cost import rhs_call
 
+from micromacro.control.controller import ConstraintController
+from micromacro.control.macro import MacroComputedTorque
 from micromacro.model.robot import FlexibleRobot
-from micromacro.simulation import kernels
-from micromacro.simulation.loop import ClosedLoop, loop_constants
+from micromacro.simulation import ClosedLoop
+from micromacro.simulation.engine import Passes
 
 COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" boundmass="1e-12" boundinertia="1e-12"/></mujoco>'
 
@@ -112,7 +114,7 @@ class MujocoRobot:
 class MujocoMacro:
     """RNEA of the macro law's rigid model on MuJoCo."""
 
-    def __init__(self, law, pipeline: str = "forward") -> None:
+    def __init__(self, law: MacroComputedTorque, pipeline: str = "forward") -> None:
         self.mj = MujocoRobot(law.rigid, pipeline)
         self.pipeline = pipeline
         self.out = np.zeros(self.mj.m.nv)
@@ -135,59 +137,59 @@ class MujocoMacro:
         return self.out
 
 
-class MujocoLoop(ClosedLoop):
-    """``loop`` with MuJoCo as the engine of the plant, the controller model and the macro law.
+class MujocoEngine:
+    """MuJoCo as the engine of the plant, the controller model and the macro law (the
+    :class:`micromacro.simulation.engine.Engine` interface): its projections are in MuJoCo's dof
+    order, everything else is the library's loop (the same kernels, constants and control law).
 
     ``pipeline``: ``forward`` (mj_forward, then mj_fullM and qfrc_bias; mj_inverse for the macro
     law: MuJoCo's documented way to its mass matrix and bias forces) or ``stages`` (only the
-    pipeline stages those terms need, called one by one). Everything else is the library's loop:
-    the same kernels, constants and control law, with the projections in MuJoCo's dof order."""
+    pipeline stages those terms need, called one by one)."""
 
-    def __init__(self, loop: ClosedLoop, pipeline: str = "forward") -> None:
-        super().__init__(loop.plant, loop.controller, loop.path)
-        ctrl = loop.controller
-        self.mj_plant = MujocoRobot(loop.plant, pipeline)
-        self.mj_nominal = MujocoRobot(ctrl.nominal, pipeline)
-        self.mj_macro = MujocoMacro(ctrl.macro_law, pipeline)
-        self._cf, self._ci = loop_constants(
-            loop.plant, ctrl, projections=(self.mj_plant.projection, self.mj_nominal.projection)
-        )
-        # the work buffer's views stay: MuJoCo has as many dofs as Pinocchio (checked), in its own order
-        self._body_n = self.mj_nominal.bodies[ctrl.nominal._frame_id]
-        self._tip_body = self.mj_nominal.bodies[ctrl._tip_fid]
-        self._sensor = self.mj_nominal if self.nominal_kinematics else self.mj_plant
-        self._body_s = self._sensor.bodies[(ctrl.nominal if self.nominal_kinematics else loop.plant)._frame_id]
+    def __init__(self, plant: FlexibleRobot, controller: ConstraintController, pipeline: str = "forward") -> None:
+        self.plant = MujocoRobot(plant, pipeline)
+        self.nominal = MujocoRobot(controller.nominal, pipeline)
+        self.macro = MujocoMacro(controller.macro_law, pipeline)
+        self.projections = (self.plant.projection, self.nominal.projection)
+        nominal_kinematics = controller.config.measurement == "nominal-kinematics"
+        self.body_n = self.nominal.bodies[controller.nominal.end_effector_frame_id]
+        self.tip_body = self.nominal.bodies[controller.macro_tip_frame_id]
+        self.sensor = self.nominal if nominal_kinematics else self.plant
+        self.body_s = self.sensor.bodies[(controller.nominal if nominal_kinematics else plant).end_effector_frame_id]
 
-    def _rhs(self, t: float, x: np.ndarray, diagnose: bool = True) -> np.ndarray:
-        """ClosedLoop._rhs with MuJoCo's calls in place of Pinocchio's (the same kernels around them)."""
-        cf, ci, work = self._cf, self._ci, self._work
-        status = kernels.prepare(x, t, cf, ci, work)
-        if status != kernels.OK:
-            self._failed(status, t, x)
-        nom, plant, sensor = self.mj_nominal, self.mj_plant, self._sensor
-        m_nom, h_nom = nom.terms(self._qn, self._vn)
-        jac = nom.jacobian(self._body_n)
+    def evaluate(
+        self,
+        q_plant: np.ndarray,
+        v_plant: np.ndarray,
+        q_nom: np.ndarray,
+        v_nom: np.ndarray,
+        theta: np.ndarray,
+        dtheta: np.ndarray,
+        acc: np.ndarray,
+    ) -> Passes:
+        """The arrays closed_loop needs, from MuJoCo (see micromacro.simulation.engine.PASSES)."""
+        nom, plant, sensor = self.nominal, self.plant, self.sensor
+        m_nom, h_nom = nom.terms(q_nom, v_nom)
+        jac = nom.jacobian(self.body_n)
         if sensor is nom:  # nominal kinematics: the sensor's Jacobian below reuses nom's buffer
             jac = jac.copy()
-        bias = nom.bias_acceleration(self._body_n)
-        tip = nom.position(self._tip_body)
-        m_pl, h_pl = plant.terms(self._qp, self._vp)
-        p_s = sensor.position(self._body_s)
-        v_s = sensor.jacobian(self._body_s).dot(sensor.d.qvel)
-        tau_r = self.mj_macro.rnea(self._th, self._dth, self._acc)
-        out = np.empty(2 * self.n)
-        path = self._path_rows if self._compiled_path else self._path_at(t)
-        status = kernels.closed_loop(
-            x, m_nom, h_nom, jac, bias, tip, m_pl, h_pl, p_s, v_s, tau_r, path, cf, ci, out, self._aux, self._ws
-        )
-        if status != kernels.OK and (diagnose or status < kernels.REACH):
-            self._failed(status, t, x)
-        return out
+        bias = nom.bias_acceleration(self.body_n)
+        tip = nom.position(self.tip_body)
+        m_pl, h_pl = plant.terms(q_plant, v_plant)
+        p_s = sensor.position(self.body_s)
+        v_s = sensor.jacobian(self.body_s).dot(sensor.d.qvel)
+        tau_r = self.macro.rnea(theta, dtheta, acc)
+        return m_nom, h_nom, jac, bias, tip, m_pl, h_pl, p_s, v_s, tau_r
+
+
+def mujoco_loop(loop: ClosedLoop, pipeline: str = "forward") -> ClosedLoop:
+    """``loop``'s plant, controller and path on :class:`MujocoEngine`."""
+    return ClosedLoop(loop.plant, loop.controller, loop.path, MujocoEngine(loop.plant, loop.controller, pipeline))
 
 
 def peer(fx: Fig6a, rounds: int, configurations: int = 5) -> dict[str, object]:
-    loops = {p: MujocoLoop(fx.loop, p) for p in ("forward", "stages")}
-    mj = loops["forward"]
+    loops = {p: mujoco_loop(fx.loop, p) for p in ("forward", "stages")}
+    mj = MujocoEngine(fx.plant, fx.controller)
     plant = fx.plant
     # the mass matrices, ours and MuJoCo's projected, at states of the motion and random ones
     rng = np.random.default_rng(0)
@@ -196,7 +198,7 @@ def peer(fx: Fig6a, rounds: int, configurations: int = 5) -> dict[str, object]:
     m_diff, h_diff = 0.0, 0.0
     for x in picks:
         q, v = x[: plant.nq], x[plant.nq :]
-        for robot, mjr in ((plant, mj.mj_plant), (fx.nominal, mj.mj_nominal)):
+        for robot, mjr in ((plant, mj.plant), (fx.nominal, mj.nominal)):
             m_ours, h_ours = robot.mass_matrix(q), robot.nonlinear_effects(q, v)
             m_mj, h_mj = mjr.modal_terms(x)
             m_diff = max(m_diff, float(np.abs(m_mj - m_ours).max() / np.abs(m_ours).max()))

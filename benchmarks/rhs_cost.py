@@ -21,11 +21,12 @@ from micromacro.studies.scenarios import Scenario
 _W = pin.Convention.WORLD
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
-# what one right-hand side evaluation needs from Pinocchio, exactly as ClosedLoop._rhs calls it
+# what one right-hand side evaluation needs from Pinocchio, exactly as PinocchioEngine.evaluate calls it
 FLOOR_CALLS = [
-    "controller model: forwardKinematics(q, v, 0) (bias accelerations), crba(q, WORLD) (M, placements, "
-    "joint Jacobians), nonLinearEffects(q, v) (RNEA at zero acceleration), getFrameJacobian(end-effector), "
-    "getFrameClassicalAcceleration(end-effector) (Jdot v), updateFramePlacement(macro tip)",
+    "controller model (micromacro.model.passes.dynamics_and_frame): forwardKinematics(q, v, 0) (bias "
+    "accelerations), crba(q, WORLD) (M, placements, joint Jacobians), nonLinearEffects(q, v) (RNEA at zero "
+    "acceleration), getFrameJacobian(end-effector), getFrameClassicalAcceleration(end-effector) (Jdot v), "
+    "updateFramePlacement(end-effector); then updateFramePlacement(macro tip)",
     "plant: crba(q, WORLD), nonLinearEffects(q, v); the measured model (the plant, or the nominal one with "
     "nominal kinematics): updateFramePlacement(end-effector), getFrameVelocity(end-effector) (J v)",
     "rigid macro model: rnea(theta, theta', theta'') (the computed torque U)",
@@ -36,11 +37,12 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
     """f(i): only the Pinocchio calls of one evaluation at state i, back to back (inputs precomputed)."""
     plant, ctrl = loop.plant, loop.controller
     nom, macro = ctrl.nominal, ctrl.macro_law
-    mp, dp, mn, dn = plant.model, plant.data, nom.model, nom.data
-    mr, dr = macro._model, macro._data
-    fid_n, tip = nom._frame_id, ctrl._tip_fid
+    mp, dp, mn, dn = plant.model, plant.model.createData(), nom.model, nom.model.createData()
+    mr = macro.rigid.model
+    dr = mr.createData()
+    fid_n, tip = nom.end_effector_frame_id, ctrl.macro_tip_frame_id
     # the measured end-effector: the plant's, or the nominal model's with nominal kinematics
-    ms, ds, fid_s = (mn, dn, fid_n) if loop.nominal_kinematics else (mp, dp, plant._frame_id)
+    ms, ds, fid_s = (mn, dn, fid_n) if loop.nominal_kinematics else (mp, dp, plant.end_effector_frame_id)
     zero = np.zeros(mn.nv)
     nr, n = nom.n_rigid, nom.nq
     inputs = []
@@ -57,6 +59,7 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
         pin.nonLinearEffects(mn, dn, qn, vn)
         pin.getFrameJacobian(mn, dn, fid_n, _LWA)
         pin.getFrameClassicalAcceleration(mn, dn, fid_n, _LWA)
+        pin.updateFramePlacement(mn, dn, fid_n)
         pin.updateFramePlacement(mn, dn, tip)
         pin.crba(mp, dp, qp, _W)
         pin.nonLinearEffects(mp, dp, qp, vp)
@@ -112,7 +115,7 @@ def _scaled_loop(fx: Fig6a, segments: int, modes: int) -> tuple[ClosedLoop, list
         ref0.micro_angles,
         ref0.sag_corrected,
     )
-    ctrl = ConstraintController(nominal, fx.controller.path, copy.copy(fx.controller.config), reference=ref)
+    ctrl = ConstraintController(nominal, fx.controller.path, fx.controller.config, reference=ref)
     loop = ClosedLoop(plant, ctrl, ctrl.path)
     states = []
     for t in np.linspace(0.2, 4.8, 16):

@@ -1,7 +1,8 @@
 """The compiled closed loop (:mod:`micromacro.simulation.kernels`) against a numpy oracle.
 
 The oracle (``tests/oracle.py``) writes eqs. (1), (2), (6)-(17) and the macro law out in numpy
-from the robots' separate public passes, independently of the library's implementations.
+from the robots' separate public passes; the library has one implementation of the law
+(:mod:`micromacro.control.law`), which the kernels and ``ConstraintController.torques`` share.
 
 - The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals the oracle's
   to a relative 1e-9 (max abs difference / max abs value) on random states near the reference,
@@ -23,23 +24,28 @@ from the robots' separate public passes, independently of the library's implemen
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import oracle
 import pytest
 from numpy.typing import NDArray
 
-from micromacro.control import ConstraintController
+from micromacro import jit
+from micromacro.control import ConstraintController, law
 from micromacro.control import paths as paths_module
 from micromacro.control.paths import ArcPath, LinePath, Path, compiled_path, kinematics
 from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
 from micromacro.model import projection
 from micromacro.model.robot import FlexibleRobot
-from micromacro.simulation import kernels
-from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop
+from micromacro.simulation import constants, engine, kernels
+from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, loop_constants
 from micromacro.studies.scenarios import Scenario
 
 Array = NDArray[np.float64]
@@ -156,7 +162,7 @@ def coupled_actuation(base: Case) -> Case:
     nominal, plant = nominal.with_actuation(b), plant.with_actuation(b)
     ref = base.controller
     ctrl = ConstraintController(nominal, ref.path, ref.config, reference=ref.reference)
-    assert not ctrl._simple and np.any(ctrl.B21) and not np.allclose(ctrl.B22, np.eye(2))
+    assert not ctrl.simple and np.any(ctrl.B21) and not np.allclose(ctrl.B22, np.eye(2))
     return Case(plant, nominal, ctrl, ClosedLoop(plant, ctrl, ctrl.path))
 
 
@@ -244,9 +250,10 @@ def test_accelerations_consistent_with_torques(variants: Callable[[str], Case], 
 
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_public_api_matches_oracle(variants: Callable[[str], Case], name: str) -> None:
-    """The public readable API (ConstraintController.torques, ClosedLoop.measure,
-    ClosedLoop.reference_rhs) equals the oracle to a relative 1e-9 at states before, during and
-    after the motion; effective_inertia at rest equals the oracle's M' at zero rates."""
+    """The public readable API on the compiled law (ConstraintController.torques from one
+    dynamics_terms pass, ClosedLoop.measure, ClosedLoop.reference_rhs) equals the oracle to a
+    relative 1e-9 at states before, during and after the motion; effective_inertia at rest
+    equals the oracle's M' at zero rates."""
     case = variants(name)
     loop, ctrl, n = case.loop, case.controller, case.plant.nq
     rng = np.random.default_rng(sum(map(ord, name)) + 1)
@@ -305,15 +312,15 @@ def _python_path_of(path: Path, kind: str) -> Path:
 
 
 @pytest.mark.parametrize(("name", "kind"), [("fig3a", "subclass"), ("fig3a", "delegating"), ("ur5-flex", "delegating")])
-def test_python_path_matchescompiled_path(scenario: Callable[[str], Case], name: str, kind: str) -> None:
+def test_python_path_matches_compiled_path(scenario: Callable[[str], Case], name: str, kind: str) -> None:
     """A loop on a path the kernel cannot evaluate (PATH_PYTHON) equals the loop on the compiled
     path (same reference) to a relative 1e-12, before, during and after the motion, and keeps
     matching when times repeat (the Python path's cache of rows by t)."""
     case = scenario(name)
     python_path = _python_path_of(case.controller.path, kind)
     slow = variant(case, path=python_path)
-    assert slow.loop._ci[kernels.PATH_KIND] == paths_module.PATH_PYTHON
-    assert case.loop._ci[kernels.PATH_KIND] != paths_module.PATH_PYTHON
+    assert not slow.loop.path_compiled  # PATH_PYTHON
+    assert case.loop.path_compiled
     rng = np.random.default_rng(5)
     times = sample_times(case.controller.path, case.controller)
     for t in times + times[::-1]:
@@ -390,7 +397,7 @@ def test_lu_solve_matches_numpy(n: int) -> None:
             b = rng.standard_normal((n, r))
             expected = np.linalg.solve(a, b)
             a_work, x = a.copy(), b.copy()
-            assert kernels.lu_solve(a_work, x)
+            assert law.lu_solve(a_work, x)
             assert relative_difference(x, expected) < LINALG_RTOL
 
 
@@ -409,7 +416,7 @@ def test_lu_solve_flags_singular(n: int) -> None:
             else:
                 a[where, (where + 1) % n] = np.nan
             b = rng.standard_normal((n, 2))
-            assert not kernels.lu_solve(a, b), (spoil, where)
+            assert not law.lu_solve(a, b), (spoil, where)
             if spoil != "nan":
                 assert np.isfinite(b).all()
 
@@ -777,6 +784,122 @@ def test_a_slow_first_evaluation_is_announced(
         assert simulation._warmed
 
 
+# ----------------------------------------------------------------------------- the constants' table
+def test_constants_table_packs_and_unpacks(scenario: Callable[[str], Case]) -> None:
+    """The packed constants unpack to the controller's own values (B, B12 B22^-1, Bbar, B21, B22^-1,
+    G, the reference's pieces and knots, gains, indices, path parameters); every table name is a
+    slot; the buffer's views tile it without gap or overlap."""
+    for name in ("fig3a", "ur5-flex"):
+        case = scenario(name)
+        ctrl, law_u, plant = case.controller, case.controller.macro_law, case.plant
+        cf, ci = loop_constants(plant, ctrl)
+        got = constants.unpack(cf, ci)
+        expected = {
+            "N_COORD": plant.nq,
+            "N_AX": ctrl.p,
+            "SIMPLE": int(ctrl.simple),
+            "KP": ctrl.gains.kp,
+            "REACH_LIMIT": ctrl.reach_limit,
+            "B_MAT": plant.actuation_matrix,
+            "B12_B22INV": ctrl.B12_B22inv,
+            "BBAR": ctrl.Bbar,
+            "B21": ctrl.B21,
+            "B22INV": ctrl.B22_inv,
+            "G_TERM": ctrl.G,
+            "KNOTS": law_u.knots,
+            "PIECES": law_u.pieces,
+            "REST_FF": law_u.rest_feedforward,
+            "MACRO_KP": law_u.joint_kp,
+            "AX": ctrl.ax,
+            "R1": ctrl.r1,
+            "U_IDX": ctrl.u_idx,
+            "MACRO": law_u.macro,
+            "PATH": compiled_path(ctrl.path)[1],
+        }
+        for key, value in expected.items():
+            np.testing.assert_array_equal(got[key], value, err_msg=key)
+        assert set(constants.SLOT._fields) == {e.name for e in constants.TABLE}
+        buf = np.zeros(constants.buffer_size(ci))
+        views = constants.views(buf, ci)
+        covered = np.zeros(buf.size, dtype=int)
+        for view in views.values():
+            view[...] = 1.0
+            covered += buf != 0
+            buf[:] = 0.0
+        np.testing.assert_array_equal(covered, 1)
+
+
+def test_pack_refuses_wrong_or_missing_values(scenario: Callable[[str], Case]) -> None:
+    """A value of the wrong shape is refused naming the entry and its declared shape; a missing
+    or unknown name is refused naming it."""
+    case = scenario("fig3a")
+    values = constants.unpack(*loop_constants(case.plant, case.controller))
+    shape = r"must have shape \('p', 'm - p'\) = \(2, 2\), got \(2, 3\)"
+    with pytest.raises(ValueError, match=r"B21 \(B21 \(4\)\) " + shape):
+        constants.pack({**values, "B21": np.zeros((2, 3))})
+    with pytest.raises(ValueError, match=r"missing \['G_TERM'\], unknown \['G'\]"):
+        constants.pack({**{k: v for k, v in values.items() if k != "G_TERM"}, "G": np.zeros(2)})
+
+
+@numba.njit
+def _unpacked(buf: Array, cf: Array, ci: NDArray[np.int64], s1: int, s2: int, s3: int, si: int) -> tuple:
+    return (
+        constants.floats1(buf, ci, s1).copy(),
+        constants.floats2(cf, ci, s2).copy(),
+        constants.floats3(cf, ci, s3).copy(),
+        constants.ints1(ci, si).copy(),
+    )
+
+
+def test_compiled_unpacking_equals_the_python_views(scenario: Callable[[str], Case]) -> None:
+    """floats1 / floats2 / floats3 / ints1 (borrowed views, compiled) give the entries unpack()
+    and views() give, with their declared shapes."""
+    case = scenario("ur5-flex")
+    cf, ci = loop_constants(case.plant, case.controller)
+    buf = np.random.default_rng(3).standard_normal(constants.buffer_size(ci))
+    S = constants.SLOT
+    v1, v2, v3, vi = _unpacked(buf, cf, ci, S.Q_NOM, S.BBAR, S.PIECES, S.R1)
+    packed = constants.unpack(cf, ci)
+    np.testing.assert_array_equal(v1, constants.views(buf, ci)["Q_NOM"])
+    np.testing.assert_array_equal(v2, packed["BBAR"])
+    np.testing.assert_array_equal(v3, packed["PIECES"])
+    np.testing.assert_array_equal(vi, packed["R1"])
+
+
+def test_engine_passes_are_the_kernels_arguments() -> None:
+    """The engine's outputs (engine.PASSES) are closed_loop's arguments after x, in that order."""
+    params = list(inspect.signature(kernels.closed_loop.py_func).parameters)
+    assert params[1 : 1 + len(engine.PASSES)] == list(engine.PASSES)
+
+
+def test_kernel_caches_are_keyed_on_every_compiled_module_and_load_in_another_process(
+    scenario: Callable[[str], Case],
+) -> None:
+    """numba keys a cache on the function's own file; the library's njit adds the digest of every
+    module that holds compiled code (the law, paths, macro law, projections, the constants' table,
+    the kernels), so that editing law.py recompiles the kernels that inline it. A second process
+    loads the compiled loop from the disk cache (cache hits, no miss)."""
+    names = {p.relative_to(jit.PACKAGE).as_posix() for p in jit.compiled_sources()}
+    assert {"control/law.py", "control/paths.py", "control/macro.py", "model/projection.py"} <= names
+    assert {"simulation/constants.py", "simulation/kernels.py"} <= names
+    for fn in (kernels.closed_loop, kernels.prepare, law.constraint_law, paths_module.path_rows):
+        assert fn._cache._cache_file._source_stamp[1] == jit.compiled_sources_digest(), fn
+    scenario("fig3a").loop(0.5, near_reference_state(scenario("fig3a").controller, 0.5, np.random.default_rng(0)))
+    script = (
+        "import numpy as np\n"
+        "from micromacro.simulation import kernels\n"
+        "from micromacro.simulation.loop import ClosedLoop\n"
+        "from micromacro.studies.scenarios import Scenario\n"
+        "plant, _, ctrl = Scenario.load('fig3a').build()\n"
+        "ClosedLoop(plant, ctrl, ctrl.path)\n"
+        "stats = [kernels.prepare.stats, kernels.closed_loop.stats]\n"
+        "print(sum(sum(s.cache_hits.values()) for s in stats), sum(sum(s.cache_misses.values()) for s in stats))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600, check=True)
+    hits, misses = map(int, run.stdout.split())
+    assert hits == 2 and misses == 0, run.stdout + run.stderr
+
+
 def test_macro_feedforward_equals_the_reference(scenario: Callable[[str], Case]) -> None:
     """The macro law's compiled spline pieces q_r'' + Kp q_r + Kd q_r' equal the same sum of the
     reference's own spline and its derivatives (1e-9 relative), on and between knots and at rest
@@ -793,3 +916,30 @@ def test_macro_feedforward_equals_the_reference(scenario: Callable[[str], Case])
         theta, dtheta = qr + rng.uniform(-0.1, 0.1, qr.size), rng.uniform(-1, 1, qr.size)
         acc = law_u.acceleration(t, theta, dtheta)
         assert relative_difference(acc, expected - kp * theta - kd * dtheta) < RHS_RTOL, t
+
+
+class CountingEngine:
+    """An engine of its own (the Engine protocol): Pinocchio's passes, counted."""
+
+    def __init__(self, inner: engine.PinocchioEngine) -> None:
+        self.inner, self.projections, self.calls = inner, inner.projections, 0
+
+    def evaluate(self, *inputs: Array) -> engine.Passes:
+        self.calls += 1
+        return self.inner.evaluate(*inputs)
+
+
+def test_a_plugged_in_engine_is_what_the_loop_evaluates(scenario: Callable[[str], Case]) -> None:
+    """ClosedLoop(..., engine=e) calls e.evaluate once per evaluation and gives the default
+    engine's right-hand side bit for bit (fig4a and the nominal-kinematics measurement)."""
+    rng = np.random.default_rng(21)
+    for case in (scenario("fig4a"), variant(scenario("fig4b"), measurement="nominal-kinematics")):
+        ctrl = case.controller
+        counting = CountingEngine(engine.PinocchioEngine(case.plant, ctrl))
+        loop = ClosedLoop(case.plant, ctrl, ctrl.path, engine=counting)
+        assert loop.engine is counting
+        for t in (0.0, 0.3 * ctrl.path.motion_time, ctrl.path.motion_time + 1.0):
+            x = near_reference_state(ctrl, t, rng)
+            before = counting.calls
+            np.testing.assert_array_equal(loop(t, x), case.loop(t, x))
+            assert counting.calls == before + 1

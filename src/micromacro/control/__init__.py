@@ -1,4 +1,9 @@
-"""The paper's controller: macro computed torque (U) and constraint torques (C), eqs. (5)-(17)."""
+"""The paper's controller: macro computed torque (U) and constraint torques (C), eqs. (5)-(17).
+
+``config`` (the frozen settings and gains), ``paths`` (eq. 20), ``reference`` (the rigid reference),
+``macro`` (U), ``law`` (eqs. 6-17 as compiled functions), ``controller`` (the partition; torques),
+``monitor`` (reach and singularity).
+"""
 
 from .config import ControllerConfig, ErrorGains, MacroGains
 from .controller import ConstraintController

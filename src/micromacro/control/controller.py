@@ -1,30 +1,23 @@
 """Constraint torques C: the micro actuators as the artificial constraint forces, eqs. (4)-(17).
 
-With the actuators split as tau = [U; C] (the last p actuators, any choice of them, are C) and
-the coordinates split so that B22 (p x p) is the block of B coupling C to the coordinates it
-drives (rows 2), eq. (4):
-
-    M = [M1; M2],  h = [h1; h2],  B = [[B11, B12], [B21, B22]]
-    Mbar = M1 - B12 B22^-1 M2,  hbar = h1 - B12 B22^-1 h2,  Bbar = B11 - B12 B22^-1 B21   (6)
-    Mtilde = [Mbar; A],  htilde = [hbar; Adot q' - Edot],  Btilde = [Bbar; 0],  D = [0; I]  (10)
-    M' = M2 Mtilde^-1 D,  h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U               (12)
-    C = B22^-1 [ M' (-kv delta' - kp delta) - G + h' ]                                    (13, 17)
-
-A = dg/dq is the end-effector Jacobian's constrained rows, Adot q' its bias acceleration and
-Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
+The controller holds the partition (4) of the actuators and coordinates, its constant blocks (6),
+the rigid reference and the macro law; its equations are :mod:`micromacro.control.law`'s, called
+with the nominal model's terms from one Pinocchio pass (:meth:`ConstraintController.torques`), as
+the closed loop's kernel calls them with its own. The reach and singularity messages are
+:mod:`micromacro.control.monitor`'s.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import ControlError, OutOfReach, SingularPartition
+from ..exceptions import ControlError, SingularPartition
 from ..model.robot import FlexibleRobot
+from . import law, monitor
 from .config import MEASUREMENTS, ControllerConfig, ErrorGains
 from .macro import MacroComputedTorque
 from .paths import Path
@@ -43,6 +36,20 @@ class ConstraintController:
         path: the desired end-effector path.
         config: see :class:`ControllerConfig`.
         reference: a precomputed rigid reference (solved from ``config`` when ``None``).
+
+    Attributes (besides the arguments):
+        p: constrained axes; ax: those world axes (list).
+        c_idx, u_idx: the C and U actuators (columns of B); r1, r2: rows 1 and 2 of (4).
+        B22, B22_inv, B12_B22inv, Bbar, B21: the constant blocks of (6).
+        simple: B12 = B21 = 0 (the paper robot, B = [I; 0]).
+        partition: those blocks as :func:`micromacro.control.law.constraint_law` takes them.
+        G: the gravity-compensation term of (17) [N m], shape (p,), read-only.
+        gains: kp, kv of (14); reference: the rigid reference; macro_law: the macro torques U.
+        macro_tip_frame, macro_tip_frame_id: the first constraint joint along the chain (the
+            micro arm's base) and its frame id in the nominal model.
+        micro_reach: the micro arm's reach [m]; reach_limit: reach_ratio times it [m].
+        mobility0: the mobility of (12) on the reference at t = 0 [m/s^2 per N m];
+            mobility_min: singularity_ratio times it.
     """
 
     def __init__(
@@ -92,13 +99,24 @@ class ConstraintController:
         self.B12_B22inv = b12 @ self.B22_inv
         self.Bbar = b11 - self.B12_B22inv @ b21  # (6)
         self.B21 = b21
-        self._simple = not np.any(b12) and not np.any(b21)  # the paper robot: B = [I; 0]
+        self.simple = not np.any(b12) and not np.any(b21)  # the paper robot: B = [I; 0]
+        self.partition = law.Partition(
+            np.array(self.r1, dtype=np.int64),
+            np.array(self.r2, dtype=np.int64),
+            np.ascontiguousarray(self.B12_B22inv, dtype=np.float64),
+            np.ascontiguousarray(self.Bbar, dtype=np.float64),
+            np.ascontiguousarray(b21, dtype=np.float64),
+            np.ascontiguousarray(self.B22_inv, dtype=np.float64),
+            bool(self.simple),
+        )
         self.ax = list(config.axes)
-        self.G = np.zeros(p) if config.G is None else np.array(config.G, dtype=float)
-        if self.G.shape != (p,):
-            raise ControlError(f"G must have {p} entries, got {self.G.shape}")
-        if not np.all(np.isfinite(self.G)):
-            raise ControlError(f"G must be finite [N m], got {self.G.tolist()}")
+        self._ax = np.array(self.ax, dtype=np.int64)
+        self._g = np.zeros(p) if config.G is None else np.array(config.G, dtype=float)
+        if self._g.shape != (p,):
+            raise ControlError(f"G must have {p} entries, got {self._g.shape}")
+        if not np.all(np.isfinite(self._g)):
+            raise ControlError(f"G must be finite [N m], got {self._g.tolist()}")
+        self.G = self._g.copy()
         self.G.setflags(write=False)  # a closed loop copies it when built: change it with with_G()
         self.gains = config.error_gains
         micro = list(self.c_idx)
@@ -116,9 +134,11 @@ class ConstraintController:
         self._check_micro_rank(self.reference.configuration(0.0))
         self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
+        self.mobility_min = config.singularity_ratio * self.mobility0
         self.macro_tip_frame = joints[min(self.c_idx)]  # the first constraint joint along the chain
+        self.macro_tip_frame_id = nominal.frame_id(self.macro_tip_frame)
         self.micro_reach = self._micro_reach()
-        self._tip_fid = nominal._frame(self.macro_tip_frame)
+        self.reach_limit = config.reach_ratio * self.micro_reach
         self._u, self._c = _index(self.u_idx), _index(self.c_idx)  # tau[_u] = U, tau[_c] = C
 
     # ---------------------------------------------------------------------------------------
@@ -151,32 +171,53 @@ class ConstraintController:
         )
 
     def mobility(self, q: Array) -> float:
-        """sigma_min of M'^-1 [m/s^2 per N m]: how strongly the C actuators move the
-        end-effector (M' of eq. 12 is the end-effector inertia they see; zero at singularity)."""
-        return _mobility(self.effective_inertia(q))
+        """sigma_min of M'^-1 [m/s^2 per N m] at rest in ``q``: how strongly the C actuators move
+        the end-effector (M' of eq. 12 is the end-effector inertia they see; zero at
+        singularity), :func:`micromacro.control.law.mobility`."""
+        return float(law.mobility(self.effective_inertia(q)))
 
     def effective_inertia(self, q: Array) -> Array:
         """M' = M2 Mtilde^-1 D (12), shape (p, p), from the nominal model at rest in ``q``."""
-        m = self.nominal.mass_matrix(q)
-        a = self.nominal.end_effector_jacobian(q)[self.ax]
-        mt = self._mtilde(m, a)
-        d = np.zeros((m.shape[0], self.p))
-        d[-self.p :] = np.eye(self.p)
-        try:
-            x = np.linalg.solve(mt, d)
-        except np.linalg.LinAlgError:
-            raise SingularPartition("Mtilde is singular: the micro arm cannot move the end-effector") from None
-        return m[self.r2] @ x
+        n = self.nominal.nq
+        terms = self.nominal.dynamics_terms(q, np.zeros(n))
+        z3, zp = np.zeros(3), np.zeros(self.p)
+        m_prime, _ = self._law(
+            terms.mass_matrix, np.zeros(n), terms.jacobian, z3, z3, np.zeros(len(self.u_idx)), zp, zp
+        )
+        if m_prime is None:
+            raise SingularPartition("Mtilde is singular: the micro arm cannot move the end-effector")
+        return m_prime
 
-    def _mtilde(self, m: Array, a: Array) -> Array:
-        mbar = m[self.r1] if self._simple else m[self.r1] - self.B12_B22inv @ m[self.r2]
-        return np.vstack([mbar, a])
+    def _law(
+        self, m: Array, h: Array, jac: Array, bias: Array, edot: Array, u: Array, delta: Array, ddelta: Array
+    ) -> tuple[Array | None, Array]:
+        """(M', C) of :func:`micromacro.control.law.constraint_law` ((None, C) when Mtilde is
+        singular) from the nominal model's M, h, the end-effector Jacobian (3, n) and Jdot q' (3,),
+        Edot (3,), U and the measured (delta, delta')."""
+        p = self.p
+        m_prime, c = np.empty((p, p)), np.empty(p)
+        ok = law.constraint_law(
+            np.ascontiguousarray(m, dtype=np.float64),
+            np.ascontiguousarray(h, dtype=np.float64),
+            np.ascontiguousarray(jac[self.ax], dtype=np.float64),  # A
+            np.ascontiguousarray(bias[self.ax], dtype=np.float64),  # Adot q'
+            np.ascontiguousarray(edot[self.ax], dtype=np.float64),  # Edot = p_d''
+            np.ascontiguousarray(u, dtype=np.float64),
+            _vector(delta, p, "delta"),
+            _vector(ddelta, p, "ddelta"),
+            float(self.gains.kp),
+            float(self.gains.kv),
+            self._g,
+            self.partition,
+            law.law_work(m.shape[0], p),
+            m_prime,
+            c,
+        )
+        return (m_prime if ok else None), c
 
     def torques(self, t: float, q: Array, v: Array, delta: Array, ddelta: Array) -> tuple[Array, Array, Array, Array]:
-        """Actuator torques at time ``t`` [s] in state (q, v), eqs. (5)-(17) in numpy.
-
-        This is the readable form; the closed loop evaluates the same equations compiled
-        (:mod:`micromacro.simulation.kernels`), and the tests hold the two together.
+        """Actuator torques at time ``t`` [s] in state (q, v), eqs. (5)-(17): one Pinocchio pass of
+        the nominal model and :func:`micromacro.control.law.constraint_law`, the closed loop's law.
 
         Args:
             delta: path error p_ee - p_d [m] on the constrained axes, shape (p,).
@@ -185,31 +226,24 @@ class ConstraintController:
         Returns:
             (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,).
         """
-        nom, p, r2 = self.nominal, self.p, self.r2
+        nom = self.nominal
         terms = nom.dynamics_terms(q, v)
-        m, h = terms.mass_matrix, terms.nonlinear_effects
-        a, adq = terms.jacobian[self.ax], terms.bias_acceleration[self.ax]  # A, Adot q'
         nr = nom.n_rigid
         u = self.macro_law(t, np.asarray(q[:nr], float), np.asarray(v[:nr], float))
-        hbar = h[self.r1] - self.B12_B22inv @ h[r2]  # (6)
-        htilde = np.concatenate([hbar, adq - self.path.acceleration(t)[self.ax]])  # (10), Edot = p_d''
-        bt_u = np.concatenate([self.Bbar @ u, np.zeros(p)])  # Btilde U (10)
-        d = np.zeros((m.shape[0], p))
-        d[-p:] = np.eye(p)  # D = [0; I] (10)
-        try:
-            sol = np.linalg.solve(self._mtilde(m, a), np.column_stack([d, bt_u - htilde]))
-        except np.linalg.LinAlgError:
-            raise SingularPartition(
-                f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector"
-            ) from None
-        m_prime = m[r2] @ sol[:, :p]  # M' = M2 Mtilde^-1 D (12)
-        h_prime = m[r2] @ sol[:, p] + h[r2] - self.B21 @ u  # h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12)
-        w = -self.gains.kv * np.asarray(ddelta, float) - self.gains.kp * np.asarray(delta, float)  # (14)
-        c = np.linalg.solve(self.B22, m_prime @ w + h_prime - self.G)  # (13), (17)
-        tau = np.empty(len(self.u_idx) + p)
+        edot = np.asarray(self.path.acceleration(t), dtype=np.float64)
+        m_prime, c = self._law(
+            terms.mass_matrix, terms.nonlinear_effects, terms.jacobian, terms.bias_acceleration, edot, u, delta, ddelta
+        )
+        if m_prime is None:
+            raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")
+        return self.actuator_torques(u, c), u, c, m_prime
+
+    def actuator_torques(self, u: Array, c: Array) -> Array:
+        """tau = [U; C] (4) in actuator order [N m], shape (m,), from U (m - p,) and C (p,)."""
+        tau = np.empty(len(self.u_idx) + self.p)
         tau[self._u] = u
         tau[self._c] = c
-        return tau, u, c, m_prime
+        return tau
 
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
@@ -221,56 +255,24 @@ class ConstraintController:
         return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
 
     def reach_fraction(self, t: float, q: Array) -> float:
-        """|p_d(t) - macro tip| / micro reach [-] (nominal kinematics at q): 1 is the edge."""
+        """|p_d(t) - macro tip| / micro reach [-] (nominal kinematics at q): 1 is the edge
+        (:func:`micromacro.control.law.reach_distance`)."""
         tip = self.nominal.end_effector_position(q, frame=self.macro_tip_frame)
-        return float(np.linalg.norm((self.path.position(t) - tip)[self.ax])) / self.micro_reach
+        p_d = np.asarray(self.path.position(t), dtype=np.float64)
+        return float(law.reach_distance(p_d, tip, self._ax)) / self.micro_reach
 
     def check_reach(self, t: float, q: Array, m_prime: Array) -> None:
         """Raise :class:`OutOfReach` when the desired point leaves the micro arm's reach or the
-        micro arm nears singularity (thresholds in the config)."""
-        frac = self.reach_fraction(t, q)
-        if frac > self.config.reach_ratio:
-            joint = self._worst_joint(q)
-            ang = float(q[self.nominal.rigid_joints.index(joint)])
-            raise OutOfReach(
-                f"the desired path leaves the micro arm's reach at t = {t:.3f} s: the path point is "
-                f"{frac * self.micro_reach:.3f} m from the macro tip, {100 * frac:.1f}% of the micro arm's "
-                f"{self.micro_reach:.3f} m reach (limit {100 * self.config.reach_ratio:.0f}%); {joint} = "
-                f"{math.degrees(ang):.1f} deg, {math.degrees(abs(math.remainder(ang, math.pi))):.1f} deg from "
-                "folding the micro arm straight: the macro arm deviates farther than the micro arm reaches - "
-                "slow the motion (smaller w)",
-                time=t,
-                joint=joint,
-            )
-        mob = _mobility(m_prime)
-        if mob < self.config.singularity_ratio * self.mobility0:
-            raise OutOfReach(self._reach_message(t, q, mob), time=t, joint=self._worst_joint(q))
-
-    def _worst_joint(self, q: Array) -> str:
-        """The micro joint (after the first) whose angle is nearest to folding the arm straight."""
-        names = self.nominal.rigid_joints
-        chain = sorted(self.c_idx)
-        micro = chain[1:] or chain
-        dist = [abs(math.remainder(float(q[i]), math.pi)) for i in micro]
-        return names[micro[int(np.argmin(dist))]]
-
-    def _reach_message(self, t: float, q: Array, mob: float) -> str:
-        names = self.nominal.rigid_joints
-        joint = self._worst_joint(q)
-        ang = float(q[names.index(joint)])
-        dist = math.degrees(abs(math.remainder(ang, math.pi)))
-        return (
-            f"the micro arm nears singularity at t = {t:.3f} s: {joint} = {math.degrees(ang):.1f} deg, "
-            f"{dist:.1f} deg from folding the micro arm straight; its end-effector mobility fell to "
-            f"{mob / self.mobility0:.3f} of its value at the start (limit {self.config.singularity_ratio}): "
-            "the macro arm deviates farther than the micro arm can reach - slow the motion (smaller w) "
-            "or soften the macro law"
-        )
+        micro arm nears singularity (thresholds in the config): :func:`micromacro.control.monitor.check_reach`."""
+        monitor.check_reach(self, t, q, m_prime)
 
 
-def _mobility(m_prime: Array) -> float:
-    """sigma_min(M'^-1) = 1 / sigma_max(M') [m/s^2 per N m] (zero at singularity)."""
-    return 1.0 / max(float(np.linalg.svd(m_prime, compute_uv=False).max()), 1e-300)
+def _vector(x: object, p: int, what: str) -> Array:
+    """``x`` as a float64 array of shape (p,) (ControlError otherwise)."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    if a.shape != (p,):
+        raise ControlError(f"{what} must have shape ({p},) (one value per constrained axis), got {a.shape}")
+    return a
 
 
 def _index(idx: list[int] | tuple[int, ...]) -> slice | NDArray[np.intp]:

@@ -23,9 +23,11 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 def dynamics_and_frame(
-    model: Any, data: Any, qf: Array, vf: Array, zero: Array, frame_id: int
+    model: Any, data: Any, qf: Array, vf: Array, zero: Array, frame_id: int, position_frame: int | None = None
 ) -> tuple[Array, Array, Array, Array, Array]:
-    """(M_full, h_full, J, Jdot q', p) at (qf, vf) on ``data``, for frame ``frame_id``.
+    """(M_full, h_full, J, Jdot q', p) at (qf, vf) on ``data``: J and Jdot q' of frame ``frame_id``,
+    p the world position of ``position_frame`` (default: the same frame; the closed loop asks for
+    its macro tip, whose position it needs, and reads the end-effector's from its sensor).
 
     Shapes (nv segment joints): M_full (nv, nv) [kg m^2, ...], h_full (nv,) [N m, N], J (6, nv)
     world-aligned [m/rad, -], Jdot q' (3,) [m/s^2], p (3,) [m]. The arrays are views into
@@ -36,5 +38,5 @@ def dynamics_and_frame(
     hf = pin.nonLinearEffects(model, data, qf, vf)  # rnea(P q, P q', 0)
     jac = pin.getFrameJacobian(model, data, frame_id, LWA)
     bias = pin.getFrameClassicalAcceleration(model, data, frame_id, LWA).linear
-    pos = pin.updateFramePlacement(model, data, frame_id).translation
+    pos = pin.updateFramePlacement(model, data, frame_id if position_frame is None else position_frame).translation
     return mf, hf, jac, bias, pos

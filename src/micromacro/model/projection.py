@@ -61,6 +61,29 @@ def project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], va
         out[a] = s
 
 
+@njit
+def lift(x: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array) -> None:
+    """out = P x (nv,): modal coordinates x (n,) [rad, m] (or their rates) on the segment joints."""
+    out[:] = 0.0
+    for b in range(ptr.shape[0] - 1):
+        for e in range(ptr[b], ptr[b + 1]):
+            out[row[e]] += val[e] * x[b]
+
+
+@njit
+def project_rows(
+    jac: Array, rows: NDArray[np.int64], ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array
+) -> None:
+    """out = J[rows] P (len(rows), n): rows of a segment-joint Jacobian J (., nv) in modal
+    coordinates (eq. 8's A = dg/dq from the end-effector Jacobian's constrained rows)."""
+    out[:, :] = 0.0
+    for b in range(ptr.shape[0] - 1):
+        for e in range(ptr[b], ptr[b + 1]):
+            j, w = row[e], val[e]
+            for r in range(rows.shape[0]):
+                out[r, b] += jac[rows[r], j] * w
+
+
 def project_matrix(mf: Array, p: Csc) -> Array:
     """P^T mf P (n, n) for a symmetric mf (nv, nv) [eq. (1)'s mass matrix]; ``p`` from :func:`csc`."""
     ptr, row, val = p

@@ -1,8 +1,18 @@
-"""The closed loop and its integration: constants and right-hand side (``loop``), the compiled
-kernels, the rest state (``equilibrium``) and ``simulate`` (``integrate``)."""
+"""The closed loop and its integration: the constants' table (``constants``), the rigid-body
+engine (``engine``), the compiled kernels, the right-hand side (``loop``), the rest state
+(``equilibrium``) and ``simulate`` (``integrate``)."""
 
+from .engine import Engine, PinocchioEngine
 from .equilibrium import closed_loop_equilibrium
 from .integrate import initial_state, simulate
 from .loop import ClosedLoop, loop_constants
 
-__all__ = ["ClosedLoop", "closed_loop_equilibrium", "initial_state", "loop_constants", "simulate"]
+__all__ = [
+    "ClosedLoop",
+    "Engine",
+    "PinocchioEngine",
+    "closed_loop_equilibrium",
+    "initial_state",
+    "loop_constants",
+    "simulate",
+]

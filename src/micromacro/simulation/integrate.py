@@ -165,29 +165,28 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     ddelta = np.zeros((N, p))
     reach = np.zeros(N)
     tip = ctrl.macro_tip_frame
-    fid_ee, fid_tip = plant._frame_id, plant._frame(tip)
+    fid_ee, fid_tip = plant.end_effector_frame_id, plant.frame_id(tip)
+    plant_data = plant.model.createData()
     rigid_data = plant.model.createData()  # the plant with its links held straight
     rigid_nominal = ctrl.macro_law.rigid
-    ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal._frame(tip)
+    ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal.frame_id(tip)
     straight = np.ones(n)
     straight[plant.n_rigid :] = 0.0
-    ax = ctrl.ax
     mtilde = np.empty((N, n, n))
     q_ref = ctrl.reference.joint_angles(t)
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
         ti = float(ti)
-        loop._rhs(ti, xi, diagnose=False)
-        U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop._u, loop._c, loop._delta, loop._ddelta, loop._mtilde
-        out["ee"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_ee).translation
-        out["macro_tip"][i] = pin.updateFramePlacement(loop._mp, loop._dp, fid_tip).translation
-        pd = loop.path.position(ti)
-        out["desired"][i] = pd
+        loop.evaluate(ti, xi, diagnose=False)
+        U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop.U, loop.C, loop.delta, loop.ddelta, loop.mtilde
+        pin.forwardKinematics(plant.model, plant_data, plant.projection.dot(xi[:n]))
+        out["ee"][i] = pin.updateFramePlacement(plant.model, plant_data, fid_ee).translation
+        out["macro_tip"][i] = pin.updateFramePlacement(plant.model, plant_data, fid_tip).translation
+        out["desired"][i] = loop.path.position(ti)
         pin.forwardKinematics(plant.model, rigid_data, plant.projection.dot(xi[:n] * straight))
         out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
         pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
         out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
-        tip_nom = loop._dn.oMf[ctrl._tip_fid].translation  # placed by the evaluation
-        reach[i] = float(np.linalg.norm((pd - tip_nom)[ax])) / ctrl.micro_reach
+        reach[i] = ctrl.reach_fraction(ti, xi[:n])  # the nominal kinematics' macro tip, as the loop's test
     s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
     smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
     meta = {

@@ -20,9 +20,9 @@ import math
 import threading
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
+from ..control import law
 from ..control.controller import ConstraintController
 from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
 from ..exceptions import (
@@ -36,7 +36,8 @@ from ..exceptions import (
 )
 from ..model.projection import csc
 from ..model.robot import FlexibleRobot
-from . import kernels
+from . import constants, kernels
+from .engine import Engine, PinocchioEngine
 
 Array = NDArray[np.float64]
 _JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
@@ -68,99 +69,102 @@ def _warm_up(loop: ClosedLoop) -> None:
         timer.cancel()
 
 
-_WORLD = pin.Convention.WORLD
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
 def loop_constants(
     plant: FlexibleRobot,
     controller: ConstraintController,
     projections: tuple[Array, Array] | None = None,
 ) -> tuple[Array, NDArray[np.int64]]:
-    """The closed loop's constants packed for :mod:`micromacro.simulation.kernels`: (cf, ci).
+    """The closed loop's constants packed for :mod:`micromacro.simulation.kernels`: (cf, ci), laid
+    out by :data:`micromacro.simulation.constants.TABLE` (one value per entry, checked there).
 
     ``projections``: (P of the plant, P of the nominal model), each mapping the modal coordinates
     to the engine's segment joints (default: the robots' own, in Pinocchio's joint order)."""
-    nom, law = controller.nominal, controller.macro_law
+    nom, macro_law = controller.nominal, controller.macro_law
     pp, pn = projections or (plant.projection, nom.projection)
-    if law.pieces is None:
+    if macro_law.pieces is None:
         raise ControlError("the macro law's reference has no spline: build it with solve_reference")
     if plant.actuation_matrix.shape != nom.actuation_matrix.shape:
         raise ControlError(
             f"the plant's actuation matrix B has shape {plant.actuation_matrix.shape}, the controller's model "
             f"{nom.actuation_matrix.shape}: they must drive the same coordinates with the same actuators"
         )
-    if len(law.macro) != len(controller.u_idx):
+    if len(macro_law.macro) != len(controller.u_idx):
         raise ControlError(
-            f"{len(controller.u_idx)} U actuators but {len(law.macro)} macro joints: the macro law drives one "
+            f"{len(controller.u_idx)} U actuators but {len(macro_law.macro)} macro joints: the macro law drives one "
             "actuator per macro joint (the actuators must be the rigid joints)"
         )
-    n, m, p = plant.nq, plant.actuation_matrix.shape[1], controller.p
-    lay = kernels.Layout()
-    csc_p, csc_n = csc(pp), csc(pn)
+    (ptr_p, row_p, val_p), (ptr_n, row_n, val_n) = csc(pp), csc(pn)
     kind, params = compiled_path(controller.path)
-    lay.ci[: kernels.PATH_KIND + 1] = [
-        n,
-        m,
-        p,
-        nom.n_rigid,
-        pp.shape[0],
-        pn.shape[0],
-        len(csc_p[1]),
-        len(csc_n[1]),
-        int(controller._simple),
-        len(law.knots),
-        kind,
-    ]
-    lay.cf[kernels.KP], lay.cf[kernels.KV] = controller.gains.kp, controller.gains.kv
-    lay.cf[kernels.REACH2] = (controller.config.reach_ratio * controller.micro_reach) ** 2
-    lay.cf[kernels.MOBILITY_MIN] = controller.config.singularity_ratio * controller.mobility0
-    lay.cf[kernels.DIVERGENCE] = DIVERGENCE_LIMIT
-    for (ptr, rows, val), slots in ((csc_p, kernels.PTR_PLANT), (csc_n, kernels.PTR_NOM)):
-        lay.int_array(slots, ptr)
-        lay.int_array(slots + 1, rows)
-        lay.float_array(slots + 2, val)
-    for slot, robot in ((kernels.KD_PLANT, plant), (kernels.KD_NOM, nom)):  # K q + D q' = [K D] [q; q']
-        lay.float_array(slot, np.hstack([robot.stiffness_matrix, robot.damping_matrix]))
-    lay.float_array(kernels.B_MAT, plant.actuation_matrix)
-    lay.float_array(kernels.B12_B22INV, controller.B12_B22inv)
-    lay.float_array(kernels.BBAR, controller.Bbar)
-    lay.float_array(kernels.B21, controller.B21)
-    lay.float_array(kernels.B22INV, controller.B22_inv)
-    lay.float_array(kernels.G_TERM, controller.G)
-    lay.float_array(kernels.KNOTS, law.knots)
-    lay.float_array(kernels.PIECES, law.pieces)
-    lay.float_array(kernels.REST_FF, law.rest_feedforward)
-    lay.float_array(kernels.MACRO_KP, law.joint_kp)
-    lay.float_array(kernels.MACRO_KD, law.joint_kd)
-    for slot, idx in (
-        (kernels.AX, controller.ax),
-        (kernels.R1, controller.r1),
-        (kernels.R2, controller.r2),
-        (kernels.U_IDX, controller.u_idx),
-        (kernels.C_IDX, controller.c_idx),
-        (kernels.MACRO, law.macro),
-    ):
-        lay.int_array(slot, idx)
-    lay.float_array(kernels.PATH, params)
-    return lay.pack()
+    return constants.pack(
+        {
+            "N_COORD": plant.nq,
+            "N_ACT": plant.actuation_matrix.shape[1],
+            "N_AX": controller.p,
+            "N_RIGID": nom.n_rigid,
+            "NV_PLANT": pp.shape[0],
+            "NV_NOM": pn.shape[0],
+            "SIMPLE": int(controller.simple),
+            "PATH_KIND": kind,
+            "KP": controller.gains.kp,
+            "KV": controller.gains.kv,
+            "REACH_LIMIT": controller.reach_limit,
+            "MOBILITY_MIN": controller.mobility_min,
+            "DIVERGENCE": DIVERGENCE_LIMIT,
+            "PTR_PLANT": ptr_p,
+            "ROW_PLANT": row_p,
+            "VAL_PLANT": val_p,
+            "PTR_NOM": ptr_n,
+            "ROW_NOM": row_n,
+            "VAL_NOM": val_n,
+            "KD_PLANT": np.hstack([plant.stiffness_matrix, plant.damping_matrix]),  # K q + D q' = [K D] [q; q']
+            "KD_NOM": np.hstack([nom.stiffness_matrix, nom.damping_matrix]),
+            "B_MAT": plant.actuation_matrix,
+            "B12_B22INV": controller.B12_B22inv,
+            "BBAR": controller.Bbar,
+            "B21": controller.B21,
+            "B22INV": controller.B22_inv,
+            "G_TERM": controller.G,
+            "KNOTS": macro_law.knots,
+            "PIECES": macro_law.pieces,
+            "REST_FF": macro_law.rest_feedforward,
+            "MACRO_KP": macro_law.joint_kp,
+            "MACRO_KD": macro_law.joint_kd,
+            "AX": controller.ax,
+            "R1": controller.r1,
+            "R2": controller.r2,
+            "U_IDX": controller.u_idx,
+            "C_IDX": controller.c_idx,
+            "MACRO": macro_law.macro,
+            "PATH": params,
+        }
+    )
 
 
 class ClosedLoop:
     """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)).
 
-    One evaluation: :func:`micromacro.simulation.kernels.prepare` (segment-joint states, the macro law's
-    acceleration), Pinocchio's passes on the nominal model, the plant and the rigid macro model
-    (each on the loop's own ``Data``), then :func:`micromacro.simulation.kernels.closed_loop` (eqs. 1,
-    5-17). The readable numpy form of the same equations is
-    :meth:`~micromacro.control.controller.ConstraintController.torques` with the robots' public
-    ``mass_matrix`` and ``nonlinear_effects`` (:meth:`reference_rhs`).
+    One evaluation: :func:`micromacro.simulation.kernels.prepare` (segment-joint states, the macro
+    law's acceleration, the path), the engine's passes on the nominal model, the plant and the
+    rigid macro model (:class:`~micromacro.simulation.engine.PinocchioEngine` by default, each on
+    its own ``Data``), then :func:`micromacro.simulation.kernels.closed_loop` (eqs. 1, 2, 5-17,
+    :mod:`micromacro.control.law`'s). :meth:`reference_rhs` evaluates the same right-hand side
+    through the public API (:meth:`~micromacro.control.controller.ConstraintController.torques`,
+    the robots' ``mass_matrix`` and ``nonlinear_effects``).
 
     The loop copies its constants (gains, G, B, K, D, the path's parameters) when it is built:
-    build a new loop after changing any of them. It owns its buffers and Pinocchio ``Data``:
-    use one loop per thread."""
+    build a new loop after changing any of them. It owns its buffers and its engine's
+    workspaces: use one loop per thread.
 
-    def __init__(self, plant: FlexibleRobot, controller: ConstraintController, path: Path) -> None:
+    Args:
+        plant: the actual robot.
+        controller: the controller (on the nominal robot).
+        path: the controller's path.
+        engine: the rigid-body engine (default :class:`~micromacro.simulation.engine.PinocchioEngine`).
+    """
+
+    def __init__(
+        self, plant: FlexibleRobot, controller: ConstraintController, path: Path, engine: Engine | None = None
+    ) -> None:
         if plant.coordinate_names != controller.nominal.coordinate_names:
             raise StateError(
                 f"plant coordinates {plant.coordinate_names} differ from the controller's "
@@ -177,73 +181,96 @@ class ClosedLoop:
         self.nominal_kinematics = controller.config.measurement == "nominal-kinematics"
         self.evaluations = 0
         self.budget = math.inf
-        self._cf, self._ci = loop_constants(plant, controller)
-        nom, law = controller.nominal, controller.macro_law
-        # private workspaces: the robots' own Data stay free for the user's queries
-        self._mp, self._dp = plant.model, plant.model.createData()
-        self._mn, self._dn = nom.model, nom.model.createData()
-        self._mr = law.rigid.model
-        self._dr = self._mr.createData()
-        self._fid_n, self._tip = nom._frame_id, controller._tip_fid
-        self._fid_p = plant._frame_id
-        if self.nominal_kinematics:
-            self._ms, self._ds, self._fid_s = self._mn, self._dn, self._fid_n
-        else:
-            self._ms, self._ds, self._fid_s = self._mp, self._dp, self._fid_p
-        nvp, nvn, nr, p = plant.model.nv, nom.model.nv, nom.n_rigid, controller.p
-        self._work = np.zeros(kernels.work_size(nvp, nvn, nr))  # kernels.prepare's output, as views:
-        w = kernels.work_views(self._work, nvp, nvn, nr)
-        self._qp, self._vp, self._qn, self._vn = w["q_plant"], w["v_plant"], w["q_nom"], w["v_nom"]
-        self._th, self._dth, self._acc = w["theta"], w["dtheta"], w["acc"]
-        self._compiled_path = self._ci[kernels.PATH_KIND] != PATH_PYTHON
-        self._path_rows = w["path"]  # the path at t, when prepare evaluates it
-        self._zero_n = np.zeros(nvn)
-        nu = len(controller.u_idx)
-        self._aux = np.zeros(kernels.aux_size(nu, p))
-        a = kernels.aux_views(self._aux, nu, p)
+        self.engine = engine if engine is not None else PinocchioEngine(plant, controller)
+        self._cf, self._ci = loop_constants(plant, controller, self.engine.projections)
+        self._evaluate = self.engine.evaluate  # bound once: one evaluation's engine call
+        ci = self._ci
+        self._buf = np.zeros(constants.buffer_size(ci))  # the kernels' one buffer, as views:
+        v = constants.views(self._buf, ci)
+        self._inputs = tuple(v[k] for k in ("Q_PLANT", "V_PLANT", "Q_NOM", "V_NOM", "THETA", "DTHETA", "ACC"))
+        self._compiled_path = int(ci[constants.SLOT.PATH_KIND]) != PATH_PYTHON
+        self._path_rows = v["PATH_ROWS"]  # the path at t: prepare writes it, or _rhs from Python
         self._u, self._c, self._m_prime, self._delta, self._ddelta = (
-            a[k] for k in ("U", "C", "M_prime", "delta", "ddelta")
+            v[k] for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA")
         )
-        self._ws = np.zeros(kernels.workspace_size(self.n, nu + p, p, max(nvp, nvn)))
-        self._mtilde = kernels.mtilde_view(self._ws, self.n)  # eq. (10), as evaluated
+        self._mtilde = v["MTILDE"]  # eq. (10), as evaluated
+        self._read_only = {k: _read_only(v[k]) for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA", "MTILDE")}
         self._paths: dict[float, Array] = {}
-        self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
-            self._cf, self._ci, self._work,
-            self._mn, self._dn, self._qn, self._vn, self._zero_n, self._fid_n, self._tip,
-            self._mp, self._dp, self._qp, self._vp,
-            self._ms, self._ds, self._fid_s,
-            self._mr, self._dr, self._th, self._dth, self._acc,
-        )  # fmt: skip
         if not _warmed:
             _warm_up(self)
 
+    # ------------------------------------------------------------------ the last evaluation's values
+    @property
+    def path_compiled(self) -> bool:
+        """Whether the kernel evaluates the path itself (the library's arc and line) rather than
+        receiving its rows from Python."""
+        return self._compiled_path
+
+    @property
+    def U(self) -> Array:
+        """The macro torques U [N m] (m - p,) of the last evaluation (a read-only view)."""
+        return self._read_only["U"]
+
+    @property
+    def C(self) -> Array:
+        """The constraint torques C (13) [N m] (p,) of the last evaluation (a read-only view)."""
+        return self._read_only["C"]
+
+    @property
+    def M_prime(self) -> Array:
+        """M' (12) (p, p) of the last evaluation (a read-only view)."""
+        return self._read_only["M_PRIME"]
+
+    @property
+    def delta(self) -> Array:
+        """The measured path error delta (2) [m] (p,) of the last evaluation (a read-only view)."""
+        return self._read_only["DELTA"]
+
+    @property
+    def ddelta(self) -> Array:
+        """Its rate [m/s] (p,) of the last evaluation (a read-only view)."""
+        return self._read_only["DDELTA"]
+
+    @property
+    def mtilde(self) -> Array:
+        """Mtilde (10) (n, n) as the last evaluation built it (a read-only view)."""
+        return self._read_only["MTILDE"]
+
     def measure(self, t: float, q: Array, v: Array) -> tuple[Array, Array]:
-        """(delta, delta') [m, m/s] as the controller measures them."""
+        """(delta, delta') [m, m/s] as the controller measures them (2)."""
         robot = self.controller.nominal if self.nominal_kinematics else self.plant
-        p = robot.end_effector_position(q)[self.ax]
-        dp = (robot.end_effector_jacobian(q) @ v)[self.ax]
-        return p - self.path.position(t)[self.ax], dp - self.path.velocity(t)[self.ax]
+        p = robot.end_effector_position(q)
+        dp = robot.end_effector_jacobian(q) @ np.asarray(v, dtype=float)
+        rows = np.ascontiguousarray(kinematics(self.path, t), dtype=np.float64)
+        ax = np.asarray(self.ax, dtype=np.int64)
+        delta, ddelta = np.empty(len(self.ax)), np.empty(len(self.ax))
+        law.path_error(np.ascontiguousarray(p), np.ascontiguousarray(dp), rows, ax, delta, ddelta)
+        return delta, ddelta
 
     def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """(q'', tau, M', delta) at (t, q, v)."""
         x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
         qdd = self._rhs(float(t), x, diagnose=False)[self.n :]  # no reach test: solvers probe far-off states
-        ctrl = self.controller
-        tau = np.empty(len(ctrl.u_idx) + ctrl.p)
-        tau[ctrl._u] = self._u
-        tau[ctrl._c] = self._c
+        tau = self.controller.actuator_torques(self._u, self._c)
         return qdd, tau, self._m_prime.copy(), self._delta.copy()
 
     def reference_rhs(self, t: float, x: Array) -> Array:
-        """The same right-hand side in numpy from the public API (eq. 1 with the controller's
-        :meth:`~micromacro.control.controller.ConstraintController.torques`): slow, readable, and an
-        independent check of the compiled one."""
+        """The same right-hand side from the public API (eq. 1 with the controller's
+        :meth:`~micromacro.control.controller.ConstraintController.torques` and the plant's
+        ``mass_matrix`` and ``nonlinear_effects``): the compiled law of the loop, without its
+        kernels, engine and buffers."""
         n = self.n
         q, v = x[:n], x[n:]
         delta, ddelta = self.measure(t, q, v)
         tau, *_ = self.controller.torques(t, q, v, delta, ddelta)
         f = self.B @ tau - self.plant.nonlinear_effects(q, v)
         return np.concatenate([v, np.linalg.solve(self.plant.mass_matrix(q), f)])
+
+    def evaluate(self, t: float, x: Array, diagnose: bool = True) -> Array:
+        """x' [rad/s, m/s; rad/s^2, m/s^2] at (t, x) without counting it against the budget;
+        leaves U, C, M', delta, delta' and Mtilde of this evaluation in :attr:`U` ... :attr:`mtilde`.
+        ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
+        return self._rhs(float(t), np.ascontiguousarray(x, dtype=np.float64), diagnose)
 
     def _path_at(self, t: float) -> Array:
         """Rows p_d, p_d', p_d'' at t, kept for the evaluations at the same t (Radau's stages,
@@ -262,31 +289,16 @@ class ClosedLoop:
         return rows
 
     def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
-        """One evaluation (x contiguous); leaves U, C, M', delta, delta' and Mtilde in the loop's
-        buffers. ``diagnose=False``: no reach or singularity error (re-evaluating stored states).
-
-        The hot path, written out: Pinocchio's calls sit inline between the two kernels (a method
-        of their own costs 2 % of an evaluation); benchmarks/mujoco_peer.py swaps them for MuJoCo's."""
-        cf, ci, work, mn, dn, qn, vn, zero, fid, tip, mp, dp, qp, vp, ms, ds, fs, mr, dr, th, dth, acc = self._bound
-        status = kernels.prepare(x, t, cf, ci, work)
+        """One evaluation (x contiguous float64): prepare, the engine's passes, closed_loop."""
+        cf, ci, buf = self._cf, self._ci, self._buf
+        status = kernels.prepare(x, t, cf, ci, buf)
         if status != kernels.OK:
             self._failed(status, t, x)
-        pin.forwardKinematics(mn, dn, qn, vn, zero)  # data.a: Jdot q'
-        m_nom = pin.crba(mn, dn, qn, _WORLD)  # placements and joint Jacobians too
-        h_nom = pin.nonLinearEffects(mn, dn, qn, vn)
-        jac = pin.getFrameJacobian(mn, dn, fid, _LWA)
-        bias = pin.getFrameClassicalAcceleration(mn, dn, fid, _LWA).linear
-        tip_nom = pin.updateFramePlacement(mn, dn, tip).translation
-        m_pl = pin.crba(mp, dp, qp, _WORLD)
-        h_pl = pin.nonLinearEffects(mp, dp, qp, vp)
-        p_s = pin.updateFramePlacement(ms, ds, fs).translation
-        v_s = pin.getFrameVelocity(ms, ds, fs, _LWA).linear
-        tau_r = pin.rnea(mr, dr, th, dth, acc)
+        passes = self._evaluate(*self._inputs)
+        if not self._compiled_path:
+            self._path_rows[:] = self._path_at(t)
         out = np.empty(2 * self.n)
-        path = self._path_rows if self._compiled_path else self._path_at(t)
-        status = kernels.closed_loop(
-            x, m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, tau_r, path, cf, ci, out, self._aux, self._ws
-        )
+        status = kernels.closed_loop(x, *passes, cf, ci, out, buf)
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
         return out
@@ -349,3 +361,10 @@ def state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
     n = robot.nq
     parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))
     return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n:]).max():.3g}"
+
+
+def _read_only(a: Array) -> Array:
+    """A read-only view of ``a``."""
+    view = a.view()
+    view.setflags(write=False)
+    return view

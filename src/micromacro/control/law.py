@@ -1,0 +1,337 @@
+"""The constraint law, eqs. (2), (6)-(17), written once as small compiled functions.
+
+With the actuators split as tau = [U; C] (the last p actuators, any choice of them, are C) and the
+coordinates split so that B22 (p x p) is the block of B coupling C to the coordinates it drives
+(rows 2), eq. (4):
+
+    M = [M1; M2],  h = [h1; h2],  B = [[B11, B12], [B21, B22]]
+    Mbar = M1 - B12 B22^-1 M2,  hbar = h1 - B12 B22^-1 h2,  Bbar = B11 - B12 B22^-1 B21   (6)
+    Mtilde = [Mbar; A],  htilde = [hbar; Adot q' - Edot],  Btilde = [Bbar; 0],  D = [0; I]  (10)
+    M' = M2 Mtilde^-1 D,  h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U               (12)
+    w = -kv delta' - kp delta                                                             (14)
+    C = B22^-1 [ M' w - G + h' ]                                                          (13, 17)
+
+A = dg/dq is the end-effector Jacobian's constrained rows, Adot q' its bias acceleration and
+Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
+
+:meth:`micromacro.control.controller.ConstraintController.torques` (numpy arrays from Python) and
+the closed loop's kernel (:func:`micromacro.simulation.kernels.closed_loop`, views of its packed
+constants and workspace) both call :func:`constraint_law`; the reach test of the micro arm is
+:func:`reach_status` for both. Shapes: n coordinates, m actuators, p constrained axes, k = n - p.
+The numpy transcription of the same equations lives in the tests only (``tests/oracle.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..jit import njit
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# status codes of reach_status(): the path point is in reach and the micro arm mobile, or not
+OK = 0
+OUT_OF_REACH = 10  # the path point is beyond reach_ratio of the micro arm's reach
+NEAR_SINGULAR = 11  # 1 / sigma_max(M') below the singularity threshold (exact for p <= 2)
+CHECK_MOBILITY = 12  # p > 2 and the Frobenius bound is inconclusive: decide with mobility()
+
+
+class Partition(NamedTuple):
+    """The constant blocks of the partition (4), (6) that the law reads.
+
+    Attributes:
+        r1: rows 1 (the coordinates the C actuators do not drive), shape (k,).
+        r2: rows 2, shape (p,).
+        b12_b22inv: B12 B22^-1, shape (k, p).
+        bbar: Bbar = B11 - B12 B22^-1 B21 (6), shape (k, m - p).
+        b21: B21, shape (p, m - p).
+        b22inv: B22^-1, shape (p, p).
+        simple: B12 = B21 = 0 (then Mbar = M1, hbar = h1: a shortcut, not a different law).
+    """
+
+    r1: IntArray
+    r2: IntArray
+    b12_b22inv: Array
+    bbar: Array
+    b21: Array
+    b22inv: Array
+    simple: bool
+
+
+class LawWork(NamedTuple):
+    """Workspace of :func:`constraint_law` (all written by it).
+
+    Attributes:
+        mtilde: Mtilde (10) as assembled, shape (n, n).
+        lu: its LU factors, shape (n, n).
+        rhs: [D | Btilde U - htilde] (10), then Mtilde^-1 of it, shape (n, p + 1).
+        w: the designed error acceleration (14) [m/s^2], shape (p,).
+        h_prime: h' (12), shape (p,).
+    """
+
+    mtilde: Array
+    lu: Array
+    rhs: Array
+    w: Array
+    h_prime: Array
+
+
+def law_work(n: int, p: int) -> LawWork:
+    """A fresh :class:`LawWork` for n coordinates and p constrained axes."""
+    return LawWork(np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, p + 1)), np.zeros(p), np.zeros(p))
+
+
+# ----------------------------------------------------------------------------- linear algebra
+@njit
+def lu_solve(a: Array, b: Array) -> bool:
+    """Solve a X = b in place (a: (n, n) overwritten by its LU factors, b: (n, r) by X) by
+    Gaussian elimination with partial pivoting. False when a pivot is zero (a singular)."""
+    n = a.shape[0]
+    r = b.shape[1]
+    for kk in range(n):
+        piv = kk
+        big = abs(a[kk, kk])
+        for i in range(kk + 1, n):
+            if abs(a[i, kk]) > big:
+                big, piv = abs(a[i, kk]), i
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        if piv != kk:
+            for j in range(n):
+                a[kk, j], a[piv, j] = a[piv, j], a[kk, j]
+            for j in range(r):
+                b[kk, j], b[piv, j] = b[piv, j], b[kk, j]
+        inv = 1.0 / a[kk, kk]
+        for i in range(kk + 1, n):
+            f = a[i, kk] * inv
+            if f != 0.0:
+                for j in range(kk + 1, n):
+                    a[i, j] -= f * a[kk, j]
+                for j in range(r):
+                    b[i, j] -= f * b[kk, j]
+    for kk in range(n - 1, -1, -1):
+        for j in range(r):
+            s = b[kk, j]
+            for i in range(kk + 1, n):
+                s -= a[kk, i] * b[i, j]
+            b[kk, j] = s / a[kk, kk]
+    return True
+
+
+# ----------------------------------------------------------------------------- the law
+@njit
+def path_error(p_ee: Array, v_ee: Array, rows: Array, ax: IntArray, delta: Array, ddelta: Array) -> None:
+    """The constraint g = p_ee - p_d = delta (2) and its rate on the constrained axes ``ax`` (p,).
+
+    Args:
+        p_ee, v_ee: the measured end-effector position [m] and velocity [m/s], shape (3,).
+        rows: p_d, p_d', p_d'' [m, m/s, m/s^2], shape (3, 3).
+        delta, ddelta: written, [m] and [m/s], shape (p,).
+    """
+    for r in range(ax.shape[0]):
+        delta[r] = p_ee[ax[r]] - rows[0, ax[r]]
+        ddelta[r] = v_ee[ax[r]] - rows[1, ax[r]]
+
+
+@njit
+def error_dynamics(delta: Array, ddelta: Array, kp: float, kv: float, w: Array) -> None:
+    """w = -kv delta' - kp delta [m/s^2] (14), shape (p,): the error acceleration the law imposes
+    (delta [m], delta' [m/s], kp [1/s^2], kv [1/s])."""
+    for r in range(w.shape[0]):
+        w[r] = -kv * ddelta[r] - kp * delta[r]  # (14)
+
+
+@njit
+def partition_system(
+    m: Array,
+    h: Array,
+    a: Array,
+    adq: Array,
+    edot: Array,
+    u: Array,
+    part: Partition,
+    mtilde: Array,
+    rhs: Array,
+) -> None:
+    """Mtilde and the right-hand sides [D | Btilde U - htilde] of eqs. (6), (10).
+
+    Args:
+        m: M(q) (n, n) [kg m^2, kg m, kg]; h: h(q, q') (n,) [N m, N] (eq. 1, nominal model).
+        a: A = dg/dq (p, n) [m/rad, -]; adq: Adot q' (p,) [m/s^2]; edot: Edot = p_d'' (p,) [m/s^2].
+        u: the macro torques U (m - p,) [N m].
+        mtilde: written, (n, n): [Mbar; A], Mbar = M1 - B12 B22^-1 M2.
+        rhs: written, (n, p + 1): D = [0; I] in the first p columns, Btilde U - htilde in the last,
+            htilde = [hbar; Adot q' - Edot], hbar = h1 - B12 B22^-1 h2, Btilde U = [Bbar U; 0].
+    """
+    n, p, nu = m.shape[0], a.shape[0], u.shape[0]
+    k = n - p
+    r1, r2, b12 = part.r1, part.r2, part.b12_b22inv
+    rhs[:, :] = 0.0
+    for i in range(k):
+        for j in range(n):
+            mtilde[i, j] = m[r1[i], j]  # M1
+        rhs[i, p] = -h[r1[i]]  # -h1
+        if not part.simple:
+            for r in range(p):
+                b = b12[i, r]
+                for j in range(n):
+                    mtilde[i, j] -= b * m[r2[r], j]  # Mbar = M1 - B12 B22^-1 M2 (6)
+                rhs[i, p] += b * h[r2[r]]  # -hbar = -(h1 - B12 B22^-1 h2) (6)
+        for jj in range(nu):
+            rhs[i, p] += part.bbar[i, jj] * u[jj]  # Btilde U = [Bbar U; 0] (10)
+    for r in range(p):
+        for j in range(n):
+            mtilde[k + r, j] = a[r, j]  # Mtilde = [Mbar; A] (10)
+        rhs[k + r, r] = 1.0  # D = [0; I] (10)
+        rhs[k + r, p] = edot[r] - adq[r]  # -(Adot q' - Edot), htilde's lower block (10)
+
+
+@njit
+def effective_terms(
+    lu: Array, rhs: Array, m: Array, h: Array, u: Array, part: Partition, m_prime: Array, h_prime: Array
+) -> bool:
+    """M' = M2 Mtilde^-1 D and h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12).
+
+    Args:
+        lu: Mtilde (n, n), overwritten by its LU factors.
+        rhs: [D | Btilde U - htilde] (n, p + 1) from :func:`partition_system`, overwritten by
+            Mtilde^-1 of it.
+        m, h, u: as in :func:`partition_system`.
+        m_prime: written, (p, p) [kg, the end-effector inertia the C actuators see].
+        h_prime: written, (p,) [N m].
+
+    Returns:
+        False (nothing written) when Mtilde is singular: the micro arm cannot move the
+        end-effector in some direction.
+    """
+    if not lu_solve(lu, rhs):
+        return False
+    n, p, nu = m.shape[0], m_prime.shape[0], u.shape[0]
+    r2 = part.r2
+    for r in range(p):
+        for c in range(p + 1):
+            s = 0.0
+            for j in range(n):
+                s += m[r2[r], j] * rhs[j, c]  # M2 Mtilde^-1 [D | Btilde U - htilde]
+            if c < p:
+                m_prime[r, c] = s  # M' = M2 Mtilde^-1 D (12)
+            else:
+                s += h[r2[r]]
+                if not part.simple:
+                    for jj in range(nu):
+                        s -= part.b21[r, jj] * u[jj]
+                h_prime[r] = s  # h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12)
+    return True
+
+
+@njit
+def constraint_torques(m_prime: Array, w: Array, h_prime: Array, g: Array, b22inv: Array, c: Array) -> None:
+    """C = B22^-1 [M' w - G + h'] [N m] (13) with the gravity compensation G (17), shape (p,):
+    M' (p, p), w (p,) [m/s^2] of (14), h' (p,) [N m], G (p,) [N m], B22^-1 (p, p); C written."""
+    p = c.shape[0]
+    for r in range(p):
+        s = 0.0
+        for q in range(p):
+            v = h_prime[q] - g[q]
+            for j in range(p):
+                v += m_prime[q, j] * w[j]  # M' w - G + h'
+            s += b22inv[r, q] * v
+        c[r] = s  # C = B22^-1 [M' w - G + h'] (13), (17)
+
+
+@njit
+def constraint_law(
+    m: Array,
+    h: Array,
+    a: Array,
+    adq: Array,
+    edot: Array,
+    u: Array,
+    delta: Array,
+    ddelta: Array,
+    kp: float,
+    kv: float,
+    g: Array,
+    part: Partition,
+    work: LawWork,
+    m_prime: Array,
+    c: Array,
+) -> bool:
+    """The constraint torques C (13), (17) and M' (12) from the nominal model's terms at (q, q').
+
+    (14) :func:`error_dynamics`, (6), (10) :func:`partition_system`, (12) :func:`effective_terms`,
+    (13), (17) :func:`constraint_torques`. Arguments as there: delta [m], ddelta [m/s] (p,) the
+    measured path error (2), kp [1/s^2], kv [1/s], g the G of (17) [N m] (p,); ``work`` is
+    written (Mtilde as assembled in ``work.mtilde``), ``m_prime`` (p, p) and ``c`` (p,) [N m].
+
+    Returns:
+        False (C and M' not written) when Mtilde is singular.
+    """
+    error_dynamics(delta, ddelta, kp, kv, work.w)  # (14)
+    partition_system(m, h, a, adq, edot, u, part, work.mtilde, work.rhs)  # (6), (10)
+    work.lu[:, :] = work.mtilde
+    if not effective_terms(work.lu, work.rhs, m, h, u, part, m_prime, work.h_prime):  # (12)
+        return False
+    constraint_torques(m_prime, work.w, work.h_prime, g, part.b22inv, c)  # (13), (17)
+    return True
+
+
+# ----------------------------------------------------------------------------- reach and mobility
+@njit
+def sigma_max_squared(m_prime: Array) -> tuple[float, bool]:
+    """(sigma_max(M')^2, exact) [kg^2]: exact in closed form for p <= 2; for p > 2 the Frobenius
+    norm |M'|_F^2, an upper bound (exact False)."""
+    p = m_prime.shape[0]
+    fro2 = 0.0
+    for i in range(p):
+        for j in range(p):
+            fro2 += m_prime[i, j] * m_prime[i, j]
+    if p == 2:  # the larger root of s^2 - |M'|_F^2 s + det^2 = 0
+        det = m_prime[0, 0] * m_prime[1, 1] - m_prime[0, 1] * m_prime[1, 0]
+        return 0.5 * (fro2 + math.sqrt(max(fro2 * fro2 - 4.0 * det * det, 0.0))), True
+    return fro2, p <= 1
+
+
+@njit
+def mobility(m_prime: Array) -> float:
+    """sigma_min(M'^-1) = 1 / sigma_max(M') [m/s^2 per N m]: how strongly the C actuators move the
+    end-effector (M' of eq. 12 is the end-effector inertia they see; zero at singularity).
+    Closed form for p <= 2, an SVD otherwise."""
+    smax2, exact = sigma_max_squared(m_prime)
+    if not exact:
+        smax2 = np.linalg.svd(np.ascontiguousarray(m_prime))[1][0] ** 2
+    return 1.0 / max(math.sqrt(smax2), 1e-300)
+
+
+@njit
+def reach_distance(p_d: Array, tip: Array, ax: IntArray) -> float:
+    """|p_d - macro tip| [m] on the constrained axes ``ax`` (p,): how far the micro arm must reach
+    (p_d, tip: world positions [m], shape (3,))."""
+    d2 = 0.0
+    for r in range(ax.shape[0]):
+        d = p_d[ax[r]] - tip[ax[r]]
+        d2 += d * d
+    return math.sqrt(d2)
+
+
+@njit
+def reach_status(p_d: Array, tip: Array, ax: IntArray, reach_limit: float, m_prime: Array, mobility_min: float) -> int:
+    """The micro arm's reach and mobility against their thresholds: a status code.
+
+    :data:`OUT_OF_REACH` when |p_d - macro tip| on ``ax`` exceeds ``reach_limit`` [m]
+    (reach_ratio times the micro arm's reach); else :data:`NEAR_SINGULAR` when
+    1 / sigma_max(M') < ``mobility_min`` [m/s^2 per N m] (singularity_ratio times its value at the
+    start), exactly for p <= 2; for p > 2 :data:`CHECK_MOBILITY` when the Frobenius bound cannot
+    rule it out (decide with :func:`mobility`); else :data:`OK`.
+    """
+    if reach_distance(p_d, tip, ax) > reach_limit:
+        return OUT_OF_REACH
+    smax2, exact = sigma_max_squared(m_prime)
+    if smax2 * mobility_min * mobility_min > 1.0:  # 1 / sigma_max < mobility_min (or may be, p > 2)
+        return NEAR_SINGULAR if exact else CHECK_MOBILITY
+    return OK
