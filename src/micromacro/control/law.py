@@ -11,6 +11,9 @@ coordinates split so that B22 (p x p) is the block of B coupling C to the coordi
     w = -kv delta' - kp delta                                                             (14)
     C = B22^-1 [ M' w - G + h' ]                                                          (13, 17)
 
+M' w + h' = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2 - B21 U is eq. (7) with the accelerations
+for which delta'' = w: one factorisation of Mtilde gives M' and M' w + h' together.
+
 A = dg/dq is the end-effector Jacobian's constrained rows, Adot q' its bias acceleration and
 Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
 
@@ -69,16 +72,16 @@ class LawWork(NamedTuple):
     Attributes:
         mtilde: Mtilde (10) as assembled, shape (n, n).
         lu: its LU factors, shape (n, n).
-        rhs: [D | Btilde U - htilde] (10), then Mtilde^-1 of it, shape (n, p + 1).
+        rhs: [D | Btilde U - htilde + D w] (10), then Mtilde^-1 of it, shape (n, p + 1).
         w: the designed error acceleration (14) [m/s^2], shape (p,).
-        h_prime: h' (12), shape (p,).
+        mw_h: M' w + h' (12), shape (p,) [N m].
     """
 
     mtilde: Array
     lu: Array
     rhs: Array
     w: Array
-    h_prime: Array
+    mw_h: Array
 
 
 def law_work(n: int, p: int) -> LawWork:
@@ -154,19 +157,23 @@ def partition_system(
     adq: Array,
     edot: Array,
     u: Array,
+    w: Array,
     part: Partition,
     mtilde: Array,
     rhs: Array,
 ) -> None:
-    """Mtilde and the right-hand sides [D | Btilde U - htilde] of eqs. (6), (10).
+    """Mtilde and the right-hand sides [D | Btilde U - htilde + D w] of eqs. (6), (10).
+
+    The last column is the right-hand side of Mtilde q'' for the accelerations that give the
+    path error the designed dynamics delta'' = w (14): A q'' = Edot - Adot q' + w (8).
 
     Args:
         m: M(q) (n, n) [kg m^2, kg m, kg]; h: h(q, q') (n,) [N m, N] (eq. 1, nominal model).
         a: A = dg/dq (p, n) [m/rad, -]; adq: Adot q' (p,) [m/s^2]; edot: Edot = p_d'' (p,) [m/s^2].
-        u: the macro torques U (m - p,) [N m].
+        u: the macro torques U (m - p,) [N m]; w: (14) [m/s^2] (p,).
         mtilde: written, (n, n): [Mbar; A], Mbar = M1 - B12 B22^-1 M2.
-        rhs: written, (n, p + 1): D = [0; I] in the first p columns, Btilde U - htilde in the last,
-            htilde = [hbar; Adot q' - Edot], hbar = h1 - B12 B22^-1 h2, Btilde U = [Bbar U; 0].
+        rhs: written, (n, p + 1): D = [0; I] in the first p columns, Btilde U - htilde + D w in the
+            last, htilde = [hbar; Adot q' - Edot], hbar = h1 - B12 B22^-1 h2, Btilde U = [Bbar U; 0].
     """
     n, p, nu = m.shape[0], a.shape[0], u.shape[0]
     k = n - p
@@ -188,22 +195,23 @@ def partition_system(
         for j in range(n):
             mtilde[k + r, j] = a[r, j]  # Mtilde = [Mbar; A] (10)
         rhs[k + r, r] = 1.0  # D = [0; I] (10)
-        rhs[k + r, p] = edot[r] - adq[r]  # -(Adot q' - Edot), htilde's lower block (10)
+        rhs[k + r, p] = edot[r] - adq[r] + w[r]  # -(Adot q' - Edot) (10) + D w, (8) with (14)
 
 
 @njit
 def effective_terms(
-    lu: Array, rhs: Array, m: Array, h: Array, u: Array, part: Partition, m_prime: Array, h_prime: Array
+    lu: Array, rhs: Array, m: Array, h: Array, u: Array, part: Partition, m_prime: Array, mw_h: Array
 ) -> bool:
-    """M' = M2 Mtilde^-1 D and h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12).
+    """M' = M2 Mtilde^-1 D and M' w + h' = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2 - B21 U (12),
+    from one factorisation of Mtilde.
 
     Args:
         lu: Mtilde (n, n), overwritten by its LU factors.
-        rhs: [D | Btilde U - htilde] (n, p + 1) from :func:`partition_system`, overwritten by
+        rhs: [D | Btilde U - htilde + D w] (n, p + 1) from :func:`partition_system`, overwritten by
             Mtilde^-1 of it.
         m, h, u: as in :func:`partition_system`.
         m_prime: written, (p, p) [kg, the end-effector inertia the C actuators see].
-        h_prime: written, (p,) [N m].
+        mw_h: written, M' w + h' (p,) [N m].
 
     Returns:
         False (nothing written) when Mtilde is singular: the micro arm cannot move the
@@ -217,7 +225,7 @@ def effective_terms(
         for c in range(p + 1):
             s = 0.0
             for j in range(n):
-                s += m[r2[r], j] * rhs[j, c]  # M2 Mtilde^-1 [D | Btilde U - htilde]
+                s += m[r2[r], j] * rhs[j, c]  # M2 Mtilde^-1 [D | D w + Btilde U - htilde]
             if c < p:
                 m_prime[r, c] = s  # M' = M2 Mtilde^-1 D (12)
             else:
@@ -225,22 +233,20 @@ def effective_terms(
                 if not part.simple:
                     for jj in range(nu):
                         s -= part.b21[r, jj] * u[jj]
-                h_prime[r] = s  # h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12)
+                mw_h[r] = s  # M' w + h', h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U (12)
     return True
 
 
 @njit
-def constraint_torques(m_prime: Array, w: Array, h_prime: Array, g: Array, b22inv: Array, c: Array) -> None:
+def constraint_torques(mw_h: Array, g: Array, b22inv: Array, c: Array) -> None:
     """C = B22^-1 [M' w - G + h'] [N m] (13) with the gravity compensation G (17), shape (p,):
-    M' (p, p), w (p,) [m/s^2] of (14), h' (p,) [N m], G (p,) [N m], B22^-1 (p, p); C written."""
+    ``mw_h`` = M' w + h' (p,) [N m] of :func:`effective_terms`, G (p,) [N m], B22^-1 (p, p); C
+    written."""
     p = c.shape[0]
     for r in range(p):
         s = 0.0
         for q in range(p):
-            v = h_prime[q] - g[q]
-            for j in range(p):
-                v += m_prime[q, j] * w[j]  # M' w - G + h'
-            s += b22inv[r, q] * v
+            s += b22inv[r, q] * (mw_h[q] - g[q])
         c[r] = s  # C = B22^-1 [M' w - G + h'] (13), (17)
 
 
@@ -273,11 +279,11 @@ def constraint_law(
         False (C and M' not written) when Mtilde is singular.
     """
     error_dynamics(delta, ddelta, kp, kv, work.w)  # (14)
-    partition_system(m, h, a, adq, edot, u, part, work.mtilde, work.rhs)  # (6), (10)
+    partition_system(m, h, a, adq, edot, u, work.w, part, work.mtilde, work.rhs)  # (6), (10)
     work.lu[:, :] = work.mtilde
-    if not effective_terms(work.lu, work.rhs, m, h, u, part, m_prime, work.h_prime):  # (12)
+    if not effective_terms(work.lu, work.rhs, m, h, u, part, m_prime, work.mw_h):  # (12)
         return False
-    constraint_torques(m_prime, work.w, work.h_prime, g, part.b22inv, c)  # (13), (17)
+    constraint_torques(work.mw_h, g, part.b22inv, c)  # (13), (17)
     return True
 
 

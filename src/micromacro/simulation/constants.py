@@ -126,7 +126,7 @@ TABLE: tuple[Entry, ...] = (
     Entry("ADQ", "ws", ("p",), "Adot q' (8) [m/s^2]"),
     Entry("EDOT", "ws", ("p",), "Edot = p_d'' (8) [m/s^2]"),
     Entry("W", "ws", ("p",), "w = -kv delta' - kp delta (14) [m/s^2]"),
-    Entry("H_PRIME", "ws", ("p",), "h' (12)"),
+    Entry("MW_H", "ws", ("p",), "M' w + h' (12), (13) [N m]"),
     Entry("TAU", "ws", ("m",), "tau = [U; C] in actuator order [N m]"),
     Entry("TMP", "ws", ("n * max(nv_plant, nv_nom)",), "P^T M_full (n, nv), the projection's workspace"),
 )

@@ -232,7 +232,7 @@ def closed_loop(
         floats2(buf, ci, S.LU),
         floats2(buf, ci, S.RHS),
         floats1(buf, ci, S.W),
-        floats1(buf, ci, S.H_PRIME),
+        floats1(buf, ci, S.MW_H),
     )
     if not law.constraint_law(
         mn, hn, a, adq, edot, u, delta, ddelta, cf[S.KP], cf[S.KV], floats1(cf, ci, S.G_TERM), part, work, m_prime, c
