@@ -26,7 +26,7 @@ FLOOR_CALLS = [
     "controller model (micromacro.model.passes.dynamics_and_frame): forwardKinematics(q, v, 0) (bias "
     "accelerations), crba(q, WORLD) (M, placements, joint Jacobians), nonLinearEffects(q, v) (RNEA at zero "
     "acceleration), getFrameJacobian(end-effector), getFrameClassicalAcceleration(end-effector) (Jdot v), "
-    "updateFramePlacement(end-effector); then updateFramePlacement(macro tip)",
+    "updateFramePlacement(macro tip)",
     "plant: crba(q, WORLD), nonLinearEffects(q, v); the measured model (the plant, or the nominal one with "
     "nominal kinematics): updateFramePlacement(end-effector), getFrameVelocity(end-effector) (J v)",
     "rigid macro model: rnea(theta, theta', theta'') (the computed torque U)",
@@ -59,7 +59,6 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
         pin.nonLinearEffects(mn, dn, qn, vn)
         pin.getFrameJacobian(mn, dn, fid_n, _LWA)
         pin.getFrameClassicalAcceleration(mn, dn, fid_n, _LWA)
-        pin.updateFramePlacement(mn, dn, fid_n)
         pin.updateFramePlacement(mn, dn, tip)
         pin.crba(mp, dp, qp, _W)
         pin.nonLinearEffects(mp, dp, qp, vp)

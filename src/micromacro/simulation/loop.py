@@ -196,6 +196,10 @@ class ClosedLoop:
         self._mtilde = v["MTILDE"]  # eq. (10), as evaluated
         self._read_only = {k: _read_only(v[k]) for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA", "MTILDE")}
         self._paths: dict[float, Array] = {}
+        self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
+            kernels.prepare, kernels.closed_loop, self._cf, ci, self._buf, self._evaluate, self._inputs,
+            self._compiled_path, 2 * self.n,
+        )  # fmt: skip
         if not _warmed:
             _warm_up(self)
 
@@ -290,15 +294,15 @@ class ClosedLoop:
 
     def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
         """One evaluation (x contiguous float64): prepare, the engine's passes, closed_loop."""
-        cf, ci, buf = self._cf, self._ci, self._buf
-        status = kernels.prepare(x, t, cf, ci, buf)
+        prepare, closed_loop, cf, ci, buf, evaluate, inputs, compiled_path, size = self._bound
+        status = prepare(x, t, cf, ci, buf)
         if status != kernels.OK:
             self._failed(status, t, x)
-        passes = self._evaluate(*self._inputs)
-        if not self._compiled_path:
+        passes = evaluate(*inputs)
+        if not compiled_path:
             self._path_rows[:] = self._path_at(t)
-        out = np.empty(2 * self.n)
-        status = kernels.closed_loop(x, *passes, cf, ci, out, buf)
+        out = np.empty(size)
+        status = closed_loop(x, *passes, cf, ci, out, buf)
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
         return out
