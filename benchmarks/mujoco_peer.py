@@ -18,7 +18,7 @@ comparison is of the two engines as used from Python.
 
 from __future__ import annotations
 
-import micromacro  # noqa: F401  (first: sets OPENBLAS_NUM_THREADS=1 before numpy is imported)
+import single_thread  # noqa: F401  (first: one BLAS thread, before numpy is imported)
 
 # isort: split
 

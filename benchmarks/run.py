@@ -9,7 +9,7 @@ rhs_per_sim_s, realtime_factor, scaling, peer, machine, ...). The case is fig6a'
 
 from __future__ import annotations
 
-import micromacro  # noqa: F401  (first: sets OPENBLAS_NUM_THREADS=1 before numpy is imported)
+import single_thread  # noqa: F401  (first: one BLAS thread, before numpy is imported)
 
 # isort: split
 

@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import micromacro  # noqa: F401  (sets the BLAS thread defaults before numpy)
+import single_thread  # noqa: F401  (one BLAS thread, before numpy is imported)
 
 REPO = Path(__file__).resolve().parents[1]
 
