@@ -10,6 +10,7 @@ import pinocchio as pin
 from scipy.integrate import solve_ivp
 
 from .. import __version__
+from ..control import law
 from ..control.controller import ConstraintController
 from ..control.paths import Path
 from ..exceptions import (
@@ -173,6 +174,7 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
     straight = np.ones(n)
     straight[plant.n_rigid :] = 0.0
     mtilde = np.empty((N, n, n))
+    ax = np.asarray(ctrl.ax, dtype=np.int64)
     q_ref = ctrl.reference.joint_angles(t)
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
         ti = float(ti)
@@ -186,7 +188,7 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
         out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
         pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
         out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
-        reach[i] = ctrl.reach_fraction(ti, xi[:n])  # the nominal kinematics' macro tip, as the loop's test
+        reach[i] = law.reach_distance(out["desired"][i], loop.macro_tip, ax) / ctrl.micro_reach  # as the loop's test
     s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
     smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
     meta = {

@@ -37,11 +37,12 @@ from ..exceptions import (
 from ..model.projection import csc
 from ..model.robot import FlexibleRobot
 from . import constants, kernels
-from .engine import Engine, PinocchioEngine
+from .engine import PASSES, Engine, PinocchioEngine
 
 Array = NDArray[np.float64]
 _JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
 DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
+_TIP = PASSES.index("tip_nom")
 
 
 _F64 = np.dtype(np.float64)
@@ -196,6 +197,7 @@ class ClosedLoop:
         self._mtilde = v["MTILDE"]  # eq. (10), as evaluated
         self._read_only = {k: _read_only(v[k]) for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA", "MTILDE")}
         self._paths: dict[float, Array] = {}
+        self._passes: tuple[Array, ...] = ()  # the engine's arrays of the last evaluation
         self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
             kernels.prepare, kernels.closed_loop, self._cf, ci, self._buf, self._evaluate, self._inputs,
             self._compiled_path, 2 * self.n,
@@ -234,6 +236,12 @@ class ClosedLoop:
     def ddelta(self) -> Array:
         """Its rate [m/s] (p,) of the last evaluation (a read-only view)."""
         return self._read_only["DDELTA"]
+
+    @property
+    def macro_tip(self) -> Array:
+        """The nominal model's macro-tip position [m] (3,) at the last evaluation, as the engine
+        computed it for the reach test (a copy)."""
+        return np.array(self._passes[_TIP], dtype=np.float64)
 
     @property
     def mtilde(self) -> Array:
@@ -298,7 +306,7 @@ class ClosedLoop:
         status = prepare(x, t, cf, ci, buf)
         if status != kernels.OK:
             self._failed(status, t, x)
-        passes = evaluate(*inputs)
+        self._passes = passes = evaluate(*inputs)
         if not compiled_path:
             self._path_rows[:] = self._path_at(t)
         out = np.empty(size)
