@@ -185,7 +185,7 @@ def closed_loop(
     Args:
         x: state [q; q'] (2 n,).
         m_nom, h_nom: the nominal model's CRBA (nv, nv) and RNEA at q'' = 0 (nv,), segment joints.
-        jac_nom: its end-effector Jacobian (6, nv), world-aligned; bias_nom: Jdot q' (3,) [m/s^2].
+        jac_nom: its end-effector Jacobian (6 or 3, nv), world-aligned; bias_nom: Jdot q' (3,) [m/s^2].
         tip_nom: its macro tip position (3,) [m].
         m_plant, h_plant: the plant's CRBA and RNEA, segment joints.
         p_sensor, v_sensor: the measured end-effector position [m] and velocity [m/s] (3,).
