@@ -1,47 +1,59 @@
-"""The compiled closed loop (:mod:`micromacro.simulation.kernels`) against its readable numpy form.
+"""The compiled closed loop (:mod:`micromacro.simulation.kernels`) against a numpy oracle.
 
-- The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals
-  ``ClosedLoop.reference_rhs`` (public API: ``ConstraintController.torques``, ``mass_matrix``,
-  ``nonlinear_effects``) to a relative 1e-9 (max abs difference / max abs value) on random states
-  near the reference, before, during and after the motion, for: exact and uncertain models,
-  gravity, a nonzero G (17), the nominal-kinematics measurement, other constraint joints, a
-  coupled actuation matrix (B21 != 0, B22 != I) and the 3D UR5 (p = 3, a line).
-- ``ClosedLoop.accelerations`` agrees with ``controller.torques`` and ``loop.measure`` (1e-9).
+The oracle (``tests/oracle.py``) writes eqs. (1), (2), (6)-(17) and the macro law out in numpy
+from the robots' separate public passes; the library has one implementation of the law
+(:mod:`micromacro.control.law`), which the kernels and ``ConstraintController.torques`` share.
+
+- The right-hand side ``ClosedLoop.__call__`` (numba kernels around Pinocchio) equals the oracle's
+  to a relative 1e-9 (max abs difference / max abs value) on random states near the reference,
+  before, during and after the motion, for: exact and uncertain models, gravity, a nonzero G (17),
+  the nominal-kinematics measurement, other constraint joints, a coupled actuation matrix
+  (B21 != 0, B22 != I) and the 3D UR5 (p = 3, a line).
+- ``ClosedLoop.accelerations`` agrees with the oracle's torques and measurement (1e-9); the public
+  API (``ConstraintController.torques``, ``ClosedLoop.reference_rhs``, ``ClosedLoop.measure``)
+  does too.
 - A path the kernel cannot evaluate itself (a subclass or a wrapper of the library's paths) gives
-  the same right-hand side as the path itself (1e-12); the kernel's path rows equal the paths'
-  own methods (1e-14 absolute).
+  the same right-hand side as the path itself (1e-12); the compiled path rows equal eq. (20) and
+  the line written out in numpy (1e-14 absolute).
 - The kernels' linear algebra against numpy (1e-10 relative) and their failure flags.
 - Error paths: divergence, out of reach, near singularity (exact for p = 2, the Frobenius bound
   then Python for p = 3); no evaluation returns non-finite values.
-- The loop's finite-difference Jacobian against central differences of the readable form (1e-4).
+- The loop's finite-difference Jacobian against central differences of the oracle (1e-4).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+import oracle
 import pytest
 from numpy.typing import NDArray
 
-from micromacro.control import ConstraintController
-from micromacro.control.paths import ArcPath, LinePath, Path, kinematics
+from micromacro import jit
+from micromacro.control import ConstraintController, law
+from micromacro.control import paths as paths_module
+from micromacro.control.paths import ArcPath, LinePath, Path, compiled_path, kinematics
 from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
 from micromacro.model import projection
 from micromacro.model.robot import FlexibleRobot
-from micromacro.simulation import kernels
-from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, _compiled_path
+from micromacro.simulation import constants, engine, kernels
+from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, loop_constants
 from micromacro.studies.scenarios import Scenario
 
 Array = NDArray[np.float64]
 
-RHS_RTOL = 1e-9  # kernel vs readable form, relative to the largest entry
+RHS_RTOL = 1e-9  # kernel vs oracle form, relative to the largest entry
 PATH_RTOL = 1e-12  # compiled path vs the same path evaluated in Python
 LINALG_RTOL = 1e-10  # lu_solve / cholesky_solve vs numpy on well-conditioned systems
-JAC_RTOL = 1e-4  # forward-difference Jacobian vs central differences of the readable form
+JAC_RTOL = 1e-4  # forward-difference Jacobian vs central differences of the oracle
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -56,7 +68,7 @@ class Case:
 
 
 def relative_difference(a: Array, b: Array) -> float:
-    """max |a - b| / max |b| (b: the readable reference)."""
+    """max |a - b| / max |b| (b: the oracle)."""
     scale = float(np.abs(b).max())
     return float(np.abs(a - b).max()) / max(scale, 1e-300)
 
@@ -64,7 +76,7 @@ def relative_difference(a: Array, b: Array) -> float:
 def sample_times(path: Path, controller: ConstraintController) -> list[float]:
     """Before the motion, its boundaries, inside it (on and between the reference's knots), after it."""
     T = path.motion_time
-    knots = controller.macro_law._knots
+    knots = controller.macro_law.knots
     return [-0.5, 0.0, 0.137 * T, float(knots[len(knots) // 3]), 0.61 * T, T, T + 1.0]
 
 
@@ -93,16 +105,16 @@ def variant(case: Case, path: Path | None = None, **config: object) -> Case:
 
 
 def assert_matches_reference(case: Case, seed: int, states_per_time: int = 3) -> None:
-    """Kernel rhs == readable rhs to RHS_RTOL at random states near the reference."""
+    """Kernel rhs == oracle rhs to RHS_RTOL at random states near the reference."""
     rng = np.random.default_rng(seed)
     loop, ctrl = case.loop, case.controller
     for t in sample_times(ctrl.path, ctrl):
         for _ in range(states_per_time):
             x = near_reference_state(ctrl, t, rng)
-            fast, slow = loop(t, x), loop.reference_rhs(t, x)
+            fast, slow = loop(t, x), oracle.rhs(loop, t, x)
             assert np.isfinite(fast).all()
             err = relative_difference(fast, slow)
-            assert err < RHS_RTOL, f"t = {t}: kernel vs readable {err:.3g} at x = {x.tolist()}"
+            assert err < RHS_RTOL, f"t = {t}: kernel vs oracle {err:.3g} at x = {x.tolist()}"
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -150,7 +162,7 @@ def coupled_actuation(base: Case) -> Case:
     nominal, plant = nominal.with_actuation(b), plant.with_actuation(b)
     ref = base.controller
     ctrl = ConstraintController(nominal, ref.path, ref.config, reference=ref.reference)
-    assert not ctrl._simple and np.any(ctrl.B21) and not np.allclose(ctrl.B22, np.eye(2))
+    assert not ctrl.simple and np.any(ctrl.B21) and not np.allclose(ctrl.B22, np.eye(2))
     return Case(plant, nominal, ctrl, ClosedLoop(plant, ctrl, ctrl.path))
 
 
@@ -182,10 +194,10 @@ def variants(scenario: Callable[[str], Case]) -> Callable[[str], Case]:
     return get
 
 
-# ----------------------------------------------------------------------------- 1. kernel vs readable
+# ----------------------------------------------------------------------------- 1. kernel vs oracle
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_kernel_matches_readable_form(variants: Callable[[str], Case], name: str) -> None:
-    """loop(t, x) == loop.reference_rhs(t, x) to a relative 1e-9, 3 random states at each of 7
+    """loop(t, x) == oracle.rhs(loop, t, x) to a relative 1e-9, 3 random states at each of 7
     times (t < 0, t = 0, inside on and off a knot, t = motion_time, after)."""
     assert_matches_reference(variants(name), seed=sum(map(ord, name)))
 
@@ -212,8 +224,8 @@ def test_variants_really_differ(variants: Callable[[str], Case]) -> None:
 # ----------------------------------------------------------------------------- 2. accelerations
 @pytest.mark.parametrize("name", ["fig4a", "fig6a-G", "ur5-flex", "fig4b-nominal-kinematics", "fig3a-joints-4-3"])
 def test_accelerations_consistent_with_torques(variants: Callable[[str], Case], name: str) -> None:
-    """loop.accelerations(t, q, v) -> (q'', tau, M', delta): tau and M' equal controller.torques
-    at loop.measure's (delta, delta'), delta equals loop.measure's, q'' the readable rhs (all 1e-9
+    """loop.accelerations(t, q, v) -> (q'', tau, M', delta): tau and M' equal the oracle's torques
+    at the oracle's (delta, delta'), delta equals the oracle's, q'' the oracle's rhs (all 1e-9
     relative); the returned arrays are copies (a later evaluation leaves them unchanged)."""
     case = variants(name)
     loop, ctrl, n = case.loop, case.controller, case.plant.nq
@@ -222,18 +234,43 @@ def test_accelerations_consistent_with_torques(variants: Callable[[str], Case], 
         x = near_reference_state(ctrl, t, rng)
         q, v = x[:n], x[n:]
         qdd, tau, m_prime, delta = loop.accelerations(t, q, v)
-        d_ref, dd_ref = loop.measure(t, q, v)
-        tau_ref, u_ref, c_ref, mp_ref = ctrl.torques(t, q, v, d_ref, dd_ref)
+        d_ref, dd_ref = oracle.measure(loop, t, q, v)
+        tau_ref, u_ref, c_ref, mp_ref = oracle.torques(ctrl, t, q, v, d_ref, dd_ref)
         assert relative_difference(delta, d_ref) < RHS_RTOL
         assert relative_difference(tau, tau_ref) < RHS_RTOL
         assert relative_difference(tau[ctrl.u_idx], u_ref) < RHS_RTOL
         assert relative_difference(tau[ctrl.c_idx], c_ref) < RHS_RTOL
         assert relative_difference(m_prime, mp_ref) < RHS_RTOL
-        assert relative_difference(qdd, loop.reference_rhs(t, x)[n:]) < RHS_RTOL
+        assert relative_difference(qdd, oracle.rhs(loop, t, x)[n:]) < RHS_RTOL
         kept = (qdd.copy(), tau.copy(), m_prime.copy(), delta.copy())
         loop(t + 0.01, near_reference_state(ctrl, t + 0.01, rng))
         for a, b in zip((qdd, tau, m_prime, delta), kept, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_public_api_matches_oracle(variants: Callable[[str], Case], name: str) -> None:
+    """The public readable API on the compiled law (ConstraintController.torques from one
+    dynamics_terms pass, ClosedLoop.measure, ClosedLoop.reference_rhs) equals the oracle to a
+    relative 1e-9 at states before, during and after the motion; effective_inertia at rest
+    equals the oracle's M' at zero rates."""
+    case = variants(name)
+    loop, ctrl, n = case.loop, case.controller, case.plant.nq
+    rng = np.random.default_rng(sum(map(ord, name)) + 1)
+    for t in (-0.3, 0.45 * ctrl.path.motion_time, ctrl.path.motion_time + 0.5):
+        x = near_reference_state(ctrl, t, rng)
+        q, v = x[:n], x[n:]
+        d_ref, dd_ref = oracle.measure(loop, t, q, v)
+        for got, ref in zip(loop.measure(t, q, v), (d_ref, dd_ref), strict=True):
+            assert relative_difference(got, ref) < RHS_RTOL
+        for got, ref in zip(
+            ctrl.torques(t, q, v, d_ref, dd_ref), oracle.torques(ctrl, t, q, v, d_ref, dd_ref), strict=True
+        ):
+            assert relative_difference(got, ref) < RHS_RTOL
+        assert relative_difference(loop.reference_rhs(t, x), oracle.rhs(loop, t, x)) < RHS_RTOL
+        zero = np.zeros(ctrl.p)
+        mp_ref = oracle.torques(ctrl, t, q, np.zeros(n), zero, zero)[3]
+        assert relative_difference(ctrl.effective_inertia(q), mp_ref) < RHS_RTOL
 
 
 # ----------------------------------------------------------------------------- 3. paths
@@ -261,10 +298,10 @@ class Delegating:
 def test_compiled_path_kinds() -> None:
     """Exactly ArcPath and LinePath are compiled; subclasses and wrappers fall back to Python."""
     arc, line = ArcPath(), LinePath((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-    assert _compiled_path(arc)[0] == kernels.PATH_ARC
-    assert _compiled_path(line)[0] == kernels.PATH_LINE
+    assert compiled_path(arc)[0] == paths_module.PATH_ARC
+    assert compiled_path(line)[0] == paths_module.PATH_LINE
     for p in (ShiftedArc(), Delegating(arc), Delegating(line)):
-        assert _compiled_path(p)[0] == kernels.PATH_PYTHON
+        assert compiled_path(p)[0] == paths_module.PATH_PYTHON
 
 
 def _python_path_of(path: Path, kind: str) -> Path:
@@ -282,15 +319,15 @@ def test_python_path_matches_compiled_path(scenario: Callable[[str], Case], name
     case = scenario(name)
     python_path = _python_path_of(case.controller.path, kind)
     slow = variant(case, path=python_path)
-    assert slow.loop._ci[kernels.PATH_KIND] == kernels.PATH_PYTHON
-    assert case.loop._ci[kernels.PATH_KIND] != kernels.PATH_PYTHON
+    assert not slow.loop.path_compiled  # PATH_PYTHON
+    assert case.loop.path_compiled
     rng = np.random.default_rng(5)
     times = sample_times(case.controller.path, case.controller)
     for t in times + times[::-1]:
         x = near_reference_state(case.controller, t, rng)
         err = relative_difference(slow.loop(t, x), case.loop(t, x))
         assert err < PATH_RTOL, f"t = {t}: python path vs compiled {err:.3g}"
-        assert relative_difference(slow.loop.reference_rhs(t, x), case.loop.reference_rhs(t, x)) < PATH_RTOL
+        assert relative_difference(oracle.rhs(slow.loop, t, x), oracle.rhs(case.loop, t, x)) < PATH_RTOL
 
 
 PATHS = [
@@ -301,19 +338,38 @@ PATHS = [
 ]
 
 
+def eq20_rows(path: ArcPath | LinePath, t: float) -> Array:
+    """p_d, p_d', p_d'' of the arc (20) or the line written out in numpy (independent of the library)."""
+    if 0.0 < t < math.pi / path.w:
+        c = math.cos(path.w * t)
+        s, ds, dds = 0.5 * (1.0 - c), 0.5 * path.w * math.sin(path.w * t), 0.5 * path.w**2 * c
+    else:
+        s, ds, dds = (0.0 if t <= 0.0 else 1.0), 0.0, 0.0
+    if isinstance(path, LinePath):
+        a, b = np.array(path.start), np.array(path.end)
+        return np.array([a + s * (b - a), ds * (b - a), dds * (b - a)])
+    phi, dphi, ddphi = path.phi0 + path.theta_f * s, path.theta_f * ds, path.theta_f * dds
+    e, de = np.array([math.cos(phi), math.sin(phi), 0.0]), np.array([-math.sin(phi), math.cos(phi), 0.0])
+    r = path.radius
+    return np.array([np.array(path.centre) + r * e, r * dphi * de, r * (ddphi * de - dphi**2 * e)])
+
+
 @pytest.mark.parametrize("path", PATHS, ids=lambda p: type(p).__name__)
 def test_path_rows(path: ArcPath | LinePath) -> None:
-    """paths.kinematics(path, t) and the kernel's own rows (kernels._path_rows with the
-    parameters _compiled_path packs) equal position, velocity, acceleration to 1e-14 absolute,
-    at t < 0, t = 0, inside, t = motion_time and after; at rest outside the motion."""
+    """paths.kinematics(path, t), the paths' position, velocity, acceleration and the kernel's own
+    rows (paths.path_rows with the parameters compiled_path packs) equal eq. (20) / the line in
+    numpy to 1e-14 absolute, at t < 0, t = 0, inside, t = motion_time and after; at rest outside
+    the motion."""
     T = path.motion_time
-    kind, params = _compiled_path(path)
+    kind, params = compiled_path(path)
     for t in (-1.0, 0.0, 1e-3 * T, 0.3 * T, 0.5 * T, 0.999 * T, T, T + 2.0):
-        expected = np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+        expected = eq20_rows(path, t)
         np.testing.assert_allclose(kinematics(path, t), expected, rtol=0, atol=1e-14)
-        rows = np.full(9, np.nan)
-        kernels._path_rows(float(t), kind, np.array(params, dtype=np.float64), rows)
-        np.testing.assert_allclose(rows.reshape(3, 3), expected, rtol=0, atol=1e-14)
+        methods = np.array([path.position(t), path.velocity(t), path.acceleration(t)])
+        np.testing.assert_allclose(methods, expected, rtol=0, atol=1e-14)
+        rows = np.full((3, 3), np.nan)
+        paths_module.path_rows(float(t), kind, np.array(params, dtype=np.float64), rows)
+        np.testing.assert_allclose(rows, expected, rtol=0, atol=1e-14)
         if t <= 0.0 or t >= T:
             np.testing.assert_array_equal(expected[1:], 0.0)
 
@@ -341,7 +397,7 @@ def test_lu_solve_matches_numpy(n: int) -> None:
             b = rng.standard_normal((n, r))
             expected = np.linalg.solve(a, b)
             a_work, x = a.copy(), b.copy()
-            assert kernels.lu_solve(a_work, x)
+            assert law.lu_solve(a_work, x)
             assert relative_difference(x, expected) < LINALG_RTOL
 
 
@@ -360,7 +416,7 @@ def test_lu_solve_flags_singular(n: int) -> None:
             else:
                 a[where, (where + 1) % n] = np.nan
             b = rng.standard_normal((n, 2))
-            assert not kernels.lu_solve(a, b), (spoil, where)
+            assert not law.lu_solve(a, b), (spoil, where)
             if spoil != "nan":
                 assert np.isfinite(b).all()
 
@@ -450,14 +506,14 @@ def test_divergence_raises_with_time(scenario: Callable[[str], Case], spoil: str
 
 
 def test_rate_below_divergence_limit_evaluates(scenario: Callable[[str], Case]) -> None:
-    """A rate just below DIVERGENCE_LIMIT is evaluated (finite, equal to the readable form)."""
+    """A rate just below DIVERGENCE_LIMIT is evaluated (finite, equal to the oracle)."""
     case = scenario("fig3a")
     n, t = case.plant.nq, 0.5
     x = near_reference_state(case.controller, t, np.random.default_rng(2))
     x[n + 2] = 0.99 * DIVERGENCE_LIMIT
     out = case.loop(t, x)
     assert np.isfinite(out).all()
-    assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+    assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
 
 
 @pytest.mark.parametrize(("name", "offset"), [("fig3a", 0.4), ("fig4a", -0.3), ("ur5-flex", -0.5)])
@@ -474,11 +530,11 @@ def test_out_of_reach_raises(scenario: Callable[[str], Case], name: str, offset:
     with pytest.raises(OutOfReach, match=rf"reach at t = {t:.3f} s") as err:
         case.loop(t, x)
     assert err.value.time == t and err.value.joint in ctrl.nominal.rigid_joints
-    assert relative_difference(case.loop(t, good), case.loop.reference_rhs(t, good)) < RHS_RTOL
+    assert relative_difference(case.loop(t, good), oracle.rhs(case.loop, t, good)) < RHS_RTOL
     # accelerations() serves the rest-state solve, whose iterates may pass out of reach: no reach test
     n = case.plant.nq
     qdd, *_ = case.loop.accelerations(t, x[:n], x[n:])
-    assert relative_difference(qdd, case.loop.reference_rhs(t, x)[n:]) < RHS_RTOL
+    assert relative_difference(qdd, oracle.rhs(case.loop, t, x)[n:]) < RHS_RTOL
 
 
 @pytest.mark.parametrize(
@@ -489,7 +545,7 @@ def test_singularity_threshold(scenario: Callable[[str], Case], name: str, ratio
     """At the reference's start configuration (t < 0, at rest) the mobility 1 / sigma_max(M')
     equals mobility0: a singularity_ratio of 0.97 passes, 1.03 raises OutOfReach ("singularity").
     For p = 2 the kernel's sigma_max is exact; for p = 3 a ratio of 0.97 makes its Frobenius bound
-    inconclusive (checked here) and Python decides, and the rhs still equals the readable form."""
+    inconclusive (checked here) and Python decides, and the rhs still equals the oracle."""
     case = variant(scenario(name), singularity_ratio=ratio)
     ctrl, t = case.controller, -0.2
     x = np.concatenate([ctrl.reference.configuration(t), np.zeros(case.plant.nq)])
@@ -502,13 +558,13 @@ def test_singularity_threshold(scenario: Callable[[str], Case], name: str, ratio
             case.loop(t, x)
     else:
         out = case.loop(t, x)
-        assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+        assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
 
 
 def test_evaluations_never_silently_non_finite(scenario: Callable[[str], Case]) -> None:
     """Hostile states (large joint offsets, rates up to 0.9 DIVERGENCE_LIMIT, large elastic
     coordinates): each evaluation either raises a MicromacroError or returns finite values equal
-    to the readable form (1e-9); both outcomes occur."""
+    to the oracle (1e-9); both outcomes occur."""
     rng = np.random.default_rng(13)
     returned = raised = 0
     for name in ("fig3a", "ur5-flex"):
@@ -528,12 +584,12 @@ def test_evaluations_never_silently_non_finite(scenario: Callable[[str], Case]) 
                 continue
             returned += 1
             assert np.isfinite(out).all(), x.tolist()
-            assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+            assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
     assert returned > 5 and raised > 5, (returned, raised)
 
 
 def test_straight_micro_arm_is_evaluated_or_refused(scenario: Callable[[str], Case]) -> None:
-    """joint4 folded straight (0 rad): a ControlError or a finite rhs equal to the readable form."""
+    """joint4 folded straight (0 rad): a ControlError or a finite rhs equal to the oracle."""
     case = scenario("fig3a")
     t = 0.5
     x = near_reference_state(case.controller, t, np.random.default_rng(17))
@@ -543,13 +599,13 @@ def test_straight_micro_arm_is_evaluated_or_refused(scenario: Callable[[str], Ca
     except ControlError:
         return
     assert np.isfinite(out).all()
-    assert relative_difference(out, case.loop.reference_rhs(t, x)) < RHS_RTOL
+    assert relative_difference(out, oracle.rhs(case.loop, t, x)) < RHS_RTOL
 
 
 # ----------------------------------------------------------------------------- 6. Jacobian
 def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -> None:
     """loop.jacobian(t, x) (forward differences of the kernel rhs) equals central differences of
-    reference_rhs (step 1e-6 max(1, |x_i|)) to a relative 1e-4 of its largest entry on a fig3a
+    the oracle's rhs (step 1e-6 max(1, |x_i|)) to a relative 1e-4 of its largest entry on a fig3a
     state mid-motion; it costs 2 n + 1 evaluations (x.size + 1)."""
     case = scenario("fig3a")
     loop, t = case.loop, 0.7
@@ -563,7 +619,7 @@ def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -
         xp, xm = x.copy(), x.copy()
         xp[i] += h
         xm[i] -= h
-        central[:, i] = (loop.reference_rhs(t, xp) - loop.reference_rhs(t, xm)) / (2 * h)
+        central[:, i] = (oracle.rhs(loop, t, xp) - oracle.rhs(loop, t, xm)) / (2 * h)
     assert np.isfinite(jac).all()
     assert relative_difference(jac, central) < JAC_RTOL
 
@@ -616,7 +672,7 @@ def _on_path(case: Case, path: Path) -> ClosedLoop:
 
 def test_a_subclass_overriding_position_is_tracked_as_overridden(scenario: Callable[[str], Case]) -> None:
     """kinematics() of a subclass that overrides position() uses the override; the loop's error
-    then equals measure() (0.05 m off in y) and the rhs equals the readable form."""
+    then equals measure() (0.05 m off in y) and the rhs equals the oracle."""
     base = scenario("fig3a")
     lifted = LiftedArc(**dataclasses.asdict(base.controller.path))
     np.testing.assert_allclose(kinematics(lifted, 1.0)[0], lifted.position(1.0), rtol=0, atol=1e-15)
@@ -625,7 +681,7 @@ def test_a_subclass_overriding_position_is_tracked_as_overridden(scenario: Calla
     n = base.plant.nq
     _, _, _, delta = loop.accelerations(1.0, x[:n], x[n:])
     np.testing.assert_allclose(delta, loop.measure(1.0, x[:n], x[n:])[0], rtol=0, atol=1e-12)
-    assert relative_difference(loop(1.0, x), loop.reference_rhs(1.0, x)) < RHS_RTOL
+    assert relative_difference(loop(1.0, x), oracle.rhs(loop, 1.0, x)) < RHS_RTOL
 
 
 def test_cached_path_rows_are_copies(scenario: Callable[[str], Case]) -> None:
@@ -637,7 +693,7 @@ def test_cached_path_rows_are_copies(scenario: Callable[[str], Case]) -> None:
     first = loop(1.0, x)
     assert np.abs(loop(1.05, x) - first).max() > 1e-3 * np.abs(first).max()  # another t, another rhs
     np.testing.assert_array_equal(loop(1.0, x), first)
-    assert relative_difference(first, loop.reference_rhs(1.0, x)) < RHS_RTOL
+    assert relative_difference(first, oracle.rhs(loop, 1.0, x)) < RHS_RTOL
 
 
 def test_malformed_state_or_time_is_refused_or_converted(scenario: Callable[[str], Case]) -> None:
@@ -726,3 +782,164 @@ def test_a_slow_first_evaluation_is_announced(
             ClosedLoop(case.plant, case.controller, case.controller.path)
         assert any("compiling the closed loop's kernels" in r.getMessage() for r in caplog.records) == announced
         assert simulation._warmed
+
+
+# ----------------------------------------------------------------------------- the constants' table
+def test_constants_table_packs_and_unpacks(scenario: Callable[[str], Case]) -> None:
+    """The packed constants unpack to the controller's own values (B, B12 B22^-1, Bbar, B21, B22^-1,
+    G, the reference's pieces and knots, gains, indices, path parameters); every table name is a
+    slot; the buffer's views tile it without gap or overlap."""
+    for name in ("fig3a", "ur5-flex"):
+        case = scenario(name)
+        ctrl, law_u, plant = case.controller, case.controller.macro_law, case.plant
+        cf, ci = loop_constants(plant, ctrl)
+        got = constants.unpack(cf, ci)
+        expected = {
+            "N_COORD": plant.nq,
+            "N_AX": ctrl.p,
+            "SIMPLE": int(ctrl.simple),
+            "KP": ctrl.gains.kp,
+            "REACH_LIMIT": ctrl.reach_limit,
+            "B_MAT": plant.actuation_matrix,
+            "B12_B22INV": ctrl.B12_B22inv,
+            "BBAR": ctrl.Bbar,
+            "B21": ctrl.B21,
+            "B22INV": ctrl.B22_inv,
+            "G_TERM": ctrl.G,
+            "KNOTS": law_u.knots,
+            "PIECES": law_u.pieces,
+            "REST_FF": law_u.rest_feedforward,
+            "MACRO_KP": law_u.joint_kp,
+            "AX": ctrl.ax,
+            "R1": ctrl.r1,
+            "U_IDX": ctrl.u_idx,
+            "MACRO": law_u.macro,
+            "PATH": compiled_path(ctrl.path)[1],
+        }
+        for key, value in expected.items():
+            np.testing.assert_array_equal(got[key], value, err_msg=key)
+        assert set(constants.SLOT._fields) == {e.name for e in constants.TABLE}
+        buf = np.zeros(constants.buffer_size(ci))
+        views = constants.views(buf, ci)
+        covered = np.zeros(buf.size, dtype=int)
+        for view in views.values():
+            view[...] = 1.0
+            covered += buf != 0
+            buf[:] = 0.0
+        np.testing.assert_array_equal(covered, 1)
+
+
+def test_pack_refuses_wrong_or_missing_values(scenario: Callable[[str], Case]) -> None:
+    """A value of the wrong shape is refused naming the entry and its declared shape; a missing
+    or unknown name is refused naming it."""
+    case = scenario("fig3a")
+    values = constants.unpack(*loop_constants(case.plant, case.controller))
+    shape = r"must have shape \('p', 'm - p'\) = \(2, 2\), got \(2, 3\)"
+    with pytest.raises(ValueError, match=r"B21 \(B21 \(4\)\) " + shape):
+        constants.pack({**values, "B21": np.zeros((2, 3))})
+    with pytest.raises(ValueError, match=r"missing \['G_TERM'\], unknown \['G'\]"):
+        constants.pack({**{k: v for k, v in values.items() if k != "G_TERM"}, "G": np.zeros(2)})
+
+
+@numba.njit
+def _unpacked(buf: Array, cf: Array, ci: NDArray[np.int64], s1: int, s2: int, s3: int, si: int) -> tuple:
+    return (
+        constants.floats1(buf, ci, s1).copy(),
+        constants.floats2(cf, ci, s2).copy(),
+        constants.floats3(cf, ci, s3).copy(),
+        constants.ints1(ci, si).copy(),
+    )
+
+
+def test_compiled_unpacking_equals_the_python_views(scenario: Callable[[str], Case]) -> None:
+    """floats1 / floats2 / floats3 / ints1 (borrowed views, compiled) give the entries unpack()
+    and views() give, with their declared shapes."""
+    case = scenario("ur5-flex")
+    cf, ci = loop_constants(case.plant, case.controller)
+    buf = np.random.default_rng(3).standard_normal(constants.buffer_size(ci))
+    S = constants.SLOT
+    v1, v2, v3, vi = _unpacked(buf, cf, ci, S.Q_NOM, S.BBAR, S.PIECES, S.R1)
+    packed = constants.unpack(cf, ci)
+    np.testing.assert_array_equal(v1, constants.views(buf, ci)["Q_NOM"])
+    np.testing.assert_array_equal(v2, packed["BBAR"])
+    np.testing.assert_array_equal(v3, packed["PIECES"])
+    np.testing.assert_array_equal(vi, packed["R1"])
+
+
+def test_engine_passes_are_the_kernels_arguments() -> None:
+    """The engine's outputs (engine.PASSES) are closed_loop's arguments after x, in that order."""
+    params = list(inspect.signature(kernels.closed_loop.py_func).parameters)
+    assert params[1 : 1 + len(engine.PASSES)] == list(engine.PASSES)
+
+
+def test_kernel_caches_are_keyed_on_every_compiled_module_and_load_in_another_process(
+    scenario: Callable[[str], Case],
+) -> None:
+    """numba keys a cache on the function's own file; the library's njit adds the digest of every
+    module that holds compiled code (the law, paths, macro law, projections, the constants' table,
+    the kernels), so that editing law.py recompiles the kernels that inline it. A second process
+    loads the compiled loop from the disk cache (cache hits, no miss)."""
+    names = {p.relative_to(jit.PACKAGE).as_posix() for p in jit.compiled_sources()}
+    assert {"control/law.py", "control/paths.py", "control/macro.py", "model/projection.py"} <= names
+    assert {"simulation/constants.py", "simulation/kernels.py"} <= names
+    for fn in (kernels.closed_loop, kernels.prepare, law.constraint_law, paths_module.path_rows):
+        assert fn._cache._cache_file._source_stamp[1] == jit.compiled_sources_digest(), fn
+    scenario("fig3a").loop(0.5, near_reference_state(scenario("fig3a").controller, 0.5, np.random.default_rng(0)))
+    script = (
+        "import numpy as np\n"
+        "from micromacro.simulation import kernels\n"
+        "from micromacro.simulation.loop import ClosedLoop\n"
+        "from micromacro.studies.scenarios import Scenario\n"
+        "plant, _, ctrl = Scenario.load('fig3a').build()\n"
+        "ClosedLoop(plant, ctrl, ctrl.path)\n"
+        "stats = [kernels.prepare.stats, kernels.closed_loop.stats]\n"
+        "print(sum(sum(s.cache_hits.values()) for s in stats), sum(sum(s.cache_misses.values()) for s in stats))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600, check=True)
+    hits, misses = map(int, run.stdout.split())
+    assert hits == 2 and misses == 0, run.stdout + run.stderr
+
+
+def test_macro_feedforward_equals_the_reference(scenario: Callable[[str], Case]) -> None:
+    """The macro law's compiled spline pieces q_r'' + Kp q_r + Kd q_r' equal the same sum of the
+    reference's own spline and its derivatives (1e-9 relative), on and between knots and at rest
+    outside the grid; its acceleration subtracts Kp theta + Kd theta'."""
+    ctrl = scenario("fig4a").controller
+    law_u, ref = ctrl.macro_law, ctrl.reference
+    kp, kd = np.zeros(ctrl.nominal.n_rigid), np.zeros(ctrl.nominal.n_rigid)
+    kp[law_u.macro], kd[law_u.macro] = law_u.gains.kp, law_u.gains.kd
+    rng = np.random.default_rng(4)
+    for t in (-1.0, 0.0, float(law_u.knots[7]), 0.37, 2.5, ctrl.path.motion_time, 9.0):
+        qr, dqr, ddqr = ref(t)
+        expected = ddqr + kp * qr + kd * dqr
+        assert relative_difference(law_u.feedforward(t), expected) < RHS_RTOL, t
+        theta, dtheta = qr + rng.uniform(-0.1, 0.1, qr.size), rng.uniform(-1, 1, qr.size)
+        acc = law_u.acceleration(t, theta, dtheta)
+        assert relative_difference(acc, expected - kp * theta - kd * dtheta) < RHS_RTOL, t
+
+
+class CountingEngine:
+    """An engine of its own (the Engine protocol): Pinocchio's passes, counted."""
+
+    def __init__(self, inner: engine.PinocchioEngine) -> None:
+        self.inner, self.projections, self.calls = inner, inner.projections, 0
+
+    def evaluate(self, *inputs: Array) -> engine.Passes:
+        self.calls += 1
+        return self.inner.evaluate(*inputs)
+
+
+def test_a_plugged_in_engine_is_what_the_loop_evaluates(scenario: Callable[[str], Case]) -> None:
+    """ClosedLoop(..., engine=e) calls e.evaluate once per evaluation and gives the default
+    engine's right-hand side bit for bit (fig4a and the nominal-kinematics measurement)."""
+    rng = np.random.default_rng(21)
+    for case in (scenario("fig4a"), variant(scenario("fig4b"), measurement="nominal-kinematics")):
+        ctrl = case.controller
+        counting = CountingEngine(engine.PinocchioEngine(case.plant, ctrl))
+        loop = ClosedLoop(case.plant, ctrl, ctrl.path, engine=counting)
+        assert loop.engine is counting
+        for t in (0.0, 0.3 * ctrl.path.motion_time, ctrl.path.motion_time + 1.0):
+            x = near_reference_state(ctrl, t, rng)
+            before = counting.calls
+            np.testing.assert_array_equal(loop(t, x), case.loop(t, x))
+            assert counting.calls == before + 1
