@@ -1,4 +1,5 @@
-"""``micromacro expand IN.urdf -o OUT.urdf``: write the expanded rigid-segment URDF."""
+"""``micromacro expand IN.urdf -o OUT.urdf [--force]``: write the expanded rigid-segment URDF (an
+existing ``OUT`` is replaced only with ``--force``, the input never)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser("expand", help="write the expanded rigid-segment URDF of a flexible robot")
     p.add_argument("urdf", help="URDF with <flexible> links (or example-robot-data:<name>)")
     p.add_argument("-o", "--output", required=True, help="where to write the expanded URDF")
+    p.add_argument("--force", action="store_true", help="replace OUT.urdf if it exists (never the input)")
     p.add_argument("--modes", type=int, help="override every flexible link's number of modes")
     p.add_argument("--shape", choices=["clamped-free", "clamped-mass"], help="override the mode shape")
     p.add_argument("--segments", type=int, help="override the number of segments")
@@ -17,9 +19,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..files import write_atomic
+    from ..files import check_output_file, write_atomic
     from ..model.robot import load_robot
+    from .sources import source_path
 
+    check_output_file(args.output, "-o", args.force, source=source_path(args.urdf))
     robot = load_robot(args.urdf, modes=args.modes, shape=args.shape, segments=args.segments)
     write_atomic(args.output, robot.expanded_urdf(mimic=not args.no_mimic).encode())
     n_joints = robot.model.njoints - 1

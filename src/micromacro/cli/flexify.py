@@ -2,11 +2,12 @@
 
     micromacro flexify IN.urdf --link NAME --EI VALUE [--EI-transverse V] [--modes K]
         [--shape clamped-free|clamped-mass] [--segments N] [--length L] [--damping Z]
-        [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"] -o OUT.urdf
+        [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"] -o OUT.urdf [--force]
 
 Every option after a ``--link`` belongs to that link, up to the next ``--link``. ``IN`` may be
 ``example-robot-data:<name>`` (the package's own file; its ``package://`` mesh paths are kept,
-they are resolved when the robot is loaded).
+they are resolved when the robot is loaded). An existing ``OUT`` is replaced only with
+``--force``; the source file itself is never overwritten.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("urdf", help="source URDF (or example-robot-data:<name>)")
     p.add_argument("-o", "--output", required=True, help="where to write the flexified URDF")
+    p.add_argument("--force", action="store_true", help="replace OUT.urdf if it exists (never the source)")
     p.add_argument("--link", action=_LinkGroup, metavar="NAME", help="a link to make flexible (repeatable)")
     p.add_argument("--EI", action=_LinkOption, type=float, help="bending stiffness [N m^2] (required)")
     p.add_argument(
@@ -95,10 +97,11 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..exceptions import ParameterError
-    from ..files import write_atomic
+    from ..files import check_output_file, write_atomic
     from ..model.frames import add_fixed_frame
     from ..model.robot import load_robot
     from ..model.urdf import FlexibleLink, flexify, parse_urdf, tree_bytes
+    from .sources import source_path
 
     if not args.link_groups:
         raise ParameterError("give at least one --link NAME --EI VALUE", name="--link")
@@ -107,8 +110,8 @@ def run(args: argparse.Namespace) -> int:
         if "EI" not in g:
             raise ParameterError(f"--link {g['link']}: --EI VALUE is required (bending stiffness [N m^2])", name="--EI")
         links[g["link"]] = FlexibleLink(**{k: g[k] for k in _LINK_KEYS if k in g})
-    src = _source_path(args.urdf)
-    out = Path(args.output)
+    src = source_path(args.urdf)
+    out = check_output_file(args.output, "-o", args.force, source=src)
     with tempfile.TemporaryDirectory(prefix="micromacro-flexify-") as tmp:
         if args.add_frame:
             tree = parse_urdf(src)
@@ -146,11 +149,3 @@ def _axis_or_error(text: str, name: str) -> tuple[float, float, float]:
         return _axis(text)
     except argparse.ArgumentTypeError as e:
         raise ParameterError(f"--add-frame {name}: position {e}", name="--add-frame", value=text) from None
-
-
-def _source_path(text: str) -> str:
-    if text.startswith("example-robot-data:"):
-        from ..model.example_robots import source_urdf
-
-        return str(source_urdf(text.split(":", 1)[1]))
-    return text

@@ -20,17 +20,16 @@ KEYS = ("peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_s
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from tqdm import tqdm
 
+    from ..files import check_output_dir
     from ..results.plots import plot_result
     from ..studies.scenarios import PAPER_CASES, Scenario, available_cases
     from ..studies.scenarios import run as run_case
 
     cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
     scenarios = [Scenario.load(c) for c in cases]  # fails fast on an unknown case
-    out = Path(args.out)
+    out = check_output_dir(args.out, "--out")  # before the first case runs, not after
     report: dict[str, dict[str, object]] = {}
     failed = 0
     last = None

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ...exceptions import SweepError
-from ...files import write_atomic
+from ...exceptions import ParameterError, SweepError
+from ...files import check_output_dir, write_atomic
 from ...results.status import Status
 from .spec import describe, one_line
 
@@ -105,13 +105,18 @@ def load_checkpoints(ck: Path, points: list[dict[str, float]]) -> dict[int, dict
 def check_out(
     out: Path, arguments: dict[str, object], resume: bool, points: list[dict[str, float]]
 ) -> tuple[dict[int, dict[str, object]], bool]:
-    """The checkpoints already in ``out`` (raises :class:`SweepError` for another sweep, or
-    this one without ``resume``); writes nothing. Returns (done, is_new)."""
+    """The checkpoints already in ``out`` (raises :class:`SweepError` for a directory that
+    cannot be written, another sweep, or this one without ``resume``); writes nothing. Returns
+    (done, is_new)."""
     where = str(out)
-    if out.exists() and not out.is_dir():
-        raise SweepError(f"{out} is a file, not a directory; choose another --out", out=where)
     spec = out / "sweep.json"
     ck = out / "checkpoints"
+    try:
+        check_output_dir(out, "--out")
+        if ck.exists():
+            check_output_dir(ck, "--out")
+    except ParameterError as e:
+        raise SweepError(str(e), argument="--out", out=where) from None
     args_json = json.loads(json.dumps(arguments))
     if spec.exists():
         try:
