@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "repeat for a grid",
     )
     p.add_argument("--samples", type=int, metavar="K", help="K points drawn uniformly in the box instead of a grid")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the samples (default 0)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the samples, 0 <= S < 2**32 (default 0)")
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
@@ -52,7 +52,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def run(args: argparse.Namespace) -> int:
     from ..exceptions import SweepError
-    from ..studies.sweep import sweep  # looked up when the command runs (tests replace it)
+    from ..files import check_output_dir
+    from ..studies.sweep import check_seed, sweep  # looked up when the command runs (tests replace sweep)
 
     if args.scheduler is not None and args.workers is not None:
         raise SweepError(
@@ -60,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
         )
     if not args.vary:
         raise SweepError("nothing to vary: give at least one --vary NAME=LO:HI:N", argument="--vary")
+    check_seed(args.seed)
+    check_output_dir(args.out, "--out")  # before the cluster starts, not when the first point is written
     try:
         res = sweep(
             args.scenario,

@@ -45,7 +45,18 @@ from typing import TYPE_CHECKING, Any
 from ...exceptions import SweepError
 from .cluster import DEFAULT_TIMEOUT, RETRIES, check_cluster_arguments, client_of, connect, default_workers, run_points
 from .figure import plot_sweep
-from .spec import MAX_POINTS, SPEC_VERSION, Range, arguments, describe, make_points, parse_ranges, validate
+from .spec import (
+    MAX_POINTS,
+    MAX_SEED,
+    SPEC_VERSION,
+    Range,
+    arguments,
+    check_seed,
+    describe,
+    make_points,
+    parse_ranges,
+    validate,
+)
 from .store import (
     METRICS,
     SweepResult,
@@ -64,6 +75,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DEFAULT_TIMEOUT",
     "MAX_POINTS",
+    "MAX_SEED",
     "METRICS",
     "RETRIES",
     "SPEC_VERSION",
@@ -71,6 +83,7 @@ __all__ = [
     "Range",
     "SweepError",
     "SweepResult",
+    "check_seed",
     "connect",
     "default_workers",
     "make_points",
@@ -107,18 +120,20 @@ def sweep(
         vary: ``{name: (lo, hi, n)}`` (a grid axis ``np.linspace(lo, hi, n)``; ``(lo, hi)``
             with ``samples``), or ``"LO:HI:N"`` strings; names from ``Scenario.parameter_names``,
             values in their units.
-        samples, seed: draw ``samples`` points uniformly in the box instead of the grid.
+        samples, seed: draw ``samples`` points uniformly in the box instead of the grid
+            (``0 <= seed < 2**32``).
         client: a :class:`distributed.Client`, or a scheduler address ``tcp://HOST:PORT``
             (connected within ``timeout`` [s]); default: a LocalCluster of ``workers``
             process workers (default one per core), one thread each, closed at the end.
-        out: the output directory (see the module docstring); None: write nothing.
+        out: the output directory (see the module docstring), checked before any point runs
+            (a directory, or a path where one can be created, writable); None: write nothing.
         resume: continue the sweep already in ``out`` (same arguments): run the missing points.
         progress: a progress bar on stderr.
         plot: write ``sweep.png``.
 
     Raises:
-        SweepError: bad arguments, an output directory holding another sweep (or this one
-            without ``resume``), a scheduler that cannot be reached.
+        SweepError: bad arguments, an output directory that cannot be written or holds another
+            sweep (or this one without ``resume``), a scheduler that cannot be reached.
     """
     from ..scenarios import Scenario
 
@@ -127,6 +142,7 @@ def sweep(
     ranges = parse_ranges(vary)
     validate(sc, ranges, samples)
     check_cluster_arguments(client, workers)
+    seed = check_seed(seed)
     points = make_points(ranges, samples, seed)
     names = [r.name for r in ranges]
     args = arguments(sc, ranges, samples, seed, len(points))

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from ..scenarios import Scenario
 
 MAX_POINTS = 1_000_000
+MAX_SEED = 2**32  # seeds are 0 <= seed < MAX_SEED (numpy's SeedSequence takes any, the command line 32 bits)
 SPEC_VERSION = 1  # of the arguments recorded in sweep.json
 
 _RANGE = re.compile(r"^\s*(?P<name>[A-Za-z_][A-Za-z0-9_]*)\s*=\s*(?P<body>.+)$")
@@ -129,6 +130,14 @@ def validate(scenario: Scenario, ranges: list[Range], samples: int | None) -> No
                 scenario.with_values({r.name: v})
             except MicromacroError as e:
                 raise SweepError(f"{r}: {e}", argument=r.name) from None
+
+
+def check_seed(seed: object) -> int:
+    """``seed`` as an int; :class:`SweepError` (``argument="--seed"``) unless it is an integer
+    with 0 <= seed < 2**32."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= int(seed) < MAX_SEED:
+        raise SweepError(f"--seed must be an integer with 0 <= seed < 2**32, got {seed!r}", argument="--seed")
+    return int(seed)
 
 
 def make_points(ranges: list[Range], samples: int | None = None, seed: int = 0) -> list[dict[str, float]]:
