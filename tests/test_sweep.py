@@ -257,12 +257,12 @@ def test_killed_sweep_resumes_to_the_same_table(cheap, client2, tmp_path, capsys
 
 def test_existing_cluster_through_scheduler_address(cheap, tmp_path, capsys):
     """The README's recipe: `dask scheduler`, `dask worker tcp://...`, then `--scheduler`."""
-    dask = str(Path(sys.executable).parent / "dask")
+    dask = [sys.executable, "-m", "dask"]  # this interpreter's (a venv may have no `dask` script of its own)
     sched_file = tmp_path / "scheduler.json"
     logs = (tmp_path / "scheduler.log").open("wb"), (tmp_path / "worker.log").open("wb")
     common = ["--no-dashboard"]
     sched = subprocess.Popen(
-        [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--scheduler-file", str(sched_file), *common],
+        [*dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--scheduler-file", str(sched_file), *common],
         stdout=logs[0],
         stderr=logs[0],
     )
@@ -273,7 +273,7 @@ def test_existing_cluster_through_scheduler_address(cheap, tmp_path, capsys):
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
         worker = subprocess.Popen(
-            [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", *common], stdout=logs[1], stderr=logs[1]
+            [*dask, "worker", address, "--nworkers", "1", "--nthreads", "1", *common], stdout=logs[1], stderr=logs[1]
         )
         vary = ["--vary", "payload_mass=12:14:2", "--vary", "motion_time=1:1:1"]  # out of reach at 0.2 s
         argv = ["sweep", str(cheap), *vary, "--scheduler", address, "--out", str(tmp_path / "o"), "--json"]

@@ -11,9 +11,12 @@ from :func:`~micromacro.studies.sweep.worker.lost_record`.
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import os
 import sys
+import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
@@ -27,6 +30,8 @@ if TYPE_CHECKING:
     from ..scenarios import Scenario
 
 DEFAULT_TIMEOUT = 10.0  # [s] to connect to a scheduler
+SILENT_GRACE = 0.25  # [s] beyond the timeout before a server that accepted and said nothing is given up
+PROBE_MARGIN = 2.0  # [s] beyond that, for the probe's thread to report its own timeout
 RETRIES = 2  # Dask retries of a task that raises (a dead worker's task is rescheduled by the scheduler)
 
 
@@ -51,23 +56,130 @@ def check_cluster_arguments(client: object, workers: int | None) -> None:
 
 def connect(address: str, timeout: float = DEFAULT_TIMEOUT):  # type: ignore[no-untyped-def]
     """A :class:`distributed.Client` of the scheduler at ``address`` (``tcp://HOST:PORT``);
-    :class:`SweepError` when it cannot be reached within ``timeout`` seconds."""
+    :class:`SweepError` (one line, ``address`` set) when the address is malformed, or nothing
+    there answers as a Dask scheduler within ``timeout`` [s] (a port where nothing listens, a
+    server that accepts and says nothing, another service): the whole attempt takes at most
+    about ``timeout``, and leaves no half-built client behind."""
     from distributed import Client
 
+    deadline = time.monotonic() + timeout
     log = logging.getLogger("distributed")
     level = log.level
     log.setLevel(logging.CRITICAL)  # while connecting: the error below says it all
     try:
-        return Client(address, timeout=timeout, set_as_default=False)
-    except Exception as e:
-        reason = one_line(str(e)) or type(e).__name__
-        raise SweepError(
-            f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({reason}); "
-            "is `dask scheduler` running there?",
-            address=address,
-        ) from None
+        scheme = check_address(address)
+        if scheme == "tcp":  # the handshake of distributed's own connect has no timeout: probe first
+            _probe_scheduler(address, timeout)
+        try:
+            return Client(address, timeout=max(deadline - time.monotonic(), 1.0), set_as_default=False)
+        except Exception as e:
+            reason = one_line(str(e)) or type(e).__name__
+            _discard_client(e)
+            raise SweepError(_unreachable(address, timeout, reason), address=address) from None
     finally:
         log.setLevel(level)
+
+
+def check_address(address: str) -> str:
+    """The scheme of the scheduler address ``address`` (``tcp://HOST:PORT``, ``HOST:PORT``, or
+    another of distributed's schemes); :class:`SweepError` when it is not an address."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme, loc = parse_address(str(address))
+        get_backend(scheme)
+        if scheme in ("tcp", "tls"):
+            host, port = parse_host_port(loc)
+            if not host or port is None:
+                raise ValueError("no host")
+    except (ValueError, TypeError):
+        raise SweepError(
+            f"--scheduler {address!r} is not a scheduler address; expected tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)",
+            argument="--scheduler",
+            address=str(address),
+        ) from None
+    return scheme
+
+
+def _unreachable(address: str, timeout: float, reason: str) -> str:
+    return (
+        f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({reason}); "
+        "is `dask scheduler` running there?"
+    )
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Ask ``address`` who it is (distributed's ``identity``), all within ``timeout`` [s], in a
+    thread of its own (its own event loop: works under a running one, e.g. in a notebook);
+    :class:`SweepError` unless a Dask scheduler answers."""
+    import asyncio
+
+    from distributed.comm import connect as open_comm
+
+    outcome: dict[str, object] = {}
+
+    async def identity() -> object:
+        comm = await open_comm(address, timeout=timeout)  # retries until timeout, then OSError
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    def probe() -> None:
+        try:  # a little longer than open_comm's own timeout: this one fires for a silent server
+            outcome["reply"] = asyncio.run(asyncio.wait_for(identity(), timeout + SILENT_GRACE))
+        except BaseException as e:  # reported by the caller
+            outcome["error"] = e
+
+    thread = threading.Thread(target=probe, name="micromacro-scheduler-probe", daemon=True)
+    thread.start()
+    thread.join(timeout + SILENT_GRACE + PROBE_MARGIN)
+    if "reply" not in outcome:
+        error = outcome.get("error")
+        if error is None or isinstance(error, TimeoutError):
+            reason = "something accepted the connection but did not answer as a Dask scheduler"
+        else:
+            reason = one_line(str(error)) or type(error).__name__
+            cause = one_line(str(error.__cause__ or ""))  # e.g. the last attempt's "connection refused"
+            if cause:
+                reason += f": {cause}"
+        raise SweepError(_unreachable(address, timeout, reason), address=address)
+    reply = outcome["reply"]
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        what = f"a Dask {kind}" if isinstance(kind, str) else "another service"
+        raise SweepError(
+            f"{address} is {what}, not a Dask scheduler; give the scheduler's address (tcp://HOST:PORT)",
+            address=address,
+        )
+
+
+def _discard_client(error: BaseException) -> None:
+    """Close the half-built :class:`distributed.Client` whose constructor raised ``error`` (found
+    in its traceback) now, quietly and briefly, rather than in its ``__del__`` later: that would
+    wait twice the timeout and print an ``Exception ignored in Client.__del__`` traceback."""
+    from distributed import Client
+
+    clients: list[Client] = []
+    tb = error.__traceback__
+    while tb is not None:
+        found = tb.tb_frame.f_locals.get("self")
+        if isinstance(found, Client) and all(found is not c for c in clients):
+            clients.append(found)
+        tb = tb.tb_next
+    error.__traceback__ = None
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda _unraisable: None  # a __del__ would report the close's timeout
+    try:
+        for client in clients:
+            with contextlib.suppress(Exception):
+                client.close(timeout=1.0)
+        clients.clear()
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 @contextlib.contextmanager
