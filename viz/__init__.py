@@ -7,7 +7,7 @@ Python API (notebooks, scripts)::
     viz.export_html(result, "run.html")      # one self-contained page that plays offline
     vis = viz.show(result)                   # a meshcat server (started by meshcat) showing it
 
-Command line: ``micromacro view RESULT.npz [--html OUT.html] [--port P] [--magnify K]`` (the
+Command line: ``micromacro view RESULT.npz [--html OUT.html [--force]] [--host H] [--port P] [--magnify K]`` (the
 command :mod:`micromacro.viz.cli` plugs into the core's through an entry point).
 
 ``import micromacro.viz`` is light: each name below is imported from its module on first use
