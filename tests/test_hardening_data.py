@@ -311,3 +311,14 @@ def test_two_scenarios_with_one_name_are_refused(tmp_path):
             check_unique_names(scenarios)
         assert str(e.value) == message
         assert e.value.key == "name"
+
+
+def test_reproduce_refuses_two_cases_with_one_name_before_any_work(tmp_path, capsys):
+    """``micromacro reproduce fig3a fig3a``: exit 2, one line, nothing written."""
+    from micromacro.cli import main
+
+    out = tmp_path / "out"
+    assert main(["reproduce", "fig3a", "fig3a", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "scenario 'fig3a'" in err and "is given twice" in err
+    assert not out.exists()

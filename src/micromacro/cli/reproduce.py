@@ -24,11 +24,12 @@ def run(args: argparse.Namespace) -> int:
 
     from ..files import check_output_dir
     from ..results.plots import plot_result
-    from ..studies.scenarios import PAPER_CASES, Scenario, available_cases
+    from ..studies.scenarios import PAPER_CASES, Scenario, available_cases, check_unique_names
     from ..studies.scenarios import run as run_case
 
     cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
     scenarios = [Scenario.load(c) for c in cases]  # fails fast on an unknown case
+    check_unique_names(scenarios)  # two cases with one name would overwrite each other's files
     out = check_output_dir(args.out, "--out")  # before the first case runs, not after
     report: dict[str, dict[str, object]] = {}
     failed = 0

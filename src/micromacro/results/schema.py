@@ -101,30 +101,9 @@ def write_result(
     buf = io.BytesIO()
     np.savez(buf, **{k: arrays[k] for k in ARRAYS}, **{EMBEDDED_METADATA: np.array(meta)})
     json_path = path.with_suffix(".json")
-    write_atomic(json_path, meta.encode() + b"\n")
-    _sync(json_path)  # the .json is on disk before the .npz that completes the pair replaces the old one
+    write_atomic(json_path, meta.encode() + b"\n")  # on disk before the .npz that completes the pair
     write_atomic(path, buf.getvalue())
-    _sync(path)
     return path
-
-
-def _sync(path: FilePath) -> None:
-    """Flush ``path`` and its directory entry to the disk (a rename is durable only then)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    try:
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:  # a platform that cannot open a directory (Windows): the rename is all we have
-        return
-    try:
-        os.fsync(dir_fd)
-    except OSError:
-        pass  # some file systems refuse fsync on a directory
-    finally:
-        os.close(dir_fd)
 
 
 def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[str, object]]:
