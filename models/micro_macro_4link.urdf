@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="utf-8"?>
-<!-- The micro-macro manipulator of the seed paper (Table 1 of NOTES.md).
+<!-- The micro-macro manipulator of the seed paper (Table 1; docs/method.md, "The example robot").
      Planar arm in the vertical x-y plane, joint axes along z, gravity along -y.
      link1 and link2 are the flexible macro arm (uniform Euler-Bernoulli beams, one assumed mode
      each); link3 and link4 are the rigid micro arm. Motors and payload are point masses. -->

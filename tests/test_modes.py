@@ -78,7 +78,7 @@ def _paper_tip(link: str) -> tuple[float, float, TipBody]:
 
 
 def test_paper_tip_bodies_read_from_the_urdf():
-    """The reader above gives Table 1's tip bodies (summed by hand from NOTES.md): link 1 carries
+    """The reader above gives Table 1's tip bodies (summed by hand from the paper's Table 1): link 1 carries
     motor 2, link 2, motor 3, link 3, motor 4, link 4 and the payload (35 kg); link 2 carries
     20 kg from motor 3 outwards."""
     l1, rho1, tip1 = _paper_tip("link1")

@@ -1,4 +1,4 @@
-"""The rigid reference the macro arm is driven along (NOTES.md, "U (macro torques)").
+"""The rigid reference the macro arm is driven along (docs/method.md, "Rigid reference and sag correction").
 
 The micro joints keep fixed relative angles, away from singularity; the macro joint angles are
 chosen so that the end-effector lies on the path. Under gravity the reference is corrected for

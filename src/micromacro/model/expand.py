@@ -8,8 +8,9 @@ linear functions of the modal amplitudes e (a constant projection, ``theta = T e
     theta_0 = s_0,   theta_j = s_j - s_{j-1} (0 < j < N),   theta_N = phi'(L) - s_{N-1}
 
 so that the nodes lie on the deflected beam (to first order) and the link's children are
-re-attached at the tip tangent, as the joint-angle convention requires (NOTES.md: each joint
-angle is measured from the tangent of the previous link's tip).
+re-attached at the tip tangent, as the joint-angle convention requires (each joint angle is
+measured from the tangent of the previous link's tip: docs/method.md, "Coordinates and
+joint-angle convention").
 
 The link's mass is spread uniformly along the segments; each segment's rotational inertia is the
 remainder of the link's URDF inertia, so that at zero deflection the segments together have

@@ -5,7 +5,7 @@ Every helper works on a parsed URDF (``xml.etree.ElementTree``): ``<origin xyz r
 Pinocchio SE3 (positions [m], angles [rad]), ``<inertial>`` as a spatial inertia (mass [kg],
 centre of mass [m], rotational inertia [kg m^2] about the centre of mass), the joints around a
 link, :func:`check_graph` (the links and joints form one tree) and :func:`beam_geometry`: a
-flexible link's length, beam direction and bending axes (NOTES.md, "Mode shapes").
+flexible link's length, beam direction and bending axes (docs/method.md, "Mode shapes").
 :mod:`micromacro.model.urdf` (``parse_urdf``, ``flexify``), the expansion into segments
 (:mod:`micromacro.model.expand`) and the parameter edits (:mod:`micromacro.model.edits`) all read
 and write URDF geometry through this module, which imports none of them.

@@ -1,6 +1,6 @@
 """Assumed-mode shapes of a uniform Euler-Bernoulli beam clamped at its root.
 
-Two families (NOTES.md, "Mode shapes"):
+Two families (docs/method.md, "Mode shapes"):
 
 ``clamped-free``
     The cantilever's own modes, roots of ``1 + cos(bL) cosh(bL) = 0`` (b1 L = 1.8751).

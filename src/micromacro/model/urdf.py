@@ -32,7 +32,7 @@ _FIELDS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "axis"
 
 @dataclass(frozen=True)
 class FlexibleLink:
-    """How one link of a URDF bends (assumed modes, NOTES.md "Mode shapes").
+    """How one link of a URDF bends (assumed modes, docs/method.md "Mode shapes").
 
     Frozen. Construction checks the types (numbers are real numbers, ``axis`` three of them,
     stored as a tuple of floats); :meth:`validate` checks the values, naming the link, when the

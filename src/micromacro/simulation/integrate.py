@@ -34,7 +34,8 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
     """Rest at the start point under the controller ("rest before t = 0", eq. 20): the closed
     loop's static equilibrium at t = 0 (:func:`closed_loop_equilibrium`), so that the motion
     starts from where the actual robot rests, not from a state the controller would first pull
-    in. Without gravity that rest state is on the path (G = 0 at constant q, NOTES.md).
+    in. Without gravity that rest state is on the path (G = 0 at constant q: docs/method.md,
+    "Without gravity the rest state is on the path").
 
     When the nonlinear solve does not converge from its first guess (joints on the reference,
     links at the plant's own sag), the loop is first let settle from that guess with the path

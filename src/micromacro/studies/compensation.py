@@ -1,4 +1,5 @@
-"""The paper's gravity-compensation procedure, eqs. (17)-(19), as NOTES.md reads it.
+"""The paper's gravity-compensation procedure, eqs. (17)-(19), as docs/method.md reads it ("What G
+is and how the rest errors are measured").
 
 1. Run the uncompensated loop (G = 0) until the arm is at rest at the final point of the
    maneuver; delta_st is the rest error there, and G1 = M' kp delta_st (18), M' of eq. (12) from
