@@ -199,3 +199,35 @@ def _private_reads_at(f: Path) -> list[str]:
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_no_module_reads_another_modules_privates(name):
     assert _private_reads(MODULES[name]) == []
+
+
+def test_importing_micromacro_writes_no_environment_and_computes_on_one_blas_thread():
+    """``import micromacro`` leaves os.environ alone; the library's computing functions run with
+    one BLAS thread and give the caller's limit (two threads here) back."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import json, os
+before = dict(os.environ)
+import micromacro
+assert dict(os.environ) == before, "import micromacro changed the environment"
+import numpy
+from threadpoolctl import threadpool_info
+from micromacro.threads import one_blas_thread
+
+def blas():
+    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+outside = blas()
+inside = one_blas_thread(blas)()
+print(json.dumps([outside, inside, blas()]))
+"""
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")} | {"OPENBLAS_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    outside, inside, after = json.loads(out.stdout)
+    assert outside and all(n == 2 for n in outside)
+    assert all(n == 1 for n in inside)
+    assert after == outside

@@ -11,9 +11,11 @@ from ..exceptions import (
     SimulationError,
 )
 from ..model.robot import FlexibleRobot
+from ..threads import one_blas_thread
 from .loop import Array, ClosedLoop
 
 
+@one_blas_thread
 def closed_loop_equilibrium(
     plant: FlexibleRobot,
     controller: ConstraintController,

@@ -22,6 +22,7 @@ from ..exceptions import (
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
 from ..results.schema import describe_path, describe_robot
+from ..threads import one_blas_thread
 from .equilibrium import closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
 
@@ -54,6 +55,7 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
     return np.concatenate([q, np.zeros(plant.nq)])
 
 
+@one_blas_thread
 def simulate(
     plant: FlexibleRobot,
     controller: ConstraintController,
