@@ -168,6 +168,13 @@ def _crash_once(marker: str) -> None:
     s._run_scenario = crashing
 
 
+def _uncrash() -> None:
+    """Undo _crash_once on a worker (one restarted after the crash may not have the module yet)."""
+    worker = sys.modules.get("micromacro.studies.sweep.worker")
+    if worker is not None:
+        worker._run_scenario = None
+
+
 def test_point_of_a_dead_worker_is_retried(cheap, client2, tmp_path):
     import cloudpickle
 
@@ -178,7 +185,7 @@ def test_point_of_a_dead_worker_is_retried(cheap, client2, tmp_path):
         vary = {"payload_mass": (12.0, 14.0, 3), "motion_time": (1.0, 1.0, 1)}  # out of reach at 0.2 s
         res = mm.sweep(str(cheap), vary, client=client2, out=tmp_path / "s")
     finally:
-        client2.run(lambda: setattr(sys.modules["micromacro.studies.sweep.worker"], "_run_scenario", None))
+        client2.run(_uncrash)
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     assert marker.exists()  # a worker died while running a point
     t = res.table
