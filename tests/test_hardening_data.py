@@ -322,3 +322,25 @@ def test_reproduce_refuses_two_cases_with_one_name_before_any_work(tmp_path, cap
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "scenario 'fig3a'" in err and "is given twice" in err
     assert not out.exists()
+
+
+def test_a_result_prints_in_one_short_line(tmp_path):
+    """repr(result) names the span, the sizes and the errors instead of every array and the URDF."""
+    import numpy as np
+
+    from micromacro.results.result import SimulationResult
+    from micromacro.results.schema import ARRAYS
+
+    n, N = 6, 2001
+    arrays = {k: np.zeros((N, 3)) for k in ARRAYS}
+    arrays |= {"t": np.linspace(0.0, 20.0, N), "q": np.zeros((N, n)), "v": np.zeros((N, n))}
+    arrays |= {k: np.zeros(N) for k in ("mtilde_sigma_min", "mtilde_cond", "reach_fraction")}
+    delta = np.zeros((N, 2))
+    delta[100] = (3e-3, 4e-3)
+    delta[-1] = (0.0, 1e-6)
+    arrays |= {"delta": delta, "ddelta": np.zeros((N, 2)), "U": np.zeros((N, 2)), "C": np.zeros((N, 2))}
+    r = SimulationResult(**arrays, metadata={"urdf_xml": "x" * 50_000, "scenario": {"name": "fig6a"}})
+    text = repr(r)
+    assert text == (
+        "SimulationResult('fig6a', t = 0..20 s, 2001 samples, 6 coordinates, peak error 0.005 m, final error 1e-06 m)"
+    )

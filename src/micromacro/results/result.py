@@ -15,7 +15,7 @@ from .schema import ARRAYS, read_result, write_result
 Array = NDArray[np.float64]
 
 
-@dataclass
+@dataclass(repr=False)
 class SimulationResult:
     """A closed-loop run (python-control's TimeResponseData in spirit).
 
@@ -72,6 +72,17 @@ class SimulationResult:
             "max_reach_fraction": float(self.reach_fraction.max()),
             "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
         }
+
+    def __repr__(self) -> str:
+        """One line: the time span, the sizes and the errors (not every array and the URDFs)."""
+        n = self.q.shape[1] if self.q.ndim == 2 else 0
+        span = f"t = {self.t[0]:g}..{self.t[-1]:g} s, {len(self.t)} samples" if len(self.t) else "no samples"
+        scenario = self.metadata.get("scenario")
+        name = f"{scenario.get('name')!r}, " if isinstance(scenario, dict) and scenario.get("name") else ""
+        errors = ""
+        if len(self.t) and self.delta.size:
+            errors = f", peak error {self.error.max():.3g} m, final error {self.error[-1]:.3g} m"
+        return f"SimulationResult({name}{span}, {n} coordinates{errors})"
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``path`` (.npz) and its ``.json`` metadata beside it, as one unit: both files carry
