@@ -9,23 +9,54 @@ class Status(enum.StrEnum):
     """The outcome of a scenario's procedure (a row of a sweep, a case of ``reproduce``).
 
     The members are strings (``Status.OK == "ok"``, ``json.dumps`` and pandas write ``"ok"``),
-    so files written before this enum read the same.
+    so files written before this enum read the same. :func:`micromacro.studies.scenarios.run`
+    is the one place that maps what happened to a status; this is the one list of them:
+
+    ``ok``
+        The procedure ran to completion (every run of it integrated to its end and came to
+        rest). A failed static-equilibrium cross-check does not change it: its summary values
+        ``static_final_error_m`` and ``rest_mismatch_m`` are NaN and the outcome's message
+        starts ``rest check:`` with the reason; the metrics are the run's own.
+    ``infeasible``
+        The expected failure of a case marked ``expect = "infeasible"``: it raised
+        :class:`~micromacro.exceptions.OutOfReach`.
+    ``out-of-reach``
+        :class:`~micromacro.exceptions.OutOfReach`: the path left the micro arm's reach (or
+        neared its singularity) during a run, or at the rest state before t = 0.
+    ``singular``
+        :class:`~micromacro.exceptions.SingularPartition`: the constraint partition is singular
+        (B22 or Mtilde (10)).
+    ``diverged``
+        A :class:`~micromacro.exceptions.SimulationError` whose state grew without bound: the
+        loop's DIVERGED check (a non-finite coordinate, or a rate beyond
+        :data:`~micromacro.simulation.loop.DIVERGENCE_LIMIT`), as
+        :func:`~micromacro.simulation.loop.is_diverged` tells from the error's ``state``. Only
+        this is a stability verdict.
+    ``unsettled``
+        :class:`~micromacro.exceptions.NotAtRest`: a run never came to rest within the longest
+        settle (``[rest] max_settle``).
+    ``error``
+        Anything else: another :class:`~micromacro.exceptions.SimulationError` (the integrator
+        failed or stalled, or exceeded its budget, from a finite state; no rest state at t = 0),
+        any other :class:`~micromacro.exceptions.MicromacroError` (a bad setting), a case marked
+        infeasible that ran to completion, an unexpected exception in a sweep's point, or a
+        point lost with its worker (message ``lost: ...``). The message says which.
     """
 
     OK = "ok"
-    """the procedure ran to completion"""
+    """the procedure ran to completion (a failed rest cross-check is a warning in the message)"""
     INFEASIBLE = "infeasible"
-    """the expected failure of a case marked ``expect = "infeasible"`` (it left the micro arm's reach)"""
+    """the expected failure of a case marked ``expect = "infeasible"`` (:class:`~micromacro.exceptions.OutOfReach`)"""
     OUT_OF_REACH = "out-of-reach"
     """the micro arm could not keep the end-effector on the path (:class:`~micromacro.exceptions.OutOfReach`)"""
     SINGULAR = "singular"
     """the constraint partition is singular (:class:`~micromacro.exceptions.SingularPartition`)"""
     DIVERGED = "diverged"
-    """the integration failed, diverged or stalled (:class:`~micromacro.exceptions.SimulationError`)"""
+    """the state grew without bound: non-finite, or a rate beyond the divergence limit"""
     UNSETTLED = "unsettled"
     """the arm never came to rest within the settle limit (:class:`~micromacro.exceptions.NotAtRest`)"""
     ERROR = "error"
-    """any other failure (a bad setting, an unexpected exception, a point lost with its worker)"""
+    """any other failure (a failed or stalled integration, a bad setting, a point lost with its worker)"""
 
     @property
     def expected(self) -> bool:

@@ -5,7 +5,7 @@ engine (``engine``), the compiled kernels, the right-hand side (``loop``), the r
 from .engine import Engine, PinocchioEngine
 from .equilibrium import closed_loop_equilibrium
 from .integrate import initial_state, simulate
-from .loop import ClosedLoop, loop_constants
+from .loop import ClosedLoop, is_diverged, loop_constants
 
 __all__ = [
     "ClosedLoop",
@@ -13,6 +13,7 @@ __all__ = [
     "PinocchioEngine",
     "closed_loop_equilibrium",
     "initial_state",
+    "is_diverged",
     "loop_constants",
     "simulate",
 ]

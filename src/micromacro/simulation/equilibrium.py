@@ -7,12 +7,30 @@ from scipy.optimize import root
 
 from ..control.controller import ConstraintController
 from ..exceptions import (
+    MicromacroError,
     OutOfReach,
     SimulationError,
 )
 from ..model.robot import FlexibleRobot
 from ..threads import one_blas_thread
 from .loop import Array, ClosedLoop
+
+_ROUNDING_ULPS = 1e3  # [-] of rounding error the residual may carry at the solution
+_POSITION_SCALE = 1.0  # [m, rad] the coordinates' magnitude, for the rounding floor
+
+
+def _rounding_floor(plant: FlexibleRobot, controller: ConstraintController, q: Array) -> float:
+    """[N m] the residual's rounding floor at ``q``: the error term M' kp delta (12, 14) and the
+    macro PD term M kp_macro (theta_r - theta) are differences of positions known to about one
+    ulp, amplified by the gains (at kp = 1e6 on fig3a the converged residual is 9e-10 N m, 1e4
+    times its value at kp = 100); so a high-gain loop's exact rest state is still accepted."""
+    try:
+        m_prime = float(np.abs(controller.effective_inertia(q)).max())  # [kg]
+    except MicromacroError:  # M' undefined there (a singular partition): no floor, the solve failed
+        return 0.0
+    m_plant = float(np.abs(plant.mass_matrix(q)).max())  # [kg, kg m^2]
+    amplification = controller.gains.kp * m_prime + controller.config.macro_gains.kp * m_plant
+    return _ROUNDING_ULPS * float(np.finfo(float).eps) * amplification * _POSITION_SCALE
 
 
 @one_blas_thread
@@ -42,7 +60,8 @@ def closed_loop_equilibrium(
 
     scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
     sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
-    if np.abs(residual(sol.x)).max() > 1e-9 * scale:
+    worst = float(np.abs(residual(sol.x)).max())
+    if worst > 1e-9 * scale and worst > 1e-9 * scale + _rounding_floor(plant, controller, sol.x):
         # no rest state: most often because the path point is beyond the micro arm's reach there
         frac = max(controller.reach_fraction(t, q_guess), controller.reach_fraction(t, sol.x))
         if frac > controller.config.reach_ratio:

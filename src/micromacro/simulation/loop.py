@@ -369,6 +369,18 @@ class ClosedLoop:
         return jac
 
 
+def is_diverged(x: object) -> bool:
+    """True when ``x`` = [q; q'] (shape (2 n,)) is a diverged state as the loop's kernels define
+    it (their DIVERGED status): a non-finite coordinate, or a rate [rad/s, m/s] beyond
+    :data:`DIVERGENCE_LIMIT`. False for ``None`` or a state of another shape."""
+    if x is None:
+        return False
+    a = np.asarray(x, dtype=float)
+    if a.ndim != 1 or a.size == 0 or a.size % 2:
+        return False
+    return bool(not np.isfinite(a).all() or np.abs(a[a.size // 2 :]).max() > DIVERGENCE_LIMIT)
+
+
 def state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
     n = robot.nq
     parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))

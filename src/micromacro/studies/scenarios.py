@@ -31,6 +31,7 @@ from ..model.robot import FlexibleRobot, load_robot
 from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
+from ..simulation.loop import is_diverged
 from .compensation import (
     DEFAULT_MAX_SETTLE,
     DEFAULT_REST_VELOCITY,
@@ -362,11 +363,10 @@ class Outcome:
 
     Attributes:
         case: the scenario name.
-        status: a :class:`~micromacro.results.status.Status` (a string given here is converted):
-            ``ok``, ``infeasible`` (the expected failure of a case marked so), ``out-of-reach``,
-            ``singular``, ``diverged``, ``unsettled`` (never came to rest within the settle
-            limit) or ``error``.
-        message: the error message when not ``ok``.
+        status: a :class:`~micromacro.results.status.Status` (a string given here is
+            converted; each status's meaning and cause are documented there).
+        message: the error message when not ``ok``; on an ``ok`` run, the warning of a
+            static-equilibrium cross-check that failed (``rest_mismatch_m`` is then NaN), else "".
         result: the final run (compensated when the case compensates).
         summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
             static_final_error_m, rest_mismatch_m).
@@ -390,8 +390,34 @@ class Outcome:
         return self.status.expected
 
 
+def _rest_check(
+    plant: FlexibleRobot, controller: ConstraintController, result: SimulationResult, summary: dict[str, float]
+) -> str:
+    """The cross-check of the simulated rest state against the closed loop's static equilibrium
+    (:func:`closed_loop_equilibrium`): writes ``static_final_error_m`` and ``rest_mismatch_m``
+    [m] into ``summary``. When the solve finds no equilibrium both are NaN and the reason is
+    returned (a warning on an ``ok`` run: the simulation itself finished; "" when it agreed)."""
+    try:
+        _, d_static = closed_loop_equilibrium(plant, controller, q_guess=result.q[-1])
+    except MicromacroError as e:
+        summary["static_final_error_m"] = math.nan
+        summary["rest_mismatch_m"] = math.nan
+        return f"rest check: the static-equilibrium cross-check failed ({e}); the run itself finished"
+    summary["static_final_error_m"] = float(np.linalg.norm(d_static))
+    summary["rest_mismatch_m"] = float(np.linalg.norm(result.delta[-1] - d_static))
+    return ""
+
+
 def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
-    """Run a scenario's whole procedure; failures become an :class:`Outcome` with a status."""
+    """Run a scenario's whole procedure; failures become an :class:`Outcome` with a status.
+
+    Args:
+        scenario: a :class:`Scenario`, a shipped case's name or a scenario file's path.
+        check_static: cross-check the final rest state against a direct solve of the closed
+            loop's static equilibrium (``rest_mismatch_m`` [m] in the summary). A cross-check
+            that finds no equilibrium never changes the status: the metrics stay, the two
+            cross-check values are NaN and :attr:`Outcome.message` says why.
+    """
     sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
     start = time.perf_counter()
     expect = sc.data.get("expect", Status.OK)
@@ -426,10 +452,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
                 "G2": None if comp.G2 is None else comp.G2.tolist(),
             }
         summary = {**result.summary(), **summary}
-        if check_static:
-            _, d_static = closed_loop_equilibrium(plant, final_ctrl, q_guess=result.q[-1])
-            summary["static_final_error_m"] = float(np.linalg.norm(d_static))
-            summary["rest_mismatch_m"] = float(np.linalg.norm(result.delta[-1] - d_static))
+        warning = _rest_check(plant, final_ctrl, result, summary) if check_static else ""
         result.metadata["scenario"] = {"name": sc.name, "source": str(sc.source), "data": sc.data}
         wall = time.perf_counter() - start
         summary["wall_s"] = wall
@@ -443,7 +466,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
                 runs,
                 wall,
             )
-        return Outcome(sc.name, Status.OK, "", result, summary, runs, wall)
+        return Outcome(sc.name, Status.OK, warning, result, summary, runs, wall)
     except OutOfReach as e:
         status = Status.INFEASIBLE if expect == Status.INFEASIBLE else Status.OUT_OF_REACH
         return Outcome(sc.name, status, str(e), wall_s=time.perf_counter() - start)
@@ -452,6 +475,9 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     except NotAtRest as e:
         return Outcome(sc.name, Status.UNSETTLED, str(e), wall_s=time.perf_counter() - start)
     except SimulationError as e:
-        return Outcome(sc.name, Status.DIVERGED, str(e), wall_s=time.perf_counter() - start)
+        # diverged only when the state grew without bound; a failed or stalled integration of a
+        # finite state is an error (its message says why), not a stability verdict
+        status = Status.DIVERGED if is_diverged(e.state) else Status.ERROR
+        return Outcome(sc.name, status, str(e), wall_s=time.perf_counter() - start)
     except MicromacroError as e:
         return Outcome(sc.name, Status.ERROR, str(e), wall_s=time.perf_counter() - start)
