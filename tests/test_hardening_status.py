@@ -9,17 +9,22 @@ from __future__ import annotations
 
 import importlib
 import math
+import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import micromacro as mm
-from micromacro.exceptions import SimulationError
+from micromacro import cli
+from micromacro.control.config import ControllerConfig, ErrorGains
+from micromacro.exceptions import ControlError, ParameterError, ScenarioError, SimulationError
 from micromacro.results.status import Status
 from micromacro.simulation.loop import DIVERGENCE_LIMIT, is_diverged
 from micromacro.studies.scenarios import Scenario
 from micromacro.studies.scenarios import run as run_scenario
+from micromacro.validate import as_bool, as_float, as_float_map, as_names
 
 scenarios_module = importlib.import_module("micromacro.studies.scenarios")
 REPO = Path(__file__).resolve().parents[1]
@@ -140,3 +145,142 @@ def test_every_status_is_documented_once() -> None:
     doc = Status.__doc__ or ""
     for s in Status:
         assert doc.count(f"``{s.value}``\n") == 1, s
+
+
+# ------------------------------------------------------------------------------- 2. values at load
+BAD_VALUES = [
+    # (text in fig3a, replacement, what the one-line message must say)
+    ("kp = 100.0", 'kp = "abc"', r"\[controller\] kp must be > 0 \(a finite number\), got 'abc' \(str\)"),
+    ("radius = 2.25", 'radius = "far"', r"\[path\] radius must be > 0 \[m\] \(a finite number\), got 'far'"),
+    ('method = "Radau"', 'method = "Euler"', r"\[integrator\] method must be one of 'Radau', 'BDF', .*got 'Euler'"),
+    ("gravity = false", 'gravity = "no"', r"\[nominal\] gravity must be a boolean: true or false, got 'no'"),
+    (
+        'constraint_joints = ["joint3", "joint4"]',
+        'constraint_joints = "joint3"',
+        r"\[controller\] constraint_joints must be a list of names, e\.g\. \[\"joint3\", \"joint4\"\].*got 'joint3'",
+    ),
+    (
+        "payload_mass = 13.0",
+        'payload_mass = 13.0\nmasses = {link3 = "x"}',
+        r"\[plant\] masses\['link3'\] must be > 0 \[kg\]",
+    ),
+    (
+        'measurement = "endpoint"',
+        'measurement = "end"',
+        r"\[controller\] measurement must be one of 'endpoint', 'nominal-kinematics'",
+    ),
+    (
+        "micro_angles_deg = [-70.0, 110.0]",
+        'micro_angles_deg = "-70"',
+        r"\[controller\] micro_angles_deg must be a list",
+    ),
+    (
+        "macro_kd = 10.0",
+        "macro_kd = true",
+        r"\[controller\] macro_kd must be > 0 \(a finite number\), got True \(bool\)",
+    ),
+    # 3. the [rest] and [integrator] values
+    ("settle = 15.0", "settle = -5", r"\[rest\] settle must be > 0 \[s\] \(a finite number\), got -5"),
+    ("velocity = 1e-6", "velocity = 0.0", r"\[rest\] velocity must be > 0 \[rad/s, m/s\]"),
+    (
+        "velocity = 1e-6",
+        "velocity = 1e-6\nmax_settle = 5.0",
+        r"\[rest\] max_settle = 5\.0 is shorter than \[rest\] settle",
+    ),
+    ("rtol = 1e-6", "rtol = 0", r"\[integrator\] rtol must be > 0 \(a finite number\), got 0"),
+    ("atol = [1e-9, 1e-7]", "atol = [1e-9]", r"\[integrator\] atol must be a list of 2 finite numbers > 0"),
+    ("atol = [1e-9, 1e-7]", 'atol = "tight"', r"\[integrator\] atol must be a number > 0 or a list of two"),
+]
+
+
+def bad_scenario(tmp_path: Path, old: str, new: str) -> Path:
+    text = (REPO / "models" / "fig3a.toml").read_text()
+    text = text.replace('robot = "micro_macro_4link.urdf"', f'robot = "{REPO / "models" / "micro_macro_4link.urdf"}"')
+    assert old in text, old
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(("old", "new", "match"), BAD_VALUES, ids=[b[1].split("\n")[-1] for b in BAD_VALUES])
+def test_bad_value_is_one_line_at_load(tmp_path: Path, old: str, new: str, match: str) -> None:
+    path = bad_scenario(tmp_path, old, new)
+    with pytest.raises(ScenarioError, match=match) as err:
+        Scenario.load(str(path))
+    assert "\n" not in str(err.value) and str(err.value).startswith(f"{path}: ")
+    assert err.value.scenario == str(path) and err.value.key is not None
+
+
+@pytest.mark.parametrize(("old", "new", "match"), BAD_VALUES, ids=[b[1].split("\n")[-1] for b in BAD_VALUES])
+def test_bad_value_in_reproduce_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str, new: str, match: str
+) -> None:
+    path = bad_scenario(tmp_path, old, new)
+    assert cli.main(["reproduce", str(path), "--out", str(tmp_path / "out")]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in captured.err + captured.out, err
+    assert err.startswith("micromacro reproduce: error: ") and re.search(match, err), err
+    assert not (tmp_path / "out" / "fig3a.npz").exists()
+
+
+@pytest.mark.parametrize(
+    ("settings", "match"),
+    [
+        ({"constraint_joints": "joint3"}, r"controller setting constraint_joints must be a list of names"),
+        ({"constraint_joints": ["joint3", 4]}, r"constraint_joints must be a list of names"),
+        ({"error_gains": {"kp": "abc"}}, r"error-dynamics gain kp must be > 0 \(a finite number\), got 'abc'"),
+        ({"macro_gains": {"kd": None}}, r"macro gain kd must be > 0 \(a finite number\), got None"),
+        ({"error_gains": {"kpp": 1.0}}, r"unknown error_gains key 'kpp'; valid: kp, kv"),
+        ({"axes": [0, 3]}, r"axes must be a list of distinct world axes among 0, 1, 2"),
+        ({"axes": "xy"}, r"axes must be a list of finite numbers, got 'xy'"),
+        ({"measurement": "Endpoint"}, r"measurement must be one of 'endpoint', 'nominal-kinematics'"),
+        ({"sag_correction": "yes"}, r"sag_correction must be a boolean: true or false, got 'yes'"),
+        ({"singularity_ratio": 1.5}, r"singularity_ratio must be >= 0 and < 1"),
+        ({"reference_grid": 2.5}, r"reference_grid must be an integer >= 2, got 2\.5"),
+        ({"G": [1.0, "x"]}, r"G must be a list of finite numbers \[N m\]"),
+    ],
+)
+def test_controller_config_checks_each_setting(settings: dict[str, object], match: str) -> None:
+    with pytest.raises(ControlError, match=match) as err:
+        ControllerConfig.from_dict(settings)
+    assert "\n" not in str(err.value)
+    with pytest.raises(ControlError, match=match):
+        ControllerConfig().replace(**settings)
+
+
+def test_controller_config_normalises_valid_settings() -> None:
+    cfg = ControllerConfig.from_dict(
+        {"constraint_joints": ["joint3", "joint4"], "axes": [0, 1], "G": np.array([1.0, 2.0]), "reference_grid": 50}
+    )
+    assert cfg.constraint_joints == ("joint3", "joint4") and cfg.axes == (0, 1) and cfg.G == (1.0, 2.0)
+    assert type(cfg.G[0]) is float and type(cfg.axes[0]) is int
+    assert ErrorGains(kp=np.float64(4.0), kv=4).kv == 4.0
+
+
+@pytest.mark.parametrize(
+    ("check", "value", "match"),
+    [
+        (lambda v: as_bool(v, "gravity"), "no", r"^gravity must be a boolean: true or false, got 'no' \(str\)$"),
+        (lambda v: as_bool(v, "gravity"), 1, r"^gravity must be a boolean"),
+        (lambda v: as_float(v, "kp", lo=0.0, lo_open=True), "abc", r"^kp must be > 0 \(a finite number\), got 'abc'"),
+        (lambda v: as_float(v, "kp", lo=0.0, lo_open=True), math.nan, r"^kp must be > 0"),
+        (lambda v: as_float(v, "x", lo=1.0, hi=2.0), 2.5, r"^x must be >= 1 and <= 2 \(a finite number\), got 2\.5"),
+        (lambda v: as_names(v, "joints"), "joint3", r"^joints must be a list of names, got 'joint3' \(str\)"),
+        (lambda v: as_names(v, "joints", ["a", "b"]), ["c"], r"^joints must be a list of names among 'a', 'b'"),
+        (lambda v: as_float_map(v, "masses", lo=0.0, lo_open=True), {"link3": "x"}, r"^masses\['link3'\] must be > 0"),
+        (lambda v: as_float_map(v, "masses"), [1.0], r"^masses must be a table of name = number"),
+    ],
+)
+def test_validators_refuse_with_one_line(check: Callable[[object], object], value: object, match: str) -> None:
+    with pytest.raises(ParameterError, match=match) as err:
+        check(value)
+    assert err.value.name is not None and str(err.value).startswith(err.value.name)  # the item refused
+    assert "\n" not in str(err.value)
+
+
+def test_validators_normalise() -> None:
+    assert as_bool(np.bool_(True), "g") is True
+    assert as_float(np.int64(3), "x") == 3.0 and type(as_float(np.int64(3), "x")) is float
+    assert as_names(["a", "b"], "j") == ("a", "b")
+    assert as_float_map({"link3": 2}, "masses") == {"link3": 2.0}

@@ -12,10 +12,20 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from ..exceptions import ControlError
+from ..exceptions import ControlError, ParameterError
+from ..validate import as_bool, as_choice, as_float, as_floats, as_int, as_names, shown
 
 MEASUREMENTS = ("endpoint", "nominal-kinematics")
-_TUPLES = ("constraint_joints", "micro_angles", "axes", "G")  # settings stored as tuples
+AXES = (0, 1, 2)  # the world axes x, y, z an end-effector constraint may hold
+GAINS = ("error_gains.kp", "error_gains.kv", "macro_gains.kp", "macro_gains.kd")  # each a float > 0
+
+
+def _gain(value: object, where: str, setting: str) -> float:
+    """A gain [1/s^2 or 1/s] as a float > 0, or ControlError naming it (``where``)."""
+    try:
+        return as_float(value, where, lo=0.0, lo_open=True)
+    except ParameterError as e:
+        raise ControlError(str(e), setting=setting, value=value) from None
 
 
 @dataclass(frozen=True)
@@ -32,9 +42,8 @@ class ErrorGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "kv"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ControlError(f"error-dynamics gain {name} must be > 0, got {v}")
+            value = _gain(getattr(self, name), f"error-dynamics gain {name}", f"error_gains.{name}")
+            object.__setattr__(self, name, value)
 
     @property
     def time_constant(self) -> float:
@@ -59,9 +68,8 @@ class MacroGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ControlError(f"macro gain {name} must be > 0, got {v}")
+            value = _gain(getattr(self, name), f"macro gain {name}", f"macro_gains.{name}")
+            object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -129,18 +137,70 @@ class ControllerConfig:
 _FIELDS = {f.name for f in dataclasses.fields(ControllerConfig)}
 
 
+def check_setting(name: str, value: object, where: str | None = None) -> object:
+    """``value`` of the controller setting ``name`` (a field of :class:`ControllerConfig`),
+    type-checked and normalised (sequences as tuples, numbers as floats): the one place of the
+    settings' types and valid values. ``where`` names the item in the message (default:
+    ``controller setting <name>``; a scenario passes ``[controller] <key>``).
+
+    Raises:
+        ControlError: one line naming ``where``, the expected type and valid values and the
+            value refused (``setting`` = ``name``, ``value`` = ``value``).
+    """
+    where = where or f"controller setting {name}"
+    if name in GAINS:
+        return _gain(value, where, name)
+    try:
+        if name == "constraint_joints":
+            return as_names(value, where, example='["joint3", "joint4"] (the micro joints)')
+        if name == "micro_angles":
+            return as_floats(value, where, unit="[rad]")
+        if name == "axes":
+            axes = as_floats(value, where)
+            if not axes or any(a not in AXES for a in axes) or len(set(axes)) != len(axes):
+                raise ParameterError(
+                    f"{where} must be a list of distinct world axes among 0, 1, 2 (x, y, z), got {shown(value)}"
+                )
+            return tuple(int(a) for a in axes)
+        if name == "measurement":
+            return as_choice(value, where, MEASUREMENTS)
+        if name == "G":
+            return None if value is None else as_floats(value, where, unit="[N m]")
+        if name == "sag_correction":
+            return None if value is None else as_bool(value, where)
+        if name == "singularity_ratio":
+            return as_float(value, where, lo=0.0, hi=1.0, hi_open=True)
+        if name == "reach_ratio":
+            return as_float(value, where, lo=0.0, hi=1.0, lo_open=True)
+        if name == "reference_grid":
+            return as_int(value, where, lo=2)
+    except ParameterError as e:
+        raise ControlError(str(e), setting=name, value=value) from None
+    if name not in _FIELDS:
+        raise ControlError(f"unknown controller setting {name!r}; valid: {', '.join(sorted(_FIELDS))}", setting=name)
+    return value
+
+
 def _validated(d: Mapping[str, object]) -> dict[str, object]:
     """Constructor arguments of :class:`ControllerConfig` from ``d``: unknown keys refused, gains
-    built from their dicts, sequences made tuples."""
+    built from their dicts, every other setting checked by :func:`check_setting`."""
     out: dict[str, object] = {}
     for k, v in d.items():
         if k not in _FIELDS:
-            raise ControlError(f"unknown controller setting {k!r}")
-        if k == "error_gains" and not isinstance(v, ErrorGains):
-            v = ErrorGains(**(v or {}))  # type: ignore[arg-type]
-        elif k == "macro_gains" and not isinstance(v, MacroGains):
-            v = MacroGains(**(v or {}))  # type: ignore[arg-type]
-        elif k in _TUPLES and v is not None:
-            v = tuple(v)  # type: ignore[call-overload]
+            raise ControlError(f"unknown controller setting {k!r}", setting=k)
+        if k in ("error_gains", "macro_gains"):
+            cls = ErrorGains if k == "error_gains" else MacroGains
+            if not isinstance(v, cls):
+                valid = ("kp", "kv") if cls is ErrorGains else ("kp", "kd")
+                if v is not None and not isinstance(v, Mapping):
+                    raise ControlError(
+                        f"controller setting {k} must be a {cls.__name__} or a dict of {', '.join(valid)}"
+                    )
+                unknown = [g for g in (v or {}) if g not in valid]
+                if unknown:
+                    raise ControlError(f"unknown {k} key {unknown[0]!r}; valid: {', '.join(valid)}", setting=k)
+                v = cls(**(v or {}))  # type: ignore[arg-type]
+        else:
+            v = check_setting(k, v)
         out[k] = v
     return out

@@ -17,21 +17,33 @@ import importlib.resources
 import math
 import time
 import tomllib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
 import numpy as np
 
+from ..control.config import check_setting
 from ..control.controller import ConstraintController, ControllerConfig, ErrorGains
 from ..control.macro import MacroGains
 from ..control.paths import ArcPath, LinePath, Path
-from ..exceptions import MicromacroError, NotAtRest, OutOfReach, ScenarioError, SimulationError, SingularPartition
+from ..exceptions import (
+    ControlError,
+    MicromacroError,
+    NotAtRest,
+    OutOfReach,
+    ParameterError,
+    ScenarioError,
+    SimulationError,
+    SingularPartition,
+)
+from ..model.modes import SHAPES
 from ..model.robot import FlexibleRobot, load_robot
 from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
 from ..simulation.loop import is_diverged
+from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, shown
 from .compensation import (
     DEFAULT_MAX_SETTLE,
     DEFAULT_REST_VELOCITY,
@@ -65,6 +77,87 @@ KEYS: dict[str, tuple[str, ...]] = {
     "rest": ("settle", "velocity", "max_settle"),
 }
 EXPECTATIONS = (Status.OK, Status.INFEASIBLE)  # what a scenario file may expect (``expect = ...``)
+METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")  # solve_ivp's methods ([integrator] method)
+# the settings of [controller] that are ControllerConfig's own (checked there): scenario key -> setting
+CONTROLLER_SETTINGS = {
+    "kp": "error_gains.kp",
+    "kv": "error_gains.kv",
+    "macro_kp": "macro_gains.kp",
+    "macro_kd": "macro_gains.kd",
+    "constraint_joints": "constraint_joints",
+    "axes": "axes",
+    "measurement": "measurement",
+    "sag_correction": "sag_correction",
+    "singularity_ratio": "singularity_ratio",
+    "reference_grid": "reference_grid",
+}
+
+
+def _text(value: object, where: str) -> str:
+    if isinstance(value, str):
+        return value
+    raise ParameterError(f"{where} must be a string, got {shown(value)}", name=where, value=value)
+
+
+def _atol(value: object, where: str) -> float | tuple[float, float]:
+    if isinstance(value, list | tuple):
+        pair = as_floats(value, where, length=2, lo=0.0, lo_open=True, unit="[positions, rates]")
+        return (pair[0], pair[1])
+    try:
+        return as_float(value, where, lo=0.0, lo_open=True)
+    except ParameterError:
+        raise ParameterError(
+            f"{where} must be a number > 0 or a list of two (positions [rad, m], rates [rad/s, m/s]), "
+            f"got {shown(value)}",
+            name=where,
+            value=value,
+        ) from None
+
+
+def _controller_value(key: str) -> Callable[[object, str], object]:
+    def check(value: object, where: str) -> object:
+        try:
+            return check_setting(CONTROLLER_SETTINGS[key], value, where)
+        except ControlError as e:
+            raise ParameterError(str(e), name=where, value=value) from None
+
+    return check
+
+
+# the type and valid values of every value a scenario file may hold (section, key) -> check
+# (each returns the value normalised or raises ParameterError naming "[section] key")
+CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
+    ("", "description"): _text,
+    ("", "robot"): _text,
+    ("", "compensation"): lambda v, w: as_choice(v, w, COMPENSATIONS),
+    ("", "expect"): lambda v, w: as_choice(v, w, EXPECTATIONS),
+    ("nominal", "gravity"): as_bool,
+    ("nominal", "modes"): lambda v, w: as_int(v, w, lo=1),
+    ("nominal", "shape"): lambda v, w: as_choice(v, w, SHAPES),
+    ("nominal", "segments"): lambda v, w: as_int(v, w, lo=1),
+    ("plant", "gravity"): as_bool,
+    ("plant", "payload_mass"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[kg]"),
+    ("plant", "masses"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[kg]"),
+    ("plant", "lengths"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[m]"),
+    ("plant", "EI"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[N m^2]"),
+    ("plant", "damping"): lambda v, w: as_float(v, w, lo=0.0, unit="[-]"),
+    ("path", "type"): lambda v, w: as_choice(v, w, ("arc", "line")),
+    ("path", "w_over_pi"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[1/s]"),
+    ("path", "radius"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[m]"),
+    ("path", "theta_f_deg"): lambda v, w: as_float(v, w, unit="[deg]"),
+    ("path", "phi0_deg"): lambda v, w: as_float(v, w, unit="[deg]"),
+    ("path", "centre"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
+    ("path", "start"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
+    ("path", "end"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
+    **{("controller", key): _controller_value(key) for key in CONTROLLER_SETTINGS},
+    ("controller", "micro_angles_deg"): lambda v, w: as_floats(v, w, unit="[deg]"),
+    ("integrator", "method"): lambda v, w: as_choice(v, w, METHODS),
+    ("integrator", "rtol"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True),
+    ("integrator", "atol"): _atol,
+    ("rest", "settle"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
+    ("rest", "velocity"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[rad/s, m/s]"),
+    ("rest", "max_settle"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
+}
 PAPER_CASES = (
     "nominal",
     "fig3a",
@@ -227,6 +320,36 @@ class Scenario:
             raise ScenarioError(
                 f"{self.source}: no 'robot' (the URDF file, relative to the scenario)", scenario=src, key="robot"
             )
+        for section, key in CHECKS:
+            self.value(section, key)
+        rest = self.section("rest")
+        settle = self.value("rest", "settle", DEFAULT_SETTLE)
+        if float(self.value("rest", "max_settle", DEFAULT_MAX_SETTLE)) < float(settle):  # type: ignore[arg-type]
+            raise ScenarioError(
+                f"{self.source}: [rest] max_settle = {rest.get('max_settle', DEFAULT_MAX_SETTLE)!r} is shorter than "
+                f"[rest] settle = {settle!r}; it must be >= settle [s]",
+                scenario=src,
+                key="rest.max_settle",
+            )
+
+    def value(self, section: str, key: str, default: object = None) -> object:
+        """The value of ``key`` in ``[section]`` ("" the top level), checked and normalised as
+        :data:`CHECKS` says (``default`` when absent, unchecked).
+
+        Raises:
+            ScenarioError: one line naming the file, ``[section] key``, the expected type, the
+                valid values and the value found.
+        """
+        table = self.data if section == "" else self.section(section)
+        if key not in table:
+            return default
+        where = key if section == "" else f"[{section}] {key}"
+        try:
+            return CHECKS[(section, key)](table[key], where)
+        except ParameterError as e:
+            raise ScenarioError(
+                f"{self.source}: {e}", scenario=str(self.source), key=f"{section}.{key}" if section else key
+            ) from None
 
     @property
     def robot_path(self) -> FilePath:
@@ -286,68 +409,66 @@ class Scenario:
 
     # -------------------------------------------------------------- building
     def nominal_robot(self) -> FlexibleRobot:
-        nom = self.section("nominal")
         return load_robot(
             str(self.robot_path),
-            gravity=bool(nom.get("gravity", True)),
-            modes=nom.get("modes"),
-            shape=nom.get("shape"),
-            segments=nom.get("segments"),
-        )  # type: ignore[arg-type]
+            gravity=self.value("nominal", "gravity", True),  # type: ignore[arg-type]
+            modes=self.value("nominal", "modes"),  # type: ignore[arg-type]
+            shape=self.value("nominal", "shape"),  # type: ignore[arg-type]
+            segments=self.value("nominal", "segments"),  # type: ignore[arg-type]
+        )
 
     def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
-        p = self.section("plant")
         flex = list(nominal.flexible)
-        damping = p.get("damping")
+        damping = self.value("plant", "damping")
         return nominal.with_parameters(
-            payload_mass=p.get("payload_mass"),  # type: ignore[arg-type]
-            masses=p.get("masses"),  # type: ignore[arg-type]
-            lengths=p.get("lengths"),  # type: ignore[arg-type]
-            EI=p.get("EI"),  # type: ignore[arg-type]
+            payload_mass=self.value("plant", "payload_mass"),  # type: ignore[arg-type]
+            masses=self.value("plant", "masses"),  # type: ignore[arg-type]
+            lengths=self.value("plant", "lengths"),  # type: ignore[arg-type]
+            EI=self.value("plant", "EI"),  # type: ignore[arg-type]
             damping={k: float(damping) for k in flex} if damping is not None else None,  # type: ignore[arg-type]
-            gravity=p.get("gravity"),  # type: ignore[arg-type]
+            gravity=self.value("plant", "gravity"),  # type: ignore[arg-type]
         )
 
     def path(self) -> Path:
-        p = self.section("path")
-        kind = p.get("type", "arc")
-        w = math.pi * float(p.get("w_over_pi", 0.2))  # type: ignore[arg-type]
+        v = self.value
+        kind = v("path", "type", "arc")
+        w = math.pi * float(v("path", "w_over_pi", 0.2))  # type: ignore[arg-type]
         if kind == "arc":
             return ArcPath(
-                radius=float(p.get("radius", 2.25)),  # type: ignore[arg-type]
-                theta_f=math.radians(float(p.get("theta_f_deg", 45.0))),  # type: ignore[arg-type]
+                radius=float(v("path", "radius", 2.25)),  # type: ignore[arg-type]
+                theta_f=math.radians(float(v("path", "theta_f_deg", 45.0))),  # type: ignore[arg-type]
                 w=w,
-                phi0=math.radians(float(p.get("phi0_deg", 0.0))),  # type: ignore[arg-type]
-                centre=tuple(p.get("centre", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+                phi0=math.radians(float(v("path", "phi0_deg", 0.0))),  # type: ignore[arg-type]
+                centre=v("path", "centre", (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
             )
         if kind == "line":
-            return LinePath(start=tuple(p["start"]), end=tuple(p["end"]), w=w)  # type: ignore[arg-type]
+            for key in ("start", "end"):
+                if key not in self.section("path"):
+                    raise ScenarioError(
+                        f"{self.source}: a line path needs [path] {key} (3 numbers [m])",
+                        scenario=str(self.source),
+                        key=f"path.{key}",
+                    )
+            return LinePath(start=v("path", "start"), end=v("path", "end"), w=w)  # type: ignore[arg-type]
         raise ScenarioError(
             f"{self.source}: unknown path type {kind!r}; valid: arc, line", scenario=str(self.source), key="path.type"
         )
 
     def controller_config(self) -> ControllerConfig:
-        c = self.section("controller")
+        v = self.value
         cfg = ControllerConfig(
-            error_gains=ErrorGains(kp=float(c.get("kp", 100.0)), kv=float(c.get("kv", 20.0))),  # type: ignore[arg-type]
-            macro_gains=MacroGains(kp=float(c.get("macro_kp", 25.0)), kd=float(c.get("macro_kd", 10.0))),  # type: ignore[arg-type]
+            error_gains=ErrorGains(kp=v("controller", "kp", 100.0), kv=v("controller", "kv", 20.0)),  # type: ignore[arg-type]
+            macro_gains=MacroGains(kp=v("controller", "macro_kp", 25.0), kd=v("controller", "macro_kd", 10.0)),  # type: ignore[arg-type]
         )
-        if "micro_angles_deg" in c:
-            cfg = cfg.replace(micro_angles=[math.radians(a) for a in c["micro_angles_deg"]])  # type: ignore[union-attr]
+        if "micro_angles_deg" in self.section("controller"):
+            cfg = cfg.replace(micro_angles=[math.radians(a) for a in v("controller", "micro_angles_deg")])  # type: ignore[union-attr]
         keys = ("constraint_joints", "axes", "measurement", "sag_correction", "singularity_ratio", "reference_grid")
-        return cfg.replace(**{key: c[key] for key in keys if key in c})
+        c = self.section("controller")
+        return cfg.replace(**{key: v("controller", key) for key in keys if key in c})
 
     def integrator(self) -> dict[str, object]:
         i = self.section("integrator")
-        out: dict[str, object] = {}
-        if "method" in i:
-            out["method"] = i["method"]
-        if "rtol" in i:
-            out["rtol"] = float(i["rtol"])  # type: ignore[arg-type]
-        if "atol" in i:
-            a = i["atol"]
-            out["atol"] = tuple(a) if isinstance(a, list) else float(a)  # type: ignore[arg-type]
-        return out
+        return {key: self.value("integrator", key) for key in ("method", "rtol", "atol") if key in i}
 
     def build(self) -> tuple[FlexibleRobot, FlexibleRobot, ConstraintController]:
         """(plant, nominal, controller)."""
@@ -421,11 +542,10 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
     start = time.perf_counter()
     expect = sc.data.get("expect", Status.OK)
-    rest = sc.section("rest")
     rest_opts = {
-        "settle": float(rest.get("settle", DEFAULT_SETTLE)),  # type: ignore[arg-type]
-        "rest_velocity": float(rest.get("velocity", DEFAULT_REST_VELOCITY)),  # type: ignore[arg-type]
-        "max_settle": float(rest.get("max_settle", DEFAULT_MAX_SETTLE)),  # type: ignore[arg-type]
+        "settle": sc.value("rest", "settle", DEFAULT_SETTLE),
+        "rest_velocity": sc.value("rest", "velocity", DEFAULT_REST_VELOCITY),
+        "max_settle": sc.value("rest", "max_settle", DEFAULT_MAX_SETTLE),
         **sc.integrator(),
     }
     try:
