@@ -19,14 +19,17 @@ import pytest
 import micromacro as mm
 from micromacro import cli
 from micromacro.control.config import ControllerConfig, ErrorGains
-from micromacro.exceptions import ControlError, ParameterError, ScenarioError, SimulationError
+from micromacro.exceptions import ControlError, ParameterError, ScenarioError, SimulationError, StateError
 from micromacro.results.status import Status
+from micromacro.simulation import simulate
 from micromacro.simulation.loop import DIVERGENCE_LIMIT, is_diverged
+from micromacro.studies.compensation import run_to_rest
 from micromacro.studies.scenarios import Scenario
 from micromacro.studies.scenarios import run as run_scenario
 from micromacro.validate import as_bool, as_float, as_float_map, as_names
 
 scenarios_module = importlib.import_module("micromacro.studies.scenarios")
+integrate_module = importlib.import_module("micromacro.simulation.integrate")
 REPO = Path(__file__).resolve().parents[1]
 QUIET = {"silence_logs": 40, "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}
 HIGH_GAIN = 1e6  # [1/s^2] the error gain kp that a failed cross-check once reported as diverged
@@ -284,3 +287,84 @@ def test_validators_normalise() -> None:
     assert as_float(np.int64(3), "x") == 3.0 and type(as_float(np.int64(3), "x")) is float
     assert as_names(["a", "b"], "j") == ("a", "b")
     assert as_float_map({"link3": 2}, "masses") == {"link3": 2.0}
+
+
+# ------------------------------------------------------------------------------- 3. simulate's refusals
+@pytest.fixture(scope="module")
+def fig3a_models() -> tuple[object, object, object]:
+    return Scenario.load("fig3a").build()
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "match"),
+    [
+        (
+            {"t_final": 1e9},
+            ParameterError,
+            r"^t_final = 1e\+09 s from t0 = 0 s at output_dt = 0\.01 s is 1e\+11 output samples, more than the "
+            r"limit of 1e\+07",
+        ),
+        ({"t_final": 2e4, "output_dt": 1e-3}, ParameterError, r"is 2e\+07 output samples"),
+        ({"t_final": -1.0}, ParameterError, r"^t_final must be > t0 = 0 s, got -1 s$"),
+        ({"t_final": math.inf}, ParameterError, r"^t_final must be a finite number \[s\], got inf$"),
+        ({"output_dt": 0.0}, ParameterError, r"^output_dt must be > 0 \[s\]"),
+        ({"method": "Euler"}, ParameterError, r"^method must be one of Radau, BDF, LSODA, RK45, RK23, DOP853"),
+        ({"rtol": 0.0}, ParameterError, r"^rtol must be a number > 0, got 0\.0$"),
+        ({"atol": (1e-9, -1.0)}, ParameterError, r"^atol must be a number > 0, got -1\.0$"),
+        ({"x0": np.zeros(3)}, StateError, r"^x0 must have shape \(12,\) = \[q; q'\], got \(3,\)$"),
+    ],
+)
+def test_simulate_refuses_before_any_work(
+    fig3a_models: tuple[object, object, object],
+    monkeypatch: pytest.MonkeyPatch,
+    options: dict[str, object],
+    error: type[Exception],
+    match: str,
+) -> None:
+    plant, _, controller = fig3a_models
+
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("simulate did work before refusing its arguments")
+
+    monkeypatch.setattr(integrate_module, "initial_state", no_work)
+    monkeypatch.setattr(integrate_module, "solve_ivp", no_work)
+    monkeypatch.setattr(integrate_module.np, "linspace", no_work)  # the output grid is never allocated
+    with pytest.raises(error, match=match) as err:
+        simulate(plant, controller, **options)  # type: ignore[arg-type]
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("spoil", "match"),
+    [
+        ({0: math.nan}, r"^x0 is not finite at joint1=nan; every coordinate \[rad, m\] and rate \[rad/s, m/s\]"),
+        ({4: math.inf, 8: -math.inf}, r"^x0 is not finite at link1:mode1=inf, joint3'=-inf;"),
+        ({i: math.nan for i in range(12)}, r"joint1=nan, .* joint2'=nan and 4 more;"),
+    ],
+)
+def test_simulate_names_the_coordinates_that_are_not_finite(
+    fig3a_models: tuple[object, object, object], spoil: dict[int, float], match: str
+) -> None:
+    plant, _, controller = fig3a_models
+    x0 = np.zeros(12)
+    for i, value in spoil.items():
+        x0[i] = value
+    with pytest.raises(StateError, match=match) as err:
+        simulate(plant, controller, t_final=2.0, x0=x0)  # type: ignore[arg-type]
+    assert err.value.name == "x0" and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"settle": -5.0}, r"^settle must be > 0 \[s\] \(a finite number\), got -5\.0"),
+        ({"rest_velocity": 0.0}, r"^rest_velocity must be > 0"),
+        ({"settle": 20.0, "max_settle": 10.0}, r"^max_settle must be >= 20 \[s\] \(at least settle\)"),
+    ],
+)
+def test_run_to_rest_refuses_bad_rest_values(
+    fig3a_models: tuple[object, object, object], options: dict[str, float], match: str
+) -> None:
+    plant, _, controller = fig3a_models
+    with pytest.raises(ParameterError, match=match):
+        run_to_rest(plant, controller, **options)  # type: ignore[arg-type]

@@ -16,6 +16,7 @@ from ..control.paths import Path
 from ..exceptions import (
     BudgetExceeded,
     OutOfReach,
+    ParameterError,
     SimulationError,
     StateError,
 )
@@ -28,7 +29,53 @@ from .loop import Array, ClosedLoop, state_message
 
 DEFAULT_METHOD = "Radau"
 IMPLICIT = ("Radau", "BDF", "LSODA")
+METHODS = (*IMPLICIT, "RK45", "RK23", "DOP853")  # scipy's solve_ivp methods
+MAX_SAMPLES = 10_000_000  # output samples of one run (several hundred bytes of result arrays each: GB at the limit)
 PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
+
+
+def _number(value: object, name: str, unit: str) -> float:
+    if (
+        isinstance(value, int | float | np.integer | np.floating)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+    ):
+        return float(value)
+    raise ParameterError(f"{name} must be a finite number {unit}, got {value!r}", name=name, value=value)
+
+
+def _tolerance(value: object, name: str) -> None:
+    if not (isinstance(value, int | float | np.floating) and not isinstance(value, bool) and value > 0):
+        raise ParameterError(f"{name} must be a number > 0, got {value!r}", name=name, value=value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{name} must be a finite number > 0, got {value!r}", name=name, value=value)
+
+
+def check_state(x: object, plant: FlexibleRobot, name: str = "x0") -> Array:
+    """``x`` = [q; q'] as a float array of shape (2 n,) with every value finite.
+
+    Raises:
+        StateError: one line naming the shape expected, or the coordinates (and rates) that
+            are not finite.
+    """
+    n = plant.nq
+    try:
+        a = np.array(x, dtype=float)
+    except (TypeError, ValueError):
+        raise StateError(f"{name} must be an array of {2 * n} numbers [q; q'], got {x!r:.60}", name=name) from None
+    if a.shape != (2 * n,):
+        raise StateError(f"{name} must have shape ({2 * n},) = [q; q'], got {a.shape}", name=name, value=a)
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        names = plant.coordinate_names
+        shown = ", ".join(f"{names[i]}={a[i]}" if i < n else f"{names[i - n]}'={a[i]}" for i in bad[:8])
+        more = f" and {bad.size - 8} more" if bad.size > 8 else ""
+        raise StateError(
+            f"{name} is not finite at {shown}{more}; every coordinate [rad, m] and rate [rad/s, m/s] must be finite",
+            name=name,
+            value=a,
+        )
+    return a
 
 
 def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Array:
@@ -91,21 +138,47 @@ def simulate(
         min_step: a step below this [s] counts as a stalled integration.
 
     Raises:
+        ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
+            unknown method or a tolerance not > 0 (before any work).
+        StateError: ``x0`` of the wrong shape or not finite (names the coordinates).
         SimulationError: failed, diverged, stalled or over budget (says when and in which state).
         OutOfReach: the micro arm left its reach or neared singularity.
         SingularPartition: Mtilde became singular (the micro arm cannot move the end-effector).
     """
     path = path or controller.path
+    t0 = _number(t0, "t0", "[s]")
+    t_final = float(path.motion_time + 10.0 if t_final is None else _number(t_final, "t_final", "[s]"))
+    if not t_final > t0:
+        raise ParameterError(f"t_final must be > t0 = {t0:g} s, got {t_final:g} s", name="t_final", value=t_final)
+    output_dt = _number(output_dt, "output_dt", "[s]")
+    if not output_dt > 0:
+        raise ParameterError(f"output_dt must be > 0 [s], got {output_dt:g}", name="output_dt", value=output_dt)
+    duration = t_final - t0
+    samples = round(duration / output_dt) + 1
+    if samples > MAX_SAMPLES:
+        raise ParameterError(
+            f"t_final = {t_final:g} s from t0 = {t0:g} s at output_dt = {output_dt:g} s is {samples:.3g} output "
+            "samples, "
+            f"more than the limit of {MAX_SAMPLES:.0e}: shorten t_final or raise output_dt "
+            f"(>= {duration / (MAX_SAMPLES - 1):.3g} s)",
+            name="t_final",
+            value=t_final,
+        )
+    if method not in METHODS:
+        raise ParameterError(
+            f"method must be one of {', '.join(METHODS)} (scipy's solve_ivp), got {method!r}",
+            name="method",
+            value=method,
+        )
+    _tolerance(rtol, "rtol")
+    for value in atol if isinstance(atol, tuple) else (atol,):
+        _tolerance(value, "atol")
+    if x0 is not None:
+        x0 = check_state(x0, plant)
     if path is not controller.path:
         controller = ConstraintController(controller.nominal, path, controller.config)
-    t_final = float(path.motion_time + 10.0 if t_final is None else t_final)
-    if not (math.isfinite(t_final) and t_final > t0):
-        raise SimulationError(f"t_final must be > t0 = {t0} s, got {t_final}")
     loop = ClosedLoop(plant, controller, path)
-    x0 = initial_state(plant, controller) if x0 is None else np.asarray(x0, dtype=float)
-    if x0.shape != (2 * plant.nq,):
-        raise StateError(f"x0 must have shape ({2 * plant.nq},), got {x0.shape}")
-    duration = t_final - t0
+    x0 = initial_state(plant, controller) if x0 is None else x0
     loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
     atol_vec = (
         np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol

@@ -29,6 +29,7 @@ from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
 from ..simulation.equilibrium import closed_loop_equilibrium
 from ..simulation.integrate import simulate
+from ..validate import as_float
 
 Array = NDArray[np.float64]
 DEFAULT_REST_VELOCITY = 1e-6  # [rad/s, m/s] every coordinate rate below this counts as at rest
@@ -46,7 +47,16 @@ def run_to_rest(
     **simulate_options: object,
 ) -> SimulationResult:
     """Simulate the maneuver and then until the arm is at rest (doubling ``settle`` [s] up to
-    ``max_settle`` [s]); raise :class:`NotAtRest` if it never comes to rest."""
+    ``max_settle`` [s]); raise :class:`NotAtRest` if it never comes to rest.
+
+    Raises:
+        ParameterError: ``settle``, ``rest_velocity`` or ``max_settle`` not a number > 0, or
+            ``max_settle`` shorter than ``settle`` (before any work).
+        NotAtRest: still moving after ``max_settle``.
+    """
+    settle = as_float(settle, "settle", lo=0.0, lo_open=True, unit="[s]")
+    rest_velocity = as_float(rest_velocity, "rest_velocity", lo=0.0, lo_open=True, unit="[rad/s, m/s]")
+    max_settle = as_float(max_settle, "max_settle", lo=settle, unit="[s] (at least settle)")
     while True:
         t_final = controller.path.motion_time + settle
         result = simulate(plant, controller, t_final=t_final, **simulate_options)  # type: ignore[arg-type]
