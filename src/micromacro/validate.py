@@ -18,7 +18,17 @@ import numpy as np
 
 from .exceptions import ParameterError
 
-__all__ = ["as_bool", "as_choice", "as_float", "as_float_map", "as_floats", "as_int", "as_names", "shown"]
+__all__ = [
+    "as_bool",
+    "as_choice",
+    "as_float",
+    "as_float_map",
+    "as_floats",
+    "as_int",
+    "as_names",
+    "is_number",
+    "shown",
+]
 
 
 def shown(value: object) -> str:
@@ -33,7 +43,8 @@ def _refuse(where: str, expected: str, value: object) -> ParameterError:
     return ParameterError(f"{where} must be {expected}, got {shown(value)}", name=where, value=value)
 
 
-def _is_number(value: object) -> bool:
+def is_number(value: object) -> bool:
+    """True for an int or float (Python or numpy), False for a boolean, a string, anything else."""
     return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)
 
 
@@ -69,7 +80,7 @@ def as_float(
     bounds = _range(lo, hi, lo_open, hi_open)
     units = f" {unit}" if unit else ""
     expected = f"{bounds}{units} (a finite number)" if bounds else f"a finite number{units}"
-    if not _is_number(value):
+    if not is_number(value):
         raise _refuse(where, expected, value)
     x = float(value)  # type: ignore[arg-type]
     if not math.isfinite(x):
