@@ -26,7 +26,7 @@ from micromacro.simulation.loop import DIVERGENCE_LIMIT, is_diverged
 from micromacro.studies.compensation import run_to_rest
 from micromacro.studies.scenarios import Scenario
 from micromacro.studies.scenarios import run as run_scenario
-from micromacro.validate import as_bool, as_float, as_float_map, as_names
+from micromacro.validate import as_bool, as_float, as_float_map, as_names, is_number
 
 scenarios_module = importlib.import_module("micromacro.studies.scenarios")
 integrate_module = importlib.import_module("micromacro.simulation.integrate")
@@ -287,6 +287,7 @@ def test_validators_normalise() -> None:
     assert as_float(np.int64(3), "x") == 3.0 and type(as_float(np.int64(3), "x")) is float
     assert as_names(["a", "b"], "j") == ("a", "b")
     assert as_float_map({"link3": 2}, "masses") == {"link3": 2.0}
+    assert is_number(np.float32(1.5)) and is_number(3) and not is_number(True) and not is_number("1")
 
 
 # ------------------------------------------------------------------------------- 3. simulate's refusals
