@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import LinkNotFound, ParameterError, URDFError
+from ..validate import is_number
 from .geometry import beam_geometry, child_joints, inertia_of, origin_of, set_inertial, set_origin, vector_of
 from .urdf import TAG, FlexibleLink, from_element, to_element
 
@@ -20,8 +21,8 @@ def _links(root: ET.Element) -> dict[str, ET.Element]:
 
 
 def _positive(name: str, what: str, value: float, unit: str) -> float:
-    if not (math.isfinite(value) and value > 0.0):
-        raise ParameterError(f"{what} of {name!r} must be a finite value > 0 {unit}, got {value}")
+    if not (is_number(value) and math.isfinite(value) and value > 0.0):
+        raise ParameterError(f"{what} of {name!r} must be a finite value > 0 {unit}, got {value!r}")
     return float(value)
 
 
@@ -68,8 +69,8 @@ def edit_tree(
                     )
                 spec = replace(spec, EI_transverse=_positive(name, "EI_transverse", value, "[N m^2]"))
             else:
-                if not (math.isfinite(value) and value >= 0):
-                    raise ParameterError(f"damping ratio of {name!r} must be >= 0, got {value}")
+                if not (is_number(value) and math.isfinite(value) and value >= 0):
+                    raise ParameterError(f"damping ratio of {name!r} must be a finite number >= 0, got {value!r}")
                 spec = replace(spec, damping=float(value))
             new = to_element(name, spec)
             flex[name].attrib.clear()

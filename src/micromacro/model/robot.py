@@ -30,6 +30,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
+from ..validate import as_bool
 from .expand import ExpandedLink, expand_tree, with_mimic
 from .geometry import check_graph, inertia_of
 from .modes import SHAPES
@@ -123,6 +124,7 @@ class FlexibleRobot:
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
+        gravity = as_bool(gravity, "gravity")
         options: dict[str, object] = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
         if shape is not None and shape not in SHAPES:
             raise ParameterError(f"unknown mode shape {shape!r}; valid shapes: {', '.join(SHAPES)}")
