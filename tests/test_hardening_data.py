@@ -344,3 +344,17 @@ def test_a_result_prints_in_one_short_line(tmp_path):
     assert text == (
         "SimulationResult('fig6a', t = 0..20 s, 2001 samples, 6 coordinates, peak error 0.005 m, final error 1e-06 m)"
     )
+
+
+def test_a_compensation_prints_in_one_short_line():
+    import numpy as np
+
+    from micromacro.studies.compensation import Compensation
+
+    c = Compensation(
+        delta_st=np.array([0.0216, -0.001]), delta_ss=None, G1=np.array([12.5, 3.0]), G2=None, runs={"uncompensated": 0}
+    )
+    assert repr(c) == (
+        "Compensation(delta_st=[0.0216, -0.001] m, delta_ss=None m, G1=[12.5, 3] N m, G2=None N m, "
+        "runs=['uncompensated'])"
+    )

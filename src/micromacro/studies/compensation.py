@@ -78,7 +78,7 @@ def run_to_rest(
         settle *= 2
 
 
-@dataclass
+@dataclass(repr=False)
 class Compensation:
     """The outcome of the procedure.
 
@@ -94,6 +94,17 @@ class Compensation:
     G1: Array
     G2: Array | None
     runs: dict[str, SimulationResult] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        """One line: the rest errors and gravity terms, the runs by name (not their arrays)."""
+
+        def vec(a: Array | None) -> str:
+            return "None" if a is None else "[" + ", ".join(f"{float(v):.4g}" for v in np.ravel(a)) + "]"
+
+        return (
+            f"Compensation(delta_st={vec(self.delta_st)} m, delta_ss={vec(self.delta_ss)} m, G1={vec(self.G1)} N m, "
+            f"G2={vec(self.G2)} N m, runs={sorted(self.runs)})"
+        )
 
 
 def gravity_term(controller: ConstraintController, rest: SimulationResult, delta: Array) -> Array:
