@@ -231,3 +231,8 @@ print(json.dumps([outside, inside, blas()]))
     assert outside and all(n == 2 for n in outside)
     assert all(n == 1 for n in inside)
     assert after == outside
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "benchmarks").glob("*.py")), ids=lambda p: p.name)
+def test_no_benchmark_reads_the_librarys_privates(path):
+    assert _private_reads(path) == []
