@@ -6,7 +6,9 @@ of the flexible links (``"<link>:mode<k>"``). Pinocchio sees the expanded rigid-
 
     M(q) = P^T M_full(P q) P,   h(q, q') = P^T rnea(P q, P q', 0) + K e + D e'      (eq. 1)
 
-M_full and rnea come from Pinocchio's CRBA and RNEA; K and D are the library's. The robot is
+M_full and rnea come from Pinocchio's CRBA and RNEA; K and D are the library's. A rigid joint's
+rotor inertia (``armature``, reflected to the joint side) is Pinocchio's ``model.armature`` at
+that joint: CRBA adds it to M_full's diagonal, RNEA and ABA account for it. The robot is
 immutable; the Pinocchio ``Data`` its passes write into is a separate
 :class:`~micromacro.model.workspace.Workspace` (one per thread).
 """
@@ -30,13 +32,13 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
-from ..validate import as_bool
+from ..validate import as_bool, as_float_map
 from .expand import ExpandedLink, expand_tree, with_mimic
 from .geometry import check_graph, inertia_of
 from .modes import SHAPES
 from .passes import dynamics_and_frame
 from .projection import csc, project_matrix, project_vector_of
-from .urdf import FlexibleLink, override, parse_urdf, read_flexible, tree_bytes
+from .urdf import FlexibleLink, override, parse_urdf, read_actuators, read_flexible, tree_bytes
 from .workspace import Workspace
 
 Array = NDArray[np.float64]
@@ -121,6 +123,7 @@ class FlexibleRobot:
         rigid: bool = False,
         end_effector: str | None = None,
         actuation: Array | None = None,
+        armature: Mapping[str, float] | None = None,
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
@@ -160,6 +163,17 @@ class FlexibleRobot:
         virtual = {name for info in self.links for name in info.joints}
         rigid_joints = tuple(n for n in list(model.names)[1:] if n not in virtual)
         self._rigid_joints = rigid_joints
+        rotor = read_actuators(tree)
+        if armature is not None:
+            armature = _check_armature(armature, "armature")
+            rotor.update(armature)
+            options["armature"] = dict(armature)
+        rotor = _check_armature(rotor, "<actuator> rotor_inertia")
+        for name, value in rotor.items():
+            if name not in rigid_joints:
+                raise LinkNotFound(name, list(rigid_joints), what="actuated joint")
+            model.armature[model.idx_vs[model.getJointId(name)]] = value
+        self._armature = {name: float(rotor.get(name, 0.0)) for name in rigid_joints}
         self.n_rigid = len(rigid_joints)
         self.n_elastic = sum(info.projection.shape[1] for info in self.links)
         self.nq = self.n_rigid + self.n_elastic
@@ -267,8 +281,14 @@ class FlexibleRobot:
     @property
     def options(self) -> dict[str, object]:
         """The load options that rebuild this robot (a copy: gravity, modes, shape, segments,
-        rigid, and actuation when B is not the default)."""
+        rigid, actuation when B is not the default, armature when given as an argument)."""
         return copy.deepcopy(self._options)
+
+    @property
+    def armature(self) -> Mapping[str, float]:
+        """Rigid joint -> its rotor inertia reflected to the joint side [kg m^2] (the URDF's
+        ``<actuator>`` elements, overridden by the ``armature`` argument; 0 when none), read-only."""
+        return MappingProxyType(self._armature)
 
     @property
     def flexible(self) -> Mapping[str, FlexibleLink]:
@@ -505,6 +525,7 @@ class FlexibleRobot:
                         gravity=self.gravity_enabled,
                         rigid=True,
                         end_effector=self.end_effector_frame,
+                        armature=self._options.get("armature"),  # type: ignore[arg-type]
                     )
                     object.__setattr__(self, "_rigid_cache", cached)
         return cached  # type: ignore[no-any-return]
@@ -519,6 +540,7 @@ class FlexibleRobot:
         payload_mass: float | None = None,
         gravity: bool | None = None,
         EI_transverse: dict[str, float] | None = None,
+        armature: dict[str, float] | None = None,
     ) -> FlexibleRobot:
         """A copy with other physical parameters (the URDF is edited, then re-expanded).
 
@@ -533,6 +555,8 @@ class FlexibleRobot:
             gravity: switch gravity on or off.
             EI_transverse: flexible link -> EI [N m^2] of its second bending plane (a link
                 flexified with two bending families: ``micromacro flexify --EI-transverse``).
+            armature: rigid joint -> rotor inertia reflected to the joint side [kg m^2] (>= 0);
+                the joints not named keep theirs.
         """
         from .edits import edit_tree
 
@@ -550,6 +574,8 @@ class FlexibleRobot:
         opts = dict(self._options)
         if gravity is not None:
             opts["gravity"] = gravity
+        if armature is not None:
+            opts["armature"] = {**dict(opts.get("armature") or {}), **_check_armature(armature, "armature")}  # type: ignore[call-overload]
         return FlexibleRobot(tree, path=self._source.path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
 
     def link_names(self) -> list[str]:
@@ -563,6 +589,11 @@ class FlexibleRobot:
 
     def __repr__(self) -> str:
         return f"FlexibleRobot({self.name!r}, coordinates={self.coordinate_names})"
+
+
+def _check_armature(value: object, where: str) -> dict[str, float]:
+    """``value`` as joint -> finite rotor inertia >= 0 [kg m^2] (:class:`ParameterError` otherwise)."""
+    return as_float_map(value, where, lo=0.0, unit="[kg m^2]")
 
 
 def _gravity_of(root: ET.Element) -> tuple[float, float, float]:
@@ -599,6 +630,7 @@ def load_robot(
     *,
     rigid: bool = False,
     end_effector: str | None = None,
+    armature: Mapping[str, float] | None = None,
 ) -> FlexibleRobot:
     """Load a URDF whose links may carry ``<flexible>`` descriptions.
 
@@ -609,6 +641,8 @@ def load_robot(
         modes, shape, segments: when given, override every flexible link's own setting.
         rigid: ignore the flexible descriptions (the rigid robot).
         end_effector: the default frame of the end-effector methods.
+        armature: rigid joint -> rotor inertia reflected to the joint side [kg m^2] (>= 0),
+            overriding the URDF's ``<actuator rotor_inertia>`` of those joints.
     """
     text = str(path)
     if text.startswith("example-robot-data:"):
@@ -628,4 +662,5 @@ def load_robot(
         segments=segments,
         rigid=rigid,
         end_effector=end_effector,
+        armature=armature,
     )

@@ -8,6 +8,13 @@ A flexible link is described by one ``<flexible>`` element, a direct child of ``
 Plain URDF tools ignore the element, so the file still loads as the rigid robot in Pinocchio's
 parser and in yourdfpy. A second bending family (spatial links) is given by ``EI_transverse``:
 bending about ``beam x axis`` as well, with its own stiffness.
+
+A joint's motor is described by one ``<actuator>`` element, also a direct child of ``<robot>``::
+
+    <actuator joint="joint1" rotor_inertia="0.05"/>
+
+``rotor_inertia`` [kg m^2] is the rotor's inertia reflected to the joint side (n^2 J_rotor for a
+gear ratio n), Pinocchio's ``model.armature`` of that joint. Plain URDF tools ignore it too.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from .geometry import child_joints as child_joints  # re-exported: it lived here
 from .modes import SHAPES
 
 TAG = "flexible"
+ACTUATOR_TAG = "actuator"
 DEFAULT_SEGMENTS = 8
 _FIELDS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "axis", "damping")
 
@@ -212,6 +220,33 @@ def read_flexible(tree: ET.ElementTree) -> dict[str, FlexibleLink]:
         if name in out:
             raise URDFError(f"link {name!r} has more than one <flexible> element")
         out[name] = spec
+    return out
+
+
+def read_actuators(tree: ET.ElementTree) -> dict[str, float]:
+    """The rotor inertias [kg m^2] of the ``<actuator>`` elements of a parsed URDF, by joint name
+    (parsed only: :class:`~micromacro.model.robot.FlexibleRobot` checks the joints and values)."""
+    out: dict[str, float] = {}
+    for el in tree.getroot().findall(ACTUATOR_TAG):
+        joint = el.get("joint")
+        if joint is None:
+            raise URDFError("an <actuator> element has no 'joint' attribute")
+        unknown = sorted(set(el.attrib) - {"joint", "rotor_inertia"})
+        if unknown:
+            raise URDFError(
+                f"<actuator joint={joint!r}>: unknown attribute(s) {', '.join(unknown)}; valid: joint, rotor_inertia",
+                joint=joint,
+            )
+        raw = el.get("rotor_inertia", "0")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise URDFError(
+                f"<actuator joint={joint!r}>: rotor_inertia={raw!r} is not a number [kg m^2]", joint=joint
+            ) from None
+        if joint in out:
+            raise URDFError(f"joint {joint!r} has more than one <actuator> element", joint=joint)
+        out[joint] = value
     return out
 
 
