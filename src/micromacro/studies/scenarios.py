@@ -8,6 +8,11 @@ Parameters a sweep can vary (:data:`Scenario.parameter_names`): ``payload_mass``
 ``<link>_length`` [m] and ``<link>_EI`` [N m^2] of the actual plant, ``damping`` [-] (every
 flexible link's modal damping ratio), the error gains ``kp`` [1/s^2], ``kv`` [1/s], the macro gains
 ``macro_kp``, ``macro_kd``, and the path's ``motion_time`` [s] (w = pi / motion_time).
+
+``armature = {joint1 = 0.05}`` (rotor inertia reflected to the joint side [kg m^2], per rigid
+joint) may be under ``[nominal]`` (the controller's model) and under ``[plant]``; the plant
+starts from the nominal model, so a nominal armature is the plant's too unless ``[plant]`` names
+that joint.
 """
 
 from __future__ import annotations
@@ -57,8 +62,8 @@ COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
 # every key a scenario file may have, by section ("" is the top level)
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "robot", "compensation", "expect"),
-    "nominal": ("gravity", "modes", "shape", "segments"),
-    "plant": ("gravity", "payload_mass", "masses", "lengths", "EI", "damping"),
+    "nominal": ("gravity", "modes", "shape", "segments", "armature"),
+    "plant": ("gravity", "payload_mass", "masses", "lengths", "EI", "damping", "armature"),
     "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end"),
     "controller": (
         "kp",
@@ -135,12 +140,14 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("nominal", "modes"): lambda v, w: as_int(v, w, lo=1),
     ("nominal", "shape"): lambda v, w: as_choice(v, w, SHAPES),
     ("nominal", "segments"): lambda v, w: as_int(v, w, lo=1),
+    ("nominal", "armature"): lambda v, w: as_float_map(v, w, lo=0.0, unit="[kg m^2]"),
     ("plant", "gravity"): as_bool,
     ("plant", "payload_mass"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[kg]"),
     ("plant", "masses"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[kg]"),
     ("plant", "lengths"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[m]"),
     ("plant", "EI"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[N m^2]"),
     ("plant", "damping"): lambda v, w: as_float(v, w, lo=0.0, unit="[-]"),
+    ("plant", "armature"): lambda v, w: as_float_map(v, w, lo=0.0, unit="[kg m^2]"),
     ("path", "type"): lambda v, w: as_choice(v, w, ("arc", "line")),
     ("path", "w_over_pi"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[1/s]"),
     ("path", "radius"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[m]"),
@@ -415,6 +422,7 @@ class Scenario:
             modes=self.value("nominal", "modes"),  # type: ignore[arg-type]
             shape=self.value("nominal", "shape"),  # type: ignore[arg-type]
             segments=self.value("nominal", "segments"),  # type: ignore[arg-type]
+            armature=self.value("nominal", "armature"),  # type: ignore[arg-type]
         )
 
     def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
@@ -427,6 +435,7 @@ class Scenario:
             EI=self.value("plant", "EI"),  # type: ignore[arg-type]
             damping={k: float(damping) for k in flex} if damping is not None else None,  # type: ignore[arg-type]
             gravity=self.value("plant", "gravity"),  # type: ignore[arg-type]
+            armature=self.value("plant", "armature"),  # type: ignore[arg-type]
         )
 
     def path(self) -> Path:
@@ -572,6 +581,9 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
                 "G2": None if comp.G2 is None else comp.G2.tolist(),
             }
         summary = {**result.summary(), **summary}
+        poles = result.metadata.get("closed_loop_poles")
+        if isinstance(poles, dict):  # the loop linearised at rest before the motion [1/s]
+            summary["fastest_pole_1_per_s"] = float(poles["fastest_real_1_per_s"])
         warning = _rest_check(plant, final_ctrl, result, summary) if check_static else ""
         result.metadata["scenario"] = {"name": sc.name, "source": str(sc.source), "data": sc.data}
         wall = time.perf_counter() - start
