@@ -4,7 +4,7 @@ engine (``engine``), the compiled kernels, the right-hand side (``loop``), the r
 
 from .engine import Engine, PinocchioEngine
 from .equilibrium import closed_loop_equilibrium
-from .integrate import initial_state, simulate
+from .integrate import closed_loop_poles, initial_state, simulate
 from .loop import ClosedLoop, is_diverged, loop_constants
 
 __all__ = [
@@ -12,6 +12,7 @@ __all__ = [
     "Engine",
     "PinocchioEngine",
     "closed_loop_equilibrium",
+    "closed_loop_poles",
     "initial_state",
     "is_diverged",
     "loop_constants",

@@ -102,6 +102,57 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
     return np.concatenate([q, np.zeros(plant.nq)])
 
 
+def poles_of(loop: ClosedLoop, t: float, x: Array, *, central: bool = True) -> Array:
+    """Eigenvalues [1/s] of the loop linearised at (t [s], x), shape (2 n,), sorted by real
+    part (fastest first): of :meth:`ClosedLoop.central_jacobian` (default) or of the
+    integrator's forward-difference :meth:`ClosedLoop.jacobian`."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    jac = loop.central_jacobian(t, x) if central else loop.jacobian(t, x)
+    w = np.linalg.eigvals(jac)
+    return w[np.lexsort((w.imag, w.real))]
+
+
+def closed_loop_poles(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    x0: Array | None = None,
+    t: float = 0.0,
+    *,
+    central: bool = True,
+) -> Array:
+    """The closed loop's poles [1/s] at rest before the motion: the eigenvalues of df/dx of
+    x' = f(t, x) at (t, x0), sorted by real part (the fastest, most negative, first), shape (2 n,).
+
+    The fastest pole is the macro PD acting through the rigid model's inertia on joints whose
+    own inertia in the flexible plant is small (docs/method.md); a rotor inertia on the macro
+    joints (``armature``) slows it.
+
+    Args:
+        plant: the actual robot.
+        controller: the controller, built on the nominal robot.
+        x0: the state [q; q'] to linearise at, shape (2 n,) (default :func:`initial_state`, the
+            rest state at t = 0).
+        t: the time [s] of the linearisation (the path is at rest at t = 0).
+        central: central differences (default) or the integrator's forward differences.
+    """
+    t = _number(t, "t", "[s]")
+    x = initial_state(plant, controller) if x0 is None else check_state(x0, plant)
+    return poles_of(ClosedLoop(plant, controller, controller.path), t, x, central=central)
+
+
+def pole_summary(poles: Array) -> dict[str, float | int]:
+    """The run's diagnostics of its poles [1/s]: the fastest pole's real part (the most
+    negative), the slowest's (the largest) and how many have a positive real part (above a
+    rounding tolerance of 1e-9 times the fastest pole's magnitude)."""
+    re = np.real(poles)
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(poles)))) if poles.size else 0.0
+    return {
+        "fastest_real_1_per_s": float(re.min()) if re.size else math.nan,
+        "slowest_real_1_per_s": float(re.max()) if re.size else math.nan,
+        "positive_real_count": int(np.count_nonzero(re > tol)),
+    }
+
+
 @one_blas_thread
 def simulate(
     plant: FlexibleRobot,
@@ -226,6 +277,9 @@ def simulate(
             "t_final": t_final,
         }
     )
+    # the loop linearised at the run's start (the rest state before the motion by default); after
+    # the integration's own statistics, so that rhs_evaluations counts the integration only
+    result.metadata["closed_loop_poles"] = {"t_s": t0, **pole_summary(poles_of(loop, t0, x0))}
     return result
 
 

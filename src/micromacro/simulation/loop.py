@@ -368,6 +368,20 @@ class ClosedLoop:
             jac[:, i] = (self(t, xi) - f0) / step
         return jac
 
+    def central_jacobian(self, t: float, x: Array) -> Array:
+        """df/dx by central differences with the step of :meth:`jacobian` (error O(step^2)
+        instead of O(step)), shape (2 n, 2 n): for the closed loop's poles, not the integrator
+        (it costs twice the evaluations)."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        jac = np.empty((x.size, x.size))
+        for i in range(x.size):
+            step = _JAC_STEP * max(1.0, abs(x[i]))
+            xp, xm = x.copy(), x.copy()
+            xp[i] += step
+            xm[i] -= step
+            jac[:, i] = (self(t, xp) - self(t, xm)) / (2.0 * step)
+        return jac
+
 
 def is_diverged(x: object) -> bool:
     """True when ``x`` = [q; q'] (shape (2 n,)) is a diverged state as the loop's kernels define
