@@ -1,6 +1,7 @@
 """What a flexible robot is made of, as a JSON-ready dict (what ``micromacro inspect`` prints):
 its coordinates, links and masses, flexible links (modes, segments, stiffness), natural
-frequencies, gravity sag at the neutral configuration, actuators and end-effector."""
+frequencies, gravity sag at the neutral configuration, actuators (with their rotor inertia) and
+end-effector."""
 
 from __future__ import annotations
 
@@ -100,7 +101,14 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
         lim = j.find("limit") if j is not None else None
         drives = [robot.coordinate_names[i] for i in np.flatnonzero(robot.actuation_matrix[:, k])]
         effort = lim.get("effort") if lim is not None else None
-        actuators.append({"name": name, "drives": drives, "effort_limit": None if effort is None else float(effort)})
+        actuators.append(
+            {
+                "name": name,
+                "drives": drives,
+                "effort_limit": None if effort is None else float(effort),
+                "rotor_inertia_kg_m2": float(robot.armature.get(name, 0.0)),  # reflected to the joint side
+            }
+        )
     return {
         "robot": robot.name,
         "source": robot.source_path,
