@@ -44,7 +44,7 @@ def torques(
     controller: ConstraintController, t: float, q: Array, v: Array, delta: Array, ddelta: Array
 ) -> tuple[Array, Array, Array, Array]:
     """(tau [N m] in actuator order, U, C, M') at (t, q, v) with the measured (delta, delta'),
-    eqs. (6)-(17) in numpy."""
+    eqs. (6)-(17) in numpy, tau clipped to the config's torque limits (U, C: the clipped values)."""
     ctrl, nom = controller, controller.nominal
     ax, r1, r2, u_idx, c_idx, p = ctrl.ax, ctrl.r1, ctrl.r2, ctrl.u_idx, ctrl.c_idx, ctrl.p
     b = nom.actuation_matrix
@@ -73,7 +73,9 @@ def torques(
     tau = np.empty(len(u_idx) + p)
     tau[u_idx] = u
     tau[c_idx] = c
-    return tau, u, c, m_prime
+    lim = np.inf if ctrl.config.torque_limits is None else np.array(ctrl.config.torque_limits, float)
+    tau = np.clip(tau, -lim, lim)  # the actuators' torque limits, after the law
+    return tau, tau[u_idx], tau[c_idx], m_prime
 
 
 def measure(loop: ClosedLoop, t: float, q: Array, v: Array) -> tuple[Array, Array]:

@@ -91,6 +91,10 @@ class ControllerConfig:
         reach_ratio: stop when the desired end-effector point is farther from the macro tip than
             this fraction of the micro arm's reach (the sum of its link lengths).
         reference_grid: grid intervals of the rigid reference.
+        torque_limits: the actuators' torque limits [N m], one per actuator (column of B, in
+            actuator order), each > 0 (``math.inf``: that actuator unlimited); tau = [U; C] is
+            clamped to +-them after the law (:func:`micromacro.control.law.saturate`). ``None``:
+            no limits.
     """
 
     constraint_joints: tuple[str, ...] = ("joint3", "joint4")
@@ -104,6 +108,7 @@ class ControllerConfig:
     singularity_ratio: float = 0.05
     reach_ratio: float = 0.97
     reference_grid: int = 200
+    torque_limits: tuple[float, ...] | None = None
 
     def to_dict(self) -> dict[str, object]:
         """The settings as plain JSON values (lists, dicts); :meth:`from_dict` inverts it."""
@@ -119,6 +124,9 @@ class ControllerConfig:
             "singularity_ratio": self.singularity_ratio,
             "reach_ratio": self.reach_ratio,
             "reference_grid": self.reference_grid,
+            "torque_limits": None
+            if self.torque_limits is None
+            else [None if math.isinf(v) else v for v in self.torque_limits],  # JSON has no inf: null
         }
 
     @classmethod
@@ -174,11 +182,27 @@ def check_setting(name: str, value: object, where: str | None = None) -> object:
             return as_float(value, where, lo=0.0, hi=1.0, lo_open=True)
         if name == "reference_grid":
             return as_int(value, where, lo=2)
+        if name == "torque_limits":
+            return None if value is None else _limits(value, where)
     except ParameterError as e:
         raise ControlError(str(e), setting=name, value=value) from None
     if name not in _FIELDS:
         raise ControlError(f"unknown controller setting {name!r}; valid: {', '.join(sorted(_FIELDS))}", setting=name)
     return value
+
+
+def _limits(value: object, where: str) -> tuple[float, ...]:
+    """Torque limits [N m] as a tuple of floats > 0 (``inf`` or ``None``: unlimited), or ParameterError."""
+    expected = "a list of numbers > 0 [N m], one per actuator (inf or null: unlimited)"
+    if isinstance(value, str | bytes | Mapping) or not isinstance(value, list | tuple):
+        raise ParameterError(f"{where} must be {expected}, got {shown(value)}")
+    out = []
+    for v in value:
+        v = math.inf if v is None else v
+        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:  # NaN fails > 0
+            raise ParameterError(f"{where} must be {expected}, got {shown(value)}")
+        out.append(float(v))
+    return tuple(out)
 
 
 def _validated(d: Mapping[str, object]) -> dict[str, object]:

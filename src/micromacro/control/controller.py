@@ -140,6 +140,16 @@ class ConstraintController:
         self.micro_reach = self._micro_reach()
         self.reach_limit = config.reach_ratio * self.micro_reach
         self._u, self._c = _index(self.u_idx), _index(self.c_idx)  # tau[_u] = U, tau[_c] = C
+        if config.torque_limits is not None and len(config.torque_limits) != m:
+            raise ControlError(
+                f"torque_limits has {len(config.torque_limits)} values for {m} actuators "
+                f"({', '.join(nominal.actuator_names)}): one per actuator [N m]",
+                setting="torque_limits",
+                value=config.torque_limits,
+            )
+        limits = np.full(m, np.inf) if config.torque_limits is None else np.array(config.torque_limits, float)
+        limits.setflags(write=False)
+        self.torque_limits = limits  # [N m] (m,), +inf: unlimited
 
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
@@ -224,7 +234,8 @@ class ConstraintController:
             ddelta: its rate [m/s], shape (p,).
 
         Returns:
-            (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,).
+            (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,): the torques
+            after the actuators' limits (``config.torque_limits``, :func:`micromacro.control.law.saturate`).
         """
         nom = self.nominal
         terms = nom.dynamics_terms(q, v)
@@ -236,13 +247,22 @@ class ConstraintController:
         )
         if m_prime is None:
             raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")
-        return self.actuator_torques(u, c), u, c, m_prime
+        tau = self.actuator_torques(u, c)
+        law.saturate(tau, self.torque_limits)  # the effort limits, as the closed loop applies them
+        return tau, tau[self._u], tau[self._c], m_prime
 
     def actuator_torques(self, u: Array, c: Array) -> Array:
         """tau = [U; C] (4) in actuator order [N m], shape (m,), from U (m - p,) and C (p,)."""
         tau = np.empty(len(self.u_idx) + self.p)
         tau[self._u] = u
         tau[self._c] = c
+        return tau
+
+    def actuator_torques_series(self, u: Array, c: Array) -> Array:
+        """tau = [U; C] in actuator order [N m], shape (N, m), from U (N, m - p) and C (N, p)."""
+        tau = np.empty((u.shape[0], len(self.u_idx) + self.p))
+        tau[:, self._u] = u
+        tau[:, self._c] = c
         return tau
 
     def _micro_reach(self) -> float:

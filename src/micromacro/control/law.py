@@ -251,6 +251,19 @@ def constraint_torques(mw_h: Array, g: Array, b22inv: Array, c: Array) -> None:
 
 
 @njit
+def saturate(tau: Array, limit: Array) -> None:
+    """Clamp the actuator torques tau = [U; C] (m,) [N m] in place to [-limit, limit] (m,) [N m],
+    the actuators' effort limits (+inf: none). Applied after the law, before eq. (1): the
+    torques the plant receives. A value within its limit is left bit for bit; NaN stays NaN."""
+    for j in range(tau.shape[0]):
+        lim = limit[j]
+        if tau[j] > lim:
+            tau[j] = lim
+        elif tau[j] < -lim:
+            tau[j] = -lim
+
+
+@njit
 def constraint_law(
     m: Array,
     h: Array,

@@ -15,6 +15,40 @@ from .schema import ARRAYS, read_result, write_result
 Array = NDArray[np.float64]
 
 
+def torque_record(
+    t: Array,
+    tau: Array,
+    limits: Array,
+    output_dt: float,
+    motion_time: float,
+    actuators: list[str],
+) -> dict[str, object]:
+    """The torque metadata of a run: per actuator (in actuator order) its limit [N m] (null:
+    unlimited), the peak |tau| [N m] over the run, the time at its limit [s] (samples at the
+    limit times ``output_dt``) and the fraction of the motion 0 <= t <= ``motion_time`` [s] at
+    its limit (samples at the limit over the samples in that window; null when unlimited;
+    ``saturated_fraction`` null as a whole when no actuator is limited).
+
+    Args:
+        t: output times [s], shape (N,); tau: the applied torques [N m], shape (N, m).
+        limits: [N m], shape (m,), +inf unlimited; output_dt: the output step [s].
+    """
+    limited = np.isfinite(limits)
+    at_limit = np.abs(tau) >= np.where(limited, limits, np.inf)  # the clamp writes the limit exactly
+    window = (t >= 0.0) & (t <= motion_time)
+    n_window = max(int(window.sum()), 1)
+    per = [(int(at_limit[:, j].sum()), int(at_limit[window, j].sum())) for j in range(tau.shape[1])]
+    return {
+        "actuators": list(actuators),
+        "limit": [float(v) if ok else None for v, ok in zip(limits, limited, strict=True)],
+        "peak": [float(v) for v in (np.abs(tau).max(axis=0) if len(tau) else np.zeros(tau.shape[1]))],
+        "saturated_s": [k * output_dt if ok else None for (k, _), ok in zip(per, limited, strict=True)],
+        "saturated_fraction": [w / n_window if ok else None for (_, w), ok in zip(per, limited, strict=True)]
+        if limited.any()
+        else None,
+    }
+
+
 @dataclass(repr=False)
 class SimulationResult:
     """A closed-loop run (python-control's TimeResponseData in spirit).
@@ -22,7 +56,9 @@ class SimulationResult:
     Attributes (N output times, n coordinates, p constrained axes):
         t: times [s], shape (N,).
         q, v: coordinates [rad, m] and rates, shape (N, n).
-        U: macro torques [N m], shape (N, m - p); C: constraint torques [N m], shape (N, p).
+        U: macro torques [N m], shape (N, m - p); C: constraint torques [N m], shape (N, p): as
+            applied, after the actuators' torque limits (``metadata["torque"]``: limits, peaks,
+            time saturated, :func:`torque_record`).
         delta, ddelta: path error [m] and its rate [m/s] on the constrained axes, shape (N, p).
         ee: end-effector position [m], shape (N, 3); desired: p_d(t), shape (N, 3).
         macro_tip: the macro tip (first micro joint) [m], shape (N, 3).
@@ -62,14 +98,20 @@ class SimulationResult:
         """Distance [m] between the macro tip and its rigid-link position, shape (N,)."""
         return np.linalg.norm(self.macro_tip - self.macro_tip_rigid, axis=1)
 
-    def summary(self) -> dict[str, float]:
-        """Peak and final end-effector error [m], peak macro-tip deviation [m], min sigma(Mtilde)."""
+    def summary(self) -> dict[str, object]:
+        """Peak and final end-effector error [m], peak macro-tip deviation [m], min sigma(Mtilde);
+        per actuator the peak |torque| [N m] and the fraction of the motion at its limit (null
+        without limits; both null when the metadata has no torque record)."""
+        torque = self.metadata.get("torque")
+        torque = torque if isinstance(torque, dict) else {}
         return {
             "peak_error_m": float(self.error.max()),
             "final_error_m": float(self.error[-1]),
             "peak_macro_deviation_m": float(self.macro_deviation.max()),
             "min_Mtilde_singular_value": float(self.mtilde_sigma_min.min()),
             "max_reach_fraction": float(self.reach_fraction.max()),
+            "peak_torque": torque.get("peak"),
+            "saturated_fraction": torque.get("saturated_fraction"),
             "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
         }
 

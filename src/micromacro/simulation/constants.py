@@ -99,6 +99,7 @@ TABLE: tuple[Entry, ...] = (
     Entry("C_IDX", INTS, ("p",), "the C actuators"),
     Entry("MACRO", INTS, ("m - p",), "the macro joints in the rigid model (one U actuator each)"),
     Entry("PATH", FLOATS, ("n_path",), "the path's parameters for micromacro.control.paths.path_rows"),
+    Entry("TAU_LIMIT", FLOATS, ("m",), "the actuators' torque limits, tau clamped to +-them (+inf: none) [N m]"),
     # prepare()'s output (work)
     Entry("Q_PLANT", "work", ("nv_plant",), "P_plant q: the plant's segment-joint angles [rad]"),
     Entry("V_PLANT", "work", ("nv_plant",), "P_plant q' [rad/s]"),
@@ -109,8 +110,8 @@ TABLE: tuple[Entry, ...] = (
     Entry("ACC", "work", ("nr",), "the macro law's acceleration q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')"),
     Entry("PATH_ROWS", "work", ("3", "3"), "p_d, p_d', p_d'' at t [m, m/s, m/s^2] (compiled paths)"),
     # closed_loop()'s diagnostics (aux)
-    Entry("U", "aux", ("m - p",), "the macro torques U [N m]"),
-    Entry("C", "aux", ("p",), "the constraint torques C (13) [N m]"),
+    Entry("U", "aux", ("m - p",), "the macro torques U as applied (after the torque limits) [N m]"),
+    Entry("C", "aux", ("p",), "the constraint torques C (13) as applied (after the torque limits) [N m]"),
     Entry("M_PRIME", "aux", ("p", "p"), "M' (12)"),
     Entry("DELTA", "aux", ("p",), "the measured path error delta (2) [m]"),
     Entry("DDELTA", "aux", ("p",), "its rate [m/s]"),
@@ -127,7 +128,7 @@ TABLE: tuple[Entry, ...] = (
     Entry("EDOT", "ws", ("p",), "Edot = p_d'' (8) [m/s^2]"),
     Entry("W", "ws", ("p",), "w = -kv delta' - kp delta (14) [m/s^2]"),
     Entry("MW_H", "ws", ("p",), "M' w + h' (12), (13) [N m]"),
-    Entry("TAU", "ws", ("m",), "tau = [U; C] in actuator order [N m]"),
+    Entry("TAU", "ws", ("m",), "tau = [U; C] in actuator order, saturated at TAU_LIMIT [N m]"),
     Entry("TMP", "ws", ("n * max(nv_plant, nv_nom)",), "P^T M_full (n, nv), the projection's workspace"),
 )
 

@@ -21,7 +21,7 @@ from ..exceptions import (
     StateError,
 )
 from ..model.robot import FlexibleRobot
-from ..results.result import SimulationResult
+from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_path, describe_robot
 from ..threads import one_blas_thread
 from .equilibrium import closed_loop_equilibrium
@@ -224,6 +224,14 @@ def simulate(
             },
             "wall_s": wall,
             "t_final": t_final,
+            "torque": torque_record(
+                result.t,
+                controller.actuator_torques_series(result.U, result.C),
+                controller.torque_limits,
+                output_dt,
+                path.motion_time,
+                controller.nominal.actuator_names,
+            ),
         }
     )
     return result

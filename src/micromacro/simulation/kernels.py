@@ -239,12 +239,17 @@ def closed_loop(
     ):  # C (13), (17) with M' (12), Mtilde (10), w (14)
         return MTILDE_SINGULAR
 
-    # (1): M_plant q'' = B tau - h_plant, tau = [U; C] in actuator order
+    # (1): M_plant q'' = B tau - h_plant, tau = [U; C] in actuator order, clamped to the torque limits
     tau, u_idx, c_idx = floats1(buf, ci, S.TAU), ints1(ci, S.U_IDX), ints1(ci, S.C_IDX)
     for i in range(nu):
         tau[u_idx[i]] = u[i]
     for r in range(p):
         tau[c_idx[r]] = c[r]
+    law.saturate(tau, floats1(cf, ci, S.TAU_LIMIT))  # the actuators' effort limits: the torques applied
+    for i in range(nu):  # U and C as applied (the loop's diagnostics, the result's records)
+        u[i] = tau[u_idx[i]]
+    for r in range(p):
+        c[r] = tau[c_idx[r]]
     b = floats2(cf, ci, S.B_MAT)
     for i in range(n):
         s = -hp[i]

@@ -137,6 +137,7 @@ def loop_constants(
             "C_IDX": controller.c_idx,
             "MACRO": macro_law.macro,
             "PATH": params,
+            "TAU_LIMIT": controller.torque_limits,
         }
     )
 

@@ -7,7 +7,13 @@ shipped files, edit it, and pass its path wherever a case name is accepted.
 Parameters a sweep can vary (:data:`Scenario.parameter_names`): ``payload_mass`` [kg],
 ``<link>_length`` [m] and ``<link>_EI`` [N m^2] of the actual plant, ``damping`` [-] (every
 flexible link's modal damping ratio), the error gains ``kp`` [1/s^2], ``kv`` [1/s], the macro gains
-``macro_kp``, ``macro_kd``, and the path's ``motion_time`` [s] (w = pi / motion_time).
+``macro_kp``, ``macro_kd``, the path's ``motion_time`` [s] (w = pi / motion_time) and the torque
+limits' ``torque_scale`` [-] (of ``[limits]``).
+
+``[limits]``: ``torque = "none"`` (the default: no limits), ``"urdf"`` (the actuated joints'
+``<limit effort>``) or a table ``{joint1 = 500.0, ...}`` [N m] (actuators not named: unlimited);
+``torque_scale`` [-] multiplies them (default 1). The actuators' torques tau = [U; C] are clamped to
+the limits after the law (:func:`micromacro.control.law.saturate`).
 """
 
 from __future__ import annotations
@@ -75,7 +81,9 @@ KEYS: dict[str, tuple[str, ...]] = {
     ),
     "integrator": ("method", "rtol", "atol"),
     "rest": ("settle", "velocity", "max_settle"),
+    "limits": ("torque", "torque_scale"),
 }
+TORQUE_SOURCES = ("none", "urdf")  # [limits] torque: no limits, the URDF's efforts, or a table [N m]
 EXPECTATIONS = (Status.OK, Status.INFEASIBLE)  # what a scenario file may expect (``expect = ...``)
 METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")  # solve_ivp's methods ([integrator] method)
 # the settings of [controller] that are ControllerConfig's own (checked there): scenario key -> setting
@@ -112,6 +120,46 @@ def _atol(value: object, where: str) -> float | tuple[float, float]:
             name=where,
             value=value,
         ) from None
+
+
+def _torque_limits(value: object, where: str) -> str | dict[str, float]:
+    """``[limits] torque``: "none", "urdf" or a table joint = limit (each a finite number > 0 [N m])."""
+    if isinstance(value, str):
+        return as_choice(value, where, TORQUE_SOURCES)
+    if isinstance(value, dict):
+        return as_float_map(value, where, lo=0.0, lo_open=True, unit="[N m]")
+    raise ParameterError(
+        f'{where} must be "none", "urdf" or a table joint = limit [N m] (each > 0), got {shown(value)}',
+        name=where,
+        value=value,
+    )
+
+
+def urdf_efforts(robot: FlexibleRobot) -> dict[str, float]:
+    """The ``<limit effort>`` [N m] of the robot's actuated joints (its actuators), from its URDF.
+
+    Raises:
+        ParameterError: one line naming the first actuated joint with no, a zero or a bad effort.
+    """
+    joints = {j.get("name"): j for j in parse_urdf(robot.source_xml).getroot().findall("joint")}
+    out: dict[str, float] = {}
+    for name in robot.actuator_names:
+        joint = joints.get(name)
+        limit = joint.find("limit") if joint is not None else None
+        text = limit.get("effort") if limit is not None else None
+        try:
+            effort = float(text) if text is not None else 0.0
+        except ValueError:
+            effort = math.nan
+        if not (effort > 0 and math.isfinite(effort)):
+            raise ParameterError(
+                f'[limits] torque = "urdf": actuated joint {name!r} has no positive finite <limit effort> in '
+                f"the URDF (got {text!r}); give the limits as a table joint = limit [N m]",
+                name="[limits] torque",
+                value=text,
+            )
+        out[name] = effort
+    return out
 
 
 def _controller_value(key: str) -> Callable[[object, str], object]:
@@ -157,6 +205,8 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("rest", "settle"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
     ("rest", "velocity"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[rad/s, m/s]"),
     ("rest", "max_settle"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
+    ("limits", "torque"): _torque_limits,
+    ("limits", "torque_scale"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[-]"),
 }
 PAPER_CASES = (
     "nominal",
@@ -372,7 +422,7 @@ class Scenario:
             parents = {j.find("parent").get("link") for j in root.findall("joint") if j.get("type") != "fixed"}  # type: ignore[union-attr]
             links = [lk.get("name", "") for lk in root.findall("link") if lk.get("name") in parents]
             flex = list(read_flexible(tree))
-        names = ["payload_mass", "damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time"]
+        names = ["payload_mass", "damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time", "torque_scale"]
         names += [f"{lk}_length" for lk in links] + [f"{lk}_EI" for lk in flex]
         return names
 
@@ -401,6 +451,12 @@ class Scenario:
                         f"motion_time must be > 0 [s], got {value}", scenario=self.name, key="motion_time"
                     )
                 path["w_over_pi"] = 1.0 / value  # type: ignore[index]
+            elif name == "torque_scale":
+                if not value > 0:
+                    raise ScenarioError(
+                        f"torque_scale must be > 0 [-], got {value}", scenario=self.name, key="torque_scale"
+                    )
+                data.setdefault("limits", {})["torque_scale"] = value  # type: ignore[index]
             elif name.endswith("_length"):
                 plant.setdefault("lengths", {})[name[: -len("_length")]] = value  # type: ignore[union-attr]
             elif name.endswith("_EI"):
@@ -454,7 +510,41 @@ class Scenario:
             f"{self.source}: unknown path type {kind!r}; valid: arc, line", scenario=str(self.source), key="path.type"
         )
 
-    def controller_config(self) -> ControllerConfig:
+    def torque_limits(self, nominal: FlexibleRobot) -> tuple[float, ...] | None:
+        """The actuators' torque limits [N m] of ``[limits]`` in actuator order (inf: unlimited;
+        a table's missing actuators are unlimited), times ``torque_scale``; ``None`` without limits
+        (``torque = "none"``, the default).
+
+        Raises:
+            ScenarioError: one line naming ``[limits] torque``: a joint of the table that is no
+                actuator, or (``"urdf"``) an actuated joint without a positive effort.
+        """
+        src, key = str(self.source), "limits.torque"
+        torque = self.value("limits", "torque", "none")
+        scale = float(self.value("limits", "torque_scale", 1.0))  # type: ignore[arg-type]
+        if torque == "none":
+            return None
+        names = nominal.actuator_names
+        if torque == "urdf":
+            try:
+                table = urdf_efforts(nominal)
+            except ParameterError as e:
+                raise ScenarioError(f"{self.source}: {e}", scenario=src, key=key) from None
+        else:
+            table = dict(torque)  # type: ignore[call-overload]
+            unknown = [j for j in table if j not in names]
+            if unknown:
+                raise ScenarioError(
+                    f"{self.source}: [limits] torque names {unknown[0]!r}, not an actuated joint; "
+                    f"valid: {', '.join(names)}",
+                    scenario=src,
+                    key=key,
+                )
+        return tuple(scale * table[j] if j in table else math.inf for j in names)
+
+    def controller_config(self, nominal: FlexibleRobot | None = None) -> ControllerConfig:
+        """The controller's settings of ``[controller]``, with the torque limits of ``[limits]``
+        when ``nominal`` (the robot they name the actuators of) is given."""
         v = self.value
         cfg = ControllerConfig(
             error_gains=ErrorGains(kp=v("controller", "kp", 100.0), kv=v("controller", "kv", 20.0)),  # type: ignore[arg-type]
@@ -464,7 +554,9 @@ class Scenario:
             cfg = cfg.replace(micro_angles=[math.radians(a) for a in v("controller", "micro_angles_deg")])  # type: ignore[union-attr]
         keys = ("constraint_joints", "axes", "measurement", "sag_correction", "singularity_ratio", "reference_grid")
         c = self.section("controller")
-        return cfg.replace(**{key: v("controller", key) for key in keys if key in c})
+        cfg = cfg.replace(**{key: v("controller", key) for key in keys if key in c})
+        limits = None if nominal is None else self.torque_limits(nominal)
+        return cfg if limits is None else cfg.replace(torque_limits=limits)
 
     def integrator(self) -> dict[str, object]:
         i = self.section("integrator")
@@ -474,7 +566,7 @@ class Scenario:
         """(plant, nominal, controller)."""
         nominal = self.nominal_robot()
         plant = self.plant_robot(nominal)
-        controller = ConstraintController(nominal, self.path(), self.controller_config())
+        controller = ConstraintController(nominal, self.path(), self.controller_config(nominal))
         return plant, nominal, controller
 
 
@@ -490,7 +582,8 @@ class Outcome:
             static-equilibrium cross-check that failed (``rest_mismatch_m`` is then NaN), else "".
         result: the final run (compensated when the case compensates).
         summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
-            static_final_error_m, rest_mismatch_m).
+            static_final_error_m, rest_mismatch_m; peak_torque [N m] and saturated_fraction per
+            actuator, the latter null without [limits]).
         runs: every run of the procedure, by stage.
     """
 
@@ -498,7 +591,7 @@ class Outcome:
     status: Status
     message: str = ""
     result: SimulationResult | None = None
-    summary: dict[str, float] = field(default_factory=dict)
+    summary: dict[str, object] = field(default_factory=dict)
     runs: dict[str, SimulationResult] = field(default_factory=dict)
     wall_s: float = 0.0
 
@@ -512,7 +605,7 @@ class Outcome:
 
 
 def _rest_check(
-    plant: FlexibleRobot, controller: ConstraintController, result: SimulationResult, summary: dict[str, float]
+    plant: FlexibleRobot, controller: ConstraintController, result: SimulationResult, summary: dict[str, object]
 ) -> str:
     """The cross-check of the simulated rest state against the closed loop's static equilibrium
     (:func:`closed_loop_equilibrium`): writes ``static_final_error_m`` and ``rest_mismatch_m``
@@ -551,7 +644,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     try:
         plant, _, controller = sc.build()
         comp_kind = sc.data.get("compensation", "none")
-        summary: dict[str, float] = {}
+        summary: dict[str, object] = {}
         if comp_kind == "none":
             result = run_to_rest(plant, controller, **rest_opts)  # type: ignore[arg-type]
             runs = {"uncompensated": result}

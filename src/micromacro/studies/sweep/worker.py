@@ -132,7 +132,7 @@ def _cached_scenario_class() -> type:
             controller = _cached(
                 "controller",
                 _model_key(self, _NOT_CONTROLLER),
-                lambda: ConstraintController(nominal, self.path(), self.controller_config()),
+                lambda: ConstraintController(nominal, self.path(), self.controller_config(nominal)),
             )
             return plant, nominal, controller
 

@@ -1,0 +1,206 @@
+"""The actuators' torque limits: tau = [U; C] clamped after the law (:func:`micromacro.control.law.saturate`),
+in the compiled loop and the public ``ConstraintController.torques`` alike, the records of the time
+at the limits, and the ``[limits]`` section of a scenario.
+
+fig6a, unlimited, to motion_time + 1 s: peaks of about 775, 336, 49 and 24 N m (joint1..joint4), the
+holding torque at rest 738 N m on joint1: a limit below the rest torque leaves no rest state, so the
+binding limits here sit between the rest and the peak torques.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import oracle
+import pytest
+
+from micromacro.control.config import ControllerConfig
+from micromacro.control.controller import ConstraintController
+from micromacro.exceptions import ControlError, ScenarioError
+from micromacro.model.robot import FlexibleRobot
+from micromacro.model.urdf import parse_urdf
+from micromacro.results.result import SimulationResult
+from micromacro.simulation.integrate import simulate
+from micromacro.simulation.loop import ClosedLoop
+from micromacro.studies.scenarios import Scenario, models_dir
+
+INF = math.inf
+BINDING = (765.0, INF, 47.0, INF)  # [N m] joint1 and joint3 below their unlimited peaks, above their rest torques
+FAR = (1e6, 1e6, 1e6, 1e6)  # [N m] far beyond any torque of the run
+REL = 1e-9  # relative tolerance of "at or below the limit"
+
+
+@dataclasses.dataclass
+class Fig6a:
+    plant: FlexibleRobot
+    nominal: FlexibleRobot
+    controller: ConstraintController
+    t_final: float
+
+    def limited(self, limits: tuple[float, ...] | None) -> ConstraintController:
+        c = self.controller
+        return ConstraintController(self.nominal, c.path, c.config.replace(torque_limits=limits), reference=c.reference)
+
+    def run(self, limits: tuple[float, ...] | None) -> SimulationResult:
+        return simulate(self.plant, self.limited(limits), t_final=self.t_final)
+
+
+@pytest.fixture(scope="module")
+def fig6a() -> Fig6a:
+    plant, nominal, controller = Scenario.load("fig6a").build()
+    return Fig6a(plant, nominal, controller, controller.path.motion_time + 1.0)
+
+
+@pytest.fixture(scope="module")
+def unlimited(fig6a: Fig6a) -> SimulationResult:
+    return fig6a.run(None)
+
+
+def _tau(ctrl: ConstraintController, r: SimulationResult) -> np.ndarray:
+    return ctrl.actuator_torques_series(r.U, r.C)
+
+
+def test_binding_limit_holds_and_is_recorded(fig6a: Fig6a, unlimited: SimulationResult) -> None:
+    """Limits below the unlimited peaks: the recorded (applied) torques never exceed them, the
+    limited actuators reach them, and the recorded time at the limit is the count of samples at
+    the limit times the output step (within one step)."""
+    peaks = np.array(unlimited.metadata["torque"]["peak"])  # type: ignore[index]
+    limits = np.array(BINDING)
+    assert np.all(limits[np.isfinite(limits)] < peaks[np.isfinite(limits)])  # the limits bind
+    r = fig6a.run(BINDING)
+    tau = _tau(fig6a.controller, r)
+    assert np.all(np.abs(tau) <= limits * (1 + REL))
+    rec = r.metadata["torque"]
+    dt = float(r.t[1] - r.t[0])
+    motion = (r.t >= 0.0) & (r.t <= fig6a.controller.path.motion_time)
+    for j, lim in enumerate(BINDING):
+        if math.isinf(lim):
+            assert rec["limit"][j] is None and rec["saturated_s"][j] is None  # type: ignore[index]
+            assert rec["saturated_fraction"][j] is None  # type: ignore[index]
+            continue
+        at = np.abs(tau[:, j]) >= lim * (1 - REL)
+        assert rec["limit"][j] == lim and rec["peak"][j] == pytest.approx(lim, rel=REL)  # type: ignore[index]
+        assert at.sum() > 5  # held at the limit for a while, not one sample
+        assert abs(rec["saturated_s"][j] - at.sum() * dt) <= dt  # type: ignore[index]
+        assert rec["saturated_fraction"][j] == pytest.approx(at[motion].sum() / motion.sum(), abs=1.0 / motion.sum())  # type: ignore[index]
+    s = r.summary()
+    assert s["peak_torque"] == rec["peak"] and s["saturated_fraction"] == rec["saturated_fraction"]  # type: ignore[index]
+
+
+def test_far_limit_is_bit_identical(fig6a: Fig6a, unlimited: SimulationResult) -> None:
+    """Limits far beyond every torque leave the run unchanged bit for bit (q, U, C)."""
+    r = fig6a.run(FAR)
+    for name in ("q", "v", "U", "C"):
+        assert np.array_equal(getattr(r, name), getattr(unlimited, name)), name
+    assert r.metadata["torque"]["saturated_s"] == [0.0] * 4  # type: ignore[index]
+    assert unlimited.metadata["torque"]["saturated_fraction"] is None  # type: ignore[index]
+    assert unlimited.summary()["saturated_fraction"] is None
+    assert len(unlimited.summary()["peak_torque"]) == 4  # type: ignore[arg-type]
+
+
+def test_public_torques_clamp_as_the_loop(fig6a: Fig6a, unlimited: SimulationResult) -> None:
+    """ConstraintController.torques, the compiled loop's U, C and the numpy oracle (np.clip) agree
+    on states of the unlimited run where the limits bind."""
+    ctrl = fig6a.limited((700.0, 300.0, 40.0, 20.0))
+    loop = ClosedLoop(fig6a.plant, ctrl, ctrl.path)
+    n, lim = loop.n, ctrl.torque_limits
+    clamped = 0
+    for i in range(0, len(unlimited.t), 37):
+        t, x = float(unlimited.t[i]), np.concatenate([unlimited.q[i], unlimited.v[i]])
+        loop.evaluate(t, x, diagnose=False)
+        delta, ddelta = oracle.measure(loop, t, x[:n], x[n:])
+        tau, u, c, _ = ctrl.torques(t, x[:n], x[n:], delta, ddelta)
+        tau_ref, u_ref, c_ref, _ = oracle.torques(ctrl, t, x[:n], x[n:], delta, ddelta)
+        assert np.all(np.abs(tau) <= lim)
+        np.testing.assert_allclose(tau, tau_ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.concatenate([u, c]), np.concatenate([u_ref, c_ref]), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.concatenate([loop.U, loop.C]), np.concatenate([u, c]), rtol=1e-9, atol=1e-9)
+        clamped += int(np.sum(np.abs(tau) == lim))
+    assert clamped > 0  # some samples really were clamped
+
+
+def _scenario(tmp_path: Path, limits: dict[str, object]) -> Scenario:
+    data = tomllib.loads((models_dir() / "fig6a.toml").read_text())
+    data["limits"] = limits
+    return Scenario(name="fig6a-limits", data=data, source=models_dir() / "fig6a.toml")
+
+
+def test_urdf_limits_of_the_shipped_robot(fig6a: Fig6a, tmp_path: Path) -> None:
+    """torque = "urdf" gives the shipped URDF's efforts (read here from the file), times torque_scale."""
+    root = parse_urdf(str(models_dir() / "micro_macro_4link.urdf")).getroot()
+    efforts = {}
+    for joint in root.findall("joint"):
+        limit = joint.find("limit")
+        if limit is not None:
+            efforts[joint.get("name")] = float(limit.get("effort", "nan"))
+    want = tuple(efforts[j] for j in fig6a.nominal.actuator_names)
+    assert _scenario(tmp_path, {"torque": "urdf"}).torque_limits(fig6a.nominal) == want
+    half = _scenario(tmp_path, {"torque": "urdf", "torque_scale": 0.5}).torque_limits(fig6a.nominal)
+    assert half == tuple(0.5 * e for e in want)
+    assert _scenario(tmp_path, {}).torque_limits(fig6a.nominal) is None
+    assert _scenario(tmp_path, {"torque": "none"}).torque_limits(fig6a.nominal) is None
+    table = _scenario(tmp_path, {"torque": {"joint3": 40.0}}).torque_limits(fig6a.nominal)
+    assert table == (INF, INF, 40.0, INF)
+
+
+def test_urdf_without_effort_names_the_joint(fig6a: Fig6a, tmp_path: Path) -> None:
+    text = (models_dir() / "micro_macro_4link.urdf").read_text().replace('effort="1000"', 'effort="0"')
+    robot = tmp_path / "no_effort.urdf"
+    robot.write_text(text)
+    data = tomllib.loads((models_dir() / "fig6a.toml").read_text())
+    data["robot"] = str(robot)
+    data["limits"] = {"torque": "urdf"}
+    sc = Scenario(name="no-effort", data=data, source=tmp_path / "no-effort.toml")
+    with pytest.raises(ScenarioError, match=r"\[limits\] torque.*'joint2'") as err:
+        sc.torque_limits(sc.nominal_robot())
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("section", "match"),
+    [
+        ("torque = {joint1 = -5.0}", r"\[limits\] torque"),
+        ("torque = {joint1 = inf}", r"\[limits\] torque"),
+        ("torque = {joint1 = nan}", r"\[limits\] torque"),
+        ('torque = "sometimes"', r"\[limits\] torque.*none.*urdf"),
+        ("torque = 3.0", r"\[limits\] torque"),
+        ('torque = "urdf"\ntorque_scale = 0.0', r"\[limits\] torque_scale"),
+        ('torque = "urdf"\ntorque_scale = inf', r"\[limits\] torque_scale"),
+        ('torque = "urdf"\nhow = 1', r"unknown key.*'how'.*\[limits\]"),
+    ],
+)
+def test_bad_limits_are_one_line_errors(tmp_path: Path, section: str, match: str) -> None:
+    """A bad [limits] value is refused when the file is loaded, in one line naming section and key."""
+    robot = (models_dir() / "micro_macro_4link.urdf").as_posix()
+    text = (models_dir() / "fig6a.toml").read_text().replace('"micro_macro_4link.urdf"', f'"{robot}"')
+    path = tmp_path / "bad.toml"
+    path.write_text(f"{text}\n[limits]\n{section}\n")
+    with pytest.raises(ScenarioError, match=match) as err:
+        Scenario.load(str(path))
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_joint_is_named(fig6a: Fig6a, tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match=r"\[limits\] torque names 'elbow'.*valid: joint1") as err:
+        _scenario(tmp_path, {"torque": {"elbow": 10.0}}).torque_limits(fig6a.nominal)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "bad", [(-1.0, 1.0, 1.0, 1.0), (0.0, 1.0, 1.0, 1.0), (math.nan, 1.0, 1.0, 1.0), "100", (1.0, True)]
+)
+def test_config_refuses_bad_limits(bad: object) -> None:
+    with pytest.raises(ControlError, match="torque_limits"):
+        ControllerConfig().replace(torque_limits=bad)
+
+
+def test_config_limits_length_and_round_trip(fig6a: Fig6a) -> None:
+    cfg = ControllerConfig().replace(torque_limits=(1.0, INF, 2.0, None))
+    assert cfg.torque_limits == (1.0, INF, 2.0, INF)
+    assert ControllerConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ControlError, match="3 values for 4 actuators"):
+        fig6a.limited((1.0, 2.0, 3.0))
