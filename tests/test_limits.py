@@ -204,3 +204,32 @@ def test_config_limits_length_and_round_trip(fig6a: Fig6a) -> None:
     assert ControllerConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ControlError, match="3 values for 4 actuators"):
         fig6a.limited((1.0, 2.0, 3.0))
+
+
+def test_torque_scale_is_a_sweep_parameter(fig6a: Fig6a) -> None:
+    """with_values(torque_scale=...) scales the [limits] of the case (here the URDF's efforts)."""
+    sc = Scenario.load("fig6a")
+    assert "torque_scale" in sc.parameter_names
+    base = Scenario(name=sc.name, data={**sc.data, "limits": {"torque": "urdf"}}, source=sc.source)
+    full = base.torque_limits(fig6a.nominal)
+    scaled = base.with_values({"torque_scale": 0.25}).torque_limits(fig6a.nominal)
+    assert full is not None and scaled == tuple(0.25 * v for v in full)
+    with pytest.raises(ScenarioError, match="torque_scale must be > 0"):
+        base.with_values({"torque_scale": -1.0})
+
+
+def test_torque_panel_names_actuators_and_limits(fig6a: Fig6a, unlimited: SimulationResult, tmp_path: Path) -> None:
+    """The figure's torque panel: U's actuators then C's, each with its limit (None: unlimited)."""
+    from micromacro.results.plots import plot_result, torque_traces
+
+    r = fig6a.run(BINDING)
+    traces = torque_traces(r)
+    assert [(name, limit) for name, _, limit in traces] == [
+        ("joint1", 765.0),
+        ("joint2", None),
+        ("joint3", 47.0),
+        ("joint4", None),
+    ]
+    np.testing.assert_array_equal(traces[2][1], r.C[:, 0])  # joint3 is the first C actuator
+    assert [limit for _, _, limit in torque_traces(unlimited)] == [None] * 4
+    assert plot_result(r, tmp_path / "limited.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -22,10 +22,32 @@ def view_plane(result: SimulationResult) -> tuple[int, int]:
     return i, j
 
 
+def torque_traces(result: SimulationResult) -> list[tuple[str, np.ndarray, float | None]]:
+    """(actuator, its applied torque [N m] (N,), its limit [N m] or None) for U's actuators, then
+    C's, named from the metadata (the controller's constraint joints, the torque record's
+    actuators; ``U<i>`` / ``C<i>`` and no limits when the metadata lacks them)."""
+    torque = result.metadata.get("torque")
+    torque = torque if isinstance(torque, dict) else {}
+    ctrl = result.metadata.get("controller")
+    c_names = list(ctrl.get("constraint_joints", [])) if isinstance(ctrl, dict) else []
+    actuators = list(torque.get("actuators", []))
+    limits = dict(zip(actuators, torque.get("limit", [None] * len(actuators)), strict=True))
+    u_names = [a for a in actuators if a not in c_names]
+    if len(u_names) != result.U.shape[1] or len(c_names) != result.C.shape[1]:
+        u_names = [f"U{i + 1}" for i in range(result.U.shape[1])]
+        c_names = [f"C{i + 1}" for i in range(result.C.shape[1])]
+    return [
+        (name, column, limits.get(name))
+        for names, values in ((u_names, result.U), (c_names, result.C))
+        for name, column in zip(names, values.T, strict=True)
+    ]
+
+
 def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
-    """Three panels: the end-effector path against the desired path in the workspace, the macro
-    tip against the rigid reference's macro tip (both in :func:`view_plane`), and the tracking
-    error against time."""
+    """Four panels: the end-effector path against the desired path in the workspace, the macro
+    tip against the rigid reference's macro tip (both in :func:`view_plane`), the tracking
+    error against time and the applied torques U, C [N m] against time with their limits
+    (:func:`torque_traces`)."""
     import io
 
     import matplotlib
@@ -34,7 +56,7 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     import matplotlib.pyplot as plt
 
     a, b = view_plane(result)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.6))
     ax = axes[0]
     ax.plot(result.desired[:, a], result.desired[:, b], "k--", lw=2, label="desired path")
     ax.plot(result.ee[:, a], result.ee[:, b], "C0", lw=1.2, label="end-effector")
@@ -76,6 +98,21 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     ax.set_title(f"tracking error (final {result.error[-1]:.2e} m)")
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
+    ax = axes[3]
+    traces = torque_traces(result)
+    peak = max((float(np.abs(tau).max()) for _, tau, _ in traces if tau.size), default=1.0) or 1.0
+    for k, (name, tau, limit) in enumerate(traces):
+        label = name if limit is None else f"{name} (limit {limit:g} N m)"
+        ax.plot(result.t, tau, f"C{k}", lw=1.2, label=label)
+        if limit is not None:
+            ax.axhline(limit, color=f"C{k}", ls="--", lw=0.8)
+            ax.axhline(-limit, color=f"C{k}", ls="--", lw=0.8)
+    ax.set_ylim(-1.15 * peak, 1.15 * peak)  # the torques in view; a limit beyond them is in the legend
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[N m]")
+    ax.set_title("applied torques U, C (dashed: limits)")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()

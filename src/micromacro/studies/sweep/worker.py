@@ -40,8 +40,8 @@ _LOCAL = threading.local()  # the caches: robots keep a Pinocchio Data workspace
 _CACHE_SIZE = {"nominal": 2, "plant": 4, "controller": 4}
 # sections of a scenario that do not affect what is built (every other key is part of the keys)
 _NOT_MODEL = {"name", "description", "expect", "compensation", "rest", "integrator"}
-_NOT_NOMINAL = _NOT_MODEL | {"plant", "path", "controller"}
-_NOT_PLANT = _NOT_MODEL | {"path", "controller"}
+_NOT_NOMINAL = _NOT_MODEL | {"plant", "path", "controller", "limits"}
+_NOT_PLANT = _NOT_MODEL | {"path", "controller", "limits"}
 _NOT_CONTROLLER = _NOT_MODEL | {"plant"}
 
 _run_scenario: Callable[[Any], Any] | None = None  # None: scenarios.run (tests replace it on the workers)
