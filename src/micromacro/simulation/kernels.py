@@ -181,6 +181,8 @@ def closed_loop(
     buf: Array,
 ) -> int:
     """After the engine's passes: eqs. (1), (2), (5)-(17) and the reach test; returns a status code.
+    tau = [U; C] is clamped to the actuators' limits TAU_LIMIT (:func:`micromacro.control.law.saturate`)
+    before eq. (1): U and C in ``aux`` are the torques applied.
 
     Args:
         x: state [q; q'] (2 n,).

@@ -215,12 +215,14 @@ class ClosedLoop:
 
     @property
     def U(self) -> Array:
-        """The macro torques U [N m] (m - p,) of the last evaluation (a read-only view)."""
+        """The macro torques U [N m] (m - p,) of the last evaluation, as applied (after the torque
+        limits; a read-only view)."""
         return self._read_only["U"]
 
     @property
     def C(self) -> Array:
-        """The constraint torques C (13) [N m] (p,) of the last evaluation (a read-only view)."""
+        """The constraint torques C (13) [N m] (p,) of the last evaluation, as applied (after the
+        torque limits; a read-only view)."""
         return self._read_only["C"]
 
     @property
