@@ -137,6 +137,7 @@ def loop_constants(
             "C_IDX": controller.c_idx,
             "MACRO": macro_law.macro,
             "PATH": params,
+            "TAU_LIMIT": controller.torque_limits,
         }
     )
 
@@ -214,12 +215,14 @@ class ClosedLoop:
 
     @property
     def U(self) -> Array:
-        """The macro torques U [N m] (m - p,) of the last evaluation (a read-only view)."""
+        """The macro torques U [N m] (m - p,) of the last evaluation, as applied (after the torque
+        limits; a read-only view)."""
         return self._read_only["U"]
 
     @property
     def C(self) -> Array:
-        """The constraint torques C (13) [N m] (p,) of the last evaluation (a read-only view)."""
+        """The constraint torques C (13) [N m] (p,) of the last evaluation, as applied (after the
+        torque limits; a read-only view)."""
         return self._read_only["C"]
 
     @property
