@@ -462,9 +462,12 @@ def silent_server() -> Iterator[int]:
 
 def run_sweep_cli(argv: list[str], tmp_path: Path) -> tuple[subprocess.CompletedProcess[str], float]:
     """``micromacro sweep ARGV`` in a new interpreter (what it prints when it exits is seen too):
-    (the process, the seconds spent in the command itself)."""
+    (the process, the seconds spent in the command itself, its imports done beforehand)."""
     code = (
-        "import sys, time; from micromacro import cli; t = time.monotonic(); "
+        "import sys, time; from micromacro import cli; "
+        # the libraries the command loads first, imported before the clock starts: what is timed is
+        # the command's own work (on a loaded machine these imports alone can take seconds)
+        "import distributed, micromacro.studies.sweep, micromacro.studies.scenarios; t = time.monotonic(); "
         f"status = cli.main({argv!r}); print(time.monotonic() - t); sys.exit(status)"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
