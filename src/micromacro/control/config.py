@@ -95,6 +95,11 @@ class ControllerConfig:
             actuator order), each > 0 (``math.inf``: that actuator unlimited); tau = [U; C] is
             clamped to +-them after the law (:func:`micromacro.control.law.saturate`). ``None``:
             no limits.
+        rate_hz: sampled-data control: tau = [U; C] computed at the sample instants
+            t_k = t0 + k / rate_hz [s] from the state measured there and held between them
+            (zero-order hold) [Hz], > 0. ``None``: the continuous law.
+        delay_s: the torque computed at t_k is applied from t_k + delay_s [s]: a whole number of
+            samples, >= 0; only with ``rate_hz``.
     """
 
     constraint_joints: tuple[str, ...] = ("joint3", "joint4")
@@ -109,6 +114,31 @@ class ControllerConfig:
     reach_ratio: float = 0.97
     reference_grid: int = 200
     torque_limits: tuple[float, ...] | None = None
+    rate_hz: float | None = None
+    delay_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.rate_hz is None:
+            if self.delay_s != 0.0:
+                raise ControlError(
+                    f"controller setting delay_s = {self.delay_s:g} s needs rate_hz (a delay of the sampled-data law)",
+                    setting="delay_s",
+                    value=self.delay_s,
+                )
+            return
+        samples = self.delay_s * self.rate_hz
+        if abs(samples - round(samples)) > 1e-9 * max(1.0, samples):
+            raise ControlError(
+                f"controller setting delay_s = {self.delay_s:g} s is {samples:.6g} samples at rate_hz = "
+                f"{self.rate_hz:g}: only a whole number of samples is supported for now",
+                setting="delay_s",
+                value=self.delay_s,
+            )
+
+    @property
+    def delay_samples(self) -> int:
+        """The delay as a whole number of samples d (delay_s = d / rate_hz; 0 when continuous)."""
+        return 0 if self.rate_hz is None else round(self.delay_s * self.rate_hz)
 
     def to_dict(self) -> dict[str, object]:
         """The settings as plain JSON values (lists, dicts); :meth:`from_dict` inverts it."""
@@ -127,6 +157,8 @@ class ControllerConfig:
             "torque_limits": None
             if self.torque_limits is None
             else [None if math.isinf(v) else v for v in self.torque_limits],  # JSON has no inf: null
+            # sampled-data control: written only when set, so that continuous results are unchanged
+            **({} if self.rate_hz is None else {"rate_hz": self.rate_hz, "delay_s": self.delay_s}),
         }
 
     @classmethod
@@ -184,6 +216,10 @@ def check_setting(name: str, value: object, where: str | None = None) -> object:
             return as_int(value, where, lo=2)
         if name == "torque_limits":
             return None if value is None else _limits(value, where)
+        if name == "rate_hz":
+            return None if value is None else as_float(value, where, lo=0.0, lo_open=True, unit="[Hz]")
+        if name == "delay_s":
+            return as_float(value, where, lo=0.0, unit="[s]")
     except ParameterError as e:
         raise ControlError(str(e), setting=name, value=value) from None
     if name not in _FIELDS:

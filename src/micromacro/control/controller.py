@@ -265,6 +265,12 @@ class ConstraintController:
         tau[:, self._c] = c
         return tau
 
+    def split_torques(self, tau: Array) -> tuple[Array, Array]:
+        """(U, C) [N m] from tau = [U; C] in actuator order, shape (..., m): the inverse of
+        :meth:`actuator_torques` (U (..., m - p), C (..., p))."""
+        tau = np.asarray(tau, dtype=float)
+        return tau[..., self._u].copy(), tau[..., self._c].copy()
+
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
         from the last to the end-effector (rigid nominal robot at zero angles)."""

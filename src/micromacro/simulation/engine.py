@@ -57,6 +57,11 @@ class Engine(Protocol):
         workspace, valid until its next evaluation."""
         ...
 
+    def plant(self, q_plant: Array, v_plant: Array) -> tuple[Array, Array]:
+        """The plant's passes alone: (M_full, rnea(q, q', 0)) at its segment-joint state
+        (q_plant [rad], v_plant [rad/s]), as ``m_plant`` and ``h_plant`` of :meth:`evaluate`."""
+        ...
+
 
 class PinocchioEngine:
     """Pinocchio's passes on each model's own ``Data`` (the robots' ``data`` stay free for the
@@ -91,3 +96,8 @@ class PinocchioEngine:
         v_s = pin.getFrameVelocity(ms, ds, fs, LWA).linear
         tau_r = pin.rnea(mr, dr, theta, dtheta, acc)
         return m_nom, h_nom, jac, bias, tip_nom, m_pl, h_pl, p_s, v_s, tau_r
+
+    def plant(self, q_plant: Array, v_plant: Array) -> tuple[Array, Array]:
+        """See :meth:`Engine.plant`: views of this engine's plant ``Data``."""
+        mp, dp = self._bound[5], self._bound[6]
+        return pin.crba(mp, dp, q_plant, WORLD), pin.nonLinearEffects(mp, dp, q_plant, v_plant)

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
+import scipy.integrate
 from scipy.integrate import solve_ivp
 
 from .. import __version__
@@ -97,7 +98,7 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
         if plant.gravity_enabled and plant.n_elastic:
             guess = plant.static_equilibrium(guess)
         x = np.concatenate([guess, np.zeros(plant.nq)])
-        settled = simulate(plant, controller, t0=-PRESETTLE, t_final=0.0, x0=x, output_dt=1.0)
+        settled = simulate(plant, controller, t0=-PRESETTLE, t_final=0.0, x0=x, output_dt=1.0, sampled=False)
         q, _ = closed_loop_equilibrium(plant, controller, q_guess=settled.q[-1], t=0.0)
     return np.concatenate([q, np.zeros(plant.nq)])
 
@@ -168,6 +169,7 @@ def simulate(
     output_dt: float = 0.01,
     max_evaluations: int | None = None,
     min_step: float = 1e-12,
+    sampled: bool = True,
 ) -> SimulationResult:
     """Integrate the closed loop from ``t0`` to ``t_final`` [s].
 
@@ -187,6 +189,9 @@ def simulate(
         max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
             second + 20000); exceeding it raises :class:`SimulationError`.
         min_step: a step below this [s] counts as a stalled integration.
+        sampled: with the controller's ``rate_hz`` set, integrate the sampled-data loop
+            (:func:`integrate_sampled`); ``False``: the continuous law all the same (the rest
+            state's settling before t = 0).
 
     Raises:
         ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
@@ -228,26 +233,43 @@ def simulate(
         x0 = check_state(x0, plant)
     if path is not controller.path:
         controller = ConstraintController(controller.nominal, path, controller.config)
+    rate = controller.config.rate_hz if sampled else None
+    if rate is not None and controller.config.delay_s > path.motion_time:
+        raise ParameterError(
+            f"controller setting delay_s = {controller.config.delay_s:g} s is longer than the motion "
+            f"({path.motion_time:g} s)",
+            name="delay_s",
+            value=controller.config.delay_s,
+        )
     loop = ClosedLoop(plant, controller, path)
     x0 = initial_state(plant, controller) if x0 is None else x0
-    loop.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
+    per_sample = 0.0 if rate is None else 60.0 * rate  # [1/s] a hold interval's own solver start and steps
+    loop.budget = max_evaluations if max_evaluations is not None else (5000 + per_sample) * duration + 20000
     atol_vec = (
         np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol
     )
     t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
     wall = time.perf_counter()
+    held: tuple[Array, Array] | None = None
     try:
-        sol = solve_ivp(
-            loop,
-            (t0, t_final),
-            x0,
-            method=method,
-            t_eval=t_eval,
-            rtol=rtol,
-            atol=atol_vec,
-            first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
-            **({"jac": loop.jacobian} if method in IMPLICIT else {}),
-        )
+        if rate is not None:
+            delay = controller.config.delay_samples
+            tau_rest = loop_torques(loop, 0.0, initial_state(plant, controller) if delay else x0)
+            sol, held = integrate_sampled(
+                loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec
+            )
+        else:
+            sol = solve_ivp(
+                loop,
+                (t0, t_final),
+                x0,
+                method=method,
+                t_eval=t_eval,
+                rtol=rtol,
+                atol=atol_vec,
+                first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
+                **({"jac": loop.jacobian} if method in IMPLICIT else {}),
+            )
     except BudgetExceeded as stop:
         what = (
             f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations with {method} "
@@ -261,9 +283,11 @@ def simulate(
         tl = float(sol.t[-1]) if sol.t.size else t0
         xl = sol.y[:, -1] if sol.y.size else x0
         raise SimulationError(state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
-    result = _collect(loop, sol.t, sol.y.T)
+    result = _collect(loop, sol.t, sol.y.T, held)
     result.metadata.update(
         {
+            "control_rate_hz": rate,
+            "delay_s": None if rate is None else controller.config.delay_s,
             "integrator": {
                 "method": method,
                 "rtol": rtol,
@@ -291,9 +315,127 @@ def simulate(
     return result
 
 
-def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
+def loop_torques(loop: ClosedLoop, t: float, x: Array) -> Array:
+    """tau = [U; C] [N m] (m,) in actuator order that the loop's law computes at (t [s], x), as
+    applied (after the torque limits): one evaluation of the closed loop without its reach test
+    (a sampling too slow for the loop swings the arm off the path before its rates grow: the
+    run is then reported as diverged, not as a path out of reach)."""
+    loop.evaluate(t, x, diagnose=False)
+    return loop.applied_torques()
+
+
+class _HeldJacobian:
+    """The plant's Jacobian at a held torque for one hold interval's solve_ivp: its first call
+    (the solver's start) returns the previous interval's last Jacobian when there is one,
+    every later call (Newton's failures) a fresh forward-difference one."""
+
+    def __init__(self, loop: ClosedLoop, tau: Array, previous: Array | None) -> None:
+        self.loop, self.tau, self.last = loop, tau, previous
+        self.calls = 0
+
+    def __call__(self, t: float, x: Array) -> Array:
+        self.calls += 1
+        if self.calls > 1 or self.last is None:
+            self.last = self.loop.plant_jacobian(t, np.ascontiguousarray(x, dtype=np.float64), self.tau)
+        return self.last
+
+
+class _Sampled:
+    """What :func:`integrate_sampled` returns in place of solve_ivp's result (t, y, status, ...)."""
+
+    def __init__(self, t: Array, y: Array, nfev: int, njev: int, nlu: int) -> None:
+        self.t, self.y, self.nfev, self.njev, self.nlu = t, y, nfev, njev, nlu
+        self.status, self.message = 0, "sampled-data integration reached the end"
+
+
+def integrate_sampled(
+    loop: ClosedLoop,
+    x0: Array,
+    t_eval: Array,
+    rate_hz: float,
+    delay: int,
+    tau_rest: Array,
+    *,
+    method: str,
+    rtol: float,
+    atol: float | Array,
+) -> tuple[_Sampled, tuple[Array, Array]]:
+    """The sampled-data loop: tau = [U; C] computed by the loop's law at t_k = t0 + k / rate_hz
+    [s] from the state there, applied (zero-order hold) during [t_{k+d}, t_{k+d+1}); before the
+    first computed torque is due (k < d), ``tau_rest`` [N m] (m,). Each hold interval is one
+    solve_ivp of the plant alone (:meth:`ClosedLoop.plant_rhs`) from the previous interval's
+    last step size.
+
+    Returns:
+        (solution with t = t_eval and y (2 n, N), (U, C) applied at t_eval [N m]).
+    """
+    t0, t_final = float(t_eval[0]), float(t_eval[-1])
+    period = 1.0 / rate_hz
+    intervals = max(1, math.ceil((t_final - t0) * rate_hz - 1e-9))
+    # the hold interval of each output time: [t_k, t_{k+1}), the last one closed at t_final
+    k_of = np.minimum(np.floor((t_eval - t0) * rate_hz + 1e-9).astype(np.int64), intervals - 1)
+    n_out = len(t_eval)
+    y = np.empty((x0.size, n_out))
+    tau_out = np.empty((n_out, tau_rest.size))
+    queue = [np.array(tau_rest, dtype=np.float64)] * delay
+    x = np.array(x0, dtype=np.float64)
+    step = min(1e-4, period)
+    jac_last: Array | None = None
+    nfev = njev = nlu = 0
+    first = 0  # the first output index of the interval
+    ctrl = loop.controller
+    for k in range(intervals):
+        tk = t0 + k * period
+        tk1 = t_final if k == intervals - 1 else min(t0 + (k + 1) * period, t_final)
+        queue.append(loop_torques(loop, tk, x))  # the law at the sample, from the measured state
+        tau = queue.pop(0)
+        last = first
+        while last < n_out and k_of[last] == k:
+            last += 1
+        jac = _HeldJacobian(loop, tau, jac_last) if method in IMPLICIT else None
+        solver = getattr(scipy.integrate, method)(
+            lambda t, xi, tau=tau: loop.plant_rhs(t, xi, tau),
+            tk,
+            x,
+            tk1,
+            rtol=rtol,
+            atol=atol,
+            first_step=min(step, tk1 - tk),
+            **({"jac": jac} if jac is not None else {}),
+        )
+        i = first
+        while i < last and t_eval[i] <= tk:  # at the sample instant itself: the state there
+            y[:, i] = x
+            i += 1
+        while solver.status == "running":
+            message = solver.step()
+            if solver.status == "failed":
+                raise SimulationError(
+                    state_message(f"{method} failed ({message}) holding from {tk:g} s", solver.t, solver.y, loop.plant),
+                    time=float(solver.t),
+                    state=np.array(solver.y),
+                )
+            if i < last and t_eval[i] <= solver.t:
+                dense = solver.dense_output()
+                while i < last and t_eval[i] <= solver.t:
+                    y[:, i] = dense(t_eval[i])
+                    i += 1
+        if i < last:  # rounding at the interval's end: the state at its end
+            y[:, i:last] = solver.y[:, None]
+        tau_out[first:last] = tau
+        nfev, njev, nlu = nfev + solver.nfev, njev + solver.njev, nlu + solver.nlu
+        if jac is not None:
+            jac_last = jac.last
+        step = float(getattr(solver, "h_abs", None) or solver.step_size or step)  # the next step it proposed
+        x = np.array(solver.y, dtype=np.float64)
+        first = last
+    return _Sampled(np.array(t_eval), y, nfev, njev, nlu), ctrl.split_torques(tau_out)
+
+
+def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | None = None) -> SimulationResult:
     """The torques and diagnostics at the output times: one loop evaluation per sample (U, C,
-    delta, delta', Mtilde as the integration saw them) and the frames' world positions."""
+    delta, delta', Mtilde as the integration saw them; ``held``: the sampled loop's (U, C) as
+    applied at t) and the frames' world positions."""
     plant, ctrl, n = loop.plant, loop.controller, loop.n
     x = np.ascontiguousarray(x, dtype=float)
     N, p = len(t), ctrl.p
@@ -327,6 +469,8 @@ def _collect(loop: ClosedLoop, t: Array, x: Array) -> SimulationResult:
         pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
         out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
         reach[i] = law.reach_distance(out["desired"][i], loop.macro_tip, ax) / ctrl.micro_reach  # as the loop's test
+    if held is not None:
+        U, C = held
     s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
     smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
     meta = {

@@ -79,6 +79,77 @@ def cholesky_solve(a: Array, b: Array) -> bool:
     return True
 
 
+# ----------------------------------------------------------------------------- the plant's eq. (1)
+@njit
+def plant_accelerations(x: Array, mp: Array, hp: Array, tau: Array, b: Array, out: Array) -> int:
+    """Eq. (1) solved for q'': M q'' = B tau - h, into out = [q'; q''] (2 n,); returns OK,
+    PLANT_NOT_PD or NON_FINITE. The one solve of the closed loop (:func:`closed_loop`) and of the
+    plant alone under held torques (:func:`plant_rhs`).
+
+    Args:
+        x: state [q; q'] (2 n,) [rad, m; rad/s, m/s].
+        mp: the plant's modal M (n, n), overwritten by its Cholesky factor; hp: its h (n,) [N m, N].
+        tau: the actuator torques (m,) [N m]; b: the actuation matrix B (n, m).
+    """
+    n, m = mp.shape[0], tau.shape[0]
+    for i in range(n):
+        s = -hp[i]
+        for j in range(m):
+            s += b[i, j] * tau[j]
+        out[n + i] = s
+        out[i] = x[n + i]
+    if not cholesky_solve(mp, out[n:]):
+        return PLANT_NOT_PD
+    for i in range(2 * n):
+        if not math.isfinite(out[i]):
+            return NON_FINITE
+    return OK
+
+
+@njit
+def _state_status(x: Array, cf: Array, ci: NDArray[np.int64]) -> int:
+    """OK, BAD_SHAPE, or DIVERGED (x not finite, or a rate beyond the divergence limit)."""
+    n = ci[S.N_COORD]
+    if x.shape[0] != 2 * n:
+        return BAD_SHAPE
+    lim = cf[S.DIVERGENCE]
+    for i in range(2 * n):
+        xi = x[i]
+        if not math.isfinite(xi) or (i >= n and abs(xi) > lim):
+            return DIVERGED
+    return OK
+
+
+@njit
+def prepare_plant(x: Array, cf: Array, ci: NDArray[np.int64], buf: Array) -> int:
+    """Before the plant's passes alone: Q_PLANT, V_PLANT = P_plant q, P_plant q' in ``buf``.
+    Returns OK, BAD_SHAPE or DIVERGED (nothing written), as :func:`prepare`."""
+    status = _state_status(x, cf, ci)
+    if status != OK:
+        return status
+    n = ci[S.N_COORD]
+    ptr, row, val = ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT)
+    lift(x[:n], ptr, row, val, floats1(buf, ci, S.Q_PLANT))
+    lift(x[n:], ptr, row, val, floats1(buf, ci, S.V_PLANT))
+    return OK
+
+
+@njit
+def plant_rhs(
+    x: Array, m_plant: Array, h_plant: Array, tau: Array, cf: Array, ci: NDArray[np.int64], out: Array, buf: Array
+) -> int:
+    """The plant alone under given actuator torques (sampled-data control: tau held between
+    samples): eq. (1) with the plant's modal M and h, x' = [q'; q''] into ``out`` (2 n,).
+
+    Args:
+        x: state [q; q'] (2 n,); m_plant, h_plant: the plant's CRBA and RNEA (segment joints).
+        tau: the actuator torques (m,) [N m], applied as given (already within the limits).
+    Returns OK, PLANT_NOT_PD or NON_FINITE."""
+    mp, hp, tmp = floats2(buf, ci, S.M_PL), floats1(buf, ci, S.H_PL), floats1(buf, ci, S.TMP)
+    _modal(x, m_plant, h_plant, cf, ci, S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.KD_PLANT, mp, hp, tmp)
+    return plant_accelerations(x, mp, hp, tau, floats2(cf, ci, S.B_MAT), out)
+
+
 # ----------------------------------------------------------------------------- the closed loop
 @njit
 def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) -> int:
@@ -98,13 +169,9 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) ->
     Returns OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond the divergence limit;
     nothing written)."""
     n, nr = ci[S.N_COORD], ci[S.N_RIGID]
-    if x.shape[0] != 2 * n:
-        return BAD_SHAPE
-    lim = cf[S.DIVERGENCE]
-    for i in range(2 * n):
-        xi = x[i]
-        if not math.isfinite(xi) or (i >= n and abs(xi) > lim):
-            return DIVERGED
+    status = _state_status(x, cf, ci)
+    if status != OK:
+        return status
     q, v = x[:n], x[n:]
     for s_ptr, s_row, s_val, s_q, s_v in (
         (S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.Q_PLANT, S.V_PLANT),
@@ -197,7 +264,7 @@ def closed_loop(
             p_d', p_d'' at t [m, m/s, m/s^2]); its ``aux`` part (U, C, M', delta, delta') and
             ``ws`` part (MTILDE: Mtilde (10) as built) are written.
     """
-    n, m, p = ci[S.N_COORD], ci[S.N_ACT], ci[S.N_AX]
+    m, p = ci[S.N_ACT], ci[S.N_AX]
     nu = m - p
     ax, path = ints1(ci, S.AX), floats2(buf, ci, S.PATH_ROWS)
     u, c, m_prime = floats1(buf, ci, S.U), floats1(buf, ci, S.C), floats2(buf, ci, S.M_PRIME)
@@ -252,17 +319,8 @@ def closed_loop(
         u[i] = tau[u_idx[i]]
     for r in range(p):
         c[r] = tau[c_idx[r]]
-    b = floats2(cf, ci, S.B_MAT)
-    for i in range(n):
-        s = -hp[i]
-        for j in range(m):
-            s += b[i, j] * tau[j]
-        out[n + i] = s
-        out[i] = x[n + i]
-    if not cholesky_solve(mp, out[n:]):
-        return PLANT_NOT_PD
-    for i in range(2 * n):
-        if not math.isfinite(out[i]):
-            return NON_FINITE
+    status = plant_accelerations(x, mp, hp, tau, floats2(cf, ci, S.B_MAT), out)
+    if status != OK:
+        return status
     # the micro arm's reach |p_d - macro tip| and mobility 1 / sigma_max(M') against their thresholds
     return law.reach_status(path[0], tip_nom, ax, cf[S.REACH_LIMIT], m_prime, cf[S.MOBILITY_MIN])

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -362,14 +363,39 @@ class ClosedLoop:
         scipy's own adaptive finite differences pick steps near 1e-13 for rates close to zero,
         where rounding dominates; with that Jacobian Radau, BDF and LSODA all stall once the
         arm is at rest (measured on fig4a / fig4b). This fixed step does not."""
-        f0 = self(t, x)
-        jac = np.empty((x.size, x.size))
-        for i in range(x.size):
-            xi = x.copy()
-            step = _JAC_STEP * max(1.0, abs(x[i]))
-            xi[i] += step
-            jac[:, i] = (self(t, xi) - f0) / step
-        return jac
+        return _forward_jacobian(self, t, x)
+
+    def plant_rhs(self, t: float, x: Array, tau: Array) -> Array:
+        """x' [rad/s, m/s; rad/s^2, m/s^2] (2 n,) of the plant alone under the actuator torques
+        ``tau`` [N m] (m,), held as given (sampled-data control): eq. (1) through
+        :func:`~micromacro.simulation.kernels.plant_rhs` and the engine's plant passes only.
+        Counts against the budget as :meth:`__call__`; leaves :attr:`U` ... untouched.
+
+        Raises:
+            SimulationError: a diverged state or a plant mass matrix not positive definite.
+            BudgetExceeded: over the budget of evaluations."""
+        self.evaluations += 1
+        if self.evaluations > self.budget:
+            raise BudgetExceeded("budget", time=t, state=np.array(x, dtype=float))
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        _, _, cf, ci, buf, _, inputs, _, size = self._bound
+        status = kernels.prepare_plant(x, cf, ci, buf)
+        if status != kernels.OK:
+            self._failed(status, float(t), x)
+        m_pl, h_pl = self.engine.plant(inputs[0], inputs[1])
+        out = np.empty(size)
+        status = kernels.plant_rhs(x, m_pl, h_pl, tau, cf, ci, out, buf)
+        if status != kernels.OK:
+            self._failed(status, float(t), x)
+        return out
+
+    def plant_jacobian(self, t: float, x: Array, tau: Array) -> Array:
+        """d(plant_rhs)/dx at fixed ``tau`` by the forward differences of :meth:`jacobian`."""
+        return _forward_jacobian(lambda ti, xi: self.plant_rhs(ti, xi, tau), t, x)
+
+    def applied_torques(self) -> Array:
+        """tau = [U; C] [N m] (m,) in actuator order of the last evaluation, as applied (a copy)."""
+        return np.array(self.controller.actuator_torques(self._u, self._c), dtype=np.float64)
 
     def central_jacobian(self, t: float, x: Array) -> Array:
         """df/dx by central differences with the step of :meth:`jacobian` (error O(step^2)
@@ -384,6 +410,18 @@ class ClosedLoop:
             xm[i] -= step
             jac[:, i] = (self(t, xp) - self(t, xm)) / (2.0 * step)
         return jac
+
+
+def _forward_jacobian(f: Callable[[float, Array], Array], t: float, x: Array) -> Array:
+    """df/dx at (t, x) by forward differences with the relative step 1e-7 max(1, |x_i|)."""
+    f0 = f(t, x)
+    jac = np.empty((x.size, x.size))
+    for i in range(x.size):
+        xi = x.copy()
+        step = _JAC_STEP * max(1.0, abs(x[i]))
+        xi[i] += step
+        jac[:, i] = (f(t, xi) - f0) / step
+    return jac
 
 
 def is_diverged(x: object) -> bool:

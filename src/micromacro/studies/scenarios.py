@@ -83,6 +83,8 @@ KEYS: dict[str, tuple[str, ...]] = {
         "sag_correction",
         "singularity_ratio",
         "reference_grid",
+        "rate_hz",
+        "delay_s",
     ),
     "integrator": ("method", "rtol", "atol"),
     "rest": ("settle", "velocity", "max_settle"),
@@ -103,6 +105,8 @@ CONTROLLER_SETTINGS = {
     "sag_correction": "sag_correction",
     "singularity_ratio": "singularity_ratio",
     "reference_grid": "reference_grid",
+    "rate_hz": "rate_hz",
+    "delay_s": "delay_s",
 }
 
 
@@ -561,7 +565,10 @@ class Scenario:
         )
         if "micro_angles_deg" in self.section("controller"):
             cfg = cfg.replace(micro_angles=[math.radians(a) for a in v("controller", "micro_angles_deg")])  # type: ignore[union-attr]
-        keys = ("constraint_joints", "axes", "measurement", "sag_correction", "singularity_ratio", "reference_grid")
+        keys = (
+            "constraint_joints", "axes", "measurement", "sag_correction", "singularity_ratio", "reference_grid",
+            "rate_hz", "delay_s",
+        )  # fmt: skip
         c = self.section("controller")
         cfg = cfg.replace(**{key: v("controller", key) for key in keys if key in c})
         limits = None if nominal is None else self.torque_limits(nominal)
@@ -674,6 +681,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
                 "G2": None if comp.G2 is None else comp.G2.tolist(),
             }
         summary = {**result.summary(), **summary}
+        summary["control_rate_hz"] = result.metadata.get("control_rate_hz")  # [Hz]; None: continuous
         poles = result.metadata.get("closed_loop_poles")
         if isinstance(poles, dict):  # the loop linearised at rest before the motion [1/s]
             summary["fastest_pole_1_per_s"] = float(poles["fastest_real_1_per_s"])
