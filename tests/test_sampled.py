@@ -9,7 +9,6 @@ diverge within a few milliseconds; 10 kHz follows the continuous run to 0.2 % of
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +19,9 @@ from micromacro.control.controller import ConstraintController
 from micromacro.exceptions import ControlError, ParameterError, ScenarioError, SimulationError
 from micromacro.model.robot import FlexibleRobot
 from micromacro.results.result import SimulationResult
+from micromacro.results.status import Status
 from micromacro.simulation.integrate import simulate
 from micromacro.simulation.loop import ClosedLoop, is_diverged
-from micromacro.results.status import Status
 from micromacro.studies.scenarios import Scenario, models_dir, run
 
 SPAN = 0.2  # [s] the start of fig3a's motion that the fast-sampling test compares
