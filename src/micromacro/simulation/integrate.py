@@ -242,6 +242,7 @@ def simulate(
             value=controller.config.delay_s,
         )
     loop = ClosedLoop(plant, controller, path)
+    rest = x0 is None  # x0 is the rest state at t = 0
     x0 = initial_state(plant, controller) if x0 is None else x0
     per_sample = 0.0 if rate is None else 60.0 * rate  # [1/s] a hold interval's own solver start and steps
     loop.budget = max_evaluations if max_evaluations is not None else (5000 + per_sample) * duration + 20000
@@ -254,7 +255,8 @@ def simulate(
     try:
         if rate is not None:
             delay = controller.config.delay_samples
-            tau_rest = loop_torques(loop, 0.0, initial_state(plant, controller) if delay else x0)
+            # before the first computed torque is due: the law's torque at the rest state at t = 0
+            tau_rest = loop_torques(loop, 0.0, x0 if rest or not delay else initial_state(plant, controller))
             sol, held = integrate_sampled(
                 loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec
             )
