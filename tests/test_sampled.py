@@ -9,6 +9,7 @@ diverge within a few milliseconds; 10 kHz follows the continuous run to 0.2 % of
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -168,3 +169,16 @@ def test_too_slow_a_rate_diverges_with_its_time(fig3a: Fig3a, tmp_path: Path) ->
     outcome = run(Scenario.load(str(_scenario_file(tmp_path, "rate_hz = 1000.0"))))
     assert outcome.status == Status.DIVERGED
     assert "diverged" in outcome.message and "t = 0.0" in outcome.message
+
+
+def test_a_loop_slowed_by_rotor_inertia_runs_to_rest_at_1_khz() -> None:
+    """5 kg m^2 of rotor inertia on every joint slows fig3a's fastest pole to about -310 1/s
+    (|lambda| T = 0.3 at 1 kHz): the sampled case runs to rest, ok, and its summary names the rate."""
+    data = tomllib.loads((models_dir() / "fig3a.toml").read_text())
+    armature = dict.fromkeys(("joint1", "joint2", "joint3", "joint4"), 5.0)  # [kg m^2]
+    data["plant"]["armature"] = data["nominal"]["armature"] = armature
+    data["controller"]["rate_hz"] = 1000.0
+    outcome = run(Scenario(name="fig3a-armature-1khz", data=data, source=models_dir() / "fig3a.toml"))
+    assert outcome.status == Status.OK, outcome.message
+    assert outcome.summary["control_rate_hz"] == 1000.0
+    assert abs(outcome.summary["fastest_pole_1_per_s"]) * 1e-3 < 1.0  # type: ignore[operator]
