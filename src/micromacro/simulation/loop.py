@@ -152,7 +152,9 @@ class ClosedLoop:
     its own ``Data``), then :func:`micromacro.simulation.kernels.closed_loop` (eqs. 1, 2, 5-17,
     :mod:`micromacro.control.law`'s). :meth:`reference_rhs` evaluates the same right-hand side
     through the public API (:meth:`~micromacro.control.controller.ConstraintController.torques`,
-    the robots' ``mass_matrix`` and ``nonlinear_effects``).
+    the robots' ``mass_matrix`` and ``nonlinear_effects``). :meth:`plant_rhs` is the plant alone
+    under given torques (the sampled-data loop's hold intervals: the law's tau from
+    :meth:`applied_torques` after an evaluation at the sample).
 
     The loop copies its constants (gains, G, B, K, D, the path's parameters) when it is built:
     build a new loop after changing any of them. It owns its buffers and its engine's

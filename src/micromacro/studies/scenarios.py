@@ -599,7 +599,8 @@ class Outcome:
         result: the final run (compensated when the case compensates).
         summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
             static_final_error_m, rest_mismatch_m; peak_torque [N m] and saturated_fraction per
-            actuator, the latter null without [limits]).
+            actuator, the latter null without [limits]; control_rate_hz [Hz] of a sampled-data
+            controller, null when continuous).
         runs: every run of the procedure, by stage.
     """
 
