@@ -182,3 +182,16 @@ def test_a_loop_slowed_by_rotor_inertia_runs_to_rest_at_1_khz() -> None:
     assert outcome.status == Status.OK, outcome.message
     assert outcome.summary["control_rate_hz"] == 1000.0
     assert abs(outcome.summary["fastest_pole_1_per_s"]) * 1e-3 < 1.0  # type: ignore[operator]
+
+
+def test_plant_alone_under_the_laws_torque_is_the_closed_loop(fig3a: Fig3a, continuous: SimulationResult) -> None:
+    """The plant-only right-hand side under the torque the law computed at (t, x) is the closed
+    loop's right-hand side there, bit for bit (the one eq. (1) solve), at states of a moving run;
+    another torque gives another acceleration."""
+    loop = ClosedLoop(fig3a.plant, fig3a.controller, fig3a.controller.path)
+    x = np.hstack([continuous.q, continuous.v])
+    for i in (0, len(continuous.t) // 2, len(continuous.t) - 1):
+        f = loop.evaluate(continuous.t[i], x[i], diagnose=False)
+        tau = loop.applied_torques()
+        np.testing.assert_array_equal(loop.plant_rhs(continuous.t[i], x[i], tau), f)
+        assert not np.array_equal(loop.plant_rhs(continuous.t[i], x[i], tau + 1.0), f)
