@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from .exceptions import (
     BudgetExceeded,
     ControlError,
+    Diverged,
     FrameNotFound,
     LinkNotFound,
     MicromacroError,
@@ -79,6 +80,7 @@ __all__ = [
     "ConstraintController",
     "ControlError",
     "ControllerConfig",
+    "Diverged",
     "ErrorGains",
     "FlexibleLink",
     "FlexibleRobot",

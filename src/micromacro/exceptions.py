@@ -176,6 +176,12 @@ class SimulationError(MicromacroError):
         super().__init__(message)
 
 
+class Diverged(SimulationError):
+    """The closed loop's state grew without bound: a non-finite coordinate, or a rate beyond the
+    loop's divergence limit (the kernels' DIVERGED status). ``time`` [s] and ``state`` (2 n,)
+    are where it was detected."""
+
+
 class BudgetExceeded(SimulationError):
     """The integration used up its budget of right-hand-side evaluations (a stall, or a non-stiff
     method on a stiff loop). ``time`` and ``state`` as in :class:`SimulationError`."""

@@ -27,11 +27,11 @@ class Status(enum.StrEnum):
         :class:`~micromacro.exceptions.SingularPartition`: the constraint partition is singular
         (B22 or Mtilde (10)).
     ``diverged``
-        A :class:`~micromacro.exceptions.SimulationError` whose state grew without bound: the
-        loop's DIVERGED check (a non-finite coordinate, or a rate beyond
-        :data:`~micromacro.simulation.loop.DIVERGENCE_LIMIT`), as
-        :func:`~micromacro.simulation.loop.is_diverged` tells from the error's ``state``. Only
-        this is a stability verdict.
+        :class:`~micromacro.exceptions.Diverged`: the state grew without bound, as the loop's
+        DIVERGED check found it (a non-finite coordinate, or a rate beyond
+        :data:`~micromacro.simulation.loop.DIVERGENCE_LIMIT`;
+        :func:`~micromacro.simulation.loop.is_diverged` applies the same test to a stored
+        state). Only this is a stability verdict.
     ``unsettled``
         :class:`~micromacro.exceptions.NotAtRest`: a run never came to rest within the longest
         settle (``[rest] max_settle``).

@@ -25,6 +25,7 @@ from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_path, describe_robot
 from ..threads import one_blas_thread
+from ..validate import is_number
 from .equilibrium import closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
 
@@ -36,19 +37,15 @@ PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs 
 
 
 def _number(value: object, name: str, unit: str) -> float:
-    if (
-        isinstance(value, int | float | np.integer | np.floating)
-        and not isinstance(value, bool)
-        and math.isfinite(value)
-    ):
-        return float(value)
+    if is_number(value) and math.isfinite(value):  # type: ignore[arg-type]
+        return float(value)  # type: ignore[arg-type]
     raise ParameterError(f"{name} must be a finite number {unit}, got {value!r}", name=name, value=value)
 
 
 def _tolerance(value: object, name: str) -> None:
-    if not (isinstance(value, int | float | np.floating) and not isinstance(value, bool) and value > 0):
+    if not (is_number(value) and value > 0):  # type: ignore[operator]
         raise ParameterError(f"{name} must be a number > 0, got {value!r}", name=name, value=value)
-    if not math.isfinite(value):
+    if not math.isfinite(value):  # type: ignore[arg-type]
         raise ParameterError(f"{name} must be a finite number > 0, got {value!r}", name=name, value=value)
 
 

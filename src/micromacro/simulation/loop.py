@@ -29,6 +29,7 @@ from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
 from ..exceptions import (
     BudgetExceeded,
     ControlError,
+    Diverged,
     MicromacroError,
     PathError,
     SimulationError,
@@ -327,7 +328,7 @@ class ClosedLoop:
             raise StateError(f"the state x = [q; q'] must have shape ({2 * self.n},), got {np.shape(x)}")
         if status == kernels.DIVERGED:
             what = f"diverged: a non-finite state or a rate above {DIVERGENCE_LIMIT:g} rad/s"
-            raise SimulationError(state_message(what, t, x, self.plant), time=t, state=x.copy())
+            raise Diverged(state_message(what, t, x, self.plant), time=t, state=x.copy())
         if status == kernels.MTILDE_SINGULAR:
             raise SingularPartition(
                 state_message("Mtilde (10) is singular: the micro arm cannot move the end-effector", t, x, self.plant)

@@ -40,6 +40,7 @@ from ..control.macro import MacroGains
 from ..control.paths import ArcPath, LinePath, Path
 from ..exceptions import (
     ControlError,
+    Diverged,
     MicromacroError,
     NotAtRest,
     OutOfReach,
@@ -53,7 +54,6 @@ from ..model.robot import FlexibleRobot, load_robot
 from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
-from ..simulation.loop import is_diverged
 from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, shown
 from .compensation import (
     DEFAULT_MAX_SETTLE,
@@ -709,9 +709,9 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     except NotAtRest as e:
         return Outcome(sc.name, Status.UNSETTLED, str(e), wall_s=time.perf_counter() - start)
     except SimulationError as e:
-        # diverged only when the state grew without bound; a failed or stalled integration of a
-        # finite state is an error (its message says why), not a stability verdict
-        status = Status.DIVERGED if is_diverged(e.state) else Status.ERROR
+        # diverged only when the loop found its state growing without bound (Diverged); a failed
+        # or stalled integration of a finite state is an error (its message says why)
+        status = Status.DIVERGED if isinstance(e, Diverged) else Status.ERROR
         return Outcome(sc.name, status, str(e), wall_s=time.perf_counter() - start)
     except MicromacroError as e:
         return Outcome(sc.name, Status.ERROR, str(e), wall_s=time.perf_counter() - start)
