@@ -42,12 +42,13 @@ from .geometry import (
     vector_of,
 )
 from .modes import ModeSet, TipBody, mode_set
-from .urdf import TAG, FlexibleLink
+from .urdf import DEFAULT_SEGMENTS, TAG, FlexibleLink
 
 __all__ = [  # the URDF geometry helpers stay importable from here, as before
     "BeamGeometry",
     "ExpandedLink",
     "beam_geometry",
+    "default_segments",
     "expand_tree",
     "inertia_of",
     "node_angles",
@@ -58,6 +59,22 @@ __all__ = [  # the URDF geometry helpers stay importable from here, as before
 ]
 
 _BIG_LIMIT = "1e3"  # [rad] joint limits of the virtual joints (no limit in practice)
+FREQUENCY_TOLERANCE = 0.005  # [-] the default discretisation's target: every mode within 0.5 % of converged
+# [-] largest C of the rigid-segment chain's frequency error C (b_k L / N)^2 of mode k on N segments;
+# measured on cantilevers with tip mass ratios 0, 1, 5 (modes 1-10, N = 16-64: C <= 0.088, tending
+# to ~1/12): tests/test_elastica.py holds the default it gives to Euler-Bernoulli's frequencies
+_SEGMENT_ERROR_C = 0.09
+SEGMENTS_PER_BL = math.sqrt(_SEGMENT_ERROR_C / FREQUENCY_TOLERANCE)  # [-] segments per unit b_max L
+
+
+def default_segments(modes: Sequence[ModeSet]) -> int:
+    """The default segment count of a link: the fewest that put every retained mode's frequency
+    within :data:`FREQUENCY_TOLERANCE` of its converged value, ``N >= SEGMENTS_PER_BL b_max L``
+    (the chain's error is about C (b_k L / N)^2, C <= 0.09), and at least :data:`DEFAULT_SEGMENTS`
+    and one more than the modes (8 for one clamped-free mode, b_1 L = 1.875)."""
+    bl = max(float(ms.beta[-1]) * ms.length for ms in modes)
+    count = max(ms.count for ms in modes)
+    return max(DEFAULT_SEGMENTS, count + 1, math.ceil(SEGMENTS_PER_BL * bl - 1e-9))
 
 
 def subtree_inertia(root: ET.Element, link: str, at: pin.SE3) -> pin.Inertia:
@@ -132,6 +149,11 @@ class ExpandedLink:
     @property
     def joints(self) -> list[str]:
         return list(self._joints)
+
+    @property
+    def segments(self) -> int:
+        """The number of rigid segments the link was expanded into (explicit or default)."""
+        return len(self._joints) // max(len(self.modes), 1) - 1
 
     @property
     def coordinates(self) -> list[str]:
@@ -237,8 +259,6 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
         spec = flexible[name]
         spec.validate(name)
         geom = beam_geometry(src_root, name, spec)
-        n_seg = spec.segment_count
-        h = geom.length / n_seg
         link_el = link_element(root, name)
         inertia = inertia_of(link_el)
         rho = inertia.mass / geom.length
@@ -246,7 +266,9 @@ def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tupl
         joints: list[str] = []
         for axis, _ in geom.families:
             body = tip_body(src_root, name, geom, axis) if spec.shape == "clamped-mass" else None
-            modes.append(mode_set(spec.shape, spec.modes, geom.length, rho, body))
+            modes.append(mode_set(spec.shape, spec.modes, geom.length, rho, body, link=name))
+        n_seg = spec.segments if spec.segments is not None else default_segments(modes)
+        h = geom.length / n_seg
         # links and joints of the chain: name -> seg0 -> ... -> seg(N-1) -> tip, with one
         # intermediate node link per extra family at each node
         pieces = _spread_inertia(inertia, geom, n_seg)

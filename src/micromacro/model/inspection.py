@@ -60,7 +60,7 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
                 "link": info.name,
                 "shape": s.shape,
                 "modes_per_family": s.modes,
-                "segments": s.segment_count,
+                "segments": info.segments,
                 "length_m": g.length,
                 "direction": np.round(g.direction, 12).tolist(),
                 "families": [

@@ -16,11 +16,12 @@ immutable; the Pinocchio ``Data`` its passes write into is a separate
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import threading
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -35,6 +36,7 @@ from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError
 from ..validate import as_bool, as_float_map
 from .expand import ExpandedLink, expand_tree, with_mimic
 from .geometry import check_graph, inertia_of
+from .measurement import check_kind, check_stations
 from .modes import SHAPES
 from .passes import dynamics_and_frame
 from .projection import csc, project_matrix, project_vector_of
@@ -124,6 +126,8 @@ class FlexibleRobot:
         end_effector: str | None = None,
         actuation: Array | None = None,
         armature: Mapping[str, float] | None = None,
+        elastic_measurement: str | None = None,
+        strain_stations: Mapping[str, Sequence[float]] | None = None,
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
@@ -215,6 +219,12 @@ class FlexibleRobot:
         self.end_effector_frame = default
         self._frame_id = self._frame(default)
         self.damping_matrix = _read_only(self._modal_damping())
+        # the sensors of this robot as a plant (model/measurement.py): kept with the options
+        options["elastic_measurement"] = check_kind(elastic_measurement)
+        lengths = {info.name: info.geometry.length for info in self.links}
+        options["strain_stations"] = {k: list(v) for k, v in check_stations(strain_stations, lengths).items()} or None
+        if elastic_measurement is None and strain_stations is None:
+            del options["elastic_measurement"], options["strain_stations"]
         object.__setattr__(self, "_frozen", True)
 
     # ------------------------------------------------------------------ immutability
@@ -340,6 +350,70 @@ class FlexibleRobot:
         return FlexibleRobot(
             self._source.tree, path=self._source.path, end_effector=self.end_effector_frame, actuation=actuation, **opts
         )  # type: ignore[arg-type]
+
+    def with_structure(
+        self,
+        modes: int | Mapping[str, int] | None = None,
+        shape: str | Mapping[str, str] | None = None,
+        segments: int | Mapping[str, int | None] | None = None,
+        *,
+        elastic_measurement: str | None = None,
+        strain_stations: Mapping[str, Sequence[float]] | None = None,
+    ) -> FlexibleRobot:
+        """A copy with another discretisation of its flexible links, and the sensors it has as a
+        plant (docs/converged-plant.md).
+
+        Args:
+            modes, shape, segments: one value for every flexible link, or a table link -> value
+                (links not named keep theirs). ``segments`` may be ``None`` in a table: the
+                default for the link's modes (:func:`micromacro.model.expand.default_segments`);
+                a new ``modes`` or ``shape`` without ``segments`` also takes the default.
+            elastic_measurement: how a controller built on another model measures its elastic
+                coordinates on this robot: ``"tip"``, ``"strain"`` or ``"exact"``
+                (:mod:`micromacro.model.measurement`); ``None`` keeps this robot's.
+            strain_stations: flexible link -> stations x [m] from its root (``"strain"``).
+
+        Raises:
+            LinkNotFound: a table names a link that is not flexible.
+            ParameterError: an invalid value (one line naming the link).
+        """
+        from .urdf import TAG, to_element
+
+        names = list(self._flexible)
+        per_link: dict[str, dict[str, object]] = {k: {} for k in names}
+        for key, value in (("modes", modes), ("shape", shape), ("segments", segments)):
+            if value is None:
+                continue
+            table = value if isinstance(value, Mapping) else dict.fromkeys(names, value)
+            for link, v in table.items():
+                if link not in per_link:
+                    raise LinkNotFound(link, names, what="flexible link")
+                per_link[link][key] = v
+        tree = copy.deepcopy(self._source.tree)
+        root = tree.getroot()
+        for el in root.findall(TAG):
+            root.remove(el)
+        for link, spec in self._flexible.items():
+            changes = per_link[link]
+            if changes.get("shape") is not None and changes["shape"] not in SHAPES:
+                raise ParameterError(
+                    f"link {link!r}: unknown mode shape {changes['shape']!r}; valid shapes: {', '.join(SHAPES)}"
+                )
+            new_segments = changes.get("segments", spec.segments if not ({"modes", "shape"} & set(changes)) else None)
+            spec = dataclasses.replace(
+                spec,
+                modes=changes.get("modes", spec.modes),  # type: ignore[arg-type]
+                shape=changes.get("shape", spec.shape),  # type: ignore[arg-type]
+                segments=new_segments,  # type: ignore[arg-type]
+            )
+            spec.validate(link)
+            root.append(to_element(link, spec))
+        opts = {k: v for k, v in self._options.items() if k not in ("modes", "shape", "segments")}
+        if elastic_measurement is not None:
+            opts["elastic_measurement"] = elastic_measurement
+        if strain_stations is not None:
+            opts["strain_stations"] = strain_stations
+        return FlexibleRobot(tree, path=self._source.path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
 
     def _frame(self, name: str) -> int:
         if not self.model.existFrame(name):

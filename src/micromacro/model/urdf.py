@@ -50,7 +50,9 @@ class FlexibleLink:
         EI: bending stiffness [N m^2] about ``axis``.
         modes: number of assumed modes (>= 1).
         shape: ``clamped-free`` or ``clamped-mass``.
-        segments: rigid segments representing the link; ``None`` for the library's default (8).
+        segments: rigid segments representing the link; ``None`` for the library's default, chosen
+            at expansion so that every retained mode's frequency is within 0.5 % of its converged
+            value (:func:`micromacro.model.expand.default_segments`; 8 for one clamped-free mode).
         length: beam length [m]; ``None`` for the distance to the link's child joint.
         axis: bending (rotation) axis in the link frame; ``None`` for the parent joint's axis.
         damping: modal damping ratio [-] of each of the link's locked modes.
@@ -98,7 +100,7 @@ class FlexibleLink:
             raise ParameterError(f"link {link!r}: modes must be an integer >= 1, got {self.modes}")
         if self.segments is not None and (not isinstance(self.segments, int) or self.segments < 1):
             raise ParameterError(f"link {link!r}: segments must be an integer >= 1, got {self.segments}")
-        if self.segment_count <= self.modes:
+        if self.segments is not None and self.segments <= self.modes:
             raise ParameterError(
                 f"link {link!r}: {self.modes} mode(s) need at least {self.modes + 1} segments, got "
                 f"{self.segment_count}: with no more segments than modes the segments' rotations cannot hold "
@@ -117,6 +119,8 @@ class FlexibleLink:
 
     @property
     def segment_count(self) -> int:
+        """The explicit segment count, or the smallest default (:data:`DEFAULT_SEGMENTS`; the
+        expansion may take more, :func:`micromacro.model.expand.default_segments`)."""
         return self.segments if self.segments is not None else DEFAULT_SEGMENTS
 
 

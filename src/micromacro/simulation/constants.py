@@ -19,7 +19,8 @@ header entries) and what it is. From the table come
 Kinds: ``int`` a header integer (``ci[slot]``), ``float`` a scalar (``cf[slot]``), ``ints`` /
 ``floats`` an array in ``ci`` / ``cf``, ``work`` / ``aux`` / ``ws`` a view of that part of ``buf``. An array
 or view entry's slot holds a record ``ci[slot : slot + 4]`` = (offset, d0, d1, d2) (unused dims 1).
-Shapes: n coordinates, m actuators, p constrained axes, nr rigid joints, nv_plant / nv_nom segment
+Shapes: n coordinates of the plant, nn of the nominal model (n unless their structures differ:
+:mod:`micromacro.model.measurement`), m actuators, p constrained axes, nr rigid joints, nv_plant / nv_nom segment
 joints of the engine's models; nnz_*, n_knots, n_path are set by the arrays that use them first.
 """
 
@@ -58,7 +59,8 @@ BUFFERS = ("work", "aux", "ws")
 
 TABLE: tuple[Entry, ...] = (
     # header integers (ci)
-    Entry("N_COORD", INT, (), "coordinates (rigid joints, then modal amplitudes)", "n"),
+    Entry("N_COORD", INT, (), "the plant's coordinates (rigid joints, then modal amplitudes)", "n"),
+    Entry("N_NOM", INT, (), "the nominal model's coordinates (n unless the structures differ)", "nn"),
     Entry("N_ACT", INT, (), "actuators", "m"),
     Entry("N_AX", INT, (), "constrained axes", "p"),
     Entry("N_RIGID", INT, (), "rigid joints", "nr"),
@@ -76,14 +78,17 @@ TABLE: tuple[Entry, ...] = (
     Entry("PTR_PLANT", INTS, ("n + 1",), "the plant's projection q_full = P q by columns: column pointers"),
     Entry("ROW_PLANT", INTS, ("nnz_plant",), "its rows (segment joints, the engine's order)"),
     Entry("VAL_PLANT", FLOATS, ("nnz_plant",), "its values"),
-    Entry("PTR_NOM", INTS, ("n + 1",), "the same for the nominal model"),
+    Entry("PTR_NOM", INTS, ("n + 1",), "the nominal segment joints per plant coordinate, P_nom T (M1), by columns"),
     Entry("ROW_NOM", INTS, ("nnz_nom",), "its rows"),
     Entry("VAL_NOM", FLOATS, ("nnz_nom",), "its values"),
+    Entry("PTR_NOMP", INTS, ("nn + 1",), "the nominal model's own projection P_nom by columns (M = P^T M_full P)"),
+    Entry("ROW_NOMP", INTS, ("nnz_nomp",), "its rows"),
+    Entry("VAL_NOMP", FLOATS, ("nnz_nomp",), "its values"),
     Entry("KD_PLANT", FLOATS, ("n", "2 * n"), "[K D] of the plant: K q + D q' = [K D] [q; q'] (1)"),
-    Entry("KD_NOM", FLOATS, ("n", "2 * n"), "[K D] of the nominal model"),
+    Entry("KD_NOM", FLOATS, ("nn", "2 * n"), "[K T, D T] of the nominal model: K q_nom + D q_nom' (1, M1)"),
     Entry("B_MAT", FLOATS, ("n", "m"), "the plant's actuation matrix B (1)"),
-    Entry("B12_B22INV", FLOATS, ("n - p", "p"), "B12 B22^-1 (6)"),
-    Entry("BBAR", FLOATS, ("n - p", "m - p"), "Bbar = B11 - B12 B22^-1 B21 (6)"),
+    Entry("B12_B22INV", FLOATS, ("nn - p", "p"), "B12 B22^-1 (6)"),
+    Entry("BBAR", FLOATS, ("nn - p", "m - p"), "Bbar = B11 - B12 B22^-1 B21 (6)"),
     Entry("B21", FLOATS, ("p", "m - p"), "B21 (4)"),
     Entry("B22INV", FLOATS, ("p", "p"), "B22^-1 (13)"),
     Entry("G_TERM", FLOATS, ("p",), "the gravity-compensation term G (17) [N m]"),
@@ -93,7 +98,7 @@ TABLE: tuple[Entry, ...] = (
     Entry("MACRO_KP", FLOATS, ("nr",), "the macro law's Kp per rigid joint, zero on the micro joints [1/s^2]"),
     Entry("MACRO_KD", FLOATS, ("nr",), "its Kd [1/s]"),
     Entry("AX", INTS, ("p",), "the constrained world axes"),
-    Entry("R1", INTS, ("n - p",), "rows 1 of the partition (4)"),
+    Entry("R1", INTS, ("nn - p",), "rows 1 of the partition (4)"),
     Entry("R2", INTS, ("p",), "rows 2 (the coordinates the C actuators drive)"),
     Entry("U_IDX", INTS, ("m - p",), "the U actuators"),
     Entry("C_IDX", INTS, ("p",), "the C actuators"),
@@ -116,20 +121,20 @@ TABLE: tuple[Entry, ...] = (
     Entry("DELTA", "aux", ("p",), "the measured path error delta (2) [m]"),
     Entry("DDELTA", "aux", ("p",), "its rate [m/s]"),
     # closed_loop()'s workspace (ws)
-    Entry("M_NOM", "ws", ("n", "n"), "the nominal model's M (1)"),
-    Entry("MTILDE", "ws", ("n", "n"), "Mtilde (10) as assembled (for diagnostics)"),
+    Entry("M_NOM", "ws", ("nn", "nn"), "the nominal model's M (1)"),
+    Entry("MTILDE", "ws", ("nn", "nn"), "Mtilde (10) as assembled (for diagnostics)"),
     Entry("M_PL", "ws", ("n", "n"), "the plant's M, then its Cholesky factor"),
-    Entry("LU", "ws", ("n", "n"), "Mtilde's LU factors"),
-    Entry("H_NOM", "ws", ("n",), "the nominal model's h (1)"),
+    Entry("LU", "ws", ("nn", "nn"), "Mtilde's LU factors"),
+    Entry("H_NOM", "ws", ("nn",), "the nominal model's h (1)"),
     Entry("H_PL", "ws", ("n",), "the plant's h"),
-    Entry("RHS", "ws", ("n", "p + 1"), "[D | Btilde U - htilde] (10), then Mtilde^-1 of it"),
-    Entry("A_ROWS", "ws", ("p", "n"), "A = dg/dq (8)"),
+    Entry("RHS", "ws", ("nn", "p + 1"), "[D | Btilde U - htilde] (10), then Mtilde^-1 of it"),
+    Entry("A_ROWS", "ws", ("p", "nn"), "A = dg/dq (8)"),
     Entry("ADQ", "ws", ("p",), "Adot q' (8) [m/s^2]"),
     Entry("EDOT", "ws", ("p",), "Edot = p_d'' (8) [m/s^2]"),
     Entry("W", "ws", ("p",), "w = -kv delta' - kp delta (14) [m/s^2]"),
     Entry("MW_H", "ws", ("p",), "M' w + h' (12), (13) [N m]"),
     Entry("TAU", "ws", ("m",), "tau = [U; C] in actuator order, saturated at TAU_LIMIT [N m]"),
-    Entry("TMP", "ws", ("n * max(nv_plant, nv_nom)",), "P^T M_full (n, nv), the projection's workspace"),
+    Entry("TMP", "ws", ("max(n, nn) * max(nv_plant, nv_nom)",), "P^T M_full (n, nv), the projection's workspace"),
 )
 
 HEADER = sum(e.kind == INT for e in TABLE)

@@ -11,6 +11,7 @@ from ..exceptions import (
     OutOfReach,
     SimulationError,
 )
+from ..model.measurement import coordinate_map
 from ..model.robot import FlexibleRobot
 from ..threads import one_blas_thread
 from .loop import Array, ClosedLoop
@@ -25,7 +26,7 @@ def _rounding_floor(plant: FlexibleRobot, controller: ConstraintController, q: A
     ulp, amplified by the gains (at kp = 1e6 on fig3a the converged residual is 9e-10 N m, 1e4
     times its value at kp = 100); so a high-gain loop's exact rest state is still accepted."""
     try:
-        m_prime = float(np.abs(controller.effective_inertia(q)).max())  # [kg]
+        m_prime = float(np.abs(controller.effective_inertia(coordinate_map(plant, controller.nominal) @ q)).max())
     except MicromacroError:  # M' undefined there (a singular partition): no floor, the solve failed
         return 0.0
     m_plant = float(np.abs(plant.mass_matrix(q)).max())  # [kg, kg m^2]
@@ -50,7 +51,7 @@ def closed_loop_equilibrium(
     loop = ClosedLoop(plant, controller, path)
     zero = np.zeros(plant.nq)
     if q_guess is None:
-        q_guess = controller.reference.configuration(t)
+        q_guess = loop.plant_configuration(controller.reference.configuration(t))
         if plant.gravity_enabled and plant.n_elastic:
             q_guess = plant.static_equilibrium(q_guess)
 
@@ -63,7 +64,7 @@ def closed_loop_equilibrium(
     worst = float(np.abs(residual(sol.x)).max())
     if worst > 1e-9 * scale and worst > 1e-9 * scale + _rounding_floor(plant, controller, sol.x):
         # no rest state: most often because the path point is beyond the micro arm's reach there
-        frac = max(controller.reach_fraction(t, q_guess), controller.reach_fraction(t, sol.x))
+        frac = max(controller.reach_fraction(t, loop.T @ q_guess), controller.reach_fraction(t, loop.T @ sol.x))
         if frac > controller.config.reach_ratio:
             raise OutOfReach(
                 f"no closed-loop rest state at t = {t:.3f} s: the path point is {frac * controller.micro_reach:.3f} m "

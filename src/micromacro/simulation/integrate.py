@@ -91,7 +91,10 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
     except OutOfReach:
         raise
     except SimulationError:
-        guess = controller.reference.configuration(0.0)
+        guess = np.zeros(plant.nq)  # the reference's joints, the plant's links straight (M1)
+        guess[: plant.n_rigid] = controller.reference.configuration(0.0)[: plant.n_rigid]
+        if plant.coordinate_names == controller.nominal.coordinate_names:
+            guess = controller.reference.configuration(0.0)
         if plant.gravity_enabled and plant.n_elastic:
             guess = plant.static_equilibrium(guess)
         x = np.concatenate([guess, np.zeros(plant.nq)])
@@ -452,7 +455,8 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
     ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal.frame_id(tip)
     straight = np.ones(n)
     straight[plant.n_rigid :] = 0.0
-    mtilde = np.empty((N, n, n))
+    nn = ctrl.nominal.nq
+    mtilde = np.empty((N, nn, nn))
     ax = np.asarray(ctrl.ax, dtype=np.int64)
     q_ref = ctrl.reference.joint_angles(t)
     for i, (ti, xi) in enumerate(zip(t, x, strict=True)):

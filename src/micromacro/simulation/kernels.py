@@ -157,7 +157,8 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) ->
     joint-space acceleration and the path, in the ``work`` part of the loop's buffer ``buf``
     (:data:`~micromacro.simulation.constants.TABLE`):
 
-        Q_PLANT, V_PLANT = P_plant q, P_plant q';  Q_NOM, V_NOM = P_nom q, P_nom q'
+        Q_PLANT, V_PLANT = P_plant q, P_plant q';  Q_NOM, V_NOM = P_nom T q, P_nom T q' (T: eq. M1 of
+                           micromacro.model.measurement, I when the structures are equal)
         THETA, DTHETA    = the rigid joints' angles [rad] and rates [rad/s]
         ACC              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')  (macro_acceleration)
         PATH_ROWS        = p_d, p_d', p_d'' at t (path_rows; the arc of eq. 20 or the line; a
@@ -216,7 +217,8 @@ def _modal(
     h: Array,
     tmp: Array,
 ) -> None:
-    """(M, h) of eq. (1) in modal coordinates into m, h: M = P^T M_full P, h = P^T h_full + K q + D q'."""
+    """(M, h) of eq. (1) in modal coordinates into m, h: M = P^T M_full P, h = P^T h_full + K q + D q'
+    (the nominal model's from the plant's state x: [K T, D T] x, eq. M1 of micromacro.model.measurement)."""
     n, nv = m.shape[0], mf.shape[0]
     ptr, row, val = ints1(ci, s_ptr), ints1(ci, s_row), floats1(cf, ci, s_val)
     project(mf, ptr, row, val, m, borrowed_view(tmp, 0, (n, nv)))
@@ -224,7 +226,7 @@ def _modal(
     kd = floats2(cf, ci, s_kd)
     for a in range(n):
         s = 0.0
-        for j in range(2 * n):
+        for j in range(kd.shape[1]):
             s += kd[a, j] * x[j]  # K q + D q' = [K D] [q; q'] (1)
         h[a] += s
 
@@ -277,9 +279,9 @@ def closed_loop(
     )
     a, adq, edot = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ), floats1(buf, ci, S.EDOT)
     tmp = floats1(buf, ci, S.TMP)
-    _modal(x, m_nom, h_nom, cf, ci, S.PTR_NOM, S.ROW_NOM, S.VAL_NOM, S.KD_NOM, mn, hn, tmp)  # (1), nominal
+    _modal(x, m_nom, h_nom, cf, ci, S.PTR_NOMP, S.ROW_NOMP, S.VAL_NOMP, S.KD_NOM, mn, hn, tmp)  # (1), nominal
     _modal(x, m_plant, h_plant, cf, ci, S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.KD_PLANT, mp, hp, tmp)  # plant
-    project_rows(jac_nom, ax, ints1(ci, S.PTR_NOM), ints1(ci, S.ROW_NOM), floats1(cf, ci, S.VAL_NOM), a)  # A (8)
+    project_rows(jac_nom, ax, ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP), a)  # A (8)
     for r in range(p):
         adq[r] = bias_nom[ax[r]]  # Adot q' (8)
         edot[r] = path[2, ax[r]]  # Edot = p_d'' (8)

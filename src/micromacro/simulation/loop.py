@@ -36,6 +36,7 @@ from ..exceptions import (
     SingularPartition,
     StateError,
 )
+from ..model.measurement import coordinate_map
 from ..model.projection import csc
 from ..model.robot import FlexibleRobot
 from . import constants, kernels
@@ -64,7 +65,7 @@ def _warm_up(loop: ClosedLoop) -> None:
     timer.daemon = True
     timer.start()
     try:
-        x = np.concatenate([loop.controller.reference.configuration(0.0), np.zeros(loop.n)])
+        x = np.concatenate([loop.plant_configuration(loop.controller.reference.configuration(0.0)), np.zeros(loop.n)])
         loop._rhs(0.0, x, diagnose=False)
     except MicromacroError:
         pass  # a state the loop cannot evaluate: the compilation has happened all the same
@@ -72,35 +73,66 @@ def _warm_up(loop: ClosedLoop) -> None:
         timer.cancel()
 
 
+def check_actuation(plant: FlexibleRobot, nominal: FlexibleRobot, t_map: Array) -> None:
+    """The plant's B must drive the actuators the controller's outputs are for: the same shape
+    (same structures), or, when the structures differ, the same actuators driving the same
+    coordinates as mapped by T (M1): B_nom = T B_plant (B = [I; 0] on both by default).
+    :class:`ControlError` otherwise."""
+    bp, bn = plant.actuation_matrix, nominal.actuation_matrix
+    if (
+        bp.shape == bn.shape
+        and t_map.shape == (bn.shape[0], bn.shape[0])
+        and np.array_equal(t_map, np.eye(bn.shape[0]))
+    ):
+        return
+    if (
+        bp.shape[1] != bn.shape[1]
+        or plant.actuator_names != nominal.actuator_names
+        or not np.allclose(t_map @ bp, bn, rtol=1e-12, atol=1e-12)
+    ):
+        raise ControlError(
+            f"the plant's actuation matrix B has shape {bp.shape} (actuators {plant.actuator_names}), the "
+            f"controller's model {bn.shape} ({nominal.actuator_names}): they must drive the same coordinates "
+            "with the same actuators"
+        )
+
+
 def loop_constants(
     plant: FlexibleRobot,
     controller: ConstraintController,
     projections: tuple[Array, Array] | None = None,
+    t_map: Array | None = None,
 ) -> tuple[Array, NDArray[np.int64]]:
     """The closed loop's constants packed for :mod:`micromacro.simulation.kernels`: (cf, ci), laid
     out by :data:`micromacro.simulation.constants.TABLE` (one value per entry, checked there).
 
     ``projections``: (P of the plant, P of the nominal model), each mapping the modal coordinates
-    to the engine's segment joints (default: the robots' own, in Pinocchio's joint order)."""
+    to the engine's segment joints (default: the robots' own, in Pinocchio's joint order).
+    ``t_map``: T of :func:`micromacro.model.measurement.coordinate_map`, the nominal coordinates
+    per plant coordinate (default: that function's, I when the structures are equal); the kernel
+    lifts the plant's state to the nominal segment joints with P_nom T (M1)."""
     nom, macro_law = controller.nominal, controller.macro_law
     pp, pn = projections or (plant.projection, nom.projection)
+    t_map = coordinate_map(plant, nom) if t_map is None else np.asarray(t_map, dtype=float)
     if macro_law.pieces is None:
         raise ControlError("the macro law's reference has no spline: build it with solve_reference")
-    if plant.actuation_matrix.shape != nom.actuation_matrix.shape:
-        raise ControlError(
-            f"the plant's actuation matrix B has shape {plant.actuation_matrix.shape}, the controller's model "
-            f"{nom.actuation_matrix.shape}: they must drive the same coordinates with the same actuators"
-        )
+    check_actuation(plant, nom, t_map)
     if len(macro_law.macro) != len(controller.u_idx):
         raise ControlError(
             f"{len(controller.u_idx)} U actuators but {len(macro_law.macro)} macro joints: the macro law drives one "
             "actuator per macro joint (the actuators must be the rigid joints)"
         )
-    (ptr_p, row_p, val_p), (ptr_n, row_n, val_n) = csc(pp), csc(pn)
+    identity = t_map.shape == (nom.nq, nom.nq) and np.array_equal(t_map, np.eye(nom.nq))
+    lift_nom = pn if identity else pn @ t_map  # (M1): the nominal segment joints per plant coordinate
+    kd_nom = np.hstack([nom.stiffness_matrix, nom.damping_matrix])
+    if not identity:
+        kd_nom = np.hstack([nom.stiffness_matrix @ t_map, nom.damping_matrix @ t_map])
+    (ptr_p, row_p, val_p), (ptr_n, row_n, val_n), (ptr_np, row_np, val_np) = csc(pp), csc(lift_nom), csc(pn)
     kind, params = compiled_path(controller.path)
     return constants.pack(
         {
             "N_COORD": plant.nq,
+            "N_NOM": nom.nq,
             "N_ACT": plant.actuation_matrix.shape[1],
             "N_AX": controller.p,
             "N_RIGID": nom.n_rigid,
@@ -119,8 +151,11 @@ def loop_constants(
             "PTR_NOM": ptr_n,
             "ROW_NOM": row_n,
             "VAL_NOM": val_n,
+            "PTR_NOMP": ptr_np,
+            "ROW_NOMP": row_np,
+            "VAL_NOMP": val_np,
             "KD_PLANT": np.hstack([plant.stiffness_matrix, plant.damping_matrix]),  # K q + D q' = [K D] [q; q']
-            "KD_NOM": np.hstack([nom.stiffness_matrix, nom.damping_matrix]),
+            "KD_NOM": kd_nom,
             "B_MAT": plant.actuation_matrix,
             "B12_B22INV": controller.B12_B22inv,
             "BBAR": controller.Bbar,
@@ -171,24 +206,22 @@ class ClosedLoop:
     def __init__(
         self, plant: FlexibleRobot, controller: ConstraintController, path: Path, engine: Engine | None = None
     ) -> None:
-        if plant.coordinate_names != controller.nominal.coordinate_names:
-            raise StateError(
-                f"plant coordinates {plant.coordinate_names} differ from the controller's "
-                f"{controller.nominal.coordinate_names}: the plant and the nominal model must share their structure"
-            )
+        t_map = coordinate_map(plant, controller.nominal)  # (M1): q_nom = T q_plant (ParameterError naming the link)
         if path is not controller.path:
             raise StateError("the closed loop's path must be its controller's: build the controller on this path")
         self.plant = plant
         self.controller = controller
         self.path = path
         self.n = plant.nq
+        self.T = _read_only(t_map)  # the nominal coordinates per plant coordinate (M1), (nominal nq, n)
+        self.same_structure = bool(t_map.shape == (plant.nq, plant.nq) and np.array_equal(t_map, np.eye(plant.nq)))
         self.ax = controller.ax
         self.B = plant.actuation_matrix
         self.nominal_kinematics = controller.config.measurement == "nominal-kinematics"
         self.evaluations = 0
         self.budget = math.inf
         self.engine = engine if engine is not None else PinocchioEngine(plant, controller)
-        self._cf, self._ci = loop_constants(plant, controller, self.engine.projections)
+        self._cf, self._ci = loop_constants(plant, controller, self.engine.projections, t_map)
         self._evaluate = self.engine.evaluate  # bound once: one evaluation's engine call
         ci = self._ci
         self._buf = np.zeros(constants.buffer_size(ci))  # the kernels' one buffer, as views:
@@ -255,11 +288,30 @@ class ClosedLoop:
         """Mtilde (10) (n, n) as the last evaluation built it (a read-only view)."""
         return self._read_only["MTILDE"]
 
+    def nominal_configuration(self, q: Array) -> Array:
+        """The controller's coordinates q_nom = T q [rad, m] (M1) of the plant's ``q``: ``q`` itself
+        when the structures are equal."""
+        return np.asarray(self.T @ np.asarray(q, dtype=float), dtype=float)
+
+    def plant_configuration(self, q_nom: Array) -> Array:
+        """A plant configuration with the rigid joints of the controller's ``q_nom`` and the
+        plant's links straight (the controller's model's elastic coordinates dropped)."""
+        q = np.zeros(self.n)
+        nr = self.plant.n_rigid
+        q[:nr] = np.asarray(q_nom, dtype=float)[:nr]
+        if self.same_structure:
+            q[nr:] = np.asarray(q_nom, dtype=float)[nr:]
+        return q
+
     def measure(self, t: float, q: Array, v: Array) -> tuple[Array, Array]:
         """(delta, delta') [m, m/s] as the controller measures them (2)."""
-        robot = self.controller.nominal if self.nominal_kinematics else self.plant
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        if self.nominal_kinematics:
+            robot, q, v = self.controller.nominal, self.T @ q, self.T @ v
+        else:
+            robot = self.plant
         p = robot.end_effector_position(q)
-        dp = robot.end_effector_jacobian(q) @ np.asarray(v, dtype=float)
+        dp = robot.end_effector_jacobian(q) @ v
         rows = np.ascontiguousarray(kinematics(self.path, t), dtype=np.float64)
         ax = np.asarray(self.ax, dtype=np.int64)
         delta, ddelta = np.empty(len(self.ax)), np.empty(len(self.ax))
@@ -281,7 +333,7 @@ class ClosedLoop:
         n = self.n
         q, v = x[:n], x[n:]
         delta, ddelta = self.measure(t, q, v)
-        tau, *_ = self.controller.torques(t, q, v, delta, ddelta)
+        tau, *_ = self.controller.torques(t, self.T @ q, self.T @ v, delta, ddelta)  # (M1)
         f = self.B @ tau - self.plant.nonlinear_effects(q, v)
         return np.concatenate([v, np.linalg.solve(self.plant.mass_matrix(q), f)])
 
@@ -349,7 +401,7 @@ class ClosedLoop:
                 time=t,
                 state=x.copy(),
             )
-        self.controller.check_reach(t, x[: self.n], self._m_prime)  # raises OutOfReach with the diagnosis
+        self.controller.check_reach(t, self.T @ x[: self.n], self._m_prime)  # raises OutOfReach with the diagnosis
 
     def __call__(self, t: float, x: Array) -> Array:
         """x' [rad/s, m/s; rad/s^2, m/s^2], shape (2 n,), at time ``t`` [s] and state ``x``."""

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from ..control.controller import ConstraintController
 from ..exceptions import ControlError, NotAtRest
+from ..model.measurement import coordinate_map
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
 from ..simulation.equilibrium import closed_loop_equilibrium
@@ -107,9 +108,16 @@ class Compensation:
         )
 
 
-def gravity_term(controller: ConstraintController, rest: SimulationResult, delta: Array) -> Array:
-    """M' kp delta [N m] with M' (12) of the controller's model at the rest state of ``rest``."""
-    m_prime = controller.effective_inertia(rest.q[-1])
+def gravity_term(
+    controller: ConstraintController, rest: SimulationResult, delta: Array, plant: FlexibleRobot | None = None
+) -> Array:
+    """M' kp delta [N m] with M' (12) of the controller's model at the rest state of ``rest``
+    (the plant's state mapped to the controller's coordinates, q_nom = T q, when ``plant`` is
+    given: :func:`micromacro.model.measurement.coordinate_map`)."""
+    q = rest.q[-1]
+    if plant is not None:
+        q = coordinate_map(plant, controller.nominal) @ q
+    m_prime = controller.effective_inertia(q)
     return m_prime @ (controller.gains.kp * np.asarray(delta))
 
 
@@ -127,12 +135,12 @@ def compensate(
     base = controller.with_G(np.zeros(controller.p))
     first = run_to_rest(plant, base, **rest_options)  # type: ignore[arg-type]
     delta_st = first.delta[-1].copy()
-    g1 = gravity_term(base, first, delta_st)  # (18)
+    g1 = gravity_term(base, first, delta_st, plant)  # (18)
     second = run_to_rest(plant, base.with_G(g1), **rest_options)  # type: ignore[arg-type]
     out = Compensation(delta_st=delta_st, delta_ss=None, G1=g1, G2=None, runs={"uncompensated": first, "G1": second})
     if stages == 2:
         delta_ss = second.delta[-1].copy()
-        g2 = g1 + gravity_term(base, second, delta_ss)  # (19)
+        g2 = g1 + gravity_term(base, second, delta_ss, plant)  # (19)
         out.delta_ss, out.G2 = delta_ss, g2
         out.runs["G2"] = run_to_rest(plant, base.with_G(g2), **rest_options)  # type: ignore[arg-type]
     return out
