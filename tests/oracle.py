@@ -13,6 +13,11 @@ compiled implementation in ``micromacro.control.law``):
     M' = M2 Mtilde^-1 D,  h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U               (12)
     C = B22^-1 [ M' (-kv delta' - kp delta) - G + h' ]                                    (13, 14, 17)
     M_a q'' = B [U; C] - h_a                                                              (1)
+
+When the plant has another structure than the controller's model, the controller's coordinates
+are the least-squares fit of its modes to the plant's measured link tips (deflection and slope
+times L) or curvatures at the strain stations, q_nom = T q (model/measurement.py's M1): written
+out here again from the links' mode shapes (np.linalg.lstsq, one fit per unit plant amplitude).
 """
 
 from __future__ import annotations
@@ -78,10 +83,54 @@ def torques(
     return tau, tau[u_idx], tau[c_idx], m_prime
 
 
+def _measured(info, kind: str, stations) -> Array:
+    """The measurement of one link per unit amplitude of each of its modes (columns)."""
+    cols = []
+    for f, ms in enumerate(info.modes):
+        for k in range(ms.count):
+            unit = np.zeros(ms.count)
+            unit[k] = 1.0
+            if kind == "tip":
+                y = [ms.evaluate(ms.length, 0)[0] @ unit, ms.length * (ms.evaluate(ms.length, 1)[0] @ unit)]
+            else:
+                y = list(ms.evaluate(np.asarray(stations, float), 2) @ unit)
+            col = np.zeros(2 * len(info.modes) if kind == "tip" else len(y) * len(info.modes))
+            col[f * len(y) : (f + 1) * len(y)] = y
+            cols.append(col)
+    return np.array(cols).T
+
+
+def coordinate_map(plant, nominal) -> Array:
+    """q_nom = T q_plant: rigid joints copied; per link the least-squares nominal amplitudes of
+    the plant's measurement per unit plant amplitude (the identity when the coordinates agree
+    and no measurement is asked for)."""
+    kind = plant.options.get("elastic_measurement")
+    same = plant.coordinate_names == nominal.coordinate_names and all(
+        plant.flexible[k].shape == nominal.flexible[k].shape for k in plant.flexible
+    )
+    if kind == "exact" or (kind is None and same):
+        return np.eye(plant.nq)
+    kind = kind or "tip"
+    stations = plant.options.get("strain_stations") or {}
+    t = np.zeros((nominal.nq, plant.nq))
+    t[: plant.n_rigid, : plant.n_rigid] = np.eye(plant.n_rigid)
+    links = {info.name: info for info in plant.links}
+    for info in nominal.links:
+        xs = stations.get(info.name, ())
+        y_plant = _measured(links[info.name], kind, xs)
+        s_nom = _measured(info, kind, xs)
+        fit = np.linalg.lstsq(s_nom, y_plant, rcond=None)[0]
+        t[nominal.elastic_slices[info.name], plant.elastic_slices[info.name]] = fit
+    return t
+
+
 def measure(loop: ClosedLoop, t: float, q: Array, v: Array) -> tuple[Array, Array]:
     """(delta, delta') [m, m/s] (2): the plant's end-effector (or the nominal one's with nominal
-    kinematics) against the path's own methods."""
+    kinematics, at q_nom = T q) against the path's own methods."""
     robot = loop.controller.nominal if loop.nominal_kinematics else loop.plant
+    if loop.nominal_kinematics:
+        tm = coordinate_map(loop.plant, loop.controller.nominal)
+        q, v = tm @ q, tm @ v
     ax, path = loop.controller.ax, loop.path
     p = robot.end_effector_position(q)[ax]
     dp = (robot.end_effector_jacobian(q) @ v)[ax]
@@ -93,7 +142,8 @@ def rhs(loop: ClosedLoop, t: float, x: Array) -> Array:
     n = loop.n
     q, v = x[:n], x[n:]
     delta, ddelta = measure(loop, t, q, v)
-    tau, *_ = torques(loop.controller, t, q, v, delta, ddelta)
+    tm = coordinate_map(loop.plant, loop.controller.nominal)
+    tau, *_ = torques(loop.controller, t, tm @ q, tm @ v, delta, ddelta)
     plant = loop.plant
     f = plant.actuation_matrix @ tau - plant.nonlinear_effects(q, v)
     return np.concatenate([v, np.linalg.solve(plant.mass_matrix(q), f)])

@@ -100,3 +100,25 @@ def _print(d: dict[str, Any]) -> None:
         print(f"  {a['name']:32s} drives {', '.join(a['drives'])}{eff}")
     e = d["end_effector"]
     print(f"\nend-effector frame {e['frame']} at {vec(e['position_at_neutral_m'])} m (neutral)")
+    conv = d.get("convergence")
+    if conv:
+        print("\nconvergence per flexible link (joints and other links locked, neutral configuration):")
+        for lk in conv["links"]:
+            r, c = lk["reference"], lk["converged_plant"]
+            pct = ", ".join(f"{100 * x:+.2f}" for x in lk["discretisation_error"])
+            print(f"  {lk['link']}: {lk['shape']}, {lk['modes']} mode(s), {lk['segments']} segments")
+            print(f"    frequencies [Hz]     {', '.join(f'{x:.4g}' for x in lk['frequencies_hz'])}")
+            print(f"    discretisation error {pct} % (estimated from twice the segments)")
+            diff = ", ".join(f"{100 * x:+.2f}" for x in lk["frequency_difference_to_reference"])
+            print(
+                f"    vs reference          {diff}"
+                f" % ({r['shape']}, {r['modes']} modes, {r['segments']} segments: "
+                f"{', '.join(f'{x:.4g}' for x in r['frequencies_hz'])} Hz)"
+            )
+            print(
+                f"    static tip sag       {lk['tip_sag_m'] * 1e3:.3f} mm, reference {r['tip_sag_m'] * 1e3:.3f} mm "
+                f"({100 * lk['tip_sag_difference_to_reference']:+.1f} %); converged plant ({c['modes']} {c['shape']} "
+                f"modes, {c['segments']} segments) {c['tip_sag_m'] * 1e3:.3f} mm "
+                f"({100 * lk['converged_plant_tip_sag_difference_to_reference']:+.2f} %)"
+            )
+        print(f"  recommended actual robot: {conv['recommended_actual_robot']}")

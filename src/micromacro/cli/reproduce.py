@@ -1,4 +1,6 @@
-"""``micromacro reproduce [CASE ...] [--out DIR] [--json] [--view]``: the paper's figures."""
+"""``micromacro reproduce [CASE ...] [--out DIR] [--json] [--view] [--plant converged]``: the paper's
+figures; ``--plant converged`` runs every case on the converged plant (each case's ``[plant]
+structure = "converged"``, docs/converged-plant.md), the controller keeping the case's model."""
 
 from __future__ import annotations
 
@@ -13,6 +15,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--view", action="store_true", help="open the (last) result in the viewer when done")
+    p.add_argument(
+        "--plant",
+        choices=("case", "converged"),
+        default="case",
+        help="the actual robot: each case's own [plant] (default), or the converged plant (clamped-mass modes, "
+        "0.5 %% accurate segments) with the same parametric error, the controller keeping the case's model",
+    )
     p.set_defaults(func=run)
 
 
@@ -29,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
 
     cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
     scenarios = [Scenario.load(c) for c in cases]  # fails fast on an unknown case
+    if args.plant == "converged":
+        scenarios = [sc.on_converged_plant() for sc in scenarios]
     check_unique_names(scenarios)  # two cases with one name would overwrite each other's files
     out = check_output_dir(args.out, "--out")  # before the first case runs, not after
     report: dict[str, dict[str, object]] = {}

@@ -1,7 +1,10 @@
 """What a flexible robot is made of, as a JSON-ready dict (what ``micromacro inspect`` prints):
 its coordinates, links and masses, flexible links (modes, segments, stiffness), natural
 frequencies, gravity sag at the neutral configuration, actuators (with their rotor inertia) and
-end-effector."""
+end-effector; and, per flexible link, how far the model is from converged (:func:`convergence`):
+its frequencies' estimated discretisation error, and its first frequencies and static tip sag
+beside a converged reference (clamped-mass, 3 modes, 32+ segments) and the converged plant
+(:meth:`FlexibleRobot.converged`, the recommended "actual robot")."""
 
 from __future__ import annotations
 
@@ -10,6 +13,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .urdf import parse_urdf
+
+REFERENCE_MODES = 3  # the converged reference: clamped-mass modes per link
+REFERENCE_MIN_SEGMENTS = 32  # and at least this many segments (more when 0.5 % needs them)
 
 if TYPE_CHECKING:
     from .robot import FlexibleRobot
@@ -109,7 +115,7 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
                 "rotor_inertia_kg_m2": float(robot.armature.get(name, 0.0)),  # reflected to the joint side
             }
         )
-    return {
+    out = {
         "robot": robot.name,
         "source": robot.source_path,
         "coordinates": coords,
@@ -125,4 +131,93 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
             "frame": robot.end_effector_frame,
             "position_at_neutral_m": robot.end_effector_position(q0).tolist(),
         },
+    }
+    if robot.n_elastic:
+        out["convergence"] = convergence(robot)
+    return out
+
+
+def _link_frequencies(robot: FlexibleRobot) -> dict[str, np.ndarray]:
+    """Each flexible link's natural frequencies [Hz] with the joints and the other links locked
+    (its own block of M and K at the neutral configuration), ascending."""
+    import scipy.linalg
+
+    m = robot.mass_matrix(robot.neutral())
+    out = {}
+    for name, s in robot.elastic_slices.items():
+        w2 = scipy.linalg.eigh(robot.stiffness_matrix[s, s], m[s, s], eigvals_only=True)
+        out[name] = np.sqrt(np.maximum(w2, 0.0)) / (2.0 * np.pi)
+    return out
+
+
+def _tip_sag(robot: FlexibleRobot) -> dict[str, float]:
+    """Each flexible link's static tip deflection [m] relative to its root (first bending family:
+    sum_i phi_i(L) a_i) at the static equilibrium under gravity, joints at the neutral angles;
+    zeros with gravity off."""
+    q0 = robot.neutral()
+    qs = robot.static_equilibrium(q0) if robot.gravity_enabled else q0
+    out = {}
+    for info in robot.links:
+        ms = info.modes[0]
+        a = qs[robot.elastic_slices[info.name]][: ms.count]
+        out[info.name] = float(ms.evaluate(ms.length, 0)[0] @ a)
+    return out
+
+
+def convergence(robot: FlexibleRobot) -> dict[str, Any]:
+    """How far the model's flexible links are from converged, per link (JSON-ready): the link's
+    own first frequencies [Hz] (joints and other links locked, neutral configuration), their
+    estimated discretisation error (Richardson: the model on twice the segments, the chain's
+    error O(1/N^2): (f_N - f_2N) / (1 - 1/4) / f_2N) and its static tip sag [m], beside a
+    converged reference (clamped-mass, :data:`REFERENCE_MODES` modes, at least
+    :data:`REFERENCE_MIN_SEGMENTS` segments and the 0.5 % default) and the converged plant
+    (:meth:`FlexibleRobot.converged`), with the relative differences [-]."""
+    segs = {info.name: info.segments for info in robot.links}
+    fine = robot.with_structure(segments={k: 2 * v for k, v in segs.items()})
+    reference = robot.with_structure(modes=REFERENCE_MODES, shape="clamped-mass")
+    ref_segs = {info.name: max(REFERENCE_MIN_SEGMENTS, info.segments) for info in reference.links}
+    reference = reference.with_structure(segments=ref_segs)
+    converged = robot.converged()
+    f_model, f_fine = _link_frequencies(robot), _link_frequencies(fine)
+    f_ref, f_conv = _link_frequencies(reference), _link_frequencies(converged)
+    sag_model, sag_ref, sag_conv = _tip_sag(robot), _tip_sag(reference), _tip_sag(converged)
+    links = []
+    for info in robot.links:
+        name = info.name
+        k = len(f_model[name])
+        err = (f_model[name] - f_fine[name]) / 0.75 / f_fine[name]
+        ref = f_ref[name][:k]
+        sag_r = sag_ref[name]
+        links.append(
+            {
+                "link": name,
+                "shape": info.spec.shape,
+                "modes": info.spec.modes,
+                "segments": info.segments,
+                "frequencies_hz": f_model[name].tolist(),
+                "discretisation_error": err.tolist(),
+                "tip_sag_m": sag_model[name],
+                "reference": {
+                    "shape": "clamped-mass",
+                    "modes": REFERENCE_MODES,
+                    "segments": ref_segs[name],
+                    "frequencies_hz": f_ref[name].tolist(),
+                    "tip_sag_m": sag_r,
+                },
+                "converged_plant": {
+                    "shape": converged.flexible[name].shape,
+                    "modes": converged.flexible[name].modes,
+                    "segments": next(i.segments for i in converged.links if i.name == name),
+                    "frequencies_hz": f_conv[name].tolist(),
+                    "tip_sag_m": sag_conv[name],
+                },
+                "frequency_difference_to_reference": (f_model[name] / ref - 1.0).tolist(),
+                "tip_sag_difference_to_reference": (sag_model[name] / sag_r - 1.0) if sag_r else 0.0,
+                "converged_plant_tip_sag_difference_to_reference": (sag_conv[name] / sag_r - 1.0) if sag_r else 0.0,
+            }
+        )
+    return {
+        "links": links,
+        "recommended_actual_robot": "the converged plant: FlexibleRobot.converged(), or [plant] structure = "
+        '"converged" in a scenario (clamped-mass modes, segments within 0.5 % per mode)',
     }

@@ -47,6 +47,10 @@ Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _WORLD = pin.Convention.WORLD  # CRBA in the world convention also leaves oMi and the joint Jacobians data.J
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] when the URDF has no <gravity> element
+# the converged plant ("actual robot", docs/converged-plant.md): two clamped-mass modes per link on
+# the default segments (every mode's frequency within 0.5 % of converged); the paper arm's static
+# sag within 0.1 % of 3 modes on 64 segments (tests/test_converged_plant.py)
+CONVERGED_STRUCTURE: Mapping[str, object] = MappingProxyType({"modes": 2, "shape": "clamped-mass", "segments": None})
 
 
 class DynamicsTerms(NamedTuple):
@@ -414,6 +418,12 @@ class FlexibleRobot:
         if strain_stations is not None:
             opts["strain_stations"] = strain_stations
         return FlexibleRobot(tree, path=self._source.path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
+
+    def converged(self, elastic_measurement: str | None = None) -> FlexibleRobot:
+        """This robot as the converged plant, the recommended "actual robot": every flexible link
+        on :data:`CONVERGED_STRUCTURE` (two clamped-mass modes, the default segments), measured
+        by a controller on another model through ``elastic_measurement`` (default ``"tip"``)."""
+        return self.with_structure(**CONVERGED_STRUCTURE, elastic_measurement=elastic_measurement)  # type: ignore[arg-type]
 
     def _frame(self, name: str) -> int:
         if not self.model.existFrame(name):

@@ -91,8 +91,8 @@ def check_actuation(plant: FlexibleRobot, nominal: FlexibleRobot, t_map: Array) 
         or not np.allclose(t_map @ bp, bn, rtol=1e-12, atol=1e-12)
     ):
         raise ControlError(
-            f"the plant's actuation matrix B has shape {bp.shape} (actuators {plant.actuator_names}), the "
-            f"controller's model {bn.shape} ({nominal.actuator_names}): they must drive the same coordinates "
+            f"the plant's actuation matrix B has shape {bp.shape}, the controller's model {bn.shape} (actuators "
+            f"{plant.actuator_names} and {nominal.actuator_names}): they must drive the same coordinates "
             "with the same actuators"
         )
 

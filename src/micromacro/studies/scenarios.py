@@ -15,6 +15,14 @@ joint) may be under ``[nominal]`` (the controller's model) and under ``[plant]``
 starts from the nominal model, so a nominal armature is the plant's too unless ``[plant]`` names
 that joint.
 
+``[plant]`` may also give the actual robot its own structure (docs/converged-plant.md):
+``structure = "converged"`` (clamped-mass modes, the default segments: every mode's frequency
+within 0.5 % of converged; :data:`micromacro.model.robot.CONVERGED_STRUCTURE`) and / or ``modes``,
+``shape``, ``segments`` (one value, or a table link = value), with ``elastic_measurement`` =
+``"tip"`` (the default when the structures differ), ``"strain"`` (with ``strain_stations = {link =
+[x1, ...]}`` [m] from the link's root) or ``"exact"`` (equal structures only): how the controller,
+which keeps ``[nominal]``'s model, gets its elastic coordinates from the plant.
+
 ``[limits]``: ``torque = "none"`` (the default: no limits), ``"urdf"`` (the actuated joints'
 ``<limit effort>``) or a table ``{joint1 = 500.0, ...}`` [N m] (actuators not named: unlimited);
 ``torque_scale`` [-] multiplies them (default 1). The actuators' torques tau = [U; C] are clamped to
@@ -41,6 +49,7 @@ from ..control.paths import ArcPath, LinePath, Path
 from ..exceptions import (
     ControlError,
     Diverged,
+    LinkNotFound,
     MicromacroError,
     NotAtRest,
     OutOfReach,
@@ -49,8 +58,9 @@ from ..exceptions import (
     SimulationError,
     SingularPartition,
 )
+from ..model.measurement import KINDS as MEASUREMENT_KINDS
 from ..model.modes import SHAPES
-from ..model.robot import FlexibleRobot, load_robot
+from ..model.robot import CONVERGED_STRUCTURE, FlexibleRobot, load_robot
 from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
@@ -69,7 +79,21 @@ COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "robot", "compensation", "expect"),
     "nominal": ("gravity", "modes", "shape", "segments", "armature"),
-    "plant": ("gravity", "payload_mass", "masses", "lengths", "EI", "damping", "armature"),
+    "plant": (
+        "gravity",
+        "payload_mass",
+        "masses",
+        "lengths",
+        "EI",
+        "damping",
+        "armature",
+        "structure",
+        "modes",
+        "shape",
+        "segments",
+        "elastic_measurement",
+        "strain_stations",
+    ),
     "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end"),
     "controller": (
         "kp",
@@ -90,6 +114,9 @@ KEYS: dict[str, tuple[str, ...]] = {
     "rest": ("settle", "velocity", "max_settle"),
     "limits": ("torque", "torque_scale"),
 }
+# [plant] structure: the nominal model's own links, or the converged plant (FlexibleRobot.converged:
+# clamped-mass modes, the default segments' 0.5 % accuracy); modes / shape / segments override either
+STRUCTURES = ("nominal", "converged")
 TORQUE_SOURCES = ("none", "urdf")  # [limits] torque: no limits, the URDF's efforts, or a table [N m]
 EXPECTATIONS = (Status.OK, Status.INFEASIBLE)  # what a scenario file may expect (``expect = ...``)
 METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")  # solve_ivp's methods ([integrator] method)
@@ -108,6 +135,15 @@ CONTROLLER_SETTINGS = {
     "rate_hz": "rate_hz",
     "delay_s": "delay_s",
 }
+
+
+def _per_link(value: object, where: str, check: Callable[[object, str], object], *, table_only: bool = False) -> object:
+    """One value for every flexible link, or a table link -> value, each checked by ``check``."""
+    if isinstance(value, dict):
+        return {str(k): check(v, f"{where}.{k}") for k, v in value.items()}
+    if table_only:
+        raise ParameterError(f"{where} must be a table link = value, got {shown(value)}", name=where, value=value)
+    return check(value, where)
 
 
 def _text(value: object, where: str) -> str:
@@ -200,6 +236,14 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("plant", "EI"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[N m^2]"),
     ("plant", "damping"): lambda v, w: as_float(v, w, lo=0.0, unit="[-]"),
     ("plant", "armature"): lambda v, w: as_float_map(v, w, lo=0.0, unit="[kg m^2]"),
+    ("plant", "structure"): lambda v, w: as_choice(v, w, STRUCTURES),
+    ("plant", "modes"): lambda v, w: _per_link(v, w, lambda x, ww: as_int(x, ww, lo=1)),
+    ("plant", "shape"): lambda v, w: _per_link(v, w, lambda x, ww: as_choice(x, ww, SHAPES)),
+    ("plant", "segments"): lambda v, w: _per_link(v, w, lambda x, ww: as_int(x, ww, lo=1)),
+    ("plant", "elastic_measurement"): lambda v, w: as_choice(v, w, MEASUREMENT_KINDS),
+    ("plant", "strain_stations"): lambda v, w: _per_link(
+        v, w, lambda x, ww: as_floats(x if isinstance(x, list) else [x], ww, lo=0.0, unit="[m]"), table_only=True
+    ),
     ("path", "type"): lambda v, w: as_choice(v, w, ("arc", "line")),
     ("path", "w_over_pi"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[1/s]"),
     ("path", "radius"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[m]"),
@@ -474,6 +518,15 @@ class Scenario:
                 plant.setdefault("EI", {})[name[: -len("_EI")]] = value  # type: ignore[union-attr]
         return Scenario(name=self.name, data=data, source=self.source)
 
+    def on_converged_plant(self) -> Scenario:
+        """A copy whose ``[plant]`` has ``structure = "converged"`` (the same parametric error;
+        the controller keeps ``[nominal]``'s model; the same name: results overwrite)."""
+        data = copy.deepcopy(self.data)
+        data.setdefault("plant", {})["structure"] = "converged"  # type: ignore[index]
+        sc = Scenario(name=self.name, data=data, source=self.source)
+        sc._validate()
+        return sc
+
     # -------------------------------------------------------------- building
     def nominal_robot(self) -> FlexibleRobot:
         return load_robot(
@@ -486,9 +539,28 @@ class Scenario:
         )
 
     def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
+        """The actual robot: the nominal model with ``[plant]``'s parameters and, with
+        ``structure = "converged"`` or ``modes`` / ``shape`` / ``segments``, its own structure
+        (the controller then measures its elastic coordinates: ``elastic_measurement``,
+        :mod:`micromacro.model.measurement`)."""
         flex = list(nominal.flexible)
         damping = self.value("plant", "damping")
-        return nominal.with_parameters(
+        base = nominal
+        structure = {k: self.value("plant", k) for k in ("modes", "shape", "segments")}
+        if self.value("plant", "structure", "nominal") == "converged":
+            structure = {**CONVERGED_STRUCTURE, **{k: v for k, v in structure.items() if v is not None}}
+        measurement = self.value("plant", "elastic_measurement")
+        stations = self.value("plant", "strain_stations")
+        if any(v is not None for v in structure.values()) or measurement is not None or stations is not None:
+            try:
+                base = nominal.with_structure(
+                    **structure,  # type: ignore[arg-type]
+                    elastic_measurement=measurement,  # type: ignore[arg-type]
+                    strain_stations=stations,  # type: ignore[arg-type]
+                )
+            except (ParameterError, LinkNotFound) as e:
+                raise ScenarioError(f"{self.source}: [plant]: {e}", scenario=str(self.source), key="plant") from None
+        return base.with_parameters(
             payload_mass=self.value("plant", "payload_mass"),  # type: ignore[arg-type]
             masses=self.value("plant", "masses"),  # type: ignore[arg-type]
             lengths=self.value("plant", "lengths"),  # type: ignore[arg-type]
