@@ -44,10 +44,11 @@ def floor_call(loop: ClosedLoop, states: list[tuple[float, np.ndarray]]):
     # the measured end-effector: the plant's, or the nominal model's with nominal kinematics
     ms, ds, fid_s = (mn, dn, fid_n) if loop.nominal_kinematics else (mp, dp, plant.end_effector_frame_id)
     zero = np.zeros(mn.nv)
-    nr, n = nom.n_rigid, nom.nq
+    nr, n = nom.n_rigid, plant.nq
     inputs = []
     for t, x in states:
-        xp, xn = x.reshape(2, -1) @ plant.projection.T, x.reshape(2, -1) @ nom.projection.T  # [P q; P q']
+        # [P q; P q'] (the nominal model's segment joints through P_nom T when the plant's structure differs)
+        xp, xn = x.reshape(2, -1) @ plant.projection.T, x.reshape(2, -1) @ (nom.projection @ loop.T).T
         th, dth = x[:nr].copy(), x[n : n + nr].copy()
         acc = macro.acceleration(t, th, dth)
         inputs.append((xn[0].copy(), xn[1].copy(), xp[0].copy(), xp[1].copy(), th, dth, acc))

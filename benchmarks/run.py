@@ -3,7 +3,8 @@
     python benchmarks/run.py [--quick] [--json]
 
 Prints a table; with --json, one JSON object instead (keys: rhs_us, floor_us, overhead_ratio,
-rhs_per_sim_s, realtime_factor, scaling, peer, machine, ...). The case is fig6a's compensated loop
+rhs_per_sim_s, realtime_factor, scaling, peer, converged_plant, converged_procedure, machine, ...).
+The case is fig6a's compensated loop
 (G2). ``--quick`` times fewer rounds, integrates a shorter span and scales over fewer models.
 """
 
@@ -21,12 +22,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import converged
 import integrators
 import rhs_cost
 from fixtures import fig6a, machine
 
 SEGMENTS = [4, 8, 16, 32, 64]
 MODES = [1, 2, 3, 5]
+CONVERGED_W_OVER_PI = 0.1  # [1/s] fig6a's procedure on both plants at half the paper's speed (both hold there)
 
 
 def run(quick: bool) -> dict[str, object]:
@@ -49,6 +52,8 @@ def run(quick: bool) -> dict[str, object]:
         out["scaling"] = rhs_cost.scaling(fx, SEGMENTS, [1], rounds=2) + rhs_cost.scaling(fx, [8], MODES[1:], rounds=2)
     else:
         out["scaling"] = rhs_cost.scaling(fx, SEGMENTS, MODES, rounds=15)
+    out["converged_plant"] = converged.converged_rhs(fx, rounds=10 if quick else 100)
+    out["converged_procedure"] = converged.procedure(CONVERGED_W_OVER_PI)
     out["machine"] = machine()
     out["command"] = "python benchmarks/run.py" + (" --quick" if quick else "")
     out["wall_s"] = time.perf_counter() - start
@@ -117,6 +122,18 @@ def table(r: dict) -> str:
             txt = "-" if not c or c.get("rhs_us") is None else f"{c['rhs_us']:.1f} ({c['overhead_ratio']:.2f})"
             row_txt += f"{txt:>18s}"
         lines.append(row_txt)
+    c, cp = r["converged_plant"], r["converged_procedure"]
+    lines += [
+        "",
+        f"converged plant ({c['structure']}; {c['coordinates']} coordinates, {c['segment_joints']} segment joints)",
+        f"  rhs_us          {c['rhs_us']:8.1f} us   ({c['rhs_ratio_to_paper']:.2f} x the paper plant's "
+        f"{c['paper_rhs_us']:.1f} us)",
+        f"  floor_us        {c['floor_us']:8.1f} us",
+        f"  overhead_ratio  {c['overhead_ratio']:8.2f}",
+        f"  fig6a procedure at w = {cp['w_over_pi']} pi: paper {cp['paper']['wall_s']:.1f} s "
+        f"({cp['paper']['status']}), converged {cp['converged']['wall_s']:.1f} s "
+        f"({cp['converged']['status']}): {cp['wall_ratio']:.2f} x",
+    ]
     m = r["machine"]
     lines += [
         "",
