@@ -1,8 +1,8 @@
 """The converged plant's cost (issue 12): one right-hand side with the plant on
 :meth:`~micromacro.model.robot.FlexibleRobot.converged` (two clamped-mass modes per link, the
 default segments) under fig6a's compensated controller (the paper's 1-mode model, G2), against its
-Pinocchio floor; and the fig6a procedure (compensation, three runs to rest) on the converged plant
-against the paper's model, at a speed where both hold."""
+Pinocchio floor; and fig6a's first (uncompensated) run on the converged plant against the paper's
+model."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import single_thread  # noqa: F401  (first: one BLAS thread, before numpy is imp
 
 # isort: split
 
-import copy
 import time
 
 import numpy as np
@@ -18,7 +17,7 @@ from fixtures import Fig6a, interleaved_medians
 from rhs_cost import floor_call
 
 from micromacro.simulation.loop import ClosedLoop
-from micromacro.studies.scenarios import Scenario, run
+from micromacro.studies.scenarios import Scenario
 
 
 def _states(loop: ClosedLoop, fx: Fig6a) -> list[tuple[float, np.ndarray]]:
@@ -69,20 +68,25 @@ def converged_rhs(fx: Fig6a, rounds: int) -> dict[str, object]:
     }
 
 
-def procedure(w_over_pi: float) -> dict[str, object]:
-    """Wall time [s] and RHS evaluations of fig6a's whole procedure (two-stage compensation, three
-    runs to rest) on the paper's model and on the converged plant, at w = w_over_pi pi."""
-    out: dict[str, object] = {"w_over_pi": w_over_pi}
-    for label, converged in (("paper", False), ("converged", True)):
-        sc = Scenario.load("fig6a")
-        sc = sc.on_converged_plant() if converged else sc
-        data = copy.deepcopy(sc.data)
-        data.setdefault("path", {})["w_over_pi"] = w_over_pi
-        sc = Scenario(name=sc.name, data=data, source=sc.source)
+def procedure(t_final: float) -> dict[str, object]:
+    """Wall time [s] and right-hand-side evaluations of fig6a's first run (G = 0: the procedure's
+    uncompensated stage, from the rest state at t = 0 to ``t_final`` [s], Radau at the library's
+    tolerances) on the paper's model and on the converged plant. (The compensated runs do not hold
+    on the converged plant: they leave the micro arm's reach, docs/converged-plant.md.)"""
+    from micromacro.simulation.integrate import simulate
+
+    out: dict[str, object] = {"t_final_s": t_final, "G": "0 (the procedure's first, uncompensated run)"}
+    plant, _, controller = Scenario.load("fig6a").build()
+    for label, robot in (("paper", plant), ("converged", plant.converged())):
         t0 = time.perf_counter()
-        o = run(sc, check_static=False)
+        res = simulate(robot, controller, t_final=t_final, output_dt=0.05)
         wall = time.perf_counter() - t0
-        evals = None if o.result is None else o.result.metadata["integrator"]["rhs_evaluations"]
-        out[label] = {"status": str(o.status), "wall_s": wall, "final_run_rhs_evaluations": evals}
+        out[label] = {
+            "wall_s": wall,
+            "integration_wall_s": res.metadata["wall_s"],
+            "rhs_evaluations": res.metadata["integrator"]["rhs_evaluations"],
+            "peak_error_m": float(np.abs(res.delta).max()),
+        }
     out["wall_ratio"] = out["converged"]["wall_s"] / out["paper"]["wall_s"]  # type: ignore[index]
+    out["integration_wall_ratio"] = out["converged"]["integration_wall_s"] / out["paper"]["integration_wall_s"]  # type: ignore[index]
     return out

@@ -29,7 +29,7 @@ from fixtures import fig6a, machine
 
 SEGMENTS = [4, 8, 16, 32, 64]
 MODES = [1, 2, 3, 5]
-CONVERGED_W_OVER_PI = 0.1  # [1/s] fig6a's procedure on both plants at half the paper's speed (both hold there)
+CONVERGED_SPAN = 10.0  # [s] of fig6a's first (G = 0) run on both plants: the motion and 5 s of settling
 
 
 def run(quick: bool) -> dict[str, object]:
@@ -53,7 +53,7 @@ def run(quick: bool) -> dict[str, object]:
     else:
         out["scaling"] = rhs_cost.scaling(fx, SEGMENTS, MODES, rounds=15)
     out["converged_plant"] = converged.converged_rhs(fx, rounds=10 if quick else 100)
-    out["converged_procedure"] = converged.procedure(CONVERGED_W_OVER_PI)
+    out["converged_procedure"] = converged.procedure(CONVERGED_SPAN)
     out["machine"] = machine()
     out["command"] = "python benchmarks/run.py" + (" --quick" if quick else "")
     out["wall_s"] = time.perf_counter() - start
@@ -130,9 +130,10 @@ def table(r: dict) -> str:
         f"{c['paper_rhs_us']:.1f} us)",
         f"  floor_us        {c['floor_us']:8.1f} us",
         f"  overhead_ratio  {c['overhead_ratio']:8.2f}",
-        f"  fig6a procedure at w = {cp['w_over_pi']} pi: paper {cp['paper']['wall_s']:.1f} s "
-        f"({cp['paper']['status']}), converged {cp['converged']['wall_s']:.1f} s "
-        f"({cp['converged']['status']}): {cp['wall_ratio']:.2f} x",
+        f"  fig6a G = 0 run, first {cp['t_final_s']:g} s: paper {cp['paper']['wall_s']:.1f} s "
+        f"({cp['paper']['rhs_evaluations']} RHS), converged {cp['converged']['wall_s']:.1f} s "
+        f"({cp['converged']['rhs_evaluations']} RHS): {cp['wall_ratio']:.2f} x (integration alone "
+        f"{cp['integration_wall_ratio']:.2f} x)",
     ]
     m = r["machine"]
     lines += [
