@@ -231,6 +231,11 @@ def test_bad_measurements_are_one_line_errors_naming_the_link(paper):
         assert "\n" not in str(err.value)
 
 
+def test_with_structure_names_an_unknown_link(paper):
+    with pytest.raises(mm.LinkNotFound, match=r"unknown flexible link 'link3'"):
+        paper.with_structure(modes={"link3": 2})
+
+
 def test_the_loop_refuses_an_undetermined_measurement():
     plant, nominal, ctrl = Scenario.load("fig3a").build()
     three = nominal.with_structure(modes=3)
