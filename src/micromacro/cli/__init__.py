@@ -23,10 +23,14 @@ COMMANDS = {
     "flexify": "micromacro.cli.flexify",
     "inspect": "micromacro.cli.inspect",
     "sweep": "micromacro.cli.sweep",
+    "export": "micromacro.cli.export",
+    "figures": "micromacro.cli.figures",
 }
 
 
 def get_argument_parser() -> argparse.ArgumentParser:
+    """The top-level parser of ``micromacro`` with every sub-command (the docs' CLI reference
+    is generated from it)."""
     parser = argparse.ArgumentParser(
         prog="micromacro", description="Flexible micro-macro manipulators: model, control, simulate, view."
     )

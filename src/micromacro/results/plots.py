@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
+from ..exceptions import ParameterError
 from ..files import write_atomic
 from .result import SimulationResult
 
@@ -118,6 +120,58 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    path = Path(path)
+    write_atomic(path, buf.getvalue())
+    return path
+
+
+def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike[str], title: str = "") -> Path:
+    """The paper's comparison of Figs. 4, 5 and 6 in one figure: the end-effector error of each
+    stage (``stages``: label -> result, in drawing order, e.g. no compensation, G1 of (18), G2 of
+    (19)) against time on a log scale, the norm |delta| [m] beside its components |delta_x|,
+    |delta_y| [m] (one panel per constrained axis, :meth:`SimulationResult.axis_names`), the end
+    of the motion marked. Written as PNG (atomically); returns ``path``.
+
+    Raises:
+        ParameterError: no stage, or stages whose constrained axes differ.
+    """
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not stages:
+        raise ParameterError("plot_overlay needs at least one stage (label -> SimulationResult)")
+    axes_of = {label: r.axis_names() for label, r in stages.items()}
+    first = next(iter(axes_of.values()))
+    if any(a != first for a in axes_of.values()):
+        raise ParameterError(f"the stages constrain different axes: {axes_of}; overlay runs of one case pair")
+    fig, panels = plt.subplots(1, 1 + len(first), figsize=(5.2 * (1 + len(first)), 4.2), sharey=True)
+    floor = 1e-16  # log scale: an exact zero is drawn at the floor
+    for k, (label, r) in enumerate(stages.items()):
+        final = r.error[-1] if len(r.t) else float("nan")
+        panels[0].semilogy(r.t, np.maximum(r.error, floor), f"C{k}", lw=1.3, label=f"{label} (final {final:.2e} m)")
+        for j in range(len(first)):
+            panels[1 + j].semilogy(r.t, np.maximum(np.abs(r.delta[:, j]), floor), f"C{k}", lw=1.3, label=label)
+    w = next(iter(stages.values())).metadata.get("path", {})
+    motion = float(np.pi / float(w["w"])) if isinstance(w, dict) and w.get("w") else None
+    names = ["|delta|, the end-effector error", *(f"|delta_{a}|, its {a} component" for a in first)]
+    for ax, name in zip(panels, names, strict=True):
+        if motion is not None:
+            ax.axvline(motion, color="0.5", ls=":", lw=1.0, label="end of motion")
+        ax.set_xlabel("time t [s]")
+        ax.set_title(name, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+    panels[0].set_ylabel("end-effector path error [m]")
+    panels[0].legend(loc="lower left", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     path = Path(path)
     write_atomic(path, buf.getvalue())

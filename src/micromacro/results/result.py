@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -125,6 +126,79 @@ class SimulationResult:
         if len(self.t) and self.delta.size:
             errors = f", peak error {self.error.max():.3g} m, final error {self.error[-1]:.3g} m"
         return f"SimulationResult({name}{span}, {n} coordinates{errors})"
+
+    def _repr_html_(self) -> str:
+        """The one-line repr and :meth:`summary` as a small table (Jupyter's rich display)."""
+        import html
+
+        rows = []
+        for key, value in self.summary().items():
+            if isinstance(value, float):
+                text = f"{value:.4g}"
+            elif isinstance(value, list):
+                text = ", ".join("-" if v is None else f"{v:.4g}" for v in value)
+            else:
+                text = "-" if value is None else str(value)
+            rows.append(f"<tr><td>{html.escape(key)}</td><td>{html.escape(text)}</td></tr>")
+        return f"<p><code>{html.escape(repr(self))}</code></p><table>{''.join(rows)}</table>"
+
+    def axis_names(self) -> list[str]:
+        """The world axes of the constrained directions (``"x"``, ``"y"``, ``"z"``), the columns of
+        ``delta`` and ``ddelta`` (from the controller settings; x, y, ... when the metadata lacks them)."""
+        ctrl = self.metadata.get("controller")
+        axes = ctrl.get("axes") if isinstance(ctrl, dict) else None
+        p = self.delta.shape[1] if self.delta.ndim == 2 else 0
+        if isinstance(axes, list) and len(axes) == p and all(a in (0, 1, 2) for a in axes):
+            return ["xyz"[int(a)] for a in axes]
+        return list("xyz"[:p]) if p <= 3 else [str(k) for k in range(p)]
+
+    def to_dataframe(self) -> Any:
+        """Every array as a :class:`pandas.DataFrame`, one row per output time, for plotting of
+        your own (``micromacro export RESULT.npz --csv`` writes the same table).
+
+        Columns: ``t`` [s]; ``q:<coordinate>`` [rad, m] and ``v:<coordinate>`` [rad/s, m/s] per
+        coordinate (names from ``metadata["coordinates"]``); ``U:<actuator>``, ``C:<actuator>``
+        [N m]; ``delta_<axis>`` [m], ``ddelta_<axis>`` [m/s] per constrained axis and ``error``
+        [m] (their norm, ``|delta|``); ``ee_``, ``desired_``, ``macro_tip_``, ``macro_tip_rigid_``,
+        ``reference_macro_tip_`` + ``x``/``y``/``z`` [m]; ``macro_deviation`` [m];
+        ``mtilde_sigma_min``, ``mtilde_cond``, ``reach_fraction`` [-]. ``df.attrs["units"]`` maps
+        each column to its unit.
+        """
+        import pandas as pd
+
+        from .plots import torque_traces
+
+        cols: dict[str, Array] = {"t": self.t}
+        units: dict[str, str] = {"t": "s"}
+        n = self.q.shape[1] if self.q.ndim == 2 else 0
+        names = self.metadata.get("coordinates")
+        coords = [str(c) for c in names] if isinstance(names, list) and len(names) == n else [f"q{i}" for i in range(n)]
+        elastic = [":" in c for c in coords]
+        for prefix, values, unit in (("q", self.q, ("rad", "m")), ("v", self.v, ("rad/s", "m/s"))):
+            for name, column, is_elastic in zip(coords, values.T, elastic, strict=True):
+                cols[f"{prefix}:{name}"] = column
+                units[f"{prefix}:{name}"] = unit[1] if is_elastic else unit[0]
+        for (name, column, _), group in zip(
+            torque_traces(self), ["U"] * self.U.shape[1] + ["C"] * self.C.shape[1], strict=True
+        ):
+            cols[f"{group}:{name}"] = column
+            units[f"{group}:{name}"] = "N m"
+        axes = self.axis_names()
+        for prefix, values, unit in (("delta", self.delta, "m"), ("ddelta", self.ddelta, "m/s")):
+            for axis, column in zip(axes, values.T, strict=True):
+                cols[f"{prefix}_{axis}"] = column
+                units[f"{prefix}_{axis}"] = unit
+        cols["error"], units["error"] = self.error, "m"
+        for prefix in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip"):
+            for axis, column in zip("xyz", getattr(self, prefix).T, strict=True):
+                cols[f"{prefix}_{axis}"] = column
+                units[f"{prefix}_{axis}"] = "m"
+        cols["macro_deviation"], units["macro_deviation"] = self.macro_deviation, "m"
+        for name in ("mtilde_sigma_min", "mtilde_cond", "reach_fraction"):
+            cols[name], units[name] = getattr(self, name), "-"
+        df = pd.DataFrame(cols)
+        df.attrs["units"] = units
+        return df
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``path`` (.npz) and its ``.json`` metadata beside it, as one unit: both files carry
