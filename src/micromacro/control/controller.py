@@ -151,6 +151,19 @@ class ConstraintController:
         limits.setflags(write=False)
         self.torque_limits = limits  # [N m] (m,), +inf: unlimited
 
+    def __repr__(self) -> str:
+        """A few lines: the robot, the path, the partition, the gains and G (not the reference)."""
+        axes = "".join("xyz"[a] for a in self.ax)
+        g = ", ".join(f"{v:.4g}" for v in self.G)
+        return (
+            f"ConstraintController(nominal {self.nominal.name!r}, {type(self.path).__name__} of "
+            f"{self.path.motion_time:g} s,\n"
+            f"  C on {list(self.config.constraint_joints)} for axes {axes}, U on "
+            f"{[self.nominal.rigid_joints[i] for i in self.u_idx]},\n"
+            f"  kp {self.gains.kp:g} 1/s^2, kv {self.gains.kv:g} 1/s, G [{g}] N m, "
+            f"measurement {self.config.measurement!r})"
+        )
+
     # ---------------------------------------------------------------------------------------
     def with_G(self, G: Array) -> ConstraintController:
         """The same controller (same reference) with another gravity-compensation term G [N m] (17)."""

@@ -588,7 +588,18 @@ class FlexibleRobot:
         raise LinkNotFound(link, self.link_names())
 
     def __repr__(self) -> str:
-        return f"FlexibleRobot({self.name!r}, coordinates={self.coordinate_names})"
+        """A few lines: name, coordinates, the flexible links (EI [N m^2], modes, shape, segments),
+        the end-effector frame and gravity; not the model's arrays."""
+        links = ", ".join(
+            f"{name} (EI {spec.EI:g} N m^2, {spec.modes} {spec.shape} mode{'s' if spec.modes > 1 else ''}, "
+            f"{spec.segments or 'default'} segments)"
+            for name, spec in self.flexible.items()
+        )
+        return (
+            f"FlexibleRobot({self.name!r}: {self.nq} coordinates {self.coordinate_names},\n"
+            f"  flexible: {links or 'none'},\n"
+            f"  end effector {self.end_effector_frame!r}, gravity {'on' if self.gravity_enabled else 'off'})"
+        )
 
 
 def _check_armature(value: object, where: str) -> dict[str, float]:

@@ -586,7 +586,7 @@ class Scenario:
         return plant, nominal, controller
 
 
-@dataclass
+@dataclass(repr=False)
 class Outcome:
     """What running a scenario gave.
 
@@ -619,6 +619,18 @@ class Outcome:
     def expected(self) -> bool:
         """True when the case ended as it should (``ok``, or ``infeasible`` when marked so)."""
         return self.status.expected
+
+    def __repr__(self) -> str:
+        """One line: case, status, the errors, the runs by name (not their arrays)."""
+        parts = [f"{self.case!r}", str(self.status)]
+        for key, label in (("peak_error_m", "peak error"), ("final_error_m", "final error")):
+            v = self.summary.get(key)
+            if isinstance(v, float):
+                parts.append(f"{label} {v:.3g} m")
+        if self.message:
+            parts.append(f"message {self.message[:200]!r}")
+        parts.append(f"runs {sorted(self.runs)}, {self.wall_s:.1f} s")
+        return f"Outcome({', '.join(parts)})"
 
 
 def _rest_check(

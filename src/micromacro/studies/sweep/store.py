@@ -43,7 +43,7 @@ METRICS = (
 )
 
 
-@dataclass
+@dataclass(repr=False)
 class SweepResult:
     """A finished sweep.
 
@@ -66,6 +66,20 @@ class SweepResult:
     elapsed_s: float = 0.0
     fold_s: float = 0.0
     arguments: dict[str, object] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        """One line: points, statuses, worst and median final error, where it was written (not the table)."""
+        s = self.summary
+
+        def err(key: str) -> str:
+            v = s.get(key)
+            return f"{v:.3g} m" if isinstance(v, float) else "-"
+
+        return (
+            f"SweepResult({s.get('points')} points, {s.get('done')} done, statuses {s.get('statuses')}, "
+            f"worst final error {err('worst_final_error_m')}, median {err('median_final_error_m')}, "
+            f"out={None if self.out is None else str(self.out)!r})"
+        )
 
 
 def checkpoint_path(ck: Path, index: int) -> Path:
