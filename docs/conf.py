@@ -1,0 +1,95 @@
+"""Sphinx configuration of the micromacro documentation.
+
+Build (warnings are errors):  python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+Why Sphinx: the CLI reference is generated from the argparse parsers themselves
+(sphinx-argparse), the tutorials are MyST Markdown notebooks (myst-nb, jupytext's format), the API
+reference comes from the Google-style docstrings (autodoc + napoleon), and the PyData theme is
+the look of the scientific Python projects this field's users know (NumPy, pandas, Pinocchio's
+neighbours). The tutorials are executed by the test suite (tests/test_tutorials.py), not here:
+``nb_execution_mode = "off"`` by default; ``-D nb_execution_mode=cache`` executes them into the
+pages (cached in docs/_build/.jupyter_cache).
+"""
+
+from __future__ import annotations
+
+import micromacro
+
+project = "micromacro"
+author = "The micromacro developers"
+copyright = "2026, the micromacro developers"  # noqa: A001
+release = version = micromacro.__version__
+
+extensions = [
+    "myst_nb",  # Markdown pages and MyST Markdown notebooks (it loads myst_parser)
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+    "sphinxarg.ext",
+]
+
+source_suffix = {".md": "myst-nb", ".rst": "restructuredtext"}
+exclude_patterns = ["_build", "**/.ipynb_checkpoints", "sweep-fig6a/**"]
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 4  # [text](#a-heading) links work as on GitHub
+
+nb_execution_mode = "off"  # the tests execute the tutorials; see the module docstring
+nb_execution_timeout = 600
+nb_execution_cache_path = "_build/.jupyter_cache"
+nb_execution_raise_on_error = True
+
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {"members": True, "ignore-module-all": True}  # each name once, where it is defined
+autosummary_generate = False  # the API pages are written by hand (no generated files in the tree)
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+napoleon_use_ivar = True
+
+html_theme = "pydata_sphinx_theme"
+html_title = f"micromacro {release}"
+html_theme_options = {
+    "navigation_with_keys": False,
+    "show_toc_level": 2,
+    "footer_start": ["copyright"],
+}
+html_static_path: list[str] = []
+# "ref.python": a name defined in two places (U, C of the loop and of its slots) is ambiguous, not broken
+suppress_warnings = ["myst.header", "ref.python"]
+
+# -- the docstrings as the project writes them ------------------------------------------------
+# They are read in the terminal first: |x| is a norm (not an RST substitution), a section header
+# may carry a note ("Attributes (N output times, ...):") and a ":" may introduce an indented
+# block of equations. This hook makes that valid reStructuredText before napoleon reads it.
+import re  # noqa: E402
+
+_SECTION_WITH_NOTE = re.compile(r"^(\s*)(Args|Arguments|Attributes|Returns|Raises|Yields)\s*\((.+)\):\s*$")
+_SECTIONS = re.compile(r"^\s*(Args|Arguments|Attributes|Returns|Raises|Yields|Examples?|Notes?|Warns?):\s*$")
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip())
+
+
+def _rst_docstring(app, what, name, obj, options, lines):  # noqa: ANN001, ARG001
+    out: list[str] = []
+    for i, line in enumerate(lines):
+        m = _SECTION_WITH_NOTE.match(line)
+        if m:
+            out += [f"{m.group(1)}{m.group(3)[0].upper()}{m.group(3)[1:]}.", "", f"{m.group(1)}{m.group(2)}:"]
+            continue
+        stripped = line.lstrip()
+        if stripped and not stripped.startswith(("| ", "+", "..")):
+            line = line[: _indent(line)] + re.sub(r"(?<![\\`])\|", r"\\|", stripped)
+        if line.rstrip().endswith(":") and not line.rstrip().endswith("::") and not _SECTIONS.match(line):
+            rest = [x for x in lines[i + 1 :] if x.strip()]
+            blank_next = i + 1 < len(lines) and not lines[i + 1].strip()
+            if blank_next and rest and _indent(rest[0]) > _indent(line):
+                line = line.rstrip() + ":"  # the indented block is a literal block
+        out.append(line)
+    lines[:] = out
+
+
+def setup(app):  # noqa: ANN001, ANN201
+    app.connect("autodoc-process-docstring", _rst_docstring, priority=100)  # before napoleon (500)
