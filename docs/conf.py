@@ -30,7 +30,7 @@ extensions = [
 ]
 
 source_suffix = {".md": "myst-nb", ".rst": "restructuredtext"}
-exclude_patterns = ["_build", "**/.ipynb_checkpoints", "sweep-fig6a/**"]
+exclude_patterns = ["_build", "**/.ipynb_checkpoints", "sweep-fig6a/**", "_generated/**"]  # _generated: included pages
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 4  # [text](#a-heading) links work as on GitHub
 
