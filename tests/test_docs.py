@@ -24,6 +24,7 @@ import os
 import re
 import subprocess
 import sys
+from html import unescape
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
@@ -210,9 +211,10 @@ def test_site_builds_with_warnings_as_errors_and_no_broken_internal_links(tmp_pa
     assert out.returncode == 0, out.stderr[-6000:]
     for page in ("index", "getting-started", "method", "paper", "cli", "api/index", "tutorials/index"):
         assert (html / f"{page}.html").is_file(), page
-    cli = (html / "cli.html").read_text()
+    cli = " ".join(unescape(re.sub(r"<[^>]+>", " ", (html / "cli.html").read_text())).split())
     for command in ("reproduce", "sweep", "export", "figures", "flexify", "inspect", "expand", "view"):
-        assert f"micromacro {command}" in cli, command  # generated from the parsers
+        assert f"micromacro {command} [-h]" in cli, command  # the usage lines, generated from the parsers
+    assert "--csv [OUT.csv]" in cli
     assert "to_dataframe" in (html / "api" / "results.html").read_text()  # from the docstrings
     broken = _broken_links(html)
     assert not broken, "\n".join(broken[:40])
