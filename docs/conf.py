@@ -17,7 +17,7 @@ import micromacro
 
 project = "micromacro"
 author = "The micromacro developers"
-copyright = "2026, the micromacro developers"  # noqa: A001
+copyright = "2026, the micromacro developers"
 release = version = micromacro.__version__
 
 extensions = [
@@ -72,7 +72,7 @@ def _indent(line: str) -> int:
     return len(line) - len(line.lstrip())
 
 
-def _rst_docstring(app, what, name, obj, options, lines):  # noqa: ANN001, ARG001
+def _rst_docstring(app, what, name, obj, options, lines):
     out: list[str] = []
     for i, line in enumerate(lines):
         m = _SECTION_WITH_NOTE.match(line)
@@ -91,5 +91,5 @@ def _rst_docstring(app, what, name, obj, options, lines):  # noqa: ANN001, ARG00
     lines[:] = out
 
 
-def setup(app):  # noqa: ANN001, ANN201
+def setup(app):
     app.connect("autodoc-process-docstring", _rst_docstring, priority=100)  # before napoleon (500)

@@ -163,7 +163,7 @@ class _Links(HTMLParser):
         self.ids: set[str] = set()
         self.links: list[str] = []
 
-    def handle_starttag(self, tag, attrs):  # noqa: ANN001
+    def handle_starttag(self, tag, attrs):
         a = dict(attrs)
         for key in ("id", "name"):
             if a.get(key):
