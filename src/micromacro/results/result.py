@@ -50,6 +50,27 @@ def torque_record(
     }
 
 
+def torque_traces(result: SimulationResult) -> list[tuple[str, np.ndarray, float | None]]:
+    """(actuator, its applied torque [N m] (N,), its limit [N m] or None) for U's actuators, then
+    C's, named from the metadata (the controller's constraint joints, the torque record's
+    actuators; ``U<i>`` / ``C<i>`` and no limits when the metadata lacks them)."""
+    torque = result.metadata.get("torque")
+    torque = torque if isinstance(torque, dict) else {}
+    ctrl = result.metadata.get("controller")
+    c_names = list(ctrl.get("constraint_joints", [])) if isinstance(ctrl, dict) else []
+    actuators = list(torque.get("actuators", []))
+    limits = dict(zip(actuators, torque.get("limit", [None] * len(actuators)), strict=True))
+    u_names = [a for a in actuators if a not in c_names]
+    if len(u_names) != result.U.shape[1] or len(c_names) != result.C.shape[1]:
+        u_names = [f"U{i + 1}" for i in range(result.U.shape[1])]
+        c_names = [f"C{i + 1}" for i in range(result.C.shape[1])]
+    return [
+        (name, column, limits.get(name))
+        for names, values in ((u_names, result.U), (c_names, result.C))
+        for name, column in zip(names, values.T, strict=True)
+    ]
+
+
 @dataclass(repr=False)
 class SimulationResult:
     """A closed-loop run (python-control's TimeResponseData in spirit).
@@ -165,8 +186,6 @@ class SimulationResult:
         each column to its unit.
         """
         import pandas as pd
-
-        from .plots import torque_traces
 
         cols: dict[str, Array] = {"t": self.t}
         units: dict[str, str] = {"t": "s"}
