@@ -46,6 +46,7 @@ autosummary_generate = False  # the API pages are written by hand (no generated 
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_ivar = True
+napoleon_attr_annotations = False  # the docstring says units and shapes; the NDArray annotations add noise
 
 html_theme = "pydata_sphinx_theme"
 html_title = f"micromacro {release}"
@@ -65,6 +66,7 @@ suppress_warnings = ["myst.header", "ref.python"]
 import re  # noqa: E402
 
 _SECTION_WITH_NOTE = re.compile(r"^(\s*)(Args|Arguments|Attributes|Returns|Raises|Yields)\s*\((.+)\):\s*$")
+_MANY_NAMES = re.compile(r"^(\s+)([A-Za-z_]\w*(?:\s*,\s*[A-Za-z_]\w*)+):\s+(.*)$")
 _SECTIONS = re.compile(r"^\s*(Args|Arguments|Attributes|Returns|Raises|Yields|Examples?|Notes?|Warns?):\s*$")
 
 
@@ -74,10 +76,21 @@ def _indent(line: str) -> int:
 
 def _rst_docstring(app, what, name, obj, options, lines):
     out: list[str] = []
+    section: int | None = None  # the indent of the Args/Attributes header we are under
     for i, line in enumerate(lines):
         m = _SECTION_WITH_NOTE.match(line)
         if m:
             out += [f"{m.group(1)}{m.group(3)[0].upper()}{m.group(3)[1:]}.", "", f"{m.group(1)}{m.group(2)}:"]
+            section = _indent(line)
+            continue
+        if _SECTIONS.match(line):
+            section = _indent(line)
+        elif line.strip() and section is not None and _indent(line) <= section:
+            section = None
+        many = _MANY_NAMES.match(line) if section is not None else None
+        if many:  # "q, v: coordinates and rates" -> one entry per name (napoleon reads one)
+            names = [n.strip() for n in many.group(2).split(",")]
+            out += [f"{many.group(1)}{n}: {many.group(3)}" for n in names]
             continue
         stripped = line.lstrip()
         if stripped and not stripped.startswith(("| ", "+", "..")):

@@ -1,6 +1,6 @@
 """Regenerate every figure and every computed number of the README and the docs.
 
-    python docs/regenerate.py [--skip-sweep] [--skip-viewer] [--work DIR]
+    python docs/regenerate.py [--skip-sweep] [--skip-viewer] [--work DIR [--reuse]]
 
 1. ``micromacro reproduce --json`` (every shipped paper case) into ``WORK/results``;
 2. the cases table and the compensation ratios: ``docs/_generated/cases.md`` (included by
@@ -68,7 +68,7 @@ def cases_table(report: dict[str, dict[str, object]]) -> str:
         if status != "ok":
             status = f"**{status}**" + (" (expected)" if name == "fig3-paper-speed" else "")
         final = fmt(e.get("final_error_m"))
-        if isinstance(e.get("final_error_m"), float) and e["final_error_m"] < 1e-10:
+        if isinstance(e.get("final_error_m"), float) and e["final_error_m"] < 1e-12:
             final += " (round-off)"
         rows.append(
             f"| {name} | {WHAT.get(name, '')} | {status} | {fmt(e.get('peak_error_m'))} | {final} | "
@@ -110,11 +110,20 @@ def main() -> None:
     ap.add_argument("--skip-sweep", action="store_true", help="keep docs/sweep-fig6a as it is")
     ap.add_argument("--skip-viewer", action="store_true", help="keep docs/viewer.png as it is")
     ap.add_argument("--work", help="working directory for the results (default: a temporary one)")
+    ap.add_argument("--reuse", action="store_true", help="reuse WORK/reproduce.json and WORK/results of a previous run")
     args = ap.parse_args()
     start = t0 = time.perf_counter()
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="micromacro-docs-"))
     results = work / "results"
-    report = json.loads(micromacro("reproduce", "--out", str(results), "--json"))["cases"]
+    saved = work / "reproduce.json"
+    if args.reuse and saved.is_file() and (results / "fig6b.npz").is_file():
+        text = saved.read_text()
+        print(f"reproduce: reusing {saved}")
+    else:
+        text = micromacro("reproduce", "--out", str(results), "--json")
+        saved.write_text(text)
+    cases = json.loads(text)["cases"]
+    report = {name: cases[name] for name in [*WHAT, *sorted(set(cases) - set(WHAT))] if name in cases}
     t0 = step("reproduce (every paper case)", t0)
     GENERATED.mkdir(exist_ok=True)
     table = cases_table(report)
