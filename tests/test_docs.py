@@ -176,6 +176,8 @@ class _Links(HTMLParser):
 def _broken_links(html_dir: Path) -> list[str]:
     pages: dict[Path, _Links] = {}
     for page in html_dir.rglob("*.html"):
+        if "_static" in page.relative_to(html_dir).parts:
+            continue  # the theme's templates (Jinja macros), not pages
         parser = _Links()
         parser.feed(page.read_text(errors="replace"))
         pages[page.resolve()] = parser
@@ -211,7 +213,7 @@ def test_site_builds_with_warnings_as_errors_and_no_broken_internal_links(tmp_pa
     assert out.returncode == 0, out.stderr[-6000:]
     for page in ("index", "getting-started", "method", "paper", "cli", "api/index", "tutorials/index"):
         assert (html / f"{page}.html").is_file(), page
-    cli = " ".join(unescape(re.sub(r"<[^>]+>", " ", (html / "cli.html").read_text())).split())
+    cli = " ".join(unescape(re.sub(r"<[^>]+>", "", (html / "cli.html").read_text())).split())
     for command in ("reproduce", "sweep", "export", "figures", "flexify", "inspect", "expand", "view"):
         assert f"micromacro {command} [-h]" in cli, command  # the usage lines, generated from the parsers
     assert "--csv [OUT.csv]" in cli
