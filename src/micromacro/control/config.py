@@ -100,6 +100,17 @@ class ControllerConfig:
             (zero-order hold) [Hz], > 0. ``None``: the continuous law.
         delay_s: the torque computed at t_k is applied from t_k + delay_s [s]: a whole number of
             samples, >= 0; only with ``rate_hz``.
+        integral_gain: ki [1/s^3] of the integral action on the path error (14i),
+            w = -kv delta' - kp delta - ki z, z' = delta; > 0. ``None``: no integral action.
+        adaptive_parameters: the inertial parameters the adaptive gravity compensation estimates
+            online (:mod:`micromacro.control.adaptive`): ``"payload_mass"``, ``"payload_com"``,
+            ``"<link>_mass"`` (a rigid link's mass, its centre of mass held). ``None``: no
+            adaptation.
+        adaptive_gain: gamma of the adaptation law theta_hat' = gamma b^T s [SI: parameter units
+            squared per (N m s ... ), see docs/method.md], > 0.
+        adaptive_filter: lambda [1/s] of the filtered error s = delta' + lambda delta, 0 < lambda < kv
+            (``None``: kv / 2).
+        adaptive_min_mass: the projection's floor [kg] of every estimated mass, > 0.
     """
 
     constraint_joints: tuple[str, ...] = ("joint3", "joint4")
@@ -116,8 +127,42 @@ class ControllerConfig:
     torque_limits: tuple[float, ...] | None = None
     rate_hz: float | None = None
     delay_s: float = 0.0
+    integral_gain: float | None = None
+    adaptive_parameters: tuple[str, ...] | None = None
+    adaptive_gain: float = 1.0
+    adaptive_filter: float | None = None
+    adaptive_min_mass: float = 0.1
 
     def __post_init__(self) -> None:
+        lam = self.adaptive_filter
+        if lam is not None and not lam < self.error_gains.kv:
+            raise ControlError(
+                f"controller setting adaptive_filter = {lam:g} 1/s must be below kv = {self.error_gains.kv:g} 1/s "
+                "(0 < lambda < kv: the filtered error's transfer function is then strictly positive real)",
+                setting="adaptive_filter",
+                value=lam,
+            )
+        if self.rate_hz is not None and (self.integral_gain is not None or self.adaptive_parameters is not None):
+            raise ControlError(
+                "controller settings integral_gain / adaptive_parameters need the continuous law: "
+                "sampled-data control (rate_hz) of the augmented loop is not implemented",
+                setting="rate_hz",
+                value=self.rate_hz,
+            )
+        self._check_sampling()
+
+    @property
+    def augmented(self) -> bool:
+        """Whether the closed loop's state carries controller states (integral action, estimates)."""
+        return self.integral_gain is not None or self.adaptive_parameters is not None
+
+    @property
+    def filter_rate(self) -> float:
+        """lambda [1/s] of the adaptation's filtered error s = delta' + lambda delta."""
+        return self.error_gains.kv / 2.0 if self.adaptive_filter is None else self.adaptive_filter
+
+    def _check_sampling(self) -> None:
+        """delay_s only with rate_hz, and a whole number of samples (ControlError otherwise)."""
         if self.rate_hz is None:
             if self.delay_s != 0.0:
                 raise ControlError(
@@ -159,6 +204,18 @@ class ControllerConfig:
             else [None if math.isinf(v) else v for v in self.torque_limits],  # JSON has no inf: null
             # sampled-data control: written only when set, so that continuous results are unchanged
             **({} if self.rate_hz is None else {"rate_hz": self.rate_hz, "delay_s": self.delay_s}),
+            # integral action and adaptation: written only when set (results without them unchanged)
+            **({} if self.integral_gain is None else {"integral_gain": self.integral_gain}),
+            **(
+                {}
+                if self.adaptive_parameters is None
+                else {
+                    "adaptive_parameters": list(self.adaptive_parameters),
+                    "adaptive_gain": self.adaptive_gain,
+                    "adaptive_filter": self.adaptive_filter,
+                    "adaptive_min_mass": self.adaptive_min_mass,
+                }
+            ),
         }
 
     @classmethod
@@ -220,6 +277,16 @@ def check_setting(name: str, value: object, where: str | None = None) -> object:
             return None if value is None else as_float(value, where, lo=0.0, lo_open=True, unit="[Hz]")
         if name == "delay_s":
             return as_float(value, where, lo=0.0, unit="[s]")
+        if name == "integral_gain":
+            return None if value is None else as_float(value, where, lo=0.0, lo_open=True, unit="[1/s^3] (ki)")
+        if name == "adaptive_parameters":
+            return None if value is None else as_names(value, where, example='["payload_mass", "payload_com"]')
+        if name == "adaptive_gain":
+            return as_float(value, where, lo=0.0, lo_open=True, unit="(gamma)")
+        if name == "adaptive_filter":
+            return None if value is None else as_float(value, where, lo=0.0, lo_open=True, unit="[1/s] (lambda)")
+        if name == "adaptive_min_mass":
+            return as_float(value, where, lo=0.0, lo_open=True, unit="[kg]")
     except ParameterError as e:
         raise ControlError(str(e), setting=name, value=value) from None
     if name not in _FIELDS:

@@ -119,6 +119,7 @@ class ConstraintController:
         self.G = self._g.copy()
         self.G.setflags(write=False)  # a closed loop copies it when built: change it with with_G()
         self.gains = config.error_gains
+        self.ki = 0.0 if config.integral_gain is None else float(config.integral_gain)  # (14i) [1/s^3]
         micro = list(self.c_idx)
         macro = [i for i in range(nominal.n_rigid) if i not in micro]
         self.reference = reference or solve_reference(
@@ -199,11 +200,21 @@ class ConstraintController:
         return m_prime
 
     def _law(
-        self, m: Array, h: Array, jac: Array, bias: Array, edot: Array, u: Array, delta: Array, ddelta: Array
+        self,
+        m: Array,
+        h: Array,
+        jac: Array,
+        bias: Array,
+        edot: Array,
+        u: Array,
+        delta: Array,
+        ddelta: Array,
+        z: Array | None = None,
     ) -> tuple[Array | None, Array]:
         """(M', C) of :func:`micromacro.control.law.constraint_law` ((None, C) when Mtilde is
         singular) from the nominal model's M, h, the end-effector Jacobian (3, n) and Jdot q' (3,),
-        Edot (3,), U and the measured (delta, delta')."""
+        Edot (3,), U, the measured (delta, delta') and the integral state z [m s] (p,; zero when
+        ``None``; read only with the integral action of ``config.integral_gain``)."""
         p = self.p
         m_prime, c = np.empty((p, p)), np.empty(p)
         ok = law.constraint_law(
@@ -217,6 +228,8 @@ class ConstraintController:
             _vector(ddelta, p, "ddelta"),
             float(self.gains.kp),
             float(self.gains.kv),
+            self.ki,
+            np.zeros(p) if z is None else _vector(z, p, "z"),
             self._g,
             self.partition,
             law.law_work(m.shape[0], p),
@@ -225,13 +238,18 @@ class ConstraintController:
         )
         return (m_prime if ok else None), c
 
-    def torques(self, t: float, q: Array, v: Array, delta: Array, ddelta: Array) -> tuple[Array, Array, Array, Array]:
+    def torques(
+        self, t: float, q: Array, v: Array, delta: Array, ddelta: Array, z: Array | None = None
+    ) -> tuple[Array, Array, Array, Array]:
         """Actuator torques at time ``t`` [s] in state (q, v), eqs. (5)-(17): one Pinocchio pass of
         the nominal model and :func:`micromacro.control.law.constraint_law`, the closed loop's law.
+        (The adaptive estimate's gravity correction is the closed loop's:
+        :class:`micromacro.simulation.ClosedLoop`.)
 
         Args:
             delta: path error p_ee - p_d [m] on the constrained axes, shape (p,).
             ddelta: its rate [m/s], shape (p,).
+            z: the integral state [m s] (14i), shape (p,) (zero when ``None``).
 
         Returns:
             (tau [N m] in actuator order, U, C, M'), U shape (m - p,), C shape (p,): the torques
@@ -243,7 +261,15 @@ class ConstraintController:
         u = self.macro_law(t, np.asarray(q[:nr], float), np.asarray(v[:nr], float))
         edot = np.asarray(self.path.acceleration(t), dtype=np.float64)
         m_prime, c = self._law(
-            terms.mass_matrix, terms.nonlinear_effects, terms.jacobian, terms.bias_acceleration, edot, u, delta, ddelta
+            terms.mass_matrix,
+            terms.nonlinear_effects,
+            terms.jacobian,
+            terms.bias_acceleration,
+            edot,
+            u,
+            delta,
+            ddelta,
+            z,
         )
         if m_prime is None:
             raise SingularPartition(f"Mtilde is singular at t = {t:.4f} s: the micro arm cannot move the end-effector")

@@ -8,14 +8,17 @@ coordinates split so that B22 (p x p) is the block of B coupling C to the coordi
     Mbar = M1 - B12 B22^-1 M2,  hbar = h1 - B12 B22^-1 h2,  Bbar = B11 - B12 B22^-1 B21   (6)
     Mtilde = [Mbar; A],  htilde = [hbar; Adot q' - Edot],  Btilde = [Bbar; 0],  D = [0; I]  (10)
     M' = M2 Mtilde^-1 D,  h' = M2 Mtilde^-1 (Btilde U - htilde) + h2 - B21 U               (12)
-    w = -kv delta' - kp delta                                                             (14)
+    w = -kv delta' - kp delta - ki z,  z' = delta                                          (14), (14i)
     C = B22^-1 [ M' w - G + h' ]                                                          (13, 17)
 
 M' w + h' = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2 - B21 U is eq. (7) with the accelerations
 for which delta'' = w: one factorisation of Mtilde gives M' and M' w + h' together.
 
 A = dg/dq is the end-effector Jacobian's constrained rows, Adot q' its bias acceleration and
-Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14).
+Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14). With integral action
+(ki > 0, z [m s] the integral of delta, part of the closed loop's state) the designed dynamics are
+delta'' + kv delta' + kp delta + ki z = 0, z' = delta (14i, docs/method.md "Integral action"); with
+ki = 0 the term is not evaluated and (14) is computed exactly as before.
 
 :meth:`micromacro.control.controller.ConstraintController.torques` (numpy arrays from Python) and
 the closed loop's kernel (:func:`micromacro.simulation.kernels.closed_loop`, views of its packed
@@ -142,11 +145,33 @@ def path_error(p_ee: Array, v_ee: Array, rows: Array, ax: IntArray, delta: Array
 
 
 @njit
-def error_dynamics(delta: Array, ddelta: Array, kp: float, kv: float, w: Array) -> None:
-    """w = -kv delta' - kp delta [m/s^2] (14), shape (p,): the error acceleration the law imposes
-    (delta [m], delta' [m/s], kp [1/s^2], kv [1/s])."""
+def error_dynamics(delta: Array, ddelta: Array, kp: float, kv: float, ki: float, z: Array, w: Array) -> None:
+    """w = -kv delta' - kp delta - ki z [m/s^2] (14), (14i), shape (p,): the error acceleration the
+    law imposes (delta [m], delta' [m/s], z [m s] the integral of delta, kp [1/s^2], kv [1/s],
+    ki [1/s^3]; ki = 0: no integral action, z is not read)."""
     for r in range(w.shape[0]):
         w[r] = -kv * ddelta[r] - kp * delta[r]  # (14)
+        if ki != 0.0:
+            w[r] -= ki * z[r]  # (14i): integral action on the path error
+
+
+def triple_pole_gains(time_constant: float) -> tuple[float, float, float]:
+    """(kp [1/s^2], kv [1/s], ki [1/s^3]) that place the three poles of (14i),
+    s^3 + kv s^2 + kp s + ki = (s + 1/tau)^3, at -1/tau: kv = 3/tau, kp = 3/tau^2, ki = 1/tau^3
+    (tau = ``time_constant`` [s], > 0)."""
+    a = 1.0 / time_constant
+    return 3.0 * a * a, 3.0 * a, a * a * a
+
+
+def integral_rate(delta: Array, c: Array, c_limit: Array, out: Array) -> None:
+    """z' = delta [m] (14i) into ``out`` (p,), frozen (z' = 0) while a constraint actuator is at
+    its limit: conditional integration (anti-windup). ``c``: C as applied [N m] (p,), after
+    :func:`saturate` (which writes the limit exactly); ``c_limit``: those actuators' limits [N m]
+    (p,), +inf unlimited."""
+    if bool(np.any(np.abs(c) >= c_limit)):
+        out[:] = 0.0
+    else:
+        out[:] = delta
 
 
 @njit
@@ -275,6 +300,8 @@ def constraint_law(
     ddelta: Array,
     kp: float,
     kv: float,
+    ki: float,
+    z: Array,
     g: Array,
     part: Partition,
     work: LawWork,
@@ -283,15 +310,16 @@ def constraint_law(
 ) -> bool:
     """The constraint torques C (13), (17) and M' (12) from the nominal model's terms at (q, q').
 
-    (14) :func:`error_dynamics`, (6), (10) :func:`partition_system`, (12) :func:`effective_terms`,
-    (13), (17) :func:`constraint_torques`. Arguments as there: delta [m], ddelta [m/s] (p,) the
-    measured path error (2), kp [1/s^2], kv [1/s], g the G of (17) [N m] (p,); ``work`` is
-    written (Mtilde as assembled in ``work.mtilde``), ``m_prime`` (p, p) and ``c`` (p,) [N m].
+    (14), (14i) :func:`error_dynamics`, (6), (10) :func:`partition_system`, (12)
+    :func:`effective_terms`, (13), (17) :func:`constraint_torques`. Arguments as there: delta [m],
+    ddelta [m/s] (p,) the measured path error (2), kp [1/s^2], kv [1/s], ki [1/s^3] and z [m s]
+    (p,) the integral action (ki = 0: none), g the G of (17) [N m] (p,); ``work`` is written
+    (Mtilde as assembled in ``work.mtilde``), ``m_prime`` (p, p) and ``c`` (p,) [N m].
 
     Returns:
         False (C and M' not written) when Mtilde is singular.
     """
-    error_dynamics(delta, ddelta, kp, kv, work.w)  # (14)
+    error_dynamics(delta, ddelta, kp, kv, ki, z, work.w)  # (14), (14i)
     partition_system(m, h, a, adq, edot, u, work.w, part, work.mtilde, work.rhs)  # (6), (10)
     work.lu[:, :] = work.mtilde
     if not effective_terms(work.lu, work.rhs, m, h, u, part, m_prime, work.mw_h):  # (12)

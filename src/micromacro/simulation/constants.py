@@ -66,9 +66,11 @@ TABLE: tuple[Entry, ...] = (
     Entry("NV_NOM", INT, (), "segment joints of the nominal model's engine model", "nv_nom"),
     Entry("SIMPLE", INT, (), "1 when B12 = B21 = 0 (Mbar = M1, hbar = h1: a shortcut, not a different law)"),
     Entry("PATH_KIND", INT, (), "micromacro.control.paths.PATH_PYTHON, PATH_ARC or PATH_LINE"),
+    Entry("ESTIMATE", INT, (), "1 when the nominal h gets the estimated gravity mismatch H_HAT added (adaptive)"),
     # scalars (cf)
     Entry("KP", FLOAT, (), "kp of the error dynamics (14) [1/s^2]"),
     Entry("KV", FLOAT, (), "kv of (14) [1/s]"),
+    Entry("KI", FLOAT, (), "ki of the integral action (14i) [1/s^3]; 0: none"),
     Entry("REACH_LIMIT", FLOAT, (), "reach_ratio times the micro arm's reach [m]"),
     Entry("MOBILITY_MIN", FLOAT, (), "singularity_ratio times the mobility at the start [m/s^2 per N m]"),
     Entry("DIVERGENCE", FLOAT, (), "a coordinate rate beyond it is a diverged integration [rad/s, m/s]"),
@@ -109,6 +111,8 @@ TABLE: tuple[Entry, ...] = (
     Entry("DTHETA", "work", ("nr",), "their rates [rad/s]"),
     Entry("ACC", "work", ("nr",), "the macro law's acceleration q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')"),
     Entry("PATH_ROWS", "work", ("3", "3"), "p_d, p_d', p_d'' at t [m, m/s, m/s^2] (compiled paths)"),
+    Entry("Z", "work", ("p",), "the integral state z [m s] of (14i), written by Python before closed_loop()"),
+    Entry("H_HAT", "work", ("n",), "the estimated gravity mismatch Y(q) (theta_hat - theta_nom) [N m, N] (adaptive)"),
     # closed_loop()'s diagnostics (aux)
     Entry("U", "aux", ("m - p",), "the macro torques U as applied (after the torque limits) [N m]"),
     Entry("C", "aux", ("p",), "the constraint torques C (13) as applied (after the torque limits) [N m]"),

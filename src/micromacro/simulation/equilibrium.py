@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import root
 
+from ..control import adaptive
 from ..control.controller import ConstraintController
 from ..exceptions import (
     MicromacroError,
@@ -77,3 +78,94 @@ def closed_loop_equilibrium(
         )
     delta, _ = loop.measure(t, sol.x, zero)
     return sol.x, delta
+
+
+@one_blas_thread
+def augmented_equilibrium(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    q_guess: Array | None = None,
+    t: float | None = None,
+) -> tuple[Array, Array, Array]:
+    """The rest state of the augmented loop (integral action or adaptation) at time ``t`` [s]:
+    (q [rad, m], the controller states [z; theta_hat], delta [m]).
+
+    At rest the controller states stop only where the path error is zero (z' = delta, 14i;
+    theta_hat' = gamma b^T lambda delta, A3), so the rest state has delta = 0: a nonlinear solve of
+    ``B tau - h_plant = 0`` (n equations) and ``delta = 0`` (p) for q and p controller unknowns:
+    z with integral action; otherwise theta_hat = theta_0 + gamma b(q)^T eta with eta (p,), the
+    point that the gradient law (A3) reaches from the nominal values at a fixed q (the rest before
+    t = 0). Starts from the uncompensated rest state (z = 0, theta_hat = theta_0) and the paper's
+    estimate G = M' kp delta_st of the term to build (eq. 18).
+
+    Raises:
+        SimulationError: no rest state with zero error found (the message says why).
+    """
+    path = controller.path
+    t = path.motion_time + 1.0 if t is None else t
+    loop = ClosedLoop(plant, controller, path)
+    n = plant.nq
+    zero = np.zeros(n)
+    extra0 = loop.rest_extra
+    est, nz = loop.estimate, loop.n_integral
+    if q_guess is None:
+        q_guess = controller.reference.configuration(t)
+        if plant.gravity_enabled and plant.n_elastic:
+            q_guess = plant.static_equilibrium(q_guess)
+
+    def forces(q: Array, extra: Array) -> Array:
+        qdd, *_ = loop.accelerations(t, q, zero, extra)
+        return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
+
+    start = root(lambda q: forces(q, extra0), q_guess, method="hybr", options={"xtol": 1e-13})
+    q0 = start.x if start.success else q_guess
+    delta0, _ = loop.measure(t, q0, zero)
+    loop.accelerations(t, q0, zero, extra0)
+    m_prime = loop.M_prime.copy()
+    g_paper = m_prime @ (controller.gains.kp * delta0)  # (18): the term to build, as the paper measures it
+
+    def directions(q: Array) -> Array:
+        """d theta_hat / d eta = gamma b(q)^T (k, p) at rest in q (A3)."""
+        assert est is not None
+        loop.accelerations(t, q, zero, extra0)
+        y_c = adaptive.constraint_regressor(
+            est.regressor(q), loop.nominal_mass_matrix, loop.mtilde, controller.partition
+        )
+        return est.gain * np.linalg.solve(loop.M_prime, y_c).T  # (A3): theta_hat' = gamma b^T s
+
+    def extras(q: Array, unknown: Array) -> Array:
+        if nz:
+            return np.concatenate([unknown, extra0[nz:]])
+        return extra0 + directions(q) @ unknown
+
+    if nz:
+        guess = np.linalg.solve(m_prime, g_paper) / controller.ki  # M' ki z = G (docs/method.md)
+    else:
+        d = directions(q0)
+        assert est is not None
+        y_c = adaptive.constraint_regressor(
+            est.regressor(q0), loop.nominal_mass_matrix, loop.mtilde, controller.partition
+        )
+        guess = np.linalg.lstsq(y_c @ d, g_paper, rcond=None)[0]  # Y_c (theta_hat - theta_0) = G
+    scale = max(1.0, float(np.abs(plant.gravity_vector(q0)).max()))  # [N m]
+    weight = scale / max(float(np.abs(delta0).max()), 1e-6)  # [N m per m]: both residuals alike
+
+    def residual(u: Array) -> Array:
+        q, unknown = u[:n], u[n:]
+        delta, _ = loop.measure(t, q, zero)
+        return np.concatenate([forces(q, extras(q, unknown)), weight * delta])
+
+    sol = root(residual, np.concatenate([q0, guess]), method="hybr", options={"xtol": 1e-13})
+    q, unknown = sol.x[:n], sol.x[n:]
+    extra = extras(q, unknown)
+    worst = float(np.abs(forces(q, extra)).max())
+    delta, _ = loop.measure(t, q, zero)
+    floor = _rounding_floor(plant, controller, q) + controller.ki * float(np.abs(m_prime).max()) * 1e-12
+    if worst > 1e-9 * scale + floor or float(np.abs(delta).max()) > 1e-9:
+        raise SimulationError(
+            f"no rest state with zero path error found at t = {t:.3f} s for the augmented loop "
+            f"(force residual {worst:.3g} N m, error {float(np.abs(delta).max()):.3g} m): {sol.message}",
+            time=t,
+            state=sol.x,
+        )
+    return q, extra, delta

@@ -26,7 +26,7 @@ from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_path, describe_robot
 from ..threads import one_blas_thread
 from ..validate import is_number
-from .equilibrium import closed_loop_equilibrium
+from .equilibrium import augmented_equilibrium, closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
 
 DEFAULT_METHOD = "Radau"
@@ -49,24 +49,31 @@ def _tolerance(value: object, name: str) -> None:
         raise ParameterError(f"{name} must be a finite number > 0, got {value!r}", name=name, value=value)
 
 
-def check_state(x: object, plant: FlexibleRobot, name: str = "x0") -> Array:
-    """``x`` = [q; q'] as a float array of shape (2 n,) with every value finite.
+def check_state(x: object, plant: FlexibleRobot, name: str = "x0", extra: int = 0) -> Array:
+    """``x`` = [q; q'] (and ``extra`` controller states after them: z, theta_hat) as a float
+    array of shape (2 n + extra,) with every value finite.
 
     Raises:
         StateError: one line naming the shape expected, or the coordinates (and rates) that
             are not finite.
     """
     n = plant.nq
+    what = "[q; q']" if not extra else f"[q; q'; {extra} controller states]"
     try:
         a = np.array(x, dtype=float)
     except (TypeError, ValueError):
-        raise StateError(f"{name} must be an array of {2 * n} numbers [q; q'], got {x!r:.60}", name=name) from None
-    if a.shape != (2 * n,):
-        raise StateError(f"{name} must have shape ({2 * n},) = [q; q'], got {a.shape}", name=name, value=a)
+        raise StateError(
+            f"{name} must be an array of {2 * n + extra} numbers {what}, got {x!r:.60}", name=name
+        ) from None
+    if a.shape != (2 * n + extra,):
+        raise StateError(f"{name} must have shape ({2 * n + extra},) = {what}, got {a.shape}", name=name, value=a)
     bad = np.flatnonzero(~np.isfinite(a))
     if bad.size:
         names = plant.coordinate_names
-        shown = ", ".join(f"{names[i]}={a[i]}" if i < n else f"{names[i - n]}'={a[i]}" for i in bad[:8])
+        shown = ", ".join(
+            f"{names[i]}={a[i]}" if i < n else f"{names[i - n]}'={a[i]}" if i < 2 * n else f"state {i}={a[i]}"
+            for i in bad[:8]
+        )
         more = f" and {bad.size - 8} more" if bad.size > 8 else ""
         raise StateError(
             f"{name} is not finite at {shown}{more}; every coordinate [rad, m] and rate [rad/s, m/s] must be finite",
@@ -85,7 +92,13 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
 
     When the nonlinear solve does not converge from its first guess (joints on the reference,
     links at the plant's own sag), the loop is first let settle from that guess with the path
-    held at its start (``PRESETTLE`` seconds before t = 0) and the solve restarted from there."""
+    held at its start (``PRESETTLE`` seconds before t = 0) and the solve restarted from there.
+
+    With integral action or adaptation the state is [q; q'; z; theta_hat] and the rest state has
+    zero path error (:func:`~micromacro.simulation.equilibrium.augmented_equilibrium`)."""
+    if controller.config.augmented:
+        q, extra, _ = augmented_equilibrium(plant, controller, t=0.0)
+        return np.concatenate([q, np.zeros(plant.nq), extra])
     try:
         q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
     except OutOfReach:
@@ -134,7 +147,8 @@ def closed_loop_poles(
         central: central differences (default) or the integrator's forward differences.
     """
     t = _number(t, "t", "[s]")
-    x = initial_state(plant, controller) if x0 is None else check_state(x0, plant)
+    extra = _extra_size(controller)
+    x = initial_state(plant, controller) if x0 is None else check_state(x0, plant, extra=extra)
     return poles_of(ClosedLoop(plant, controller, controller.path), t, x, central=central)
 
 
@@ -227,7 +241,7 @@ def simulate(
     for value in atol if isinstance(atol, tuple) else (atol,):
         _tolerance(value, "atol")
     if x0 is not None:
-        x0 = check_state(x0, plant)
+        x0 = check_state(x0, plant, extra=_extra_size(controller))
     if path is not controller.path:
         controller = ConstraintController(controller.nominal, path, controller.config)
     rate = controller.config.rate_hz if sampled else None
@@ -246,6 +260,8 @@ def simulate(
     atol_vec = (
         np.concatenate([np.full(plant.nq, atol[0]), np.full(plant.nq, atol[1])]) if isinstance(atol, tuple) else atol
     )
+    if loop.size != 2 * plant.nq and isinstance(atol, tuple):  # z [m s], theta_hat [kg, kg m]: positions' atol
+        atol_vec = np.concatenate([atol_vec, np.full(loop.size - 2 * plant.nq, atol[0])])
     t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
     wall = time.perf_counter()
     held: tuple[Array, Array] | None = None
@@ -312,6 +328,18 @@ def simulate(
     # the integration's own statistics, so that rhs_evaluations counts the integration only
     result.metadata["closed_loop_poles"] = {"t_s": t0, **pole_summary(poles_of(loop, t0, x0))}
     return result
+
+
+def _extra_size(controller: ConstraintController) -> int:
+    """How many controller states follow [q; q'] in the loop's state: z (p) with integral action,
+    theta_hat with adaptation."""
+    cfg = controller.config
+    if not cfg.augmented:
+        return 0
+    nz = controller.p if cfg.integral_gain is not None else 0
+    if cfg.adaptive_parameters is None:
+        return nz
+    return nz + ("payload_mass" in cfg.adaptive_parameters) + 3 * ("payload_com" in cfg.adaptive_parameters)
 
 
 def loop_torques(loop: ClosedLoop, t: float, x: Array) -> Array:
@@ -482,10 +510,12 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
         "macro_tip_frame": tip,
         "end_effector_frame": plant.end_effector_frame,
     }
+    if loop.size != 2 * n:  # the controller's states: z [m s], theta_hat (docs/method.md)
+        meta["controller_states"] = _controller_states(loop, t, x)
     return SimulationResult(
         t=t,
         q=x[:, :n],
-        v=x[:, n:],
+        v=x[:, n : 2 * n],
         U=U,
         C=C,
         delta=delta,
@@ -496,3 +526,20 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
         metadata=meta,
         **out,
     )
+
+
+def _controller_states(loop: ClosedLoop, t: Array, x: Array) -> dict[str, object]:
+    """The augmented loop's states at the output times, for the result's metadata: their names,
+    values (N, k) and, with adaptation, the estimated payload mass [kg] over time and at the end."""
+    n2 = 2 * loop.n
+    values = x[:, n2:]
+    out: dict[str, object] = {"names": loop.extra_names(), "values": values.tolist()}
+    est = loop.estimate
+    if est is not None:
+        theta = values[:, loop.n_integral :]
+        mass = est.payload_mass(theta)
+        out["payload_mass_kg"] = mass.tolist()
+        out["payload_mass_nominal_kg"] = float(est.pi_nominal[0])
+        out["payload_mass_final_kg"] = float(mass[-1]) if mass.size else math.nan
+        out["estimate_final"] = dict(zip(est.names, theta[-1].tolist(), strict=True)) if len(theta) else {}
+    return out

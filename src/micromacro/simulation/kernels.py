@@ -262,7 +262,9 @@ def closed_loop(
         out: x' = [q'; q''] (2 n,), written.
         buf: the loop's buffer: its ``work`` part as :func:`prepare` left it (PATH_ROWS: p_d,
             p_d', p_d'' at t [m, m/s, m/s^2]); its ``aux`` part (U, C, M', delta, delta') and
-            ``ws`` part (MTILDE: Mtilde (10) as built) are written.
+            ``ws`` part (MTILDE: Mtilde (10) as built) are written. Its Z (the integral state of
+            (14i)) and H_HAT (the estimated gravity mismatch, added to the nominal h when ESTIMATE
+            is 1) are read as the caller wrote them.
     """
     m, p = ci[S.N_ACT], ci[S.N_AX]
     nu = m - p
@@ -278,6 +280,10 @@ def closed_loop(
     a, adq, edot = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ), floats1(buf, ci, S.EDOT)
     tmp = floats1(buf, ci, S.TMP)
     _modal(x, m_nom, h_nom, cf, ci, S.PTR_NOM, S.ROW_NOM, S.VAL_NOM, S.KD_NOM, mn, hn, tmp)  # (1), nominal
+    if ci[S.ESTIMATE] == 1:  # adaptive: the nominal model with its estimated gravity mismatch
+        h_hat = floats1(buf, ci, S.H_HAT)
+        for i in range(hn.shape[0]):
+            hn[i] += h_hat[i]
     _modal(x, m_plant, h_plant, cf, ci, S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.KD_PLANT, mp, hp, tmp)  # plant
     project_rows(jac_nom, ax, ints1(ci, S.PTR_NOM), ints1(ci, S.ROW_NOM), floats1(cf, ci, S.VAL_NOM), a)  # A (8)
     for r in range(p):
@@ -304,8 +310,24 @@ def closed_loop(
         floats1(buf, ci, S.MW_H),
     )
     if not law.constraint_law(
-        mn, hn, a, adq, edot, u, delta, ddelta, cf[S.KP], cf[S.KV], floats1(cf, ci, S.G_TERM), part, work, m_prime, c
-    ):  # C (13), (17) with M' (12), Mtilde (10), w (14)
+        mn,
+        hn,
+        a,
+        adq,
+        edot,
+        u,
+        delta,
+        ddelta,
+        cf[S.KP],
+        cf[S.KV],
+        cf[S.KI],
+        floats1(buf, ci, S.Z),
+        floats1(cf, ci, S.G_TERM),
+        part,
+        work,
+        m_prime,
+        c,
+    ):  # C (13), (17) with M' (12), Mtilde (10), w (14), (14i)
         return MTILDE_SINGULAR
 
     # (1): M_plant q'' = B tau - h_plant, tau = [U; C] in actuator order, clamped to the torque limits

@@ -23,7 +23,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..control import law
+from ..control import adaptive, law
 from ..control.controller import ConstraintController
 from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
 from ..exceptions import (
@@ -64,7 +64,7 @@ def _warm_up(loop: ClosedLoop) -> None:
     timer.daemon = True
     timer.start()
     try:
-        x = np.concatenate([loop.controller.reference.configuration(0.0), np.zeros(loop.n)])
+        x = np.concatenate([loop.controller.reference.configuration(0.0), np.zeros(loop.n), loop.rest_extra])
         loop._rhs(0.0, x, diagnose=False)
     except MicromacroError:
         pass  # a state the loop cannot evaluate: the compilation has happened all the same
@@ -110,6 +110,8 @@ def loop_constants(
             "PATH_KIND": kind,
             "KP": controller.gains.kp,
             "KV": controller.gains.kv,
+            "KI": controller.ki,
+            "ESTIMATE": int(controller.config.adaptive_parameters is not None),
             "REACH_LIMIT": controller.reach_limit,
             "MOBILITY_MIN": controller.mobility_min,
             "DIVERGENCE": DIVERGENCE_LIMIT,
@@ -200,15 +202,46 @@ class ClosedLoop:
             v[k] for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA")
         )
         self._mtilde = v["MTILDE"]  # eq. (10), as evaluated
-        self._read_only = {k: _read_only(v[k]) for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA", "MTILDE")}
+        self._read_only = {k: _read_only(v[k]) for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA", "MTILDE", "M_NOM")}
         self._paths: dict[float, Array] = {}
         self._passes: tuple[Array, ...] = ()  # the engine's arrays of the last evaluation
         self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
             kernels.prepare, kernels.closed_loop, self._cf, ci, self._buf, self._evaluate, self._inputs,
             self._compiled_path, 2 * self.n,
         )  # fmt: skip
+        # the controller's own states after [q; q'] (docs/method.md "Integral action", "Adaptive
+        # gravity compensation"): z [m s] (p,) with integral action, theta_hat (k,) with adaptation
+        cfg = controller.config
+        self.n_integral = controller.p if cfg.integral_gain is not None else 0
+        self.estimate = (
+            None
+            if cfg.adaptive_parameters is None
+            else adaptive.GravityEstimate(
+                controller.nominal, cfg.adaptive_parameters, cfg.adaptive_gain, cfg.filter_rate, cfg.adaptive_min_mass
+            )
+        )
+        self.n_estimate = 0 if self.estimate is None else len(self.estimate.theta0)
+        self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
+        if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
+            self._z, self._h_hat, self._m_nom = v["Z"], v["H_HAT"], self._read_only["M_NOM"]
+            self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
+            self._rhs = self._rhs_augmented  # type: ignore[method-assign]
         if not _warmed:
             _warm_up(self)
+
+    @property
+    def rest_extra(self) -> Array:
+        """The controller states' start [z = 0; theta_hat = the nominal model's values], shape
+        (size - 2 n,) (empty for the plain loop)."""
+        parts = [np.zeros(self.n_integral)]
+        if self.estimate is not None:
+            parts.append(self.estimate.theta0)
+        return np.concatenate(parts)
+
+    def extra_names(self) -> list[str]:
+        """Names of the controller states after [q; q']: ``z_<axis>`` [m s], then the estimates."""
+        names = [f"z_{'xyz'[a]}" for a in self.ax] if self.n_integral else []
+        return names + (list(self.estimate.names) if self.estimate is not None else [])
 
     # ------------------------------------------------------------------ the last evaluation's values
     @property
@@ -251,6 +284,11 @@ class ClosedLoop:
         return np.array(self._passes[_TIP], dtype=np.float64)
 
     @property
+    def nominal_mass_matrix(self) -> Array:
+        """The nominal model's modal M (1) (n, n) of the last evaluation (a read-only view)."""
+        return self._read_only["M_NOM"]
+
+    @property
     def mtilde(self) -> Array:
         """Mtilde (10) (n, n) as the last evaluation built it (a read-only view)."""
         return self._read_only["MTILDE"]
@@ -266,10 +304,16 @@ class ClosedLoop:
         law.path_error(np.ascontiguousarray(p), np.ascontiguousarray(dp), rows, ax, delta, ddelta)
         return delta, ddelta
 
-    def accelerations(self, t: float, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
-        """(q'', tau, M', delta) at (t, q, v)."""
-        x = np.concatenate([np.asarray(q, dtype=float), np.asarray(v, dtype=float)])
-        qdd = self._rhs(float(t), x, diagnose=False)[self.n :]  # no reach test: solvers probe far-off states
+    def accelerations(
+        self, t: float, q: Array, v: Array, extra: Array | None = None
+    ) -> tuple[Array, Array, Array, Array]:
+        """(q'', tau, M', delta) at (t, q, v) and the controller states ``extra`` (default
+        :attr:`rest_extra`; nothing for the plain loop)."""
+        parts = [np.asarray(q, dtype=float), np.asarray(v, dtype=float)]
+        if self.size != 2 * self.n:
+            parts.append(self.rest_extra if extra is None else np.asarray(extra, dtype=float))
+        x = np.concatenate(parts)
+        qdd = self._rhs(float(t), x, diagnose=False)[self.n : 2 * self.n]  # no reach test: solvers probe far-off
         tau = self.controller.actuator_torques(self._u, self._c)
         return qdd, tau, self._m_prime.copy(), self._delta.copy()
 
@@ -320,6 +364,44 @@ class ClosedLoop:
         status = closed_loop(x, *passes, cf, ci, out, buf)
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
+        return out
+
+    def _rhs_augmented(self, t: float, x: Array, diagnose: bool = True) -> Array:
+        """One evaluation of the augmented loop x = [q; q'; z; theta_hat]: the estimate's gravity
+        mismatch (A1) and z into the buffer, the plain evaluation on [q; q'], then z' = delta
+        (14i, frozen while a C actuator saturates) and theta_hat' (A3)."""
+        prepare, closed_loop, cf, ci, buf, evaluate, inputs, compiled_path, _ = self._bound
+        n2, nz = 2 * self.n, self.n_integral
+        if x.shape != (self.size,):
+            raise StateError(
+                f"the state x = [q; q'; controller states] must have shape ({self.size},), got {np.shape(x)}"
+            )
+        xs = x[:n2]
+        theta = x[n2 + nz :]
+        if nz:
+            self._z[:] = x[n2 : n2 + nz]
+        est = self.estimate
+        y = None
+        if not np.all(np.isfinite(x[n2:])):
+            self._failed(kernels.DIVERGED, t, x)
+        if est is not None:
+            y = est.regressor(xs[: self.n])
+            self._h_hat[:] = y @ (theta - est.theta0)  # (A1): the model's gravity corrected by the estimate
+        status = prepare(xs, t, cf, ci, buf)
+        if status != kernels.OK:
+            self._failed(status, t, x)
+        self._passes = passes = evaluate(*inputs)
+        if not compiled_path:
+            self._path_rows[:] = self._path_at(t)
+        out = np.empty(self.size)
+        status = closed_loop(xs, *passes, cf, ci, out[:n2], buf)
+        if status != kernels.OK and (diagnose or status < kernels.REACH):
+            self._failed(status, t, x)
+        if nz:
+            law.integral_rate(self._delta, self._c, self._c_limit, out[n2 : n2 + nz])  # (14i), anti-windup
+        if est is not None and y is not None:
+            y_c = adaptive.constraint_regressor(y, self._m_nom, self._mtilde, self.controller.partition)  # (A2)
+            out[n2 + nz :] = adaptive.adaptation_rate(est, theta, y_c, self._m_prime, self._delta, self._ddelta)
         return out
 
     def _failed(self, status: int, t: float, x: Array) -> None:
@@ -442,7 +524,7 @@ def is_diverged(x: object) -> bool:
 def state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
     n = robot.nq
     parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))
-    return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n:]).max():.3g}"
+    return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n : 2 * n]).max():.3g}"
 
 
 def _read_only(a: Array) -> Array:

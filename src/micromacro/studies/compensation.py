@@ -113,6 +113,17 @@ def gravity_term(controller: ConstraintController, rest: SimulationResult, delta
     return m_prime @ (controller.gains.kp * np.asarray(delta))
 
 
+def integral_term(controller: ConstraintController, rest: SimulationResult) -> Array:
+    """M' ki z [N m] (p,) at the last sample of ``rest`` (a run with integral action, 14i): at a
+    rest with zero error the integral term the law applies, M' (-ki z) in C = B22^-1 [M' w + h'],
+    is -G of (17), so M' ki z is the G the paper's procedure estimates (docs/method.md)."""
+    states = rest.metadata.get("controller_states")
+    if controller.config.integral_gain is None or not isinstance(states, dict):
+        raise ControlError("integral_term needs a run with integral action (controller setting integral_gain)")
+    z = np.asarray(states["values"][-1][: controller.p], dtype=float)
+    return controller.effective_inertia(rest.q[-1]) @ (controller.ki * z)
+
+
 def compensate(
     plant: FlexibleRobot,
     controller: ConstraintController,
@@ -138,4 +149,4 @@ def compensate(
     return out
 
 
-__all__ = ["Compensation", "closed_loop_equilibrium", "compensate", "gravity_term", "run_to_rest"]
+__all__ = ["Compensation", "closed_loop_equilibrium", "compensate", "gravity_term", "integral_term", "run_to_rest"]

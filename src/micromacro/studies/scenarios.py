@@ -34,6 +34,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
+from ..control import law
 from ..control.config import check_setting
 from ..control.controller import ConstraintController, ControllerConfig, ErrorGains
 from ..control.macro import MacroGains
@@ -61,10 +62,16 @@ from .compensation import (
     DEFAULT_SETTLE,
     closed_loop_equilibrium,
     compensate,
+    integral_term,
     run_to_rest,
 )
 
-COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
+COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss", "integral", "adaptive")
+# maneuvers each procedure runs: the paper's (18) needs the uncompensated run first, (19) one more
+MANEUVERS = {"none": 1, "delta_st": 2, "delta_st+delta_ss": 3, "integral": 1, "adaptive": 1}
+DEFAULT_INTEGRAL_TIME_CONSTANT = 0.1  # [s] the triple pole of (14i) when a scenario gives no gains
+DEFAULT_ADAPTIVE_GAIN = 20.0  # gamma of (A3) when a scenario gives none (docs/compensation.md)
+DEFAULT_ADAPTIVE_PARAMETERS = ("payload_mass", "payload_com")
 # every key a scenario file may have, by section ("" is the top level)
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "robot", "compensation", "expect"),
@@ -85,6 +92,12 @@ KEYS: dict[str, tuple[str, ...]] = {
         "reference_grid",
         "rate_hz",
         "delay_s",
+        "integral_time_constant",
+        "ki",
+        "adaptive_parameters",
+        "adaptive_gain",
+        "adaptive_filter",
+        "adaptive_min_mass",
     ),
     "integrator": ("method", "rtol", "atol"),
     "rest": ("settle", "velocity", "max_settle"),
@@ -107,7 +120,15 @@ CONTROLLER_SETTINGS = {
     "reference_grid": "reference_grid",
     "rate_hz": "rate_hz",
     "delay_s": "delay_s",
+    "ki": "integral_gain",
+    "adaptive_parameters": "adaptive_parameters",
+    "adaptive_gain": "adaptive_gain",
+    "adaptive_filter": "adaptive_filter",
+    "adaptive_min_mass": "adaptive_min_mass",
 }
+# the [controller] keys each new compensation reads: refused with the others
+INTEGRAL_KEYS = ("integral_time_constant", "ki")
+ADAPTIVE_KEYS = ("adaptive_parameters", "adaptive_gain", "adaptive_filter", "adaptive_min_mass")
 
 
 def _text(value: object, where: str) -> str:
@@ -210,6 +231,7 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("path", "end"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
     **{("controller", key): _controller_value(key) for key in CONTROLLER_SETTINGS},
     ("controller", "micro_angles_deg"): lambda v, w: as_floats(v, w, unit="[deg]"),
+    ("controller", "integral_time_constant"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
     ("integrator", "method"): lambda v, w: as_choice(v, w, METHODS),
     ("integrator", "rtol"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True),
     ("integrator", "atol"): _atol,
@@ -372,6 +394,23 @@ class Scenario:
                 f"{self.source}: compensation must be one of {', '.join(COMPENSATIONS)}",
                 scenario=src,
                 key="compensation",
+            )
+        comp = d.get("compensation", "none")
+        ctrl = self.section("controller")
+        for keys, kind in ((INTEGRAL_KEYS, "integral"), (ADAPTIVE_KEYS, "adaptive")):
+            given = [k for k in keys if k in ctrl]
+            if given and comp != kind:
+                raise ScenarioError(
+                    f'{self.source}: [controller] {given[0]} needs compensation = "{kind}", got {comp!r}',
+                    scenario=src,
+                    key=f"controller.{given[0]}",
+                )
+        if "integral_time_constant" in ctrl and any(k in ctrl for k in ("kp", "kv", "ki")):
+            raise ScenarioError(
+                f"{self.source}: [controller] integral_time_constant sets kp, kv and ki (a triple pole); "
+                "give either it or the gains",
+                scenario=src,
+                key="controller.integral_time_constant",
             )
         if d.get("expect", Status.OK) not in EXPECTATIONS:
             raise ScenarioError(
@@ -559,8 +598,19 @@ class Scenario:
         """The controller's settings of ``[controller]``, with the torque limits of ``[limits]``
         when ``nominal`` (the robot they name the actuators of) is given."""
         v = self.value
+        comp = self.data.get("compensation", "none")
+        kp, kv = v("controller", "kp", 100.0), v("controller", "kv", 20.0)
+        ki = None
+        if comp == "integral":  # (14i): a triple pole at -1/tau unless the gains are given
+            tau = v("controller", "integral_time_constant")
+            if tau is None and "ki" not in self.section("controller"):
+                tau = DEFAULT_INTEGRAL_TIME_CONSTANT
+            if tau is not None:
+                kp, kv, ki = law.triple_pole_gains(float(tau))  # type: ignore[arg-type]
+            else:
+                ki = v("controller", "ki")
         cfg = ControllerConfig(
-            error_gains=ErrorGains(kp=v("controller", "kp", 100.0), kv=v("controller", "kv", 20.0)),  # type: ignore[arg-type]
+            error_gains=ErrorGains(kp=kp, kv=kv),  # type: ignore[arg-type]
             macro_gains=MacroGains(kp=v("controller", "macro_kp", 25.0), kd=v("controller", "macro_kd", 10.0)),  # type: ignore[arg-type]
         )
         if "micro_angles_deg" in self.section("controller"):
@@ -571,6 +621,15 @@ class Scenario:
         )  # fmt: skip
         c = self.section("controller")
         cfg = cfg.replace(**{key: v("controller", key) for key in keys if key in c})
+        if ki is not None:
+            cfg = cfg.replace(integral_gain=ki)
+        if comp == "adaptive":
+            cfg = cfg.replace(
+                adaptive_parameters=v("controller", "adaptive_parameters", DEFAULT_ADAPTIVE_PARAMETERS),
+                adaptive_gain=v("controller", "adaptive_gain", DEFAULT_ADAPTIVE_GAIN),
+                adaptive_filter=v("controller", "adaptive_filter"),
+                adaptive_min_mass=v("controller", "adaptive_min_mass", 0.1),
+            )
         limits = None if nominal is None else self.torque_limits(nominal)
         return cfg if limits is None else cfg.replace(torque_limits=limits)
 
@@ -662,10 +721,18 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         plant, _, controller = sc.build()
         comp_kind = sc.data.get("compensation", "none")
         summary: dict[str, object] = {}
-        if comp_kind == "none":
+        if comp_kind in ("none", "integral", "adaptive"):  # one maneuver: the controller's own law
             result = run_to_rest(plant, controller, **rest_opts)  # type: ignore[arg-type]
-            runs = {"uncompensated": result}
+            runs = {"uncompensated" if comp_kind == "none" else comp_kind: result}
             final_ctrl = controller
+            states = result.metadata.get("controller_states")
+            if comp_kind == "adaptive" and isinstance(states, dict):
+                summary["payload_mass_final_kg"] = states["payload_mass_final_kg"]
+            if comp_kind == "integral":  # the integral term at the final rest: M' ki z, the G of (17)
+                g_int = integral_term(controller, result)
+                result.metadata["compensation"] = {"procedure": comp_kind, "G_equivalent": g_int.tolist()}
+            elif comp_kind == "adaptive":
+                result.metadata["compensation"] = {"procedure": comp_kind}
         else:
             comp = compensate(plant, controller, stages=1 if comp_kind == "delta_st" else 2, **rest_opts)  # type: ignore[arg-type]
             runs = comp.runs
@@ -682,6 +749,8 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
                 "G2": None if comp.G2 is None else comp.G2.tolist(),
             }
         summary = {**result.summary(), **summary}
+        summary["maneuvers"] = MANEUVERS[str(comp_kind)]  # maneuvers the procedure ran
+        summary["start_error_m"] = float(result.error[int(np.argmin(np.abs(result.t)))])  # the rest error at t = 0
         summary["control_rate_hz"] = result.metadata.get("control_rate_hz")  # [Hz]; None: continuous
         poles = result.metadata.get("closed_loop_poles")
         if isinstance(poles, dict):  # the loop linearised at rest before the motion [1/s]
