@@ -22,8 +22,9 @@ adaptation law (gradient, a Lyapunov design with the strictly positive real filt
 
     theta_hat' = gamma b^T (delta' + lambda delta),   b = M'^-1 Y_c                           (A3)
 
-with every estimated mass projected onto [min_mass, inf) (its rate set to zero at the floor when
-it points down). This module holds (A1)-(A3); the closed loop calls them each evaluation.
+with the estimated mass projected onto [min_mass, inf): a falling estimate's rate is scaled down
+linearly to zero across the band of 1 % of min_mass above the floor, so it approaches the floor and
+never crosses it (a switching projection would let the integrator's step overshoot it). This module holds (A1)-(A3); the closed loop calls them each evaluation.
 """
 
 from __future__ import annotations
@@ -36,12 +37,14 @@ from numpy.typing import NDArray
 
 from ..exceptions import ControlError
 from ..model.robot import FlexibleRobot
+from .config import ESTIMABLE
 from .law import Partition
 
 Array = NDArray[np.float64]
 PAYLOAD = "payload"  # the body the shipped robots carry their payload as (a link of the URDF)
-PARAMETERS = ("payload_mass", "payload_com")  # what adaptive_parameters may name
+PARAMETERS = ESTIMABLE  # what adaptive_parameters may name
 _AXES = ("x", "y", "z")
+PROJECTION_BAND = 0.01  # [-] of min_mass: within it a falling mass estimate's rate goes linearly to 0
 
 
 class GravityEstimate:
@@ -165,8 +168,8 @@ def adaptation_rate(
     delta: Array,
     ddelta: Array,
 ) -> Array:
-    """theta_hat' = gamma b^T (delta' + lambda delta), b = M'^-1 Y_c (A3), with the masses
-    projected onto [min_mass, inf): shape (k,) [parameter units per s].
+    """theta_hat' = gamma b^T (delta' + lambda delta), b = M'^-1 Y_c (A3), with the mass
+    projected onto [min_mass, inf) (:data:`PROJECTION_BAND`): shape (k,) [parameter units per s].
 
     Args:
         theta: the estimate (k,); y_c: (A2) (p, k); m_prime: M' (12) (p, p) [kg];
@@ -176,8 +179,9 @@ def adaptation_rate(
     s = ddelta + estimate.filter_rate * delta  # the filtered error (A3)
     rate = estimate.gain * (b.T @ s)
     i = estimate.mass_index
-    if i is not None and theta[i] <= estimate.min_mass and rate[i] < 0.0:
-        rate[i] = 0.0  # projection: the mass stays >= min_mass
+    if i is not None and rate[i] < 0.0:  # projection: the mass stays >= min_mass
+        band = PROJECTION_BAND * estimate.min_mass  # [kg] a falling mass slows to zero across it
+        rate[i] *= min(max((theta[i] - estimate.min_mass) / band, 0.0), 1.0)
     return rate
 
 

@@ -17,6 +17,7 @@ from ..validate import as_bool, as_choice, as_float, as_floats, as_int, as_names
 
 MEASUREMENTS = ("endpoint", "nominal-kinematics")
 AXES = (0, 1, 2)  # the world axes x, y, z an end-effector constraint may hold
+ESTIMABLE = ("payload_mass", "payload_com")  # what adaptive_parameters may name (micromacro.control.adaptive)
 GAINS = ("error_gains.kp", "error_gains.kv", "macro_gains.kp", "macro_gains.kd")  # each a float > 0
 
 
@@ -280,7 +281,9 @@ def check_setting(name: str, value: object, where: str | None = None) -> object:
         if name == "integral_gain":
             return None if value is None else as_float(value, where, lo=0.0, lo_open=True, unit="[1/s^3] (ki)")
         if name == "adaptive_parameters":
-            return None if value is None else as_names(value, where, example='["payload_mass", "payload_com"]')
+            return (
+                None if value is None else as_names(value, where, ESTIMABLE, example='["payload_mass", "payload_com"]')
+            )
         if name == "adaptive_gain":
             return as_float(value, where, lo=0.0, lo_open=True, unit="(gamma)")
         if name == "adaptive_filter":
