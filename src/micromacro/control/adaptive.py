@@ -24,7 +24,8 @@ adaptation law (gradient, a Lyapunov design with the strictly positive real filt
 
 with the estimated mass projected onto [min_mass, inf): a falling estimate's rate is scaled down
 linearly to zero across the band of 1 % of min_mass above the floor, so it approaches the floor and
-never crosses it (a switching projection would let the integrator's step overshoot it). This module holds (A1)-(A3); the closed loop calls them each evaluation.
+never crosses it (a switching projection would let the integrator's step overshoot it). This
+module holds (A1)-(A3); the closed loop calls them each evaluation.
 """
 
 from __future__ import annotations
