@@ -55,6 +55,7 @@ from ..model.robot import FlexibleRobot, load_robot
 from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
+from ..simulation.equilibrium import augmented_equilibrium
 from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, shown
 from .compensation import (
     DEFAULT_MAX_SETTLE,
@@ -688,7 +689,10 @@ def _rest_check(
     [m] into ``summary``. When the solve finds no equilibrium both are NaN and the reason is
     returned (a warning on an ``ok`` run: the simulation itself finished; "" when it agreed)."""
     try:
-        _, d_static = closed_loop_equilibrium(plant, controller, q_guess=result.q[-1])
+        if controller.config.augmented:  # integral action or adaptation: the rest with zero error
+            _, _, d_static = augmented_equilibrium(plant, controller, q_guess=result.q[-1])
+        else:
+            _, d_static = closed_loop_equilibrium(plant, controller, q_guess=result.q[-1])
     except MicromacroError as e:
         summary["static_final_error_m"] = math.nan
         summary["rest_mismatch_m"] = math.nan

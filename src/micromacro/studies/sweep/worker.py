@@ -42,7 +42,7 @@ _CACHE_SIZE = {"nominal": 2, "plant": 4, "controller": 4}
 _NOT_MODEL = {"name", "description", "expect", "compensation", "rest", "integrator"}
 _NOT_NOMINAL = _NOT_MODEL | {"plant", "path", "controller", "limits"}
 _NOT_PLANT = _NOT_MODEL | {"path", "controller", "limits"}
-_NOT_CONTROLLER = _NOT_MODEL | {"plant"}
+_NOT_CONTROLLER = (_NOT_MODEL - {"compensation"}) | {"plant"}  # integral / adaptive change the controller
 
 _run_scenario: Callable[[Any], Any] | None = None  # None: scenarios.run (tests replace it on the workers)
 
