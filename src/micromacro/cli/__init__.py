@@ -23,6 +23,7 @@ COMMANDS = {
     "flexify": "micromacro.cli.flexify",
     "inspect": "micromacro.cli.inspect",
     "sweep": "micromacro.cli.sweep",
+    "compare": "micromacro.cli.compare",
 }
 
 

@@ -1,0 +1,96 @@
+"""The gravity-compensation methods side by side (docs/compensation.md): the paper's procedure
+(18)-(19), integral action (14i) and the adaptive estimate (A1)-(A3), each on fig6a and fig6b.
+
+:func:`compare` runs the cases and :func:`metrics` reads one run: maneuvers the procedure needs,
+the rest error at the start point (t = 0), the peak error during the motion, the final error,
+the time to settle below :data:`SETTLE_TOLERANCE` and the peak torques. ``micromacro compare``
+prints the table.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from ..results.result import SimulationResult
+from ..results.schema import path_from_description
+from .scenarios import Outcome, run
+
+CASES = ("fig6a", "fig6a-integral", "fig6a-adaptive", "fig6b", "fig6b-integral", "fig6b-adaptive")
+SETTLE_TOLERANCE = 1e-4  # [m] the error below which a run counts as settled
+COLUMNS = (
+    ("maneuvers", "maneuvers", "d"),
+    ("start_error_m", "start rest error [m]", ".2e"),
+    ("peak_motion_error_m", "peak error in motion [m]", ".2e"),
+    ("final_error_m", "final error [m]", ".2e"),
+    ("settle_time_s", "settle < 1e-4 m [s]", ".2f"),
+    ("peak_macro_torque", "peak |U| [N m]", ".0f"),
+    ("peak_constraint_torque", "peak |C| [N m]", ".1f"),
+)
+
+
+def settle_time(result: SimulationResult, tolerance: float = SETTLE_TOLERANCE) -> float:
+    """The time [s] from t = 0 after which the error |delta| stays below ``tolerance`` [m]: 0 when it
+    never reaches it from t = 0 on, NaN when the run ends above it."""
+    t, err = result.t, result.error
+    after = t >= 0.0
+    above = np.flatnonzero(after & (err >= tolerance))
+    if above.size == 0:
+        return 0.0
+    last = int(above[-1])
+    return math.nan if last == len(t) - 1 else float(t[last + 1])
+
+
+def metrics(outcome: Outcome) -> dict[str, object]:
+    """The comparison's row of one case (its :class:`Outcome`): see :data:`COLUMNS`; the status and,
+    with adaptation, the final payload estimate [kg]."""
+    row: dict[str, object] = {"case": outcome.case, "status": str(outcome.status)}
+    r = outcome.result
+    if r is None:
+        row["message"] = outcome.message
+        return row
+    s = outcome.summary
+    motion = path_from_description(r.metadata["path"]).motion_time  # type: ignore[arg-type]
+    window = (r.t >= 0.0) & (r.t <= motion)
+    row.update(
+        {
+            "maneuvers": s.get("maneuvers"),
+            "start_error_m": s.get("start_error_m"),
+            "peak_motion_error_m": float(r.error[window].max()) if window.any() else math.nan,
+            "final_error_m": s.get("final_error_m"),
+            "settle_time_s": settle_time(r),
+            "peak_macro_torque": float(np.abs(r.U).max()),
+            "peak_constraint_torque": float(np.abs(r.C).max()),
+            "peak_torque": s.get("peak_torque"),  # [N m] per actuator, in actuator order
+        }
+    )
+    if "payload_mass_final_kg" in s:
+        row["payload_mass_final_kg"] = s["payload_mass_final_kg"]
+    return row
+
+
+def compare(cases: Iterable[str] = CASES) -> list[dict[str, object]]:
+    """Run each case's whole procedure and return its :func:`metrics` row."""
+    return [metrics(run(case, check_static=False)) for case in cases]
+
+
+def table(rows: list[dict[str, object]]) -> str:
+    """The rows as a Markdown table (the docs page's), one line per case."""
+    head = ["case", *(title for _, title, _ in COLUMNS), "payload estimate [kg]"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        cells = [str(row["case"])]
+        for key, _, fmt in COLUMNS:
+            v = row.get(key)
+            cells.append("-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt))
+        mass = row.get("payload_mass_final_kg")
+        cells.append("-" if mass is None else f"{mass:.3f}")  # type: ignore[str-format]
+        if row.get("status") != "ok":
+            cells[0] += f" ({row['status']})"
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+__all__ = ["CASES", "SETTLE_TOLERANCE", "compare", "metrics", "settle_time", "table"]
