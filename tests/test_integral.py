@@ -180,3 +180,37 @@ def test_integral_gain_setting_is_checked() -> None:
         ControllerConfig().replace(integral_gain=-1.0)
     with pytest.raises(ControlError, match="rate_hz"):
         ControllerConfig().replace(integral_gain=10.0, rate_hz=1000.0)
+
+
+def test_old_methods_report_maneuvers_and_start_error_and_compare_reads_them() -> None:
+    """fig4a (no compensation, gravity on): one maneuver, the rest error at t = 0 is the error the
+    run starts with; the comparison's row reads the same run (settle time by its definition)."""
+    from micromacro.studies import comparison
+    from micromacro.studies.scenarios import run
+
+    o = run("fig4a", check_static=False)
+    assert o.status == "ok", o.message
+    r = o.result
+    assert o.summary["maneuvers"] == 1 == len(o.runs)
+    i0 = int(np.argmin(np.abs(r.t)))
+    assert r.t[i0] == 0.0 and o.summary["start_error_m"] == pytest.approx(float(r.error[i0]))
+    assert o.summary["start_error_m"] > 1e-3  # uncompensated under gravity: a visible rest error
+    row = comparison.metrics(o)
+    settle = row["settle_time_s"]
+    assert math.isnan(settle)  # fig4a never comes below 1e-4 m: its rest error stays
+    assert row["peak_motion_error_m"] <= o.summary["peak_error_m"]
+    assert "| fig4a |" in comparison.table([row])
+
+
+def test_settle_time_is_the_last_crossing_below_the_tolerance() -> None:
+    from micromacro.studies.comparison import settle_time
+
+    class R:
+        t = np.array([-1.0, 0.0, 1.0, 2.0, 3.0, 4.0])
+        error = np.array([5e-4, 5e-5, 5e-5, 2e-4, 1e-5, 1e-6])
+
+    assert settle_time(R()) == 3.0  # type: ignore[arg-type]  # above at t = 2 s, below from 3 s on
+    R.error = np.array([5e-4, 5e-5, 5e-5, 5e-5, 1e-5, 1e-6])
+    assert settle_time(R()) == 0.0  # type: ignore[arg-type]  # below from t = 0 (the rest before does not count)
+    R.error = np.array([5e-4, 5e-5, 5e-5, 5e-5, 1e-5, 2e-4])
+    assert math.isnan(settle_time(R()))  # type: ignore[arg-type]

@@ -68,7 +68,8 @@ from .compensation import (
 )
 
 COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss", "integral", "adaptive")
-# maneuvers each procedure runs: the paper's (18) needs the uncompensated run first, (19) one more
+# maneuvers each procedure runs (the summary counts them: len(Outcome.runs)): the paper's (18)
+# needs the uncompensated run first, (19) one more
 MANEUVERS = {"none": 1, "delta_st": 2, "delta_st+delta_ss": 3, "integral": 1, "adaptive": 1}
 DEFAULT_INTEGRAL_TIME_CONSTANT = 0.1  # [s] the triple pole of (14i) when a scenario gives no gains
 DEFAULT_ADAPTIVE_GAIN = 20.0  # gamma of (A3) when a scenario gives none (docs/compensation.md)
@@ -753,7 +754,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
                 "G2": None if comp.G2 is None else comp.G2.tolist(),
             }
         summary = {**result.summary(), **summary}
-        summary["maneuvers"] = MANEUVERS[str(comp_kind)]  # maneuvers the procedure ran
+        summary["maneuvers"] = len(runs)  # the maneuvers the procedure ran (MANEUVERS)
         summary["start_error_m"] = float(result.error[int(np.argmin(np.abs(result.t)))])  # the rest error at t = 0
         summary["control_rate_hz"] = result.metadata.get("control_rate_hz")  # [Hz]; None: continuous
         poles = result.metadata.get("closed_loop_poles")
