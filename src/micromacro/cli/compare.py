@@ -15,12 +15,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "cases", nargs="*", help="case names or scenario .toml files (default: fig6a, fig6b and the new ones)"
     )
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object on stdout")
+    p.add_argument(
+        "--sweep",
+        nargs="+",
+        metavar="DIR",
+        help="instead: the fraction of grid points reaching 1e-4 m at the final point in each sweep "
+        "directory (on the points they share)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..studies.comparison import CASES, compare, table
+    from ..studies.comparison import CASES, compare, sweep_fractions, table
     from ..studies.scenarios import Scenario
+
+    if args.sweep:
+        fractions = sweep_fractions(args.sweep)
+        if args.json:
+            print(json.dumps({"sweeps": fractions}, indent=2, sort_keys=True))
+        else:
+            print("| sweep | points | ok | reach 1e-4 m at the final point | fraction |")
+            print("|---|---|---|---|---|")
+            for f in fractions:
+                print(f"| {f['sweep']} | {f['points']} | {f['ok']} | {f['reached']} | {f['fraction']:.2f} |")
+        return 0
 
     cases = args.cases or list(CASES)
     for case in cases:

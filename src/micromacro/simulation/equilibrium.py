@@ -86,6 +86,7 @@ def augmented_equilibrium(
     controller: ConstraintController,
     q_guess: Array | None = None,
     t: float | None = None,
+    extra_guess: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """The rest state of the augmented loop (integral action or adaptation) at time ``t`` [s]:
     (q [rad, m], the controller states [z; theta_hat], delta [m]).
@@ -96,7 +97,8 @@ def augmented_equilibrium(
     z with integral action; otherwise theta_hat = theta_0 + gamma b(q)^T eta with eta (p,), the
     point that the gradient law (A3) reaches from the nominal values at a fixed q (the rest before
     t = 0). Starts from the uncompensated rest state (z = 0, theta_hat = theta_0) and the paper's
-    estimate G = M' kp delta_st of the term to build (eq. 18).
+    estimate G = M' kp delta_st of the term to build (eq. 18), or from ``q_guess`` and
+    ``extra_guess`` (a settled state's controller states) when both are given.
 
     Raises:
         SimulationError: no rest state with zero error found (the message says why).
@@ -117,8 +119,11 @@ def augmented_equilibrium(
         qdd, *_ = loop.accelerations(t, q, zero, extra)
         return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
 
-    start = root(lambda q: forces(q, extra0), q_guess, method="hybr", options={"xtol": 1e-13})
-    q0 = start.x if start.success else q_guess
+    if extra_guess is None:
+        start = root(lambda q: forces(q, extra0), q_guess, method="hybr", options={"xtol": 1e-13})
+        q0 = start.x if start.success else q_guess
+    else:
+        q0 = np.asarray(q_guess, dtype=float)
     delta0, _ = loop.measure(t, q0, zero)
     loop.accelerations(t, q0, zero, extra0)
     m_prime = loop.M_prime.copy()
@@ -138,7 +143,13 @@ def augmented_equilibrium(
             return np.concatenate([unknown, extra0[nz:]])
         return extra0 + directions(q) @ unknown
 
-    if nz:
+    if extra_guess is not None:  # a settled state's: z, or theta_hat's component along gamma b^T
+        guess = (
+            np.asarray(extra_guess[:nz], dtype=float)
+            if nz
+            else np.linalg.lstsq(directions(q0), np.asarray(extra_guess, dtype=float) - extra0, rcond=None)[0]
+        )
+    elif nz:
         guess = np.linalg.solve(m_prime, g_paper) / controller.ki  # M' ki z = G (docs/method.md)
     else:
         d = directions(q0)
@@ -162,6 +173,15 @@ def augmented_equilibrium(
     delta, _ = loop.measure(t, q, zero)
     floor = _rounding_floor(plant, controller, q) + controller.ki * float(np.abs(m_prime).max()) * 1e-12
     if worst > 1e-9 * scale + floor or float(np.abs(delta).max()) > 1e-9:
+        frac = max(controller.reach_fraction(t, q0), controller.reach_fraction(t, q))
+        if frac > controller.config.reach_ratio:  # as closed_loop_equilibrium: the path point beyond reach
+            raise OutOfReach(
+                f"no closed-loop rest state with zero error at t = {t:.3f} s: the path point is "
+                f"{frac * controller.micro_reach:.3f} m from the macro tip, {100 * frac:.0f}% of the micro arm's "
+                f"{controller.micro_reach:.3f} m reach (limit {100 * controller.config.reach_ratio:.0f}%)",
+                time=t,
+                joint=controller.nominal.rigid_joints[max(controller.c_idx)],
+            )
         raise SimulationError(
             f"no rest state with zero path error found at t = {t:.3f} s for the augmented loop "
             f"(force residual {worst:.3g} N m, error {float(np.abs(delta).max()):.3g} m): {sol.message}",

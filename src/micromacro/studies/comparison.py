@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from pathlib import Path as FilePath
 
 import numpy as np
 
@@ -93,4 +94,60 @@ def table(rows: list[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["CASES", "SETTLE_TOLERANCE", "compare", "metrics", "settle_time", "table"]
+def sweep_fractions(dirs: Iterable[str], tolerance: float = SETTLE_TOLERANCE) -> list[dict[str, object]]:
+    """For each sweep directory (``micromacro sweep --out DIR``), on the grid points that all of
+    them share (the varied values rounded to 1e-9): the points, how many ended ``ok`` and how many
+    reached ``tolerance`` [m] at the final point (``final_error_m`` below it), and that fraction.
+
+    Raises:
+        ParameterError: a directory without ``sweep.parquet``, or sweeps that vary different
+            parameters or share no point (one line naming it).
+    """
+    import pandas as pd
+
+    from ..exceptions import ParameterError
+    from ..results.status import Status
+
+    tables, names = [], None
+    for d in dirs:
+        path = FilePath(d) / "sweep.parquet"
+        if not path.is_file():
+            raise ParameterError(f"--sweep {d}: no sweep.parquet there (run micromacro sweep --out {d})", name=d)
+        t = pd.read_parquet(path)
+        varied = [c for c in t.columns if c not in (*SWEEP_COLUMNS, "point")]
+        if names is not None and sorted(varied) != sorted(names):
+            raise ParameterError(f"--sweep {d} varies {varied}, the first sweep {names}", name=d)
+        names = varied
+        t["key"] = [tuple(round(float(v), 9) for v in row) for row in t[sorted(varied)].to_numpy()]
+        tables.append((d, t))
+    if not tables:
+        return []
+    common = set.intersection(*(set(t["key"]) for _, t in tables))
+    if not common:
+        raise ParameterError("the sweeps share no grid point", name="--sweep")
+    out = []
+    for d, t in tables:
+        t = t[t["key"].isin(common)]
+        ok = t["status"] == Status.OK
+        reached = ok & (t["final_error_m"] < tolerance)
+        out.append(
+            {
+                "sweep": d,
+                "points": len(t),
+                "ok": int(ok.sum()),
+                "reached": int(reached.sum()),
+                "fraction": float(reached.sum()) / len(t),
+                "statuses": {str(k): int(v) for k, v in t["status"].value_counts().items()},
+            }
+        )
+    return out
+
+
+# the columns of a sweep table that are not varied parameters (micromacro.studies.sweep.store)
+SWEEP_COLUMNS = (
+    "peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_singular_value", "max_reach_fraction",
+    "delta_st_m", "delta_ss_m", "static_final_error_m", "rest_mismatch_m", "status", "message", "wall_s",
+)  # fmt: skip
+
+
+__all__ = ["CASES", "SETTLE_TOLERANCE", "compare", "metrics", "settle_time", "sweep_fractions", "table"]
