@@ -214,3 +214,39 @@ def test_settle_time_is_the_last_crossing_below_the_tolerance() -> None:
     assert settle_time(R()) == 0.0  # type: ignore[arg-type]  # below from t = 0 (the rest before does not count)
     R.error = np.array([5e-4, 5e-5, 5e-5, 5e-5, 1e-5, 2e-4])
     assert math.isnan(settle_time(R()))  # type: ignore[arg-type]
+
+
+def test_compare_sweep_counts_the_points_reaching_the_tolerance(capsys: pytest.CaptureFixture[str]) -> None:
+    """``micromacro compare --sweep docs/sweep-fig6a docs/sweep-fig6a-integral`` (docs/compensation.md):
+    the fractions, on the shared points, against a count of the tables done here with pandas."""
+    import json
+    import os
+
+    import pandas as pd
+
+    from micromacro.cli import main
+    from micromacro.exceptions import ParameterError
+    from micromacro.studies.comparison import sweep_fractions
+
+    repo = Path(__file__).resolve().parents[1]
+    cwd = os.getcwd()
+    os.chdir(repo)
+    try:
+        assert main(["compare", "--sweep", "docs/sweep-fig6a", "docs/sweep-fig6a-integral", "--json"]) == 0
+    finally:
+        os.chdir(cwd)
+    got = {s["sweep"]: s for s in json.loads(capsys.readouterr().out)["sweeps"]}
+    tables = {d: pd.read_parquet(repo / d / "sweep.parquet") for d in ("docs/sweep-fig6a", "docs/sweep-fig6a-integral")}
+    keys = [set(zip(t.payload_mass.round(9), t.link1_length.round(9), strict=True)) for t in tables.values()]
+    shared = keys[0] & keys[1]
+    for d, t in tables.items():
+        on = [
+            (round(m, 9), round(length, 9)) in shared for m, length in zip(t.payload_mass, t.link1_length, strict=True)
+        ]
+        t = t[on]
+        reached = int(((t.status == "ok") & (t.final_error_m < 1e-4)).sum())
+        assert got[d]["points"] == len(shared) and got[d]["reached"] == reached
+        assert got[d]["fraction"] == pytest.approx(reached / len(shared))
+    with pytest.raises(ParameterError, match=r"no sweep\.parquet") as e:
+        sweep_fractions([str(repo / "docs")])
+    assert "\n" not in str(e.value)
