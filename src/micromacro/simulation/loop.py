@@ -147,7 +147,10 @@ def loop_constants(
 
 
 class ClosedLoop:
-    """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)).
+    """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)); with integral
+    action or adaptation x = [q; q'; z; theta_hat] (shape (:attr:`size`,), docs/method.md "Beyond
+    the paper"), whose extra states only :meth:`__call__` / :meth:`evaluate` carry
+    (:meth:`reference_rhs` and :meth:`plant_rhs` are the plain loop's).
 
     One evaluation: :func:`micromacro.simulation.kernels.prepare` (segment-joint states, the macro
     law's acceleration, the path), the engine's passes on the nominal model, the plant and the
