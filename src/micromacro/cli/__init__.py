@@ -25,6 +25,7 @@ COMMANDS = {
     "sweep": "micromacro.cli.sweep",
     "export": "micromacro.cli.export",
     "figures": "micromacro.cli.figures",
+    "compare": "micromacro.cli.compare",
 }
 
 
