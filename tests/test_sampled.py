@@ -120,7 +120,6 @@ def test_one_sample_delay_shifts_the_torque(fig3a: Fig3a) -> None:
         ({"rate_hz": -100.0}, "rate_hz"),
         ({"rate_hz": float("nan")}, "rate_hz"),
         ({"rate_hz": 1000.0, "delay_s": -1e-3}, "delay_s"),
-        ({"rate_hz": 1000.0, "delay_s": 1.5e-3}, "delay_s.*1.5 samples.*whole number"),
         ({"delay_s": 1e-3}, "delay_s.*needs rate_hz"),
     ],
 )

@@ -72,6 +72,122 @@ class MacroGains:
             object.__setattr__(self, name, value)
 
 
+SENSOR_NOISE = {  # SensorConfig's noise settings: standard deviations of zero-mean Gaussian noise
+    "encoder_noise": "[rad]",  # the rigid joints' angles (joint encoders)
+    "rate_noise": "[rad/s]",  # the rigid joints' rates
+    "elastic_noise": "[m]",  # the elastic coordinates (the elastic measurement, e.g. strain gauges)
+    "elastic_rate_noise": "[m/s]",  # their rates
+    "endpoint_noise": "[m]",  # the end-effector position of the endpoint sensor, per world axis
+    "endpoint_rate_noise": "[m/s]",  # its velocity, per world axis
+}
+SENSOR_KEYS = (*SENSOR_NOISE, "seed", "encoder_counts", "endpoint_rate_hz", "endpoint_latency_s")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The measurement model of a sampled-data controller (:mod:`micromacro.simulation.sensors`).
+
+    Attributes:
+        encoder_noise, rate_noise, elastic_noise, elastic_rate_noise, endpoint_noise,
+            endpoint_rate_noise: standard deviations (each >= 0; units in :data:`SENSOR_NOISE`)
+            of the Gaussian noise drawn at every sample of that sensor.
+        seed: the noise generator's seed (an integer >= 0): the same seed gives the same run bit
+            for bit.
+        encoder_counts: counts per revolution of the joint encoders (the angle is quantised to
+            2 pi / counts [rad]); ``None``: not quantised.
+        endpoint_rate_hz: the endpoint sensor's own sample rate [Hz]: the control rate divided by a
+            whole number (its samples are control samples); ``None``: the control rate.
+        endpoint_latency_s: the endpoint measurement's age when the controller reads it [s], a
+            whole number of control periods >= 0.
+    """
+
+    encoder_noise: float = 0.0
+    rate_noise: float = 0.0
+    elastic_noise: float = 0.0
+    elastic_rate_noise: float = 0.0
+    endpoint_noise: float = 0.0
+    endpoint_rate_noise: float = 0.0
+    seed: int = 0
+    encoder_counts: int | None = None
+    endpoint_rate_hz: float | None = None
+    endpoint_latency_s: float = 0.0
+
+    @property
+    def noisy(self) -> bool:
+        """Some noise standard deviation is > 0."""
+        return any(getattr(self, k) > 0 for k in SENSOR_NOISE)
+
+    @property
+    def ideal(self) -> bool:
+        """The measurement is the true state: no noise, no quantisation, the endpoint sensor at
+        the control rate without latency."""
+        return (
+            not self.noisy
+            and self.encoder_counts is None
+            and self.endpoint_latency_s == 0.0
+            and (self.endpoint_rate_hz is None)
+        )
+
+    def endpoint_steps(self, rate_hz: float) -> tuple[int, int]:
+        """(control samples per endpoint sample, the latency in control samples) at the control
+        rate ``rate_hz`` [Hz] (checked by :meth:`check_rate`)."""
+        every = 1 if self.endpoint_rate_hz is None else round(rate_hz / self.endpoint_rate_hz)
+        return every, round(self.endpoint_latency_s * rate_hz)
+
+    def check_rate(self, rate_hz: float) -> None:
+        """Raise ControlError (one line) unless the endpoint rate divides ``rate_hz`` [Hz] and the
+        latency is a whole number of control periods."""
+        if self.endpoint_rate_hz is not None:
+            ratio = rate_hz / self.endpoint_rate_hz
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise ControlError(
+                    f"sensor setting endpoint_rate_hz = {self.endpoint_rate_hz:g} Hz must be the control rate "
+                    f"rate_hz = {rate_hz:g} Hz divided by a whole number (its samples are control samples)",
+                    setting="sensors.endpoint_rate_hz",
+                    value=self.endpoint_rate_hz,
+                )
+        samples = self.endpoint_latency_s * rate_hz
+        if abs(samples - round(samples)) > 1e-9 * max(1.0, samples):
+            raise ControlError(
+                f"sensor setting endpoint_latency_s = {self.endpoint_latency_s:g} s is {samples:.6g} control periods "
+                f"at rate_hz = {rate_hz:g}: it must be a whole number of them",
+                setting="sensors.endpoint_latency_s",
+                value=self.endpoint_latency_s,
+            )
+
+    def to_dict(self) -> dict[str, object]:
+        """The settings as plain JSON values; :meth:`from_value` inverts it."""
+        return {k: getattr(self, k) for k in SENSOR_KEYS}
+
+    @classmethod
+    def from_value(cls, value: object, where: str = "controller setting sensors") -> SensorConfig:
+        """A SensorConfig, or one from a mapping of :data:`SENSOR_KEYS` (any subset), checked.
+
+        Raises:
+            ParameterError: one line naming ``where`` and the key: an unknown key, a negative
+                noise, a seed or count that is not a whole number, a rate <= 0, a latency < 0."""
+        if isinstance(value, SensorConfig):
+            return value
+        if not isinstance(value, Mapping):
+            raise ParameterError(f"{where} must be a table of {', '.join(SENSOR_KEYS)}, got {shown(value)}")
+        out: dict[str, object] = {}
+        for k, v in value.items():
+            w = f"{where} {k}" if where.startswith("[") else f"{where}.{k}"
+            if k in SENSOR_NOISE:
+                out[k] = as_float(v, w, lo=0.0, unit=f"{SENSOR_NOISE[k]} (a standard deviation)")
+            elif k == "seed":
+                out[k] = as_int(v, w, lo=0)
+            elif k == "encoder_counts":
+                out[k] = None if v is None else as_int(v, w, lo=1)
+            elif k == "endpoint_rate_hz":
+                out[k] = None if v is None else as_float(v, w, lo=0.0, lo_open=True, unit="[Hz]")
+            elif k == "endpoint_latency_s":
+                out[k] = as_float(v, w, lo=0.0, unit="[s]")
+            else:
+                raise ParameterError(f"unknown key {k!r} in {where}; valid: {', '.join(SENSOR_KEYS)}")
+        return cls(**out)  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Everything the controller is built from (saved with each result).
@@ -98,8 +214,12 @@ class ControllerConfig:
         rate_hz: sampled-data control: tau = [U; C] computed at the sample instants
             t_k = t0 + k / rate_hz [s] from the state measured there and held between them
             (zero-order hold) [Hz], > 0. ``None``: the continuous law.
-        delay_s: the torque computed at t_k is applied from t_k + delay_s [s]: a whole number of
-            samples, >= 0; only with ``rate_hz``.
+        delay_s: the torque computed at t_k is applied from t_k + delay_s [s] (a pure
+            measurement-to-actuation delay, any value >= 0: with the hold, the applied torque
+            switches inside a hold interval when it is not a whole number of samples); only
+            with ``rate_hz``.
+        sensors: the measurement model (:class:`SensorConfig`: noise, encoder quantisation, the
+            endpoint sensor's rate and latency); ``None``: ideal sensors. Only with ``rate_hz``.
     """
 
     constraint_joints: tuple[str, ...] = ("joint3", "joint4")
@@ -116,6 +236,7 @@ class ControllerConfig:
     torque_limits: tuple[float, ...] | None = None
     rate_hz: float | None = None
     delay_s: float = 0.0
+    sensors: SensorConfig | None = None
 
     def __post_init__(self) -> None:
         if self.rate_hz is None:
@@ -125,20 +246,35 @@ class ControllerConfig:
                     setting="delay_s",
                     value=self.delay_s,
                 )
+            if self.sensors is not None:
+                raise ControlError(
+                    "controller setting sensors needs rate_hz: the measurement model (noise, quantisation, the "
+                    "endpoint sensor's rate and latency) acts at the sample instants of a sampled-data controller",
+                    setting="sensors",
+                )
             return
-        samples = self.delay_s * self.rate_hz
-        if abs(samples - round(samples)) > 1e-9 * max(1.0, samples):
-            raise ControlError(
-                f"controller setting delay_s = {self.delay_s:g} s is {samples:.6g} samples at rate_hz = "
-                f"{self.rate_hz:g}: only a whole number of samples is supported for now",
-                setting="delay_s",
-                value=self.delay_s,
-            )
+        if self.sensors is not None:
+            self.sensors.check_rate(self.rate_hz)
 
     @property
     def delay_samples(self) -> int:
-        """The delay as a whole number of samples d (delay_s = d / rate_hz; 0 when continuous)."""
-        return 0 if self.rate_hz is None else round(self.delay_s * self.rate_hz)
+        """The whole samples d of the delay: delay_s = (d + f) / rate_hz with 0 <= f < 1 (0 when
+        continuous)."""
+        return self.delay_split[0]
+
+    @property
+    def delay_split(self) -> tuple[int, float]:
+        """(d, f): delay_s = d / rate_hz + f [s] with d whole samples and 0 <= f < 1 / rate_hz [s]
+        the fraction of a sample (a delay within 1e-9 of a whole number of samples is whole);
+        (0, 0.0) when continuous."""
+        if self.rate_hz is None:
+            return 0, 0.0
+        samples = self.delay_s * self.rate_hz
+        whole = round(samples)
+        if abs(samples - whole) <= 1e-9 * max(1.0, samples):
+            return int(whole), 0.0
+        d = math.floor(samples)
+        return int(d), (samples - d) / self.rate_hz
 
     def to_dict(self) -> dict[str, object]:
         """The settings as plain JSON values (lists, dicts); :meth:`from_dict` inverts it."""
@@ -159,6 +295,7 @@ class ControllerConfig:
             else [None if math.isinf(v) else v for v in self.torque_limits],  # JSON has no inf: null
             # sampled-data control: written only when set, so that continuous results are unchanged
             **({} if self.rate_hz is None else {"rate_hz": self.rate_hz, "delay_s": self.delay_s}),
+            **({} if self.sensors is None else {"sensors": self.sensors.to_dict()}),
         }
 
     @classmethod
@@ -220,6 +357,8 @@ def check_setting(name: str, value: object, where: str | None = None) -> object:
             return None if value is None else as_float(value, where, lo=0.0, lo_open=True, unit="[Hz]")
         if name == "delay_s":
             return as_float(value, where, lo=0.0, unit="[s]")
+        if name == "sensors":
+            return None if value is None else SensorConfig.from_value(value, where)
     except ParameterError as e:
         raise ControlError(str(e), setting=name, value=value) from None
     if name not in _FIELDS:

@@ -28,6 +28,7 @@ from ..threads import one_blas_thread
 from ..validate import is_number
 from .equilibrium import closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
+from .sensors import Sensors, describe
 
 DEFAULT_METHOD = "Radau"
 IMPLICIT = ("Radau", "BDF", "LSODA")
@@ -251,11 +252,13 @@ def simulate(
     held: tuple[Array, Array] | None = None
     try:
         if rate is not None:
-            delay = controller.config.delay_samples
+            delay = controller.config.delay_split
             # before the first computed torque is due: the law's torque at the rest state at t = 0
-            tau_rest = loop_torques(loop, 0.0, x0 if rest or not delay else initial_state(plant, controller))
+            tau_rest = loop_torques(loop, 0.0, x0 if rest or delay == (0, 0.0) else initial_state(plant, controller))
+            sensor_cfg = controller.config.sensors
+            sensors = None if sensor_cfg is None or sensor_cfg.ideal else Sensors(sensor_cfg, plant, controller, rate)
             sol, held = integrate_sampled(
-                loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec
+                loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec, sensors=sensors
             )
         else:
             sol = solve_ivp(
@@ -287,6 +290,7 @@ def simulate(
         {
             "control_rate_hz": rate,
             "delay_s": None if rate is None else controller.config.delay_s,
+            "sensors": describe(controller.config.sensors) if rate is not None else None,
             "integrator": {
                 "method": method,
                 "rtol": rtol,
@@ -352,65 +356,100 @@ def integrate_sampled(
     x0: Array,
     t_eval: Array,
     rate_hz: float,
-    delay: int,
+    delay: int | tuple[int, float],
     tau_rest: Array,
     *,
     method: str,
     rtol: float,
     atol: float | Array,
+    sensors: Sensors | None = None,
 ) -> tuple[_Sampled, tuple[Array, Array]]:
-    """The sampled-data loop: tau = [U; C] computed by the loop's law at t_k = t0 + k / rate_hz
-    [s] from the state there, applied (zero-order hold) during [t_{k+d}, t_{k+d+1}); before the
-    first computed torque is due (k < d), ``tau_rest`` [N m] (m,). Each hold interval is one
-    solve_ivp of the plant alone (:meth:`ClosedLoop.plant_rhs`) from the previous interval's
-    last step size.
+    """The sampled-data loop: tau_k = [U; C] computed by the loop's law at t_k = t0 + k / rate_hz
+    [s] from the state measured there, applied from t_k + D to t_{k+1} + D with the delay
+    D = d / rate_hz + f [s] (``delay`` = d or (d, f), 0 <= f < 1 / rate_hz; zero-order hold):
+    the hold interval [t_k, t_{k+1}) holds tau_{k-d-1} on [t_k, t_k + f) and tau_{k-d} on
+    [t_k + f, t_{k+1}), each piece one solve_ivp of the plant alone (:meth:`ClosedLoop.plant_rhs`)
+    started from the previous piece's last step size. Before the first computed torque is due,
+    ``tau_rest`` [N m] (m,). ``sensors``: the measurement model (:mod:`.sensors`; ``None``: the
+    true state, through the loop's kernel).
 
     Returns:
         (solution with t = t_eval and y (2 n, N), (U, C) applied at t_eval [N m]).
     """
+    d, frac = (delay, 0.0) if isinstance(delay, int) else delay
     t0, t_final = float(t_eval[0]), float(t_eval[-1])
     period = 1.0 / rate_hz
     intervals = max(1, math.ceil((t_final - t0) * rate_hz - 1e-9))
-    # the hold interval of each output time: [t_k, t_{k+1}), the last one closed at t_final
-    k_of = np.minimum(np.floor((t_eval - t0) * rate_hz + 1e-9).astype(np.int64), intervals - 1)
     n_out = len(t_eval)
     y = np.empty((x0.size, n_out))
     tau_out = np.empty((n_out, tau_rest.size))
-    queue = [np.array(tau_rest, dtype=np.float64)] * delay
+    queue = [np.array(tau_rest, dtype=np.float64)] * (d + 1)  # tau_{k-d-1} ... tau_{k-1}
     x = np.array(x0, dtype=np.float64)
-    step = min(1e-4, period)
-    jac_last: Array | None = None
-    nfev = njev = nlu = 0
-    first = 0  # the first output index of the interval
-    ctrl = loop.controller
+    state = _HoldState(loop, method, rtol, atol, min(1e-4, period), y, tau_out, t_eval)
+    state.tol = 1e-9 * period
     for k in range(intervals):
         tk = t0 + k * period
         tk1 = t_final if k == intervals - 1 else min(t0 + (k + 1) * period, t_final)
-        queue.append(loop_torques(loop, tk, x))  # the law at the sample, from the measured state
-        tau = queue.pop(0)
-        last = first
-        while last < n_out and k_of[last] == k:
+        # the law at the sample, from the measured state
+        queue.append(loop_torques(loop, tk, x) if sensors is None else sensors.torques(k, tk, x))
+        if frac > 0.0 and tk + frac < tk1:
+            x = state.hold(tk, tk + frac, x, queue[0], closed_end=False)
+            tk = tk + frac
+        x = state.hold(tk, tk1, x, queue[1], closed_end=k == intervals - 1)
+        queue.pop(0)
+    return _Sampled(np.array(t_eval), y, state.nfev, state.njev, state.nlu), loop.controller.split_torques(tau_out)
+
+
+class _HoldState:
+    """The sampled loop's integration between samples: one solve_ivp per piece of constant torque,
+    writing the output samples (state and applied torque) that fall in it."""
+
+    def __init__(
+        self,
+        loop: ClosedLoop,
+        method: str,
+        rtol: float,
+        atol: float | Array,
+        step: float,
+        y: Array,
+        tau_out: Array,
+        t_eval: Array,
+    ) -> None:
+        self.loop, self.method, self.rtol, self.atol, self.step = loop, method, rtol, atol, step
+        self.y, self.tau_out, self.t_eval = y, tau_out, t_eval
+        self.jac_last: Array | None = None
+        self.nfev = self.njev = self.nlu = 0
+        self.i = 0  # the next output index to write
+        self.tol = 1e-9 * step  # [s] an output time this close below a piece's end belongs to the next
+
+    def hold(self, ta: float, tb: float, x: Array, tau: Array, *, closed_end: bool) -> Array:
+        """Integrate from ``ta`` to ``tb`` [s] under ``tau`` [N m] from ``x``; fill the outputs in
+        [ta, tb) ([ta, tb] when ``closed_end``, the run's last piece); return x(tb)."""
+        loop, method, t_eval, y = self.loop, self.method, self.t_eval, self.y
+        n_out = len(t_eval)
+        last = self.i
+        while last < n_out and (t_eval[last] < tb - self.tol or closed_end):
             last += 1
-        jac = _HeldJacobian(loop, tau, jac_last) if method in IMPLICIT else None
+        jac = _HeldJacobian(loop, tau, self.jac_last) if method in IMPLICIT else None
         solver = getattr(scipy.integrate, method)(
             lambda t, xi, tau=tau: loop.plant_rhs(t, xi, tau),
-            tk,
+            ta,
             x,
-            tk1,
-            rtol=rtol,
-            atol=atol,
-            first_step=min(step, tk1 - tk),
+            tb,
+            rtol=self.rtol,
+            atol=self.atol,
+            first_step=min(self.step, tb - ta),
             **({"jac": jac} if jac is not None else {}),
         )
-        i = first
-        while i < last and t_eval[i] <= tk:  # at the sample instant itself: the state there
+        i = self.i
+        while i < last and t_eval[i] <= ta:  # at the piece's start itself: the state there
             y[:, i] = x
             i += 1
         while solver.status == "running":
             message = solver.step()
             if solver.status == "failed":
                 raise SimulationError(
-                    state_message(f"{method} failed ({message}) holding from {tk:g} s", solver.t, solver.y, loop.plant),
+                    state_message(f"{method} failed ({message}) holding from {ta:g} s", solver.t, solver.y, loop.plant),
                     time=float(solver.t),
                     state=np.array(solver.y),
                 )
@@ -419,16 +458,15 @@ def integrate_sampled(
                 while i < last and t_eval[i] <= solver.t:
                     y[:, i] = dense(t_eval[i])
                     i += 1
-        if i < last:  # rounding at the interval's end: the state at its end
+        if i < last:  # rounding at the piece's end: the state at its end
             y[:, i:last] = solver.y[:, None]
-        tau_out[first:last] = tau
-        nfev, njev, nlu = nfev + solver.nfev, njev + solver.njev, nlu + solver.nlu
+        self.tau_out[self.i : last] = tau
+        self.nfev, self.njev, self.nlu = self.nfev + solver.nfev, self.njev + solver.njev, self.nlu + solver.nlu
         if jac is not None:
-            jac_last = jac.last
-        step = float(getattr(solver, "h_abs", None) or solver.step_size or step)  # the next step it proposed
-        x = np.array(solver.y, dtype=np.float64)
-        first = last
-    return _Sampled(np.array(t_eval), y, nfev, njev, nlu), ctrl.split_torques(tau_out)
+            self.jac_last = jac.last
+        self.step = float(getattr(solver, "h_abs", None) or solver.step_size or self.step)  # its next step
+        self.i = last
+        return np.array(solver.y, dtype=np.float64)
 
 
 def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | None = None) -> SimulationResult:
