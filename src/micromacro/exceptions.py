@@ -187,6 +187,12 @@ class BudgetExceeded(SimulationError):
     method on a stiff loop). ``time`` and ``state`` as in :class:`SimulationError`."""
 
 
+class LimitExceeded(SimulationError):
+    """A joint left its URDF position range or exceeded its velocity limit in a run whose
+    ``[limits] positions`` / ``velocities`` is ``"stop"``. ``time`` [s] and ``state`` (2 n,) are
+    the first output sample beyond the limit."""
+
+
 class NotAtRest(SimulationError):
     """The arm is still moving when the rest error is to be measured (eqs. 18-19 need it at rest).
 

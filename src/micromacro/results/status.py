@@ -32,6 +32,9 @@ class Status(enum.StrEnum):
         :data:`~micromacro.simulation.loop.DIVERGENCE_LIMIT`;
         :func:`~micromacro.simulation.loop.is_diverged` applies the same test to a stored
         state). Only this is a stability verdict.
+    ``limit-exceeded``
+        :class:`~micromacro.exceptions.LimitExceeded`: with ``[limits] positions`` or
+        ``velocities`` = "stop", a joint left its URDF limit (the message names joint and time).
     ``unsettled``
         :class:`~micromacro.exceptions.NotAtRest`: a run never came to rest within the longest
         settle (``[rest] max_settle``).
@@ -55,6 +58,9 @@ class Status(enum.StrEnum):
     """the state grew without bound: non-finite, or a rate beyond the divergence limit"""
     UNSETTLED = "unsettled"
     """the arm never came to rest within the settle limit (:class:`~micromacro.exceptions.NotAtRest`)"""
+    LIMIT = "limit-exceeded"
+    """a joint left its URDF position or velocity limit with ``[limits] positions`` / ``velocities`` = "stop"
+    (:class:`~micromacro.exceptions.LimitExceeded`)"""
     ERROR = "error"
     """any other failure (a failed or stalled integration, a bad setting, a point lost with its worker)"""
 

@@ -34,13 +34,14 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from ..control.config import check_setting
+from ..control.config import SENSOR_KEYS, SensorConfig, check_setting
 from ..control.controller import ConstraintController, ControllerConfig, ErrorGains
 from ..control.macro import MacroGains
 from ..control.paths import ArcPath, LinePath, Path
 from ..exceptions import (
     ControlError,
     Diverged,
+    LimitExceeded,
     MicromacroError,
     NotAtRest,
     OutOfReach,
@@ -88,8 +89,14 @@ KEYS: dict[str, tuple[str, ...]] = {
     ),
     "integrator": ("method", "rtol", "atol"),
     "rest": ("settle", "velocity", "max_settle"),
-    "limits": ("torque", "torque_scale"),
+    "limits": ("torque", "torque_scale", "positions", "velocities"),
+    "sensors": SENSOR_KEYS,
 }
+SAMPLED_PARAMETERS = ("rate_hz", "delay_s")  # sweep parameters of [controller]
+SENSOR_PARAMETERS = tuple(k for k in SENSOR_KEYS if k.endswith("_noise"))  # sweep parameters of [sensors]
+JOINT_LIMIT_ACTIONS = ("none", "warn", "stop")  # [limits] positions / velocities
+# the hardware keys of every case's summary (null when the feature is absent or the case failed)
+HARDWARE_KEYS = ("control_rate_hz", "peak_torque", "saturated_fraction", "limit_violations")
 TORQUE_SOURCES = ("none", "urdf")  # [limits] torque: no limits, the URDF's efforts, or a table [N m]
 EXPECTATIONS = (Status.OK, Status.INFEASIBLE)  # what a scenario file may expect (``expect = ...``)
 METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")  # solve_ivp's methods ([integrator] method)
@@ -171,6 +178,78 @@ def urdf_efforts(robot: FlexibleRobot) -> dict[str, float]:
     return out
 
 
+def _sensor_value(key: str) -> Callable[[object, str], object]:
+    def check(value: object, where: str) -> object:
+        return getattr(SensorConfig.from_value({key: value}, "[sensors]"), key)
+
+    return check
+
+
+def urdf_joint_limits(robot: FlexibleRobot) -> dict[str, tuple[float, float, float]]:
+    """(lower [rad], upper [rad], velocity [rad/s]) of the URDF's ``<limit>`` of each rigid joint
+    (the coordinates q[:n_rigid]); a bound the URDF does not give is -inf, +inf or +inf (a
+    continuous joint has no position limits)."""
+    joints = {j.get("name"): j for j in parse_urdf(robot.source_xml).getroot().findall("joint")}
+    out: dict[str, tuple[float, float, float]] = {}
+    for name in robot.coordinate_names[: robot.n_rigid]:
+        joint = joints.get(name)
+        limit = joint.find("limit") if joint is not None else None
+        attrs = {} if limit is None else dict(limit.attrib)
+
+        def get(key: str, default: float, attrs: dict[str, str] = attrs) -> float:
+            return float(attrs[key]) if key in attrs else default
+
+        positional = joint is not None and joint.get("type") != "continuous"
+        lower = get("lower", -math.inf) if positional else -math.inf
+        upper = get("upper", math.inf) if positional else math.inf
+        velocity = get("velocity", math.inf)
+        out[name] = (lower, upper, velocity if velocity > 0 else math.inf)
+    return out
+
+
+def joint_limit_violations(
+    robot: FlexibleRobot, result: SimulationResult, *, positions: bool = True, velocities: bool = True, run: str = ""
+) -> list[dict[str, object]]:
+    """The first output sample of ``result`` at which each rigid joint leaves its URDF position
+    range or exceeds its velocity limit (:func:`urdf_joint_limits`): one entry per joint and
+    kind, in time order, each {"joint", "kind" ("position" | "velocity"), "time_s", "value",
+    "limit", "run"} [rad, rad/s]; checked at the output samples (every ``output_dt``)."""
+    found: list[dict[str, object]] = []
+    for i, (name, (lower, upper, vmax)) in enumerate(urdf_joint_limits(robot).items()):
+        checks = []
+        if positions:
+            checks.append(("position", result.q[:, i], lower, upper))
+        if velocities:
+            checks.append(("velocity", np.abs(result.v[:, i]), -math.inf, vmax))
+        for kind, values, lo, hi in checks:
+            bad = np.flatnonzero((values < lo) | (values > hi))
+            if bad.size:
+                j = int(bad[0])
+                value = float(result.q[j, i] if kind == "position" else result.v[j, i])
+                limit = hi if values[j] > hi else lo
+                found.append(
+                    {
+                        "joint": name,
+                        "kind": kind,
+                        "time_s": float(result.t[j]),
+                        "value": value,
+                        "limit": limit,
+                        "run": run,
+                    }
+                )
+    return sorted(found, key=lambda e: e["time_s"])  # type: ignore[arg-type, return-value]
+
+
+def violation_message(v: dict[str, object]) -> str:
+    """One line naming a violation's joint, kind, time, value and limit."""
+    unit = "rad" if v["kind"] == "position" else "rad/s"
+    run = f" ({v['run']} run)" if v.get("run") else ""
+    return (
+        f"joint {v['joint']!r} {v['kind']} {v['value']:.4g} {unit} beyond its URDF limit {v['limit']:.4g} {unit} "
+        f"at t = {v['time_s']:.3f} s{run}"
+    )
+
+
 def _controller_value(key: str) -> Callable[[object, str], object]:
     def check(value: object, where: str) -> object:
         try:
@@ -218,6 +297,9 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("rest", "max_settle"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
     ("limits", "torque"): _torque_limits,
     ("limits", "torque_scale"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[-]"),
+    ("limits", "positions"): lambda v, w: as_choice(v, w, JOINT_LIMIT_ACTIONS),
+    ("limits", "velocities"): lambda v, w: as_choice(v, w, JOINT_LIMIT_ACTIONS),
+    **{("sensors", key): _sensor_value(key) for key in SENSOR_KEYS},
 }
 PAPER_CASES = (
     "nominal",
@@ -383,6 +465,13 @@ class Scenario:
             )
         for section, key in CHECKS:
             self.value(section, key)
+        if self.section("sensors") and "rate_hz" not in self.section("controller"):
+            raise ScenarioError(
+                f"{self.source}: [sensors] needs [controller] rate_hz: the measurement model (noise, quantisation, "
+                "the endpoint sensor's rate and latency) acts at the samples of a sampled-data controller",
+                scenario=src,
+                key="sensors",
+            )
         rest = self.section("rest")
         settle = self.value("rest", "settle", DEFAULT_SETTLE)
         if float(self.value("rest", "max_settle", DEFAULT_MAX_SETTLE)) < float(settle):  # type: ignore[arg-type]
@@ -434,6 +523,7 @@ class Scenario:
             links = [lk.get("name", "") for lk in root.findall("link") if lk.get("name") in parents]
             flex = list(read_flexible(tree))
         names = ["payload_mass", "damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time", "torque_scale"]
+        names += [*SAMPLED_PARAMETERS, *SENSOR_PARAMETERS, "armature"]
         names += [f"{lk}_length" for lk in links] + [f"{lk}_EI" for lk in flex]
         return names
 
@@ -468,11 +558,31 @@ class Scenario:
                         f"torque_scale must be > 0 [-], got {value}", scenario=self.name, key="torque_scale"
                     )
                 data.setdefault("limits", {})["torque_scale"] = value  # type: ignore[index]
+            elif name in SAMPLED_PARAMETERS or name in SENSOR_PARAMETERS:
+                section, where = ("controller", ctrl) if name in SAMPLED_PARAMETERS else ("sensors", None)
+                target = where if where is not None else data.setdefault("sensors", {})
+                try:
+                    target[name] = CHECKS[(section, name)](value, name)  # type: ignore[index]
+                except ParameterError as e:
+                    raise ScenarioError(str(e), scenario=self.name, key=name) from None
+            elif name == "armature":
+                if not value >= 0:
+                    raise ScenarioError(
+                        f"armature must be >= 0 [kg m^2], got {value}", scenario=self.name, key="armature"
+                    )
+                joints = self._rigid_joints()
+                for section in ("nominal", "plant"):  # the controller's model knows the rotor inertia
+                    data.setdefault(section, {})["armature"] = dict.fromkeys(joints, value)  # type: ignore[union-attr]
             elif name.endswith("_length"):
                 plant.setdefault("lengths", {})[name[: -len("_length")]] = value  # type: ignore[union-attr]
             elif name.endswith("_EI"):
                 plant.setdefault("EI", {})[name[: -len("_EI")]] = value  # type: ignore[union-attr]
         return Scenario(name=self.name, data=data, source=self.source)
+
+    def _rigid_joints(self) -> list[str]:
+        """The nominal robot's rigid joints (the coordinates q[:n_rigid]), which carry an armature."""
+        robot = self.nominal_robot()
+        return list(robot.coordinate_names[: robot.n_rigid])
 
     # -------------------------------------------------------------- building
     def nominal_robot(self) -> FlexibleRobot:
@@ -571,6 +681,11 @@ class Scenario:
         )  # fmt: skip
         c = self.section("controller")
         cfg = cfg.replace(**{key: v("controller", key) for key in keys if key in c})
+        if self.section("sensors"):
+            try:
+                cfg = cfg.replace(sensors=SensorConfig.from_value(self.section("sensors"), "[sensors]"))
+            except (ControlError, ParameterError) as e:
+                raise ScenarioError(f"{self.source}: {e}", scenario=str(self.source), key="sensors") from None
         limits = None if nominal is None else self.torque_limits(nominal)
         return cfg if limits is None else cfg.replace(torque_limits=limits)
 
@@ -600,7 +715,10 @@ class Outcome:
         summary: metrics (see :meth:`SimulationResult.summary`, plus delta_st_m, delta_ss_m,
             static_final_error_m, rest_mismatch_m; peak_torque [N m] and saturated_fraction per
             actuator, the latter null without [limits]; control_rate_hz [Hz] of a sampled-data
-            controller, null when continuous).
+            controller, null when continuous; limit_violations, the joints' position and velocity
+            limit violations of :func:`joint_limit_violations` over every run, null when
+            ``[limits] positions`` and ``velocities`` are "none"). The keys of
+            :data:`HARDWARE_KEYS` are in every summary (null when absent or when the case failed).
         runs: every run of the procedure, by stage.
     """
 
@@ -614,6 +732,8 @@ class Outcome:
 
     def __post_init__(self) -> None:
         self.status = Status(self.status)
+        for key in HARDWARE_KEYS:  # absent features (or a failed case) give nulls, not missing keys
+            self.summary.setdefault(key, None)
 
     @property
     def expected(self) -> bool:
@@ -687,6 +807,29 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         if isinstance(poles, dict):  # the loop linearised at rest before the motion [1/s]
             summary["fastest_pole_1_per_s"] = float(poles["fastest_real_1_per_s"])
         warning = _rest_check(plant, final_ctrl, result, summary) if check_static else ""
+        positions = sc.value("limits", "positions", "none")
+        velocities = sc.value("limits", "velocities", "none")
+        summary["limit_violations"] = None  # not checked
+        if positions != "none" or velocities != "none":
+            found = [
+                v
+                for stage, r in runs.items()
+                for v in joint_limit_violations(
+                    plant, r, positions=positions != "none", velocities=velocities != "none", run=stage
+                )
+            ]
+            summary["limit_violations"] = found
+            stops = [v for v in found if (positions if v["kind"] == "position" else velocities) == "stop"]
+            if stops:
+                first = min(stops, key=lambda v: v["time_s"])  # type: ignore[arg-type, return-value]
+                raise LimitExceeded(
+                    f'{violation_message(first)} ([limits] {first["kind"]}s = "stop")', time=first["time_s"]
+                )  # type: ignore[arg-type]
+            if found:
+                note = (
+                    "limits: " + violation_message(found[0]) + (f" and {len(found) - 1} more" if len(found) > 1 else "")
+                )
+                warning = f"{warning}; {note}" if warning else note
         result.metadata["scenario"] = {"name": sc.name, "source": str(sc.source), "data": sc.data}
         wall = time.perf_counter() - start
         summary["wall_s"] = wall
@@ -708,6 +851,8 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         return Outcome(sc.name, Status.SINGULAR, str(e), wall_s=time.perf_counter() - start)
     except NotAtRest as e:
         return Outcome(sc.name, Status.UNSETTLED, str(e), wall_s=time.perf_counter() - start)
+    except LimitExceeded as e:
+        return Outcome(sc.name, Status.LIMIT, str(e), wall_s=time.perf_counter() - start)
     except SimulationError as e:
         # diverged only when the loop found its state growing without bound (Diverged); a failed
         # or stalled integration of a finite state is an error (its message says why)
