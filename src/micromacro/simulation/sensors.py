@@ -23,13 +23,14 @@ The torques are then the controller's law (:meth:`ConstraintController.torques`,
 Ideal sensors (:attr:`SensorConfig.ideal`) are not modelled at all: the sampled loop evaluates its
 kernel on the true state, so a zero-noise configuration gives the noiseless run exactly.
 
-"At rest" with noise (:func:`rest_speed`): the noisy torques keep the true plant jittering at
-a level set by the noise, so the rate at the last sample never falls below a fixed tolerance.
-The rest test then uses the plant's true mean rate over the last :data:`REST_WINDOW` seconds,
-|q(t_f) - q(t_f - W)| / W per coordinate: the jitter averages out (its contribution is about
-sqrt(2) sigma_q / W, sigma_q the jitter of the true coordinates, far below the tolerance for
-sensor noise of encoder class), while a motion still settling (the macro arm's seconds-long decay)
-does not.
+"At rest" with noise (:func:`rest_speed`): the noisy torques keep the true plant moving at a
+level set by the noise (measured on fig3a with 5 kg m^2 rotor inertia at 1 kHz and the noise of
+tests/test_sensors.py: joint rates of 4.6e-4 rad/s after 15 s of settling, in the loop's lightly
+damped 0.9 Hz mode), so no joint-rate tolerance of encoder class is ever met. What the
+compensation procedure reads is the path error delta at rest (eqs. 18-19), and that settles: the
+rest test then uses the rate of change of the true path error's mean over consecutive windows,
+|mean delta over the last :data:`REST_WINDOW` s - mean over the window before| / REST_WINDOW
+[m/s], against the same tolerance ([rest] velocity).
 """
 
 from __future__ import annotations
@@ -133,16 +134,19 @@ def describe(config: SensorConfig | None) -> dict[str, object] | None:
 
 
 def rest_speed(result: SimulationResult, config: SensorConfig | None, window: float = REST_WINDOW) -> float:
-    """The speed [rad/s, m/s] the rest test compares with its tolerance: the largest coordinate
-    rate at the last output sample; with sensor noise (:attr:`SensorConfig.noisy`) the largest
-    mean rate |q(t_f) - q(t_f - window)| / window over the last ``window`` [s] (module docstring)."""
+    """The speed the rest test compares with its tolerance: the largest coordinate rate at the last
+    output sample [rad/s, m/s]; with sensor noise (:attr:`SensorConfig.noisy`), the rate of change
+    of the true path error's mean over the last two ``window`` [s] windows [m/s] (module
+    docstring); ``inf`` when the run is shorter than two windows."""
     if config is None or not config.noisy:
         return float(np.abs(result.v[-1]).max())
-    i = int(np.searchsorted(result.t, result.t[-1] - window - 1e-12))
-    span = float(result.t[-1] - result.t[i])
-    if span <= 0:
-        return float(np.abs(result.v[-1]).max())
-    return float(np.abs(result.q[-1] - result.q[i]).max() / span)
+    t_end = float(result.t[-1])
+    last = result.t > t_end - window
+    before = (result.t > t_end - 2 * window) & ~last
+    if not last.any() or not before.any() or float(result.t[0]) > t_end - 2 * window:
+        return math.inf
+    change = result.delta[last].mean(axis=0) - result.delta[before].mean(axis=0)
+    return float(np.abs(change).max() / window)
 
 
 __all__ = ["REST_WINDOW", "SENSOR_NOISE", "Sensors", "describe", "rest_speed"]

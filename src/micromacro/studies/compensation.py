@@ -8,8 +8,8 @@ is and how the rest errors are measured").
    (19), M' from that rest state.
 3. The compensated runs are the ones with G1 (Fig. 5) and G2 (Fig. 6).
 
-"At rest" means every coordinate rate below ``rest_velocity`` (with sensor noise: every mean rate
-over the last second, :func:`micromacro.simulation.sensors.rest_speed`): the macro arm needs about ten
+"At rest" means every coordinate rate below ``rest_velocity`` (with sensor noise, which keeps the
+joints jittering: the path error's mean no longer changing, :func:`micromacro.simulation.sensors.rest_speed`): the macro arm needs about ten
 seconds after the motion to settle, longer than the paper's "four time constants" of (14). The
 closed-loop static equilibrium at the final point is also available as a direct nonlinear solve
 (:func:`closed_loop_equilibrium`); the two must agree.
@@ -62,7 +62,7 @@ def run_to_rest(
     while True:
         t_final = controller.path.motion_time + settle
         result = simulate(plant, controller, t_final=t_final, **simulate_options)  # type: ignore[arg-type]
-        speed = rest_speed(result, controller.config.sensors)  # with sensor noise: the mean rate (sensors.py)
+        speed = rest_speed(result, controller.config.sensors)  # with sensor noise: the mean rate (rest_speed)
         if speed < rest_velocity:
             result.metadata["rest"] = {
                 "velocity_tolerance": rest_velocity,

@@ -225,14 +225,14 @@ def study(
     confirm: bool = True,
     ladder: Sequence[float] = (1.0, 1.5, 2.0, 3.0),
     below: float = 0.8,
-    short: float = 0.1,
+    periods: int = 400,
 ) -> list[dict[str, object]]:
     """The rate study of one case: per variant, the stability limit [Hz] with no delay and with
     one sample of delay (:func:`stability_limit`), the fastest pole at rest [1/s]; with
     ``confirm``, simulated over the motion: the continuous peak error [m], the lowest rate of
     ``ladder`` x limit whose peak error stays within 2x of it (without delay, with one sample of
     delay, and with :data:`REALISTIC_SENSORS`), and whether ``below`` x limit diverges within
-    ``short`` [s]."""
+    ``periods`` control periods (at most the motion)."""
     rows: list[dict[str, object]] = []
     base = Scenario.load(case)
     for var in variants:
@@ -270,8 +270,9 @@ def study(
                 row[f"within_2x{key}_hz"] = found
                 row[f"within_2x{key}_peak_error_m"] = err
             slow = float(math.floor(below * float(row["limit_hz"]) / 10.0) * 10.0)
-            _, t_div = peak_error(plant, _with(ctrl, rate_hz=slow), short)
+            _, t_div = peak_error(plant, _with(ctrl, rate_hz=slow), min(span, periods / slow))
             row["below_rate_hz"] = slow
+            row["below_spectral_radius"] = spectral_radius(lin, slow)
             row["below_diverged_at_s"] = t_div
             row["wall_s"] = time.perf_counter() - start
         rows.append(row)
