@@ -9,8 +9,8 @@ is and how the rest errors are measured").
 3. The compensated runs are the ones with G1 (Fig. 5) and G2 (Fig. 6).
 
 "At rest" means every coordinate rate below ``rest_velocity`` (with sensor noise, which keeps the
-joints jittering: the path error's mean no longer changing, :func:`micromacro.simulation.sensors.rest_speed`): the macro arm needs about ten
-seconds after the motion to settle, longer than the paper's "four time constants" of (14). The
+joints jittering: the path error's mean no longer changing,
+:func:`micromacro.simulation.sensors.rest_speed`): the macro arm needs about ten seconds after the motion to settle, longer than the paper's "four time constants" of (14). The
 closed-loop static equilibrium at the final point is also available as a direct nonlinear solve
 (:func:`closed_loop_equilibrium`); the two must agree.
 
