@@ -10,8 +10,9 @@ is and how the rest errors are measured").
 
 "At rest" means every coordinate rate below ``rest_velocity`` (with sensor noise, which keeps the
 joints jittering: the path error's mean no longer changing,
-:func:`micromacro.simulation.sensors.rest_speed`): the macro arm needs about ten seconds after the motion to settle, longer than the paper's "four time constants" of (14). The
-closed-loop static equilibrium at the final point is also available as a direct nonlinear solve
+:func:`micromacro.simulation.sensors.rest_speed`): the macro arm needs about ten seconds after the
+motion to settle, longer than the paper's "four time constants" of (14). The closed-loop static
+equilibrium at the final point is also available as a direct nonlinear solve
 (:func:`closed_loop_equilibrium`); the two must agree.
 
 This module sits above the simulator: the controller never imports it.
