@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -233,3 +234,123 @@ def test_torque_panel_names_actuators_and_limits(fig6a: Fig6a, unlimited: Simula
     np.testing.assert_array_equal(traces[2][1], r.C[:, 0])  # joint3 is the first C actuator
     assert [limit for _, _, limit in torque_traces(unlimited)] == [None] * 4
     assert plot_result(r, tmp_path / "limited.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ------------------------------------------------------------------ joint position and velocity limits
+def _fig3a_with_urdf(tmp_path: Path, replace: tuple[str, str] | None, limits: dict[str, object]) -> Scenario:
+    """fig3a on a copy of the shipped URDF (one text replacement), with ``[limits]``."""
+    text = (models_dir() / "micro_macro_4link.urdf").read_text()
+    if replace is not None:
+        assert replace[0] in text
+        text = text.replace(*replace)
+    robot = tmp_path / "robot.urdf"
+    robot.write_text(text)
+    data = tomllib.loads((models_dir() / "fig3a.toml").read_text())
+    data["robot"] = str(robot)
+    data["limits"] = limits
+    return Scenario(name="fig3a-joint-limits", data=data, source=tmp_path / "fig3a-joint-limits.toml")
+
+
+@pytest.fixture(scope="module")
+def fig3a_run() -> SimulationResult:
+    plant, _, ctrl = Scenario.load("fig3a").build()
+    return simulate(plant, ctrl, t_final=ctrl.path.motion_time + 1.0)
+
+
+def _tight_joint1(fig3a_run: SimulationResult) -> float:
+    """An upper limit [rad] of joint1 that the fig3a motion crosses halfway through its travel."""
+    q1 = fig3a_run.q[:, 0]
+    assert q1.max() - q1.min() > 0.1  # [rad] joint1 travels
+    return float(0.5 * (q1.max() + q1.min())) if q1[-1] > q1[0] else float(q1.min() - 1.0)
+
+
+def test_joint_limit_violation_names_joint_and_time(fig3a_run: SimulationResult, tmp_path: Path) -> None:
+    """The first output sample beyond the URDF's upper limit of joint1, found directly on the trace."""
+    from micromacro.studies.scenarios import joint_limit_violations, urdf_joint_limits
+
+    upper = _tight_joint1(fig3a_run)
+    old = 'lower="-3.14159" upper="3.14159" effort="2000"'
+    sc = _fig3a_with_urdf(tmp_path, (old, f'lower="-3.14159" upper="{upper:.6f}" effort="2000"'), {})
+    robot = sc.nominal_robot()
+    assert urdf_joint_limits(robot)["joint1"] == (-3.14159, float(f"{upper:.6f}"), 5.0)
+    found = joint_limit_violations(robot, fig3a_run, velocities=False)
+    i = int(np.flatnonzero(fig3a_run.q[:, 0] > float(f"{upper:.6f}"))[0])
+    assert found == [
+        {
+            "joint": "joint1",
+            "kind": "position",
+            "time_s": float(fig3a_run.t[i]),
+            "value": float(fig3a_run.q[i, 0]),
+            "limit": float(f"{upper:.6f}"),
+            "run": "",
+        }
+    ]
+    assert fig3a_run.q[i - 1, 0] <= float(f"{upper:.6f}")
+    assert joint_limit_violations(robot, fig3a_run, positions=False) == []  # 5 rad/s is never reached
+
+
+@pytest.mark.parametrize("action", ["warn", "stop"])
+def test_position_limits_warn_or_stop(fig3a_run: SimulationResult, tmp_path: Path, action: str) -> None:
+    from micromacro.results.status import Status
+    from micromacro.studies.scenarios import HARDWARE_KEYS, run
+
+    upper = _tight_joint1(fig3a_run)
+    old = 'lower="-3.14159" upper="3.14159" effort="2000"'
+    sc = _fig3a_with_urdf(tmp_path, (old, f'lower="-3.14159" upper="{upper:.6f}" effort="2000"'), {"positions": action})
+    o = run(sc)
+    assert "\n" not in o.message
+    assert re.search(r"joint 'joint1' position .* beyond its URDF limit .* at t = \d+\.\d{3} s", o.message)
+    assert all(k in o.summary for k in HARDWARE_KEYS)
+    if action == "warn":
+        assert o.status == Status.OK
+        v = o.summary["limit_violations"]
+        assert isinstance(v, list) and v and v[0]["joint"] == "joint1" and v[0]["run"] == "uncompensated"
+    else:
+        assert o.status == Status.LIMIT
+        assert o.summary["limit_violations"] is None and o.summary["peak_torque"] is None  # failed: nulls
+
+
+def test_limits_unchecked_are_null_checked_and_clear_are_empty(tmp_path: Path) -> None:
+    from micromacro.studies.scenarios import HARDWARE_KEYS, run
+
+    unchecked = run(_fig3a_with_urdf(tmp_path, None, {}))
+    assert unchecked.summary["limit_violations"] is None
+    assert unchecked.summary["control_rate_hz"] is None and unchecked.summary["saturated_fraction"] is None
+    clear = run(_fig3a_with_urdf(tmp_path, None, {"positions": "stop", "velocities": "warn"}))
+    assert clear.summary["limit_violations"] == [] and clear.message == ""
+    assert all(k in clear.summary for k in HARDWARE_KEYS)
+    np.testing.assert_array_equal(clear.result.q, unchecked.result.q)  # type: ignore[union-attr]
+
+
+def test_bad_joint_limit_action_is_a_one_line_error(tmp_path: Path) -> None:
+    robot = (models_dir() / "micro_macro_4link.urdf").as_posix()
+    text = (models_dir() / "fig3a.toml").read_text().replace('"micro_macro_4link.urdf"', f'"{robot}"')
+    path = tmp_path / "bad.toml"
+    path.write_text(f'{text}\n[limits]\npositions = "sometimes"\n')
+    with pytest.raises(ScenarioError, match=r"\[limits\] positions.*none.*warn.*stop") as err:
+        Scenario.load(str(path))
+    assert "\n" not in str(err.value)
+
+
+def test_reproduce_json_has_the_hardware_keys_of_a_diverged_case(tmp_path: Path) -> None:
+    """A sampled rate far below the stability limit (paper gains, 200 Hz): reproduce --json reports
+    status diverged with its time, and every hardware key (null where absent)."""
+    import json
+    import subprocess
+    import sys
+
+    robot = (models_dir() / "micro_macro_4link.urdf").as_posix()
+    text = (models_dir() / "fig3a.toml").read_text().replace('"micro_macro_4link.urdf"', f'"{robot}"')
+    text = text.replace('measurement = "endpoint"', 'measurement = "endpoint"\nrate_hz = 200.0')
+    path = tmp_path / "slow.toml"
+    path.write_text(text.replace('name = "fig3a"', 'name = "slow"'))
+    out = subprocess.run(
+        [sys.executable, "-m", "micromacro", "reproduce", str(path), "--json", "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    case = json.loads(out.stdout)["cases"]["slow"]
+    assert case["status"] == "diverged" and re.search(r"at t = \d\.\d{4} s", case["message"])
+    for key in ("control_rate_hz", "peak_torque", "saturated_fraction", "limit_violations"):
+        assert key in case and case[key] is None

@@ -113,6 +113,32 @@ def test_one_sample_delay_shifts_the_torque(fig3a: Fig3a) -> None:
     assert np.abs(delayed.q[-1] - plain.q[-1]).max() > 0.0
 
 
+def test_fractional_delay_switches_inside_the_hold(fig3a: Fig3a) -> None:
+    """delay_s = 1.4 T: on [t_k, t_k + 0.4 T) the torque is the law's at t_{k-2}, on
+    [t_k + 0.4 T, t_{k+1}) the law's at t_{k-1}, each from the state there (evaluated
+    independently by the loop); the run lies between the whole-sample delays."""
+    period = 1.0 / HOLD_HZ
+    t_final, per = 3e-3, 5  # [s] 30 samples, 5 output points each: 0, 0.2, 0.4, 0.6, 0.8 T
+    ctrl = fig3a.sampled(HOLD_HZ, delay_s=1.4 * period)
+    assert ctrl.config.delay_split[0] == 1 and abs(ctrl.config.delay_split[1] - 0.4 * period) < 1e-15
+    r = simulate(fig3a.plant, ctrl, t_final=t_final, output_dt=period / per)
+    tau = np.hstack([r.U, r.C])
+    loop = ClosedLoop(fig3a.plant, ctrl, ctrl.path)
+    x = np.hstack([r.q, r.v])
+
+    def law_at(k: int) -> np.ndarray:
+        loop.evaluate(r.t[k * per], x[k * per], diagnose=False)
+        return np.concatenate([loop.U, loop.C])
+
+    for k in range(2, round(t_final * HOLD_HZ)):
+        old, new = law_at(k - 2), law_at(k - 1)
+        for j in (0, 1):  # t_k, t_k + 0.2 T: before the switch
+            np.testing.assert_allclose(tau[k * per + j], old, rtol=1e-9, atol=1e-9)
+        for j in (3, 4):  # t_k + 0.6 T, t_k + 0.8 T: after it (0.4 T is the switch itself)
+            np.testing.assert_allclose(tau[k * per + j], new, rtol=1e-9, atol=1e-9)
+    assert np.abs(law_at(5) - law_at(4)).max() > 1e-6 * np.abs(tau).max()  # the two torques differ
+
+
 @pytest.mark.parametrize(
     ("changes", "match"),
     [
