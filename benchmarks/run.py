@@ -3,7 +3,7 @@
     python benchmarks/run.py [--quick] [--json]
 
 Prints a table; with --json, one JSON object instead (keys: rhs_us, floor_us, overhead_ratio,
-rhs_per_sim_s, realtime_factor, scaling, peer, machine, ...). The case is fig6a's compensated loop
+rhs_per_sim_s, realtime_factor, sampled_1khz, scaling, peer, machine, ...). The case is fig6a's compensated loop
 (G2). ``--quick`` times fewer rounds, integrates a shorter span and scales over fewer models.
 """
 
@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import integrators
 import rhs_cost
+import sampled
 from fixtures import fig6a, machine
 
 SEGMENTS = [4, 8, 16, 32, 64]
@@ -45,6 +46,7 @@ def run(quick: bool) -> dict[str, object]:
     out["integrators"] = study
     out["realtime"] = integrators.realtime_factor(fx)
     out["realtime_factor"] = out["realtime"]["realtime_factor"]  # type: ignore[index]
+    out["sampled_1khz"] = sampled.sampled_cost(fx.G2, span=1.0 if quick else 5.0)
     if quick:
         out["scaling"] = rhs_cost.scaling(fx, SEGMENTS, [1], rounds=2) + rhs_cost.scaling(fx, [8], MODES[1:], rounds=2)
     else:
@@ -103,6 +105,22 @@ def table(r: dict) -> str:
         f"realtime factor (fig6a G2, {rt['method']} rtol {rt['rtol']}, {rt['sim_s']:.0f} s): "
         f"{rt['realtime_factor']:.1f} simulated s per wall s ({rt['integration_realtime_factor']:.1f} for the "
         f"integration alone, {rt['rhs_evaluations']} evaluations)",
+        "",
+    ]
+    sm = r["sampled_1khz"]
+    arm, paper = sm["armature"], sm["paper_gains"]
+    div = paper["sampled"]["diverged_at_s"]
+    lines += [
+        f"sampled-data control at {sm['rate_hz']:.0f} Hz, fig6a G2, first {sm['span_s']:g} s of the motion:",
+        f"  armature {sm['armature_kg_m2']:g} kg m^2: continuous {arm['continuous']['wall_s']:.2f} s, sampled "
+        f"{arm['sampled']['wall_s']:.2f} s ({arm['cost_ratio']:.1f} x, {arm['us_per_sample']:.0f} us per sample); "
+        f"peak error {_f(arm['continuous']['peak_error_m'], '.2e')} / {_f(arm['sampled']['peak_error_m'], '.2e')} m",
+        f"  paper gains: continuous {paper['continuous']['wall_s']:.2f} s, sampled "
+        + (
+            f"diverged at t = {div:.4f} s after {paper['sampled']['wall_s']:.2f} s"
+            if div is not None
+            else f"{paper['sampled']['wall_s']:.2f} s ({paper['cost_ratio']:.1f} x)"
+        ),
         "",
         "scaling: rhs_us (overhead ratio) by segments per link x modes per link",
     ]
