@@ -113,6 +113,7 @@ def test_markdown_table_has_a_row_per_variant() -> None:
     rows = [{"case": "x", "variant": "v", "fastest_pole_1_per_s": -1.0, "limit_hz": 10.0, "limit_delay1_hz": math.inf}]
     table = rates.markdown(rows).splitlines()
     assert len(table) == 3 and "| x | v |" in table[2] and "unstable" in table[2]
+    assert table[0].count("|") == table[1].count("|") == table[2].count("|")
 
 
 def test_bad_rate_is_refused(heavy) -> None:  # type: ignore[no-untyped-def]

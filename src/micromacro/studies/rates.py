@@ -226,13 +226,17 @@ def study(
     ladder: Sequence[float] = (1.0, 1.5, 2.0, 3.0),
     below: float = 0.8,
     periods: int = 400,
+    max_samples: int = 5000,
 ) -> list[dict[str, object]]:
     """The rate study of one case: per variant, the stability limit [Hz] with no delay and with
     one sample of delay (:func:`stability_limit`), the fastest pole at rest [1/s]; with
     ``confirm``, simulated over the motion: the continuous peak error [m], the lowest rate of
     ``ladder`` x limit whose peak error stays within 2x of it (without delay, with one sample of
     delay, and with :data:`REALISTIC_SENSORS`), and whether ``below`` x limit diverges within
-    ``periods`` control periods (at most the motion)."""
+    ``periods`` control periods (at most the motion). The confirming runs cover the motion or its
+    first ``max_samples`` control periods at the limit (``span_s``), whichever is shorter: at the
+    paper gains' 10 kHz the first 0.5 s (a sampled run costs about 3 ms of wall time per
+    simulated ms there); the continuous peak error is over the same span."""
     rows: list[dict[str, object]] = []
     base = Scenario.load(case)
     for var in variants:
@@ -248,7 +252,8 @@ def study(
             "limit_delay1_hz": stability_limit(lin, 1.0),
         }
         if confirm:
-            span = ctrl.path.motion_time
+            span = min(ctrl.path.motion_time, max_samples / float(row["limit_hz"]))  # type: ignore[arg-type]
+            row["span_s"] = span
             start = time.perf_counter()
             cont, _ = peak_error(plant, ctrl, span)
             row["continuous_peak_error_m"] = cont
@@ -289,9 +294,9 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
         return "-" if v is None else f"{float(v):.3g}"  # type: ignore[arg-type]
 
     head = (
-        "| case | variant | fastest pole [1/s] | stable from [Hz] | ... 1 sample delay [Hz] | continuous peak "
-        "error [m] | within 2x [Hz] (error [m]) | ... 1 sample delay | ... realistic noise | 0.8x limit |\n"
-        "|---|---|---|---|---|---|---|---|---|---|"
+        "| case | variant | fastest pole [1/s] | stable from [Hz] | ... 1 sample delay [Hz] | span [s] | continuous "
+        "peak error [m] | within 2x [Hz] (error [m]) | ... 1 sample delay | ... realistic noise | 0.8x limit |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
@@ -306,6 +311,7 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
             f"{float(r['fastest_pole_1_per_s']):.3g}",  # type: ignore[arg-type]
             hz(r["limit_hz"]),
             hz(r["limit_delay1_hz"]),
+            m(r.get("span_s")),
             m(r.get("continuous_peak_error_m")),
             *(
                 f"{hz(r.get(f'within_2x{k}_hz'))} ({m(r.get(f'within_2x{k}_peak_error_m'))})"
@@ -323,8 +329,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("cases", nargs="+", help="case names or scenario files")
     p.add_argument("--no-confirm", action="store_true", help="the linear analysis only (seconds)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of the Markdown table")
+    p.add_argument("--variant", type=int, action="append", help="only these rows of VARIANTS (0-based; repeatable)")
     args = p.parse_args(argv)
-    rows = [row for case in args.cases for row in study(case, confirm=not args.no_confirm)]
+    variants = VARIANTS if not args.variant else [VARIANTS[i] for i in args.variant]
+    rows = [row for case in args.cases for row in study(case, variants, confirm=not args.no_confirm)]
     print(json.dumps(rows, indent=2) if args.json else markdown(rows))
     return 0
 
