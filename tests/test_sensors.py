@@ -234,6 +234,28 @@ def test_noise_levels_are_sweep_parameters() -> None:
     with pytest.raises(ScenarioError, match="endpoint_noise") as err:
         sc.with_values({"rate_hz": 2000.0, "endpoint_noise": -1.0})
     assert "\n" not in str(err.value)
+    with pytest.raises(ScenarioError, match="sensor noise needs a sampled-data controller") as err:
+        sc.with_values({"endpoint_noise": 1e-5})
+    assert "\n" not in str(err.value)
     with pytest.raises(ScenarioError, match="rate_hz") as err:
         sc.with_values({"rate_hz": 0.0})
     assert "\n" not in str(err.value)
+
+
+def test_sweep_validates_the_new_parameters() -> None:
+    """``micromacro sweep --vary`` accepts rate_hz, delay_s, armature and the noise levels, and refuses
+    values the scenario refuses, before any point runs."""
+    from micromacro.exceptions import SweepError
+    from micromacro.studies.sweep.spec import parse_ranges, validate
+
+    sc = Scenario.load("fig3a")
+    validate(sc, parse_ranges(["rate_hz=500:1000:2", "armature=0:5:2", "endpoint_noise=0:1e-5:2"]), None)
+    validate(sc.with_values({"rate_hz": RATE}), parse_ranges(["delay_s=0:2e-3:3", "rate_noise=0:1e-3:2"]), None)
+    for vary, match in (
+        ("rate_hz=0:1000:2", "rate_hz"),
+        ("encoder_noise=0:1e-5:2", "needs a sampled-data controller"),
+        ("armature=-1:1:2", "armature must be >= 0"),
+    ):
+        with pytest.raises(SweepError, match=match) as err:
+            validate(sc, parse_ranges([vary]), None)
+        assert "\n" not in str(err.value)

@@ -527,8 +527,10 @@ class Scenario:
         names += [f"{lk}_length" for lk in links] + [f"{lk}_EI" for lk in flex]
         return names
 
-    def with_values(self, values: dict[str, float]) -> Scenario:
-        """A copy with the named parameters set (see the module docstring)."""
+    def with_values(self, values: dict[str, float], *, check_sampled: bool = True) -> Scenario:
+        """A copy with the named parameters set (see the module docstring). ``check_sampled``:
+        refuse sensor noise without ``rate_hz`` (a sweep checks each range alone without it,
+        then all of them together)."""
         valid = self.parameter_names
         data = copy.deepcopy(self.data)
         plant = data.setdefault("plant", {})
@@ -577,6 +579,13 @@ class Scenario:
                 plant.setdefault("lengths", {})[name[: -len("_length")]] = value  # type: ignore[union-attr]
             elif name.endswith("_EI"):
                 plant.setdefault("EI", {})[name[: -len("_EI")]] = value  # type: ignore[union-attr]
+        if check_sampled and data.get("sensors") and "rate_hz" not in ctrl:
+            raise ScenarioError(
+                f"{self.name}: sensor noise needs a sampled-data controller: set [controller] rate_hz in the "
+                "scenario or vary rate_hz too",
+                scenario=self.name,
+                key="sensors",
+            )
         return Scenario(name=self.name, data=data, source=self.source)
 
     def _rigid_joints(self) -> list[str]:

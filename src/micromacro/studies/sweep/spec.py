@@ -127,9 +127,13 @@ def validate(scenario: Scenario, ranges: list[Range], samples: int | None) -> No
     for r in ranges:  # values the scenario itself refuses (e.g. motion_time <= 0)
         for v in (r.lo, r.hi):
             try:
-                scenario.with_values({r.name: v})
+                scenario.with_values({r.name: v}, check_sampled=False)
             except MicromacroError as e:
                 raise SweepError(f"{r}: {e}", argument=r.name) from None
+    try:  # the ranges together (sensor noise needs rate_hz, in the scenario or among the ranges)
+        scenario.with_values({r.name: r.lo for r in ranges})
+    except MicromacroError as e:
+        raise SweepError(f"{' '.join(map(str, ranges))}: {e}", argument=ranges[0].name) from None
 
 
 def check_seed(seed: object) -> int:
