@@ -290,7 +290,8 @@ def simulate(
         {
             "control_rate_hz": rate,
             "delay_s": None if rate is None else controller.config.delay_s,
-            "sensors": describe(controller.config.sensors) if rate is not None else None,
+            # the measurement model of a sampled run (None: ideal sensors); absent when continuous
+            **({} if rate is None else {"sensors": describe(controller.config.sensors)}),
             "integrator": {
                 "method": method,
                 "rtol": rtol,
