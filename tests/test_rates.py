@@ -114,6 +114,8 @@ def test_markdown_table_has_a_row_per_variant() -> None:
     table = rates.markdown(rows).splitlines()
     assert len(table) == 3 and "| x | v |" in table[2] and "unstable" in table[2]
     assert table[0].count("|") == table[1].count("|") == table[2].count("|")
+    failed = rates.markdown([{"case": "x", "variant": "w", "error": "OutOfReach: no rest state"}]).splitlines()[2]
+    assert "OutOfReach" in failed and failed.count("|") == table[0].count("|")
 
 
 def test_bad_rate_is_refused(heavy) -> None:  # type: ignore[no-untyped-def]

@@ -29,7 +29,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import scipy.linalg
@@ -227,6 +227,7 @@ def study(
     below: float = 0.8,
     periods: int = 400,
     max_samples: int = 5000,
+    on_row: Callable[[dict[str, object]], None] | None = None,
 ) -> list[dict[str, object]]:
     """The rate study of one case: per variant, the stability limit [Hz] with no delay and with
     one sample of delay (:func:`stability_limit`), the fastest pole at rest [1/s]; with
@@ -236,12 +237,20 @@ def study(
     ``periods`` control periods (at most the motion). The confirming runs cover the motion or its
     first ``max_samples`` control periods at the limit (``span_s``), whichever is shorter: at the
     paper gains' 10 kHz the first 0.5 s (a sampled run costs about 3 ms of wall time per
-    simulated ms there); the continuous peak error is over the same span."""
+    simulated ms there); the continuous peak error is over the same span. A variant that cannot
+    run (no rest state, say) gives a row with its ``error``; ``on_row`` is called with each row
+    as it is done."""
     rows: list[dict[str, object]] = []
     base = Scenario.load(case)
     for var in variants:
         sc = base.with_values(var.values) if var.values else base
-        plant, ctrl = _controller(sc)
+        try:
+            plant, ctrl = _controller(sc)
+        except MicromacroError as e:  # e.g. no rest state with that variant: a row saying why
+            rows.append({"case": case, "variant": var.name, "error": f"{type(e).__name__}: {e}"})
+            if on_row is not None:
+                on_row(rows[-1])
+            continue
         lin = linearise(plant, ctrl)
         poles = np.linalg.eigvals(lin.closed)
         row: dict[str, object] = {
@@ -281,6 +290,8 @@ def study(
             row["below_diverged_at_s"] = t_div
             row["wall_s"] = time.perf_counter() - start
         rows.append(row)
+        if on_row is not None:
+            on_row(row)
     return rows
 
 
@@ -300,6 +311,9 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
     )
     lines = [head]
     for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['case']} | {r['variant']} | {r['error']} |" + " |" * 8)
+            continue
         div = r.get("below_diverged_at_s")
         below = "-" if "below_rate_hz" not in r else (
             f"{hz(r['below_rate_hz'])} Hz: diverged at {float(div):.4f} s" if div is not None else  # type: ignore[arg-type]
@@ -332,7 +346,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--variant", type=int, action="append", help="only these rows of VARIANTS (0-based; repeatable)")
     args = p.parse_args(argv)
     variants = VARIANTS if not args.variant else [VARIANTS[i] for i in args.variant]
-    rows = [row for case in args.cases for row in study(case, variants, confirm=not args.no_confirm)]
+
+    def progress(row: dict[str, object]) -> None:  # one JSON line per row on stderr, as it is done
+        print(json.dumps(row), file=sys.stderr, flush=True)
+
+    rows = [row for case in args.cases for row in study(case, variants, confirm=not args.no_confirm, on_row=progress)]
     print(json.dumps(rows, indent=2) if args.json else markdown(rows))
     return 0
 
