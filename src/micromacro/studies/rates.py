@@ -259,6 +259,8 @@ def study(
             "fastest_pole_1_per_s": float(np.real(poles).min()),
             "limit_hz": stability_limit(lin),
             "limit_delay1_hz": stability_limit(lin, 1.0),
+            # the variant's cost in accuracy: the continuous run's peak error over the whole motion [m]
+            "motion_peak_error_m": peak_error(plant, ctrl, ctrl.path.motion_time)[0],
         }
         if confirm:
             span = min(ctrl.path.motion_time, max_samples / float(row["limit_hz"]))  # type: ignore[arg-type]
@@ -305,14 +307,15 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
         return "-" if v is None else f"{float(v):.3g}"  # type: ignore[arg-type]
 
     head = (
-        "| case | variant | fastest pole [1/s] | stable from [Hz] | ... 1 sample delay [Hz] | span [s] | continuous "
-        "peak error [m] | within 2x [Hz] (error [m]) | ... 1 sample delay | ... realistic noise | 0.8x limit |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|"
+        "| case | variant | continuous peak error over the motion [m] | fastest pole [1/s] | stable from [Hz] | "
+        "... 1 sample delay [Hz] | span [s] | continuous peak error over the span [m] | within 2x [Hz] (error [m]) "
+        "| ... 1 sample delay | ... realistic noise | 0.8x limit |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['case']} | {r['variant']} | {r['error']} |" + " |" * 8)
+            lines.append(f"| {r['case']} | {r['variant']} | {r['error']} |" + " |" * 9)
             continue
         div = r.get("below_diverged_at_s")
         below = "-" if "below_rate_hz" not in r else (
@@ -322,6 +325,7 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
         cells = [
             str(r["case"]),
             str(r["variant"]),
+            m(r.get("motion_peak_error_m")),
             f"{float(r['fastest_pole_1_per_s']):.3g}",  # type: ignore[arg-type]
             hz(r["limit_hz"]),
             hz(r["limit_delay1_hz"]),
