@@ -298,13 +298,14 @@ def study(
 
 
 def markdown(rows: Sequence[dict[str, object]]) -> str:
-    """The study's table (docs/hardware.md)."""
+    """The study's table (docs/hardware.md); an error of "fails" is a run that did not finish
+    (diverged, or left the micro arm's reach)."""
 
     def hz(v: object) -> str:
         return "-" if v is None else "unstable" if v == math.inf else f"{float(v):,.0f}"  # type: ignore[arg-type]
 
     def m(v: object) -> str:
-        return "-" if v is None else f"{float(v):.3g}"  # type: ignore[arg-type]
+        return "-" if v is None else "fails" if v == math.inf else f"{float(v):.3g}"  # type: ignore[arg-type]
 
     head = (
         "| case | variant | continuous peak error over the motion [m] | fastest pole [1/s] | stable from [Hz] | "
