@@ -70,6 +70,23 @@ def test_fast_sampling_follows_the_continuous_loop(fig3a: Fig3a, continuous: Sim
     assert continuous.metadata["control_rate_hz"] is None and continuous.metadata["delay_s"] is None
 
 
+def test_fast_sampling_follows_the_continuous_loop_on_fig6a() -> None:
+    """fig6a (its controller before compensation, G = 0): at |lambda_fastest| T = 0.2 the sampled
+    end-effector stays within 1 % of the continuous run's peak path error of it."""
+    plant, nominal, ctrl = Scenario.load("fig6a").build()
+    span = 0.1  # [s]
+    cont = simulate(plant, ctrl, t_final=span, output_dt=1e-3)
+    fastest = abs(cont.metadata["closed_loop_poles"]["fastest_real_1_per_s"])
+    rate = fastest / 0.2  # [Hz] about 67 kHz
+    cfg = ctrl.config.replace(rate_hz=rate)
+    r = simulate(
+        plant, ConstraintController(nominal, ctrl.path, cfg, reference=ctrl.reference), t_final=span, output_dt=1e-3
+    )
+    peak = _error(cont).max()
+    assert peak > 1e-4  # [m]
+    assert np.abs(r.ee - cont.ee).max() <= 0.01 * peak
+
+
 def test_held_torque_is_piecewise_constant(fig3a: Fig3a) -> None:
     """On an output grid finer than the samples and not aligned with them, U and C change exactly
     where a sample instant is crossed and nowhere else."""
