@@ -274,7 +274,7 @@ def study(
                 ("_noise", row["limit_hz"], {"sensors": REALISTIC_SENSORS}),
             ):
                 found, err = None, None
-                for factor in ladder:
+                for factor in ladder if math.isfinite(cont) else ():  # no 2x criterion when the continuous run fails
                     rate = float(math.ceil(factor * float(limit) / 10.0) * 10.0)  # [Hz] rounded up to 10 Hz
                     changes: dict[str, object] = {"rate_hz": rate, "sensors": extra.get("sensors")}
                     if extra.get("delay"):
