@@ -259,3 +259,17 @@ def test_sweep_validates_the_new_parameters() -> None:
         with pytest.raises(SweepError, match=match) as err:
             validate(sc, parse_ranges([vary]), None)
         assert "\n" not in str(err.value)
+
+
+def test_measured_law_on_a_converged_plant_maps_to_the_controllers_coordinates(arm: Arm) -> None:
+    """On a plant whose structure differs from the controller's model (the converged plant, the
+    tip measurement), the sensor path hands the law q_nom = T q_m (M1): with nothing to measure but
+    the truth it reproduces the kernel's sampled run, which maps the state through T itself."""
+    plant = arm.plant.converged()
+    assert plant.nq != arm.nominal.nq
+    ctrl = arm.with_sensors(None)
+    kernel = simulate(plant, ctrl, t_final=0.05, output_dt=1e-3)
+    measured = simulate(plant, arm.with_sensors(SensorConfig(endpoint_rate_hz=RATE)), t_final=0.05, output_dt=1e-3)
+    scale = np.abs(np.hstack([kernel.U, kernel.C])).max()
+    np.testing.assert_allclose(np.hstack([measured.U, measured.C]), np.hstack([kernel.U, kernel.C]), atol=1e-7 * scale)
+    np.testing.assert_allclose(measured.ee, kernel.ee, rtol=0, atol=1e-9)

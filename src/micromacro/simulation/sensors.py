@@ -44,6 +44,7 @@ from ..control import law
 from ..control.config import SENSOR_NOISE, SensorConfig
 from ..control.controller import ConstraintController
 from ..control.paths import kinematics
+from ..model.measurement import coordinate_map
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
 
@@ -83,6 +84,7 @@ class Sensors:
         self.endpoint = controller.config.measurement == "endpoint"
         self.ax = np.asarray(controller.ax, dtype=np.int64)
         self._history: list[tuple[int, Array, Array]] = []  # (k, p_m, p_m') of the endpoint samples
+        self.T = coordinate_map(plant, controller.nominal)  # the controller's coordinates per plant one (M1)
 
     def joints(self, x: Array) -> Array:
         """[q_m; q_m'] (2 n,): the state with the joint-space noise of one sample, the encoders quantised."""
@@ -113,9 +115,9 @@ class Sensors:
         if self.endpoint:
             p_m, dp_m = self._endpoint(k, x)
         else:
-            nom = self.controller.nominal
-            p_m = np.asarray(nom.end_effector_position(q_m), dtype=np.float64)
-            dp_m = np.asarray(nom.end_effector_jacobian(q_m), dtype=np.float64) @ v_m
+            nom, qn, vn = self.controller.nominal, self.T @ q_m, self.T @ v_m
+            p_m = np.asarray(nom.end_effector_position(qn), dtype=np.float64)
+            dp_m = np.asarray(nom.end_effector_jacobian(qn), dtype=np.float64) @ vn
         rows = np.ascontiguousarray(kinematics(self.controller.path, t), dtype=np.float64)
         delta, ddelta = np.empty(len(self.ax)), np.empty(len(self.ax))
         law.path_error(np.ascontiguousarray(p_m), np.ascontiguousarray(dp_m), rows, self.ax, delta, ddelta)  # (2)
@@ -124,7 +126,7 @@ class Sensors:
     def torques(self, k: int, t: float, x: Array) -> Array:
         """tau = [U; C] [N m] (m,) the law computes at control sample k from the measurements."""
         q_m, v_m, delta, ddelta = self.measure(k, t, x)
-        tau, *_ = self.controller.torques(t, q_m, v_m, delta, ddelta)
+        tau, *_ = self.controller.torques(t, self.T @ q_m, self.T @ v_m, delta, ddelta)  # (M1)
         return np.asarray(tau, dtype=np.float64)
 
 
