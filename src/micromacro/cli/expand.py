@@ -1,5 +1,6 @@
-"""``micromacro expand IN.urdf -o OUT.urdf [--force]``: write the expanded rigid-segment URDF (an
-existing ``OUT`` is replaced only with ``--force``, the input never)."""
+"""``micromacro expand IN.urdf -o OUT.urdf [--force] [--lock JOINT=VALUE ...]``: write the
+expanded rigid-segment URDF (an existing ``OUT`` is replaced only with ``--force``, the input
+never)."""
 
 from __future__ import annotations
 
@@ -15,19 +16,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--shape", choices=["clamped-free", "clamped-mass"], help="override the mode shape")
     p.add_argument("--segments", type=int, help="override the number of segments")
     p.add_argument("--no-mimic", action="store_true", help="do not write <mimic> tags")
+    from .flexify import add_lock_option
+
+    add_lock_option(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..files import check_output_file, write_atomic
     from ..model.robot import load_robot
+    from .flexify import parse_locks
     from .sources import source_path
 
     check_output_file(args.output, "-o", args.force, source=source_path(args.urdf))
-    robot = load_robot(args.urdf, modes=args.modes, shape=args.shape, segments=args.segments)
+    robot = load_robot(
+        args.urdf, modes=args.modes, shape=args.shape, segments=args.segments, locked_joints=parse_locks(args.lock)
+    )
     write_atomic(args.output, robot.expanded_urdf(mimic=not args.no_mimic).encode())
     n_joints = robot.model.njoints - 1
     virtual = n_joints - robot.n_rigid
     print(f"wrote {args.output}: {n_joints} joints ({robot.n_rigid} rigid, {virtual} virtual)")
     print(f"coordinates: {', '.join(robot.coordinate_names)}")
+    if robot.locked_joints:
+        print(f"locked joints: {', '.join(f'{k} = {v:g}' for k, v in robot.locked_joints.items())}")
     return 0

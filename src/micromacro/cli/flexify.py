@@ -2,11 +2,13 @@
 
     micromacro flexify IN.urdf --link NAME --EI VALUE [--EI-transverse V] [--modes K]
         [--shape clamped-free|clamped-mass] [--segments N] [--length L] [--damping Z]
-        [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"] -o OUT.urdf [--force]
+        [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"]
+        [--lock JOINT=VALUE ...] -o OUT.urdf [--force]
 
 Every option after a ``--link`` belongs to that link, up to the next ``--link``. ``IN`` may be
 ``example-robot-data:<name>`` (the package's own file; its ``package://`` mesh paths are kept,
-they are resolved when the robot is loaded). An existing ``OUT`` is replaced only with
+they are resolved when the robot is loaded). ``--lock JOINT=VALUE`` writes that joint as a
+``fixed`` joint at VALUE [rad or m] (Pinocchio's ``buildReducedModel``). An existing ``OUT`` is replaced only with
 ``--force``; the source file itself is never overwritten.
 """
 
@@ -88,7 +90,45 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help='add a massless link NAME on a fixed joint at "X Y Z" [m] of link PARENT (e.g. a tool '
         "offset end_effector frame); repeatable",
     )
+    add_lock_option(p)
     p.set_defaults(func=run, link_groups=[])
+
+
+def add_lock_option(p: argparse.ArgumentParser) -> None:
+    """``--lock JOINT=VALUE`` (repeatable), collected in ``args.lock``."""
+    p.add_argument(
+        "--lock",
+        action="append",
+        default=[],
+        metavar="JOINT=VALUE",
+        help="lock a joint at VALUE [rad or m] (a reduced model, as Pinocchio's buildReducedModel); "
+        "repeatable. Gripper joints (finger/gripper in the name) are locked at 0 by default",
+    )
+
+
+def parse_locks(items: list[str]) -> dict[str, float] | None:
+    """``["JOINT=VALUE", ...]`` as joint -> value [rad or m]; ``None`` when empty.
+
+    Raises:
+        ParameterError: an item that is not JOINT=NUMBER, or a joint given twice.
+    """
+    import math
+
+    from ..exceptions import ParameterError
+
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            v = float(value)
+        except ValueError:
+            v = math.nan
+        if not sep or not name.strip() or not math.isfinite(v):
+            raise ParameterError(f"--lock {item!r}: expected JOINT=VALUE (a finite number [rad or m])", name="--lock")
+        if name.strip() in out:
+            raise ParameterError(f"--lock {name.strip()} is given twice", name="--lock")
+        out[name.strip()] = v
+    return out or None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..exceptions import ParameterError
     from ..files import check_output_file, write_atomic
-    from ..model.frames import add_fixed_frame
+    from ..model.frames import add_fixed_frame, lock_joints
     from ..model.robot import load_robot
     from ..model.urdf import FlexibleLink, flexify, parse_urdf, tree_bytes
     from .sources import source_path
@@ -112,11 +152,14 @@ def run(args: argparse.Namespace) -> int:
         links[g["link"]] = FlexibleLink(**{k: g[k] for k in _LINK_KEYS if k in g})
     src = source_path(args.urdf)
     out = check_output_file(args.output, "-o", args.force, source=src)
+    locks = parse_locks(args.lock)
     with tempfile.TemporaryDirectory(prefix="micromacro-flexify-") as tmp:
-        if args.add_frame:
-            tree = parse_urdf(src)
+        if args.add_frame or locks:
+            tree = parse_urdf(src, comments=True)
             for name, parent, xyz in args.add_frame:
                 add_fixed_frame(tree, name, parent, _axis_or_error(xyz, name))
+            if locks:
+                lock_joints(tree, locks)
             staged = Path(tmp) / Path(src).name
             write_atomic(staged, tree_bytes(tree))
             src = str(staged)
@@ -139,6 +182,13 @@ def run(args: argparse.Namespace) -> int:
         for lk, s in links.items()
     )
     print(f"wrote {out}: flexible {names}; coordinates {', '.join(robot.coordinate_names)}")
+    if locks:
+        print(f"locked (fixed in the file): {', '.join(f'{k} = {v:g}' for k, v in locks.items())}")
+    if robot.locked_by_default:
+        print(
+            f"gripper joint(s) locked by default when loaded: {', '.join(robot.locked_by_default)} "
+            "(load_robot(..., lock_grippers=False) keeps them movable)"
+        )
     return 0
 
 

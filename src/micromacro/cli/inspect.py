@@ -20,13 +20,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     q.add_argument("model", help="URDF file, example-robot-data:<name>, or a scenario (case name or .toml)")
     q.add_argument("--json", action="store_true", help="print one JSON object")
+    from .flexify import add_lock_option
+
+    add_lock_option(q)
     q.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..model.inspection import describe
+    import sys
 
-    d = describe(_load_model(args.model))
+    from ..model.inspection import describe
+    from .flexify import parse_locks
+
+    d = describe(_load_model(args.model, parse_locks(args.lock)))
+    c = d["configuration"]
+    if c["neutral_outside_limits"]:
+        print(
+            "micromacro inspect: warning: the neutral configuration (zero angles) is outside the joint limits ("
+            + "; ".join(c["neutral_outside_limits"])
+            + "): reporting at a pose within them instead, "
+            + ", ".join(f"{k} = {v:.4g}" for k, v in c["joints"].items()),
+            file=sys.stderr,
+        )
     if args.json:
         print(json.dumps(d, indent=2))
         return 0
@@ -34,15 +49,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_model(text: str):  # type: ignore[no-untyped-def]
+def _load_model(text: str, locks: dict[str, float] | None = None):  # type: ignore[no-untyped-def]
     from pathlib import Path
 
+    from ..exceptions import ParameterError
     from ..model.robot import load_robot
     from ..studies.scenarios import Scenario, available_cases
 
     if text.endswith(".toml") or (not Path(text).exists() and text in available_cases()):
+        if locks:
+            raise ParameterError("--lock is for a URDF: a scenario locks joints with [nominal] locked_joints")
         return Scenario.load(text).nominal_robot()
-    return load_robot(text)
+    return load_robot(text, locked_joints=locks)
 
 
 def _print(d: dict[str, Any]) -> None:
@@ -50,6 +68,15 @@ def _print(d: dict[str, Any]) -> None:
         return "(" + ", ".join(format(x, fmt) for x in v) + ")"
 
     print(f"robot {d['robot']}  ({d['source']})")
+    cfg = d["configuration"]
+    if cfg["locked_joints"]:
+        print(
+            "locked joints: "
+            + ", ".join(
+                f"{k} = {v:.4g}" + (" (gripper, locked by default)" if k in cfg["locked_by_default"] else "")
+                for k, v in cfg["locked_joints"].items()
+            )
+        )
     print(f"\ncoordinates ({len(d['coordinates'])}):")
     for c in d["coordinates"]:
         if c["kind"] == "joint":
@@ -77,7 +104,8 @@ def _print(d: dict[str, Any]) -> None:
         print("\nflexible links: none (rigid robot)")
     fr = d["natural_frequencies_locked_hz"]
     if fr:
-        print("\nnatural frequencies, joints locked at the neutral configuration [Hz]:")
+        where = "a pose within the joint limits" if cfg["neutral_outside_limits"] else "the neutral configuration"
+        print(f"\nnatural frequencies, joints locked at {where} [Hz]:")
         print("  " + ", ".join(f"{x:.4g}" for x in fr))
     s = d["static_sag_at_neutral"]
     if "end_effector_sag_m" in s:
@@ -99,4 +127,5 @@ def _print(d: dict[str, Any]) -> None:
         )
         print(f"  {a['name']:32s} drives {', '.join(a['drives'])}{eff}")
     e = d["end_effector"]
-    print(f"\nend-effector frame {e['frame']} at {vec(e['position_at_neutral_m'])} m (neutral)")
+    at = "a pose within the joint limits" if cfg["neutral_outside_limits"] else "neutral"
+    print(f"\nend-effector frame {e['frame']} at {vec(e['position_at_neutral_m'])} m ({at})")

@@ -23,6 +23,9 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
     root = parse_urdf(robot.source_xml).getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}
     q0 = robot.neutral()
+    outside = robot.outside_limits(q0)
+    if outside:  # the neutral pose is outside the joint limits (Kinova): report within them
+        q0 = robot.default_pose()
     coords: list[dict[str, Any]] = []
     for i, name in enumerate(robot.coordinate_names):
         if i < robot.n_rigid:
@@ -112,6 +115,12 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
     return {
         "robot": robot.name,
         "source": robot.source_path,
+        "configuration": {
+            "joints": dict(zip(robot.rigid_joints, q0[: robot.n_rigid].tolist(), strict=True)),
+            "neutral_outside_limits": outside,
+            "locked_joints": dict(robot.locked_joints),
+            "locked_by_default": robot.locked_by_default,
+        },
         "coordinates": coords,
         "links": [
             {"name": n, "mass_kg": robot.link_mass(n), "flexible": n in robot.flexible} for n in robot.link_names()

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
 from ..validate import as_bool, as_float_map
 from .expand import ExpandedLink, expand_tree, with_mimic
+from .frames import default_end_effector, gripper_joints, lock_joints
 from .geometry import check_graph, inertia_of
 from .modes import SHAPES
 from .passes import dynamics_and_frame
@@ -124,11 +125,26 @@ class FlexibleRobot:
         end_effector: str | None = None,
         actuation: Array | None = None,
         armature: Mapping[str, float] | None = None,
+        locked_joints: Mapping[str, float] | None = None,
+        lock_grippers: bool = True,
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
         gravity = as_bool(gravity, "gravity")
         options: dict[str, object] = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
+        locked, by_default = _locks(tree, locked_joints, as_bool(lock_grippers, "lock_grippers"))
+        if locked_joints is not None:
+            options["locked_joints"] = dict(as_float_map(locked_joints, "locked_joints"))
+        if not lock_grippers:
+            options["lock_grippers"] = False
+        self._locked = locked
+        self._locked_by_default = by_default
+        grippers = gripper_joints(tree.getroot())
+        if locked:
+            tree = copy.deepcopy(tree)
+            self._locked = lock_joints(tree, locked)  # Pinocchio's buildReducedModel, on the URDF
+            explicit = set(locked_joints or {})
+            self._locked_by_default = [n for n in self._locked if n not in explicit]  # with their mimics
         if shape is not None and shape not in SHAPES:
             raise ParameterError(f"unknown mode shape {shape!r}; valid shapes: {', '.join(SHAPES)}")
         if modes is not None and (not isinstance(modes, int) or modes < 1):
@@ -211,7 +227,7 @@ class FlexibleRobot:
         self._options = options
         self._actuator_names = rigid_joints
         frames = [f.name for f in model.frames]
-        default = end_effector or ("end_effector" if "end_effector" in frames else frames[-1])
+        default = end_effector or default_end_effector(frames, tree.getroot(), grippers)
         self.end_effector_frame = default
         self._frame_id = self._frame(default)
         self.damping_matrix = _read_only(self._modal_damping())
@@ -285,6 +301,19 @@ class FlexibleRobot:
         return copy.deepcopy(self._options)
 
     @property
+    def locked_joints(self) -> Mapping[str, float]:
+        """Joint -> the value it is locked at [rad or m] (made ``fixed`` there, as Pinocchio's
+        ``buildReducedModel`` does): the ``locked_joints`` argument and the gripper joints locked
+        by default, read-only."""
+        return MappingProxyType(self._locked)
+
+    @property
+    def locked_by_default(self) -> list[str]:
+        """The gripper joints locked by default (``lock_grippers=True``, not named in
+        ``locked_joints``), a new list."""
+        return list(self._locked_by_default)
+
+    @property
     def armature(self) -> Mapping[str, float]:
         """Rigid joint -> its rotor inertia reflected to the joint side [kg m^2] (the URDF's
         ``<actuator>`` elements, overridden by the ``armature`` argument; 0 when none), read-only."""
@@ -344,7 +373,10 @@ class FlexibleRobot:
     def _frame(self, name: str) -> int:
         if not self.model.existFrame(name):
             raise FrameNotFound(name, [f.name for f in self.model.frames if "__" not in f.name])
-        return self.model.getFrameId(name)
+        ids = [i for i, f in enumerate(self.model.frames) if f.name == name]
+        if len(ids) > 1:  # a fixed joint named as a link (Z1's gripperStator): the link's frame
+            return self.model.getFrameId(name, pin.FrameType.BODY)
+        return ids[0]
 
     def _check(self, x: object, what: str) -> Array:
         try:
@@ -378,6 +410,45 @@ class FlexibleRobot:
             mp = mll @ phi
             d[s, s] = mp @ np.diag(2.0 * info.spec.damping * np.sqrt(w2)) @ mp.T
         return d
+
+    # ------------------------------------------------------------------ joint limits
+    def joint_limits(self) -> dict[str, tuple[float, float] | None]:
+        """Rigid joint -> its URDF ``<limit lower upper>`` [rad or m]; ``None`` for a continuous
+        joint or one without limits."""
+        from .frames import joint_limits
+
+        joints = {j.get("name"): j for j in self._source.tree.getroot().findall("joint")}
+        return {n: joint_limits(joints[n]) if n in joints else None for n in self._rigid_joints}
+
+    def outside_limits(self, q: Array) -> list[str]:
+        """One line per rigid joint of ``q`` outside its limits: ``"joint = value outside
+        [lower, upper] rad"`` (an empty list when ``q`` is within them)."""
+        q = self._check(q, "q")
+        out = []
+        for i, (name, lim) in enumerate(self.joint_limits().items()):
+            if lim is not None and not (lim[0] - 1e-9 <= q[i] <= lim[1] + 1e-9):
+                out.append(f"{name} = {q[i]:.6g} outside [{lim[0]:.6g}, {lim[1]:.6g}]")
+        return out
+
+    def check_within_limits(self, q: Array, what: str = "the configuration") -> None:
+        """Raise :class:`ParameterError` naming the first joint of ``q`` outside its limits, its
+        value and the limits."""
+        bad = self.outside_limits(q)
+        if bad:
+            raise ParameterError(f"{what} is outside the joint limits: {bad[0]} (rad or m)", name=what)
+
+    def default_pose(self) -> Array:
+        """A configuration within the joint limits, zero deflection, shape (nq,): each joint at 0
+        when 0 lies in the middle 80 % of its range (or it has none), else at the middle of its
+        range [rad or m]."""
+        q = self.neutral()
+        for i, lim in enumerate(self.joint_limits().values()):
+            if lim is None:
+                continue
+            lo, hi = lim
+            if not (lo + 0.1 * (hi - lo) <= 0.0 <= hi - 0.1 * (hi - lo)):
+                q[i] = 0.5 * (lo + hi)
+        return q
 
     # ------------------------------------------------------------------ API
     def neutral(self) -> Array:
@@ -526,6 +597,8 @@ class FlexibleRobot:
                         rigid=True,
                         end_effector=self.end_effector_frame,
                         armature=self._options.get("armature"),  # type: ignore[arg-type]
+                        locked_joints=self._options.get("locked_joints"),  # type: ignore[arg-type]
+                        lock_grippers=bool(self._options.get("lock_grippers", True)),
                     )
                     object.__setattr__(self, "_rigid_cache", cached)
         return cached  # type: ignore[no-any-return]
@@ -541,6 +614,7 @@ class FlexibleRobot:
         gravity: bool | None = None,
         EI_transverse: dict[str, float] | None = None,
         armature: dict[str, float] | None = None,
+        payload_link: str = "payload",
     ) -> FlexibleRobot:
         """A copy with other physical parameters (the URDF is edited, then re-expanded).
 
@@ -551,18 +625,25 @@ class FlexibleRobot:
             EI: flexible link -> EI [N m^2] of its (first) bending plane. A link that also bends
                 out of that plane keeps its ``EI_transverse``: set it too to change both.
             damping: flexible link -> modal damping ratio [-].
-            payload_mass: mass [kg] of the link named ``payload``.
+            payload_mass: mass [kg] of the link ``payload_link`` (default ``payload``).
             gravity: switch gravity on or off.
             EI_transverse: flexible link -> EI [N m^2] of its second bending plane (a link
                 flexified with two bending families: ``micromacro flexify --EI-transverse``).
             armature: rigid joint -> rotor inertia reflected to the joint side [kg m^2] (>= 0);
                 the joints not named keep theirs.
+            payload_link: the link whose mass ``payload_mass`` sets.
+
+        Raises:
+            LinkNotFound: ``payload_link`` (or a link of ``masses``, ...) is not a link of the
+                robot (the message lists the links).
         """
         from .edits import edit_tree
 
         masses = dict(masses or {})
         if payload_mass is not None:
-            masses["payload"] = payload_mass
+            if payload_link not in self.link_names():
+                raise LinkNotFound(payload_link, self.link_names(), what="payload link (set payload_link)")
+            masses[payload_link] = payload_mass
         tree = edit_tree(
             self._source.tree,
             masses=masses,
@@ -594,6 +675,46 @@ class FlexibleRobot:
 def _check_armature(value: object, where: str) -> dict[str, float]:
     """``value`` as joint -> finite rotor inertia >= 0 [kg m^2] (:class:`ParameterError` otherwise)."""
     return as_float_map(value, where, lo=0.0, unit="[kg m^2]")
+
+
+def _add_end_effector(tree: ET.ElementTree, spec: Mapping[str, object]) -> str:
+    """Add the frame ``{"link", "xyz", "name"}`` of ``load_robot(end_effector=...)``; its name."""
+    from ..validate import as_floats
+    from .frames import add_fixed_frame
+
+    unknown = sorted(set(spec) - {"link", "xyz", "name"})
+    if unknown or "link" not in spec:
+        raise ParameterError(
+            f"end_effector as a new frame is {{link = LINK, xyz = [x, y, z], name = NAME}} (name optional), "
+            f"got {dict(spec)!r}",
+            name="end_effector",
+        )
+    name = str(spec.get("name", "end_effector"))
+    xyz = as_floats(spec.get("xyz", (0.0, 0.0, 0.0)), "end_effector xyz", length=3, unit="[m]")
+    add_fixed_frame(tree, name, str(spec["link"]), (xyz[0], xyz[1], xyz[2]))
+    return name
+
+
+def _locks(
+    tree: ET.ElementTree, locked_joints: Mapping[str, float] | None, lock_grippers: bool
+) -> tuple[dict[str, float], list[str]]:
+    """(joint -> locked value, the gripper joints locked by default): ``locked_joints`` plus, with
+    ``lock_grippers``, every gripper joint not named there at 0 clipped into its limits."""
+    from .frames import default_lock_value, movable_joints
+
+    locked = {} if locked_joints is None else dict(as_float_map(locked_joints, "locked_joints"))
+    by_default: list[str] = []
+    if lock_grippers:
+        joints = {j.get("name", ""): j for j in movable_joints(tree.getroot())}
+        for name in gripper_joints(tree.getroot()):
+            mimic = joints[name].find("mimic")
+            if name in locked or (mimic is not None and mimic.get("joint") in locked):
+                continue
+            if mimic is not None and mimic.get("joint") in joints:
+                continue  # locked with the joint it mimics
+            locked[name] = default_lock_value(joints[name])
+            by_default.append(name)
+    return locked, by_default
 
 
 def _gravity_of(root: ET.Element) -> tuple[float, float, float]:
@@ -629,8 +750,10 @@ def load_robot(
     segments: int | None = None,
     *,
     rigid: bool = False,
-    end_effector: str | None = None,
+    end_effector: str | Mapping[str, object] | None = None,
     armature: Mapping[str, float] | None = None,
+    locked_joints: Mapping[str, float] | None = None,
+    lock_grippers: bool = True,
 ) -> FlexibleRobot:
     """Load a URDF whose links may carry ``<flexible>`` descriptions.
 
@@ -640,9 +763,20 @@ def load_robot(
         gravity: include gravity (the URDF's ``<gravity xyz>``, default (0, 0, -9.81) m/s^2).
         modes, shape, segments: when given, override every flexible link's own setting.
         rigid: ignore the flexible descriptions (the rigid robot).
-        end_effector: the default frame of the end-effector methods.
+        end_effector: the default frame of the end-effector methods: a frame's name, or
+            ``{"link": LINK, "xyz": (x, y, z), "name": NAME}``: a new massless frame ``NAME``
+            (default ``end_effector``) at ``xyz`` [m] of ``LINK``. Default: ``end_effector`` when
+            the URDF has it, else the last frame named ``*tcp*``, ``*end_effector*`` or ``*eef*``
+            that is not on a gripper's finger, else the last frame not beyond a gripper joint.
         armature: rigid joint -> rotor inertia reflected to the joint side [kg m^2] (>= 0),
             overriding the URDF's ``<actuator rotor_inertia>`` of those joints.
+        locked_joints: joint -> value [rad or m]: lock those joints there (a reduced model, as
+            Pinocchio's ``buildReducedModel``: the joint becomes ``fixed`` at that value, the
+            bodies beyond it are merged into its parent; a joint that mimics one follows it).
+            Each value must lie within the joint's limits.
+        lock_grippers: also lock every gripper joint (a name holding ``finger`` or ``gripper``)
+            not in ``locked_joints`` at 0 clipped into its limits (logged on the ``micromacro``
+            logger); ``False`` keeps them movable.
     """
     text = str(path)
     if text.startswith("example-robot-data:"):
@@ -653,7 +787,9 @@ def load_robot(
     from .example_robots import resolve_mesh_paths
 
     resolve_mesh_paths(tree, Path(text).resolve().parent)  # package:// and relative meshes -> files
-    return FlexibleRobot(
+    if isinstance(end_effector, Mapping):
+        end_effector = _add_end_effector(tree, end_effector)
+    robot = FlexibleRobot(
         tree,
         path=str(Path(text).resolve()),
         gravity=gravity,
@@ -663,4 +799,15 @@ def load_robot(
         rigid=rigid,
         end_effector=end_effector,
         armature=armature,
+        locked_joints=locked_joints,
+        lock_grippers=lock_grippers,
     )
+    if robot.locked_by_default:
+        import logging
+
+        logging.getLogger("micromacro").info(
+            "%s: gripper joint(s) locked by default: %s (lock_grippers=False keeps them movable)",
+            robot.name,
+            ", ".join(f"{n} = {robot.locked_joints[n]:g}" for n in robot.locked_by_default),
+        )
+    return robot

@@ -271,7 +271,7 @@ def flexify(
     same settings gives byte-identical files.
 
     Args:
-        src_urdf: the source URDF path.
+        src_urdf: the source URDF path, or ``example-robot-data:<name>`` (the package's file).
         dst_urdf: where to write the flexified URDF.
         links: link name -> :class:`FlexibleLink`.
 
@@ -280,6 +280,10 @@ def flexify(
         URDFError: the link has no child joint and no ``length``, or is not movable.
         ParameterError: a non-physical value.
     """
+    if str(src_urdf).startswith("example-robot-data:"):
+        from .example_robots import source_urdf
+
+        src_urdf = source_urdf(str(src_urdf).split(":", 1)[1])  # its package:// meshes are kept
     tree = parse_urdf(src_urdf, comments=True)
     _check_with_yourdfpy(src_urdf)
     root = tree.getroot()
