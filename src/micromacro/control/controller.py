@@ -10,18 +10,17 @@ the closed loop's kernel calls them with its own. The reach and singularity mess
 from __future__ import annotations
 
 import dataclasses
-import itertools
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import ControlError, SingularPartition
+from ..exceptions import ControlError, PathError, SingularPartition
 from ..model.robot import FlexibleRobot
 from . import law, monitor
 from .config import MEASUREMENTS, ControllerConfig, ErrorGains
 from .macro import MacroComputedTorque
-from .paths import Path
-from .reference import RigidReference, solve_reference
+from .paths import ArcPath, Path
+from .reference import RigidReference, micro_reach, solve_reference
 
 __all__ = ["MEASUREMENTS", "ConstraintController", "ControllerConfig", "ErrorGains"]
 
@@ -36,6 +35,8 @@ class ConstraintController:
         path: the desired end-effector path.
         config: see :class:`ControllerConfig`.
         reference: a precomputed rigid reference (solved from ``config`` when ``None``).
+        initial_guess: the macro joint angles [rad] the reference's first solve starts from
+            (default: the arm pointed at the first path point); a scenario passes its start pose.
 
     Attributes (besides the arguments):
         p: constrained axes; ax: those world axes (list).
@@ -58,6 +59,7 @@ class ConstraintController:
         path: Path,
         config: ControllerConfig | None = None,
         reference: RigidReference | None = None,
+        initial_guess: Array | None = None,
     ) -> None:
         self.nominal = nominal
         self.path = path
@@ -65,10 +67,27 @@ class ConstraintController:
         if config.measurement not in MEASUREMENTS:
             raise ControlError(f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}")
         joints = nominal.rigid_joints
+        self.p = p = len(config.axes)
+        default = config.constraint_joints == _DEFAULT.constraint_joints  # the paper robot's joint3, joint4
         for j in config.constraint_joints:
             if j not in joints:
+                if default:
+                    raise ControlError(
+                        f"the default constraint joints {list(config.constraint_joints)} are the paper robot's: "
+                        f"set constraint_joints (candidates: {', '.join(joints[-p:])}, the last {p} joints; "
+                        f"actuated: {', '.join(joints)})",
+                        setting="constraint_joints",
+                    )
                 raise ControlError(f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}")
-        self.p = p = len(config.axes)
+        macro_joints = [j for j in joints if j not in config.constraint_joints]
+        if len(config.constraint_joints) == p and len(macro_joints) != p:
+            msg = macro_count_message(joints, list(config.constraint_joints), p)
+            if default:
+                msg += (
+                    f"; the default constraint joints {list(config.constraint_joints)} are the paper robot's: "
+                    f"set constraint_joints (candidates: {', '.join(joints[-p:])}, the last {p} joints)"
+                )
+            raise ControlError(msg, setting="constraint_joints")
         if len(config.constraint_joints) != p:
             raise SingularPartition(
                 f"{len(config.constraint_joints)} constraint actuators for {p} constrained axes: "
@@ -121,16 +140,26 @@ class ConstraintController:
         self.gains = config.error_gains
         micro = list(self.c_idx)
         macro = [i for i in range(nominal.n_rigid) if i not in micro]
-        self.reference = reference or solve_reference(
-            nominal,
-            path,
-            macro,
-            micro,
-            np.asarray(config.micro_angles, float),
-            axes=config.axes,
-            sag_correction=config.sag_correction,
-            grid=config.reference_grid,
-        )
+        try:
+            self.reference = reference or solve_reference(
+                nominal,
+                path,
+                macro,
+                micro,
+                np.asarray(config.micro_angles, float),
+                axes=config.axes,
+                sag_correction=config.sag_correction,
+                grid=config.reference_grid,
+                initial_guess=initial_guess,
+            )
+        except PathError as e:
+            if type(path) is ArcPath and path.radius == _DEFAULT_ARC.radius and path.centre == _DEFAULT_ARC.centre:
+                raise PathError(
+                    f"{e}: the default ArcPath (radius {path.radius:g} m about the origin) is the paper robot's: "
+                    "set the path (ArcPath(radius=..., centre=...), LinePath, or in a scenario [path] relative = "
+                    "true with start/end offsets from the start pose)"
+                ) from None
+            raise
         self._check_micro_rank(self.reference.configuration(0.0))
         self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
@@ -273,12 +302,8 @@ class ConstraintController:
 
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
-        from the last to the end-effector (rigid nominal robot at zero angles)."""
-        rigid = self.nominal.rigid()
-        q0 = rigid.neutral()
-        names = [self.nominal.rigid_joints[i] for i in sorted(self.c_idx)]
-        points = [rigid.end_effector_position(q0, frame=n) for n in names] + [rigid.end_effector_position(q0)]
-        return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
+        from the last to the end-effector (rigid nominal robot at zero angles, :func:`micro_reach`)."""
+        return micro_reach(self.nominal, self.c_idx)
 
     def reach_fraction(self, t: float, q: Array) -> float:
         """|p_d(t) - macro tip| / micro reach [-] (nominal kinematics at q): 1 is the edge
@@ -291,6 +316,28 @@ class ConstraintController:
         """Raise :class:`OutOfReach` when the desired point leaves the micro arm's reach or the
         micro arm nears singularity (thresholds in the config): :func:`micromacro.control.monitor.check_reach`."""
         monitor.check_reach(self, t, q, m_prime)
+
+
+_DEFAULT = ControllerConfig()
+_DEFAULT_ARC = ArcPath()
+
+
+def macro_count_message(joints: list[str], constraint: list[str], p: int) -> str:
+    """Why a partition with ``len(joints) - p`` macro joints for ``p`` constrained axes cannot
+    work (the rigid reference solves p equations for the macro angles), naming the macro joints
+    and what to set."""
+    macro = [j for j in joints if j not in constraint]
+    if len(macro) > p:
+        fix = (
+            f"lock {len(macro) - p} of them with locked_joints = {{name = value}} (e.g. "
+            f"{', '.join(macro[p:])}; load_robot(..., locked_joints=...), --lock NAME=VALUE)"
+        )
+    else:
+        fix = "use fewer constrained axes (axes) or fewer constraint joints, or unlock joints"
+    return (
+        f"the controller needs as many macro joints as constrained axes ({p}); the macro joints are "
+        f"{', '.join(macro) or '(none)'} ({len(macro)}), the constraint joints {', '.join(constraint)}: {fix}"
+    )
 
 
 def _vector(x: object, p: int, what: str) -> Array:

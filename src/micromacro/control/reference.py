@@ -11,13 +11,14 @@ give its velocity and acceleration.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from ..exceptions import PathError
+from ..exceptions import ControlError, PathError
 from ..model.robot import FlexibleRobot
 from .paths import Path
 
@@ -181,3 +182,62 @@ def _initial_guess(
     if len(macro) > 1:
         guess[1:] = 0.6 / (len(macro) - 1)
     return guess
+
+
+def micro_reach(robot: FlexibleRobot, micro: list[int]) -> float:
+    """The micro arm's reach [m]: the sum of its link lengths, from each micro joint (indices
+    among the rigid joints) to the next and from the last to the end-effector (rigid model at zero
+    angles)."""
+    rigid = robot.rigid()
+    q0 = rigid.neutral()
+    names = [robot.rigid_joints[i] for i in sorted(micro)]
+    points = [rigid.end_effector_position(q0, frame=n) for n in names] + [rigid.end_effector_position(q0)]
+    return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
+
+
+def scan_micro_angles(
+    robot: FlexibleRobot,
+    micro: list[int],
+    start: Array,
+    axes: tuple[int, ...],
+    points: int = 13,
+) -> tuple[Array, float]:
+    """The micro arm's reference posture with the best reach margin, found by a scan: (angles
+    [rad], margin [-]).
+
+    Each micro joint takes ``points`` values across 5-95 % of its limits ([-pi, pi] when it has
+    none), the other joints stay at ``start`` (rigid model). The margin of a posture is the
+    smaller of the reach margin ``1 - d / reach`` (d: distance from the micro arm's base to the
+    end-effector on the constrained axes, reach: :func:`micro_reach`) and the singularity margin
+    ``sigma_min(J) / reach`` (J: the end-effector Jacobian on those axes, micro joint columns
+    [m/rad]): both are 0 at the edge of the micro arm's workspace, where it can no longer move the
+    end-effector in every constrained direction.
+    """
+    rigid = robot.rigid()
+    reach = micro_reach(robot, micro)
+    if reach <= 0.0:
+        raise PathError("the micro arm has no length (its joints and the end-effector coincide): set micro_angles")
+    limits = list(robot.joint_limits().values())
+    grids = []
+    for i in micro:
+        lo, hi = limits[i] if limits[i] is not None else (-np.pi, np.pi)
+        grids.append(np.linspace(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo), points))
+    base = robot.rigid_joints[min(micro)]
+    ax = list(axes)
+    best, best_margin = None, -np.inf
+    q = np.asarray(start[: robot.n_rigid], dtype=float).copy()
+    for combo in np.stack(np.meshgrid(*grids, indexing="ij"), axis=-1).reshape(-1, len(micro)):
+        q[micro] = combo
+        d = np.linalg.norm((rigid.end_effector_position(q) - rigid.end_effector_position(q, frame=base))[ax])
+        jac = rigid.end_effector_jacobian(q)[np.ix_(ax, micro)]
+        margin = min(1.0 - d / reach, float(np.linalg.svd(jac, compute_uv=False)[-1]) / reach)
+        if margin > best_margin:
+            best, best_margin = combo.copy(), margin
+    if best is None or best_margin <= 1e-6:
+        raise ControlError(
+            f"no posture of the micro joints {', '.join(robot.rigid_joints[i] for i in micro)} moves the "
+            f"end-effector {robot.end_effector_frame!r} in every constrained direction (best margin "
+            f"{best_margin:.3g}): the end-effector lies on a micro joint's axis or the micro arm is too short; "
+            "set end_effector (a frame, or a new frame on a link with an offset) or micro_angles"
+        )
+    return np.asarray(best, dtype=float), float(best_margin)

@@ -28,6 +28,7 @@ import importlib.resources
 import math
 import time
 import tomllib
+import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
@@ -68,9 +69,9 @@ COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss")
 # every key a scenario file may have, by section ("" is the top level)
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "robot", "compensation", "expect"),
-    "nominal": ("gravity", "modes", "shape", "segments", "armature"),
-    "plant": ("gravity", "payload_mass", "masses", "lengths", "EI", "damping", "armature"),
-    "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end"),
+    "nominal": ("gravity", "modes", "shape", "segments", "armature", "locked_joints", "lock_grippers", "end_effector"),
+    "plant": ("gravity", "payload_mass", "payload_link", "masses", "lengths", "EI", "damping", "armature"),
+    "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end", "relative"),
     "controller": (
         "kp",
         "kv",
@@ -78,6 +79,7 @@ KEYS: dict[str, tuple[str, ...]] = {
         "macro_kd",
         "constraint_joints",
         "micro_angles_deg",
+        "initial_deg",
         "axes",
         "measurement",
         "sag_correction",
@@ -144,6 +146,25 @@ def _torque_limits(value: object, where: str) -> str | dict[str, float]:
     )
 
 
+def _end_effector(value: object, where: str) -> str | dict[str, object]:
+    """``[nominal] end_effector``: a frame's name, or a table {link, xyz, name} (a new frame)."""
+    if isinstance(value, str) and value:
+        return value
+    if isinstance(value, dict) and set(value) <= {"link", "xyz", "name"} and isinstance(value.get("link"), str):
+        out: dict[str, object] = {"link": value["link"]}
+        if "xyz" in value:
+            out["xyz"] = as_floats(value["xyz"], f"{where} xyz", length=3, unit="[m]")
+        if "name" in value:
+            out["name"] = _text(value["name"], f"{where} name")
+        return out
+    raise ParameterError(
+        f'{where} must be a frame name or a table {{link = "LINK", xyz = [x, y, z], name = "NAME"}} '
+        f"(a new frame at xyz [m] of LINK; name optional, default end_effector), got {shown(value)}",
+        name=where,
+        value=value,
+    )
+
+
 def urdf_efforts(robot: FlexibleRobot) -> dict[str, float]:
     """The ``<limit effort>`` [N m] of the robot's actuated joints (its actuators), from its URDF.
 
@@ -193,6 +214,10 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("nominal", "shape"): lambda v, w: as_choice(v, w, SHAPES),
     ("nominal", "segments"): lambda v, w: as_int(v, w, lo=1),
     ("nominal", "armature"): lambda v, w: as_float_map(v, w, lo=0.0, unit="[kg m^2]"),
+    ("nominal", "locked_joints"): lambda v, w: as_float_map(v, w, unit="[rad or m]"),
+    ("nominal", "lock_grippers"): as_bool,
+    ("nominal", "end_effector"): _end_effector,
+    ("plant", "payload_link"): _text,
     ("plant", "gravity"): as_bool,
     ("plant", "payload_mass"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[kg]"),
     ("plant", "masses"): lambda v, w: as_float_map(v, w, lo=0.0, lo_open=True, unit="[kg]"),
@@ -208,8 +233,10 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("path", "centre"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
     ("path", "start"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
     ("path", "end"): lambda v, w: as_floats(v, w, length=3, unit="[m]"),
+    ("path", "relative"): as_bool,
     **{("controller", key): _controller_value(key) for key in CONTROLLER_SETTINGS},
     ("controller", "micro_angles_deg"): lambda v, w: as_floats(v, w, unit="[deg]"),
+    ("controller", "initial_deg"): lambda v, w: as_float_map(v, w, unit="[deg]"),
     ("integrator", "method"): lambda v, w: as_choice(v, w, METHODS),
     ("integrator", "rtol"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True),
     ("integrator", "atol"): _atol,
@@ -423,18 +450,34 @@ class Scenario:
         return dict(self.data.get(name, {}) or {})  # type: ignore[call-overload]
 
     # -------------------------------------------------------------- parameters
+    def _source_tree(self):  # type: ignore[no-untyped-def]
+        """The robot's URDF as parsed (an ``example-robot-data:`` robot: the package's file)."""
+        r = str(self.robot_path)
+        if r.startswith("example-robot-data:"):
+            from ..model.example_robots import source_urdf
+
+            r = str(source_urdf(r.split(":", 1)[1]))
+        return parse_urdf(r)
+
+    @property
+    def payload_link(self) -> str:
+        """The link ``payload_mass`` sets: ``[plant] payload_link`` (default ``payload``)."""
+        return str(self.value("plant", "payload_link", "payload"))
+
     @property
     def parameter_names(self) -> list[str]:
-        tree = parse_urdf(str(self.robot_path)) if not str(self.robot_path).startswith("example-robot-data:") else None
-        links: list[str] = []
-        flex: list[str] = []
-        if tree is not None:
-            root = tree.getroot()
-            parents = {j.find("parent").get("link") for j in root.findall("joint") if j.get("type") != "fixed"}  # type: ignore[union-attr]
-            links = [lk.get("name", "") for lk in root.findall("link") if lk.get("name") in parents]
-            flex = list(read_flexible(tree))
-        names = ["payload_mass", "damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time", "torque_scale"]
+        """The parameters a sweep may vary (see the module docstring): ``payload_mass`` only when
+        the robot has the payload link, ``<link>_mass`` for every link with a mass or a name in
+        the file."""
+        root = self._source_tree().getroot()
+        parents = {j.find("parent").get("link") for j in root.findall("joint") if j.get("type") != "fixed"}  # type: ignore[union-attr]
+        all_links = [lk.get("name", "") for lk in root.findall("link")]
+        links = [lk for lk in all_links if lk in parents]
+        flex = list(read_flexible(ET.ElementTree(root)))
+        names = ["payload_mass"] if self.payload_link in all_links else []
+        names += ["damping", "kp", "kv", "macro_kp", "macro_kd", "motion_time", "torque_scale"]
         names += [f"{lk}_length" for lk in links] + [f"{lk}_EI" for lk in flex]
+        names += [f"{lk}_mass" for lk in all_links]
         return names
 
     def with_values(self, values: dict[str, float]) -> Scenario:
@@ -446,8 +489,13 @@ class Scenario:
         path = data.setdefault("path", {})
         for name, value in values.items():
             if name not in valid:
+                hint = ""
+                if name == "payload_mass":
+                    hint = (
+                        f" (the robot has no link {self.payload_link!r}: set [plant] payload_link, or vary <link>_mass)"
+                    )
                 raise ScenarioError(
-                    f"unknown parameter {name!r}; valid: {', '.join(valid)}", scenario=self.name, key=name
+                    f"unknown parameter {name!r}{hint}; valid: {', '.join(valid)}", scenario=self.name, key=name
                 )
             value = float(value)
             if name == "payload_mass":
@@ -472,10 +520,16 @@ class Scenario:
                 plant.setdefault("lengths", {})[name[: -len("_length")]] = value  # type: ignore[union-attr]
             elif name.endswith("_EI"):
                 plant.setdefault("EI", {})[name[: -len("_EI")]] = value  # type: ignore[union-attr]
+            elif name.endswith("_mass"):
+                if not value > 0:
+                    raise ScenarioError(f"{name} must be > 0 [kg], got {value}", scenario=self.name, key=name)
+                plant.setdefault("masses", {})[name[: -len("_mass")]] = value  # type: ignore[union-attr]
         return Scenario(name=self.name, data=data, source=self.source)
 
     # -------------------------------------------------------------- building
     def nominal_robot(self) -> FlexibleRobot:
+        """The controller's model: ``robot`` with ``[nominal]`` (gravity, modes, shape,
+        segments, armature, locked_joints [rad or m], lock_grippers, end_effector)."""
         return load_robot(
             str(self.robot_path),
             gravity=self.value("nominal", "gravity", True),  # type: ignore[arg-type]
@@ -483,13 +537,25 @@ class Scenario:
             shape=self.value("nominal", "shape"),  # type: ignore[arg-type]
             segments=self.value("nominal", "segments"),  # type: ignore[arg-type]
             armature=self.value("nominal", "armature"),  # type: ignore[arg-type]
+            locked_joints=self.value("nominal", "locked_joints"),  # type: ignore[arg-type]
+            lock_grippers=self.value("nominal", "lock_grippers", True),  # type: ignore[arg-type]
+            end_effector=self.value("nominal", "end_effector"),  # type: ignore[arg-type]
         )
 
     def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
         flex = list(nominal.flexible)
         damping = self.value("plant", "damping")
+        payload = self.value("plant", "payload_mass")
+        if payload is not None and self.payload_link not in nominal.link_names():
+            raise ScenarioError(
+                f"{self.source}: [plant] payload_mass sets the mass of the link {self.payload_link!r}, which the "
+                f"robot does not have: set [plant] payload_link (links: {', '.join(nominal.link_names())})",
+                scenario=str(self.source),
+                key="plant.payload_link",
+            )
         return nominal.with_parameters(
-            payload_mass=self.value("plant", "payload_mass"),  # type: ignore[arg-type]
+            payload_mass=payload,  # type: ignore[arg-type]
+            payload_link=self.payload_link,
             masses=self.value("plant", "masses"),  # type: ignore[arg-type]
             lengths=self.value("plant", "lengths"),  # type: ignore[arg-type]
             EI=self.value("plant", "EI"),  # type: ignore[arg-type]
@@ -498,27 +564,104 @@ class Scenario:
             armature=self.value("plant", "armature"),  # type: ignore[arg-type]
         )
 
-    def path(self) -> Path:
+    def _error(self, message: str, key: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {message}", scenario=str(self.source), key=key)
+
+    def start_pose(self, nominal: FlexibleRobot, config: ControllerConfig | None = None) -> np.ndarray:
+        """The rigid joint angles [rad] the motion starts from: ``[controller] initial_deg`` for
+        the joints it names, the micro joints at the reference posture, the other joints at
+        :meth:`FlexibleRobot.default_pose` (within the limits), shape (n_rigid,).
+
+        Raises:
+            ScenarioError: a joint of ``initial_deg`` that is no actuated joint (the message lists
+                them), or a start outside the joint limits (joint, value, limits).
+        """
+        config = config or self.controller_config(nominal)
+        joints = nominal.rigid_joints
+        q = nominal.default_pose()[: nominal.n_rigid]
+        initial = self.value("controller", "initial_deg", {}) or {}
+        for name, deg in initial.items():  # type: ignore[attr-defined]
+            if name not in joints:
+                raise self._error(
+                    f"[controller] initial_deg names {name!r}, not an actuated joint; valid: {', '.join(joints)}",
+                    "controller.initial_deg",
+                )
+            q[joints.index(name)] = math.radians(deg)
+        for name, angle in zip(config.constraint_joints, config.micro_angles, strict=True):
+            q[joints.index(name)] = angle
+        bad = nominal.outside_limits(np.concatenate([q, np.zeros(nominal.n_elastic)]))
+        if bad:
+            raise self._error(
+                f"the start pose is outside the joint limits: {bad[0]} rad; set [controller] initial_deg "
+                "(macro joints) or micro_angles_deg (micro joints) within them",
+                "controller.initial_deg",
+            )
+        return q
+
+    def start_position(self, nominal: FlexibleRobot, config: ControllerConfig | None = None) -> np.ndarray:
+        """The end-effector's position [m] at :meth:`start_pose` (at the nominal static sag when
+        the reference is sag-corrected, as the reference's first point is), shape (3,)."""
+        config = config or self.controller_config(nominal)
+        q = np.concatenate([self.start_pose(nominal, config), np.zeros(nominal.n_elastic)])
+        sag = config.sag_correction
+        if (nominal.gravity_enabled and nominal.n_elastic > 0) if sag is None else sag:
+            q = nominal.static_equilibrium(q)
+        return nominal.end_effector_position(q)
+
+    def path(self, nominal: FlexibleRobot | None = None) -> Path:
+        """The desired path of ``[path]``. With ``relative = true`` its ``start``, ``end`` (line)
+        and ``centre`` (arc) are offsets [m] from the end-effector at the start pose; an arc
+        without ``radius`` is derived from the robot: about the vertical axis through the base,
+        through the end-effector at the start pose (the first joint's sweep: within reach).
+        Both need ``nominal``; an arc without ``radius`` and without ``nominal`` keeps the paper's
+        2.25 m."""
         v = self.value
         kind = v("path", "type", "arc")
         w = math.pi * float(v("path", "w_over_pi", 0.2))  # type: ignore[arg-type]
+        relative = bool(v("path", "relative", False))
+        sec = self.section("path")
+        derived = kind == "arc" and "radius" not in sec and nominal is not None
+        origin = np.zeros(3)
+        if relative or derived:
+            if nominal is None:
+                raise self._error("[path] relative = true needs the robot: call path(nominal)", "path.relative")
+            origin = self.start_position(nominal)
         if kind == "arc":
+            centre = np.asarray(v("path", "centre", (0.0, 0.0, 0.0)), dtype=float)  # type: ignore[arg-type]
+            if relative:
+                centre = centre + origin
+            radius = float(v("path", "radius", 2.25))  # type: ignore[arg-type]
+            phi0 = math.radians(float(v("path", "phi0_deg", 0.0)))  # type: ignore[arg-type]
+            if derived:
+                if "centre" not in sec:
+                    centre = np.array([0.0, 0.0, origin[2]])
+                radius = float(np.hypot(*(origin - centre)[:2]))
+                if radius < 1e-6:
+                    raise self._error(
+                        "cannot derive the arc: the end-effector starts on the vertical axis of its centre; "
+                        "set [path] radius and centre",
+                        "path.radius",
+                    )
+                if "phi0_deg" not in sec:
+                    phi0 = math.atan2(origin[1] - centre[1], origin[0] - centre[0])
             return ArcPath(
-                radius=float(v("path", "radius", 2.25)),  # type: ignore[arg-type]
+                radius=radius,
                 theta_f=math.radians(float(v("path", "theta_f_deg", 45.0))),  # type: ignore[arg-type]
                 w=w,
-                phi0=math.radians(float(v("path", "phi0_deg", 0.0))),  # type: ignore[arg-type]
-                centre=v("path", "centre", (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
+                phi0=phi0,
+                centre=tuple(float(c) for c in centre),  # type: ignore[arg-type]
             )
         if kind == "line":
             for key in ("start", "end"):
-                if key not in self.section("path"):
+                if key not in sec:
                     raise ScenarioError(
                         f"{self.source}: a line path needs [path] {key} (3 numbers [m])",
                         scenario=str(self.source),
                         key=f"path.{key}",
                     )
-            return LinePath(start=v("path", "start"), end=v("path", "end"), w=w)  # type: ignore[arg-type]
+            start = np.asarray(v("path", "start"), dtype=float) + origin  # type: ignore[arg-type]
+            end = np.asarray(v("path", "end"), dtype=float) + origin  # type: ignore[arg-type]
+            return LinePath(start=tuple(map(float, start)), end=tuple(map(float, end)), w=w)  # type: ignore[arg-type]
         raise ScenarioError(
             f"{self.source}: unknown path type {kind!r}; valid: arc, line", scenario=str(self.source), key="path.type"
         )
@@ -571,8 +714,63 @@ class Scenario:
         )  # fmt: skip
         c = self.section("controller")
         cfg = cfg.replace(**{key: v("controller", key) for key in keys if key in c})
+        if nominal is not None:
+            cfg = self._derived(nominal, cfg)
         limits = None if nominal is None else self.torque_limits(nominal)
         return cfg if limits is None else cfg.replace(torque_limits=limits)
+
+    def _derived(self, nominal: FlexibleRobot, cfg: ControllerConfig) -> ControllerConfig:
+        """``cfg`` with the settings the file does not give derived from the robot: the constraint
+        joints (the last p actuated joints: the last links as the micro arm) and the micro arm's
+        reference posture (``initial_deg`` of the micro joints, else the best reach margin of a
+        scan, :func:`~micromacro.control.reference.scan_micro_angles`)."""
+        from ..control.controller import macro_count_message
+        from ..control.reference import scan_micro_angles
+
+        c = self.section("controller")
+        joints = nominal.rigid_joints
+        p = len(cfg.axes)
+        if "constraint_joints" not in c:
+            if len(joints) < p:
+                raise self._error(
+                    f"the robot has {len(joints)} actuated joints ({', '.join(joints)}), fewer than the {p} "
+                    f"constraint joints for [controller] axes = {list(cfg.axes)}: unlock joints or use fewer axes",
+                    "controller.axes",
+                )
+            cfg = cfg.replace(constraint_joints=joints[-p:])
+        constraint = list(cfg.constraint_joints)
+        unknown = [j for j in constraint if j not in joints]
+        if unknown:
+            raise self._error(
+                f"[controller] constraint_joints names {unknown[0]!r}, not an actuated joint; "
+                f"candidates: {', '.join(joints)}",
+                "controller.constraint_joints",
+            )
+        if len(constraint) == p and len(joints) - p != p:
+            raise self._error(
+                macro_count_message(joints, constraint, p).replace("locked_joints", "[nominal] locked_joints", 1),
+                "nominal.locked_joints",
+            )
+        if "micro_angles_deg" not in c:
+            initial = dict(self.value("controller", "initial_deg", {}) or {})  # type: ignore[call-overload]
+            if all(j in initial for j in constraint):
+                angles = [math.radians(initial[j]) for j in constraint]
+            else:
+                macro_start = nominal.default_pose()
+                for name, deg in initial.items():
+                    if name in joints:
+                        macro_start[joints.index(name)] = math.radians(deg)
+                micro = [joints.index(j) for j in constraint]
+                try:
+                    angles = scan_micro_angles(nominal, micro, macro_start, cfg.axes)[0].tolist()
+                except ControlError as e:
+                    raise self._error(
+                        f"{str(e).replace('set end_effector', 'set [nominal] end_effector')} "
+                        "(or [controller] micro_angles_deg)",
+                        "nominal.end_effector",
+                    ) from None
+            cfg = cfg.replace(micro_angles=angles)
+        return cfg
 
     def integrator(self) -> dict[str, object]:
         i = self.section("integrator")
@@ -582,8 +780,19 @@ class Scenario:
         """(plant, nominal, controller)."""
         nominal = self.nominal_robot()
         plant = self.plant_robot(nominal)
-        controller = ConstraintController(nominal, self.path(), self.controller_config(nominal))
-        return plant, nominal, controller
+        return plant, nominal, self.controller(nominal)
+
+    def controller(self, nominal: FlexibleRobot) -> ConstraintController:
+        """The controller of ``[controller]`` and ``[path]`` on the nominal model; its reference's
+        first solve starts from :meth:`start_pose` when the file gives ``initial_deg``."""
+        cfg = self.controller_config(nominal)
+        guess = None
+        if "initial_deg" in self.section("controller"):
+            q = self.start_pose(nominal, cfg)
+            guess = np.array(
+                [a for j, a in zip(nominal.rigid_joints, q, strict=True) if j not in cfg.constraint_joints]
+            )
+        return ConstraintController(nominal, self.path(nominal), cfg, initial_guess=guess)
 
 
 @dataclass

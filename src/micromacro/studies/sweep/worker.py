@@ -122,7 +122,6 @@ def _cached_scenario_class() -> type:
     robot and the controller (they depend neither on the plant nor on the run's settings), and
     the plant when a point does not change it. (Defined on first use: importing micromacro
     must not import the scenarios.)"""
-    from ...control.controller import ConstraintController
     from ..scenarios import Scenario
 
     class CachedScenario(Scenario):
@@ -132,7 +131,7 @@ def _cached_scenario_class() -> type:
             controller = _cached(
                 "controller",
                 _model_key(self, _NOT_CONTROLLER),
-                lambda: ConstraintController(nominal, self.path(), self.controller_config(nominal)),
+                lambda: self.controller(nominal),
             )
             return plant, nominal, controller
 
