@@ -23,6 +23,8 @@ COMMANDS = {
     "flexify": "micromacro.cli.flexify",
     "inspect": "micromacro.cli.inspect",
     "sweep": "micromacro.cli.sweep",
+    "run": "micromacro.cli.run",
+    "robots": "micromacro.cli.robots",
 }
 
 

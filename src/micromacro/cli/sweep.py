@@ -84,9 +84,13 @@ def run(args: argparse.Namespace) -> int:
         )
         raise
     s = res.summary
+    status = 1 if s.get("all_failed") else 0  # every point failed: the sweep failed
+    if status:
+        first = res.table["message"].iloc[0] if len(res.table) else ""
+        print(f"micromacro sweep: every point failed (first: {first})", file=sys.stderr)
     if args.json:
         print(json.dumps(s, sort_keys=True))
-        return 0
+        return status
     statuses = ", ".join(f"{n} {k}" for k, n in s["statuses"].items())  # type: ignore[attr-defined]
     print(f"{s['points']} points ({statuses}); ran {s['ran']}, resumed {s['resumed']}")
     if s["median_final_error_m"] is not None:
@@ -95,4 +99,4 @@ def run(args: argparse.Namespace) -> int:
             f"worst {s['worst_final_error_m']:.3e} m"
         )
     print(f"wrote {args.out}/sweep.parquet and {args.out}/sweep.png")
-    return 0
+    return status

@@ -48,11 +48,31 @@ def joint_limits(joint: ET.Element) -> tuple[float, float] | None:
 
 
 def gripper_joints(root: ET.Element) -> list[str]:
-    """The movable joints of a gripper (their name holds ``finger`` or ``gripper``, any case): the
-    joints :func:`micromacro.model.robot.load_robot` locks by default."""
-    return [
-        j.get("name", "") for j in movable_joints(root) if any(w in j.get("name", "").lower() for w in GRIPPER_WORDS)
-    ]
+    """The movable joints of a gripper: their name holds ``finger`` or ``gripper`` (any case) and
+    a movable joint of another name lies between them and the root (a gripper at the end of an
+    arm, not a robot finger of its own): the joints :func:`micromacro.model.robot.load_robot`
+    locks by default."""
+    by_child = {c.get("link", ""): j for j in root.findall("joint") for c in j.findall("child")}
+
+    def gripper(j: ET.Element) -> bool:
+        return j.get("type", "fixed") != "fixed" and any(w in j.get("name", "").lower() for w in GRIPPER_WORDS)
+
+    out = []
+    for j in movable_joints(root):
+        if not gripper(j):
+            continue
+        parent, arm = j.find("parent"), False
+        link = parent.get("link", "") if parent is not None else ""
+        seen: set[str] = set()
+        while link in by_child and link not in seen and not arm:
+            seen.add(link)
+            up = by_child[link]
+            arm = up.get("type", "fixed") != "fixed" and not gripper(up)
+            p = up.find("parent")
+            link = p.get("link", "") if p is not None else ""
+        if arm:
+            out.append(j.get("name", ""))
+    return out
 
 
 def default_lock_value(joint: ET.Element) -> float:

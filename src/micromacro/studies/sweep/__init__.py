@@ -19,7 +19,8 @@ with its :class:`~micromacro.results.status.Status` (``out-of-reach``, ``diverge
 ``unsettled``, ``singular``, ``error`` for an unexpected exception). A point whose worker dies is
 run again on another worker (see :mod:`~micromacro.studies.sweep.cluster`); a point lost even so
 is a row with status ``error`` and a message starting ``lost:``, but gets no checkpoint:
-``resume`` runs it again.
+``resume`` runs it again. When every point fails, the summary's ``all_failed`` is true and
+``micromacro sweep`` exits with status 1.
 
 On an existing cluster (``client`` or ``--scheduler``) the workers need micromacro installed (the
 same version); a shipped case is found in the workers' own installation, while a scenario file of
@@ -179,6 +180,8 @@ def sweep(
     summary["ran"] = len(todo)
     summary["resumed"] = resumed
     summary["model_builds"] = builds
+    # every point failed (no ok point): the command line exits 1, as reproduce does for a failed case
+    summary["all_failed"] = bool(len(points) > 0 and summary["failed"] == len(points))
     if out_dir is not None:
         write_table(out_dir, table)
         if plot:
