@@ -33,10 +33,10 @@ def table(refresh: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     ``end_effector`` (the default frame), ``loads`` (bool) and ``error`` (why not, one line)."""
     import time
 
-    from ..model.example_robots import _version, available_robots, cache_dir, data_dir
+    from ..model.example_robots import available_robots, cache_dir, data_dir, data_version
 
     start = time.perf_counter()
-    cache = cache_dir() / f"robots-{_version()}.json"
+    cache = cache_dir() / f"robots-{data_version()}.json"
     robots = available_robots()
     if not refresh and cache.is_file():
         try:

@@ -281,7 +281,7 @@ def flexify(
         ParameterError: a non-physical value.
     """
     if str(src_urdf).startswith("example-robot-data:"):
-        from .example_robots import source_urdf
+        from .robot_data import source_urdf
 
         src_urdf = source_urdf(str(src_urdf).split(":", 1)[1])  # its package:// meshes are kept
     tree = parse_urdf(src_urdf, comments=True)
