@@ -329,8 +329,8 @@ def macro_count_message(joints: list[str], constraint: list[str], p: int) -> str
     macro = [j for j in joints if j not in constraint]
     if len(macro) > p:
         fix = (
-            f"lock {len(macro) - p} of them with locked_joints = {{name = value}} (e.g. "
-            f"{', '.join(macro[p:])}; load_robot(..., locked_joints=...), --lock NAME=VALUE)"
+            f"lock {len(macro) - p} of them with locked_joints = {{name = value}} [rad or m] "
+            "(load_robot(..., locked_joints=...), --lock NAME=VALUE)"
         )
     else:
         fix = "use fewer constrained axes (axes) or fewer constraint joints, or unlock joints"

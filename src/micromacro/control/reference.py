@@ -176,7 +176,7 @@ def _initial_guess(
 ) -> Array:
     """Macro angles pointing the arm at the first path point, with a small elbow bend."""
     p0 = path.position(0.0)
-    ang = float(np.arctan2(p0[axes[1]], p0[axes[0]]))
+    ang = float(np.arctan2(p0[axes[1]], p0[axes[0]])) if len(axes) > 1 else 0.0  # one axis: no direction
     guess = np.zeros(len(macro))
     guess[0] = ang - 0.3
     if len(macro) > 1:
