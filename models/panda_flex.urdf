@@ -229,7 +229,6 @@
       <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.0025" iyz="0" izz="0.0017" />
     </inertial>
   </link>
-  <!-- Define the hand_tcp frame -->
   <link name="panda_hand_tcp">
     <inertial>
       <mass value="0" />
@@ -248,28 +247,24 @@
         <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/finger.dae" />
       </geometry>
     </visual>
-    <!-- screw mount -->
     <collision>
       <origin rpy="0 0 0" xyz="0 18.5e-3 11e-3" />
       <geometry>
         <box size="22e-3 15e-3 20e-3" />
       </geometry>
     </collision>
-    <!-- cartriage sledge -->
     <collision>
       <origin rpy="0 0 0" xyz="0 6.8e-3 2.2e-3" />
       <geometry>
         <box size="22e-3 8.8e-3 3.8e-3" />
       </geometry>
     </collision>
-    <!-- diagonal finger -->
     <collision>
       <origin rpy="0.5235987755982988 0 0" xyz="0 15.9e-3 28.35e-3" />
       <geometry>
         <box size="17.5e-3 7e-3 23.5e-3" />
       </geometry>
     </collision>
-    <!-- rubber tip with which to grasp -->
     <collision>
       <origin rpy="0 0 0" xyz="0 7.58e-3 45.25e-3" />
       <geometry>
@@ -289,28 +284,24 @@
         <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/finger.dae" />
       </geometry>
     </visual>
-    <!-- screw mount -->
     <collision>
       <origin rpy="0 0 0" xyz="0 -18.5e-3 11e-3" />
       <geometry>
         <box size="22e-3 15e-3 20e-3" />
       </geometry>
     </collision>
-    <!-- cartriage sledge -->
     <collision>
       <origin rpy="0 0 0" xyz="0 -6.8e-3 2.2e-3" />
       <geometry>
         <box size="22e-3 8.8e-3 3.8e-3" />
       </geometry>
     </collision>
-    <!-- diagonal finger -->
     <collision>
       <origin rpy="-0.5235987755982988 0 0" xyz="0 -15.9e-3 28.35e-3" />
       <geometry>
         <box size="17.5e-3 7e-3 23.5e-3" />
       </geometry>
     </collision>
-    <!-- rubber tip with which to grasp -->
     <collision>
       <origin rpy="0 0 0" xyz="0 -7.58e-3 45.25e-3" />
       <geometry>

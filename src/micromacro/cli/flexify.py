@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     locks = parse_locks(args.lock)
     with tempfile.TemporaryDirectory(prefix="micromacro-flexify-") as tmp:
         if args.add_frame or locks:
-            tree = parse_urdf(src, comments=True)
+            tree = parse_urdf(src)
             for name, parent, xyz in args.add_frame:
                 add_fixed_frame(tree, name, parent, _axis_or_error(xyz, name))
             if locks:
