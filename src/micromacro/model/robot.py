@@ -297,7 +297,8 @@ class FlexibleRobot:
     @property
     def options(self) -> dict[str, object]:
         """The load options that rebuild this robot (a copy: gravity, modes, shape, segments,
-        rigid, actuation when B is not the default, armature when given as an argument)."""
+        rigid, actuation when B is not the default, armature when given as an argument,
+        locked_joints when given, lock_grippers when false)."""
         return copy.deepcopy(self._options)
 
     @property
@@ -429,13 +430,6 @@ class FlexibleRobot:
             if lim is not None and not (lim[0] - 1e-9 <= q[i] <= lim[1] + 1e-9):
                 out.append(f"{name} = {q[i]:.6g} outside [{lim[0]:.6g}, {lim[1]:.6g}]")
         return out
-
-    def check_within_limits(self, q: Array, what: str = "the configuration") -> None:
-        """Raise :class:`ParameterError` naming the first joint of ``q`` outside its limits, its
-        value and the limits."""
-        bad = self.outside_limits(q)
-        if bad:
-            raise ParameterError(f"{what} is outside the joint limits: {bad[0]} (rad or m)", name=what)
 
     def default_pose(self) -> Array:
         """A configuration within the joint limits, zero deflection, shape (nq,): each joint at 0
