@@ -4,16 +4,28 @@ A scenario names the robot file, the actual plant's parameters (relative to the 
 the controller's gains, the path, the compensation procedure and the integrator. Copy one of the
 shipped files, edit it, and pass its path wherever a case name is accepted.
 
-Parameters a sweep can vary (:data:`Scenario.parameter_names`): ``payload_mass`` [kg],
-``<link>_length`` [m] and ``<link>_EI`` [N m^2] of the actual plant, ``damping`` [-] (every
-flexible link's modal damping ratio), the error gains ``kp`` [1/s^2], ``kv`` [1/s], the macro gains
-``macro_kp``, ``macro_kd``, the path's ``motion_time`` [s] (w = pi / motion_time) and the torque
-limits' ``torque_scale`` [-] (of ``[limits]``).
+Parameters a sweep can vary (:data:`Scenario.parameter_names`): ``payload_mass`` [kg] (the mass
+of ``[plant] payload_link``, default ``payload``, offered when the robot has that link),
+``<link>_mass`` [kg] of every link, ``<link>_length`` [m] and ``<link>_EI`` [N m^2] of the
+actual plant, ``damping`` [-] (every flexible link's modal damping ratio), the error gains
+``kp`` [1/s^2], ``kv`` [1/s], the macro gains ``macro_kp``, ``macro_kd``, the path's
+``motion_time`` [s] (w = pi / motion_time) and the torque limits' ``torque_scale`` [-] (of
+``[limits]``).
 
 ``armature = {joint1 = 0.05}`` (rotor inertia reflected to the joint side [kg m^2], per rigid
 joint) may be under ``[nominal]`` (the controller's model) and under ``[plant]``; the plant
 starts from the nominal model, so a nominal armature is the plant's too unless ``[plant]`` names
 that joint.
+
+What differs between robots (docs/stock-arms.md): ``[nominal] locked_joints = {joint = value}``
+[rad or m] (a reduced model; gripper joints are locked by default, ``lock_grippers = false``
+keeps them), ``[nominal] end_effector`` (a frame, or ``{link, xyz, name}``: a new frame at
+``xyz`` [m] of ``link``), ``[controller] initial_deg = {joint = deg}`` (the start pose, within the
+joint limits), ``[path] relative = true`` (``start``, ``end``, ``centre`` are offsets [m] from
+the end-effector at the start pose). Not given, they are derived from the robot
+(:meth:`Scenario.controller_config`, :meth:`Scenario.path`): the constraint joints are the last p
+actuated joints, the micro posture the best of a reach-margin scan, an arc without ``radius``
+passes through the start point about the base.
 
 ``[limits]``: ``torque = "none"`` (the default: no limits), ``"urdf"`` (the actuated joints'
 ``<limit effort>``) or a table ``{joint1 = 500.0, ...}`` [N m] (actuators not named: unlimited);
