@@ -321,13 +321,14 @@ def _fig3a(tmp_path, settle: str = "2.0") -> Path:
 
 
 def test_run_command(tmp_path, capsys):
+    """``micromacro run FILE.toml`` runs the file (status, table, results) and first prints what
+    it derived or read: the robot, end-effector, locked joints, constraint joints and posture."""
     case = _fig3a(tmp_path)
-    assert main(["run", str(case), "--out", str(tmp_path), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)["cases"]["fig3a"]
-    assert d["status"] == "ok" and (tmp_path / "fig3a.npz").is_file()
     assert main(["run", str(case), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "fig3a: robot micro_macro_4link" in out and "constraint joints joint3, joint4 at -70.0, 110.0 deg" in out
+    assert "fig3a: robot micro_macro_4link, end-effector end_effector, locked joints: none" in out
+    assert "constraint joints joint3, joint4 at -70.0, 110.0 deg" in out
+    assert re.search(r"^fig3a\s+ok\s", out, re.M) and (tmp_path / "fig3a.npz").is_file()
     assert main(["run", str(tmp_path / "none.toml")]) == 2
     assert "unknown case" in capsys.readouterr().err
 
