@@ -178,6 +178,13 @@ def test_scenario_errors_name_the_key(tmp_path):
         r"\[nominal\] locked_joints",
     ):
         sc.build()
+    # too few: Z1 with joint 1 locked leaves 5 joints for 3 + 3
+    sc = _scenario(
+        tmp_path,
+        'robot = "example-robot-data:z1"\n[nominal]\nlocked_joints = {joint1 = 0.0}\n[controller]\naxes = [0, 1, 2]\n',
+    )
+    with pytest.raises(ScenarioError, match=r"the macro joints are joint2, joint3 \(2\).*use fewer constrained axes"):
+        sc.build()
     # a payload link that does not exist: the links are listed
     sc = _scenario(tmp_path, PANDA_HEAD + "[plant]\npayload_mass = 2.0\n[controller]\naxes = [0, 1, 2]\n")
     with pytest.raises(ScenarioError, match=r"set \[plant\] payload_link \(links: panda_link0, panda_link1"):

@@ -237,7 +237,8 @@ def scan_micro_angles(
         raise ControlError(
             f"no posture of the micro joints {', '.join(robot.rigid_joints[i] for i in micro)} moves the "
             f"end-effector {robot.end_effector_frame!r} in every constrained direction (best margin "
-            f"{best_margin:.3g}): the end-effector lies on a micro joint's axis or the micro arm is too short; "
-            "set end_effector (a frame, or a new frame on a link with an offset) or micro_angles"
+            f"{best_margin:.3g}): the end-effector lies on a micro joint's axis, the micro joints' axes meet "
+            "in one point (a spherical wrist moves a point on a sphere only) or the micro arm is too short; "
+            "set end_effector (a frame, or a new frame on a link with an offset), constraint_joints or micro_angles"
         )
     return np.asarray(best, dtype=float), float(best_margin)

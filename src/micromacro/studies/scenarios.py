@@ -623,8 +623,8 @@ class Scenario:
     def path(self, nominal: FlexibleRobot | None = None) -> Path:
         """The desired path of ``[path]``. With ``relative = true`` its ``start``, ``end`` (line)
         and ``centre`` (arc) are offsets [m] from the end-effector at the start pose; an arc
-        without ``radius`` is derived from the robot: about the vertical axis through the base,
-        through the end-effector at the start pose (the first joint's sweep: within reach).
+        without ``radius`` is derived from the robot: about the world z axis, through the
+        end-effector at the start pose (a base joint about z sweeps it: within reach).
         Both need ``nominal``; an arc without ``radius`` and without ``nominal`` keeps the paper's
         2.25 m."""
         v = self.value
