@@ -284,9 +284,9 @@ def test_existing_cluster_through_scheduler_address(cheap, tmp_path, capsys):
         )
         vary = ["--vary", "payload_mass=12:14:2", "--vary", "motion_time=1:1:1"]  # out of reach at 0.2 s
         argv = ["sweep", str(cheap), *vary, "--scheduler", address, "--out", str(tmp_path / "o"), "--json"]
-        assert cli.main(argv) == 0, capsys.readouterr().err
+        assert cli.main(argv) == 1  # every point out of reach: the sweep failed (issue 14)
         s = json.loads(capsys.readouterr().out)
-        assert s["points"] == s["done"] == 2 and s["statuses"] == {"out-of-reach": 2}
+        assert s["points"] == s["done"] == 2 and s["statuses"] == {"out-of-reach": 2} and s["all_failed"]
         assert s["model_builds"]["workers"] == 1 and s["model_builds"]["nominal"] == 1
     finally:
         for p in (worker, sched):
