@@ -26,6 +26,8 @@ COMMANDS = {
     "export": "micromacro.cli.export",
     "figures": "micromacro.cli.figures",
     "compare": "micromacro.cli.compare",
+    "run": "micromacro.cli.run",
+    "robots": "micromacro.cli.robots",
 }
 
 
