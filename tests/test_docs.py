@@ -9,9 +9,9 @@ The code-block convention (README.md, CONTRIBUTING.md, CHANGELOG.md, docs/**/*.m
   in a temporary working directory in which ``models/`` is the repository's models directory;
 * a block preceded immediately by a line ``<!-- not-run: reason -->`` is skipped;
 * a ```bash / ```console / ```sh / ```shell block must be preceded by ``<!-- not-run: reason -->``
-  or ``<!-- tested-by: tests/test_X.py -->``; the named test file must exist and contain each of
-  the block's commands (each line, its ``# comment`` and a ``$`` prompt removed, spaces
-  collapsed).
+  or ``<!-- tested-by: tests/test_X.py -->``; the named test file must exist and either contain
+  each of the block's commands (each line, its ``# comment`` and a ``$`` prompt removed, spaces
+  collapsed) or read the page's marked blocks itself (it names the page and the marker).
 
 The tutorials (docs/tutorials/, MyST notebooks) are executed by tests/test_tutorials.py; the site
 build here does not execute them (``nb_execution_mode=off``), so each runs once per suite.
@@ -95,6 +95,14 @@ def test_the_block_parser_sees_fences_markers_and_languages(tmp_path):
     assert blocks[1][3].count("```") == 2  # the nested block stays inside the outer one
 
 
+def _reads_page(source: str, page: Path) -> bool:
+    """Whether a test's ``source`` reads the marked blocks of ``page`` itself: it names the page
+    (``docs/x.md`` or ``"docs" / "x.md"``) and the marker that selects them."""
+    parts = page.relative_to(REPO).parts
+    named = "/".join(parts) in source or " / ".join(f'"{p}"' for p in parts) in source
+    return named and "tested-by: tests/" in source
+
+
 def test_every_shell_block_is_marked_and_its_test_runs_its_commands():
     problems = []
     for path in markdown_files():
@@ -110,7 +118,10 @@ def test_every_shell_block_is_marked_and_its_test_runs_its_commands():
             if not test.is_file():
                 problems.append(f"{where}: tested-by {m.group(1)}: no such file")
                 continue
-            text = " ".join(test.read_text().split())
+            source = test.read_text()
+            if _reads_page(source, path):
+                continue  # the test runs the page's marked blocks themselves (as written)
+            text = " ".join(source.split())
             problems += [f"{where}: {m.group(1)} does not run {c!r}" for c in _command_lines(code) if c not in text]
     assert not problems, "\n".join(problems)
 

@@ -472,6 +472,7 @@ def test_statuses_are_one_enum_written_as_their_strings(cheap, inproc, tmp_path,
         "singular",
         "diverged",
         "unsettled",
+        "limit-exceeded",
         "error",
     ]
     assert Outcome("x", "diverged").status is Status.DIVERGED  # a string is converted

@@ -15,6 +15,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--view", action="store_true", help="open the (last) result in the viewer when done")
+    add_plant_option(p)
+    p.set_defaults(func=run)
+
+
+def add_plant_option(p: argparse.ArgumentParser) -> None:
+    """The ``--plant case|converged`` option of ``reproduce`` and ``run``."""
     p.add_argument(
         "--plant",
         choices=("case", "converged"),
@@ -22,7 +28,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="the actual robot: each case's own [plant] (default), or the converged plant (clamped-mass modes, "
         "0.5 %% accurate segments) with the same parametric error, the controller keeping the case's model",
     )
-    p.set_defaults(func=run)
 
 
 KEYS = ("peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_singular_value", "wall_s")

@@ -13,6 +13,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("scenario", help="a scenario .toml file (or a shipped case name)")
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    from .reproduce import add_plant_option
+
+    add_plant_option(p)
     p.set_defaults(func=run)
 
 
@@ -30,4 +33,6 @@ def run(args: argparse.Namespace) -> int:
             f"  constraint joints {', '.join(cfg.constraint_joints)} at "
             f"{', '.join(f'{math.degrees(a):.1f}' for a in cfg.micro_angles)} deg; path {sc.path(nominal)}"
         )
-    return reproduce.run(argparse.Namespace(cases=[args.scenario], out=args.out, json=args.json, view=False))
+    return reproduce.run(
+        argparse.Namespace(cases=[args.scenario], out=args.out, json=args.json, view=False, plant=args.plant)
+    )
