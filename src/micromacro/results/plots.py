@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,6 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     tip against the rigid reference's macro tip (both in :func:`view_plane`), the tracking
     error against time and the applied torques U, C [N m] against time with their limits
     (:func:`torque_traces`)."""
-    import io
 
     import matplotlib
 
@@ -97,13 +97,7 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     ax.grid(True, alpha=0.3)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    path = Path(path)
-    write_atomic(path, buf.getvalue())
-    return path
+    return _save_png(fig, path, dpi=110)
 
 
 def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike[str], title: str = "") -> Path:
@@ -116,7 +110,6 @@ def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike
     Raises:
         ParameterError: no stage, or stages whose constrained axes differ.
     """
-    import io
 
     import matplotlib
 
@@ -149,9 +142,19 @@ def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike
     panels[0].legend(loc="lower left", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=11)
+    return _save_png(fig, path, dpi=100)
+
+
+def _save_png(fig: Any, path: str | Path, dpi: int) -> Path:
+    """Lay out ``fig`` (a matplotlib Figure), write it to ``path`` as a PNG at ``dpi``
+    atomically, close it."""
+    import io
+
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
     path = Path(path)
     write_atomic(path, buf.getvalue())

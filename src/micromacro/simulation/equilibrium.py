@@ -65,20 +65,27 @@ def closed_loop_equilibrium(
     worst = float(np.abs(residual(sol.x)).max())
     if worst > 1e-9 * scale and worst > 1e-9 * scale + _rounding_floor(plant, controller, sol.x):
         # no rest state: most often because the path point is beyond the micro arm's reach there
-        frac = max(controller.reach_fraction(t, loop.T @ q_guess), controller.reach_fraction(t, loop.T @ sol.x))
-        if frac > controller.config.reach_ratio:
-            raise OutOfReach(
-                f"no closed-loop rest state at t = {t:.3f} s: the path point is {frac * controller.micro_reach:.3f} m "
-                f"from the macro tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
-                f"(limit {100 * controller.config.reach_ratio:.0f}%)",
-                time=t,
-                joint=controller.nominal.rigid_joints[max(controller.c_idx)],
-            )
+        _check_reach(controller, t, loop.T @ q_guess, loop.T @ sol.x, "no closed-loop rest state")
         raise SimulationError(
             f"no closed-loop static equilibrium found at t = {t:.3f} s: {sol.message}", time=t, state=sol.x
         )
     delta, _ = loop.measure(t, sol.x, zero)
     return sol.x, delta
+
+
+def _check_reach(controller: ConstraintController, t: float, q_a: Array, q_b: Array, what: str) -> None:
+    """Raise OutOfReach when a failed rest solve's path point at ``t`` [s] is beyond the micro
+    arm's reach from the start or the end of the solve (controller coordinates ``q_a``, ``q_b``):
+    the most common reason there is no rest state."""
+    frac = max(controller.reach_fraction(t, q_a), controller.reach_fraction(t, q_b))
+    if frac > controller.config.reach_ratio:
+        raise OutOfReach(
+            f"{what} at t = {t:.3f} s: the path point is {frac * controller.micro_reach:.3f} m from the macro "
+            f"tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
+            f"(limit {100 * controller.config.reach_ratio:.0f}%)",
+            time=t,
+            joint=controller.nominal.rigid_joints[max(controller.c_idx)],
+        )
 
 
 @one_blas_thread
@@ -174,15 +181,7 @@ def augmented_equilibrium(
     delta, _ = loop.measure(t, q, zero)
     floor = _rounding_floor(plant, controller, q) + controller.ki * float(np.abs(m_prime).max()) * 1e-12
     if worst > 1e-9 * scale + floor or float(np.abs(delta).max()) > 1e-9:
-        frac = max(controller.reach_fraction(t, q0), controller.reach_fraction(t, q))
-        if frac > controller.config.reach_ratio:  # as closed_loop_equilibrium: the path point beyond reach
-            raise OutOfReach(
-                f"no closed-loop rest state with zero error at t = {t:.3f} s: the path point is "
-                f"{frac * controller.micro_reach:.3f} m from the macro tip, {100 * frac:.0f}% of the micro arm's "
-                f"{controller.micro_reach:.3f} m reach (limit {100 * controller.config.reach_ratio:.0f}%)",
-                time=t,
-                joint=controller.nominal.rigid_joints[max(controller.c_idx)],
-            )
+        _check_reach(controller, t, loop.T @ q0, loop.T @ q, "no closed-loop rest state with zero error")
         raise SimulationError(
             f"no rest state with zero path error found at t = {t:.3f} s for the augmented loop "
             f"(force residual {worst:.3g} N m, error {float(np.abs(delta).max()):.3g} m): {sol.message}",
