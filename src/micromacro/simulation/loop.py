@@ -427,7 +427,6 @@ class ClosedLoop:
         """One evaluation of the augmented loop x = [q; q'; z; theta_hat]: the estimate's gravity
         mismatch (A1) and z into the buffer, the plain evaluation on [q; q'], then z' = delta
         (14i, frozen while a C actuator saturates) and theta_hat' (A3)."""
-        prepare, closed_loop, cf, ci, buf, evaluate, inputs, compiled_path, _ = self._bound
         n2, nz = 2 * self.n, self.n_integral
         if x.shape != (self.size,):
             raise StateError(
@@ -444,16 +443,8 @@ class ClosedLoop:
         if est is not None:
             y = est.regressor(self.T @ xs[: self.n])  # on the nominal coordinates (M1)
             self._h_hat[:] = y @ (theta - est.theta0)  # (A1): the model's gravity corrected by the estimate
-        status = prepare(xs, t, cf, ci, buf)
-        if status != kernels.OK:
-            self._failed(status, t, x)
-        self._passes = passes = evaluate(*inputs)
-        if not compiled_path:
-            self._path_rows[:] = self._path_at(t)
         out = np.empty(self.size)
-        status = closed_loop(xs, *passes, cf, ci, out[:n2], buf)
-        if status != kernels.OK and (diagnose or status < kernels.REACH):
-            self._failed(status, t, x)
+        out[:n2] = ClosedLoop._rhs(self, t, xs, diagnose)  # the plain evaluation on [q; q'] (its errors)
         if nz:
             law.integral_rate(self._delta, self._c, self._c_limit, out[n2 : n2 + nz])  # (14i), anti-windup
         if est is not None and y is not None:
