@@ -118,12 +118,14 @@ TABLE: tuple[Entry, ...] = (
     Entry("PATH_ROWS", "work", ("3", "3"), "p_d, p_d', p_d'' at t [m, m/s, m/s^2] (compiled paths)"),
     Entry("Z", "work", ("p",), "the integral state z [m s] of (14i), written by Python before closed_loop()"),
     Entry("H_HAT", "work", ("nn",), "the estimated gravity mismatch Y(q) (theta_hat - theta_nom) [N m, N] (adaptive)"),
+    Entry("X_EVAL", "work", ("2 * n + 1",), "[q; q'; t] of the last prepare() (t NaN after the plant's passes alone)"),
     # closed_loop()'s diagnostics (aux)
     Entry("U", "aux", ("m - p",), "the macro torques U as applied (after the torque limits) [N m]"),
     Entry("C", "aux", ("p",), "the constraint torques C (13) as applied (after the torque limits) [N m]"),
     Entry("M_PRIME", "aux", ("p", "p"), "M' (12)"),
     Entry("DELTA", "aux", ("p",), "the measured path error delta (2) [m]"),
     Entry("DDELTA", "aux", ("p",), "its rate [m/s]"),
+    Entry("F_EVAL", "aux", ("2 * n",), "x' = [q'; q''] of the last complete closed_loop()"),
     # closed_loop()'s workspace (ws)
     Entry("M_NOM", "ws", ("nn", "nn"), "the nominal model's M (1)"),
     Entry("MTILDE", "ws", ("nn", "nn"), "Mtilde (10) as assembled (for diagnostics)"),

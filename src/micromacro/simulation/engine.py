@@ -37,6 +37,23 @@ PASSES = (
 )
 Passes = tuple[Array, Array, Array, Array, Array, Array, Array, Array, Array, Array]
 
+DERIVATIVES = (
+    "dm_nom",  # d M_full / d q_nom_j along each nominal coordinate j (nn, nv_nom, nv_nom), forward differences
+    "djac_nom",  # d J / d q_nom_j (nn, 6 or 3, nv_nom), forward differences
+    "dh_nom_dq",  # d rnea(q, q', 0) / d q_full (nv_nom, nv_nom), nominal model (Pinocchio's RNEA derivatives)
+    "dh_nom_dv",  # d rnea(q, q', 0) / d q_full' (nv_nom, nv_nom)
+    "dbias_dq",  # d (Jdot q') / d q_full (3, nv_nom): the end-effector's classical acceleration at q'' = 0
+    "dbias_dv",  # d (Jdot q') / d q_full' (3, nv_nom)
+    "dh_plant_dq",  # d rnea(q, q', a) / d q_full (nv_plant, nv_plant) at the plant's a = P q'' (see below)
+    "dh_plant_dv",  # d rnea(q, q', a) / d q_full' (nv_plant, nv_plant)
+    "dp_sensor_dq",  # d (measured position) / d q_full (3, nv_sensor) = the measured point's Jacobian [m/rad]
+    "dv_sensor_dq",  # d (measured velocity) / d q_full (3, nv_sensor) [1/s]
+    "dtau_rigid_dq",  # d rnea_rigid(theta, theta', acc) / d theta (nr, nr), acc held
+    "dtau_rigid_dv",  # d rnea_rigid / d theta' (nr, nr)
+    "m_rigid",  # the rigid model's M (nr, nr), upper triangle (d rnea_rigid / d acc)
+)
+Derivatives = tuple[Array, ...]
+
 
 class Engine(Protocol):
     """What :class:`~micromacro.simulation.ClosedLoop` needs of a rigid-body engine.
@@ -83,6 +100,17 @@ class PinocchioEngine:
             mn, dn, np.zeros(nom.model.nv), nom.end_effector_frame_id, controller.macro_tip_frame_id,
             mp, dp, *sensor, rigid, rigid.createData(),
         )  # fmt: skip
+        # the derivatives' own Data (the passes' arrays of the evaluation they linearise stay valid)
+        self._dn, self._dp, self._dr = mn.createData(), mp.createData(), rigid.createData()
+        self._sensor_nominal = sensor[0] is mn
+        frame = sensor[0].frames[sensor[2]]
+        self._sensor_point = (frame.parentJoint, frame.placement)
+        self._ee_point = (
+            mn.frames[nom.end_effector_frame_id].parentJoint,
+            mn.frames[nom.end_effector_frame_id].placement,
+        )
+        self._pn = np.ascontiguousarray(nom.projection, dtype=np.float64)  # (nv_nom, nn)
+        self._zero_plant = np.zeros(mp.nv)
 
     def evaluate(
         self, q_plant: Array, v_plant: Array, q_nom: Array, v_nom: Array, theta: Array, dtheta: Array, acc: Array
@@ -101,3 +129,60 @@ class PinocchioEngine:
         """See :meth:`Engine.plant`: views of this engine's plant ``Data``."""
         mp, dp = self._bound[5], self._bound[6]
         return pin.crba(mp, dp, q_plant, WORLD), pin.nonLinearEffects(mp, dp, q_plant, v_plant)
+
+    def derivatives(
+        self,
+        q_plant: Array,
+        v_plant: Array,
+        a_plant: Array,
+        q_nom: Array,
+        v_nom: Array,
+        theta: Array,
+        dtheta: Array,
+        acc: Array,
+        m_full: Array,
+        jac: Array,
+        steps: Array,
+    ) -> Derivatives:
+        """The passes' derivatives at the state :meth:`evaluate` was given, for the closed loop's
+        structured Jacobian (:meth:`micromacro.simulation.ClosedLoop.structured_jacobian`), in the
+        order of :data:`DERIVATIVES`, on this engine's second set of ``Data`` (the arrays of the
+        last :meth:`evaluate` stay valid).
+
+        Analytic (Pinocchio's RNEA and forward-kinematics derivatives): the nominal and plant bias
+        forces, the end-effector's bias acceleration, the measured point's position and velocity,
+        the rigid model's RNEA. By forward differences along the nominal model's own coordinates
+        j (q_full + steps[j] P_nom e_j, one CRBA and one frame Jacobian each): M_full and J
+        (Pinocchio has no derivative of M). The plant's M is not differentiated: its
+        RNEA's derivatives at the plant's acceleration ``a_plant`` = P q'' [rad/s^2] are those of
+        M q'' + h at fixed q'', which is what eq. (1) solved for q'' needs
+        (M dq'' = B dtau - d(M q'' + h)).
+        """
+        mn, _, zero, fid, _, mp, _, _, _, _, mr, _ = self._bound
+        dn, dp, dr = self._dn, self._dp, self._dr
+        dh_nom_dq, dh_nom_dv, _ = pin.computeRNEADerivatives(mn, dn, q_nom, v_nom, zero)
+        dh_nom_dq, dh_nom_dv = dh_nom_dq.copy(), dh_nom_dv.copy()
+        pin.computeForwardKinematicsDerivatives(mn, dn, q_nom, v_nom, zero)
+        _, a_dq, a_dv, _ = pin.getPointClassicAccelerationDerivatives(mn, dn, *self._ee_point, LWA)
+        dbias_dq, dbias_dv = np.array(a_dq[:3]), np.array(a_dv[:3])
+        if self._sensor_nominal:
+            s_dq, s_dv = pin.getPointVelocityDerivatives(mn, dn, *self._sensor_point, LWA)
+        dh_plant_dq, dh_plant_dv, _ = pin.computeRNEADerivatives(mp, dp, q_plant, v_plant, a_plant)
+        dh_plant_dq, dh_plant_dv = dh_plant_dq.copy(), dh_plant_dv.copy()
+        if not self._sensor_nominal:
+            pin.computeForwardKinematicsDerivatives(mp, dp, q_plant, v_plant, self._zero_plant)
+            s_dq, s_dv = pin.getPointVelocityDerivatives(mp, dp, *self._sensor_point, LWA)
+        dtr_dq, dtr_dv, m_r = (a.copy() for a in pin.computeRNEADerivatives(mr, dr, theta, dtheta, acc))
+        # forward differences along the nominal coordinates from the evaluation's M_full and J
+        nn = self._pn.shape[1]
+        dm = np.empty((nn, *m_full.shape))
+        djac = np.empty((nn, *jac.shape))
+        for j in range(nn):
+            s = steps[j]
+            qj = q_nom + s * self._pn[:, j]
+            dm[j] = (pin.crba(mn, dn, qj, WORLD) - m_full) / s
+            djac[j] = (pin.getFrameJacobian(mn, dn, fid, LWA) - jac) / s
+        return (
+            dm, djac, dh_nom_dq, dh_nom_dv, dbias_dq, dbias_dv, dh_plant_dq, dh_plant_dv,
+            np.array(s_dv[:3]), np.array(s_dq[:3]), dtr_dq, dtr_dv, m_r,
+        )  # fmt: skip

@@ -31,6 +31,7 @@ from .loop import Array, ClosedLoop, state_message
 from .sensors import Sensors, describe
 
 DEFAULT_METHOD = "Radau"
+JACOBIANS = ("structured", "differences")  # ClosedLoop.structured_jacobian, ClosedLoop.jacobian
 IMPLICIT = ("Radau", "BDF", "LSODA")
 METHODS = (*IMPLICIT, "RK45", "RK23", "DOP853")  # scipy's solve_ivp methods
 MAX_SAMPLES = 10_000_000  # output samples of one run (several hundred bytes of result arrays each: GB at the limit)
@@ -185,6 +186,7 @@ def simulate(
     max_evaluations: int | None = None,
     min_step: float = 1e-12,
     sampled: bool = True,
+    jacobian: str = "structured",
 ) -> SimulationResult:
     """Integrate the closed loop from ``t0`` to ``t_final`` [s].
 
@@ -207,6 +209,11 @@ def simulate(
         sampled: with the controller's ``rate_hz`` set, integrate the sampled-data loop
             (:func:`integrate_sampled`); ``False``: the continuous law all the same (the rest
             state's settling before t = 0).
+        jacobian: the implicit methods' Jacobian of the continuous loop: ``"structured"``
+            (:meth:`ClosedLoop.structured_jacobian`: the passes' derivatives and differences of the
+            compiled algebra, a few evaluations' cost) or ``"differences"`` (:meth:`ClosedLoop.jacobian`:
+            forward differences of whole evaluations, 2 n + 1 of them). Both are first-order
+            accurate; the integration's results agree to the integrator's tolerance.
 
     Raises:
         ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
@@ -240,6 +247,10 @@ def simulate(
             f"method must be one of {', '.join(METHODS)} (scipy's solve_ivp), got {method!r}",
             name="method",
             value=method,
+        )
+    if jacobian not in JACOBIANS:
+        raise ParameterError(
+            f"jacobian must be one of {', '.join(JACOBIANS)}, got {jacobian!r}", name="jacobian", value=jacobian
         )
     _tolerance(rtol, "rtol")
     for value in atol if isinstance(atol, tuple) else (atol,):
@@ -289,7 +300,11 @@ def simulate(
                 rtol=rtol,
                 atol=atol_vec,
                 first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
-                **({"jac": loop.jacobian} if method in IMPLICIT else {}),
+                **(
+                    {"jac": loop.structured_jacobian if jacobian == "structured" else loop.jacobian}
+                    if method in IMPLICIT
+                    else {}
+                ),
             )
     except BudgetExceeded as stop:
         what = (
@@ -319,6 +334,7 @@ def simulate(
                 "njev": int(sol.njev),
                 "nlu": int(sol.nlu),
                 "rhs_evaluations": loop.evaluations,
+                "jacobian": jacobian if method in IMPLICIT else None,
             },
             "wall_s": wall,
             "t_final": t_final,

@@ -128,6 +128,7 @@ def prepare_plant(x: Array, cf: Array, ci: NDArray[np.int64], buf: Array) -> int
     if status != OK:
         return status
     n = ci[S.N_COORD]
+    floats1(buf, ci, S.X_EVAL)[2 * n] = math.nan  # the plant's passes no longer those of the last prepare()
     ptr, row, val = ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT)
     lift(x[:n], ptr, row, val, floats1(buf, ci, S.Q_PLANT))
     lift(x[n:], ptr, row, val, floats1(buf, ci, S.V_PLANT))
@@ -199,6 +200,10 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) ->
     kind = ci[S.PATH_KIND]
     if kind != PATH_PYTHON:
         path_rows(t, kind, floats1(cf, ci, S.PATH), floats2(buf, ci, S.PATH_ROWS))
+    x_eval = floats1(buf, ci, S.X_EVAL)  # what the engine's passes are about to be evaluated at
+    for i in range(2 * n):
+        x_eval[i] = x[i]
+    x_eval[2 * n] = t
     return OK
 
 
@@ -268,11 +273,28 @@ def closed_loop(
             (14i)) and H_HAT (the estimated gravity mismatch, added to the nominal h when ESTIMATE
             is 1) are read as the caller wrote them.
     """
-    m, p = ci[S.N_ACT], ci[S.N_AX]
-    nu = m - p
+    modal_terms(x, m_nom, h_nom, jac_nom, bias_nom, m_plant, h_plant, cf, ci, buf)
+    return modal_closed_loop(x, tip_nom, p_sensor, v_sensor, tau_rigid, cf, ci, out, buf)
+
+
+@njit
+def modal_terms(
+    x: Array,
+    m_nom: Array,
+    h_nom: Array,
+    jac_nom: Array,
+    bias_nom: Array,
+    m_plant: Array,
+    h_plant: Array,
+    cf: Array,
+    ci: NDArray[np.int64],
+    buf: Array,
+) -> None:
+    """The first half of :func:`closed_loop`: the passes in modal coordinates, into the buffer's
+    M_NOM, H_NOM (with the adaptive estimate's H_HAT when ESTIMATE is 1), M_PL, H_PL (eq. 1),
+    A_ROWS, ADQ (8) and EDOT (p_d'' from PATH_ROWS)."""
+    p = ci[S.N_AX]
     ax, path = ints1(ci, S.AX), floats2(buf, ci, S.PATH_ROWS)
-    u, c, m_prime = floats1(buf, ci, S.U), floats1(buf, ci, S.C), floats2(buf, ci, S.M_PRIME)
-    delta, ddelta = floats1(buf, ci, S.DELTA), floats1(buf, ci, S.DDELTA)
     mn, hn, mp, hp = (
         floats2(buf, ci, S.M_NOM),
         floats1(buf, ci, S.H_NOM),
@@ -291,6 +313,35 @@ def closed_loop(
     for r in range(p):
         adq[r] = bias_nom[ax[r]]  # Adot q' (8)
         edot[r] = path[2, ax[r]]  # Edot = p_d'' (8)
+
+
+@njit
+def modal_closed_loop(
+    x: Array,
+    tip_nom: Array,
+    p_sensor: Array,
+    v_sensor: Array,
+    tau_rigid: Array,
+    cf: Array,
+    ci: NDArray[np.int64],
+    out: Array,
+    buf: Array,
+) -> int:
+    """The second half of :func:`closed_loop`, from the modal terms :func:`modal_terms` left in the
+    buffer (M_PL is overwritten by its Cholesky factor): the measured delta (2), U, C (13), (17),
+    tau within the limits, eq. (1) for x' into ``out``, the reach test."""
+    m, p = ci[S.N_ACT], ci[S.N_AX]
+    nu = m - p
+    ax, path = ints1(ci, S.AX), floats2(buf, ci, S.PATH_ROWS)
+    u, c, m_prime = floats1(buf, ci, S.U), floats1(buf, ci, S.C), floats2(buf, ci, S.M_PRIME)
+    delta, ddelta = floats1(buf, ci, S.DELTA), floats1(buf, ci, S.DDELTA)
+    mn, hn, mp, hp = (
+        floats2(buf, ci, S.M_NOM),
+        floats1(buf, ci, S.H_NOM),
+        floats2(buf, ci, S.M_PL),
+        floats1(buf, ci, S.H_PL),
+    )
+    a, adq, edot = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ), floats1(buf, ci, S.EDOT)
     law.path_error(p_sensor, v_sensor, path, ax, delta, ddelta)  # the measured delta (2)
     macro = ints1(ci, S.MACRO)
     for i in range(nu):  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
@@ -346,5 +397,169 @@ def closed_loop(
     status = plant_accelerations(x, mp, hp, tau, floats2(cf, ci, S.B_MAT), out)
     if status != OK:
         return status
+    f_eval = floats1(buf, ci, S.F_EVAL)
+    for i in range(out.shape[0]):
+        f_eval[i] = out[i]
     # the micro arm's reach |p_d - macro tip| and mobility 1 / sigma_max(M') against their thresholds
     return law.reach_status(path[0], tip_nom, ax, cf[S.REACH_LIMIT], m_prime, cf[S.MOBILITY_MIN])
+
+
+# ----------------------------------------------------------------------------- the structured Jacobian
+@njit
+def _matmul(a: Array, b: Array) -> Array:
+    """a @ b for small dense C-contiguous matrices (explicit loops: no BLAS dispatch)."""
+    out = np.zeros((a.shape[0], b.shape[1]))
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            w = a[i, k]
+            if w != 0.0:
+                for j in range(b.shape[1]):
+                    out[i, j] += w * b[k, j]
+    return out
+
+
+@njit
+def _project_columns(w: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array) -> Array:
+    """P^T w (nn, n) for w (nv, n), P (nv, nn) by columns (csc)."""
+    out = np.zeros((ptr.shape[0] - 1, w.shape[1]))
+    for a in range(ptr.shape[0] - 1):
+        for e in range(ptr[a], ptr[a + 1]):
+            for j in range(w.shape[1]):
+                out[a, j] += val[e] * w[row[e], j]
+    return out
+
+
+@njit
+def structured_jacobian(
+    x: Array,
+    m_nom: Array,
+    h_nom: Array,
+    jac_nom: Array,
+    bias_nom: Array,
+    tip_nom: Array,
+    m_plant: Array,
+    h_plant: Array,
+    p_sensor: Array,
+    v_sensor: Array,
+    tau_rigid: Array,
+    dm: Array,
+    djac: Array,
+    dhn_dq: Array,
+    dhn_dv: Array,
+    db_dq: Array,
+    db_dv: Array,
+    dhp_dq: Array,
+    dhp_dv: Array,
+    dps_dq: Array,
+    dvs_dq: Array,
+    dtr_dq: Array,
+    dtr_dv: Array,
+    m_r: Array,
+    dirs_nom: Array,
+    dirs_plant: Array,
+    dirs_sensor: Array,
+    t_map: Array,
+    steps: Array,
+    cf: Array,
+    ci: NDArray[np.int64],
+    buf: Array,
+    jac: Array,
+) -> int:
+    """df/dx (2 n, 2 n) of the closed loop into ``jac`` by forward differences of its algebra
+    alone (:func:`modal_closed_loop`), the modal terms of eq. (1) and (8) moved along with x to
+    first order: column c moves x by steps[c] e_c and each term by steps[c] times its derivative
+    along e_c, from the engine's derivatives (:data:`micromacro.simulation.engine.DERIVATIVES`,
+    in segment joints) and each coordinate's direction there (``dirs_nom`` = P_nom T,
+    ``dirs_plant`` = P_plant, ``dirs_sensor`` = the measured model's, (nv, n)). The nominal model's
+    M and J come along its own coordinates (nn) and map through T (M1); K q + D q' moves with x.
+    The rigid macro model's torque follows theta and theta' through the macro law's acceleration
+    (d acc / d theta = -Kp, d acc / d theta' = -Kd). The plant's M does not move: its RNEA's
+    derivatives at its acceleration (d h_plant) carry d(M q'') at fixed q''. The macro tip only
+    enters the reach test: it does not move. First-order accurate, as differences of whole
+    evaluations, without an engine pass per column.
+
+    Returns OK or the first error status (< REACH) of an evaluation."""
+    n2 = x.shape[0]
+    n, nr, nn, p = n2 // 2, ci[S.N_RIGID], t_map.shape[0], ci[S.N_AX]
+    kp, kd = floats1(cf, ci, S.MACRO_KP), floats1(cf, ci, S.MACRO_KD)
+    ax = ints1(ci, S.AX)
+    ptr_n, row_n, val_n = ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP)
+    ptr_p, row_p, val_p = ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT)
+    kd_nom, kd_plant = floats2(cf, ci, S.KD_NOM), floats2(cf, ci, S.KD_PLANT)
+    mn, hn, mp, hp = (
+        floats2(buf, ci, S.M_NOM),
+        floats1(buf, ci, S.H_NOM),
+        floats2(buf, ci, S.M_PL),
+        floats1(buf, ci, S.H_PL),
+    )
+    a, adq = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ)
+    # the unmoved modal terms, and their derivatives along the coordinates
+    modal_terms(x, m_nom, h_nom, jac_nom, bias_nom, m_plant, h_plant, cf, ci, buf)
+    mn0, hn0, mp0, hp0, a0, adq0 = mn.copy(), hn.copy(), mp.copy(), hp.copy(), a.copy(), adq.copy()
+    d_mn = np.empty((nn, nn, nn))
+    d_a = np.empty((nn, p, nn))
+    tmp = np.empty((nn, dm.shape[1]))
+    for j in range(nn):
+        project(dm[j], ptr_n, row_n, val_n, d_mn[j], tmp)
+        project_rows(djac[j], ax, ptr_n, row_n, val_n, d_a[j])
+    hn_q = _project_columns(_matmul(dhn_dq, dirs_nom), ptr_n, row_n, val_n)  # (nn, n)
+    hn_v = _project_columns(_matmul(dhn_dv, dirs_nom), ptr_n, row_n, val_n)
+    hp_q = _project_columns(_matmul(dhp_dq, dirs_plant), ptr_p, row_p, val_p)  # (n, n)
+    hp_v = _project_columns(_matmul(dhp_dv, dirs_plant), ptr_p, row_p, val_p)
+    b_q, b_v = _matmul(db_dq, dirs_nom), _matmul(db_dv, dirs_nom)  # (3, n)
+    s_q, v_q = _matmul(dps_dq, dirs_sensor), _matmul(dvs_dq, dirs_sensor)  # (3, n); d v / d q' = d p / d q
+    ps, vs, tr = np.empty(3), np.empty(3), np.empty_like(tau_rigid)
+    xc, fc = np.empty(n2), np.empty(n2)
+    for c in range(n2):
+        s = steps[c]
+        k = c % n  # the coordinate
+        rate = c >= n
+        for i in range(n2):
+            xc[i] = x[i]
+        xc[c] += s
+        mn[:, :] = mn0
+        a[:, :] = a0
+        if not rate:  # M and A move with a coordinate only
+            for j in range(nn):
+                w = s * t_map[j, k]
+                if w != 0.0:
+                    for r in range(nn):
+                        for q in range(nn):
+                            mn[r, q] += w * d_mn[j, r, q]
+                    for r in range(p):
+                        for q in range(nn):
+                            a[r, q] += w * d_a[j, r, q]
+        dhn, dhp, db = (hn_v, hp_v, b_v) if rate else (hn_q, hp_q, b_q)
+        for i in range(nn):
+            hn[i] = hn0[i] + s * (dhn[i, k] + kd_nom[i, c])
+        mp[:, :] = mp0
+        for i in range(n):
+            hp[i] = hp0[i] + s * (dhp[i, k] + kd_plant[i, c])
+        for r in range(p):
+            adq[r] = adq0[r] + s * db[ax[r], k]
+        for i in range(3):
+            ps[i] = p_sensor[i] + (0.0 if rate else s * s_q[i, k])
+            vs[i] = v_sensor[i] + s * (s_q[i, k] if rate else v_q[i, k])
+        for i in range(tr.shape[0]):
+            tr[i] = tau_rigid[i]
+        if k < nr:  # theta_k or theta_k': the rigid model's RNEA, through acc = ... - Kp theta - Kd theta'
+            gain = kd[k] if rate else kp[k]
+            for i in range(tr.shape[0]):
+                mik = m_r[i, k] if i <= k else m_r[k, i]  # M's upper triangle
+                d_rnea = dtr_dv[i, k] if rate else dtr_dq[i, k]
+                tr[i] += s * (d_rnea - gain * mik)
+        status = modal_closed_loop(xc, tip_nom, ps, vs, tr, cf, ci, fc, buf)
+        if status != OK and status < REACH:
+            return status
+        for i in range(n2):
+            jac[i, c] = fc[i]
+    # the unmoved evaluation last: the buffer's diagnostics (U, C, delta, ...) are left at x
+    status = closed_loop(
+        x, m_nom, h_nom, jac_nom, bias_nom, tip_nom, m_plant, h_plant, p_sensor, v_sensor, tau_rigid, cf, ci, fc, buf
+    )
+    if status != OK and status < REACH:
+        return status
+    for c in range(n2):
+        for i in range(n2):
+            jac[i, c] = (jac[i, c] - fc[i]) / steps[c]
+    return OK

@@ -260,12 +260,24 @@ class ClosedLoop:
         )
         self.n_estimate = 0 if self.estimate is None else len(self.estimate.theta0)
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
+        self._x_eval, self._f_eval = v["X_EVAL"], v["F_EVAL"]
+        self._derivatives = self._directions() if hasattr(self.engine, "derivatives") else None
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._z, self._h_hat, self._m_nom = v["Z"], v["H_HAT"], self._read_only["M_NOM"]
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
             self._rhs = self._rhs_augmented  # type: ignore[method-assign]
         if not _warmed:
             _warm_up(self)
+
+    def _directions(self) -> tuple[Array, Array, Array, Array]:
+        """Each coordinate's direction in the segment joints of the nominal model (P_nom T), the
+        plant (P_plant) and the measured model, (nv, n) each, and T (nn, n) C-contiguous: what
+        :func:`~micromacro.simulation.kernels.structured_jacobian` moves the passes along."""
+        pp, pn = (np.asarray(p, dtype=np.float64) for p in self.engine.projections)
+        dirs_nom = np.ascontiguousarray(pn @ self.T)
+        dirs_plant = np.ascontiguousarray(pp)
+        sensor = dirs_nom if self.nominal_kinematics else dirs_plant
+        return dirs_nom, dirs_plant, sensor, np.ascontiguousarray(self.T, dtype=np.float64)
 
     @property
     def rest_extra(self) -> Array:
@@ -497,6 +509,45 @@ class ClosedLoop:
         where rounding dominates; with that Jacobian Radau, BDF and LSODA all stall once the
         arm is at rest (measured on fig4a / fig4b). This fixed step does not."""
         return _forward_jacobian(self, t, x)
+
+    def structured_jacobian(self, t: float, x: Array) -> Array:
+        """df/dx (2 n, 2 n) at (t [s], x) from one evaluation and the passes' derivatives: the
+        engine's :meth:`~micromacro.simulation.engine.PinocchioEngine.derivatives` (Pinocchio's RNEA
+        and kinematics derivatives; forward differences of CRBA and the frame Jacobian along the
+        nominal model's coordinates) and forward differences of the compiled algebra alone
+        (:func:`~micromacro.simulation.kernels.structured_jacobian`), with the step of
+        :meth:`jacobian`. When the loop's last evaluation was at (t, x) (a stiff integrator asks for
+        the Jacobian where it has just evaluated) its passes are reused; otherwise it makes one
+        evaluation (counted). The same first-order accuracy as :meth:`jacobian` at a fraction of its
+        2 n + 1 evaluations (``python benchmarks/run.py``: ``jacobian_cost_rhs``).
+
+        The augmented loop (integral action, adaptation) and engines without derivatives use
+        :meth:`jacobian`."""
+        if self._derivatives is None or self.size != 2 * self.n:
+            return self.jacobian(t, x)
+        t = float(t)
+        if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+        n, n2 = self.n, 2 * self.n
+        x_eval = self._x_eval
+        if not (x_eval[n2] == t and np.array_equal(x_eval[:n2], x)):
+            self(t, x)  # the evaluation the Jacobian linearises (counted, within the budget)
+        dirs_nom, dirs_plant, dirs_sensor, t_map = self._derivatives
+        q_plant, v_plant, q_nom, v_nom, theta, dtheta, acc = self._inputs
+        a_plant = dirs_plant @ self._f_eval[n:]  # the plant's segment-joint accelerations P q''
+        nom_steps = _JAC_STEP * np.maximum(1.0, np.abs(t_map @ x[:n]))
+        passes = self._passes
+        derivs = self.engine.derivatives(
+            q_plant, v_plant, a_plant, q_nom, v_nom, theta, dtheta, acc, passes[0], passes[2], nom_steps
+        )
+        steps = _JAC_STEP * np.maximum(1.0, np.abs(x))
+        jac = np.empty((n2, n2))
+        status = kernels.structured_jacobian(
+            x, *passes, *derivs, dirs_nom, dirs_plant, dirs_sensor, t_map, steps, self._cf, self._ci, self._buf, jac
+        )
+        if status != kernels.OK:
+            self._failed(status, t, x)
+        return jac
 
     def plant_rhs(self, t: float, x: Array, tau: Array) -> Array:
         """x' [rad/s, m/s; rad/s^2, m/s^2] (2 n,) of the plant alone under the actuator torques
