@@ -624,6 +624,79 @@ def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -
     assert relative_difference(jac, central) < JAC_RTOL
 
 
+def _central_oracle(loop: ClosedLoop, t: float, x: Array) -> Array:
+    """df/dx by central differences of the oracle's rhs (step 1e-6 max(1, |x_i|))."""
+    central = np.empty((x.size, x.size))
+    for i in range(x.size):
+        h = 1e-6 * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        central[:, i] = (oracle.rhs(loop, t, xp) - oracle.rhs(loop, t, xm)) / (2 * h)
+    return central
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_structured_jacobian_matches_central_differences(variants: Callable[[str], Case], name: str) -> None:
+    """loop.structured_jacobian(t, x) (the passes' derivatives, differences of the compiled algebra
+    alone) equals central differences of the oracle's rhs to a relative 1e-5 of its largest entry
+    at two states mid-motion on every variant (plant differing from the model, 3D, nominal kinematics,
+    reversed and other constraint joints, coupled actuation); it makes one evaluation when the loop's
+    last was elsewhere and none when it was at (t, x)."""
+    case = variants(name)
+    loop = case.loop
+    rng = np.random.default_rng(23)
+    for t in (0.4, 0.5 * case.controller.path.motion_time):
+        x = near_reference_state(case.controller, t, rng)
+        central = _central_oracle(loop, t, x)
+        loop.evaluate(t + 1.0, x, diagnose=False)  # elsewhere
+        before = loop.evaluations
+        jac = loop.structured_jacobian(t, x)
+        assert loop.evaluations - before == 1
+        assert np.isfinite(jac).all()
+        assert relative_difference(jac, central) < 1e-5, f"{name} at t = {t} s"
+        loop.evaluate(t, x, diagnose=False)
+        before = loop.evaluations
+        again = loop.structured_jacobian(t, x)
+        assert loop.evaluations == before
+        np.testing.assert_array_equal(again, jac)
+
+
+def test_structured_jacobian_on_the_converged_plant(scenario: Callable[[str], Case]) -> None:
+    """On the converged plant under the paper model's controller (T != I, eq. M1: the nominal
+    model's passes move along P_nom T), structured_jacobian equals central differences of the
+    oracle to a relative 1e-5, and leaves the loop's diagnostics at (t, x)."""
+    case = scenario("fig6a")
+    plant = case.plant.converged()
+    loop = ClosedLoop(plant, case.controller, case.controller.path)
+    rng = np.random.default_rng(29)
+    t = 0.6
+    q = plant.static_equilibrium(loop.plant_configuration(case.controller.reference.configuration(t)))
+    x = np.concatenate([q + rng.uniform(-1e-3, 1e-3, q.size), rng.uniform(-0.2, 0.2, q.size)])
+    central = _central_oracle(loop, t, x)
+    jac = loop.structured_jacobian(t, x)
+    assert jac.shape == (2 * plant.nq, 2 * plant.nq)
+    assert relative_difference(jac, central) < 1e-5
+    c_after = loop.C.copy()
+    loop.evaluate(t, x, diagnose=False)
+    np.testing.assert_array_equal(c_after, loop.C)
+
+
+def test_structured_jacobian_falls_back_for_the_augmented_loop(scenario: Callable[[str], Case]) -> None:
+    """With integral action the state carries z: structured_jacobian is the forward-difference
+    Jacobian of the whole (augmented) state, 2 n + p + 1 evaluations."""
+    case = variant(with_g(scenario("fig6a")), integral_gain=50.0)
+    loop = case.loop
+    x = np.concatenate(
+        [near_reference_state(case.controller, 0.5, np.random.default_rng(31)), np.zeros(loop.size - 2 * loop.n)]
+    )
+    before = loop.evaluations
+    jac = loop.structured_jacobian(0.5, x)
+    assert jac.shape == (loop.size, loop.size)
+    assert loop.evaluations - before == loop.size + 1
+    np.testing.assert_allclose(jac, loop.jacobian(0.5, x), rtol=0, atol=1e-12 * np.abs(jac).max())
+
+
 def test_macro_tip_is_the_first_constraint_joint_along_the_chain(variants: Callable[[str], Case]) -> None:
     """Listing the constraint joints in reverse (joint4, joint3) names the same macro tip (joint3) and
     gives the same reach fraction as (joint3, joint4): reach is measured from the micro arm's base."""

@@ -531,7 +531,10 @@ class ClosedLoop:
         n, n2 = self.n, 2 * self.n
         x_eval = self._x_eval
         if not (x_eval[n2] == t and np.array_equal(x_eval[:n2], x)):
-            self(t, x)  # the evaluation the Jacobian linearises (counted, within the budget)
+            self.evaluations += 1  # the evaluation the Jacobian linearises (counted, within the budget)
+            if self.evaluations > self.budget:
+                raise BudgetExceeded("budget", time=t, state=x.copy())
+            self._rhs(t, x, diagnose=False)  # no reach verdict: the integrator's steps give it
         dirs_nom, dirs_plant, dirs_sensor, t_map = self._derivatives
         q_plant, v_plant, q_nom, v_nom, theta, dtheta, acc = self._inputs
         a_plant = dirs_plant @ self._f_eval[n:]  # the plant's segment-joint accelerations P q''
