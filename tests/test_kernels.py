@@ -662,6 +662,28 @@ def test_structured_jacobian_matches_central_differences(variants: Callable[[str
         np.testing.assert_array_equal(again, jac)
 
 
+@pytest.mark.parametrize("name", ["fig4a", "ur5-flex", "fig3a-coupled-B"])
+def test_plant_structured_jacobian_matches_central_differences(variants: Callable[[str], Case], name: str) -> None:
+    """The plant alone under held torques (the sampled loop's hold intervals): plant_structured_jacobian
+    (Pinocchio's RNEA derivatives at the plant's acceleration) equals central differences of
+    plant_rhs to a relative 1e-6 of its largest entry, for two evaluations."""
+    case = variants(name)
+    loop = case.loop
+    x = near_reference_state(case.controller, 0.5, np.random.default_rng(37))
+    tau = np.random.default_rng(41).uniform(-20.0, 20.0, loop.B.shape[1])
+    central = np.empty((x.size, x.size))
+    for i in range(x.size):
+        h = 1e-6 * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        central[:, i] = (loop.plant_rhs(0.5, xp, tau) - loop.plant_rhs(0.5, xm, tau)) / (2 * h)
+    before = loop.evaluations
+    jac = loop.plant_structured_jacobian(0.5, x, tau)
+    assert loop.evaluations - before == 1
+    assert relative_difference(jac, central) < 1e-6
+
+
 def test_structured_jacobian_on_the_converged_plant(scenario: Callable[[str], Case]) -> None:
     """On the converged plant under the paper model's controller (T != I, eq. M1: the nominal
     model's passes move along P_nom T), structured_jacobian equals central differences of the

@@ -186,3 +186,11 @@ class PinocchioEngine:
             dm, djac, dh_nom_dq, dh_nom_dv, dbias_dq, dbias_dv, dh_plant_dq, dh_plant_dv,
             np.array(s_dv[:3]), np.array(s_dq[:3]), dtr_dq, dtr_dv, m_r,
         )  # fmt: skip
+
+    def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array, Array]:
+        """(d rnea / d q_full, d rnea / d q_full', M_full) of the plant at (q_plant, v_plant,
+        a_plant) [rad, rad/s, rad/s^2] (segment joints; copies), for the plant's own Jacobian
+        under held torques."""
+        mp, dp = self._bound[5], self._dp
+        dq, dv, m_full = pin.computeRNEADerivatives(mp, dp, q_plant, v_plant, a_plant)
+        return dq.copy(), dv.copy(), np.triu(m_full) + np.triu(m_full, 1).T

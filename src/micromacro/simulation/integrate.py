@@ -32,8 +32,24 @@ from .sensors import Sensors, describe
 
 DEFAULT_METHOD = "Radau"
 JACOBIANS = ("structured", "differences")  # ClosedLoop.structured_jacobian, ClosedLoop.jacobian
-IMPLICIT = ("Radau", "BDF", "LSODA")
-METHODS = (*IMPLICIT, "RK45", "RK23", "DOP853")  # scipy's solve_ivp methods
+IMPLICIT = ("Radau", "scipy-Radau", "BDF", "LSODA")
+METHODS = (*IMPLICIT, "RK45", "RK23", "DOP853")  # "Radau": the compiled Radau IIA; the others scipy's solve_ivp methods
+
+
+def solver(method: str) -> str | type:
+    """What ``solve_ivp`` gets for ``method``: "Radau" is :class:`~micromacro.simulation.radau.CompiledRadau`
+    (scipy's Radau IIA algorithm with its own work compiled, the same steps and results to
+    rounding), "scipy-Radau" scipy's own (the reference, and the fallback when the compiled one
+    cannot be imported), any other a scipy method by name."""
+    if method == "Radau":
+        try:
+            from .radau import CompiledRadau
+        except ImportError:  # pragma: no cover - the compiled solver ships with the package
+            return "Radau"
+        return CompiledRadau
+    return "Radau" if method == "scipy-Radau" else method
+
+
 MAX_SAMPLES = 10_000_000  # output samples of one run (several hundred bytes of result arrays each: GB at the limit)
 PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
 
@@ -196,7 +212,9 @@ def simulate(
         path: the desired path (default: the controller's).
         t_final: end time [s] (default: the path's motion time + 10 s).
         x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
-        method: a ``solve_ivp`` method (Radau, BDF, LSODA, RK45, DOP853, ...).
+        method: "Radau" (default: :class:`~micromacro.simulation.radau.CompiledRadau`, scipy's
+            Radau IIA with its own work compiled), "scipy-Radau" (scipy's, the reference), or
+            another ``solve_ivp`` method (BDF, LSODA, RK45, RK23, DOP853).
         rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
             rates [rad/s, m/s]). The rates' tolerance must stay well below the rest tolerance of
             :func:`micromacro.studies.compensation.run_to_rest` (1e-6): the integrated rates of the
@@ -244,7 +262,8 @@ def simulate(
         )
     if method not in METHODS:
         raise ParameterError(
-            f"method must be one of {', '.join(METHODS)} (scipy's solve_ivp), got {method!r}",
+            f"method must be one of {', '.join(METHODS)} (Radau: the compiled Radau IIA; the others scipy's "
+            f"solve_ivp), got {method!r}",
             name="method",
             value=method,
         )
@@ -295,7 +314,7 @@ def simulate(
                 loop,
                 (t0, t_final),
                 x0,
-                method=method,
+                method=solver(method),
                 t_eval=t_eval,
                 rtol=rtol,
                 atol=atol_vec,
@@ -378,7 +397,7 @@ def loop_torques(loop: ClosedLoop, t: float, x: Array) -> Array:
 class _HeldJacobian:
     """The plant's Jacobian at a held torque for one hold interval's solve_ivp: its first call
     (the solver's start) returns the previous interval's last Jacobian when there is one,
-    every later call (Newton's failures) a fresh forward-difference one."""
+    every later call (Newton's failures) a fresh one (:meth:`ClosedLoop.plant_structured_jacobian`)."""
 
     def __init__(self, loop: ClosedLoop, tau: Array, previous: Array | None) -> None:
         self.loop, self.tau, self.last = loop, tau, previous
@@ -387,7 +406,7 @@ class _HeldJacobian:
     def __call__(self, t: float, x: Array) -> Array:
         self.calls += 1
         if self.calls > 1 or self.last is None:
-            self.last = self.loop.plant_jacobian(t, np.ascontiguousarray(x, dtype=np.float64), self.tau)
+            self.last = self.loop.plant_structured_jacobian(t, np.ascontiguousarray(x, dtype=np.float64), self.tau)
         return self.last
 
 
@@ -479,7 +498,9 @@ class _HoldState:
         while last < n_out and (t_eval[last] < tb - self.tol or closed_end):
             last += 1
         jac = _HeldJacobian(loop, tau, self.jac_last) if method in IMPLICIT else None
-        solver = getattr(scipy.integrate, method)(
+        kind = solver(method)
+        solver_class = getattr(scipy.integrate, kind) if isinstance(kind, str) else kind
+        ode = solver_class(
             lambda t, xi, tau=tau: loop.plant_rhs(t, xi, tau),
             ta,
             x,
@@ -493,28 +514,28 @@ class _HoldState:
         while i < last and t_eval[i] <= ta:  # at the piece's start itself: the state there
             y[:, i] = x
             i += 1
-        while solver.status == "running":
-            message = solver.step()
-            if solver.status == "failed":
+        while ode.status == "running":
+            message = ode.step()
+            if ode.status == "failed":
                 raise SimulationError(
-                    state_message(f"{method} failed ({message}) holding from {ta:g} s", solver.t, solver.y, loop.plant),
-                    time=float(solver.t),
-                    state=np.array(solver.y),
+                    state_message(f"{method} failed ({message}) holding from {ta:g} s", ode.t, ode.y, loop.plant),
+                    time=float(ode.t),
+                    state=np.array(ode.y),
                 )
-            if i < last and t_eval[i] <= solver.t:
-                dense = solver.dense_output()
-                while i < last and t_eval[i] <= solver.t:
+            if i < last and t_eval[i] <= ode.t:
+                dense = ode.dense_output()
+                while i < last and t_eval[i] <= ode.t:
                     y[:, i] = dense(t_eval[i])
                     i += 1
         if i < last:  # rounding at the piece's end: the state at its end
-            y[:, i:last] = solver.y[:, None]
+            y[:, i:last] = ode.y[:, None]
         self.tau_out[self.i : last] = tau
-        self.nfev, self.njev, self.nlu = self.nfev + solver.nfev, self.njev + solver.njev, self.nlu + solver.nlu
+        self.nfev, self.njev, self.nlu = self.nfev + ode.nfev, self.njev + ode.njev, self.nlu + ode.nlu
         if jac is not None:
             self.jac_last = jac.last
-        self.step = float(getattr(solver, "h_abs", None) or solver.step_size or self.step)  # its next step
+        self.step = float(getattr(ode, "h_abs", None) or ode.step_size or self.step)  # its next step
         self.i = last
-        return np.array(solver.y, dtype=np.float64)
+        return np.array(ode.y, dtype=np.float64)
 
 
 def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | None = None) -> SimulationResult:

@@ -580,6 +580,28 @@ class ClosedLoop:
         """d(plant_rhs)/dx at fixed ``tau`` by the forward differences of :meth:`jacobian`."""
         return _forward_jacobian(lambda ti, xi: self.plant_rhs(ti, xi, tau), t, x)
 
+    def plant_structured_jacobian(self, t: float, x: Array, tau: Array) -> Array:
+        """d(plant_rhs)/dx (2 n, 2 n) at fixed ``tau`` from one evaluation and Pinocchio's RNEA
+        derivatives at the plant's acceleration (eq. 1 differentiated: M dq'' = -d(M q'' + h)
+        at fixed q'' and tau, M = P^T M_full P, h = P^T rnea_full + K q + D q'): exact up to
+        rounding, two evaluations' cost instead of 2 n + 1. Engines without derivatives:
+        :meth:`plant_jacobian`."""
+        if self._derivatives is None:
+            return self.plant_jacobian(t, x, tau)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        n = self.n
+        f = self.plant_rhs(t, x, tau)  # counted; q'' for the derivatives' acceleration
+        pp = self._derivatives[1]
+        q_plant, v_plant = self._inputs[0], self._inputs[1]
+        dq, dv, m_full = self.engine.plant_derivatives(q_plant, v_plant, pp @ f[n:])
+        plant = self.plant
+        m = pp.T @ m_full @ pp
+        rhs = np.hstack([pp.T @ dq @ pp + plant.stiffness_matrix, pp.T @ dv @ pp + plant.damping_matrix])
+        jac = np.zeros((2 * n, 2 * n))
+        jac[:n, n:] = np.eye(n)
+        jac[n:] = -np.linalg.solve(m, rhs)
+        return jac
+
     def applied_torques(self) -> Array:
         """tau = [U; C] [N m] (m,) in actuator order of the last evaluation, as applied (a copy)."""
         return np.array(self.controller.actuator_torques(self._u, self._c), dtype=np.float64)

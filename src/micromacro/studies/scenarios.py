@@ -80,6 +80,7 @@ from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
 from ..simulation.equilibrium import augmented_equilibrium
+from ..simulation.integrate import METHODS  # [integrator] method: the compiled Radau, scipy's solve_ivp methods
 from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, shown
 from .compensation import (
     DEFAULT_MAX_SETTLE,
@@ -156,7 +157,6 @@ JOINT_LIMIT_ACTIONS = ("none", "warn", "stop")  # [limits] positions / velocitie
 HARDWARE_KEYS = ("control_rate_hz", "peak_torque", "saturated_fraction", "limit_violations")
 TORQUE_SOURCES = ("none", "urdf")  # [limits] torque: no limits, the URDF's efforts, or a table [N m]
 EXPECTATIONS = (Status.OK, Status.INFEASIBLE)  # what a scenario file may expect (``expect = ...``)
-METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")  # solve_ivp's methods ([integrator] method)
 # the settings of [controller] that are ControllerConfig's own (checked there): scenario key -> setting
 CONTROLLER_SETTINGS = {
     "kp": "error_gains.kp",
