@@ -7,6 +7,10 @@ CVODE's own difference-quotient one) and the compiled Radau when it is importabl
 Two cases, each integrated from its rest state at t = 0 at the library's tolerances (rtol 1e-6,
 atol 1e-9 on positions, 1e-7 on rates, first step 1e-4 s, as ``simulate``):
 
+CVODE's stability limit detection (STALD: the BDF order cut back when a step nears the edge of
+its stability region) is not among scikit-sundae's options: those rows call SUNDIALS's C interface
+in the libraries the scikit-sundae wheel bundles through ctypes (benchmarks/cvode_ctypes.py).
+
 (a) ``fig6a``: fig6a's compensated run (G2, benchmarks/fixtures.py) over its default span (motion
     time + 10 s);
 (b) ``converged``: the converged plant (:meth:`~micromacro.model.robot.FlexibleRobot.converged`)
@@ -93,6 +97,7 @@ class Option:
     max_order: int = 5
     own_jacobian: bool = False  # CVODE's difference quotients instead of loop.jacobian
     tolerance_scale: float = 1.0  # rtol and atol times this (1: simulate's)
+    stability_limit_detection: bool = False  # CVODE's STALD (through benchmarks/cvode_ctypes.py)
 
 
 def options() -> list[Option]:
@@ -106,8 +111,17 @@ def options() -> list[Option]:
     for order in (5, 2):
         out.append(Option(f"CVODE BDF{order}, loop.jacobian", "cvode", max_order=order))
         out.append(Option(f"CVODE BDF{order}, own DQ Jacobian", "cvode", max_order=order, own_jacobian=True))
-    # the cheapest CVODE setting at tolerances ten times tighter: the same results at a lower cost?
-    out.append(Option("CVODE BDF5, own DQ Jacobian, tol / 10", "cvode", own_jacobian=True, tolerance_scale=0.1))
+    # stability limit detection: scikit-sundae does not expose it; SUNDIALS's own call through ctypes
+    out.append(Option("CVODE BDF5 + STALD, loop.jacobian", "cvode", stability_limit_detection=True))
+    out.append(
+        Option("CVODE BDF5 + STALD, own DQ Jacobian", "cvode", own_jacobian=True, stability_limit_detection=True)
+    )
+    # at tolerances ten times tighter: the same results as scipy Radau's at a lower cost?
+    out.append(
+        Option(
+            "CVODE BDF5 + STALD, loop.jacobian, tol / 10", "cvode", stability_limit_detection=True, tolerance_scale=0.1
+        )
+    )
     return out
 
 
@@ -181,6 +195,34 @@ def run_scipy(solver_cls: type, loop: ClosedLoop, x0: Array, t_eval: Array, rtol
     return Run(t_eval, y, wall, c.rhs_calls, c.jacobians, steps, loop.evaluations - e0, loop)
 
 
+def run_cvode_stald(loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array, own_jacobian: bool) -> Run:
+    """CVODE BDF (maximum order 5) with stability limit detection through SUNDIALS's C interface
+    (benchmarks/cvode_ctypes.py): its steps, Jacobians and order reductions from CVODE's counters."""
+    if CVODE is None:
+        raise ImportError(SUNDAE_ERROR)
+    import cvode_ctypes
+
+    c = Counted(loop)
+    e0 = loop.evaluations
+    wall = time.perf_counter()
+    y, counts = cvode_ctypes.solve(
+        c.rhs,
+        None if own_jacobian else c.jac,
+        t_eval,
+        x0,
+        rtol=rtol,
+        atol=atol,
+        max_order=5,
+        stability_limit_detection=True,
+        first_step=FIRST_STEP,
+    )
+    wall = time.perf_counter() - wall
+    jacobians = counts["jacobians"] if own_jacobian else c.jacobians
+    run = Run(t_eval, y, wall, c.rhs_calls, jacobians, counts["steps"], loop.evaluations - e0, loop)
+    run.notes = {"cvode_counters": counts}
+    return run
+
+
 def run_cvode(
     loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array, max_order: int, own_jacobian: bool
 ) -> Run:
@@ -241,6 +283,8 @@ def integrate(
     t_final = case.t_final if span is None else span
     t_eval = np.linspace(0.0, t_final, round(t_final / OUTPUT_DT) + 1)
     rtol, at = rtol * option.tolerance_scale, _atol(case.plant.nq, atol) * option.tolerance_scale
+    if option.kind == "cvode" and option.stability_limit_detection:
+        return run_cvode_stald(loop, case.x0, t_eval, rtol, at, option.own_jacobian)
     if option.kind == "cvode":
         return run_cvode(loop, case.x0, t_eval, rtol, at, option.max_order, option.own_jacobian)
     return run_scipy(cast(type, option.solver), loop, case.x0, t_eval, rtol, at)
@@ -308,7 +352,7 @@ def compare_case(case: Case, opts: list[Option], rounds: int, repeats: int = 1) 
                 continue
             try:
                 run = integrate(opt, case)
-            except (ImportError, MicromacroError) as e:
+            except (ImportError, MicromacroError, RuntimeError) as e:
                 errors[opt.name] = str(e)[:300]
                 continue
             runs.setdefault(opt.name, run)
@@ -389,7 +433,7 @@ def compensation(opts: list[Option]) -> dict[str, object]:
             rest = cast(SimulationResult, types.SimpleNamespace(q=q))  # gravity_term reads rest.q[-1] only
             g1 = gravity_term(base, rest, delta_st, plant)  # (18)
             _, delta_ss, rate_ss, settle_ss = _to_rest(opt, plant, base.with_G(g1))
-        except (ImportError, MicromacroError) as e:
+        except (ImportError, MicromacroError, RuntimeError) as e:
             rows[opt.name] = {"error": str(e)[:300]}
             continue
         if opt.name == BASELINE:

@@ -18,11 +18,10 @@ SPAN = 0.5  # [s]
 @pytest.fixture(scope="module")
 def bench():
     env = dict(os.environ)
-    sys.path.insert(0, str(BENCH))
+    sys.path.insert(0, str(BENCH))  # kept: stiff_solvers imports cvode_ctypes when it runs
     try:
         import stiff_solvers
     finally:
-        sys.path.remove(str(BENCH))
         os.environ.clear()  # the benchmarks' single_thread sets BLAS variables: not for the other tests
         os.environ.update(env)
     return stiff_solvers
@@ -74,9 +73,51 @@ def test_cvode_adapters_follow_the_reference(bench, case, reference):
     pytest.importorskip("sksundae")
     cvode = [o for o in bench.options() if o.kind == "cvode"]
     assert {o.max_order for o in cvode} == {2, 5} and {o.own_jacobian for o in cvode} == {True, False}
+    assert any(o.stability_limit_detection for o in cvode)
     for option in cvode:
         run = _check(bench, case, reference, option)
-        assert run.notes["steps_pass_same_rhs_count"], f"{option.name}: the step-counting pass took other steps"
+        if option.stability_limit_detection:  # CVODE's own counters (ctypes) against the wrapper's
+            counts = run.notes["cvode_counters"]
+            assert counts["rhs_evaluations"] + counts["dq_jacobian_evaluations"] == run.rhs_calls
+            assert counts["jacobians"] == run.jacobians
+        else:
+            assert run.notes["steps_pass_same_rhs_count"], f"{option.name}: the step-counting pass took other steps"
+
+
+def test_cvode_ctypes_solves_a_stiff_linear_system_to_its_closed_form(bench):
+    """x' = A x, A non-symmetric and stiff (eigenvalues -1e3 and -0.5 +- 6i), against expm(A t) x0;
+    with A as the Jacobian (its column-major layout) CVODE takes about the steps of its own
+    difference quotients (a transposed Jacobian would stall its Newton iterations)."""
+    pytest.importorskip("sksundae")
+    import cvode_ctypes
+    from scipy.linalg import expm
+
+    a = np.array([[-0.5, 6.0, 0.0], [-6.0, -0.5, 300.0], [0.0, 0.0, -1000.0]])
+    x0 = np.array([1.0, 0.0, 1.0])
+    t = np.linspace(0.0, 2.0, 21)
+    exact = np.array([expm(a * ti) @ x0 for ti in t])
+    steps = {}
+    for name, jac in (("jac", lambda _t, _x: a), ("dq", None)):
+        y, counts = cvode_ctypes.solve(
+            lambda _t, x: a @ x, jac, t, x0, rtol=1e-8, atol=np.full(3, 1e-10), first_step=1e-6
+        )
+        np.testing.assert_allclose(y, exact, atol=1e-6)
+        steps[name] = counts["steps"]
+        assert counts["jacobians"] > 0 and counts["stability_order_reductions"] >= 0
+    assert steps["jac"] <= 1.2 * steps["dq"]
+
+
+def test_cvode_ctypes_raises_the_right_hand_sides_error(bench):
+    pytest.importorskip("sksundae")
+    import cvode_ctypes
+
+    def rhs(t, x):
+        if t > 0.1:
+            raise ValueError("the right-hand side's own error")
+        return -x
+
+    with pytest.raises(ValueError, match="own error"):
+        cvode_ctypes.solve(rhs, None, np.linspace(0, 1, 5), np.ones(2), rtol=1e-6, atol=np.full(2, 1e-9))
 
 
 def test_cvode_absent_is_an_error_row_not_a_crash(bench, case, monkeypatch):
