@@ -17,12 +17,14 @@ in the libraries the scikit-sundae wheel bundles through ctypes (benchmarks/cvod
     under fig6a's G = 0 controller over 10 s (benchmarks/converged.py ``procedure``).
 
 Per option (the options' runs interleaved, three repeats without ``--quick``): wall time [s] of the
-integration (the fastest repeat: the least disturbed by the machine's load); right-hand-side calls of the integrator and
-Jacobian calls (counted by a wrapper around the loop); all loop evaluations (with the Jacobians'
-columns); steps; the end-effector path's largest distance [m] at the 0.01 s output times to a tight
-reference (scipy Radau, rtol 1e-10, atol (1e-12, 1e-9)); the path error |delta| [m] at the last
-sample and its difference to scipy Radau's at the library's tolerances; the largest rate at the
-end [rad/s, m/s]; and ``overhead_ratio`` = wall / (evaluations x rhs_us), rhs_us measured right
+integration (the fastest repeat: the least disturbed by the machine's load) and the process's CPU
+time over it (the fastest repeat; on a shared machine it leaves out the time others held the core);
+right-hand-side calls of the integrator and Jacobian calls (counted by a wrapper around the loop);
+all loop evaluations (with the Jacobians' columns); steps; the end-effector path's largest
+distance [m] at the 0.01 s output times to a tight reference (scipy Radau, rtol 1e-10, atol
+(1e-12, 1e-9)); the path error |delta| [m] at the last sample and its difference to scipy Radau's
+at the library's tolerances; the largest rate at the end [rad/s, m/s]; and ``overhead_ratio`` =
+wall / (evaluations x rhs_us) (``overhead_ratio_cpu`` with the CPU time), rhs_us measured right
 after each run in the same process on ~40 of the run's own states (the median, as in
 benchmarks/rhs_cost.py; the fastest of the repeats' medians).
 
@@ -142,6 +144,7 @@ class Run:
     t: Array
     y: Array
     wall_s: float
+    cpu_s: float  # the process's CPU time [s] over the run (time.process_time: not the time others had the core)
     rhs_calls: int  # the integrator's own right-hand-side calls (with CVODE's DQ Jacobian columns)
     jacobians: int
     steps: int
@@ -175,7 +178,7 @@ def run_scipy(solver_cls: type, loop: ClosedLoop, x0: Array, t_eval: Array, rtol
     e0 = loop.evaluations
     y = np.empty((t_eval.size, x0.size))
     y[0] = x0
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     solver = solver_cls(
         c.rhs, float(t_eval[0]), x0, float(t_eval[-1]), rtol=rtol, atol=atol, jac=c.jac, first_step=FIRST_STEP
     )
@@ -190,9 +193,9 @@ def run_scipy(solver_cls: type, loop: ClosedLoop, x0: Array, t_eval: Array, rtol
             while i < t_eval.size and t_eval[i] <= solver.t:
                 y[i] = dense(t_eval[i])
                 i += 1
-    wall = time.perf_counter() - wall
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     y[i:] = solver.y  # rounding at the end
-    return Run(t_eval, y, wall, c.rhs_calls, c.jacobians, steps, loop.evaluations - e0, loop)
+    return Run(t_eval, y, wall, cpu, c.rhs_calls, c.jacobians, steps, loop.evaluations - e0, loop)
 
 
 def run_cvode_stald(loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array, own_jacobian: bool) -> Run:
@@ -204,7 +207,7 @@ def run_cvode_stald(loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, ato
 
     c = Counted(loop)
     e0 = loop.evaluations
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     y, counts = cvode_ctypes.solve(
         c.rhs,
         None if own_jacobian else c.jac,
@@ -216,9 +219,9 @@ def run_cvode_stald(loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, ato
         stability_limit_detection=True,
         first_step=FIRST_STEP,
     )
-    wall = time.perf_counter() - wall
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     jacobians = counts["jacobians"] if own_jacobian else c.jacobians
-    run = Run(t_eval, y, wall, c.rhs_calls, jacobians, counts["steps"], loop.evaluations - e0, loop)
+    run = Run(t_eval, y, wall, cpu, c.rhs_calls, jacobians, counts["steps"], loop.evaluations - e0, loop)
     run.notes = {"cvode_counters": counts}
     return run
 
@@ -249,12 +252,12 @@ def run_cvode(
         "jacfn": None if own_jacobian else jacfn,
     }
     e0 = loop.evaluations
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     sol = CVODE(rhsfn, **settings).solve(t_eval, x0)
-    wall = time.perf_counter() - wall
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     if not sol.success:
         raise MicromacroError(f"CVODE failed at t = {sol.t[-1]:g} s: {sol.message}")
-    run = Run(t_eval, np.asarray(sol.y), wall, c.rhs_calls, int(sol.njev), 0, loop.evaluations - e0, loop)
+    run = Run(t_eval, np.asarray(sol.y), wall, cpu, c.rhs_calls, int(sol.njev), 0, loop.evaluations - e0, loop)
     # the step count: the same integration one internal step at a time
     counter = Counted(loop)
     stepper = CVODE(lambda t, x, xp: xp.__setitem__(slice(None), counter.rhs(t, x)), **settings)
@@ -345,6 +348,7 @@ def compare_case(case: Case, opts: list[Option], rounds: int, repeats: int = 1) 
     runs: dict[str, Run] = {}
     errors: dict[str, str] = {}
     walls: dict[str, list[float]] = {o.name: [] for o in opts}
+    cpus: dict[str, list[float]] = {o.name: [] for o in opts}
     costs: dict[str, list[float]] = {o.name: [] for o in opts}
     for _ in range(repeats):
         for opt in opts:
@@ -357,6 +361,7 @@ def compare_case(case: Case, opts: list[Option], rounds: int, repeats: int = 1) 
                 continue
             runs.setdefault(opt.name, run)
             walls[opt.name].append(run.wall_s)
+            cpus[opt.name].append(run.cpu_s)
             costs[opt.name].append(rhs_us(run, rounds))
     rows: dict[str, dict[str, object]] = {}
     base_delta: Array | None = None
@@ -366,13 +371,15 @@ def compare_case(case: Case, opts: list[Option], rounds: int, repeats: int = 1) 
             rows[opt.name] = {"error": errors[opt.name]}
             continue
         run = runs[opt.name]
-        wall, us = min(walls[opt.name]), min(costs[opt.name])
+        wall, cpu, us = min(walls[opt.name]), min(cpus[opt.name]), min(costs[opt.name])
         delta = rest_delta(run)
         if opt.name == BASELINE:
             base_delta = delta
         rows[opt.name] = {
             "wall_s": wall,
             "wall_s_repeats": walls[opt.name],
+            "cpu_s": cpu,
+            "cpu_s_repeats": cpus[opt.name],
             "rhs_calls": run.rhs_calls,
             "jacobians": run.jacobians,
             "steps": run.steps,
@@ -384,6 +391,7 @@ def compare_case(case: Case, opts: list[Option], rounds: int, repeats: int = 1) 
             "final_max_rate": float(np.abs(run.y[-1, n : 2 * n]).max()),
             "rhs_us": us,
             "overhead_ratio": wall / (run.evaluations * us * 1e-6),
+            "overhead_ratio_cpu": cpu / (run.evaluations * us * 1e-6),
             **run.notes,
         }
     return {
@@ -497,8 +505,8 @@ def table(r: dict) -> str:
     """Markdown tables of :func:`side_by_side`'s result."""
     lines = [f"stiff integrators side by side ({r['command']}, {r['wall_s']:.0f} s)", ""]
     head = (
-        "| option | wall [s] | RHS calls | Jacobians | evaluations | steps | end-effector error [m] | "
-        "rest abs(delta) [m] | vs scipy Radau [m] | final rate | wall / (evals x rhs_us) |"
+        "| option | wall [s] | CPU [s] | RHS calls | Jacobians | evaluations | steps | end-effector error [m] | "
+        "rest abs(delta) [m] | vs scipy Radau [m] | final rate | wall / (evals x rhs_us) | CPU / (evals x rhs_us) |"
     )
     for name, case in r["cases"].items():
         ref = case["reference"]
@@ -508,17 +516,17 @@ def table(r: dict) -> str:
             f"{ref['rest_delta_m']:.3e} m, final rate {ref['final_max_rate']:.1e})",
             "",
             head,
-            "|" + " --- |" * 11,
+            "|" + " --- |" * 13,
         ]
         for opt, row in case["options"].items():
             if "error" in row:
-                lines.append(f"| {opt} | error: {row['error'][:120]} |" + " |" * 9)
+                lines.append(f"| {opt} | error: {row['error'][:120]} |" + " |" * 11)
                 continue
             lines.append(
-                f"| {opt} | {row['wall_s']:.2f} | {row['rhs_calls']} | {row['jacobians']} | {row['evaluations']} | "
-                f"{row['steps']} | {row['ee_error_m']:.1e} | {row['rest_delta_m']:.4e} | "
+                f"| {opt} | {row['wall_s']:.2f} | {row['cpu_s']:.2f} | {row['rhs_calls']} | {row['jacobians']} | "
+                f"{row['evaluations']} | {row['steps']} | {row['ee_error_m']:.1e} | {row['rest_delta_m']:.4e} | "
                 f"{_f(row['rest_delta_vs_scipy_radau_m'], '.1e')} | {row['final_max_rate']:.1e} | "
-                f"{row['overhead_ratio']:.2f} |"
+                f"{row['overhead_ratio']:.2f} | {row['overhead_ratio_cpu']:.2f} |"
             )
         lines.append("")
     comp = r["compensation"]
