@@ -28,6 +28,9 @@ wall / (evaluations x rhs_us) (``overhead_ratio_cpu`` with the CPU time), rhs_us
 after each run in the same process on ~40 of the run's own states (the median, as in
 benchmarks/rhs_cost.py; the fastest of the repeats' medians).
 
+``rest_phase``: the G1 loop over the motion and 120 s, the largest rate in 10 s windows (BDF's
+orders 3-5 are not stable near the imaginary axis: src/micromacro/simulation/loop.py's docstring).
+
 ``compensation``: the procedure's rest errors with each integrator. ``compensate`` takes only
 scipy's methods, so its two stages are replayed here with each option: the G = 0 loop integrated
 to motion time + ``DEFAULT_SETTLE`` s, delta_st the path error there (after the rates fell below
@@ -469,6 +472,37 @@ def compensation(opts: list[Option]) -> dict[str, object]:
     }
 
 
+REST_WINDOWS = tuple(range(5, 125, 20))  # [s] starts of the 10 s windows of rest_phase
+
+
+def rest_phase(opts: list[Option]) -> dict[str, object]:
+    """The G1 loop (G1 of the direct static solve, eq. 18) from rest over the motion and 120 s:
+    the largest coordinate rate [rad/s, m/s] in 10 s windows after the motion (BDF's orders 3-5
+    are not stable near the imaginary axis: does the integrated arm come to rest?)."""
+    plant, _, controller = Scenario.load("fig6a").build()
+    base = controller.with_G(np.zeros(controller.p))
+    q_eq, st_eq = closed_loop_equilibrium(plant, base)
+    ctrl = base.with_G(base.effective_inertia(q_eq) @ (base.gains.kp * st_eq))
+    span = controller.path.motion_time + DEFAULT_MAX_SETTLE
+    case = Case("G1", plant, ctrl, initial_state(plant, ctrl), span, "")
+    n = plant.nq
+    rows: dict[str, object] = {}
+    for opt in opts:
+        try:
+            run = integrate(opt, case)
+        except (ImportError, MicromacroError, RuntimeError) as e:
+            rows[opt.name] = {"error": str(e)[:300]}
+            continue
+        rate = np.abs(run.y[:, n : 2 * n]).max(axis=1)
+        rows[opt.name] = {
+            "window_max_rate": [float(rate[(run.t >= a) & (run.t < a + 10)].max()) for a in REST_WINDOWS],
+            "evaluations": run.evaluations,
+            "steps": run.steps,
+            **({"cvode_counters": run.notes["cvode_counters"]} if "cvode_counters" in run.notes else {}),
+        }
+    return {"span_s": span, "windows_s": [[a, a + 10] for a in REST_WINDOWS], "options": rows}
+
+
 def side_by_side(quick: bool) -> dict[str, object]:
     """The side-by-side comparison on both cases (and, unless ``quick``, the compensation check)."""
     start = time.perf_counter()
@@ -484,6 +518,7 @@ def side_by_side(quick: bool) -> dict[str, object]:
     out["repeats"] = repeats
     out["cases"] = {c.name: compare_case(c, opts, rounds, repeats) for c in cases(quick)}
     out["compensation"] = "skipped (--quick)" if quick else compensation(opts)
+    out["rest_phase"] = "skipped (--quick)" if quick else rest_phase(opts)
     out["machine"] = machine()
     out["load_average_after"] = list(_load())
     out["command"] = "python benchmarks/stiff_solvers.py" + (" --quick" if quick else "")
@@ -551,6 +586,22 @@ def table(r: dict) -> str:
             )
     else:
         lines.append(f"compensation procedure: {comp}")
+    rest = r.get("rest_phase")
+    if isinstance(rest, dict):
+        wins = rest["windows_s"]
+        lines += [
+            "",
+            f"**rest phase** (fig6a G1 loop over {rest['span_s']:g} s): the largest rate in each window [rad/s, m/s]",
+            "",
+            "| option | " + " | ".join(f"{a:g}-{b:g} s" for a, b in wins) + " | evaluations |",
+            "|" + " --- |" * (len(wins) + 2),
+        ]
+        for opt, row in rest["options"].items():
+            if "error" in row:
+                lines.append(f"| {opt} | error: {row['error'][:120]} |" + " |" * len(wins))
+                continue
+            rates = " | ".join(f"{v:.1e}" for v in row["window_max_rate"])
+            lines.append(f"| {opt} | {rates} | {row['evaluations']} |")
     m = r["machine"]
     lines += [
         "",
