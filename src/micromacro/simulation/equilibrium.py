@@ -60,9 +60,22 @@ def closed_loop_equilibrium(
         qdd, *_ = loop.accelerations(t, q, zero)
         return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
 
+    def residual_jacobian(q: Array) -> Array:
+        """d(residual)/dq ~ M(q) dq''/dq at q' = 0 (the structured Jacobian's block; the term
+        dM/dq q'' vanishes at the rest state)."""
+        jac = loop.structured_jacobian(t, np.concatenate([q, zero]))
+        return plant.mass_matrix(q) @ jac[plant.nq :, : plant.nq]
+
     scale = max(1.0, float(np.abs(plant.gravity_vector(q_guess)).max()))  # [N m]
     sol = root(residual, q_guess, method="hybr", options={"xtol": 1e-13})
     worst = float(np.abs(residual(sol.x)).max())
+    if worst > 1e-9 * scale and worst > 1e-9 * scale + _rounding_floor(plant, controller, sol.x):
+        # hybr's own difference Jacobian can stall where its ~1e-8 steps meet the residual's rounding
+        # at high gains (kp = 1e6): once more with the loop's Jacobian
+        again = root(residual, q_guess, jac=residual_jacobian, method="hybr", options={"xtol": 1e-13})
+        worst_again = float(np.abs(residual(again.x)).max())
+        if worst_again < worst:
+            sol, worst = again, worst_again
     if worst > 1e-9 * scale and worst > 1e-9 * scale + _rounding_floor(plant, controller, sol.x):
         # no rest state: most often because the path point is beyond the micro arm's reach there
         _check_reach(controller, t, loop.T @ q_guess, loop.T @ sol.x, "no closed-loop rest state")

@@ -32,8 +32,16 @@ from .sensors import Sensors, describe
 
 DEFAULT_METHOD = "Radau"
 JACOBIANS = ("structured", "differences")  # ClosedLoop.structured_jacobian, ClosedLoop.jacobian
-IMPLICIT = ("Radau", "scipy-Radau", "BDF", "LSODA")
-METHODS = (*IMPLICIT, "RK45", "RK23", "DOP853")  # "Radau": the compiled Radau IIA; the others scipy's solve_ivp methods
+IMPLICIT = ("Radau", "BDF", "LSODA", "scipy-Radau")
+METHODS = (
+    "Radau",
+    "BDF",
+    "LSODA",
+    "RK45",
+    "RK23",
+    "DOP853",
+    "scipy-Radau",
+)  # "Radau": the compiled Radau IIA; the others scipy's solve_ivp methods
 
 
 def solver(method: str) -> str | type:
