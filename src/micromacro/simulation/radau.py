@@ -1,0 +1,716 @@
+"""Radau IIA of order 5 as scipy implements it, with the solver's own algebra compiled.
+
+:class:`CompiledRadau` is scipy's ``Radau`` (``scipy/integrate/_ivp/radau.py``: Hairer & Wanner's
+RADAU5, "Solving Ordinary Differential Equations II", Sec. IV.8) step for step: the same
+constants, the same simplified Newton iteration on the collocation system in the eigenbasis of
+the Butcher matrix (one real and one complex linear system per iteration) and its convergence
+test, the same embedded error estimate (and its second solve after a rejection), the same
+step-size controller (Gustafsson's predictive controller, Sec. IV.8 eq. 8.25), the same rules
+for reusing the Jacobian and the LU factorisations, and the same cubic collocation polynomial as
+dense output and as the Newton iteration's first guess. What differs is where the arithmetic
+runs: scipy's is numpy and LAPACK called from Python, about fifteen interpreted array operations
+per Newton iteration (a few microseconds each); here each Newton iteration is one compiled call
+after the three right-hand-side evaluations, the LU factorisations (partial pivoting, LAPACK's
+``getf2`` order) and the triangular solves are compiled, and the solver's state lives in a few
+preallocated arrays.
+
+Results agree with scipy's to rounding: the LU and the dot products round differently from
+LAPACK / BLAS (FMA, summation order), which can flip a Newton or step-size decision that sits on
+its threshold; the steps, evaluations and solutions are otherwise the same (tests/test_radau.py).
+
+A sparse Jacobian (or ``jac_sparsity``) is not supported: use scipy's ``Radau`` for those.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import DenseOutput, OdeSolver
+from scipy.integrate._ivp.common import (
+    EPS,
+    num_jac,
+    select_initial_step,
+    validate_first_step,
+    validate_max_step,
+    validate_tol,
+    warn_extraneous,
+)
+from scipy.linalg import LinAlgWarning
+from scipy.sparse import issparse
+
+from ..exceptions import ParameterError
+from ..jit import njit
+
+Array = NDArray[np.float64]
+
+# ----------------------------------------------------------------------------- the method's constants
+# (scipy's radau.py, from Hairer & Wanner Sec. IV.8)
+S6 = 6**0.5
+C = np.array([(4 - S6) / 10, (4 + S6) / 10, 1])  # the collocation nodes
+E = np.array([-13 - 7 * S6, -13 + 7 * S6, -1]) / 3  # the embedded error estimate's weights
+# eigenvalues of the inverse Butcher matrix A^-1 = T diag(MU_REAL, MU_COMPLEX, conj) T^-1
+MU_REAL = 3 + 3 ** (2 / 3) - 3 ** (1 / 3)
+MU_COMPLEX = 3 + 0.5 * (3 ** (1 / 3) - 3 ** (2 / 3)) - 0.5j * (3 ** (5 / 6) + 3 ** (7 / 6))
+MU_COMPLEX_RE = MU_COMPLEX.real
+MU_COMPLEX_IM = MU_COMPLEX.imag
+T = np.array(
+    [
+        [0.09443876248897524, -0.14125529502095421, 0.03002919410514742],
+        [0.25021312296533332, 0.20412935229379994, -0.38294211275726192],
+        [1, 1, 0],
+    ]
+)
+TI = np.array(
+    [
+        [4.17871859155190428, 0.32768282076106237, 0.52337644549944951],
+        [-4.17871859155190428, -0.32768282076106237, 0.47662355450055044],
+        [0.50287263494578682, -2.57192694985560522, 0.59603920482822492],
+    ]
+)
+# the dense output's cubic: y(t_old + x h) = y_old + Q (x, x^2, x^3), Q = Z^T P
+P = np.array(
+    [
+        [13 / 3 + 7 * S6 / 3, -23 / 3 - 22 * S6 / 3, 10 / 3 + 5 * S6],
+        [13 / 3 - 7 * S6 / 3, -23 / 3 + 22 * S6 / 3, 10 / 3 - 5 * S6],
+        [1 / 3, -8 / 3, 10 / 3],
+    ]
+)
+NEWTON_MAXITER = 6  # Newton iterations per attempt
+MIN_FACTOR = 0.2  # the smallest step decrease
+MAX_FACTOR = 10.0  # the largest step increase
+
+# ----------------------------------------------------------------------------- the solver's state
+# rows of the work array w (rows x n)
+R_Y = 0  # y at the step's start
+R_F = 1  # f(t, y)
+R_SCALE = 2  # atol + rtol |y| (the Newton iteration's norm)
+R_W = 3  # W = T^-1 Z, 3 rows
+R_Z = 6  # Z (the stage increments), 3 rows
+R_Z0 = 9  # the Newton iteration's first guess, 3 rows
+R_FS = 12  # f at the 3 stages, 3 rows
+R_Q = 15  # Q^T of the dense output over the last step, 3 rows
+R_YOLD = 18  # y at the last step's start (the dense output's y_old)
+R_ZE = 19  # Z^T E / h
+R_ERR = 20  # the error estimate
+R_SCALE2 = 21  # atol + rtol max(|y|, |y_new|) (the error's norm)
+R_ATOL = 22  # atol, broadcast
+R_FX = 23  # f(t, y + error) after a rejection
+ROWS = 24
+# slots of the scalar array s
+S_T = 0  # t at the step's start [the time unit of fun]
+S_H = 1  # the step tried (signed)
+S_RTOL = 2
+S_TOL = 3  # the Newton iteration's tolerance
+S_K = 4  # the current Newton iteration (0-based)
+S_NORM_OLD = 5  # the last iteration's |dW| (nan: none yet)
+S_RATE = 6  # the convergence rate (nan: none yet)
+S_CODE = 7  # the Newton iteration's outcome (CONTINUE, CONVERGED, FAILED, NOT_FINITE)
+S_NITER = 8  # its iterations
+S_T_OLD = 9  # the dense output's interval [t_old, t_old + h_dense]
+S_H_DENSE = 10
+SLOTS = 11
+# outcomes of a Newton iteration
+CONTINUE = 0
+CONVERGED = 1
+FAILED = 2
+NOT_FINITE = 3  # a linear system's right-hand side is not finite (scipy's lu_solve raises)
+NOT_FINITE_MESSAGE = "array must not contain infs or NaNs"  # scipy's (numpy's asarray_chkfinite)
+SFMIN = np.finfo(float).tiny  # LAPACK's safe minimum: below it a pivot divides instead of scaling
+
+
+# ----------------------------------------------------------------------------- compiled linear algebra
+@njit
+def lu_real(a: Array, piv: NDArray[np.int64]) -> int:
+    """LU factorisation with partial pivoting of the square ``a`` in place (L below the unit
+    diagonal, U on and above it), row interchanges in ``piv`` (row k swapped with piv[k]), in
+    LAPACK ``dgetf2``'s order. Returns 0, or 1 + the first column whose pivot is exactly zero
+    (LAPACK's ``info > 0``: the factorisation is complete, a solve divides by that zero)."""
+    n = a.shape[0]
+    info = 0
+    for k in range(n):
+        p = k
+        amax = abs(a[k, k])
+        for i in range(k + 1, n):
+            v = abs(a[i, k])
+            if v > amax:
+                amax, p = v, i
+        piv[k] = p
+        if a[p, k] != 0.0:
+            if p != k:
+                for j in range(n):
+                    a[k, j], a[p, j] = a[p, j], a[k, j]
+            d = a[k, k]
+            if abs(d) >= SFMIN:
+                r = 1.0 / d
+                for i in range(k + 1, n):
+                    a[i, k] *= r
+            else:
+                for i in range(k + 1, n):
+                    a[i, k] /= d
+        elif info == 0:
+            info = k + 1
+        for i in range(k + 1, n):
+            m = a[i, k]
+            if m != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= m * a[k, j]
+    return info
+
+
+@njit
+def lu_complex(a: NDArray[np.complex128], piv: NDArray[np.int64]) -> int:
+    """:func:`lu_real` for a complex ``a`` (LAPACK ``zgetf2``: the pivot maximises |re| + |im|)."""
+    n = a.shape[0]
+    info = 0
+    for k in range(n):
+        p = k
+        amax = abs(a[k, k].real) + abs(a[k, k].imag)
+        for i in range(k + 1, n):
+            v = abs(a[i, k].real) + abs(a[i, k].imag)
+            if v > amax:
+                amax, p = v, i
+        piv[k] = p
+        if a[p, k] != 0.0:
+            if p != k:
+                for j in range(n):
+                    a[k, j], a[p, j] = a[p, j], a[k, j]
+            d = a[k, k]
+            if abs(d) >= SFMIN:
+                r = 1.0 / d
+                for i in range(k + 1, n):
+                    a[i, k] *= r
+            else:
+                for i in range(k + 1, n):
+                    a[i, k] /= d
+        elif info == 0:
+            info = k + 1
+        for i in range(k + 1, n):
+            m = a[i, k]
+            if m != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= m * a[k, j]
+    return info
+
+
+@njit(inline=True)
+def lu_solve_real(a: Array, piv: NDArray[np.int64], b: Array) -> None:
+    """Solve (P L U) x = b in place from :func:`lu_real`'s factors."""
+    n = a.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(n):
+        acc = b[i]
+        for j in range(i):
+            acc -= a[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= a[i, j] * b[j]
+        b[i] = acc / a[i, i]
+
+
+@njit(inline=True)
+def lu_solve_complex(a: NDArray[np.complex128], piv: NDArray[np.int64], b: NDArray[np.complex128]) -> None:
+    """:func:`lu_solve_real` for :func:`lu_complex`'s factors."""
+    n = a.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(n):
+        acc = b[i]
+        for j in range(i):
+            acc -= a[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= a[i, j] * b[j]
+        b[i] = acc / a[i, i]
+
+
+@njit(inline=True)
+def _rms(x: Array, scale: Array, rows: int, n: int) -> float:
+    """scipy's norm(x / scale): sqrt(sum((x / scale)^2)) / sqrt(size), over ``rows`` rows of n."""
+    acc = 0.0
+    for i in range(rows):
+        for j in range(n):
+            v = x[i, j] / scale[j]
+            acc += v * v
+    return math.sqrt(acc) / (rows * n) ** 0.5
+
+
+# ----------------------------------------------------------------------------- compiled steps
+@njit
+def factorize(jac: Array, h: float, lur: Array, luc: NDArray[np.complex128], piv: NDArray[np.int64]) -> int:
+    """LU of MU_REAL / h I - J into ``lur`` and of MU_COMPLEX / h I - J into ``luc`` (pivots in
+    the rows 0 and 1 of ``piv``), formed as scipy's ``MU / h * I - J``. Returns -1 when a matrix
+    is not finite (scipy's lu_factor raises), else the first zero pivot's info of either (0: none)."""
+    n = jac.shape[0]
+    mr = MU_REAL / h
+    mc = complex(MU_COMPLEX_RE / h, MU_COMPLEX_IM / h)
+    for i in range(n):
+        for j in range(n):
+            eye = 1.0 if i == j else 0.0
+            lur[i, j] = mr * eye - jac[i, j]
+            luc[i, j] = mc * eye - jac[i, j]
+            if not (math.isfinite(lur[i, j]) and math.isfinite(luc[i, j].real) and math.isfinite(luc[i, j].imag)):
+                return -1
+    info_r = lu_real(lur, piv[0])
+    info_c = lu_complex(luc, piv[1])
+    return info_r if info_r else info_c
+
+
+@njit
+def newton_start(w: Array, s: Array, guess: int) -> Array:
+    """Start the collocation system's Newton iteration (scipy's solve_collocation_system) from
+    Z0: zero (``guess`` 0, the first step), the last step's collocation polynomial at
+    t + h C (1; also the step's norm scale atol + rtol |y|), or the stored Z0 again (2: a retry
+    with a fresh Jacobian). Returns the first stage states y + Z0 (3, n), a new array."""
+    n = w.shape[1]
+    t, h = s[S_T], s[S_H]
+    if guess == 0:
+        for i in range(3):
+            for j in range(n):
+                w[R_Z0 + i, j] = 0.0
+    elif guess == 1:
+        t_old, hd = s[S_T_OLD], s[S_H_DENSE]
+        for i in range(3):
+            x = (t + h * C[i] - t_old) / hd
+            p1 = x
+            p2 = p1 * x
+            p3 = p2 * x
+            for j in range(n):
+                yi = w[R_Q, j] * p1 + w[R_Q + 1, j] * p2 + w[R_Q + 2, j] * p3 + w[R_YOLD, j]
+                w[R_Z0 + i, j] = yi - w[R_Y, j]
+    if guess != 2:
+        rtol = s[S_RTOL]
+        for j in range(n):
+            w[R_SCALE, j] = w[R_ATOL, j] + abs(w[R_Y, j]) * rtol
+    stages = np.empty((3, n))
+    for i in range(3):
+        for j in range(n):
+            z0, z1, z2 = w[R_Z0, j], w[R_Z0 + 1, j], w[R_Z0 + 2, j]
+            w[R_W + i, j] = TI[i, 0] * z0 + TI[i, 1] * z1 + TI[i, 2] * z2
+            w[R_Z + i, j] = w[R_Z0 + i, j]
+            stages[i, j] = w[R_Y, j] + w[R_Z0 + i, j]
+    s[S_K] = 0.0
+    s[S_NORM_OLD] = np.nan
+    s[S_RATE] = np.nan
+    s[S_CODE] = CONTINUE
+    return stages
+
+
+@njit
+def newton_iteration(
+    w: Array, s: Array, lur: Array, luc: NDArray[np.complex128], piv: NDArray[np.int64], dw: Array
+) -> Array:
+    """One Newton iteration on the collocation system from the stage derivatives F (rows
+    R_FS): the real and complex solves for dW, its norm, the convergence-rate test (stop when the
+    rate is >= 1 or the predicted error after the remaining iterations exceeds the tolerance),
+    W += dW, Z = T W and the convergence test (rate / (1 - rate) |dW| < tol). Sets s[S_CODE],
+    s[S_NITER], s[S_RATE]; returns the next stage states y + Z (3, n), a new array, when the
+    iteration continues (else an empty one). ``dw``: scratch (3, n)."""
+    n = w.shape[1]
+    k = int(s[S_K])
+    for i in range(3):
+        for j in range(n):
+            if not math.isfinite(w[R_FS + i, j]):
+                s[S_CODE] = FAILED
+                s[S_NITER] = k + 1
+                return np.empty((0, n))
+    h = s[S_H]
+    mr = MU_REAL / h
+    mc = complex(MU_COMPLEX_RE / h, MU_COMPLEX_IM / h)
+    fr = dw[0]
+    fc = np.empty(n, dtype=np.complex128)
+    finite = True
+    for j in range(n):
+        f0, f1, f2 = w[R_FS, j], w[R_FS + 1, j], w[R_FS + 2, j]
+        fr[j] = (f0 * TI[0, 0] + f1 * TI[0, 1] + f2 * TI[0, 2]) - mr * w[R_W, j]
+        fcj = complex(f0 * TI[1, 0] + f1 * TI[1, 1] + f2 * TI[1, 2], f0 * TI[2, 0] + f1 * TI[2, 1] + f2 * TI[2, 2])
+        fc[j] = fcj - mc * complex(w[R_W + 1, j], w[R_W + 2, j])
+        if not (math.isfinite(fr[j]) and math.isfinite(fc[j].real) and math.isfinite(fc[j].imag)):
+            finite = False
+    if not finite:
+        s[S_CODE] = NOT_FINITE
+        s[S_NITER] = k + 1
+        return np.empty((0, n))
+    lu_solve_real(lur, piv[0], fr)
+    lu_solve_complex(luc, piv[1], fc)
+    for j in range(n):
+        dw[1, j] = fc[j].real
+        dw[2, j] = fc[j].imag
+    dw_norm = _rms(dw, w[R_SCALE], 3, n)
+    tol = s[S_TOL]
+    norm_old = s[S_NORM_OLD]
+    has_rate = k > 0  # scipy: dW_norm_old is not None
+    rate = dw_norm / norm_old if has_rate else np.nan
+    s[S_RATE] = rate
+    s[S_NITER] = k + 1
+    if has_rate and (rate >= 1.0 or math.pow(rate, float(NEWTON_MAXITER - k)) / (1.0 - rate) * dw_norm > tol):
+        s[S_CODE] = FAILED
+        return np.empty((0, n))
+    for i in range(3):
+        for j in range(n):
+            w[R_W + i, j] += dw[i, j]
+    for i in range(3):
+        for j in range(n):
+            w[R_Z + i, j] = T[i, 0] * w[R_W, j] + T[i, 1] * w[R_W + 1, j] + T[i, 2] * w[R_W + 2, j]
+    if dw_norm == 0.0 or (has_rate and rate / (1.0 - rate) * dw_norm < tol):
+        s[S_CODE] = CONVERGED
+        return np.empty((0, n))
+    s[S_NORM_OLD] = dw_norm
+    if k + 1 == NEWTON_MAXITER:
+        s[S_CODE] = FAILED
+        return np.empty((0, n))
+    s[S_K] = k + 1
+    stages = np.empty((3, n))
+    for i in range(3):
+        for j in range(n):
+            stages[i, j] = w[R_Y, j] + w[R_Z + i, j]
+    return stages
+
+
+@njit
+def error_estimate(w: Array, s: Array, lur: Array, piv: NDArray[np.int64]) -> float:
+    """The embedded error estimate of the converged step: error = (MU_REAL / h I - J)^-1
+    (f + Z^T E / h), its norm in atol + rtol max(|y|, |y_new|). -1 when f + Z^T E / h is not
+    finite (scipy's lu_solve raises)."""
+    n = w.shape[1]
+    h, rtol = s[S_H], s[S_RTOL]
+    err = w[R_ERR]
+    for j in range(n):
+        ze = (w[R_Z, j] * E[0] + w[R_Z + 1, j] * E[1] + w[R_Z + 2, j] * E[2]) / h
+        w[R_ZE, j] = ze
+        err[j] = w[R_F, j] + ze
+        if not math.isfinite(err[j]):
+            return -1.0
+        y_new = w[R_Y, j] + w[R_Z + 2, j]
+        w[R_SCALE2, j] = w[R_ATOL, j] + max(abs(w[R_Y, j]), abs(y_new)) * rtol
+    lu_solve_real(lur, piv[0], err)
+    return _rms(w[R_ERR : R_ERR + 1], w[R_SCALE2], 1, n)
+
+
+@njit
+def error_again(w: Array, lur: Array, piv: NDArray[np.int64]) -> float:
+    """After a rejected step whose error is still > 1: the error estimate again from
+    f(t, y + error) (row R_FX), (MU_REAL / h I - J)^-1 (f(t, y + error) + Z^T E / h), its norm.
+    -1 when that right-hand side is not finite."""
+    n = w.shape[1]
+    err = w[R_ERR]
+    for j in range(n):
+        err[j] = w[R_FX, j] + w[R_ZE, j]
+        if not math.isfinite(err[j]):
+            return -1.0
+    lu_solve_real(lur, piv[0], err)
+    return _rms(w[R_ERR : R_ERR + 1], w[R_SCALE2], 1, n)
+
+
+@njit
+def accept(w: Array, s: Array, t_new: float) -> Array:
+    """Accept the step: y_old = y, y = y + Z[2], the dense output Q = Z^T P over [t, t_new].
+    Returns y_new, a new array."""
+    n = w.shape[1]
+    y_new = np.empty(n)
+    for j in range(n):
+        z0, z1, z2 = w[R_Z, j], w[R_Z + 1, j], w[R_Z + 2, j]
+        for m in range(3):
+            w[R_Q + m, j] = z0 * P[0, m] + z1 * P[1, m] + z2 * P[2, m]
+        w[R_YOLD, j] = w[R_Y, j]
+        y_new[j] = w[R_Y, j] + z2
+        w[R_Y, j] = y_new[j]
+    t = s[S_T]
+    s[S_T_OLD] = t
+    s[S_H_DENSE] = t_new - t
+    return y_new
+
+
+@njit
+def dense_values(q: Array, y_old: Array, t_old: float, h: float, t: Array) -> Array:
+    """y(t) = y_old + Q (x, x^2, x^3), x = (t - t_old) / h, at the times ``t`` (m,): (n, m)."""
+    n, m = y_old.shape[0], t.shape[0]
+    out = np.empty((n, m))
+    for k in range(m):
+        x = (t[k] - t_old) / h
+        p1 = x
+        p2 = p1 * x
+        p3 = p2 * x
+        for j in range(n):
+            out[j, k] = q[j, 0] * p1 + q[j, 1] * p2 + q[j, 2] * p3 + y_old[j]
+    return out
+
+
+def predict_factor(h_abs: float, h_abs_old: float | None, error_norm: float, error_norm_old: float | None) -> float:
+    """The step-size factor (Hairer & Wanner Sec. IV.8, eq. 8.25: Gustafsson's predictive
+    controller when the previous step's size and error are known, else the classical one),
+    scipy's predict_factor on Python floats (error_norm = 0 gives inf, as numpy's)."""
+    if error_norm_old is None or h_abs_old is None or error_norm == 0:
+        multiplier = 1.0
+    else:
+        multiplier = h_abs / h_abs_old * (error_norm_old / error_norm) ** 0.25
+    return min(1.0, multiplier) * (math.inf if error_norm == 0 else error_norm**-0.25)
+
+
+class CompiledRadauDenseOutput(DenseOutput):
+    """The cubic collocation polynomial over one step (scipy's RadauDenseOutput), compiled."""
+
+    def __init__(self, t_old: float, t: float, y_old: Array, Q: Array) -> None:
+        super().__init__(t_old, t)
+        self.h = t - t_old
+        self.Q = Q
+        self.order = Q.shape[1] - 1
+        self.y_old = y_old
+
+    def _call_impl(self, t: Array) -> Array:
+        if t.ndim == 0:
+            return dense_values(self.Q, self.y_old, self.t_old, self.h, np.array([t], dtype=float))[:, 0]
+        return dense_values(self.Q, self.y_old, self.t_old, self.h, np.ascontiguousarray(t, dtype=float))
+
+
+class CompiledRadau(OdeSolver):
+    """Implicit Runge-Kutta method of the Radau IIA family of order 5: scipy's ``Radau``
+    (same parameters, attributes, results to rounding) with its own algebra compiled.
+
+    Use it as ``solve_ivp(fun, t_span, y0, method=CompiledRadau, jac=...)`` or directly:
+    ``CompiledRadau(fun, t0, y0, t_bound, rtol=, atol=, jac=, first_step=)`` then ``step()``,
+    ``dense_output()``, ``t``, ``y``, ``status``, ``nfev``, ``njev``, ``nlu``, ``step_size``,
+    ``h_abs`` (the next step's size).
+
+    Parameters are scipy's Radau's: ``fun(t, y)`` -> (n,); ``jac``: a callable ``jac(t, y)``
+    -> (n, n), a constant (n, n) array, or None (scipy's finite differences,
+    ``scipy.integrate._ivp.common.num_jac``, as scipy's Radau does); ``first_step`` (None:
+    scipy's select_initial_step), ``max_step``, ``rtol``, ``atol`` (scalar or (n,)),
+    ``vectorized``.
+
+    Raises:
+        ValueError: scipy's errors for bad input (y0 not 1-D, complex or not finite, atol's
+            shape or sign, first_step or max_step not > 0, jac's shape), and scipy's
+            "array must not contain infs or NaNs" where scipy's LU raises it.
+        ParameterError: a sparse ``jac`` or a ``jac_sparsity`` (use scipy's Radau).
+    """
+
+    def __init__(
+        self,
+        fun: Callable[[float, Array], Any],
+        t0: float,
+        y0: Any,
+        t_bound: float,
+        max_step: float = np.inf,
+        rtol: float = 1e-3,
+        atol: float | Array = 1e-6,
+        jac: Callable[[float, Array], Any] | Array | None = None,
+        jac_sparsity: Any = None,
+        vectorized: bool = False,
+        first_step: float | None = None,
+        **extraneous: Any,
+    ) -> None:
+        warn_extraneous(extraneous)
+        super().__init__(fun, t0, y0, t_bound, vectorized)
+        if jac_sparsity is not None or issparse(jac):
+            what = "jac_sparsity" if jac_sparsity is not None else "jac"
+            raise ParameterError(
+                f"CompiledRadau takes a dense Jacobian only, got a sparse {what}: use scipy's Radau "
+                "(method='Radau') for sparse Jacobians",
+                name=what,
+            )
+        self.y_old: Array | None = None
+        self.max_step = validate_max_step(max_step)
+        self.rtol, self.atol = validate_tol(rtol, atol, self.n)
+        self.f = self.fun(self.t, self.y)
+        if first_step is None:
+            self.h_abs = select_initial_step(
+                self.fun, self.t, self.y, t_bound, max_step, self.f, self.direction, 3, self.rtol, self.atol
+            )
+        else:
+            self.h_abs = validate_first_step(first_step, t0, t_bound)
+        self.h_abs_old: float | None = None
+        self.error_norm_old: float | None = None
+        self.newton_tol = max(10 * EPS / rtol, min(0.03, rtol**0.5))
+        n = self.n
+        self.w = np.zeros((ROWS, n))
+        self.w[R_Y] = self.y
+        self.w[R_F] = self.f
+        self.w[R_ATOL] = self.atol
+        self.s = np.zeros(SLOTS)
+        self.s[S_RTOL] = float(self.rtol)
+        self.s[S_TOL] = self.newton_tol
+        self.dw = np.empty((3, n))
+        self.lur = np.empty((n, n))
+        self.luc = np.empty((n, n), dtype=np.complex128)
+        self.piv = np.zeros((2, n), dtype=np.int64)
+        self.stage_f = self.w[R_FS : R_FS + 3]
+        self.jac_factor: Array | None = None
+        self.jac, self.J = self.validate_jac(jac)
+        self.current_jac = True
+        self.lu_valid = False
+        self.has_dense = False
+
+    def validate_jac(self, jac: Any) -> tuple[Callable[[float, Array, Array | None], Array] | None, Array]:
+        """(the Jacobian's callable jac(t, y, f) or None when constant, J at (t0, y0)), as scipy's
+        Radau._validate_jac for dense Jacobians; J contiguous float64 (n, n)."""
+        t0, y0, n = self.t, self.y, self.n
+
+        def checked(J: Any) -> Array:
+            J = np.ascontiguousarray(J, dtype=float)
+            if J.shape != (n, n):
+                raise ValueError(f"`jac` is expected to have shape {(n, n)}, but actually has {J.shape}.")
+            return J
+
+        if jac is None:
+
+            def jac_wrapped(t: float, y: Array, f: Array | None) -> Array:
+                self.njev += 1
+                J, self.jac_factor = num_jac(self.fun_vectorized, t, y, f, self.atol, self.jac_factor, None)
+                return np.ascontiguousarray(J, dtype=float)
+
+            return jac_wrapped, jac_wrapped(t0, y0, self.f)
+        if callable(jac):
+            J0 = jac(t0, y0)
+            self.njev = 1
+            if issparse(J0):
+                raise ParameterError(
+                    "CompiledRadau takes a dense Jacobian only, got a sparse one from jac: use scipy's Radau "
+                    "(method='Radau') for sparse Jacobians",
+                    name="jac",
+                )
+
+            def jac_called(t: float, y: Array, _: Array | None = None) -> Array:
+                self.njev += 1
+                return checked(jac(t, y))
+
+            return jac_called, checked(J0)
+        return None, checked(jac)
+
+    def factor(self, h: float) -> None:
+        """LU of MU_REAL / h I - J and MU_COMPLEX / h I - J (two LU, as scipy counts them)."""
+        self.nlu += 2
+        info = factorize(self.J, h, self.lur, self.luc, self.piv)
+        if info < 0:
+            raise ValueError(NOT_FINITE_MESSAGE)
+        if info > 0:
+            warnings.warn(f"Diagonal number {info} is exactly zero. Singular matrix.", LinAlgWarning, stacklevel=3)
+        self.lu_valid = True
+
+    def newton(self, t: float, h: float, guess: int) -> bool:
+        """Solve the collocation system from Z0 (``guess``: see :func:`newton_start`); True when
+        the iteration converged (Z in the work array)."""
+        w, s, fun, F = self.w, self.s, self.fun, self.stage_f
+        lur, luc, piv, dw = self.lur, self.luc, self.piv, self.dw
+        t0, t1, t2 = t + h * C[0], t + h * C[1], t + h * C[2]
+        stages = newton_start(w, s, guess)
+        while True:
+            F[0] = fun(t0, stages[0])
+            F[1] = fun(t1, stages[1])
+            F[2] = fun(t2, stages[2])
+            stages = newton_iteration(w, s, lur, luc, piv, dw)
+            code = s[S_CODE]
+            if code != CONTINUE:
+                if code == NOT_FINITE:
+                    raise ValueError(NOT_FINITE_MESSAGE)
+                return bool(code == CONVERGED)
+
+    def _step_impl(self) -> tuple[bool, str | None]:
+        t = self.t
+        w, s = self.w, self.s
+        max_step = self.max_step
+        min_step = 10 * abs(math.nextafter(t, self.direction * math.inf) - t)
+        if self.h_abs > max_step:
+            h_abs, h_abs_old, error_norm_old = max_step, None, None
+        elif self.h_abs < min_step:
+            h_abs, h_abs_old, error_norm_old = min_step, None, None
+        else:
+            h_abs, h_abs_old, error_norm_old = self.h_abs, self.h_abs_old, self.error_norm_old
+        current_jac = self.current_jac
+        jac = self.jac
+        rejected = False
+        step_accepted = False
+        s[S_T] = t
+        while not step_accepted:
+            if h_abs < min_step:
+                return False, self.TOO_SMALL_STEP
+            h = h_abs * self.direction
+            t_new = t + h
+            if self.direction * (t_new - self.t_bound) > 0:
+                t_new = self.t_bound
+            h = t_new - t
+            h_abs = abs(h)
+            s[S_H] = h
+            guess = 1 if self.has_dense else 0
+            converged = False
+            while not converged:
+                if not self.lu_valid:
+                    self.factor(h)
+                converged = self.newton(t, h, guess)
+                guess = 2
+                if not converged:
+                    if current_jac:
+                        break
+                    self.J = jac(t, self.y, self.f)  # type: ignore[misc]
+                    current_jac = True
+                    self.lu_valid = False
+            if not converged:
+                h_abs *= 0.5
+                self.lu_valid = False
+                continue
+            n_iter = int(s[S_NITER])
+            error_norm = error_estimate(w, s, self.lur, self.piv)
+            if error_norm < 0:
+                raise ValueError(NOT_FINITE_MESSAGE)
+            safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+            if rejected and error_norm > 1:
+                w[R_FX] = self.fun(t, w[R_Y] + w[R_ERR])
+                error_norm = error_again(w, self.lur, self.piv)
+                if error_norm < 0:
+                    raise ValueError(NOT_FINITE_MESSAGE)
+            if error_norm > 1:
+                factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old)
+                h_abs *= max(MIN_FACTOR, safety * factor)
+                self.lu_valid = False
+                rejected = True
+            else:
+                step_accepted = True
+        rate = s[S_RATE]
+        recompute_jac = jac is not None and n_iter > 2 and rate > 1e-3
+        factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old)
+        factor = min(MAX_FACTOR, safety * factor)
+        if not recompute_jac and factor < 1.2:
+            factor = 1
+        else:
+            self.lu_valid = False
+        y_new = accept(w, s, t_new)
+        f_new = self.fun(t_new, y_new)
+        w[R_F] = f_new
+        if recompute_jac:
+            self.J = jac(t_new, y_new, f_new)  # type: ignore[misc]
+            current_jac = True
+        elif jac is not None:
+            current_jac = False
+        self.h_abs_old = self.h_abs
+        self.error_norm_old = error_norm
+        self.h_abs = h_abs * factor
+        self.y_old = self.y
+        self.t = t_new
+        self.y = y_new
+        self.f = f_new
+        self.current_jac = current_jac
+        self.t_old = t
+        self.has_dense = True
+        return True, None
+
+    @property
+    def Z(self) -> Array:
+        """The last step's stage increments Z (3, n) (a copy)."""
+        return self.w[R_Z : R_Z + 3].copy()
+
+    def _dense_output_impl(self) -> CompiledRadauDenseOutput:
+        q = np.ascontiguousarray(self.w[R_Q : R_Q + 3].T)
+        return CompiledRadauDenseOutput(self.t_old, self.t, self.y_old, q)  # type: ignore[arg-type]
