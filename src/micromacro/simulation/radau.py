@@ -84,8 +84,10 @@ NEWTON_MAXITER = 6  # Newton iterations per attempt
 MIN_FACTOR = 0.2  # the smallest step decrease
 MAX_FACTOR = 10.0  # the largest step increase
 
+C_NODES = tuple(float(c) for c in C)  # the nodes as Python floats (the stage times t + h C, in Python)
+
 # ----------------------------------------------------------------------------- the solver's state
-# rows of the work array w (rows x n)
+# rows of the work array w ((ROWS + n) x n): vectors of length n, then the real LU's pivots and factors
 R_Y = 0  # y at the step's start
 R_F = 1  # f(t, y)
 R_SCALE = 2  # atol + rtol |y| (the Newton iteration's norm)
@@ -100,7 +102,10 @@ R_ERR = 20  # the error estimate
 R_SCALE2 = 21  # atol + rtol max(|y|, |y_new|) (the error's norm)
 R_ATOL = 22  # atol, broadcast
 R_FX = 23  # f(t, y + error) after a rejection
-ROWS = 24
+R_DW = 24  # the Newton increment dW, 3 rows
+R_PIV = 27  # the real LU's pivots, then the complex LU's (as floats)
+R_LU = 29  # the real LU, n rows (the complex LU: the rows 0 .. n-1 of the complex array cw, row n scratch)
+ROWS = 29
 # slots of the scalar array s
 S_T = 0  # t at the step's start [the time unit of fun]
 S_H = 1  # the step tried (signed)
@@ -109,27 +114,29 @@ S_TOL = 3  # the Newton iteration's tolerance
 S_K = 4  # the current Newton iteration (0-based)
 S_NORM_OLD = 5  # the last iteration's |dW| (nan: none yet)
 S_RATE = 6  # the convergence rate (nan: none yet)
-S_CODE = 7  # the Newton iteration's outcome (CONTINUE, CONVERGED, FAILED, NOT_FINITE)
-S_NITER = 8  # its iterations
+S_NITER = 7  # the iterations of the last Newton solve
+S_ERROR = 8  # the error estimate's norm of the converged step
 S_T_OLD = 9  # the dense output's interval [t_old, t_old + h_dense]
 S_H_DENSE = 10
 SLOTS = 11
 # outcomes of a Newton iteration
-CONTINUE = 0
-CONVERGED = 1
-FAILED = 2
-NOT_FINITE = 3  # a linear system's right-hand side is not finite (scipy's lu_solve raises)
+CONTINUE = 0  # the next stage states are filled in
+FAILED = 1  # diverging, too slow, a non-finite stage derivative, or out of iterations
+CONVERGED = 2  # converged, the error estimate's norm > 1 (s[S_ERROR])
+ACCEPTED = 3  # converged with the error's norm <= 1: the step is taken (y_new in the stage array's row 3)
+NOT_FINITE = 4  # a linear system's right-hand side is not finite (scipy's lu_solve raises)
 NOT_FINITE_MESSAGE = "array must not contain infs or NaNs"  # scipy's (numpy's asarray_chkfinite)
 SFMIN = np.finfo(float).tiny  # LAPACK's safe minimum: below it a pivot divides instead of scaling
 
 
 # ----------------------------------------------------------------------------- compiled linear algebra
 @njit
-def lu_real(a: Array, piv: NDArray[np.int64]) -> int:
+def lu_real(a: Array, piv: Array) -> int:
     """LU factorisation with partial pivoting of the square ``a`` in place (L below the unit
-    diagonal, U on and above it), row interchanges in ``piv`` (row k swapped with piv[k]), in
-    LAPACK ``dgetf2``'s order. Returns 0, or 1 + the first column whose pivot is exactly zero
-    (LAPACK's ``info > 0``: the factorisation is complete, a solve divides by that zero)."""
+    diagonal, U on and above it) in LAPACK ``dgetf2``'s order; the row interchanges in ``piv``
+    (n,) as floats (row k swapped with row piv[k]). Returns 0, or 1 + the first column whose
+    pivot is exactly zero (LAPACK's ``info > 0``: the factors are complete, a solve divides by
+    that zero)."""
     n = a.shape[0]
     info = 0
     for k in range(n):
@@ -163,7 +170,7 @@ def lu_real(a: Array, piv: NDArray[np.int64]) -> int:
 
 
 @njit
-def lu_complex(a: NDArray[np.complex128], piv: NDArray[np.int64]) -> int:
+def lu_complex(a: NDArray[np.complex128], piv: Array) -> int:
     """:func:`lu_real` for a complex ``a`` (LAPACK ``zgetf2``: the pivot maximises |re| + |im|)."""
     n = a.shape[0]
     info = 0
@@ -197,12 +204,12 @@ def lu_complex(a: NDArray[np.complex128], piv: NDArray[np.int64]) -> int:
     return info
 
 
-@njit(inline=True)
-def lu_solve_real(a: Array, piv: NDArray[np.int64], b: Array) -> None:
-    """Solve (P L U) x = b in place from :func:`lu_real`'s factors."""
+@njit
+def lu_solve_real(a: Array, piv: Array, b: Array) -> None:
+    """Solve (P L U) x = b in place from :func:`lu_real`'s factors and pivots."""
     n = a.shape[0]
     for k in range(n):
-        p = piv[k]
+        p = int(piv[k])
         if p != k:
             b[k], b[p] = b[p], b[k]
     for i in range(n):
@@ -217,12 +224,12 @@ def lu_solve_real(a: Array, piv: NDArray[np.int64], b: Array) -> None:
         b[i] = acc / a[i, i]
 
 
-@njit(inline=True)
-def lu_solve_complex(a: NDArray[np.complex128], piv: NDArray[np.int64], b: NDArray[np.complex128]) -> None:
+@njit
+def lu_solve_complex(a: NDArray[np.complex128], piv: Array, b: NDArray[np.complex128]) -> None:
     """:func:`lu_solve_real` for :func:`lu_complex`'s factors."""
     n = a.shape[0]
     for k in range(n):
-        p = piv[k]
+        p = int(piv[k])
         if p != k:
             b[k], b[p] = b[p], b[k]
     for i in range(n):
@@ -237,9 +244,11 @@ def lu_solve_complex(a: NDArray[np.complex128], piv: NDArray[np.int64], b: NDArr
         b[i] = acc / a[i, i]
 
 
-@njit(inline=True)
-def _rms(x: Array, scale: Array, rows: int, n: int) -> float:
-    """scipy's norm(x / scale): sqrt(sum((x / scale)^2)) / sqrt(size), over ``rows`` rows of n."""
+@njit
+def rms_norm(x: Array, scale: Array) -> float:
+    """scipy's norm(x / scale) for x (rows, n), scale (n,): sqrt(sum((x / scale)^2) / size)
+    (as sqrt(sum) / sqrt(size))."""
+    rows, n = x.shape
     acc = 0.0
     for i in range(rows):
         for j in range(n):
@@ -250,11 +259,14 @@ def _rms(x: Array, scale: Array, rows: int, n: int) -> float:
 
 # ----------------------------------------------------------------------------- compiled steps
 @njit
-def factorize(jac: Array, h: float, lur: Array, luc: NDArray[np.complex128], piv: NDArray[np.int64]) -> int:
-    """LU of MU_REAL / h I - J into ``lur`` and of MU_COMPLEX / h I - J into ``luc`` (pivots in
-    the rows 0 and 1 of ``piv``), formed as scipy's ``MU / h * I - J``. Returns -1 when a matrix
-    is not finite (scipy's lu_factor raises), else the first zero pivot's info of either (0: none)."""
+def factorize(jac: Array, h: float, w: Array, cw: NDArray[np.complex128]) -> int:
+    """LU of MU_REAL / h I - J (w's rows R_LU ..., pivots in row R_PIV) and of MU_COMPLEX / h I - J
+    (cw's rows 0 .. n-1, pivots in w's row R_PIV + 1), formed as scipy's ``MU / h * I - J``.
+    Returns -1 when a matrix is not finite (scipy's lu_factor raises), else the first zero
+    pivot's info of either (0: none)."""
     n = jac.shape[0]
+    lur = w[R_LU : R_LU + n]
+    luc = cw[:n]
     mr = MU_REAL / h
     mc = complex(MU_COMPLEX_RE / h, MU_COMPLEX_IM / h)
     for i in range(n):
@@ -264,17 +276,18 @@ def factorize(jac: Array, h: float, lur: Array, luc: NDArray[np.complex128], piv
             luc[i, j] = mc * eye - jac[i, j]
             if not (math.isfinite(lur[i, j]) and math.isfinite(luc[i, j].real) and math.isfinite(luc[i, j].imag)):
                 return -1
-    info_r = lu_real(lur, piv[0])
-    info_c = lu_complex(luc, piv[1])
+    info_r = lu_real(lur, w[R_PIV])
+    info_c = lu_complex(luc, w[R_PIV + 1])
     return info_r if info_r else info_c
 
 
 @njit
-def newton_start(w: Array, s: Array, guess: int) -> Array:
-    """Start the collocation system's Newton iteration (scipy's solve_collocation_system) from
-    Z0: zero (``guess`` 0, the first step), the last step's collocation polynomial at
-    t + h C (1; also the step's norm scale atol + rtol |y|), or the stored Z0 again (2: a retry
-    with a fresh Jacobian). Returns the first stage states y + Z0 (3, n), a new array."""
+def newton_start(w: Array, s: Array, stages: Array, guess: int) -> None:
+    """Start the collocation system's Newton iteration (scipy's solve_collocation_system) at
+    (t, h) = s[S_T], s[S_H] from Z0: zero (``guess`` 0, the first step), the last step's
+    collocation polynomial at t + h C (1), or the stored Z0 again (2: a retry with a fresh
+    Jacobian); with guess 0 or 1 also the norm's scale atol + rtol |y|. Writes the first stage
+    states y + Z0 into ``stages`` rows 0-2 and W = T^-1 Z0."""
     n = w.shape[1]
     t, h = s[S_T], s[S_H]
     if guess == 0:
@@ -295,96 +308,22 @@ def newton_start(w: Array, s: Array, guess: int) -> Array:
         rtol = s[S_RTOL]
         for j in range(n):
             w[R_SCALE, j] = w[R_ATOL, j] + abs(w[R_Y, j]) * rtol
-    stages = np.empty((3, n))
-    for i in range(3):
-        for j in range(n):
-            z0, z1, z2 = w[R_Z0, j], w[R_Z0 + 1, j], w[R_Z0 + 2, j]
+    for j in range(n):
+        z0, z1, z2 = w[R_Z0, j], w[R_Z0 + 1, j], w[R_Z0 + 2, j]
+        for i in range(3):
             w[R_W + i, j] = TI[i, 0] * z0 + TI[i, 1] * z1 + TI[i, 2] * z2
             w[R_Z + i, j] = w[R_Z0 + i, j]
             stages[i, j] = w[R_Y, j] + w[R_Z0 + i, j]
     s[S_K] = 0.0
     s[S_NORM_OLD] = np.nan
     s[S_RATE] = np.nan
-    s[S_CODE] = CONTINUE
-    return stages
 
 
 @njit
-def newton_iteration(
-    w: Array, s: Array, lur: Array, luc: NDArray[np.complex128], piv: NDArray[np.int64], dw: Array
-) -> Array:
-    """One Newton iteration on the collocation system from the stage derivatives F (rows
-    R_FS): the real and complex solves for dW, its norm, the convergence-rate test (stop when the
-    rate is >= 1 or the predicted error after the remaining iterations exceeds the tolerance),
-    W += dW, Z = T W and the convergence test (rate / (1 - rate) |dW| < tol). Sets s[S_CODE],
-    s[S_NITER], s[S_RATE]; returns the next stage states y + Z (3, n), a new array, when the
-    iteration continues (else an empty one). ``dw``: scratch (3, n)."""
-    n = w.shape[1]
-    k = int(s[S_K])
-    for i in range(3):
-        for j in range(n):
-            if not math.isfinite(w[R_FS + i, j]):
-                s[S_CODE] = FAILED
-                s[S_NITER] = k + 1
-                return np.empty((0, n))
-    h = s[S_H]
-    mr = MU_REAL / h
-    mc = complex(MU_COMPLEX_RE / h, MU_COMPLEX_IM / h)
-    fr = dw[0]
-    fc = np.empty(n, dtype=np.complex128)
-    finite = True
-    for j in range(n):
-        f0, f1, f2 = w[R_FS, j], w[R_FS + 1, j], w[R_FS + 2, j]
-        fr[j] = (f0 * TI[0, 0] + f1 * TI[0, 1] + f2 * TI[0, 2]) - mr * w[R_W, j]
-        fcj = complex(f0 * TI[1, 0] + f1 * TI[1, 1] + f2 * TI[1, 2], f0 * TI[2, 0] + f1 * TI[2, 1] + f2 * TI[2, 2])
-        fc[j] = fcj - mc * complex(w[R_W + 1, j], w[R_W + 2, j])
-        if not (math.isfinite(fr[j]) and math.isfinite(fc[j].real) and math.isfinite(fc[j].imag)):
-            finite = False
-    if not finite:
-        s[S_CODE] = NOT_FINITE
-        s[S_NITER] = k + 1
-        return np.empty((0, n))
-    lu_solve_real(lur, piv[0], fr)
-    lu_solve_complex(luc, piv[1], fc)
-    for j in range(n):
-        dw[1, j] = fc[j].real
-        dw[2, j] = fc[j].imag
-    dw_norm = _rms(dw, w[R_SCALE], 3, n)
-    tol = s[S_TOL]
-    norm_old = s[S_NORM_OLD]
-    has_rate = k > 0  # scipy: dW_norm_old is not None
-    rate = dw_norm / norm_old if has_rate else np.nan
-    s[S_RATE] = rate
-    s[S_NITER] = k + 1
-    if has_rate and (rate >= 1.0 or math.pow(rate, float(NEWTON_MAXITER - k)) / (1.0 - rate) * dw_norm > tol):
-        s[S_CODE] = FAILED
-        return np.empty((0, n))
-    for i in range(3):
-        for j in range(n):
-            w[R_W + i, j] += dw[i, j]
-    for i in range(3):
-        for j in range(n):
-            w[R_Z + i, j] = T[i, 0] * w[R_W, j] + T[i, 1] * w[R_W + 1, j] + T[i, 2] * w[R_W + 2, j]
-    if dw_norm == 0.0 or (has_rate and rate / (1.0 - rate) * dw_norm < tol):
-        s[S_CODE] = CONVERGED
-        return np.empty((0, n))
-    s[S_NORM_OLD] = dw_norm
-    if k + 1 == NEWTON_MAXITER:
-        s[S_CODE] = FAILED
-        return np.empty((0, n))
-    s[S_K] = k + 1
-    stages = np.empty((3, n))
-    for i in range(3):
-        for j in range(n):
-            stages[i, j] = w[R_Y, j] + w[R_Z + i, j]
-    return stages
-
-
-@njit
-def error_estimate(w: Array, s: Array, lur: Array, piv: NDArray[np.int64]) -> float:
+def error_estimate(w: Array, s: Array) -> float:
     """The embedded error estimate of the converged step: error = (MU_REAL / h I - J)^-1
-    (f + Z^T E / h), its norm in atol + rtol max(|y|, |y_new|). -1 when f + Z^T E / h is not
-    finite (scipy's lu_solve raises)."""
+    (f + Z^T E / h) (row R_ERR), its norm in atol + rtol max(|y|, |y_new|). -1 when
+    f + Z^T E / h is not finite (scipy's lu_solve raises)."""
     n = w.shape[1]
     h, rtol = s[S_H], s[S_RTOL]
     err = w[R_ERR]
@@ -396,14 +335,14 @@ def error_estimate(w: Array, s: Array, lur: Array, piv: NDArray[np.int64]) -> fl
             return -1.0
         y_new = w[R_Y, j] + w[R_Z + 2, j]
         w[R_SCALE2, j] = w[R_ATOL, j] + max(abs(w[R_Y, j]), abs(y_new)) * rtol
-    lu_solve_real(lur, piv[0], err)
-    return _rms(w[R_ERR : R_ERR + 1], w[R_SCALE2], 1, n)
+    lu_solve_real(w[R_LU : R_LU + n], w[R_PIV], err)
+    return rms_norm(w[R_ERR : R_ERR + 1], w[R_SCALE2])
 
 
 @njit
-def error_again(w: Array, lur: Array, piv: NDArray[np.int64]) -> float:
+def error_again(w: Array) -> float:
     """After a rejected step whose error is still > 1: the error estimate again from
-    f(t, y + error) (row R_FX), (MU_REAL / h I - J)^-1 (f(t, y + error) + Z^T E / h), its norm.
+    f(t, y + error) (row R_FX): (MU_REAL / h I - J)^-1 (f(t, y + error) + Z^T E / h), its norm.
     -1 when that right-hand side is not finite."""
     n = w.shape[1]
     err = w[R_ERR]
@@ -411,16 +350,15 @@ def error_again(w: Array, lur: Array, piv: NDArray[np.int64]) -> float:
         err[j] = w[R_FX, j] + w[R_ZE, j]
         if not math.isfinite(err[j]):
             return -1.0
-    lu_solve_real(lur, piv[0], err)
-    return _rms(w[R_ERR : R_ERR + 1], w[R_SCALE2], 1, n)
+    lu_solve_real(w[R_LU : R_LU + n], w[R_PIV], err)
+    return rms_norm(w[R_ERR : R_ERR + 1], w[R_SCALE2])
 
 
 @njit
-def accept(w: Array, s: Array, t_new: float) -> Array:
-    """Accept the step: y_old = y, y = y + Z[2], the dense output Q = Z^T P over [t, t_new].
-    Returns y_new, a new array."""
+def accept(w: Array, s: Array, y_new: Array) -> None:
+    """Take the step: y_old = y, y = y_new = y + Z[2] (also into ``y_new``), the dense output
+    Q = Z^T P over [t, t + h]."""
     n = w.shape[1]
-    y_new = np.empty(n)
     for j in range(n):
         z0, z1, z2 = w[R_Z, j], w[R_Z + 1, j], w[R_Z + 2, j]
         for m in range(3):
@@ -428,10 +366,80 @@ def accept(w: Array, s: Array, t_new: float) -> Array:
         w[R_YOLD, j] = w[R_Y, j]
         y_new[j] = w[R_Y, j] + z2
         w[R_Y, j] = y_new[j]
-    t = s[S_T]
-    s[S_T_OLD] = t
-    s[S_H_DENSE] = t_new - t
-    return y_new
+    s[S_T_OLD] = s[S_T]
+    s[S_H_DENSE] = s[S_H]  # t_new - t
+
+
+@njit
+def newton_iteration(w: Array, s: Array, cw: NDArray[np.complex128], stages: Array) -> int:
+    """One Newton iteration on the collocation system from the stage derivatives F (rows R_FS):
+    the real and complex solves for dW, its norm, the rate test (stop when the rate is >= 1 or
+    the predicted error after the remaining iterations exceeds the tolerance), W += dW,
+    Z = T W, the convergence test (rate / (1 - rate) |dW| < tol). Sets s[S_NITER] and s[S_RATE].
+
+    Returns CONTINUE with the next stage states y + Z in ``stages`` rows 0-2, FAILED or
+    NOT_FINITE; once converged, the error estimate (:func:`error_estimate`, its norm in
+    s[S_ERROR]) and, when its norm is <= 1 (the step is taken whatever came before), the step
+    (:func:`accept`, y_new into ``stages`` row 3): ACCEPTED, else CONVERGED."""
+    n = w.shape[1]
+    k = int(s[S_K])
+    s[S_NITER] = k + 1
+    for i in range(3):
+        for j in range(n):
+            if not math.isfinite(w[R_FS + i, j]):
+                return FAILED
+    h = s[S_H]
+    mr = MU_REAL / h
+    mc = complex(MU_COMPLEX_RE / h, MU_COMPLEX_IM / h)
+    fr = w[R_DW]
+    fc = cw[n]
+    finite = True
+    for j in range(n):
+        f0, f1, f2 = w[R_FS, j], w[R_FS + 1, j], w[R_FS + 2, j]
+        fr[j] = (f0 * TI[0, 0] + f1 * TI[0, 1] + f2 * TI[0, 2]) - mr * w[R_W, j]
+        fcj = complex(f0 * TI[1, 0] + f1 * TI[1, 1] + f2 * TI[1, 2], f0 * TI[2, 0] + f1 * TI[2, 1] + f2 * TI[2, 2])
+        fc[j] = fcj - mc * complex(w[R_W + 1, j], w[R_W + 2, j])
+        if not (math.isfinite(fr[j]) and math.isfinite(fc[j].real) and math.isfinite(fc[j].imag)):
+            finite = False
+    if not finite:
+        return NOT_FINITE
+    lu_solve_real(w[R_LU : R_LU + n], w[R_PIV], fr)
+    lu_solve_complex(cw[:n], w[R_PIV + 1], fc)
+    for j in range(n):
+        w[R_DW + 1, j] = fc[j].real
+        w[R_DW + 2, j] = fc[j].imag
+    dw_norm = rms_norm(w[R_DW : R_DW + 3], w[R_SCALE])
+    tol = s[S_TOL]
+    has_rate = k > 0  # scipy: dW_norm_old is not None
+    rate = dw_norm / s[S_NORM_OLD] if has_rate else np.nan
+    if has_rate:
+        s[S_RATE] = rate
+        if rate >= 1.0 or math.pow(rate, float(NEWTON_MAXITER - k)) / (1.0 - rate) * dw_norm > tol:
+            return FAILED
+    for j in range(n):
+        w0 = w[R_W, j] + w[R_DW, j]
+        w1 = w[R_W + 1, j] + w[R_DW + 1, j]
+        w2 = w[R_W + 2, j] + w[R_DW + 2, j]
+        w[R_W, j], w[R_W + 1, j], w[R_W + 2, j] = w0, w1, w2
+        for i in range(3):
+            w[R_Z + i, j] = T[i, 0] * w0 + T[i, 1] * w1 + T[i, 2] * w2
+    if dw_norm == 0.0 or (has_rate and rate / (1.0 - rate) * dw_norm < tol):
+        error_norm = error_estimate(w, s)
+        if error_norm < 0.0:
+            return NOT_FINITE
+        s[S_ERROR] = error_norm
+        if error_norm > 1.0:  # (a nan norm is accepted, as scipy's "if error_norm > 1" does)
+            return CONVERGED
+        accept(w, s, stages[3])
+        return ACCEPTED
+    s[S_NORM_OLD] = dw_norm
+    if k + 1 == NEWTON_MAXITER:
+        return FAILED
+    s[S_K] = k + 1
+    for i in range(3):
+        for j in range(n):
+            stages[i, j] = w[R_Y, j] + w[R_Z + i, j]
+    return CONTINUE
 
 
 @njit
@@ -536,17 +544,14 @@ class CompiledRadau(OdeSolver):
         self.error_norm_old: float | None = None
         self.newton_tol = max(10 * EPS / rtol, min(0.03, rtol**0.5))
         n = self.n
-        self.w = np.zeros((ROWS, n))
+        self.w = np.zeros((ROWS + n, n))
         self.w[R_Y] = self.y
         self.w[R_F] = self.f
         self.w[R_ATOL] = self.atol
         self.s = np.zeros(SLOTS)
         self.s[S_RTOL] = float(self.rtol)
         self.s[S_TOL] = self.newton_tol
-        self.dw = np.empty((3, n))
-        self.lur = np.empty((n, n))
-        self.luc = np.empty((n, n), dtype=np.complex128)
-        self.piv = np.zeros((2, n), dtype=np.int64)
+        self.cw = np.zeros((n + 1, n), dtype=np.complex128)
         self.stage_f = self.w[R_FS : R_FS + 3]
         self.jac_factor: Array | None = None
         self.jac, self.J = self.validate_jac(jac)
@@ -556,7 +561,8 @@ class CompiledRadau(OdeSolver):
 
     def validate_jac(self, jac: Any) -> tuple[Callable[[float, Array, Array | None], Array] | None, Array]:
         """(the Jacobian's callable jac(t, y, f) or None when constant, J at (t0, y0)), as scipy's
-        Radau._validate_jac for dense Jacobians; J contiguous float64 (n, n)."""
+        Radau._validate_jac for dense Jacobians; J contiguous float64 (n, n), its shape checked
+        at every call (scipy checks the first)."""
         t0, y0, n = self.t, self.y, self.n
 
         def checked(J: Any) -> Array:
@@ -593,36 +599,43 @@ class CompiledRadau(OdeSolver):
     def factor(self, h: float) -> None:
         """LU of MU_REAL / h I - J and MU_COMPLEX / h I - J (two LU, as scipy counts them)."""
         self.nlu += 2
-        info = factorize(self.J, h, self.lur, self.luc, self.piv)
+        info = factorize(self.J, h, self.w, self.cw)
         if info < 0:
             raise ValueError(NOT_FINITE_MESSAGE)
         if info > 0:
             warnings.warn(f"Diagonal number {info} is exactly zero. Singular matrix.", LinAlgWarning, stacklevel=3)
         self.lu_valid = True
 
-    def newton(self, t: float, h: float, guess: int) -> bool:
-        """Solve the collocation system from Z0 (``guess``: see :func:`newton_start`); True when
-        the iteration converged (Z in the work array)."""
-        w, s, fun, F = self.w, self.s, self.fun, self.stage_f
-        lur, luc, piv, dw = self.lur, self.luc, self.piv, self.dw
-        t0, t1, t2 = t + h * C[0], t + h * C[1], t + h * C[2]
-        stages = newton_start(w, s, guess)
+    def newton(self, t: float, h: float, guess: int) -> tuple[int, Array]:
+        """Solve the collocation system from Z0 (``guess``: see :func:`newton_start`): the last
+        iteration's outcome (FAILED, CONVERGED or ACCEPTED) and the last stage array (its row 3:
+        y_new when ACCEPTED). The stage states given to ``fun`` are rows of a new array at every
+        iteration (never changed after the call)."""
+        w, s, cw, F, rhs = self.w, self.s, self.cw, self.stage_f, self.fun_single
+        c0, c1, c2 = C_NODES
+        t0, t1, t2 = t + h * c0, t + h * c1, t + h * c2
+        stages = np.empty((4, self.n))
+        newton_start(w, s, stages, guess)
         while True:
-            F[0] = fun(t0, stages[0])
-            F[1] = fun(t1, stages[1])
-            F[2] = fun(t2, stages[2])
-            stages = newton_iteration(w, s, lur, luc, piv, dw)
-            code = s[S_CODE]
+            self.nfev += 1
+            F[0] = rhs(t0, stages[0])
+            self.nfev += 1
+            F[1] = rhs(t1, stages[1])
+            self.nfev += 1
+            F[2] = rhs(t2, stages[2])
+            stages = np.empty((4, self.n))
+            code = newton_iteration(w, s, cw, stages)
             if code != CONTINUE:
                 if code == NOT_FINITE:
                     raise ValueError(NOT_FINITE_MESSAGE)
-                return bool(code == CONVERGED)
+                return code, stages
 
     def _step_impl(self) -> tuple[bool, str | None]:
         t = self.t
         w, s = self.w, self.s
+        direction, t_bound = self.direction, self.t_bound
         max_step = self.max_step
-        min_step = 10 * abs(math.nextafter(t, self.direction * math.inf) - t)
+        min_step = 10 * abs(math.nextafter(t, direction * math.inf) - t)
         if self.h_abs > max_step:
             h_abs, h_abs_old, error_norm_old = max_step, None, None
         elif self.h_abs < min_step:
@@ -632,53 +645,51 @@ class CompiledRadau(OdeSolver):
         current_jac = self.current_jac
         jac = self.jac
         rejected = False
-        step_accepted = False
         s[S_T] = t
-        while not step_accepted:
+        while True:
             if h_abs < min_step:
                 return False, self.TOO_SMALL_STEP
-            h = h_abs * self.direction
+            h = h_abs * direction
             t_new = t + h
-            if self.direction * (t_new - self.t_bound) > 0:
-                t_new = self.t_bound
+            if direction * (t_new - t_bound) > 0:
+                t_new = t_bound
             h = t_new - t
             h_abs = abs(h)
             s[S_H] = h
             guess = 1 if self.has_dense else 0
-            converged = False
-            while not converged:
+            while True:
                 if not self.lu_valid:
                     self.factor(h)
-                converged = self.newton(t, h, guess)
+                code, stages = self.newton(t, h, guess)
                 guess = 2
-                if not converged:
-                    if current_jac:
-                        break
-                    self.J = jac(t, self.y, self.f)  # type: ignore[misc]
-                    current_jac = True
-                    self.lu_valid = False
-            if not converged:
+                if code != FAILED or current_jac:
+                    break
+                self.J = jac(t, self.y, self.f)  # type: ignore[misc]
+                current_jac = True
+                self.lu_valid = False
+            if code == FAILED:
                 h_abs *= 0.5
                 self.lu_valid = False
                 continue
             n_iter = int(s[S_NITER])
-            error_norm = error_estimate(w, s, self.lur, self.piv)
-            if error_norm < 0:
-                raise ValueError(NOT_FINITE_MESSAGE)
+            error_norm = float(s[S_ERROR])
             safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
-            if rejected and error_norm > 1:
+            if code == CONVERGED and rejected:  # error_norm > 1 after a rejection: estimated again
                 w[R_FX] = self.fun(t, w[R_Y] + w[R_ERR])
-                error_norm = error_again(w, self.lur, self.piv)
+                error_norm = error_again(w)
                 if error_norm < 0:
                     raise ValueError(NOT_FINITE_MESSAGE)
-            if error_norm > 1:
-                factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old)
-                h_abs *= max(MIN_FACTOR, safety * factor)
-                self.lu_valid = False
-                rejected = True
-            else:
-                step_accepted = True
-        rate = s[S_RATE]
+                if not error_norm > 1:
+                    accept(w, s, stages[3])
+                    code = ACCEPTED
+            if code == ACCEPTED:
+                break
+            factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old)
+            h_abs *= max(MIN_FACTOR, safety * factor)
+            self.lu_valid = False
+            rejected = True
+        y_new = stages[3]
+        rate = float(s[S_RATE])
         recompute_jac = jac is not None and n_iter > 2 and rate > 1e-3
         factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old)
         factor = min(MAX_FACTOR, safety * factor)
@@ -686,7 +697,6 @@ class CompiledRadau(OdeSolver):
             factor = 1
         else:
             self.lu_valid = False
-        y_new = accept(w, s, t_new)
         f_new = self.fun(t_new, y_new)
         w[R_F] = f_new
         if recompute_jac:

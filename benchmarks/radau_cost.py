@@ -1,0 +1,279 @@
+"""The stiff solver's own cost (issue 18): scipy's Radau against :class:`CompiledRadau` (the same
+algorithm with its algebra compiled) on whole runs, each against its right-hand-side floor.
+
+    python benchmarks/radau_cost.py [--rounds N] [--span S] [--json]
+
+Two runs, each integrated with both solvers (``solve_ivp`` as ``simulate`` calls it: rtol 1e-6,
+atol 1e-9 on positions and 1e-7 on rates, first step 1e-4 s, the loop's forward-difference
+Jacobian, outputs every 0.01 s), the solvers alternating within each round:
+
+- the paper model: fig6a's compensated run (G2) over its default span (the motion + 10 s);
+- the converged plant (:meth:`~micromacro.model.robot.FlexibleRobot.converged`) under fig6a's
+  G = 0 controller (the compensation procedure's first run), over 10 s.
+
+Per solver: wall time [s] (median over the rounds), the solver's counts (nfev, njev, nlu, steps),
+the right-hand-side evaluations of the run (the solver's and the Jacobians'), the RHS time
+nfev x rhs_us, the Jacobians' time (measured around each call), the solver's own time = wall -
+RHS time - Jacobian time, and the ratio wall / (evaluations x rhs_us) (the issue's
+``integration_overhead_ratio``). rhs_us is one right-hand side's median wall time [us], measured in
+each round between the runs (fig6a's states along the compensated motion, as
+``rhs_cost.rhs_and_floor``; the converged plant's along its own run). Also the largest difference
+between the two solvers' states at the output times [m, rad; m/s, rad/s].
+"""
+
+from __future__ import annotations
+
+import single_thread  # noqa: F401  (first: one BLAS thread, before numpy is imported)
+
+# isort: split
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from fixtures import Fig6a, fig6a, interleaved_medians, machine
+from rhs_cost import rhs_call
+from scipy.integrate import OdeSolver, Radau, solve_ivp
+
+from micromacro.simulation.integrate import initial_state
+from micromacro.simulation.loop import ClosedLoop
+from micromacro.simulation.radau import CompiledRadau
+from micromacro.studies.scenarios import Scenario
+
+RTOL = 1e-6  # simulate's defaults
+ATOL = (1e-9, 1e-7)  # positions [m, rad], rates [m/s, rad/s]
+OUTPUT_DT = 0.01  # [s]
+CONVERGED_SPAN = 10.0  # [s] the converged plant's run (as benchmarks/converged.py's procedure)
+
+
+class _TimedJacobian:
+    """The loop's Jacobian, its calls' wall time accumulated [s]."""
+
+    def __init__(self, jac: Callable[[float, np.ndarray], np.ndarray]) -> None:
+        self.jac, self.seconds = jac, 0.0
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        out = self.jac(t, x)
+        self.seconds += time.perf_counter() - start
+        return out
+
+
+def _counting(cls: type[OdeSolver]) -> type[OdeSolver]:
+    """``cls`` counting its steps in the class attribute ``steps`` (solve_ivp does not report them)."""
+
+    def step(self: OdeSolver) -> str | None:
+        type(self).steps += 1  # type: ignore[attr-defined]
+        return cls.step(self)
+
+    return type(f"Counting{cls.__name__}", (cls,), {"step": step, "steps": 0})
+
+
+SOLVERS: dict[str, type[OdeSolver]] = {"scipy": _counting(Radau), "compiled": _counting(CompiledRadau)}
+
+
+def _run(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver]) -> dict[str, object]:
+    """One integration over [0, span] s as ``simulate`` calls solve_ivp; its counts and times."""
+    n = loop.n
+    atol = np.concatenate([np.full(n, ATOL[0]), np.full(n, ATOL[1])])
+    t_eval = np.linspace(0.0, span, round(span / OUTPUT_DT) + 1)
+    jac = _TimedJacobian(loop.jacobian)
+    loop.evaluations, loop.budget = 0, np.inf
+    method.steps = 0  # type: ignore[attr-defined]
+    start = time.perf_counter()
+    sol = solve_ivp(loop, (0.0, span), x0, method=method, t_eval=t_eval, rtol=RTOL, atol=atol, first_step=1e-4, jac=jac)
+    wall = time.perf_counter() - start
+    if sol.status != 0:
+        raise RuntimeError(f"{method.__name__} failed: {sol.message}")
+    return {
+        "wall_s": wall,
+        "jacobian_s": jac.seconds,
+        "nfev": int(sol.nfev),
+        "njev": int(sol.njev),
+        "nlu": int(sol.nlu),
+        "steps": method.steps,  # type: ignore[attr-defined]
+        "evaluations": loop.evaluations,
+        "y": sol.y,
+    }
+
+
+class _Recording:
+    """``f(t, x)`` whose outputs are recorded (``replay`` False), then given back in the same order
+    whatever the arguments (``replay`` True): a solver fed the recording retraces the recorded run
+    exactly (it is deterministic) while the right-hand side and the Jacobian cost almost nothing,
+    so that its wall time is the solver's own (with the list reads)."""
+
+    def __init__(self, f: Callable[[float, np.ndarray], np.ndarray]) -> None:
+        self.f, self.out, self.i, self.replay = f, [], 0, False
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        if self.replay:
+            self.i += 1
+            return self.out[self.i - 1]
+        out = self.f(t, x)
+        self.out.append(np.array(out))
+        return out
+
+
+def _replayed(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver], repeats: int) -> float:
+    """The solver's own wall time [s] over the run: the least of ``repeats`` replays of one
+    recorded run (:class:`_Recording`), each checked to retrace it exactly."""
+    n = loop.n
+    atol = np.concatenate([np.full(n, ATOL[0]), np.full(n, ATOL[1])])
+    t_eval = np.linspace(0.0, span, round(span / OUTPUT_DT) + 1)
+    f, jac = _Recording(loop), _Recording(loop.jacobian)
+    loop.evaluations, loop.budget = 0, np.inf
+    kw = {"t_eval": t_eval, "rtol": RTOL, "atol": atol, "first_step": 1e-4, "jac": jac, "method": method}
+    ref = solve_ivp(f, (0.0, span), x0, **kw)  # type: ignore[arg-type]
+    f.replay = jac.replay = True
+    best = np.inf
+    for _ in range(repeats):
+        f.i = jac.i = 0
+        start = time.perf_counter()
+        sol = solve_ivp(f, (0.0, span), x0, **kw)  # type: ignore[arg-type]
+        best = min(best, time.perf_counter() - start)
+        if f.i != len(f.out) or jac.i != len(jac.out) or not np.array_equal(sol.y, ref.y):
+            raise RuntimeError(f"{method.__name__}: the replayed run departed from the recorded one")
+    return best
+
+
+def _states_along(sol_y: np.ndarray, count: int = 30) -> list[tuple[float, np.ndarray]]:
+    idx = np.linspace(1, sol_y.shape[1] - 1, count).round().astype(int)
+    return [(float(i * OUTPUT_DT), np.ascontiguousarray(sol_y[:, i])) for i in idx]
+
+
+def _compare_loop(
+    loop: ClosedLoop, x0: np.ndarray, span: float, rounds: int, states: list[tuple[float, np.ndarray]] | None
+) -> dict[str, object]:
+    runs: dict[str, list[dict[str, object]]] = {k: [] for k in SOLVERS}
+    rhs: list[float] = []
+    for r in range(rounds):
+        order = list(SOLVERS) if r % 2 == 0 else list(reversed(SOLVERS))
+        for name in order:
+            runs[name].append(_run(loop, x0, span, SOLVERS[name]))
+            if states is None:  # the run's own trajectory
+                states = _states_along(runs[name][-1]["y"])  # type: ignore[arg-type]
+            rhs.append(interleaved_medians({"rhs": rhs_call(loop, states)}, len(states), 10)["rhs"])
+    rhs_us = float(np.median(rhs))
+    out: dict[str, object] = {"rhs_us": rhs_us, "rhs_us_per_round": rhs, "coordinates": loop.n, "span_s": span}
+    for name in SOLVERS:
+        rs = runs[name]
+        last = rs[-1]
+        wall = float(np.median([x["wall_s"] for x in rs]))  # type: ignore[misc]
+        jac_s = float(np.median([x["jacobian_s"] for x in rs]))  # type: ignore[misc]
+        nfev, evaluations = int(last["nfev"]), int(last["evaluations"])  # type: ignore[call-overload]
+        steps = int(last["steps"])  # type: ignore[call-overload]
+        own = wall - nfev * rhs_us * 1e-6 - jac_s
+        replayed = _replayed(loop, x0, span, SOLVERS[name], repeats=5)
+        iterations = max(1.0, (nfev - steps) / 3)  # three evaluations each; one more per step (f at the new point)
+        out[name] = {
+            "wall_s": wall,
+            "wall_s_per_round": [x["wall_s"] for x in rs],
+            "nfev": nfev,
+            "njev": last["njev"],
+            "nlu": last["nlu"],
+            "steps": steps,
+            "evaluations": evaluations,
+            "rhs_s": nfev * rhs_us * 1e-6,
+            "jacobian_s": jac_s,
+            "jacobian_evaluations": evaluations - nfev,
+            "solver_own_s": own,
+            "solver_own_replayed_s": replayed,
+            "newton_iterations_about": iterations,
+            "solver_own_replayed_us_per_step": replayed / steps * 1e6,
+            "solver_own_replayed_us_per_newton_iteration": replayed / iterations * 1e6,
+            "integration_overhead_ratio": wall / (evaluations * rhs_us * 1e-6),
+        }
+    ya, yb = runs["scipy"][-1]["y"], runs["compiled"][-1]["y"]
+    d = np.abs(np.asarray(ya) - np.asarray(yb))
+    n = loop.n
+    out["max_state_difference"] = {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())}
+    sc, co = out["scipy"], out["compiled"]
+    out["wall_ratio_compiled_to_scipy"] = co["wall_s"] / sc["wall_s"]  # type: ignore[index]
+    out["solver_own_ratio_compiled_to_scipy"] = co["solver_own_s"] / sc["solver_own_s"]  # type: ignore[index]
+    out["solver_own_replayed_ratio_compiled_to_scipy"] = co["solver_own_replayed_s"] / sc["solver_own_replayed_s"]  # type: ignore[index]
+    return out
+
+
+def _converged_case() -> tuple[ClosedLoop, np.ndarray]:
+    plant, _, controller = Scenario.load("fig6a").build()  # G = 0: the procedure's first run
+    conv = plant.converged()
+    return ClosedLoop(conv, controller, controller.path), initial_state(conv, controller)
+
+
+def compare(
+    fx: Fig6a, span: float | None = None, *, rounds: int = 3, converged_span: float | None = CONVERGED_SPAN
+) -> dict[str, object]:
+    """Both solvers on fig6a's compensated run over ``span`` [s] (default: its motion + 10 s, as
+    ``simulate``) and, unless ``converged_span`` is None, on the converged plant's G = 0 run."""
+    span = float(fx.controller.path.motion_time + 10.0 if span is None else span)
+    out: dict[str, object] = {"load_average_1min_before": os.getloadavg()[0]}
+    x0 = initial_state(fx.plant, fx.controller)
+    out["paper"] = _compare_loop(fx.loop, x0, span, rounds, fx.states)
+    if converged_span is not None:
+        loop, x0c = _converged_case()
+        out["converged"] = _compare_loop(loop, x0c, converged_span, rounds, None)
+    out["load_average_1min_after"] = os.getloadavg()[0]
+    return out
+
+
+def table(r: dict) -> str:
+    lines = []
+    for case, title in (("paper", "fig6a compensated (G2)"), ("converged", "converged plant, fig6a G = 0")):
+        c = r.get(case)
+        if c is None:
+            continue
+        lines += [
+            f"{title}: {c['span_s']:g} s, {c['coordinates']} coordinates, rhs_us {c['rhs_us']:.1f} us",
+            f"  {'solver':9s} {'wall [s]':>9s} {'nfev':>6s} {'njev':>5s} {'nlu':>5s} {'steps':>6s} {'RHS [s]':>8s} "
+            f"{'Jac [s]':>8s} {'own [s]':>8s} {'replayed':>9s} {'/step':>8s} {'/iter':>7s} {'wall/(evals x rhs)':>19s}",
+        ]
+        for name in SOLVERS:
+            s = c[name]
+            lines.append(
+                f"  {name:9s} {s['wall_s']:9.2f} {s['nfev']:6d} {s['njev']:5d} {s['nlu']:5d} {s['steps']:6d} "
+                f"{s['rhs_s']:8.2f} {s['jacobian_s']:8.2f} {s['solver_own_s']:8.3f} {s['solver_own_replayed_s']:9.3f} "
+                f"{s['solver_own_replayed_us_per_step']:6.1f}us "
+                f"{s['solver_own_replayed_us_per_newton_iteration']:5.1f}us {s['integration_overhead_ratio']:19.2f}"
+            )
+        d = c["max_state_difference"]
+        lines += [
+            f"  compiled / scipy: wall {c['wall_ratio_compiled_to_scipy']:.2f}, solver's own "
+            f"{c['solver_own_ratio_compiled_to_scipy']:.2f} (replayed "
+            f"{c['solver_own_replayed_ratio_compiled_to_scipy']:.2f}); largest state difference "
+            f"{d['positions']:.1e} (positions), {d['rates']:.1e} (rates)",
+            "",
+        ]
+    lines.append(
+        f"load average (1 min) {r['load_average_1min_before']:.2f} before, {r['load_average_1min_after']:.2f} after"
+    )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=3, help="runs of each solver, alternating (default 3)")
+    ap.add_argument("--span", type=float, default=None, help="fig6a's span [s] (default: its motion + 10 s)")
+    ap.add_argument("--no-converged", action="store_true", help="the paper model only")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    args = ap.parse_args(argv)
+    start = time.perf_counter()
+    fx = fig6a()
+    r = compare(fx, args.span, rounds=args.rounds, converged_span=None if args.no_converged else CONVERGED_SPAN)
+    r["machine"] = machine()
+    r["command"] = "python benchmarks/radau_cost.py" + (" " + " ".join(argv or sys.argv[1:])).rstrip()
+    r["wall_s"] = time.perf_counter() - start
+    print(json.dumps(r, indent=1) if args.json else table(r))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
