@@ -15,7 +15,10 @@ Per solver: wall time [s] (median over the rounds), the solver's counts (nfev, n
 the right-hand-side evaluations of the run (the solver's and the Jacobians'), the RHS time
 nfev x rhs_us, the Jacobians' time (measured around each call), the solver's own time = wall -
 RHS time - Jacobian time, and the ratio wall / (evaluations x rhs_us) (the issue's
-``integration_overhead_ratio``). rhs_us is one right-hand side's median wall time [us], measured in
+``integration_overhead_ratio``; also with the run's CPU time in place of its wall time, which
+leaves out the time other processes held the cores). The solver's own time is also measured
+directly: the run replayed with its recorded right-hand sides and Jacobians
+(:class:`_Recording`). rhs_us is one right-hand side's median wall time [us], measured in
 each round between the runs (fig6a's states along the compensated motion, as
 ``rhs_cost.rhs_and_floor``; the converged plant's along its own run). Also the largest difference
 between the two solvers' states at the output times [m, rad; m/s, rad/s].
@@ -80,21 +83,35 @@ def _counting(cls: type[OdeSolver]) -> type[OdeSolver]:
 SOLVERS: dict[str, type[OdeSolver]] = {"scipy": _counting(Radau), "compiled": _counting(CompiledRadau)}
 
 
-def _run(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver]) -> dict[str, object]:
-    """One integration over [0, span] s as ``simulate`` calls solve_ivp; its counts and times."""
+def _run(
+    loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver], start_at: np.ndarray | None = None
+) -> dict[str, object]:
+    """One integration over [0, span] s from x0 (or ``start_at``) as ``simulate`` calls solve_ivp;
+    its counts and times."""
     n = loop.n
     atol = np.concatenate([np.full(n, ATOL[0]), np.full(n, ATOL[1])])
     t_eval = np.linspace(0.0, span, round(span / OUTPUT_DT) + 1)
     jac = _TimedJacobian(loop.jacobian)
     loop.evaluations, loop.budget = 0, np.inf
     method.steps = 0  # type: ignore[attr-defined]
-    start = time.perf_counter()
-    sol = solve_ivp(loop, (0.0, span), x0, method=method, t_eval=t_eval, rtol=RTOL, atol=atol, first_step=1e-4, jac=jac)
-    wall = time.perf_counter() - start
+    start, cpu = time.perf_counter(), time.process_time()
+    sol = solve_ivp(
+        loop,
+        (0.0, span),
+        x0 if start_at is None else start_at,
+        method=method,
+        t_eval=t_eval,
+        rtol=RTOL,
+        atol=atol,
+        first_step=1e-4,
+        jac=jac,
+    )
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     if sol.status != 0:
         raise RuntimeError(f"{method.__name__} failed: {sol.message}")
     return {
         "wall_s": wall,
+        "cpu_s": cpu,
         "jacobian_s": jac.seconds,
         "nfev": int(sol.nfev),
         "njev": int(sol.njev),
@@ -168,6 +185,7 @@ def _compare_loop(
         rs = runs[name]
         last = rs[-1]
         wall = float(np.median([x["wall_s"] for x in rs]))  # type: ignore[misc]
+        cpu = float(np.median([x["cpu_s"] for x in rs]))  # type: ignore[misc]
         jac_s = float(np.median([x["jacobian_s"] for x in rs]))  # type: ignore[misc]
         nfev, evaluations = int(last["nfev"]), int(last["evaluations"])  # type: ignore[call-overload]
         steps = int(last["steps"])  # type: ignore[call-overload]
@@ -177,6 +195,9 @@ def _compare_loop(
         out[name] = {
             "wall_s": wall,
             "wall_s_per_round": [x["wall_s"] for x in rs],
+            # the process's CPU time: wall time less the time other processes held the cores
+            "cpu_s": cpu,
+            "cpu_s_per_round": [x["cpu_s"] for x in rs],
             "nfev": nfev,
             "njev": last["njev"],
             "nlu": last["nlu"],
@@ -191,11 +212,19 @@ def _compare_loop(
             "solver_own_replayed_us_per_step": replayed / steps * 1e6,
             "solver_own_replayed_us_per_newton_iteration": replayed / iterations * 1e6,
             "integration_overhead_ratio": wall / (evaluations * rhs_us * 1e-6),
+            "integration_overhead_ratio_cpu": cpu / (evaluations * rhs_us * 1e-6),
         }
-    ya, yb = runs["scipy"][-1]["y"], runs["compiled"][-1]["y"]
-    d = np.abs(np.asarray(ya) - np.asarray(yb))
     n = loop.n
+    ya, yb = np.asarray(runs["scipy"][-1]["y"]), np.asarray(runs["compiled"][-1]["y"])
+    d = np.abs(ya - yb)
     out["max_state_difference"] = {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())}
+    # the run's own sensitivity to rounding: scipy's Radau from x0 moved by one ulp (its nonzero entries)
+    ulp = _run(loop, x0, span, SOLVERS["scipy"], np.where(x0 != 0, np.nextafter(x0, np.inf), 0.0))
+    d = np.abs(ya - np.asarray(ulp["y"]))
+    out["scipy_one_ulp_x0"] = {
+        "max_state_difference": {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())},
+        **{k: ulp[k] for k in ("nfev", "njev", "nlu", "steps")},
+    }
     sc, co = out["scipy"], out["compiled"]
     out["wall_ratio_compiled_to_scipy"] = co["wall_s"] / sc["wall_s"]  # type: ignore[index]
     out["solver_own_ratio_compiled_to_scipy"] = co["solver_own_s"] / sc["solver_own_s"]  # type: ignore[index]
@@ -234,7 +263,8 @@ def table(r: dict) -> str:
         lines += [
             f"{title}: {c['span_s']:g} s, {c['coordinates']} coordinates, rhs_us {c['rhs_us']:.1f} us",
             f"  {'solver':9s} {'wall [s]':>9s} {'nfev':>6s} {'njev':>5s} {'nlu':>5s} {'steps':>6s} {'RHS [s]':>8s} "
-            f"{'Jac [s]':>8s} {'own [s]':>8s} {'replayed':>9s} {'/step':>8s} {'/iter':>7s} {'wall/(evals x rhs)':>19s}",
+            f"{'Jac [s]':>8s} {'own [s]':>8s} {'replayed':>9s} {'/step':>8s} {'/iter':>7s} {'wall/(evals x rhs)':>19s}"
+            f" {'(cpu)':>6s}",
         ]
         for name in SOLVERS:
             s = c[name]
@@ -242,14 +272,18 @@ def table(r: dict) -> str:
                 f"  {name:9s} {s['wall_s']:9.2f} {s['nfev']:6d} {s['njev']:5d} {s['nlu']:5d} {s['steps']:6d} "
                 f"{s['rhs_s']:8.2f} {s['jacobian_s']:8.2f} {s['solver_own_s']:8.3f} {s['solver_own_replayed_s']:9.3f} "
                 f"{s['solver_own_replayed_us_per_step']:6.1f}us "
-                f"{s['solver_own_replayed_us_per_newton_iteration']:5.1f}us {s['integration_overhead_ratio']:19.2f}"
+                f"{s['solver_own_replayed_us_per_newton_iteration']:5.1f}us {s['integration_overhead_ratio']:19.2f} "
+                f"{s['integration_overhead_ratio_cpu']:6.2f}"
             )
-        d = c["max_state_difference"]
+        d, u = c["max_state_difference"], c["scipy_one_ulp_x0"]
         lines += [
             f"  compiled / scipy: wall {c['wall_ratio_compiled_to_scipy']:.2f}, solver's own "
             f"{c['solver_own_ratio_compiled_to_scipy']:.2f} (replayed "
             f"{c['solver_own_replayed_ratio_compiled_to_scipy']:.2f}); largest state difference "
             f"{d['positions']:.1e} (positions), {d['rates']:.1e} (rates)",
+            f"  scipy from x0 moved by one ulp: nfev {u['nfev']}, steps {u['steps']}, largest state difference "
+            f"{u['max_state_difference']['positions']:.1e} (positions), {u['max_state_difference']['rates']:.1e} "
+            "(rates)",
             "",
         ]
     lines.append(
