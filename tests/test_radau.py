@@ -128,6 +128,32 @@ def test_linear_stiff_system_as_scipy_and_as_its_closed_form(jac):
         assert np.abs(r.y - ref).max() < 1e-6 * scale
 
 
+@pytest.mark.parametrize("variant", ["backward in time", "max_step", "vectorized finite differences"])
+def test_linear_stiff_system_variants_as_scipy(variant):
+    """Backward integration (t_bound < t0, of y' = -A y, which then decays), a max_step that
+    binds, and a vectorized right-hand side under finite differences."""
+    A, y0, exact = linear_system(n=6, seed=5)
+    kw: dict = {"rtol": 1e-8, "atol": 1e-12}
+    fun, span = (lambda t, y: A @ y), (0.0, 2.0)
+    if variant == "backward in time":
+        fun, span, kw["jac"] = (lambda t, y: -A @ y), (2.0, 0.0), -A
+    elif variant == "max_step":
+        kw.update(jac=A, max_step=0.05)
+    else:
+        kw.update(jac=None, vectorized=True)
+    t_eval = np.linspace(span[0], span[1], 41)
+    runs = _both(fun, span, y0, t_eval=t_eval, **kw)
+    a, b = runs["scipy"], runs["compiled"]
+    assert a.status == b.status == 0
+    assert (a.nfev, a.njev, a.nlu) == (b.nfev, b.njev, b.nlu)
+    scale = np.abs(y0).max()
+    assert np.abs(a.y - b.y).max() < 1e-9 * scale
+    ref = exact(np.abs(t_eval - span[0]))  # backward: y(t) = exp(-A (t - 2)) y0 = exp(A |t - 2|) y0
+    assert np.abs(b.y - ref).max() < 1e-6 * scale
+    if variant == "max_step":
+        assert a.nfev > 40 * 4  # at least 2 / 0.05 steps
+
+
 def test_step_by_step_as_scipy():
     """The solver objects stepped by hand (as the sampled-data loop steps them): the same counts
     after every step; the same t, step size and next step size h_abs to rounding (amplified in
