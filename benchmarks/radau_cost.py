@@ -232,6 +232,77 @@ def _compare_loop(
     return out
 
 
+def _lu_kernels() -> tuple[Callable[..., float], Callable[..., float], Callable[..., float]]:
+    """Compiled loops timing the solver's LU work: factor + solve (the real and the complex
+    system) with CompiledRadau's kernels, their solves alone (an LU reused), and numba's
+    np.linalg.solve (LAPACK gesv: factor + solve at every call)."""
+    import numba
+
+    from micromacro.simulation.radau import lu_complex, lu_real, lu_solve_complex, lu_solve_real
+
+    @numba.njit
+    def factor_and_solve(a, ac, b, bc, reps):  # type: ignore[no-untyped-def]
+        n = a.shape[0]
+        piv, pivc, acc = np.zeros(n), np.zeros(n), 0.0
+        for _ in range(reps):
+            lu, luc = a.copy(), ac.copy()
+            lu_real(lu, piv)
+            lu_complex(luc, pivc)
+            x, xc = b.copy(), bc.copy()
+            lu_solve_real(lu, piv, x)
+            lu_solve_complex(luc, pivc, xc)
+            acc += x[0] + xc[0].real
+        return acc
+
+    @numba.njit
+    def solve_only(a, ac, b, bc, reps):  # type: ignore[no-untyped-def]
+        n = a.shape[0]
+        piv, pivc, acc = np.zeros(n), np.zeros(n), 0.0
+        lu, luc = a.copy(), ac.copy()
+        lu_real(lu, piv)
+        lu_complex(luc, pivc)
+        for _ in range(reps):
+            x, xc = b.copy(), bc.copy()
+            lu_solve_real(lu, piv, x)
+            lu_solve_complex(luc, pivc, xc)
+            acc += x[0] + xc[0].real
+        return acc
+
+    @numba.njit
+    def lapack_solve(a, ac, b, bc, reps):  # type: ignore[no-untyped-def]
+        acc = 0.0
+        for _ in range(reps):
+            acc += np.linalg.solve(a, b)[0] + np.linalg.solve(ac, bc)[0].real
+        return acc
+
+    return factor_and_solve, solve_only, lapack_solve
+
+
+def lu_costs(sizes: tuple[int, ...] = (12, 16, 24), reps: int = 2000) -> list[dict[str, object]]:
+    """CPU time [us] of one real + one complex n x n system (random, well conditioned): the
+    compiled kernels' factor + solve, their solves alone, and LAPACK's gesv through numba."""
+    kernels = _lu_kernels()
+    names = ("kernels_factor_and_solve_us", "kernels_solve_only_us", "lapack_gesv_us")
+    rows = []
+    for n in sizes:
+        rng = np.random.default_rng(n)
+        a = rng.standard_normal((n, n)) + n * np.eye(n)
+        ac = a + 1j * rng.standard_normal((n, n))
+        b = rng.standard_normal(n)
+        bc = b + 1j * rng.standard_normal(n)
+        row: dict[str, object] = {"n": n}
+        for name, k in zip(names, kernels, strict=True):
+            k(a, ac, b, bc, 2)  # compiled
+            best = np.inf
+            for _ in range(5):
+                start = time.process_time()
+                k(a, ac, b, bc, reps)
+                best = min(best, time.process_time() - start)
+            row[name] = best / reps * 1e6
+        rows.append(row)
+    return rows
+
+
 def _converged_case() -> tuple[ClosedLoop, np.ndarray]:
     plant, _, controller = Scenario.load("fig6a").build()  # G = 0: the procedure's first run
     conv = plant.converged()
@@ -250,6 +321,7 @@ def compare(
     if converged_span is not None:
         loop, x0c = _converged_case()
         out["converged"] = _compare_loop(loop, x0c, converged_span, rounds, None)
+    out["lu_costs"] = lu_costs()
     out["load_average_1min_after"] = os.getloadavg()[0]
     return out
 
@@ -286,6 +358,14 @@ def table(r: dict) -> str:
             "(rates)",
             "",
         ]
+    lines.append(
+        "one real + one complex n x n system, CPU time [us]: kernels' factor + solve / solves alone / LAPACK gesv"
+    )
+    for row in r.get("lu_costs", []):
+        lines.append(
+            f"  n = {row['n']:3d}: {row['kernels_factor_and_solve_us']:6.2f} / {row['kernels_solve_only_us']:6.2f} / "
+            f"{row['lapack_gesv_us']:6.2f}"
+        )
     lines.append(
         f"load average (1 min) {r['load_average_1min_before']:.2f} before, {r['load_average_1min_after']:.2f} after"
     )
