@@ -17,11 +17,13 @@ nfev x rhs_us, the Jacobians' time (measured around each call), the solver's own
 RHS time - Jacobian time, and the ratio wall / (evaluations x rhs_us) (the issue's
 ``integration_overhead_ratio``; also with the run's CPU time in place of its wall time, which
 leaves out the time other processes held the cores). The solver's own time is also measured
-directly: the run replayed with its recorded right-hand sides and Jacobians
-(:class:`_Recording`). rhs_us is one right-hand side's median wall time [us], measured in
-each round between the runs (fig6a's states along the compensated motion, as
-``rhs_cost.rhs_and_floor``; the converged plant's along its own run). Also the largest difference
-between the two solvers' states at the output times [m, rad; m/s, rad/s].
+directly: the CPU time of the run replayed with its recorded right-hand sides and Jacobians
+(:class:`_Recording`), which includes solve_ivp's own handling of the output times. rhs_us is
+one right-hand side's median wall time [us], measured in each round between the runs (fig6a's
+states along the compensated motion, as ``rhs_cost.rhs_and_floor``; the converged plant's along
+its own run). Also the largest difference between the two solvers' states at the output times
+[m, rad; m/s, rad/s], beside scipy's own from the initial state moved by one ulp; and the LU
+kernels' cost against LAPACK's (:func:`lu_costs`).
 """
 
 from __future__ import annotations
@@ -141,7 +143,7 @@ class _Recording:
 
 
 def _replayed(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver], repeats: int) -> float:
-    """The solver's own wall time [s] over the run: the least of ``repeats`` replays of one
+    """The solver's own time [s] over the run: the least CPU time of ``repeats`` replays of one
     recorded run (:class:`_Recording`), each checked to retrace it exactly."""
     n = loop.n
     atol = np.concatenate([np.full(n, ATOL[0]), np.full(n, ATOL[1])])
@@ -154,9 +156,9 @@ def _replayed(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSol
     best = np.inf
     for _ in range(repeats):
         f.i = jac.i = 0
-        start = time.perf_counter()
+        start = time.process_time()
         sol = solve_ivp(f, (0.0, span), x0, **kw)  # type: ignore[arg-type]
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
         if f.i != len(f.out) or jac.i != len(jac.out) or not np.array_equal(sol.y, ref.y):
             raise RuntimeError(f"{method.__name__}: the replayed run departed from the recorded one")
     return best
