@@ -3,8 +3,11 @@
     python benchmarks/run.py [--quick] [--json]
 
 Prints a table; with --json, one JSON object instead (keys: rhs_us, floor_us, overhead_ratio,
-rhs_per_sim_s, realtime_factor, sampled_1khz, scaling, peer, converged_plant, converged_procedure, machine,
-...). The case is fig6a's compensated loop
+rhs_per_sim_s, realtime_factor, integration_overhead_ratio, jacobian_cost_rhs, integration_floor,
+sampled_1khz, scaling, peer, converged_plant, converged_procedure, machine, ...).
+``integration_overhead_ratio``, ``jacobian_cost_rhs`` and ``realtime_factor`` hold the paper model and
+the converged plant (benchmarks/floor.py), the library's defaults ("after") beside scipy's Radau with
+difference Jacobians ("before", in ``integration_floor``) from the same run. The case is fig6a's compensated loop
 (G2). ``--quick`` times fewer rounds, integrates a shorter span and scales over fewer models.
 """
 
@@ -23,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import converged
+import floor
 import integrators
 import rhs_cost
 import sampled
@@ -48,7 +52,10 @@ def run(quick: bool) -> dict[str, object]:
     out["rhs_per_sim_s"] = {m: r["rhs_per_sim_s"] for m, r in study["methods"].items()}  # type: ignore[union-attr]
     out["integrators"] = study
     out["realtime"] = integrators.realtime_factor(fx)
-    out["realtime_factor"] = out["realtime"]["realtime_factor"]  # type: ignore[index]
+    fl = floor.integration_floor(fx, quick)
+    out["integration_floor"] = fl
+    for key in ("integration_overhead_ratio", "jacobian_cost_rhs", "realtime_factor"):
+        out[key] = fl[key]
     out["sampled_1khz"] = sampled.sampled_cost(fx.G2, span=1.0 if quick else 5.0)
     if quick:
         out["scaling"] = rhs_cost.scaling(fx, SEGMENTS, [1], rounds=2) + rhs_cost.scaling(fx, [8], MODES[1:], rounds=2)
@@ -112,6 +119,24 @@ def table(r: dict) -> str:
         f"integration alone, {rt['rhs_evaluations']} evaluations)",
         "",
     ]
+    fl = r["integration_floor"]
+    lines.append(
+        "the whole run against its floor: wall / (its evaluations x rhs_us); after = the defaults "
+        f"({fl['after']['method']}, {fl['after']['jacobian']} Jacobian), before = {fl['before']['method']}, "
+        f"{fl['before']['jacobian']}"
+    )
+    lines.append(
+        f"  {'case':16s} {'coords':>6s} {'rhs_us':>7s} {'ratio before':>13s} {'ratio after':>12s} "
+        f"{'realtime before':>16s} {'realtime after':>15s} {'Jacobian [RHS] diff/struct':>27s}"
+    )
+    for name, c in fl["cases"].items():
+        lines.append(
+            f"  {name:16s} {c['coordinates']:6d} {c['rhs_us']:7.1f} {c['before']['integration_overhead_ratio']:13.2f} "
+            f"{c['after']['integration_overhead_ratio']:12.2f} {c['before']['realtime_factor']:16.1f} "
+            f"{c['after']['realtime_factor']:15.1f} "
+            f"{c['differences_jacobian_cost_rhs']:13.1f} / {c['jacobian_cost_rhs']:.1f}"
+        )
+    lines.append("")
     sm = r["sampled_1khz"]
     arm, paper = sm["armature"], sm["paper_gains"]
     div = paper["sampled"]["diverged_at_s"]

@@ -571,19 +571,30 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
     mtilde = np.empty((N, nn, nn))
     ax = np.asarray(ctrl.ax, dtype=np.int64)
     q_ref = ctrl.reference.joint_angles(t)
-    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
-        ti = float(ti)
-        loop.evaluate(ti, xi, diagnose=False)
+    # the segment-joint configurations of every sample at once: P q, P (q with the links straight), P_r q_ref
+    q_full = np.ascontiguousarray(x[:, :n] @ plant.projection.T)
+    q_straight = np.ascontiguousarray((x[:, :n] * straight) @ plant.projection.T)
+    q_reference = np.ascontiguousarray(np.asarray(q_ref, dtype=float) @ rigid_nominal.projection.T)
+    mp, mr = plant.model, rigid_nominal.model
+    fk, place = pin.forwardKinematics, pin.updateFramePlacement
+    evaluate, position, tips = loop.evaluate, loop.path.position, np.empty((N, 3))
+    ee, macro_tip, desired = out["ee"], out["macro_tip"], out["desired"]
+    tip_rigid, tip_ref = out["macro_tip_rigid"], out["reference_macro_tip"]
+    for i in range(N):
+        ti = float(t[i])
+        evaluate(ti, x[i], diagnose=False)
         U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop.U, loop.C, loop.delta, loop.ddelta, loop.mtilde
-        pin.forwardKinematics(plant.model, plant_data, plant.projection.dot(xi[:n]))
-        out["ee"][i] = pin.updateFramePlacement(plant.model, plant_data, fid_ee).translation
-        out["macro_tip"][i] = pin.updateFramePlacement(plant.model, plant_data, fid_tip).translation
-        out["desired"][i] = loop.path.position(ti)
-        pin.forwardKinematics(plant.model, rigid_data, plant.projection.dot(xi[:n] * straight))
-        out["macro_tip_rigid"][i] = pin.updateFramePlacement(plant.model, rigid_data, fid_tip).translation
-        pin.forwardKinematics(rigid_nominal.model, ref_data, rigid_nominal.projection.dot(q_ref[i]))
-        out["reference_macro_tip"][i] = pin.updateFramePlacement(rigid_nominal.model, ref_data, fid_ref).translation
-        reach[i] = law.reach_distance(out["desired"][i], loop.macro_tip, ax) / ctrl.micro_reach  # as the loop's test
+        tips[i] = loop.macro_tip
+        fk(mp, plant_data, q_full[i])
+        ee[i] = place(mp, plant_data, fid_ee).translation
+        macro_tip[i] = place(mp, plant_data, fid_tip).translation
+        desired[i] = position(ti)
+        fk(mp, rigid_data, q_straight[i])
+        tip_rigid[i] = place(mp, rigid_data, fid_tip).translation
+        fk(mr, ref_data, q_reference[i])
+        tip_ref[i] = place(mr, ref_data, fid_ref).translation
+    for i in range(N):
+        reach[i] = law.reach_distance(desired[i], tips[i], ax) / ctrl.micro_reach  # as the loop's test
     if held is not None:
         U, C = held
     s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
