@@ -22,7 +22,8 @@ directly: the CPU time of the run replayed with its recorded right-hand sides an
 one right-hand side's median wall time [us], measured in each round between the runs (fig6a's
 states along the compensated motion, as ``rhs_cost.rhs_and_floor``; the converged plant's along
 its own run). Also the largest difference between the two solvers' states at the output times
-[m, rad; m/s, rad/s], beside scipy's own from the initial state moved by one ulp; and the LU
+[m, rad; m/s, rad/s], beside scipy's own from the initial state moved by one ulp and on the
+states reordered (other rounding of the same arithmetic); and the LU
 kernels' cost against LAPACK's (:func:`lu_costs`).
 """
 
@@ -169,6 +170,28 @@ def _states_along(sol_y: np.ndarray, count: int = 30) -> list[tuple[float, np.nd
     return [(float(i * OUTPUT_DT), np.ascontiguousarray(sol_y[:, i])) for i in idx]
 
 
+def _permuted_scipy(loop: ClosedLoop, x0: np.ndarray, span: float) -> dict[str, object]:
+    """scipy's Radau on y = x[perm] (a fixed random reordering of the states): the counts, and
+    the states at the output times put back in the loop's order."""
+    n = loop.n
+    perm = np.random.default_rng(0).permutation(2 * n)
+    inv = np.argsort(perm)
+    atol = np.concatenate([np.full(n, ATOL[0]), np.full(n, ATOL[1])])
+    t_eval = np.linspace(0.0, span, round(span / OUTPUT_DT) + 1)
+    sol = solve_ivp(
+        lambda t, y: loop(t, np.ascontiguousarray(y[inv]))[perm],
+        (0.0, span),
+        x0[perm],
+        method="Radau",
+        t_eval=t_eval,
+        rtol=RTOL,
+        atol=atol[perm],
+        first_step=1e-4,
+        jac=lambda t, y: loop.jacobian(t, np.ascontiguousarray(y[inv]))[np.ix_(perm, perm)],
+    )
+    return {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "y": sol.y[inv]}
+
+
 def _compare_loop(
     loop: ClosedLoop, x0: np.ndarray, span: float, rounds: int, states: list[tuple[float, np.ndarray]] | None
 ) -> dict[str, object]:
@@ -226,6 +249,14 @@ def _compare_loop(
     out["scipy_one_ulp_x0"] = {
         "max_state_difference": {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())},
         **{k: ulp[k] for k in ("nfev", "njev", "nlu", "steps")},
+    }
+    # and scipy's Radau on the same system with its states reordered (the same arithmetic in another
+    # order: other rounding, as another BLAS or compiler would give)
+    permuted = _permuted_scipy(loop, x0, span)
+    d = np.abs(ya - permuted["y"])  # type: ignore[operator]
+    out["scipy_states_reordered"] = {
+        "max_state_difference": {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())},
+        **{k: permuted[k] for k in ("nfev", "njev", "nlu")},
     }
     sc, co = out["scipy"], out["compiled"]
     out["wall_ratio_compiled_to_scipy"] = co["wall_s"] / sc["wall_s"]  # type: ignore[index]
@@ -349,7 +380,7 @@ def table(r: dict) -> str:
                 f"{s['solver_own_replayed_us_per_newton_iteration']:5.1f}us {s['integration_overhead_ratio']:19.2f} "
                 f"{s['integration_overhead_ratio_cpu']:6.2f}"
             )
-        d, u = c["max_state_difference"], c["scipy_one_ulp_x0"]
+        d, u, p = c["max_state_difference"], c["scipy_one_ulp_x0"], c["scipy_states_reordered"]
         lines += [
             f"  compiled / scipy: wall {c['wall_ratio_compiled_to_scipy']:.2f}, solver's own "
             f"{c['solver_own_ratio_compiled_to_scipy']:.2f} (replayed "
@@ -357,6 +388,9 @@ def table(r: dict) -> str:
             f"{d['positions']:.1e} (positions), {d['rates']:.1e} (rates)",
             f"  scipy from x0 moved by one ulp: nfev {u['nfev']}, steps {u['steps']}, largest state difference "
             f"{u['max_state_difference']['positions']:.1e} (positions), {u['max_state_difference']['rates']:.1e} "
+            "(rates)",
+            f"  scipy on the states reordered: nfev {p['nfev']}, largest state difference "
+            f"{p['max_state_difference']['positions']:.1e} (positions), {p['max_state_difference']['rates']:.1e} "
             "(rates)",
             "",
         ]
