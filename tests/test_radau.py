@@ -73,6 +73,13 @@ def _scaled_difference(a, b):
     return np.abs(a - b).max(axis=1) / np.abs(a).max(axis=1)
 
 
+def _same_counts(a, b):
+    """The same evaluation, Jacobian and LU counts (equal on this machine), or within a few: a
+    rounding difference can flip one step-size decision (another BLAS rounds scipy's differently)."""
+    for x, y in ((a.nfev, b.nfev), (a.njev, b.njev), (a.nlu, b.nlu)):
+        assert abs(x - y) <= max(2, 0.01 * x), (a.nfev, a.njev, a.nlu, b.nfev, b.njev, b.nlu)
+
+
 # ----------------------------------------------------------------------------- same results as scipy
 @pytest.mark.parametrize("jac", ["analytic", "finite differences"])
 def test_robertson_as_scipy_and_conserving_mass(jac):
@@ -88,7 +95,7 @@ def test_robertson_as_scipy_and_conserving_mass(jac):
     )
     a, b = runs["scipy"], runs["compiled"]
     assert a.status == b.status == 0
-    assert (a.nfev, a.njev, a.nlu) == (b.nfev, b.njev, b.nlu)
+    _same_counts(a, b)
     assert np.all(_scaled_difference(a.y, b.y) < 1e-9)
     # Radau keeps linear invariants exactly (to rounding): y1 + y2 + y3 = 1
     assert np.abs(b.y.sum(axis=0) - 1.0).max() < 1e-12
@@ -107,7 +114,7 @@ def test_van_der_pol_as_scipy():
     )
     a, b = runs["scipy"], runs["compiled"]
     assert a.status == b.status == 0
-    assert (a.nfev, a.njev, a.nlu) == (b.nfev, b.njev, b.nlu)
+    _same_counts(a, b)
     assert np.all(_scaled_difference(a.y, b.y) < 1e-9)
     assert np.abs(b.y[0]).max() > 1.9 and np.abs(b.y[0, -1]) > 1.0  # it went through a jump: y0 near -2 after
 
@@ -241,7 +248,7 @@ def test_nan_stages_handled_as_scipy():
     a, b = runs["scipy"], runs["compiled"]
     assert calls["nan"] >= 2  # once in each run at least
     assert a.status == b.status == 0
-    assert (a.nfev, a.njev, a.nlu) == (b.nfev, b.njev, b.nlu)
+    _same_counts(a, b)
     assert b.nlu > ref.nlu  # the failed attempt: a halved step, new LU factorisations
     assert np.all(_scaled_difference(a.y, b.y) < 1e-9)
 
