@@ -192,6 +192,12 @@ def _permuted_scipy(loop: ClosedLoop, x0: np.ndarray, span: float) -> dict[str, 
     return {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "y": sol.y[inv]}
 
 
+def _rest_error(loop: ClosedLoop, span: float, y: object) -> np.ndarray:
+    """delta [m] (p,) of the loop at the run's last output state."""
+    loop.evaluate(span, np.asarray(y)[:, -1], diagnose=False)
+    return np.array(loop.delta)
+
+
 def _compare_loop(
     loop: ClosedLoop, x0: np.ndarray, span: float, rounds: int, states: list[tuple[float, np.ndarray]] | None
 ) -> dict[str, object]:
@@ -257,6 +263,13 @@ def _compare_loop(
     out["scipy_states_reordered"] = {
         "max_state_difference": {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())},
         **{k: permuted[k] for k in ("nfev", "njev", "nlu")},
+    }
+    # the rest errors delta [m] at the run's end (the compensation procedure's quantities)
+    rest = {k: _rest_error(loop, span, y) for k, y in (("scipy", ya), ("compiled", yb), ("reordered", permuted["y"]))}
+    out["rest_error_m"] = {k: v.tolist() for k, v in rest.items()}
+    out["rest_error_difference_m"] = {
+        "compiled": float(np.abs(rest["compiled"] - rest["scipy"]).max()),
+        "scipy_states_reordered": float(np.abs(rest["reordered"] - rest["scipy"]).max()),
     }
     sc, co = out["scipy"], out["compiled"]
     out["wall_ratio_compiled_to_scipy"] = co["wall_s"] / sc["wall_s"]  # type: ignore[index]
@@ -392,6 +405,8 @@ def table(r: dict) -> str:
             f"  scipy on the states reordered: nfev {p['nfev']}, largest state difference "
             f"{p['max_state_difference']['positions']:.1e} (positions), {p['max_state_difference']['rates']:.1e} "
             "(rates)",
+            f"  rest error delta at the end: compiled - scipy {c['rest_error_difference_m']['compiled']:.1e} m, "
+            f"scipy reordered - scipy {c['rest_error_difference_m']['scipy_states_reordered']:.1e} m",
             "",
         ]
     lines.append(
