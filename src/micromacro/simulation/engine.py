@@ -38,20 +38,20 @@ PASSES = (
 Passes = tuple[Array, Array, Array, Array, Array, Array, Array, Array, Array, Array]
 
 DERIVATIVES = (
-    "dm_nom",  # d M_full / d q_nom_j along each nominal coordinate j (nn, nv_nom, nv_nom), forward differences
-    "djac_nom",  # d J / d q_nom_j (nn, 6 or 3, nv_nom), forward differences
+    "m_steps",  # M_full at q_full + steps[j] P_nom e_j, each nominal coordinate j (nn, nv_nom, nv_nom)
+    "jac_steps",  # the end-effector Jacobian there (nn, 6, nv_nom)
     "dh_nom_dq",  # d rnea(q, q', 0) / d q_full (nv_nom, nv_nom), nominal model (Pinocchio's RNEA derivatives)
     "dh_nom_dv",  # d rnea(q, q', 0) / d q_full' (nv_nom, nv_nom)
     "dbias_dq",  # d (Jdot q') / d q_full (3, nv_nom): the end-effector's classical acceleration at q'' = 0
     "dbias_dv",  # d (Jdot q') / d q_full' (3, nv_nom)
     "dh_plant_dq",  # d rnea(q, q', a) / d q_full (nv_plant, nv_plant) at the plant's a = P q'' (see below)
     "dh_plant_dv",  # d rnea(q, q', a) / d q_full' (nv_plant, nv_plant)
-    "dp_sensor_dq",  # d (measured position) / d q_full (3, nv_sensor) = the measured point's Jacobian [m/rad]
+    "dp_sensor_dq",  # d (measured position) / d q_full (3, nv_sensor): the measured point's Jacobian [m/rad]
     "dv_sensor_dq",  # d (measured velocity) / d q_full (3, nv_sensor) [1/s]
     "dtau_rigid_dq",  # d rnea_rigid(theta, theta', acc) / d theta (nr, nr), acc held
     "dtau_rigid_dv",  # d rnea_rigid / d theta' (nr, nr)
     "m_rigid",  # the rigid model's M (nr, nr), upper triangle (d rnea_rigid / d acc)
-)
+)  # views of the engine's derivative Data and workspaces: valid until its next derivatives()
 Derivatives = tuple[Array, ...]
 
 
@@ -110,6 +110,10 @@ class PinocchioEngine:
             mn.frames[nom.end_effector_frame_id].placement,
         )
         self._pn = np.ascontiguousarray(nom.projection, dtype=np.float64)  # (nv_nom, nn)
+        self._pn_rows = np.ascontiguousarray(self._pn.T)  # each nominal coordinate's segment-joint direction
+        nn, nv_nom = self._pn.shape[1], mn.nv
+        self._m_steps = np.empty((nn, nv_nom, nv_nom))  # M_full one step along each nominal coordinate
+        self._jac_steps = np.empty((nn, 6, nv_nom))  # the end-effector Jacobian there
         self._zero_plant = np.zeros(mp.nv)
 
     def evaluate(
@@ -149,42 +153,38 @@ class PinocchioEngine:
         order of :data:`DERIVATIVES`, on this engine's second set of ``Data`` (the arrays of the
         last :meth:`evaluate` stay valid).
 
-        Analytic (Pinocchio's RNEA and forward-kinematics derivatives): the nominal and plant bias
-        forces, the end-effector's bias acceleration, the measured point's position and velocity,
-        the rigid model's RNEA. By forward differences along the nominal model's own coordinates
-        j (q_full + steps[j] P_nom e_j, one CRBA and one frame Jacobian each): M_full and J
-        (Pinocchio has no derivative of M). The plant's M is not differentiated: its
+        Analytic (Pinocchio's RNEA derivatives and the point derivatives they leave behind): the
+        nominal and plant bias forces, the end-effector's bias acceleration, the measured point's
+        position and velocity, the rigid model's RNEA. For differences along the nominal model's
+        own coordinates j: M_full and J at q_full + steps[j] P_nom e_j (one CRBA and one frame
+        Jacobian each; Pinocchio has no derivative of M), differenced by the kernel against the
+        evaluation's ``m_full`` and ``jac``. The plant's M is not differentiated: its
         RNEA's derivatives at the plant's acceleration ``a_plant`` = P q'' [rad/s^2] are those of
         M q'' + h at fixed q'', which is what eq. (1) solved for q'' needs
         (M dq'' = B dtau - d(M q'' + h)).
         """
         mn, _, zero, fid, _, mp, _, _, _, _, mr, _ = self._bound
         dn, dp, dr = self._dn, self._dp, self._dr
-        dh_nom_dq, dh_nom_dv, _ = pin.computeRNEADerivatives(mn, dn, q_nom, v_nom, zero)
-        dh_nom_dq, dh_nom_dv = dh_nom_dq.copy(), dh_nom_dv.copy()
-        pin.computeForwardKinematicsDerivatives(mn, dn, q_nom, v_nom, zero)
+        # RNEA's derivatives leave the joints' velocity and acceleration derivatives in Data, from
+        # which the points' derivatives follow (as after computeForwardKinematicsDerivatives)
+        dh_nom_dq, dh_nom_dv, _ = pin.computeRNEADerivatives(mn, dn, q_nom, v_nom, zero)  # views of dn
         _, a_dq, a_dv, _ = pin.getPointClassicAccelerationDerivatives(mn, dn, *self._ee_point, LWA)
-        dbias_dq, dbias_dv = np.array(a_dq[:3]), np.array(a_dv[:3])
         if self._sensor_nominal:
             s_dq, s_dv = pin.getPointVelocityDerivatives(mn, dn, *self._sensor_point, LWA)
         dh_plant_dq, dh_plant_dv, _ = pin.computeRNEADerivatives(mp, dp, q_plant, v_plant, a_plant)
-        dh_plant_dq, dh_plant_dv = dh_plant_dq.copy(), dh_plant_dv.copy()
         if not self._sensor_nominal:
-            pin.computeForwardKinematicsDerivatives(mp, dp, q_plant, v_plant, self._zero_plant)
             s_dq, s_dv = pin.getPointVelocityDerivatives(mp, dp, *self._sensor_point, LWA)
-        dtr_dq, dtr_dv, m_r = (a.copy() for a in pin.computeRNEADerivatives(mr, dr, theta, dtheta, acc))
-        # forward differences along the nominal coordinates from the evaluation's M_full and J
+        dtr_dq, dtr_dv, m_r = pin.computeRNEADerivatives(mr, dr, theta, dtheta, acc)
+        # M_full and J one step along each nominal coordinate (the kernel differences them)
         nn = self._pn.shape[1]
-        dm = np.empty((nn, *m_full.shape))
-        djac = np.empty((nn, *jac.shape))
+        m_steps, jac_steps = self._m_steps, self._jac_steps
+        configurations = q_nom + steps[:, None] * self._pn_rows  # (nn, nv_nom)
         for j in range(nn):
-            s = steps[j]
-            qj = q_nom + s * self._pn[:, j]
-            dm[j] = (pin.crba(mn, dn, qj, WORLD) - m_full) / s
-            djac[j] = (pin.getFrameJacobian(mn, dn, fid, LWA) - jac) / s
+            m_steps[j] = pin.crba(mn, dn, configurations[j], WORLD)
+            jac_steps[j] = pin.getFrameJacobian(mn, dn, fid, LWA)
         return (
-            dm, djac, dh_nom_dq, dh_nom_dv, dbias_dq, dbias_dv, dh_plant_dq, dh_plant_dv,
-            np.array(s_dv[:3]), np.array(s_dq[:3]), dtr_dq, dtr_dv, m_r,
+            m_steps, jac_steps, dh_nom_dq, dh_nom_dv, a_dq, a_dv, dh_plant_dq, dh_plant_dv,
+            s_dv, s_dq, dtr_dq, dtr_dv, m_r,
         )  # fmt: skip
 
     def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array, Array]:

@@ -406,15 +406,15 @@ def modal_closed_loop(
 
 # ----------------------------------------------------------------------------- the structured Jacobian
 @njit
-def _matmul(a: Array, b: Array) -> Array:
-    """a @ b for small dense C-contiguous matrices (explicit loops: no BLAS dispatch)."""
-    out = np.zeros((a.shape[0], b.shape[1]))
-    for i in range(a.shape[0]):
-        for k in range(a.shape[1]):
-            w = a[i, k]
-            if w != 0.0:
-                for j in range(b.shape[1]):
-                    out[i, j] += w * b[k, j]
+def _times(a: Array, d: tuple[NDArray[np.int64], NDArray[np.int64], Array]) -> Array:
+    """a @ D (rows of a, n) for a (rows, nv) and D (nv, n) given by columns (csc: ptr, row, val)."""
+    ptr, row, val = d
+    out = np.zeros((a.shape[0], ptr.shape[0] - 1))
+    for c in range(ptr.shape[0] - 1):
+        for e in range(ptr[c], ptr[c + 1]):
+            j, w = row[e], val[e]
+            for i in range(a.shape[0]):
+                out[i, c] += a[i, j] * w
     return out
 
 
@@ -442,8 +442,8 @@ def structured_jacobian(
     p_sensor: Array,
     v_sensor: Array,
     tau_rigid: Array,
-    dm: Array,
-    djac: Array,
+    m_steps: Array,
+    jac_steps: Array,
     dhn_dq: Array,
     dhn_dv: Array,
     db_dq: Array,
@@ -455,10 +455,11 @@ def structured_jacobian(
     dtr_dq: Array,
     dtr_dv: Array,
     m_r: Array,
-    dirs_nom: Array,
-    dirs_plant: Array,
-    dirs_sensor: Array,
+    dirs_nom: tuple[NDArray[np.int64], NDArray[np.int64], Array],
+    dirs_plant: tuple[NDArray[np.int64], NDArray[np.int64], Array],
+    dirs_sensor: tuple[NDArray[np.int64], NDArray[np.int64], Array],
     t_map: Array,
+    nom_steps: Array,
     steps: Array,
     cf: Array,
     ci: NDArray[np.int64],
@@ -496,18 +497,28 @@ def structured_jacobian(
     # the unmoved modal terms, and their derivatives along the coordinates
     modal_terms(x, m_nom, h_nom, jac_nom, bias_nom, m_plant, h_plant, cf, ci, buf)
     mn0, hn0, mp0, hp0, a0, adq0 = mn.copy(), hn.copy(), mp.copy(), hp.copy(), a.copy(), adq.copy()
+    nv = m_nom.shape[0]
     d_mn = np.empty((nn, nn, nn))
     d_a = np.empty((nn, p, nn))
-    tmp = np.empty((nn, dm.shape[1]))
-    for j in range(nn):
-        project(dm[j], ptr_n, row_n, val_n, d_mn[j], tmp)
-        project_rows(djac[j], ax, ptr_n, row_n, val_n, d_a[j])
-    hn_q = _project_columns(_matmul(dhn_dq, dirs_nom), ptr_n, row_n, val_n)  # (nn, n)
-    hn_v = _project_columns(_matmul(dhn_dv, dirs_nom), ptr_n, row_n, val_n)
-    hp_q = _project_columns(_matmul(dhp_dq, dirs_plant), ptr_p, row_p, val_p)  # (n, n)
-    hp_v = _project_columns(_matmul(dhp_dv, dirs_plant), ptr_p, row_p, val_p)
-    b_q, b_v = _matmul(db_dq, dirs_nom), _matmul(db_dv, dirs_nom)  # (3, n)
-    s_q, v_q = _matmul(dps_dq, dirs_sensor), _matmul(dvs_dq, dirs_sensor)  # (3, n); d v / d q' = d p / d q
+    tmp = np.empty((nn, nv))
+    dm = np.empty((nv, nv))
+    dj = np.empty_like(jac_nom)
+    for j in range(nn):  # (M(q + s_j P e_j) - M) / s_j, projected: P^T dM_j P; A's rows of dJ_j P
+        s = nom_steps[j]
+        for a_ in range(nv):
+            for b_ in range(nv):
+                dm[a_, b_] = (m_steps[j, a_, b_] - m_nom[a_, b_]) / s
+        for a_ in range(dj.shape[0]):
+            for b_ in range(nv):
+                dj[a_, b_] = (jac_steps[j, a_, b_] - jac_nom[a_, b_]) / s
+        project(dm, ptr_n, row_n, val_n, d_mn[j], tmp)
+        project_rows(dj, ax, ptr_n, row_n, val_n, d_a[j])
+    hn_q = _project_columns(_times(dhn_dq, dirs_nom), ptr_n, row_n, val_n)  # (nn, n)
+    hn_v = _project_columns(_times(dhn_dv, dirs_nom), ptr_n, row_n, val_n)
+    hp_q = _project_columns(_times(dhp_dq, dirs_plant), ptr_p, row_p, val_p)  # (n, n)
+    hp_v = _project_columns(_times(dhp_dv, dirs_plant), ptr_p, row_p, val_p)
+    b_q, b_v = _times(db_dq, dirs_nom), _times(db_dv, dirs_nom)  # (3, n)
+    s_q, v_q = _times(dps_dq, dirs_sensor), _times(dvs_dq, dirs_sensor)  # d v / d q' = d p / d q
     ps, vs, tr = np.empty(3), np.empty(3), np.empty_like(tau_rigid)
     xc, fc = np.empty(n2), np.empty(n2)
     for c in range(n2):

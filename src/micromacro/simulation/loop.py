@@ -37,7 +37,7 @@ from ..exceptions import (
     StateError,
 )
 from ..model.measurement import coordinate_map
-from ..model.projection import csc
+from ..model.projection import Csc, csc
 from ..model.robot import FlexibleRobot
 from . import constants, kernels
 from .engine import PASSES, Engine, PinocchioEngine
@@ -262,6 +262,7 @@ class ClosedLoop:
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
         self._x_eval, self._f_eval = v["X_EVAL"], v["F_EVAL"]
         self._derivatives = self._directions() if hasattr(self.engine, "derivatives") else None
+        self._projection_plant = np.ascontiguousarray(self.engine.projections[0], dtype=np.float64)
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._z, self._h_hat, self._m_nom = v["Z"], v["H_HAT"], self._read_only["M_NOM"]
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
@@ -269,15 +270,16 @@ class ClosedLoop:
         if not _warmed:
             _warm_up(self)
 
-    def _directions(self) -> tuple[Array, Array, Array, Array]:
+    def _directions(self) -> tuple[Csc, Csc, Csc, Array]:
         """Each coordinate's direction in the segment joints of the nominal model (P_nom T), the
-        plant (P_plant) and the measured model, (nv, n) each, and T (nn, n) C-contiguous: what
-        :func:`~micromacro.simulation.kernels.structured_jacobian` moves the passes along."""
+        plant (P_plant) and the measured model, (nv, n) each by columns (csc), and T (nn, n)
+        C-contiguous: what :func:`~micromacro.simulation.kernels.structured_jacobian` moves the
+        passes along."""
         pp, pn = (np.asarray(p, dtype=np.float64) for p in self.engine.projections)
         dirs_nom = np.ascontiguousarray(pn @ self.T)
         dirs_plant = np.ascontiguousarray(pp)
-        sensor = dirs_nom if self.nominal_kinematics else dirs_plant
-        return dirs_nom, dirs_plant, sensor, np.ascontiguousarray(self.T, dtype=np.float64)
+        nom, plant = csc(dirs_nom), csc(dirs_plant)
+        return nom, plant, nom if self.nominal_kinematics else plant, np.ascontiguousarray(self.T, dtype=np.float64)
 
     @property
     def rest_extra(self) -> Array:
@@ -537,7 +539,7 @@ class ClosedLoop:
             self._rhs(t, x, diagnose=False)  # no reach verdict: the integrator's steps give it
         dirs_nom, dirs_plant, dirs_sensor, t_map = self._derivatives
         q_plant, v_plant, q_nom, v_nom, theta, dtheta, acc = self._inputs
-        a_plant = dirs_plant @ self._f_eval[n:]  # the plant's segment-joint accelerations P q''
+        a_plant = self._projection_plant @ self._f_eval[n:]  # the plant's segment-joint accelerations P q''
         nom_steps = _JAC_STEP * np.maximum(1.0, np.abs(t_map @ x[:n]))
         passes = self._passes
         derivs = self.engine.derivatives(
@@ -546,8 +548,9 @@ class ClosedLoop:
         steps = _JAC_STEP * np.maximum(1.0, np.abs(x))
         jac = np.empty((n2, n2))
         status = kernels.structured_jacobian(
-            x, *passes, *derivs, dirs_nom, dirs_plant, dirs_sensor, t_map, steps, self._cf, self._ci, self._buf, jac
-        )
+            x, *passes, *derivs, dirs_nom, dirs_plant, dirs_sensor, t_map, nom_steps, steps, self._cf, self._ci,
+            self._buf, jac,
+        )  # fmt: skip
         if status != kernels.OK:
             self._failed(status, t, x)
         return jac
@@ -591,7 +594,7 @@ class ClosedLoop:
         x = np.ascontiguousarray(x, dtype=np.float64)
         n = self.n
         f = self.plant_rhs(t, x, tau)  # counted; q'' for the derivatives' acceleration
-        pp = self._derivatives[1]
+        pp = self._projection_plant
         q_plant, v_plant = self._inputs[0], self._inputs[1]
         dq, dv, m_full = self.engine.plant_derivatives(q_plant, v_plant, pp @ f[n:])
         plant = self.plant
