@@ -497,22 +497,19 @@ def structured_jacobian(
     # the unmoved modal terms, and their derivatives along the coordinates
     modal_terms(x, m_nom, h_nom, jac_nom, bias_nom, m_plant, h_plant, cf, ci, buf)
     mn0, hn0, mp0, hp0, a0, adq0 = mn.copy(), hn.copy(), mp.copy(), hp.copy(), a.copy(), adq.copy()
-    nv = m_nom.shape[0]
     d_mn = np.empty((nn, nn, nn))
     d_a = np.empty((nn, p, nn))
-    tmp = np.empty((nn, nv))
-    dm = np.empty((nv, nv))
-    dj = np.empty_like(jac_nom)
-    for j in range(nn):  # (M(q + s_j P e_j) - M) / s_j, projected: P^T dM_j P; A's rows of dJ_j P
-        s = nom_steps[j]
-        for a_ in range(nv):
-            for b_ in range(nv):
-                dm[a_, b_] = (m_steps[j, a_, b_] - m_nom[a_, b_]) / s
-        for a_ in range(dj.shape[0]):
-            for b_ in range(nv):
-                dj[a_, b_] = (jac_steps[j, a_, b_] - jac_nom[a_, b_]) / s
-        project(dm, ptr_n, row_n, val_n, d_mn[j], tmp)
-        project_rows(dj, ax, ptr_n, row_n, val_n, d_a[j])
+    tmp = np.empty((nn, m_nom.shape[0]))
+    for j in range(nn):  # (P^T M(q + s_j P e_j) P - P^T M P) / s_j; A's rows likewise
+        inv = 1.0 / nom_steps[j]
+        project(m_steps[j], ptr_n, row_n, val_n, d_mn[j], tmp)
+        project_rows(jac_steps[j], ax, ptr_n, row_n, val_n, d_a[j])
+        for r in range(nn):
+            for q in range(nn):
+                d_mn[j, r, q] = (d_mn[j, r, q] - mn0[r, q]) * inv  # mn0 = P^T M P
+        for r in range(p):
+            for q in range(nn):
+                d_a[j, r, q] = (d_a[j, r, q] - a0[r, q]) * inv
     hn_q = _project_columns(_times(dhn_dq, dirs_nom), ptr_n, row_n, val_n)  # (nn, n)
     hn_v = _project_columns(_times(dhn_dv, dirs_nom), ptr_n, row_n, val_n)
     hp_q = _project_columns(_times(dhp_dq, dirs_plant), ptr_p, row_p, val_p)  # (n, n)
@@ -571,6 +568,7 @@ def structured_jacobian(
     if status != OK and status < REACH:
         return status
     for c in range(n2):
+        inv = 1.0 / steps[c]
         for i in range(n2):
-            jac[i, c] = (jac[i, c] - fc[i]) / steps[c]
+            jac[i, c] = (jac[i, c] - fc[i]) * inv
     return OK
