@@ -44,8 +44,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ...exceptions import SweepError
-from .cluster import DEFAULT_TIMEOUT, RETRIES, check_cluster_arguments, client_of, connect, default_workers, run_points
-from .figure import plot_sweep
+from .cluster import (
+    DEFAULT_TIMEOUT,
+    RETRIES,
+    check_cluster_arguments,
+    client_of,
+    connect,
+    default_workers,
+    run_points,
+    warm_up_workers,
+)
+from .figure import load_figure_libraries, plot_sweep
 from .spec import (
     MAX_POINTS,
     MAX_SEED,
@@ -62,6 +71,8 @@ from .store import (
     METRICS,
     SweepResult,
     check_out,
+    in_background,
+    load_table_libraries,
     records_table,
     summarize,
     write_checkpoint,
@@ -154,10 +165,17 @@ def sweep(
     todo = [i for i in range(len(points)) if i not in done]
     startup = 0.0
     builds = None
+    fold_imports = None
     ck = out_dir / "checkpoints" if out_dir is not None else None
     if todo:
         t_start = time.perf_counter()
         with client_of(client, workers, timeout) as cl:
+            # this process loads the table's and figure's libraries while the workers import theirs
+            steps = [lambda: load_table_libraries(parquet=out_dir is not None)]
+            if out_dir is not None and plot:
+                steps.append(load_figure_libraries)
+            fold_imports = in_background(*steps)
+            warm_up_workers(cl, own=client is None)
             startup = time.perf_counter() - t_start
             if new:
                 write_spec(out_dir, args)  # type: ignore[arg-type]
@@ -175,6 +193,8 @@ def sweep(
     elif new:
         write_spec(out_dir, args)  # type: ignore[arg-type]
     t_fold = time.perf_counter()
+    if fold_imports is not None:
+        fold_imports.join()  # (usually long done; any wait counts in fold_s)
     table = records_table(list(records.values()), names)
     summary = summarize(table, len(points))
     summary["ran"] = len(todo)

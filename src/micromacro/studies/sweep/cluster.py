@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 from ...exceptions import SweepError
 from ...results.status import Status
 from .spec import one_line
-from .worker import WORKER_ENV_VARS, Task, builds_between, lost_record, run_point, worker_stats
+from .worker import WORKER_ENV_VARS, Task, builds_between, lost_record, run_point, warm_up, worker_stats
 
 if TYPE_CHECKING:
     from ..scenarios import Scenario
@@ -229,6 +229,16 @@ def client_of(client: Any, workers: int | None, timeout: float = DEFAULT_TIMEOUT
             cl.close()
     else:
         yield client
+
+
+def warm_up_workers(client: Any, own: bool = False) -> None:
+    """Import the library in every worker of ``client`` now (a worker that has it already
+    returns at once): part of the start-up, so that no point waits for it. ``own``: the
+    workers belong to the sweep's own local cluster (their import-time objects are frozen
+    out of the garbage collector: see :func:`~micromacro.studies.sweep.worker.warm_up`). A
+    cluster that does not allow ``client.run`` is left as it is (its first points import it)."""
+    with contextlib.suppress(Exception):
+        client.run(warm_up, own)
 
 
 def run_points(

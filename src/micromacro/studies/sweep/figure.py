@@ -40,6 +40,18 @@ def _label(name: str) -> str:
     return f"{name} [{unit}]" if unit else name
 
 
+def load_figure_libraries() -> None:
+    """Import what :func:`plot_sweep` uses (matplotlib's figure, Agg canvas and colours) and
+    build matplotlib's mathtext parser with its fonts (the log axis's labels are mathtext):
+    the one-time part of the first figure in a process, about a second there."""
+    from matplotlib.backends.backend_agg import RendererAgg
+    from matplotlib.colors import LogNorm  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
+    from matplotlib.font_manager import FontProperties
+
+    RendererAgg(8, 8, 120).mathtext_parser.parse(r"$\mathdefault{10^{-6}}$", 120, FontProperties())
+
+
 def plot_sweep(
     table: Any, ranges: list[Range], samples: int | None, path: str | os.PathLike[str], title: str = ""
 ) -> Path:
@@ -47,11 +59,9 @@ def plot_sweep(
     with its value) for a grid of two parameters, the error against the parameter for one, the
     distribution of log10 error for samples (or more than two parameters). Failed points are
     marked (x, by status)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
 
     status = table["status"].astype(str).to_numpy()
     ok = status == Status.OK
@@ -61,7 +71,10 @@ def plot_sweep(
     failed = sorted(set(status[~ok]))
     counts = {st: int((status == st).sum()) for st in failed}
     kind = "map" if samples is None and len(dims) == 2 else "curve" if samples is None and len(dims) == 1 else "hist"
-    fig, ax = plt.subplots(figsize=(8.0, 6.2) if kind == "map" else (7.5, 5.2))
+    # a Figure on its own Agg canvas: no pyplot (its import, its global figure list and backend)
+    fig = Figure(figsize=(8.0, 6.2) if kind == "map" else (7.5, 5.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
 
     def mark_failed(x: np.ndarray, y: np.ndarray) -> None:
         for st in failed:
@@ -123,7 +136,6 @@ def plot_sweep(
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
     write_atomic(path, buf.getvalue())
     return Path(path)
 

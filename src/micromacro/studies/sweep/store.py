@@ -19,7 +19,9 @@ import contextlib
 import io
 import json
 import math
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -167,6 +169,31 @@ def write_spec(out: Path, arguments: dict[str, object]) -> None:
     info = {"arguments": arguments, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "micromacro": __version__}
     write_atomic(out / "sweep.json", (json.dumps(info, indent=2) + "\n").encode())
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+
+
+def in_background(*steps: Callable[[], object]) -> threading.Thread:
+    """Run ``steps`` (in order) in a daemon thread, and return the (started) thread: the sweep
+    loads the libraries of its table and figure this way while the workers start and run the
+    points, instead of after the last point. A step that fails is skipped; the fold then does
+    the same work itself and reports the error there."""
+
+    def run() -> None:
+        for step in steps:
+            with contextlib.suppress(Exception):
+                step()
+
+    thread = threading.Thread(target=run, name="micromacro-sweep-load", daemon=True)
+    thread.start()
+    return thread
+
+
+def load_table_libraries(parquet: bool = True) -> None:
+    """Import what :func:`records_table` (pandas) and, with ``parquet``, :func:`write_table`
+    (pyarrow, pandas' Parquet engine) use: about a second in a new process."""
+    import pandas  # noqa: F401
+
+    if parquet:
+        import pyarrow.parquet  # noqa: F401
 
 
 def records_table(records: list[dict[str, object]], names: list[str]):  # type: ignore[no-untyped-def]

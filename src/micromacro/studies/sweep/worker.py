@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import gc
 import json
 import os
 import threading
@@ -60,6 +61,26 @@ def worker_stats() -> dict[str, object]:
     out["pid"] = os.getpid()
     out["env"] = {v: os.environ.get(v) for v in WORKER_ENV_VARS}
     return out
+
+
+def warm_up(freeze: bool = False) -> int:
+    """Import what a point runs (the scenarios, and through them Pinocchio, SciPy and the
+    kernels) in this worker process, once; returns its pid. Run on every worker with
+    ``client.run(warm_up)`` as the cluster starts, so that the library's import (seconds in a
+    new process) is part of the start-up and not of the first point on each worker.
+
+    ``freeze`` (for the worker processes of a sweep's own local cluster, which end with it):
+    collect, then move every object alive now (the imported modules) out of the cyclic
+    garbage collector's reach (:func:`gc.freeze`). The process's exit then skips them: closing
+    a one-worker cluster takes about 0.2 s instead of 1 s (measured: the interpreter's
+    finalisation after importing the scenarios is most of it), and the collections during the
+    points do not traverse them. The points compute the same."""
+    from .. import scenarios  # noqa: F401
+
+    if freeze:
+        gc.collect()
+        gc.freeze()
+    return os.getpid()
 
 
 def reset_worker_stats() -> None:
