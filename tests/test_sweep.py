@@ -502,3 +502,46 @@ def test_sweep_errors_carry_their_context(cheap, tmp_path):
     again = pickle.loads(pickle.dumps(e.value))  # a Dask worker may send one back
     assert type(again) is sw.SweepError and again.out == e.value.out and str(again) == str(e.value)
     assert sw.SweepError("a message only").argument is None  # the context is optional
+
+
+# ------------------------------------------------------------------------------- start-up and fold
+def test_own_workers_are_warmed_and_frozen_a_given_cluster_is_not_frozen(cheap, inproc, tmp_path, monkeypatch):
+    import gc
+
+    cluster = importlib.import_module("micromacro.studies.sweep.cluster")
+    with cluster.local_client(1) as cl:  # as sweep makes its own cluster
+        fresh = cl.run(lambda: ("micromacro.studies.scenarios" in sys.modules, gc.get_freeze_count()))
+        assert list(fresh.values()) == [(False, 0)]  # a new worker: the library is not imported yet
+        cluster.warm_up_workers(cl, own=True)
+        warm = cl.run(lambda: ("micromacro.studies.scenarios" in sys.modules, gc.get_freeze_count()))
+        ((imported, frozen),) = warm.values()
+        assert imported and frozen > 10_000  # the imported modules' objects are out of the GC's reach
+    # a cluster the caller gave (here in this very process) is warmed but never frozen
+    monkeypatch.setattr(sw_worker, "_run_scenario", fake_run)
+    before = gc.get_freeze_count()
+    mm.sweep(str(cheap), {"payload_mass": (10.0, 12.0, 2)}, client=inproc, out=tmp_path / "given")
+    assert gc.get_freeze_count() == before
+
+
+def test_background_loading_skips_a_failing_step():
+    store = importlib.import_module("micromacro.studies.sweep.store")
+    ran = []
+
+    def fails() -> None:
+        raise ImportError("no such library")
+
+    thread = store.in_background(fails, lambda: ran.append("next"))
+    thread.join(30)
+    assert not thread.is_alive() and ran == ["next"]
+
+
+def test_the_figure_does_not_use_pyplot(tmp_path):
+    code = (
+        "import sys; from micromacro.studies import sweep as sw\n"
+        "t = sw.records_table([{'point': 0, 'values': {'kp': 1.0}, 'status': 'ok', 'summary': "
+        "{'final_error_m': 1e-6}, 'wall_s': 1.0}], ['kp'])\n"
+        f"sw.plot_sweep(t, sw.parse_ranges({{'kp': (1.0, 1.0, 1)}}), None, {str(tmp_path / 'f.png')!r})\n"
+        "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"

@@ -30,6 +30,13 @@ Each worker process keeps the robot models and controllers it built, so the nomi
 the controller are built once per worker (:mod:`~micromacro.studies.sweep.worker`;
 :func:`worker_stats` counts the builds).
 
+What a sweep costs beyond its points (``benchmarks/sweep_bench.py`` measures it): at start-up
+every worker imports the library (:func:`~micromacro.studies.sweep.worker.warm_up`), while this
+process loads pandas, pyarrow and matplotlib in a background thread; a point is one small task
+and one checkpoint; at the end the table and the figure (drawn on matplotlib's Agg canvas,
+without pyplot) are written once, and the local cluster closes (its workers' import-time
+objects are frozen out of the garbage collector, so that they exit quickly).
+
 Modules: ``spec`` (ranges, validation, points, arguments), ``worker`` (a point, the per-worker
 caches), ``cluster`` (the Dask lifecycle), ``store`` (output directory, checkpoints, table,
 summary), ``figure`` (``sweep.png``).

@@ -258,7 +258,6 @@ def run_points(
     called as each point finishes (not for a lost point); ``progress`` shows a bar on stderr
     counting from ``initial`` of ``total`` points."""
     from distributed import as_completed
-    from tqdm import tqdm
 
     task = Task.of(sc)
     before = _cluster_stats(client)
@@ -270,14 +269,7 @@ def run_points(
         )
         futures[f] = i
     records: dict[int, dict[str, object]] = {}
-    bar = tqdm(
-        total=len(todo) if total is None else total,
-        initial=initial,
-        desc=f"sweep {sc.name}",
-        unit="pt",
-        file=sys.stderr,
-        disable=not progress,
-    )
+    bar = _progress_bar(progress, total=len(todo) if total is None else total, initial=initial, desc=f"sweep {sc.name}")
     failed = 0
     try:
         for f in as_completed(list(futures), loop=client.loop):
@@ -301,6 +293,29 @@ def run_points(
             with contextlib.suppress(Exception):
                 client.cancel(pending)
     return records, builds_between(before, _cluster_stats(client))
+
+
+class _NoBar:
+    """What :func:`run_points` calls on a progress bar, doing nothing (no tqdm import)."""
+
+    def update(self, n: int) -> None:
+        pass
+
+    def set_postfix_str(self, s: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(show: bool, *, total: int, initial: int, desc: str) -> Any:
+    """A tqdm bar on stderr counting points from ``initial`` of ``total``; without ``show``, a
+    stand-in that does nothing."""
+    if not show:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="pt", file=sys.stderr)
 
 
 def _cluster_stats(client: Any) -> dict[str, dict[str, Any]] | None:

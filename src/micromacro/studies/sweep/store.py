@@ -54,8 +54,9 @@ class SweepResult:
         summary: points, done, failed, statuses, worst and median final error, ...
         out: the output directory (None when nothing was written).
         ran: points computed by this call; resumed: points read from checkpoints.
-        startup_s: time to start (or connect to) the cluster [s]; elapsed_s: the whole call [s];
-            fold_s: building the table and writing sweep.parquet and sweep.png [s].
+        startup_s: time to start (or connect to) the cluster and import the library in its
+            workers [s]; elapsed_s: the whole call [s]; fold_s: building the table and writing
+            sweep.parquet and sweep.png [s].
         arguments: what defines the sweep (as in ``sweep.json``).
     """
 
