@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"framework overhead per point, 1 worker: {report['framework_overhead_per_point_s']:.3f} s, of which "
-        f"{report['dispatch_overhead_per_point_s']:.3f} s Dask, checkpoints and the close, the rest the table and figure "
+        f"{report['dispatch_overhead_per_point_s']:.3f} s Dask, checkpoints and the close, the rest the table "
+        "and figure "
         f"({report['fold_s']:.2f} s once)"
     )
     wc = report["worker_cpu_per_point_s"]

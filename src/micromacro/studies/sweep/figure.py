@@ -15,6 +15,7 @@ from ...files import write_atomic
 from ...results.status import Status
 from .spec import Range
 
+DPI = 120  # sweep.png's resolution [dots per inch]
 _UNITS = {  # of the scenario parameters (``<link>_length`` [m] and ``<link>_EI`` [N m^2] by suffix)
     "payload_mass": "kg",
     "damping": "-",
@@ -49,7 +50,7 @@ def load_figure_libraries() -> None:
     from matplotlib.figure import Figure  # noqa: F401
     from matplotlib.font_manager import FontProperties
 
-    RendererAgg(8, 8, 120).mathtext_parser.parse(r"$\mathdefault{10^{-6}}$", 120, FontProperties())
+    RendererAgg(8, 8, DPI).mathtext_parser.parse(r"$\mathdefault{10^{-6}}$", DPI, FontProperties())
 
 
 def plot_sweep(
@@ -71,8 +72,9 @@ def plot_sweep(
     failed = sorted(set(status[~ok]))
     counts = {st: int((status == st).sum()) for st in failed}
     kind = "map" if samples is None and len(dims) == 2 else "curve" if samples is None and len(dims) == 1 else "hist"
-    # a Figure on its own Agg canvas: no pyplot (its import, its global figure list and backend)
-    fig = Figure(figsize=(8.0, 6.2) if kind == "map" else (7.5, 5.2), dpi=120)
+    # a Figure on its own Agg canvas: no pyplot (its import, its global figure list and backend);
+    # at the output's dpi, so that the layout and the saved image measure each text once
+    fig = Figure(figsize=(8.0, 6.2) if kind == "map" else (7.5, 5.2), dpi=DPI)
     FigureCanvasAgg(fig)
     ax = fig.subplots()
 
@@ -135,7 +137,7 @@ def plot_sweep(
     ax.set_title(f"{head}\n{title}" if title else head, fontsize=9)
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
+    fig.savefig(buf, format="png", dpi=DPI)
     write_atomic(path, buf.getvalue())
     return Path(path)
 
