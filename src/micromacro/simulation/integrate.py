@@ -318,21 +318,23 @@ def simulate(
                 loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec, sensors=sensors
             )
         else:
-            sol = solve_ivp(
-                loop,
-                (t0, t_final),
-                x0,
-                method=solver(method),
-                t_eval=t_eval,
-                rtol=rtol,
-                atol=atol_vec,
-                first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
-                **(
-                    {"jac": loop.structured_jacobian if jacobian == "structured" else loop.jacobian}
-                    if method in IMPLICIT
-                    else {}
-                ),
-            )
+            kind = solver(method)
+            jac = {"jac": loop.structured_jacobian if jacobian == "structured" else loop.jacobian}
+            if not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
+                ode = kind(loop, t0, x0, t_final, rtol=rtol, atol=atol_vec, first_step=1e-4, **jac)
+                sol = ode.integrate(t_eval)  # solve_ivp's result with t_eval, to the bit
+            else:
+                sol = solve_ivp(
+                    loop,
+                    (t0, t_final),
+                    x0,
+                    method=kind,
+                    t_eval=t_eval,
+                    rtol=rtol,
+                    atol=atol_vec,
+                    first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
+                    **(jac if method in IMPLICIT else {}),
+                )
     except BudgetExceeded as stop:
         what = (
             f"the integration exceeded its budget of {loop.budget:.0f} right-hand-side evaluations with {method} "
