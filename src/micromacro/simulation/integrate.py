@@ -332,7 +332,7 @@ def simulate(
                     t_eval=t_eval,
                     rtol=rtol,
                     atol=atol_vec,
-                    first_step=1e-4,  # scipy's own first-step probe of the explicit methods leaves the micro arm's reach
+                    first_step=1e-4,  # scipy's first-step probe of the explicit methods leaves the reach
                     **(jac if method in IMPLICIT else {}),
                 )
     except BudgetExceeded as stop:
