@@ -399,3 +399,125 @@ def test_step_controller_as_scipys(args):
     with np.errstate(divide="ignore"):  # scipy's norms are numpy floats: 0 ** -0.25 = inf
         expected = float(scipy_predict_factor(*(None if a is None else np.float64(a) for a in args)))
     assert predict_factor(*args) == expected
+
+
+# ----------------------------------------------------------------------------- CompiledRadau.integrate
+def _integrate(fun, span, y0, t_eval, **kw):
+    return CompiledRadau(fun, span[0], y0, span[1], **kw).integrate(t_eval)
+
+
+def _same_result(a, b):
+    """``a`` (solve_ivp with t_eval) and ``b`` (integrate) bit for bit: the same steps and the same
+    collocation polynomial at the same times."""
+    assert (b.status, b.message, b.success) == (a.status, a.message, a.success)
+    assert (b.nfev, b.njev, b.nlu) == (a.nfev, a.njev, a.nlu)
+    assert np.array_equal(b.t, a.t) and np.array_equal(b.y, a.y)
+    assert b.sol is None and b.t_events is None and b.y_events is None
+
+
+@pytest.mark.parametrize("problem", ["robertson", "van der pol", "linear, finite differences", "linear, inner times"])
+def test_integrate_as_solve_ivp_to_the_bit(problem):
+    if problem == "robertson":
+        fun, span, y0, kw = robertson, (0.0, 1e3), [1.0, 0.0, 0.0], {"jac": robertson_jac, "atol": 1e-10}
+        t_eval = np.linspace(0.0, 1e3, 57)
+    elif problem == "van der pol":
+        fun, span, y0, kw = van_der_pol, (0.0, 900.0), [2.0, 0.0], {"jac": van_der_pol_jac, "atol": 1e-8}
+        t_eval = np.linspace(0.0, 900.0, 901)
+    else:
+        A, y0, _ = linear_system()
+        fun, span, kw = (lambda t, y: A @ y), (0.0, 2.0), {"atol": 1e-9}
+        # output times off the span's ends (and one at a step's end: the span's end)
+        t_eval = np.linspace(0.0, 2.0, 41) if problem.endswith("differences") else np.array([0.013, 0.5, 1.99, 2.0])
+    a = solve_ivp(fun, span, y0, method=CompiledRadau, t_eval=t_eval, rtol=1e-6, **kw)
+    b = _integrate(fun, span, y0, t_eval, rtol=1e-6, **kw)
+    _same_result(a, b)
+    assert a.status == 0 and b.t.shape == (len(t_eval),) and b.y.shape == (len(y0), len(t_eval))
+
+
+def test_integrate_closed_loop_as_solve_ivp_to_the_bit():
+    """fig6a's loop from its rest state over [0, 1] s as ``simulate`` integrates it (the structured
+    Jacobian), and the rest state held: the states at the output times bit for bit."""
+    from micromacro.simulation.integrate import initial_state
+    from micromacro.simulation.loop import ClosedLoop
+    from micromacro.studies.scenarios import Scenario
+
+    plant, _, ctrl = Scenario.load("fig6a").build()
+    loop = ClosedLoop(plant, ctrl, ctrl.path)
+    x0 = initial_state(plant, ctrl)
+    n = plant.nq
+    kw = {
+        "rtol": 1e-6,
+        "atol": np.concatenate([np.full(n, 1e-9), np.full(n, 1e-7)]),
+        "first_step": 1e-4,
+        "jac": loop.structured_jacobian,
+    }
+    t_eval = np.linspace(0.0, 1.0, 101)
+    a = solve_ivp(loop, (0.0, 1.0), x0, method=CompiledRadau, t_eval=t_eval, **kw)
+    b = _integrate(loop, (0.0, 1.0), x0, t_eval, **kw)
+    _same_result(a, b)
+    assert a.status == 0 and np.abs(b.y[:n, -1] - x0[:n]).max() > 1e-4  # the arm moved
+
+
+def test_integrate_failure_as_solve_ivp():
+    """The too-small-step failure: the same status, message and outputs up to the failure."""
+
+    def fun(t, y):
+        return -y if t <= 0.5 else np.full(1, np.nan)
+
+    t_eval = np.linspace(0.0, 1.0, 11)
+    a = solve_ivp(fun, (0.0, 1.0), [1.0], method=CompiledRadau, t_eval=t_eval)
+    b = _integrate(fun, (0.0, 1.0), [1.0], t_eval)
+    assert a.status == -1
+    _same_result(a, b)
+    assert 0 < b.t.size < t_eval.size  # stopped between 0.5 and 1
+
+
+def test_integrate_corner_cases_as_solve_ivp():
+    """No output times; a zero span (the state at t0: solve_ivp's backward-span bookkeeping for
+    t0 == t_bound drops that output time); an empty state."""
+    a = solve_ivp(lambda t, y: -y, (0.0, 1.0), [1.0], method=CompiledRadau, t_eval=[])
+    b = _integrate(lambda t, y: -y, (0.0, 1.0), [1.0], [])
+    assert b.status == a.status == 0 and b.t.size == 0 and b.y.shape == (1, 0) and b.nfev == a.nfev
+    b = _integrate(lambda t, y: -y, (1.0, 1.0), [1.0, 2.0], [1.0])
+    assert b.status == 0 and np.array_equal(b.t, [1.0]) and np.array_equal(b.y, [[1.0], [2.0]])
+    a = solve_ivp(lambda t, y: y, (0.0, 1.0), np.empty(0), method=CompiledRadau, t_eval=[0.0, 0.5, 1.0])
+    _same_result(a, _integrate(lambda t, y: y, (0.0, 1.0), np.empty(0), [0.0, 0.5, 1.0]))
+
+
+@pytest.mark.parametrize(
+    ("span", "t_eval", "match"),
+    [
+        ((0.0, 1.0), [[0.0, 1.0]], "1-D"),
+        ((0.0, 1.0), [0.0, np.nan], "finite"),
+        ((0.0, 1.0), [0.0, 1.5], r"within \[0.0, 1.0\]"),
+        ((0.0, 1.0), [-0.1, 0.5], "within"),
+        ((0.0, 1.0), [0.5, 0.5], "strictly increasing"),
+        ((1.0, 0.0), [0.5], "forward only"),
+    ],
+)
+def test_integrate_bad_output_times_raise(span, t_eval, match):
+    solver = CompiledRadau(lambda t, y: -y, span[0], [1.0], span[1])
+    with pytest.raises(ParameterError, match=match):
+        solver.integrate(t_eval)
+
+
+# ----------------------------------------------------------------------------- the calls to fun
+@pytest.mark.parametrize("vectorized", [False, True])
+def test_nfev_counts_every_call_and_fun_may_keep_its_arguments(vectorized):
+    """The solver calls fun itself (not through OdeSolver's wrappers): with an analytic Jacobian
+    nfev is exactly the number of calls fun saw; the states fun got are never changed afterwards
+    (fun may keep them); the counts and results as scipy's Radau's."""
+    calls = []
+
+    def fun(t, y):
+        calls.append((y, y.copy()))
+        return robertson(t, y) if not vectorized else np.stack([robertson(t, c) for c in y.T], axis=1)
+
+    kw = {"rtol": 1e-6, "atol": 1e-10, "jac": robertson_jac, "vectorized": vectorized}
+    kw["t_eval"] = np.linspace(0.0, 100.0, 11)
+    b = solve_ivp(fun, (0.0, 100.0), [1.0, 0.0, 0.0], method=CompiledRadau, **kw)
+    assert b.status == 0 and b.nfev == len(calls) > 100
+    assert all(np.array_equal(kept, copy) for kept, copy in calls)
+    a = solve_ivp(fun, (0.0, 100.0), [1.0, 0.0, 0.0], method="Radau", **kw)
+    _same_counts(a, b)
+    assert np.all(_scaled_difference(a.y, b.y) < 1e-9)

@@ -40,6 +40,8 @@ from scipy.integrate._ivp.common import (
     validate_tol,
     warn_extraneous,
 )
+from scipy.integrate._ivp.ivp import MESSAGES as SOLVE_IVP_MESSAGES
+from scipy.integrate._ivp.ivp import OdeResult
 from scipy.linalg import LinAlgWarning
 from scipy.sparse import issparse
 
@@ -457,6 +459,25 @@ def dense_values(q: Array, y_old: Array, t_old: float, h: float, t: Array) -> Ar
     return out
 
 
+@njit
+def fill_outputs(w: Array, s: Array, t: float, t_eval: Array, i: int, y_out: Array) -> int:
+    """After a step to ``t``: y at the output times t_eval[i], t_eval[i + 1], ... <= t from the
+    step's collocation polynomial (:func:`dense_values`'s arithmetic on the rows R_Q, R_YOLD and
+    the slots S_T_OLD, S_H_DENSE) into the columns of ``y_out`` (n, len(t_eval)); returns the
+    index of the first output time after t (numpy's searchsorted(t_eval, t, "right"))."""
+    n, m = w.shape[1], t_eval.shape[0]
+    t_old, h = s[S_T_OLD], s[S_H_DENSE]
+    while i < m and t_eval[i] <= t:
+        x = (t_eval[i] - t_old) / h
+        p1 = x
+        p2 = p1 * x
+        p3 = p2 * x
+        for j in range(n):
+            y_out[j, i] = w[R_Q, j] * p1 + w[R_Q + 1, j] * p2 + w[R_Q + 2, j] * p3 + w[R_YOLD, j]
+        i += 1
+    return i
+
+
 def predict_factor(h_abs: float, h_abs_old: float | None, error_norm: float, error_norm_old: float | None) -> float:
     """The step-size factor (Hairer & Wanner Sec. IV.8, eq. 8.25: Gustafsson's predictive
     controller when the previous step's size and error are known, else the classical one),
@@ -523,6 +544,9 @@ class CompiledRadau(OdeSolver):
     ) -> None:
         warn_extraneous(extraneous)
         super().__init__(fun, t0, y0, t_bound, vectorized)
+        # the Newton iteration calls the user's fun itself (nfev counted there): its results go
+        # straight into the stage-derivative rows, the float conversion numpy's assignment
+        self.stage_fun: Callable[[float, Array], Any] = self.fun_single if vectorized else fun
         if jac_sparsity is not None or issparse(jac):
             what = "jac_sparsity" if jac_sparsity is not None else "jac"
             raise ParameterError(
@@ -611,24 +635,29 @@ class CompiledRadau(OdeSolver):
         iteration's outcome (FAILED, CONVERGED or ACCEPTED) and the last stage array (its row 3:
         y_new when ACCEPTED). The stage states given to ``fun`` are rows of a new array at every
         iteration (never changed after the call)."""
-        w, s, cw, F, rhs = self.w, self.s, self.cw, self.stage_f, self.fun_single
+        w, s, cw, F, rhs, n = self.w, self.s, self.cw, self.stage_f, self.stage_fun, self.n
+        F0, F1, F2 = F
         c0, c1, c2 = C_NODES
         t0, t1, t2 = t + h * c0, t + h * c1, t + h * c2
-        stages = np.empty((4, self.n))
+        stages = np.empty((4, n))
         newton_start(w, s, stages, guess)
-        while True:
-            self.nfev += 1
-            F[0] = rhs(t0, stages[0])
-            self.nfev += 1
-            F[1] = rhs(t1, stages[1])
-            self.nfev += 1
-            F[2] = rhs(t2, stages[2])
-            stages = np.empty((4, self.n))
-            code = newton_iteration(w, s, cw, stages)
-            if code != CONTINUE:
-                if code == NOT_FINITE:
-                    raise ValueError(NOT_FINITE_MESSAGE)
-                return code, stages
+        nfev = self.nfev
+        try:
+            while True:
+                nfev += 1
+                F0[:] = rhs(t0, stages[0])
+                nfev += 1
+                F1[:] = rhs(t1, stages[1])
+                nfev += 1
+                F2[:] = rhs(t2, stages[2])
+                stages = np.empty((4, n))
+                code = newton_iteration(w, s, cw, stages)
+                if code != CONTINUE:
+                    if code == NOT_FINITE:
+                        raise ValueError(NOT_FINITE_MESSAGE)
+                    return code, stages
+        finally:
+            self.nfev = nfev
 
     def _step_impl(self) -> tuple[bool, str | None]:
         t = self.t
@@ -697,7 +726,8 @@ class CompiledRadau(OdeSolver):
             factor = 1
         else:
             self.lu_valid = False
-        f_new = self.fun(t_new, y_new)
+        self.nfev += 1
+        f_new = self.fun_single(t_new, y_new)
         w[R_F] = f_new
         if recompute_jac:
             self.J = jac(t_new, y_new, f_new)  # type: ignore[misc]
@@ -715,6 +745,71 @@ class CompiledRadau(OdeSolver):
         self.t_old = t
         self.has_dense = True
         return True, None
+
+    def integrate(self, t_eval: Any) -> OdeResult:
+        """Step to t_bound, filling the state at the output times ``t_eval`` [the time unit of
+        fun] (1-D, increasing, within [t, t_bound]) from each step's collocation polynomial in
+        compiled code: what ``solve_ivp(fun, (t, t_bound), y, method=CompiledRadau,
+        t_eval=t_eval, ...)`` returns, to the last bit (the same steps, the same polynomial at
+        the same times), without solve_ivp's per-step dense-output object, search and
+        concatenation. (A zero span gives the state at t0 for an output time t0, where
+        solve_ivp's bookkeeping drops it.)
+
+        Returns:
+            scipy's OdeResult: ``t`` (m,) the output times reached, ``y`` (n, m) the states
+            there, ``status`` (0: t_bound reached, -1: a step failed), ``message`` (solve_ivp's),
+            ``success``, ``nfev``, ``njev``, ``nlu``; ``sol``, ``t_events``, ``y_events`` None.
+
+        Raises:
+            ParameterError: ``t_eval`` not 1-D, not finite, not increasing, outside
+                [t, t_bound], or the span not forward (use solve_ivp for a backward one).
+        """
+        te = np.asarray(t_eval, dtype=float)
+        if te.ndim != 1 or not np.isfinite(te).all():
+            raise ParameterError(f"t_eval must be a 1-D array of finite times, got shape {te.shape}", name="t_eval")
+        if self.direction < 0:
+            raise ParameterError(
+                f"integrate runs forward only, got t = {self.t} > t_bound = {self.t_bound}: use solve_ivp",
+                name="t_bound",
+            )
+        if te.size and (te[0] < self.t or te[-1] > self.t_bound):
+            raise ParameterError(
+                f"t_eval must lie within [{self.t}, {self.t_bound}], got [{te[0]}, {te[-1]}]", name="t_eval"
+            )
+        if np.any(np.diff(te) <= 0):
+            raise ParameterError("t_eval must be strictly increasing", name="t_eval")
+        te = np.ascontiguousarray(te)
+        m = te.shape[0]
+        y_out = np.empty((self.n, m))
+        w, s = self.w, self.s
+        i, status, message = 0, None, None
+        while status is None:
+            message = self.step()
+            if self.status == "finished":
+                status = 0
+            elif self.status == "failed":
+                status = -1
+                break
+            t = self.t
+            if self.n == 0 or t == self.t_old:  # no step taken: solve_ivp's ConstantDenseOutput
+                while i < m and te[i] <= t:
+                    y_out[:, i] = self.y
+                    i += 1
+            else:
+                i = fill_outputs(w, s, t, te, i, y_out)
+        return OdeResult(
+            t=te[:i].copy(),
+            y=y_out[:, :i].copy() if i < m else y_out,
+            sol=None,
+            t_events=None,
+            y_events=None,
+            nfev=self.nfev,
+            njev=self.njev,
+            nlu=self.nlu,
+            status=status,
+            message=SOLVE_IVP_MESSAGES.get(status, message),
+            success=status >= 0,
+        )
 
     @property
     def Z(self) -> Array:
