@@ -576,7 +576,7 @@ class CompiledRadau(OdeSolver):
         self.s[S_RTOL] = float(self.rtol)
         self.s[S_TOL] = self.newton_tol
         self.cw = np.zeros((n + 1, n), dtype=np.complex128)
-        self.stage_f = self.w[R_FS : R_FS + 3]
+        self.stage_f_rows = (self.w[R_FS], self.w[R_FS + 1], self.w[R_FS + 2])  # views made once
         self.jac_factor: Array | None = None
         self.jac, self.J = self.validate_jac(jac)
         self.current_jac = True
@@ -635,8 +635,8 @@ class CompiledRadau(OdeSolver):
         iteration's outcome (FAILED, CONVERGED or ACCEPTED) and the last stage array (its row 3:
         y_new when ACCEPTED). The stage states given to ``fun`` are rows of a new array at every
         iteration (never changed after the call)."""
-        w, s, cw, F, rhs, n = self.w, self.s, self.cw, self.stage_f, self.stage_fun, self.n
-        F0, F1, F2 = F
+        w, s, cw, rhs, n = self.w, self.s, self.cw, self.stage_fun, self.n
+        F0, F1, F2 = self.stage_f_rows
         c0, c1, c2 = C_NODES
         t0, t1, t2 = t + h * c0, t + h * c1, t + h * c2
         stages = np.empty((4, n))
@@ -660,9 +660,11 @@ class CompiledRadau(OdeSolver):
             self.nfev = nfev
 
     def _step_impl(self) -> tuple[bool, str | None]:
-        t = self.t
+        # Python floats (the same values): numpy's scalars (np.sign's direction) cost several
+        # times more per operation
+        t = float(self.t)
         w, s = self.w, self.s
-        direction, t_bound = self.direction, self.t_bound
+        direction, t_bound = float(self.direction), float(self.t_bound)
         max_step = self.max_step
         min_step = 10 * abs(math.nextafter(t, direction * math.inf) - t)
         if self.h_abs > max_step:
@@ -670,7 +672,7 @@ class CompiledRadau(OdeSolver):
         elif self.h_abs < min_step:
             h_abs, h_abs_old, error_norm_old = min_step, None, None
         else:
-            h_abs, h_abs_old, error_norm_old = self.h_abs, self.h_abs_old, self.error_norm_old
+            h_abs, h_abs_old, error_norm_old = float(self.h_abs), self.h_abs_old, self.error_norm_old
         current_jac = self.current_jac
         jac = self.jac
         rejected = False
