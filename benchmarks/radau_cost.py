@@ -3,7 +3,9 @@ algorithm with its algebra compiled) on whole runs, each against its right-hand-
 
     python benchmarks/radau_cost.py [--rounds N] [--span S] [--json]
 
-Two runs, each integrated with both solvers (``solve_ivp`` as ``simulate`` calls it: rtol 1e-6,
+Two runs, each integrated with both solvers, the compiled one also through
+:meth:`CompiledRadau.integrate` ("integrate": the same run without solve_ivp's per-step output
+handling) (``solve_ivp`` as ``simulate`` calls it: rtol 1e-6,
 atol 1e-9 on positions and 1e-7 on rates, first step 1e-4 s, the loop's forward-difference
 Jacobian, outputs every 0.01 s), the solvers alternating within each round:
 
@@ -83,11 +85,23 @@ def _counting(cls: type[OdeSolver]) -> type[OdeSolver]:
     return type(f"Counting{cls.__name__}", (cls,), {"step": step, "steps": 0})
 
 
-SOLVERS: dict[str, type[OdeSolver]] = {"scipy": _counting(Radau), "compiled": _counting(CompiledRadau)}
+SOLVERS: dict[str, type[OdeSolver]] = {
+    "scipy": _counting(Radau),
+    "compiled": _counting(CompiledRadau),
+    "integrate": _counting(CompiledRadau),  # through CompiledRadau.integrate in place of solve_ivp
+}
+
+
+def _solve(name: str, fun: Callable, span: float, y0: np.ndarray, t_eval: np.ndarray, **kw: object) -> object:
+    """solve_ivp(fun, (0, span), y0, method=SOLVERS[name], t_eval=t_eval, **kw), or for
+    "integrate" the same run through :meth:`CompiledRadau.integrate` (the same result to the bit)."""
+    if name == "integrate":
+        return SOLVERS[name](fun, 0.0, y0, span, **kw).integrate(t_eval)  # type: ignore[attr-defined]
+    return solve_ivp(fun, (0.0, span), y0, method=SOLVERS[name], t_eval=t_eval, **kw)  # type: ignore[arg-type]
 
 
 def _run(
-    loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver], start_at: np.ndarray | None = None
+    loop: ClosedLoop, x0: np.ndarray, span: float, name: str, start_at: np.ndarray | None = None
 ) -> dict[str, object]:
     """One integration over [0, span] s from x0 (or ``start_at``) as ``simulate`` calls solve_ivp;
     its counts and times."""
@@ -96,22 +110,15 @@ def _run(
     t_eval = np.linspace(0.0, span, round(span / OUTPUT_DT) + 1)
     jac = _TimedJacobian(loop.jacobian)
     loop.evaluations, loop.budget = 0, np.inf
+    method = SOLVERS[name]
     method.steps = 0  # type: ignore[attr-defined]
     start, cpu = time.perf_counter(), time.process_time()
-    sol = solve_ivp(
-        loop,
-        (0.0, span),
-        x0 if start_at is None else start_at,
-        method=method,
-        t_eval=t_eval,
-        rtol=RTOL,
-        atol=atol,
-        first_step=1e-4,
-        jac=jac,
+    sol = _solve(
+        name, loop, span, x0 if start_at is None else start_at, t_eval, rtol=RTOL, atol=atol, first_step=1e-4, jac=jac
     )
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    if sol.status != 0:
-        raise RuntimeError(f"{method.__name__} failed: {sol.message}")
+    if sol.status != 0:  # type: ignore[attr-defined]
+        raise RuntimeError(f"{name} failed: {sol.message}")  # type: ignore[attr-defined]
     return {
         "wall_s": wall,
         "cpu_s": cpu,
@@ -143,7 +150,7 @@ class _Recording:
         return out
 
 
-def _replayed(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSolver], repeats: int) -> float:
+def _replayed(loop: ClosedLoop, x0: np.ndarray, span: float, name: str, repeats: int) -> float:
     """The solver's own time [s] over the run: the least CPU time of ``repeats`` replays of one
     recorded run (:class:`_Recording`), each checked to retrace it exactly."""
     n = loop.n
@@ -151,17 +158,17 @@ def _replayed(loop: ClosedLoop, x0: np.ndarray, span: float, method: type[OdeSol
     t_eval = np.linspace(0.0, span, round(span / OUTPUT_DT) + 1)
     f, jac = _Recording(loop), _Recording(loop.jacobian)
     loop.evaluations, loop.budget = 0, np.inf
-    kw = {"t_eval": t_eval, "rtol": RTOL, "atol": atol, "first_step": 1e-4, "jac": jac, "method": method}
-    ref = solve_ivp(f, (0.0, span), x0, **kw)  # type: ignore[arg-type]
+    kw = {"rtol": RTOL, "atol": atol, "first_step": 1e-4, "jac": jac}
+    ref = _solve(name, f, span, x0, t_eval, **kw)
     f.replay = jac.replay = True
     best = np.inf
     for _ in range(repeats):
         f.i = jac.i = 0
         start = time.process_time()
-        sol = solve_ivp(f, (0.0, span), x0, **kw)  # type: ignore[arg-type]
+        sol = _solve(name, f, span, x0, t_eval, **kw)
         best = min(best, time.process_time() - start)
-        if f.i != len(f.out) or jac.i != len(jac.out) or not np.array_equal(sol.y, ref.y):
-            raise RuntimeError(f"{method.__name__}: the replayed run departed from the recorded one")
+        if f.i != len(f.out) or jac.i != len(jac.out) or not np.array_equal(sol.y, ref.y):  # type: ignore[attr-defined]
+            raise RuntimeError(f"{name}: the replayed run departed from the recorded one")
     return best
 
 
@@ -206,7 +213,7 @@ def _compare_loop(
     for r in range(rounds):
         order = list(SOLVERS) if r % 2 == 0 else list(reversed(SOLVERS))
         for name in order:
-            runs[name].append(_run(loop, x0, span, SOLVERS[name]))
+            runs[name].append(_run(loop, x0, span, name))
             if states is None:  # the run's own trajectory
                 states = _states_along(runs[name][-1]["y"])  # type: ignore[arg-type]
             rhs.append(interleaved_medians({"rhs": rhs_call(loop, states)}, len(states), 10)["rhs"])
@@ -221,7 +228,7 @@ def _compare_loop(
         nfev, evaluations = int(last["nfev"]), int(last["evaluations"])  # type: ignore[call-overload]
         steps = int(last["steps"])  # type: ignore[call-overload]
         own = wall - nfev * rhs_us * 1e-6 - jac_s
-        replayed = _replayed(loop, x0, span, SOLVERS[name], repeats=5)
+        replayed = _replayed(loop, x0, span, name, repeats=5)
         iterations = max(1.0, (nfev - steps) / 3)  # three evaluations each; one more per step (f at the new point)
         out[name] = {
             "wall_s": wall,
@@ -247,10 +254,11 @@ def _compare_loop(
         }
     n = loop.n
     ya, yb = np.asarray(runs["scipy"][-1]["y"]), np.asarray(runs["compiled"][-1]["y"])
+    out["integrate_same_as_solve_ivp_to_the_bit"] = bool(np.array_equal(yb, runs["integrate"][-1]["y"]))
     d = np.abs(ya - yb)
     out["max_state_difference"] = {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())}
     # the run's own sensitivity to rounding: scipy's Radau from x0 moved by one ulp (its nonzero entries)
-    ulp = _run(loop, x0, span, SOLVERS["scipy"], np.where(x0 != 0, np.nextafter(x0, np.inf), 0.0))
+    ulp = _run(loop, x0, span, "scipy", np.where(x0 != 0, np.nextafter(x0, np.inf), 0.0))
     d = np.abs(ya - np.asarray(ulp["y"]))
     out["scipy_one_ulp_x0"] = {
         "max_state_difference": {"positions": float(d[:n].max()), "rates": float(d[n : 2 * n].max())},
@@ -275,6 +283,8 @@ def _compare_loop(
     out["wall_ratio_compiled_to_scipy"] = co["wall_s"] / sc["wall_s"]  # type: ignore[index]
     out["solver_own_ratio_compiled_to_scipy"] = co["solver_own_s"] / sc["solver_own_s"]  # type: ignore[index]
     out["solver_own_replayed_ratio_compiled_to_scipy"] = co["solver_own_replayed_s"] / sc["solver_own_replayed_s"]  # type: ignore[index]
+    it = out["integrate"]
+    out["solver_own_replayed_ratio_integrate_to_scipy"] = it["solver_own_replayed_s"] / sc["solver_own_replayed_s"]  # type: ignore[index]
     return out
 
 
@@ -399,6 +409,8 @@ def table(r: dict) -> str:
             f"{c['solver_own_ratio_compiled_to_scipy']:.2f} (replayed "
             f"{c['solver_own_replayed_ratio_compiled_to_scipy']:.2f}); largest state difference "
             f"{d['positions']:.1e} (positions), {d['rates']:.1e} (rates)",
+            f"  integrate / scipy: solver's own replayed {c['solver_own_replayed_ratio_integrate_to_scipy']:.2f}; "
+            f"integrate's states = solve_ivp's to the bit: {c['integrate_same_as_solve_ivp_to_the_bit']}",
             f"  scipy from x0 moved by one ulp: nfev {u['nfev']}, steps {u['steps']}, largest state difference "
             f"{u['max_state_difference']['positions']:.1e} (positions), {u['max_state_difference']['rates']:.1e} "
             "(rates)",
