@@ -512,7 +512,9 @@ class CompiledRadau(OdeSolver):
     Use it as ``solve_ivp(fun, t_span, y0, method=CompiledRadau, jac=...)`` or directly:
     ``CompiledRadau(fun, t0, y0, t_bound, rtol=, atol=, jac=, first_step=)`` then ``step()``,
     ``dense_output()``, ``t``, ``y``, ``status``, ``nfev``, ``njev``, ``nlu``, ``step_size``,
-    ``h_abs`` (the next step's size).
+    ``h_abs`` (the next step's size), or :meth:`integrate` (solve_ivp's result with ``t_eval``,
+    without its per-step overhead). The Newton iteration calls ``fun`` itself (not through
+    OdeSolver's ``fun`` wrapper), counting ``nfev`` as scipy does.
 
     Parameters are scipy's Radau's: ``fun(t, y)`` -> (n,); ``jac``: a callable ``jac(t, y)``
     -> (n, n), a constant (n, n) array, or None (scipy's finite differences,
