@@ -187,6 +187,13 @@ class PinocchioEngine:
             s_dv, s_dq, dtr_dq, dtr_dv, m_r,
         )  # fmt: skip
 
+    def plant_frame_position(self, frame_id: int) -> Array:
+        """The world position [m] (3,) of the plant's frame ``frame_id`` at the configuration of
+        the last :meth:`evaluate` (from the placements its CRBA left; a view, valid until the next
+        evaluation)."""
+        mp, dp = self._bound[5], self._bound[6]
+        return pin.updateFramePlacement(mp, dp, frame_id).translation
+
     def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array, Array]:
         """(d rnea / d q_full, d rnea / d q_full', M_full) of the plant at (q_plant, v_plant,
         a_plant) [rad, rad/s, rad/s^2] (segment joints; copies), for the plant's own Jacobian

@@ -579,18 +579,23 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
     q_reference = np.ascontiguousarray(np.asarray(q_ref, dtype=float) @ rigid_nominal.projection.T)
     mp, mr = plant.model, rigid_nominal.model
     fk, place = pin.forwardKinematics, pin.updateFramePlacement
-    evaluate, position, tips = loop.evaluate, loop.path.position, np.empty((N, 3))
+    evaluate, tips = loop.evaluate, np.empty((N, 3))
     ee, macro_tip, desired = out["ee"], out["macro_tip"], out["desired"]
     tip_rigid, tip_ref = out["macro_tip_rigid"], out["reference_macro_tip"]
+    frame = getattr(loop.engine, "plant_frame_position", None)  # the evaluation's own placements
     for i in range(N):
         ti = float(t[i])
         evaluate(ti, x[i], diagnose=False)
         U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop.U, loop.C, loop.delta, loop.ddelta, loop.mtilde
         tips[i] = loop.macro_tip
-        fk(mp, plant_data, q_full[i])
-        ee[i] = place(mp, plant_data, fid_ee).translation
-        macro_tip[i] = place(mp, plant_data, fid_tip).translation
-        desired[i] = position(ti)
+        if frame is not None:
+            ee[i] = frame(fid_ee)
+            macro_tip[i] = frame(fid_tip)
+        else:
+            fk(mp, plant_data, q_full[i])
+            ee[i] = place(mp, plant_data, fid_ee).translation
+            macro_tip[i] = place(mp, plant_data, fid_tip).translation
+        desired[i] = loop.desired
         fk(mp, rigid_data, q_straight[i])
         tip_rigid[i] = place(mp, rigid_data, fid_tip).translation
         fk(mr, ref_data, q_reference[i])

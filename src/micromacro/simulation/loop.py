@@ -236,6 +236,7 @@ class ClosedLoop:
         self._inputs = tuple(v[k] for k in ("Q_PLANT", "V_PLANT", "Q_NOM", "V_NOM", "THETA", "DTHETA", "ACC"))
         self._compiled_path = int(ci[constants.SLOT.PATH_KIND]) != PATH_PYTHON
         self._path_rows = v["PATH_ROWS"]  # the path at t: prepare writes it, or _rhs from Python
+        self._read_only_path = _read_only(self._path_rows)
         self._u, self._c, self._m_prime, self._delta, self._ddelta = (
             v[k] for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA")
         )
@@ -328,6 +329,12 @@ class ClosedLoop:
     def ddelta(self) -> Array:
         """Its rate [m/s] (p,) of the last evaluation (a read-only view)."""
         return self._read_only["DDELTA"]
+
+    @property
+    def desired(self) -> Array:
+        """The desired end-effector position p_d [m] (3,) at the last evaluation's time (a
+        read-only view)."""
+        return self._read_only_path[0]
 
     @property
     def macro_tip(self) -> Array:
