@@ -10,8 +10,9 @@ the structured Jacobian: "after") and with scipy's Radau and forward-difference 
 - ``integration_overhead_ratio`` = wall time of the whole ``simulate`` call (the rest state, the
   integration, the output samples' evaluations and records, the poles) / (every right-hand-side
   evaluation it made x rhs_us), with rhs_us the median cost of one evaluation on the run's own
-  states, measured interleaved in the same process: 1 would be a run that costs nothing but its
-  evaluations;
+  states, measured in the same process right after each pair of runs (the shared machine's speed
+  drifts by tens of percent within minutes), the median over the repeats: 1 would be a run that
+  costs nothing but its evaluations;
 - ``jacobian_cost_rhs`` = one Jacobian's median time as the integrator calls it (at the point it
   has just evaluated) in rhs_us units; also cold (one evaluation more) and by forward differences;
 - ``realtime_factor`` = simulated seconds per wall second of the whole run.
@@ -119,25 +120,38 @@ def _run(plant, controller, t_final: float | None, options: dict[str, str]) -> d
 
 
 def case(plant, controller, t_final: float | None, repeats: int, rounds: int) -> dict[str, object]:  # type: ignore[no-untyped-def]
-    """Before and after on one loop, interleaved ``repeats`` times (the medians reported)."""
+    """Before and after on one loop, ``repeats`` times; after each pair of runs the costs on the
+    run's own states (so that each run's ratio divides by an rhs_us measured next to it, on a
+    machine whose speed drifts); the medians reported."""
     runs: dict[str, list[dict[str, object]]] = {"before": [], "after": []}
+    costs: list[dict[str, float]] = []
+    loop = ClosedLoop(plant, controller, controller.path)
+    states: list[tuple[float, np.ndarray]] = []
     for _ in range(repeats):
         for label, options in (("before", BEFORE), ("after", AFTER)):
             runs[label].append(_run(plant, controller, t_final, options))
-    res = runs["after"][0]["result"]
-    loop = ClosedLoop(plant, controller, controller.path)
-    picks = np.linspace(1, len(res.t) - 1, 24).astype(int)
-    states = [(float(res.t[i]), np.concatenate([res.q[i], res.v[i]])) for i in picks]
-    costs = _costs(loop, states, rounds)
-    out: dict[str, object] = {"coordinates": plant.nq, **costs}
+        if not states:
+            res = runs["after"][0]["result"]
+            picks = np.linspace(1, len(res.t) - 1, 24).astype(int)  # type: ignore[arg-type]
+            states = [(float(res.t[i]), np.concatenate([res.q[i], res.v[i]])) for i in picks]  # type: ignore[union-attr]
+        costs.append(_costs(loop, states, rounds))
+    med = {k: float(np.median([c[k] for c in costs])) for k in costs[0]}
+    out: dict[str, object] = {
+        "coordinates": plant.nq,
+        **med,
+        "rhs_us_spread": [min(c["rhs_us"] for c in costs), max(c["rhs_us"] for c in costs)],
+    }
     for label, rs in runs.items():
+        ratios = [
+            float(r["wall_s"]) / (int(r["evaluations"]) * c["rhs_us"] * 1e-6) for r, c in zip(rs, costs, strict=True)
+        ]  # type: ignore[arg-type]
         wall = float(np.median([r["wall_s"] for r in rs]))
         first = rs[0]
-        ev = int(first["evaluations"])  # type: ignore[arg-type]
         out[label] = {
             **{k: v for k, v in first.items() if k != "result"},
             "wall_s": wall,
-            "integration_overhead_ratio": wall / (ev * costs["rhs_us"] * 1e-6),
+            "integration_overhead_ratio": float(np.median(ratios)),
+            "integration_overhead_ratios": ratios,
             "realtime_factor": float(first["sim_s"]) / wall,  # type: ignore[arg-type]
         }
     a, b = runs["before"][0]["result"], runs["after"][0]["result"]
@@ -151,7 +165,7 @@ def case(plant, controller, t_final: float | None, repeats: int, rounds: int) ->
 
 def integration_floor(fx: Fig6a, quick: bool) -> dict[str, object]:
     """Both cases; the headline keys of benchmarks/run.py."""
-    repeats, rounds = (1, 2) if quick else (3, 10)
+    repeats, rounds = (1, 2) if quick else (5, 4)
     paper = case(fx.plant, fx.controller, None, repeats, rounds)
     plant, _, controller = Scenario.load("fig6a").build()
     converged = case(plant.converged(), controller, CONVERGED_SPAN, repeats, rounds)
