@@ -2,12 +2,14 @@
 
     M_a(q) q'' + h_a(q, q') = B tau,  tau = [U; C] = controller(t, q, q', delta, delta')   (1)
 
-integrated with scipy's ``solve_ivp``. The closed loop is stiff: the macro PD acts through the rigid
-model's inertia on joints whose own inertia in the flexible plant is small (an eigenvalue near
+integrated by :func:`micromacro.simulation.simulate`. The closed loop is stiff: the macro PD acts through the
+rigid model's inertia on joints whose own inertia in the flexible plant is small (an eigenvalue near
 -1.4e4 1/s on the paper robot), so explicit Runge-Kutta needs ~1e5 evaluations per simulated
-second. The default is Radau with our own finite-difference Jacobian: at an end-effector accuracy
-of 1e-6 m on fig6a's compensated motion it needs the fewest right-hand-side evaluations of RK23,
-RK45, DOP853, LSODA, Radau and BDF (``python benchmarks/run.py``; BDF is within 10 %), and, being
+second. The default is Radau (compiled: :mod:`micromacro.simulation.radau`) with the loop's structured
+Jacobian (:meth:`ClosedLoop.structured_jacobian`): at an end-effector accuracy of 1e-6 m on fig6a's
+compensated motion it needs within 10 % of the fewest right-hand-side evaluations of RK23, RK45,
+DOP853, LSODA, Radau and BDF (``python benchmarks/run.py``: LSODA's, 138 per simulated second
+against 151), and, being
 A-stable, it lets the settled arm come to rest: BDF's higher orders are not stable near the
 imaginary axis, and on lightly damped closed loops (a fig6a variant: poles -0.25 +- 6.8i 1/s)
 its large rest-phase steps sustain a 1e-5 rad/s oscillation that never decays.
