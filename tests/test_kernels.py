@@ -603,6 +603,23 @@ def test_straight_micro_arm_is_evaluated_or_refused(scenario: Callable[[str], Ca
 
 
 # ----------------------------------------------------------------------------- 6. Jacobian
+def _central(f: Callable[[Array], Array], x: Array) -> Array:
+    """df/dx by central differences (step 1e-6 max(1, |x_i|))."""
+    central = np.empty((x.size, x.size))
+    for i in range(x.size):
+        h = 1e-6 * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        central[:, i] = (f(xp) - f(xm)) / (2 * h)
+    return central
+
+
+def _central_oracle(loop: ClosedLoop, t: float, x: Array) -> Array:
+    """df/dx by central differences of the oracle's rhs."""
+    return _central(lambda xi: oracle.rhs(loop, t, xi), x)
+
+
 def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -> None:
     """loop.jacobian(t, x) (forward differences of the kernel rhs) equals central differences of
     the oracle's rhs (step 1e-6 max(1, |x_i|)) to a relative 1e-4 of its largest entry on a fig3a
@@ -613,27 +630,9 @@ def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -
     before = loop.evaluations
     jac = loop.jacobian(t, x)
     assert loop.evaluations - before == x.size + 1
-    central = np.empty_like(jac)
-    for i in range(x.size):
-        h = 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        central[:, i] = (oracle.rhs(loop, t, xp) - oracle.rhs(loop, t, xm)) / (2 * h)
+    central = _central_oracle(loop, t, x)
     assert np.isfinite(jac).all()
     assert relative_difference(jac, central) < JAC_RTOL
-
-
-def _central_oracle(loop: ClosedLoop, t: float, x: Array) -> Array:
-    """df/dx by central differences of the oracle's rhs (step 1e-6 max(1, |x_i|))."""
-    central = np.empty((x.size, x.size))
-    for i in range(x.size):
-        h = 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        central[:, i] = (oracle.rhs(loop, t, xp) - oracle.rhs(loop, t, xm)) / (2 * h)
-    return central
 
 
 @pytest.mark.parametrize("name", list(VARIANTS))
@@ -671,13 +670,7 @@ def test_plant_structured_jacobian_matches_central_differences(variants: Callabl
     loop = case.loop
     x = near_reference_state(case.controller, 0.5, np.random.default_rng(37))
     tau = np.random.default_rng(41).uniform(-20.0, 20.0, loop.B.shape[1])
-    central = np.empty((x.size, x.size))
-    for i in range(x.size):
-        h = 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        central[:, i] = (loop.plant_rhs(0.5, xp, tau) - loop.plant_rhs(0.5, xm, tau)) / (2 * h)
+    central = _central(lambda xi: loop.plant_rhs(0.5, xi, tau), x)
     before = loop.evaluations
     jac = loop.plant_structured_jacobian(0.5, x, tau)
     assert loop.evaluations - before == 1

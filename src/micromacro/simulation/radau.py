@@ -133,47 +133,13 @@ SFMIN = np.finfo(float).tiny  # LAPACK's safe minimum: below it a pivot divides 
 
 # ----------------------------------------------------------------------------- compiled linear algebra
 @njit
-def lu_real(a: Array, piv: Array) -> int:
-    """LU factorisation with partial pivoting of the square ``a`` in place (L below the unit
-    diagonal, U on and above it) in LAPACK ``dgetf2``'s order; the row interchanges in ``piv``
-    (n,) as floats (row k swapped with row piv[k]). Returns 0, or 1 + the first column whose
-    pivot is exactly zero (LAPACK's ``info > 0``: the factors are complete, a solve divides by
-    that zero)."""
-    n = a.shape[0]
-    info = 0
-    for k in range(n):
-        p = k
-        amax = abs(a[k, k])
-        for i in range(k + 1, n):
-            v = abs(a[i, k])
-            if v > amax:
-                amax, p = v, i
-        piv[k] = p
-        if a[p, k] != 0.0:
-            if p != k:
-                for j in range(n):
-                    a[k, j], a[p, j] = a[p, j], a[k, j]
-            d = a[k, k]
-            if abs(d) >= SFMIN:
-                r = 1.0 / d
-                for i in range(k + 1, n):
-                    a[i, k] *= r
-            else:
-                for i in range(k + 1, n):
-                    a[i, k] /= d
-        elif info == 0:
-            info = k + 1
-        for i in range(k + 1, n):
-            m = a[i, k]
-            if m != 0.0:
-                for j in range(k + 1, n):
-                    a[i, j] -= m * a[k, j]
-    return info
-
-
-@njit
-def lu_complex(a: NDArray[np.complex128], piv: Array) -> int:
-    """:func:`lu_real` for a complex ``a`` (LAPACK ``zgetf2``: the pivot maximises |re| + |im|)."""
+def lu_factor(a: Array, piv: Array) -> int:
+    """LU factorisation with partial pivoting of the square ``a`` (real or complex) in place (L
+    below the unit diagonal, U on and above it) in LAPACK ``dgetf2`` / ``zgetf2``'s order: the pivot
+    maximises |re| + |im| (|a| for a real ``a``, the imaginary part being 0); the row interchanges
+    in ``piv`` (n,) as floats (row k swapped with row piv[k]). Returns 0, or 1 + the first column
+    whose pivot is exactly zero (LAPACK's ``info > 0``: the factors are complete, a solve divides
+    by that zero). numba compiles it once per dtype."""
     n = a.shape[0]
     info = 0
     for k in range(n):
@@ -204,6 +170,10 @@ def lu_complex(a: NDArray[np.complex128], piv: Array) -> int:
                 for j in range(k + 1, n):
                     a[i, j] -= m * a[k, j]
     return info
+
+
+lu_real = lu_factor  # the real system's factorisation (dgetf2)
+lu_complex = lu_factor  # the complex one's (zgetf2)
 
 
 @njit
