@@ -109,9 +109,8 @@ class PinocchioEngine:
             mn.frames[nom.end_effector_frame_id].parentJoint,
             mn.frames[nom.end_effector_frame_id].placement,
         )
-        self._pn = np.ascontiguousarray(nom.projection, dtype=np.float64)  # (nv_nom, nn)
-        self._pn_rows = np.ascontiguousarray(self._pn.T)  # each nominal coordinate's segment-joint direction
-        nn, nv_nom = self._pn.shape[1], mn.nv
+        self._pn_rows = np.ascontiguousarray(np.asarray(nom.projection, dtype=np.float64).T)  # (nn, nv_nom)
+        nn, nv_nom = self._pn_rows.shape[0], mn.nv
         self._m_steps = np.empty((nn, nv_nom, nv_nom))  # M_full one step along each nominal coordinate
         self._jac_steps = np.empty((nn, 6, nv_nom))  # the end-effector Jacobian there
         self._zero_plant = np.zeros(mp.nv)
@@ -176,7 +175,7 @@ class PinocchioEngine:
             s_dq, s_dv = pin.getPointVelocityDerivatives(mp, dp, *self._sensor_point, LWA)
         dtr_dq, dtr_dv, m_r = pin.computeRNEADerivatives(mr, dr, theta, dtheta, acc)
         # M_full and J one step along each nominal coordinate (the kernel differences them)
-        nn = self._pn.shape[1]
+        nn = self._pn_rows.shape[0]
         m_steps, jac_steps = self._m_steps, self._jac_steps
         configurations = q_nom + steps[:, None] * self._pn_rows  # (nn, nv_nom)
         for j in range(nn):

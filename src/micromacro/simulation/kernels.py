@@ -561,10 +561,15 @@ def structured_jacobian(
             return status
         for i in range(n2):
             jac[i, c] = fc[i]
-    # the unmoved evaluation last: the buffer's diagnostics (U, C, delta, ...) are left at x
-    status = closed_loop(
-        x, m_nom, h_nom, jac_nom, bias_nom, tip_nom, m_plant, h_plant, p_sensor, v_sensor, tau_rigid, cf, ci, fc, buf
-    )
+    # the unmoved evaluation last, from the unmoved modal terms: the buffer's diagnostics (U, C,
+    # delta, ...) are left at x
+    mn[:, :] = mn0
+    hn[:] = hn0
+    mp[:, :] = mp0
+    hp[:] = hp0
+    a[:, :] = a0
+    adq[:] = adq0
+    status = modal_closed_loop(x, tip_nom, p_sensor, v_sensor, tau_rigid, cf, ci, fc, buf)
     if status != OK and status < REACH:
         return status
     for c in range(n2):

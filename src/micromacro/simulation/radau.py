@@ -177,8 +177,9 @@ lu_complex = lu_factor  # the complex one's (zgetf2)
 
 
 @njit
-def lu_solve_real(a: Array, piv: Array, b: Array) -> None:
-    """Solve (P L U) x = b in place from :func:`lu_real`'s factors and pivots."""
+def lu_solve(a: Array, piv: Array, b: Array) -> None:
+    """Solve (P L U) x = b in place from :func:`lu_factor`'s factors and pivots (real or complex;
+    numba compiles it once per dtype)."""
     n = a.shape[0]
     for k in range(n):
         p = int(piv[k])
@@ -196,24 +197,8 @@ def lu_solve_real(a: Array, piv: Array, b: Array) -> None:
         b[i] = acc / a[i, i]
 
 
-@njit
-def lu_solve_complex(a: NDArray[np.complex128], piv: Array, b: NDArray[np.complex128]) -> None:
-    """:func:`lu_solve_real` for :func:`lu_complex`'s factors."""
-    n = a.shape[0]
-    for k in range(n):
-        p = int(piv[k])
-        if p != k:
-            b[k], b[p] = b[p], b[k]
-    for i in range(n):
-        acc = b[i]
-        for j in range(i):
-            acc -= a[i, j] * b[j]
-        b[i] = acc
-    for i in range(n - 1, -1, -1):
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= a[i, j] * b[j]
-        b[i] = acc / a[i, i]
+lu_solve_real = lu_solve  # with lu_real's factors
+lu_solve_complex = lu_solve  # with lu_complex's factors
 
 
 @njit
