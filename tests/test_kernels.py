@@ -697,6 +697,28 @@ def test_structured_jacobian_on_the_converged_plant(scenario: Callable[[str], Ca
     np.testing.assert_array_equal(c_after, loop.C)
 
 
+def test_structured_jacobian_with_torques_at_their_limits(scenario: Callable[[str], Case]) -> None:
+    """With one U and one C actuator held at their effort limits (half their torque at the state),
+    the clamped torques do not move with the state: structured_jacobian still equals central
+    differences of the oracle (which clips tau itself) to a relative 1e-5, and differs from the
+    unlimited loop's Jacobian."""
+    base = scenario("fig4a")
+    t = 0.8
+    x = near_reference_state(base.controller, t, np.random.default_rng(43))
+    base.loop.evaluate(t, x, diagnose=False)
+    tau = base.loop.applied_torques()
+    limits = np.full(tau.size, np.inf)
+    u0, c0 = int(base.controller.u_idx[0]), int(base.controller.c_idx[0])
+    limits[[u0, c0]] = 0.5 * np.abs(tau[[u0, c0]])
+    case = variant(base, torque_limits=tuple(limits))
+    loop = case.loop
+    central = _central_oracle(loop, t, x)
+    jac = loop.structured_jacobian(t, x)
+    np.testing.assert_array_equal(np.abs(loop.applied_torques()[[u0, c0]]), limits[[u0, c0]])
+    assert relative_difference(jac, central) < 1e-5
+    assert relative_difference(jac, base.loop.structured_jacobian(t, x)) > 1e-3
+
+
 def test_structured_jacobian_falls_back_for_the_augmented_loop(scenario: Callable[[str], Case]) -> None:
     """With integral action the state carries z: structured_jacobian is the forward-difference
     Jacobian of the whole (augmented) state, 2 n + p + 1 evaluations."""

@@ -328,6 +328,78 @@ def constraint_law(
     return True
 
 
+@njit
+def constraint_law_derivative(
+    m: Array,
+    mtilde: Array,
+    dr: Array,
+    dae: Array,
+    dw: Array,
+    du: Array,
+    part: Partition,
+    dc: Array,
+) -> bool:
+    """The derivative of C (13), (17) along r directions of the state, from its inputs' derivatives:
+    :func:`constraint_law` differentiated, for the closed loop's Jacobian.
+
+    The law's q'' (the last column of ``work.rhs`` after :func:`constraint_law`) solves the
+    nominal dynamics' first rows Mbar q'' + hbar = Bbar U (6) and the path's A q'' + Adot q' =
+    Edot + w (8), (14), and C = B22^-1 [M2 q'' + h2 - B21 U - G] (12), (13), (17). Held at that
+    q'', the residual r = M q'' + h and the end-effector's classical acceleration A q'' + Adot q'
+    move with the state; their derivatives (Pinocchio's RNEA and point derivatives evaluated at
+    that q'') give, with one factorisation of Mtilde (10) for all r directions,
+    Mtilde dq'' = [Bbar dU - (dr1 - B12 B22^-1 dr2); dw - dae] and
+    dC = B22^-1 [dr2 + M2 dq'' - B21 dU]. G and Edot do not move with the state.
+
+    Args:
+        m: M (n, n) of the nominal model at the state, as the law read it.
+        mtilde: Mtilde (10) there, as the law assembled it (n, n; not written).
+        dr: d(M q'' + h) (n, r) at the law's q'' held [N m per unit of each direction].
+        dae: d(A q'' + Adot q') (p, r) at the law's q'' held [m/s^2 per unit].
+        dw: dw (p, r) of (14) [m/s^2 per unit]; du: dU (m - p, r) [N m per unit].
+        part: the partition (4), (6).
+        dc: written, dC (p, r) [N m per unit].
+
+    Returns:
+        False (dc not written) when Mtilde is singular.
+    """
+    n, p, r, nu = m.shape[0], dae.shape[0], dr.shape[1], du.shape[0]
+    k = n - p
+    r1, r2, b12 = part.r1, part.r2, part.b12_b22inv
+    lu = mtilde.copy()
+    dq = np.empty((n, r))
+    for i in range(k):
+        for c in range(r):
+            s = -dr[r1[i], c]  # -dr1
+            if not part.simple:
+                for q in range(p):
+                    s += b12[i, q] * dr[r2[q], c]  # -(dr1 - B12 B22^-1 dr2) (6)
+            for jj in range(nu):
+                s += part.bbar[i, jj] * du[jj, c]  # Bbar dU (6), (10)
+            dq[i, c] = s
+    for q in range(p):
+        for c in range(r):
+            dq[k + q, c] = dw[q, c] - dae[q, c]  # (8), (14)
+    if not lu_solve(lu, dq):  # dq'' (10)
+        return False
+    d2 = np.empty(p)
+    for c in range(r):
+        for q in range(p):
+            s = dr[r2[q], c]
+            for j in range(n):
+                s += m[r2[q], j] * dq[j, c]  # dr2 + M2 dq'' (12)
+            if not part.simple:
+                for jj in range(nu):
+                    s -= part.b21[q, jj] * du[jj, c]  # - B21 dU (12)
+            d2[q] = s
+        for q in range(p):
+            s = 0.0
+            for j in range(p):
+                s += part.b22inv[q, j] * d2[j]
+            dc[q, c] = s  # dC = B22^-1 [...] (13), (17)
+    return True
+
+
 # ----------------------------------------------------------------------------- reach and mobility
 @njit
 def sigma_max_squared(m_prime: Array) -> tuple[float, bool]:

@@ -38,12 +38,10 @@ PASSES = (
 Passes = tuple[Array, Array, Array, Array, Array, Array, Array, Array, Array, Array]
 
 DERIVATIVES = (
-    "m_steps",  # M_full at q_full + steps[j] P_nom e_j, each nominal coordinate j (nn, nv_nom, nv_nom)
-    "jac_steps",  # the end-effector Jacobian there (nn, 6, nv_nom)
-    "dh_nom_dq",  # d rnea(q, q', 0) / d q_full (nv_nom, nv_nom), nominal model (Pinocchio's RNEA derivatives)
-    "dh_nom_dv",  # d rnea(q, q', 0) / d q_full' (nv_nom, nv_nom)
-    "dbias_dq",  # d (Jdot q') / d q_full (3, nv_nom): the end-effector's classical acceleration at q'' = 0
-    "dbias_dv",  # d (Jdot q') / d q_full' (3, nv_nom)
+    "dh_nom_dq",  # d rnea(q, q', a) / d q_full (nv_nom, nv_nom), nominal model, at the law's a = P_nom q''_law
+    "dh_nom_dv",  # d rnea(q, q', a) / d q_full' (nv_nom, nv_nom)
+    "dacc_dq",  # d (J a + Jdot q') / d q_full (3, nv_nom): the end-effector's classical acceleration at that a
+    "dacc_dv",  # d (J a + Jdot q') / d q_full' (3, nv_nom)
     "dh_plant_dq",  # d rnea(q, q', a) / d q_full (nv_plant, nv_plant) at the plant's a = P q'' (see below)
     "dh_plant_dv",  # d rnea(q, q', a) / d q_full' (nv_plant, nv_plant)
     "dp_sensor_dq",  # d (measured position) / d q_full (3, nv_sensor): the measured point's Jacobian [m/rad]
@@ -109,10 +107,6 @@ class PinocchioEngine:
             mn.frames[nom.end_effector_frame_id].parentJoint,
             mn.frames[nom.end_effector_frame_id].placement,
         )
-        self._pn_rows = np.ascontiguousarray(np.asarray(nom.projection, dtype=np.float64).T)  # (nn, nv_nom)
-        nn, nv_nom = self._pn_rows.shape[0], mn.nv
-        self._m_steps = np.empty((nn, nv_nom, nv_nom))  # M_full one step along each nominal coordinate
-        self._jac_steps = np.empty((nn, 6, nv_nom))  # the end-effector Jacobian there
         self._zero_plant = np.zeros(mp.nv)
 
     def evaluate(
@@ -137,36 +131,32 @@ class PinocchioEngine:
         self,
         q_plant: Array,
         v_plant: Array,
-        a_plant: Array,
         q_nom: Array,
         v_nom: Array,
         theta: Array,
         dtheta: Array,
         acc: Array,
-        m_full: Array,
-        jac: Array,
-        steps: Array,
+        a_plant: Array,
+        a_nom: Array,
     ) -> Derivatives:
-        """The passes' derivatives at the state :meth:`evaluate` was given, for the closed loop's
-        structured Jacobian (:meth:`micromacro.simulation.ClosedLoop.structured_jacobian`), in the
-        order of :data:`DERIVATIVES`, on this engine's second set of ``Data`` (the arrays of the
-        last :meth:`evaluate` stay valid).
+        """The passes' derivatives at the state :meth:`evaluate` was given (its arguments first,
+        in its order), for the closed loop's structured Jacobian
+        (:meth:`micromacro.simulation.ClosedLoop.structured_jacobian`), in the order of
+        :data:`DERIVATIVES`, on this engine's second set of ``Data`` (the arrays of the last
+        :meth:`evaluate` stay valid). All analytic: Pinocchio's RNEA derivatives and the point
+        derivatives they leave behind (as after computeForwardKinematicsDerivatives).
 
-        Analytic (Pinocchio's RNEA derivatives and the point derivatives they leave behind): the
-        nominal and plant bias forces, the end-effector's bias acceleration, the measured point's
-        position and velocity, the rigid model's RNEA. For differences along the nominal model's
-        own coordinates j: M_full and J at q_full + steps[j] P_nom e_j (one CRBA and one frame
-        Jacobian each; Pinocchio has no derivative of M), differenced by the kernel against the
-        evaluation's ``m_full`` and ``jac``. The plant's M is not differentiated: its
-        RNEA's derivatives at the plant's acceleration ``a_plant`` = P q'' [rad/s^2] are those of
-        M q'' + h at fixed q'', which is what eq. (1) solved for q'' needs
-        (M dq'' = B dtau - d(M q'' + h)).
+        Each model's RNEA is differentiated at an acceleration held fixed, so that M needs no
+        derivative of its own: the plant's at its acceleration ``a_plant`` = P q'' [rad/s^2] (eq. 1
+        solved for q'': M dq'' = B dtau - d(M q'' + h) at fixed q''), the nominal model's at the
+        law's planned ``a_nom`` = P_nom q''_law (the law solves eqs. 6, 8, 10 for q''_law and reads
+        C from eq. 12; :func:`micromacro.control.law.constraint_law_derivative`), and the
+        end-effector's classical acceleration J a + Jdot q' with it. The measured point's
+        position and velocity, the rigid model's RNEA at its acc.
         """
-        mn, _, zero, fid, _, mp, _, _, _, _, mr, _ = self._bound
+        mn, _, _, _, _, mp, _, _, _, _, mr, _ = self._bound
         dn, dp, dr = self._dn, self._dp, self._dr
-        # RNEA's derivatives leave the joints' velocity and acceleration derivatives in Data, from
-        # which the points' derivatives follow (as after computeForwardKinematicsDerivatives)
-        dh_nom_dq, dh_nom_dv, _ = pin.computeRNEADerivatives(mn, dn, q_nom, v_nom, zero)  # views of dn
+        dh_nom_dq, dh_nom_dv, _ = pin.computeRNEADerivatives(mn, dn, q_nom, v_nom, a_nom)  # views of dn
         _, a_dq, a_dv, _ = pin.getPointClassicAccelerationDerivatives(mn, dn, *self._ee_point, LWA)
         if self._sensor_nominal:
             s_dq, s_dv = pin.getPointVelocityDerivatives(mn, dn, *self._sensor_point, LWA)
@@ -174,17 +164,7 @@ class PinocchioEngine:
         if not self._sensor_nominal:
             s_dq, s_dv = pin.getPointVelocityDerivatives(mp, dp, *self._sensor_point, LWA)
         dtr_dq, dtr_dv, m_r = pin.computeRNEADerivatives(mr, dr, theta, dtheta, acc)
-        # M_full and J one step along each nominal coordinate (the kernel differences them)
-        nn = self._pn_rows.shape[0]
-        m_steps, jac_steps = self._m_steps, self._jac_steps
-        configurations = q_nom + steps[:, None] * self._pn_rows  # (nn, nv_nom)
-        for j in range(nn):
-            m_steps[j] = pin.crba(mn, dn, configurations[j], WORLD)
-            jac_steps[j] = pin.getFrameJacobian(mn, dn, fid, LWA)
-        return (
-            m_steps, jac_steps, dh_nom_dq, dh_nom_dv, a_dq, a_dv, dh_plant_dq, dh_plant_dv,
-            s_dv, s_dq, dtr_dq, dtr_dv, m_r,
-        )  # fmt: skip
+        return dh_nom_dq, dh_nom_dv, a_dq, a_dv, dh_plant_dq, dh_plant_dv, s_dv, s_dq, dtr_dq, dtr_dv, m_r
 
     def plant_frame_position(self, frame_id: int) -> Array:
         """The world position [m] (3,) of the plant's frame ``frame_id`` at the configuration of

@@ -79,6 +79,26 @@ def cholesky_solve(a: Array, b: Array) -> bool:
     return True
 
 
+@njit
+def cholesky_factored_solve(l: Array, b: Array) -> bool:
+    """Solve a x = b in place (b (n,)) from the Cholesky factor L of a in the lower triangle of
+    ``l`` (as :func:`cholesky_solve` leaves it). False when a pivot is not positive."""
+    n = l.shape[0]
+    for i in range(n):  # L y = b
+        if not l[i, i] > 0.0:
+            return False
+        s = b[i]
+        for kk in range(i):
+            s -= l[i, kk] * b[kk]
+        b[i] = s / l[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        s = b[i]
+        for kk in range(i + 1, n):
+            s -= l[kk, i] * b[kk]
+        b[i] = s / l[i, i]
+    return True
+
+
 # ----------------------------------------------------------------------------- the plant's eq. (1)
 @njit
 def plant_accelerations(x: Array, mp: Array, hp: Array, tau: Array, b: Array, out: Array) -> int:
@@ -405,6 +425,34 @@ def modal_closed_loop(
 
 
 # ----------------------------------------------------------------------------- the structured Jacobian
+JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobians (ClosedLoop.jacobian)
+
+
+@njit
+def jacobian_inputs(
+    x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array, a_plant: Array, a_nom: Array
+) -> bool:
+    """Whether the loop's last evaluation (:func:`prepare` and :func:`closed_loop`) was at
+    (t [s], x), and if so the accelerations :func:`structured_jacobian`'s derivatives are taken
+    at, from it, written: the plant's segment-joint accelerations ``a_plant`` = P_plant q''
+    [rad/s^2] (nv_plant,) of that evaluation's x', and the nominal model's ``a_nom`` = P_nom q''_law
+    (nv_nom,) of the law's planned accelerations (the last column of the law's RHS, eq. 10).
+    False (nothing written) when it was not."""
+    n2 = x.shape[0]
+    n = n2 // 2
+    x_eval = floats1(buf, ci, S.X_EVAL)
+    if not x_eval[n2] == t:  # (NaN after the plant's passes alone)
+        return False
+    for i in range(n2):
+        if not x_eval[i] == x[i]:
+            return False
+    f_eval = floats1(buf, ci, S.F_EVAL)
+    lift(f_eval[n:], ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT), a_plant)
+    rhs = floats2(buf, ci, S.RHS)
+    lift(rhs[:, rhs.shape[1] - 1], ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP), a_nom)
+    return True
+
+
 @njit
 def _times(a: Array, d: tuple[NDArray[np.int64], NDArray[np.int64], Array]) -> Array:
     """a @ D (rows of a, n) for a (rows, nv) and D (nv, n) given by columns (csc: ptr, row, val)."""
@@ -430,24 +478,36 @@ def _project_columns(w: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], v
 
 
 @njit
+def _residual_derivative(
+    dq: Array,
+    dv: Array,
+    dirs: tuple[NDArray[np.int64], NDArray[np.int64], Array],
+    ptr: NDArray[np.int64],
+    row: NDArray[np.int64],
+    val: Array,
+    kd: Array,
+) -> Array:
+    """d(M a + h)/dx (nn, 2 n) in modal coordinates at fixed a from the segment joints' RNEA
+    derivatives (dq, dv, (nv, nv)): [P^T dq D, P^T dv D] + [K T, D T] (eq. 1, M1), with D each
+    state coordinate's direction in the segment joints (csc, (nv, n)) and P (csc ptr, row, val)."""
+    hq = _project_columns(_times(dq, dirs), ptr, row, val)
+    hv = _project_columns(_times(dv, dirs), ptr, row, val)
+    n = hq.shape[1]
+    out = np.empty((hq.shape[0], 2 * n))
+    for i in range(hq.shape[0]):
+        for c in range(n):
+            out[i, c] = hq[i, c] + kd[i, c]
+            out[i, n + c] = hv[i, c] + kd[i, n + c]
+    return out
+
+
+@njit
 def structured_jacobian(
     x: Array,
-    m_nom: Array,
-    h_nom: Array,
-    jac_nom: Array,
-    bias_nom: Array,
-    tip_nom: Array,
-    m_plant: Array,
-    h_plant: Array,
-    p_sensor: Array,
-    v_sensor: Array,
-    tau_rigid: Array,
-    m_steps: Array,
-    jac_steps: Array,
     dhn_dq: Array,
     dhn_dv: Array,
-    db_dq: Array,
-    db_dv: Array,
+    da_dq: Array,
+    da_dv: Array,
     dhp_dq: Array,
     dhp_dv: Array,
     dps_dq: Array,
@@ -458,122 +518,99 @@ def structured_jacobian(
     dirs_nom: tuple[NDArray[np.int64], NDArray[np.int64], Array],
     dirs_plant: tuple[NDArray[np.int64], NDArray[np.int64], Array],
     dirs_sensor: tuple[NDArray[np.int64], NDArray[np.int64], Array],
-    t_map: Array,
-    nom_steps: Array,
-    steps: Array,
     cf: Array,
     ci: NDArray[np.int64],
     buf: Array,
     jac: Array,
 ) -> int:
-    """df/dx (2 n, 2 n) of the closed loop into ``jac`` by forward differences of its algebra
-    alone (:func:`modal_closed_loop`), the modal terms of eq. (1) and (8) moved along with x to
-    first order: column c moves x by steps[c] e_c and each term by steps[c] times its derivative
-    along e_c, from the engine's derivatives (:data:`micromacro.simulation.engine.DERIVATIVES`,
-    in segment joints) and each coordinate's direction there (``dirs_nom`` = P_nom T,
-    ``dirs_plant`` = P_plant, ``dirs_sensor`` = the measured model's, (nv, n)). The nominal model's
-    M and J come along its own coordinates (nn) and map through T (M1); K q + D q' moves with x.
-    The rigid macro model's torque follows theta and theta' through the macro law's acceleration
-    (d acc / d theta = -Kp, d acc / d theta' = -Kd). The plant's M does not move: its RNEA's
-    derivatives at its acceleration (d h_plant) carry d(M q'') at fixed q''. The macro tip only
-    enters the reach test: it does not move. First-order accurate, as differences of whole
-    evaluations, without an engine pass per column.
+    """df/dx (2 n, 2 n) of the closed loop at the state of its last evaluation, into ``jac``, in
+    closed form from the engine's derivatives (:data:`micromacro.simulation.engine.DERIVATIVES`,
+    in segment joints) and what that evaluation left in the buffer (M, Mtilde, the law's q'', the
+    torques as applied, the plant's Cholesky factor): eq. (1), (2), (8)-(14), (17) differentiated.
 
-    Returns OK or the first error status (< REACH) of an evaluation."""
+    Each state direction e_c moves, through its direction in the segment joints (``dirs_nom`` =
+    P_nom T, ``dirs_plant`` = P_plant, ``dirs_sensor`` = the measured model's; csc (nv, n)):
+    the nominal residual M q'' + h and the end-effector's classical acceleration at the law's q''
+    held (Pinocchio's RNEA derivatives there; K q + D q' move with x); the measured delta and
+    delta' (2), hence w (14); the rigid macro model's torque U through the macro law's
+    acceleration (d acc / d theta = -Kp, d acc / d theta' = -Kd). :func:`~micromacro.control.law.
+    constraint_law_derivative` gives dC; a torque clamped at its limit does not move; then
+    M_plant dq'' = B dtau - d(M_plant q'' + h_plant), the plant's RNEA derivatives taken at its
+    own q''. Exact up to rounding: no differences, no engine pass per direction.
+
+    Returns OK, or MTILDE_SINGULAR or PLANT_NOT_PD when the evaluation's factorisations cannot
+    be reused (a state the integration cannot be at)."""
     n2 = x.shape[0]
-    n, nr, nn, p = n2 // 2, ci[S.N_RIGID], t_map.shape[0], ci[S.N_AX]
-    kp, kd = floats1(cf, ci, S.MACRO_KP), floats1(cf, ci, S.MACRO_KD)
-    ax = ints1(ci, S.AX)
-    ptr_n, row_n, val_n = ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP)
-    ptr_p, row_p, val_p = ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT)
-    kd_nom, kd_plant = floats2(cf, ci, S.KD_NOM), floats2(cf, ci, S.KD_PLANT)
-    mn, hn, mp, hp = (
-        floats2(buf, ci, S.M_NOM),
-        floats1(buf, ci, S.H_NOM),
-        floats2(buf, ci, S.M_PL),
-        floats1(buf, ci, S.H_PL),
+    n, nr, p = n2 // 2, ci[S.N_RIGID], ci[S.N_AX]
+    m_act = ci[S.N_ACT]
+    nu = m_act - p
+    kp_macro, kd_macro = floats1(cf, ci, S.MACRO_KP), floats1(cf, ci, S.MACRO_KD)
+    ax, macro = ints1(ci, S.AX), ints1(ci, S.MACRO)
+    # the nominal residual (1) and the end-effector's classical acceleration (8) at the law's q''
+    dr = _residual_derivative(
+        dhn_dq, dhn_dv, dirs_nom, ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP),
+        floats2(cf, ci, S.KD_NOM),
+    )  # fmt: skip
+    aq, av = _times(da_dq, dirs_nom), _times(da_dv, dirs_nom)  # (3, n)
+    sq, vq = _times(dps_dq, dirs_sensor), _times(dvs_dq, dirs_sensor)  # d v / d q' = d p / d q
+    kp, kv = cf[S.KP], cf[S.KV]
+    dae = np.empty((p, n2))
+    dw = np.empty((p, n2))
+    for r in range(p):
+        a = ax[r]
+        for c in range(n):
+            dae[r, c] = aq[a, c]
+            dae[r, n + c] = av[a, c]
+            dw[r, c] = -kv * vq[a, c] - kp * sq[a, c]  # w = -kv delta' - kp delta (14), delta (2)
+            dw[r, n + c] = -kv * sq[a, c]
+    du = np.zeros((nu, n2))  # U = S_U rnea_rigid(theta, theta', acc(theta, theta'))
+    for k in range(min(nr, n)):
+        for i in range(nu):
+            j = macro[i]
+            mjk = m_r[j, k] if j <= k else m_r[k, j]  # M's upper triangle
+            du[i, k] = dtr_dq[j, k] - kp_macro[k] * mjk
+            du[i, n + k] = dtr_dv[j, k] - kd_macro[k] * mjk
+    part = law.Partition(
+        ints1(ci, S.R1),
+        ints1(ci, S.R2),
+        floats2(cf, ci, S.B12_B22INV),
+        floats2(cf, ci, S.BBAR),
+        floats2(cf, ci, S.B21),
+        floats2(cf, ci, S.B22INV),
+        ci[S.SIMPLE] == 1,
     )
-    a, adq = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ)
-    # the unmoved modal terms, and their derivatives along the coordinates
-    modal_terms(x, m_nom, h_nom, jac_nom, bias_nom, m_plant, h_plant, cf, ci, buf)
-    mn0, hn0, mp0, hp0, a0, adq0 = mn.copy(), hn.copy(), mp.copy(), hp.copy(), a.copy(), adq.copy()
-    d_mn = np.empty((nn, nn, nn))
-    d_a = np.empty((nn, p, nn))
-    tmp = np.empty((nn, m_nom.shape[0]))
-    for j in range(nn):  # (P^T M(q + s_j P e_j) P - P^T M P) / s_j; A's rows likewise
-        inv = 1.0 / nom_steps[j]
-        project(m_steps[j], ptr_n, row_n, val_n, d_mn[j], tmp)
-        project_rows(jac_steps[j], ax, ptr_n, row_n, val_n, d_a[j])
-        for r in range(nn):
-            for q in range(nn):
-                d_mn[j, r, q] = (d_mn[j, r, q] - mn0[r, q]) * inv  # mn0 = P^T M P
-        for r in range(p):
-            for q in range(nn):
-                d_a[j, r, q] = (d_a[j, r, q] - a0[r, q]) * inv
-    hn_q = _project_columns(_times(dhn_dq, dirs_nom), ptr_n, row_n, val_n)  # (nn, n)
-    hn_v = _project_columns(_times(dhn_dv, dirs_nom), ptr_n, row_n, val_n)
-    hp_q = _project_columns(_times(dhp_dq, dirs_plant), ptr_p, row_p, val_p)  # (n, n)
-    hp_v = _project_columns(_times(dhp_dv, dirs_plant), ptr_p, row_p, val_p)
-    b_q, b_v = _times(db_dq, dirs_nom), _times(db_dv, dirs_nom)  # (3, n)
-    s_q, v_q = _times(dps_dq, dirs_sensor), _times(dvs_dq, dirs_sensor)  # d v / d q' = d p / d q
-    ps, vs, tr = np.empty(3), np.empty(3), np.empty_like(tau_rigid)
-    xc, fc = np.empty(n2), np.empty(n2)
+    dc = np.empty((p, n2))
+    if not law.constraint_law_derivative(
+        floats2(buf, ci, S.M_NOM), floats2(buf, ci, S.MTILDE), dr, dae, dw, du, part, dc
+    ):
+        return MTILDE_SINGULAR
+    # tau = [U; C] as applied: a torque at its limit stays there (saturate)
+    tau, limit = floats1(buf, ci, S.TAU), floats1(cf, ci, S.TAU_LIMIT)
+    u_idx, c_idx = ints1(ci, S.U_IDX), ints1(ci, S.C_IDX)
+    dtau = np.zeros((m_act, n2))
+    for i in range(nu):
+        if abs(tau[u_idx[i]]) < limit[u_idx[i]]:
+            dtau[u_idx[i]] = du[i]
+    for r in range(p):
+        if abs(tau[c_idx[r]]) < limit[c_idx[r]]:
+            dtau[c_idx[r]] = dc[r]
+    # (1): M_plant dq'' = B dtau - d(M_plant q'' + h_plant), from its Cholesky factor in M_PL
+    dp = _residual_derivative(
+        dhp_dq, dhp_dv, dirs_plant, ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT),
+        floats2(cf, ci, S.KD_PLANT),
+    )  # fmt: skip
+    b = floats2(cf, ci, S.B_MAT)
+    chol = floats2(buf, ci, S.M_PL)
+    col = np.empty(n)
     for c in range(n2):
-        s = steps[c]
-        k = c % n  # the coordinate
-        rate = c >= n
-        for i in range(n2):
-            xc[i] = x[i]
-        xc[c] += s
-        mn[:, :] = mn0
-        a[:, :] = a0
-        if not rate:  # M and A move with a coordinate only
-            for j in range(nn):
-                w = s * t_map[j, k]
-                if w != 0.0:
-                    for r in range(nn):
-                        for q in range(nn):
-                            mn[r, q] += w * d_mn[j, r, q]
-                    for r in range(p):
-                        for q in range(nn):
-                            a[r, q] += w * d_a[j, r, q]
-        dhn, dhp, db = (hn_v, hp_v, b_v) if rate else (hn_q, hp_q, b_q)
-        for i in range(nn):
-            hn[i] = hn0[i] + s * (dhn[i, k] + kd_nom[i, c])
-        mp[:, :] = mp0
         for i in range(n):
-            hp[i] = hp0[i] + s * (dhp[i, k] + kd_plant[i, c])
-        for r in range(p):
-            adq[r] = adq0[r] + s * db[ax[r], k]
-        for i in range(3):
-            ps[i] = p_sensor[i] + (0.0 if rate else s * s_q[i, k])
-            vs[i] = v_sensor[i] + s * (s_q[i, k] if rate else v_q[i, k])
-        for i in range(tr.shape[0]):
-            tr[i] = tau_rigid[i]
-        if k < nr:  # theta_k or theta_k': the rigid model's RNEA, through acc = ... - Kp theta - Kd theta'
-            gain = kd[k] if rate else kp[k]
-            for i in range(tr.shape[0]):
-                mik = m_r[i, k] if i <= k else m_r[k, i]  # M's upper triangle
-                d_rnea = dtr_dv[i, k] if rate else dtr_dq[i, k]
-                tr[i] += s * (d_rnea - gain * mik)
-        status = modal_closed_loop(xc, tip_nom, ps, vs, tr, cf, ci, fc, buf)
-        if status != OK and status < REACH:
-            return status
-        for i in range(n2):
-            jac[i, c] = fc[i]
-    # the unmoved evaluation last, from the unmoved modal terms: the buffer's diagnostics (U, C,
-    # delta, ...) are left at x
-    mn[:, :] = mn0
-    hn[:] = hn0
-    mp[:, :] = mp0
-    hp[:] = hp0
-    a[:, :] = a0
-    adq[:] = adq0
-    status = modal_closed_loop(x, tip_nom, p_sensor, v_sensor, tau_rigid, cf, ci, fc, buf)
-    if status != OK and status < REACH:
-        return status
-    for c in range(n2):
-        inv = 1.0 / steps[c]
-        for i in range(n2):
-            jac[i, c] = (jac[i, c] - fc[i]) * inv
+            s = -dp[i, c]
+            for j in range(m_act):
+                s += b[i, j] * dtau[j, c]
+            col[i] = s
+        if not cholesky_factored_solve(chol, col):
+            return PLANT_NOT_PD
+        for i in range(n):
+            jac[i, c] = 1.0 if c == n + i else 0.0  # d q' / d x
+            jac[n + i, c] = col[i]
     return OK

@@ -45,7 +45,7 @@ from . import constants, kernels
 from .engine import PASSES, Engine, PinocchioEngine
 
 Array = NDArray[np.float64]
-_JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobian
+_JAC_STEP = kernels.JAC_STEP  # relative finite-difference step of the closed-loop Jacobian
 DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
 _TIP = PASSES.index("tip_nom")
 
@@ -266,6 +266,9 @@ class ClosedLoop:
         self._x_eval, self._f_eval = v["X_EVAL"], v["F_EVAL"]
         self._derivatives = self._directions() if hasattr(self.engine, "derivatives") else None
         self._projection_plant = np.ascontiguousarray(self.engine.projections[0], dtype=np.float64)
+        if self._derivatives is not None:  # the accelerations of kernels.jacobian_inputs
+            nv_nom = np.asarray(self.engine.projections[1]).shape[0]
+            self._jacobian_work = (np.empty(self._projection_plant.shape[0]), np.empty(nv_nom))
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._z, self._h_hat, self._m_nom = v["Z"], v["H_HAT"], self._read_only["M_NOM"]
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
@@ -273,16 +276,16 @@ class ClosedLoop:
         if not _warmed:
             _warm_up(self)
 
-    def _directions(self) -> tuple[Csc, Csc, Csc, Array]:
+    def _directions(self) -> tuple[Csc, Csc, Csc]:
         """Each coordinate's direction in the segment joints of the nominal model (P_nom T), the
-        plant (P_plant) and the measured model, (nv, n) each by columns (csc), and T (nn, n)
-        C-contiguous: what :func:`~micromacro.simulation.kernels.structured_jacobian` moves the
-        passes along."""
+        plant (P_plant) and the measured model, (nv, n) each by columns (csc): what
+        :func:`~micromacro.simulation.kernels.structured_jacobian` carries the engine's derivatives
+        along."""
         pp, pn = (np.asarray(p, dtype=np.float64) for p in self.engine.projections)
         dirs_nom = np.ascontiguousarray(pn @ self.T)
         dirs_plant = np.ascontiguousarray(pp)
         nom, plant = csc(dirs_nom), csc(dirs_plant)
-        return nom, plant, nom if self.nominal_kinematics else plant, np.ascontiguousarray(self.T, dtype=np.float64)
+        return nom, plant, nom if self.nominal_kinematics else plant
 
     @property
     def rest_extra(self) -> Array:
@@ -522,15 +525,15 @@ class ClosedLoop:
         return _forward_jacobian(self, t, x)
 
     def structured_jacobian(self, t: float, x: Array) -> Array:
-        """df/dx (2 n, 2 n) at (t [s], x) from one evaluation and the passes' derivatives: the
-        engine's :meth:`~micromacro.simulation.engine.PinocchioEngine.derivatives` (Pinocchio's RNEA
-        and kinematics derivatives; forward differences of CRBA and the frame Jacobian along the
-        nominal model's coordinates) and forward differences of the compiled algebra alone
-        (:func:`~micromacro.simulation.kernels.structured_jacobian`), with the step of
-        :meth:`jacobian`. When the loop's last evaluation was at (t, x) (a stiff integrator asks for
-        the Jacobian where it has just evaluated) its passes are reused; otherwise it makes one
-        evaluation (counted). The same first-order accuracy as :meth:`jacobian` at a fraction of its
-        2 n + 1 evaluations (``python benchmarks/run.py``: ``jacobian_cost_rhs``).
+        """df/dx (2 n, 2 n) at (t [s], x) in closed form from one evaluation and the engine's
+        derivatives (:meth:`~micromacro.simulation.engine.PinocchioEngine.derivatives`: Pinocchio's
+        RNEA and point derivatives, each model's RNEA at the acceleration it holds fixed) through
+        the law and eq. (1) differentiated (:func:`~micromacro.simulation.kernels.structured_jacobian`,
+        :func:`~micromacro.control.law.constraint_law_derivative`): exact up to rounding. When the
+        loop's last evaluation was at (t, x) (a stiff integrator asks for the Jacobian where it has
+        just evaluated) it is reused; otherwise it makes one evaluation (counted). Its cost in
+        evaluations: ``python benchmarks/run.py``, ``jacobian_cost_rhs``. The loop's diagnostics
+        (U, C, delta, ...) are left as the evaluation left them.
 
         The augmented loop (integral action, adaptation) and engines without derivatives use
         :meth:`jacobian`."""
@@ -539,27 +542,19 @@ class ClosedLoop:
         t = float(t)
         if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
             x = np.ascontiguousarray(x, dtype=np.float64)
-        n, n2 = self.n, 2 * self.n
-        x_eval = self._x_eval
-        if not (x_eval[n2] == t and np.array_equal(x_eval[:n2], x)):
+        dirs_nom, dirs_plant, dirs_sensor = self._derivatives
+        a_plant, a_nom = self._jacobian_work
+        cf, ci, buf = self._cf, self._ci, self._buf
+        # the accelerations from the last evaluation when it was at (t, x), as a stiff integrator asks
+        if not kernels.jacobian_inputs(x, t, cf, ci, buf, a_plant, a_nom):
             self.evaluations += 1  # the evaluation the Jacobian linearises (counted, within the budget)
             if self.evaluations > self.budget:
                 raise BudgetExceeded("budget", time=t, state=x.copy())
             self._rhs(t, x, diagnose=False)  # no reach verdict: the integrator's steps give it
-        dirs_nom, dirs_plant, dirs_sensor, t_map = self._derivatives
-        q_plant, v_plant, q_nom, v_nom, theta, dtheta, acc = self._inputs
-        a_plant = self._projection_plant @ self._f_eval[n:]  # the plant's segment-joint accelerations P q''
-        nom_steps = _JAC_STEP * np.maximum(1.0, np.abs(t_map @ x[:n]))
-        passes = self._passes
-        derivs = self.engine.derivatives(
-            q_plant, v_plant, a_plant, q_nom, v_nom, theta, dtheta, acc, passes[0], passes[2], nom_steps
-        )
-        steps = _JAC_STEP * np.maximum(1.0, np.abs(x))
-        jac = np.empty((n2, n2))
-        status = kernels.structured_jacobian(
-            x, *passes, *derivs, dirs_nom, dirs_plant, dirs_sensor, t_map, nom_steps, steps, self._cf, self._ci,
-            self._buf, jac,
-        )  # fmt: skip
+            kernels.jacobian_inputs(x, t, cf, ci, buf, a_plant, a_nom)
+        derivs = self.engine.derivatives(*self._inputs, a_plant, a_nom)
+        jac = np.empty((x.shape[0], x.shape[0]))
+        status = kernels.structured_jacobian(x, *derivs, dirs_nom, dirs_plant, dirs_sensor, cf, ci, buf, jac)
         if status != kernels.OK:
             self._failed(status, t, x)
         return jac
