@@ -15,7 +15,10 @@ the structured Jacobian: "after") and with scipy's Radau and forward-difference 
   costs nothing but its evaluations;
 - ``jacobian_cost_rhs`` = one Jacobian's median time as the integrator calls it (at the point it
   has just evaluated) in rhs_us units; also cold (one evaluation more) and by forward differences;
-- ``realtime_factor`` = simulated seconds per wall second of the whole run.
+- ``realtime_factor`` = simulated seconds per wall second of the whole run;
+- ``jacobian_error`` = the largest difference of each Jacobian (structured, forward differences)
+  from central differences of whole evaluations over the run's states, relative to the largest
+  entry (central differences have their own error, about 1e-9 here: a floor, not a truth).
 """
 
 from __future__ import annotations
@@ -136,10 +139,18 @@ def case(plant, controller, t_final: float | None, repeats: int, rounds: int) ->
             states = [(float(res.t[i]), np.concatenate([res.q[i], res.v[i]])) for i in picks]  # type: ignore[union-attr]
         costs.append(_costs(loop, states, rounds))
     med = {k: float(np.median([c[k] for c in costs])) for k in costs[0]}
+    errors: dict[str, float] = {"structured": 0.0, "differences": 0.0}
+    for t, x in states:
+        central = loop.central_jacobian(t, x)
+        scale = float(np.abs(central).max())
+        loop.evaluate(t, x, diagnose=False)
+        for label, jac in (("structured", loop.structured_jacobian(t, x)), ("differences", loop.jacobian(t, x))):
+            errors[label] = max(errors[label], float(np.abs(jac - central).max()) / scale)
     out: dict[str, object] = {
         "coordinates": plant.nq,
         **med,
         "rhs_us_spread": [min(c["rhs_us"] for c in costs), max(c["rhs_us"] for c in costs)],
+        "jacobian_error": errors,
     }
     for label, rs in runs.items():
         ratios = [

@@ -136,6 +136,14 @@ def table(r: dict) -> str:
             f"{c['after']['realtime_factor']:15.1f} "
             f"{c['differences_jacobian_cost_rhs']:13.1f} / {c['jacobian_cost_rhs']:.1f}"
         )
+    lines.append(
+        "  Jacobians against central differences (largest entry difference / largest entry): "
+        + ", ".join(
+            f"{name} structured {c['jacobian_error']['structured']:.1e}, differences "
+            f"{c['jacobian_error']['differences']:.1e}"
+            for name, c in fl["cases"].items()
+        )
+    )
     lines.append("")
     sm = r["sampled_1khz"]
     arm, paper = sm["armature"], sm["paper_gains"]

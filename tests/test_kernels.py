@@ -637,11 +637,12 @@ def test_jacobian_matches_central_differences(scenario: Callable[[str], Case]) -
 
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_structured_jacobian_matches_central_differences(variants: Callable[[str], Case], name: str) -> None:
-    """loop.structured_jacobian(t, x) (the passes' derivatives, differences of the compiled algebra
-    alone) equals central differences of the oracle's rhs to a relative 1e-5 of its largest entry
-    at two states mid-motion on every variant (plant differing from the model, 3D, nominal kinematics,
-    reversed and other constraint joints, coupled actuation); it makes one evaluation when the loop's
-    last was elsewhere and none when it was at (t, x)."""
+    """loop.structured_jacobian(t, x) (the law and eq. 1 differentiated in closed form) equals
+    central differences of the oracle's rhs to a relative 1e-7 of its largest entry (tighter than
+    forward differences of whole evaluations reach: it is exact up to rounding, the bound is the
+    central differences' own error) at two states mid-motion on every variant (plant differing from
+    the model, 3D, nominal kinematics, reversed and other constraint joints, coupled actuation); it
+    makes one evaluation when the loop's last was elsewhere and none when it was at (t, x)."""
     case = variants(name)
     loop = case.loop
     rng = np.random.default_rng(23)
@@ -653,7 +654,7 @@ def test_structured_jacobian_matches_central_differences(variants: Callable[[str
         jac = loop.structured_jacobian(t, x)
         assert loop.evaluations - before == 1
         assert np.isfinite(jac).all()
-        assert relative_difference(jac, central) < 1e-5, f"{name} at t = {t} s"
+        assert relative_difference(jac, central) < 1e-7, f"{name} at t = {t} s"
         loop.evaluate(t, x, diagnose=False)
         before = loop.evaluations
         again = loop.structured_jacobian(t, x)
@@ -680,7 +681,7 @@ def test_plant_structured_jacobian_matches_central_differences(variants: Callabl
 def test_structured_jacobian_on_the_converged_plant(scenario: Callable[[str], Case]) -> None:
     """On the converged plant under the paper model's controller (T != I, eq. M1: the nominal
     model's passes move along P_nom T), structured_jacobian equals central differences of the
-    oracle to a relative 1e-5, and leaves the loop's diagnostics at (t, x)."""
+    oracle to a relative 1e-7, and leaves the loop's diagnostics at (t, x)."""
     case = scenario("fig6a")
     plant = case.plant.converged()
     loop = ClosedLoop(plant, case.controller, case.controller.path)
@@ -691,7 +692,7 @@ def test_structured_jacobian_on_the_converged_plant(scenario: Callable[[str], Ca
     central = _central_oracle(loop, t, x)
     jac = loop.structured_jacobian(t, x)
     assert jac.shape == (2 * plant.nq, 2 * plant.nq)
-    assert relative_difference(jac, central) < 1e-5
+    assert relative_difference(jac, central) < 1e-7
     c_after = loop.C.copy()
     loop.evaluate(t, x, diagnose=False)
     np.testing.assert_array_equal(c_after, loop.C)
@@ -700,7 +701,7 @@ def test_structured_jacobian_on_the_converged_plant(scenario: Callable[[str], Ca
 def test_structured_jacobian_with_torques_at_their_limits(scenario: Callable[[str], Case]) -> None:
     """With one U and one C actuator held at their effort limits (half their torque at the state),
     the clamped torques do not move with the state: structured_jacobian still equals central
-    differences of the oracle (which clips tau itself) to a relative 1e-5, and differs from the
+    differences of the oracle (which clips tau itself) to a relative 1e-7, and differs from the
     unlimited loop's Jacobian."""
     base = scenario("fig4a")
     t = 0.8
@@ -715,7 +716,7 @@ def test_structured_jacobian_with_torques_at_their_limits(scenario: Callable[[st
     central = _central_oracle(loop, t, x)
     jac = loop.structured_jacobian(t, x)
     np.testing.assert_array_equal(np.abs(loop.applied_torques()[[u0, c0]]), limits[[u0, c0]])
-    assert relative_difference(jac, central) < 1e-5
+    assert relative_difference(jac, central) < 1e-7
     assert relative_difference(jac, base.loop.structured_jacobian(t, x)) > 1e-3
 
 
