@@ -44,6 +44,7 @@ summary), ``figure`` (``sweep.png``).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Mapping
@@ -54,10 +55,12 @@ from ...exceptions import SweepError
 from .cluster import (
     DEFAULT_TIMEOUT,
     RETRIES,
+    Closing,
     check_cluster_arguments,
     client_of,
     connect,
     default_workers,
+    finish,
     run_points,
     warm_up_workers,
 )
@@ -174,9 +177,11 @@ def sweep(
     builds = None
     fold_imports = None
     ck = out_dir / "checkpoints" if out_dir is not None else None
+    closing = None
     if todo:
         t_start = time.perf_counter()
-        with client_of(client, workers, timeout) as cl:
+        with contextlib.ExitStack() as stack:  # an error before the points are done: closed at once
+            cl = stack.enter_context(client_of(client, workers, timeout))
             # this process loads the table's and figure's libraries while the workers import theirs
             steps = [lambda: load_table_libraries(parquet=out_dir is not None)]
             if out_dir is not None and plot:
@@ -197,22 +202,30 @@ def sweep(
                 initial=resumed,
             )
             records.update(ran)
+            # the points are done: the cluster closes in the background while the fold runs
+            closing = Closing(stack.pop_all())
     elif new:
         write_spec(out_dir, args)  # type: ignore[arg-type]
     t_fold = time.perf_counter()
-    if fold_imports is not None:
-        fold_imports.join()  # (usually long done; any wait counts in fold_s)
-    table = records_table(list(records.values()), names)
-    summary = summarize(table, len(points))
-    summary["ran"] = len(todo)
-    summary["resumed"] = resumed
-    summary["model_builds"] = builds
-    # every point failed (no ok point): the command line exits 1, as reproduce does for a failed case
-    summary["all_failed"] = bool(len(points) > 0 and summary["failed"] == len(points))
-    if out_dir is not None:
-        write_table(out_dir, table)
-        if plot:
-            plot_sweep(table, ranges, samples, out_dir / "sweep.png", title=describe(args))
-        summary["out"] = str(out_dir)
+
+    def fold() -> tuple[Any, dict[str, object], float]:
+        if fold_imports is not None:
+            fold_imports.join()  # (usually long done; any wait counts in fold_s)
+        table = records_table(list(records.values()), names)
+        summary = summarize(table, len(points))
+        summary["ran"] = len(todo)
+        summary["resumed"] = resumed
+        summary["model_builds"] = builds
+        # every point failed (no ok point): the command line exits 1, as reproduce does for a failed case
+        summary["all_failed"] = bool(len(points) > 0 and summary["failed"] == len(points))
+        if out_dir is not None:
+            write_table(out_dir, table)
+            if plot:
+                plot_sweep(table, ranges, samples, out_dir / "sweep.png", title=describe(args))
+            summary["out"] = str(out_dir)
+        return table, summary, time.perf_counter() - t_fold
+
+    # returns once the cluster is closed too (its time beyond the fold's is in elapsed_s only)
+    table, summary, fold_s = finish(closing, fold)
     now = time.perf_counter()
-    return SweepResult(table, summary, out_dir, len(todo), resumed, startup, now - t0, now - t_fold, args)
+    return SweepResult(table, summary, out_dir, len(todo), resumed, startup, now - t0, fold_s, args)

@@ -231,6 +231,45 @@ def client_of(client: Any, workers: int | None, timeout: float = DEFAULT_TIMEOUT
         yield client
 
 
+class Closing:
+    """Close ``stack`` (what :func:`client_of` opened: the sweep's own local cluster, or its
+    connection to a scheduler) in a thread of its own, so that this process folds the table and
+    draws the figure meanwhile: closing a local cluster is mostly waiting for its worker
+    processes to exit. :meth:`join` waits for it and returns what it raised (None if nothing)."""
+
+    def __init__(self, stack: contextlib.ExitStack[Any]) -> None:
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._close, args=(stack,), name="micromacro-sweep-close", daemon=True)
+        self._thread.start()
+
+    def _close(self, stack: contextlib.ExitStack[Any]) -> None:
+        try:
+            stack.close()
+        except BaseException as e:  # returned by join, raised by the sweep
+            self.error = e
+
+    def join(self) -> BaseException | None:
+        """Wait until the cluster is closed; what closing it raised, or None."""
+        self._thread.join()
+        return self.error
+
+
+def finish(closing: Closing | None, fold: Callable[[], Any]) -> Any:
+    """``fold()``'s result, once ``closing`` (None: nothing to close) is done too: an error of
+    the close is raised (after a fold that succeeded), or noted on the fold's own error."""
+    try:
+        result = fold()
+    except BaseException as e:
+        error = closing.join() if closing is not None else None
+        if error is not None:
+            e.add_note(f"closing the cluster failed too: {one_line(str(error)) or type(error).__name__}")
+        raise
+    error = closing.join() if closing is not None else None
+    if error is not None:
+        raise error
+    return result
+
+
 def warm_up_workers(client: Any, own: bool = False) -> None:
     """Import the library in every worker of ``client`` now (a worker that has it already
     returns at once): part of the start-up, so that no point waits for it. ``own``: the
