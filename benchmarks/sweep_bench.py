@@ -14,10 +14,11 @@ The per-point overhead is (1-worker sweep's run phase - serial loop) / K: what D
 checkpoints and the table cost per point, less what the workers' model cache saves (the nominal
 robot and the controller are built once per worker instead of once per point). The framework
 overhead is (run phase - sum of the points' own run times) / K, on 1 worker; it splits into Dask
-dispatch plus checkpoints plus closing the cluster, and folding the table and drawing the figure
-(once per sweep). The start-up is the cluster's start and the workers' import of the library
-(as the serial loop's import is outside its timing); the run phase is everything else in the
-sweep call, from checking its arguments to the written figure and the closed cluster.
+dispatch plus checkpoints plus what of closing the cluster outlasts the fold (the cluster closes
+in the background meanwhile), and folding the table and drawing the figure (once per sweep).
+The start-up is the cluster's start and the workers' import of the library (as the serial
+loop's import is outside its timing); the run phase is everything else in the sweep call, from
+checking its arguments to the written figure and the closed cluster.
 The machine's 1-minute load average is printed: other processes on the cores skew every figure.
 """
 
@@ -126,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"framework overhead per point, 1 worker: {report['framework_overhead_per_point_s']:.3f} s, of which "
-        f"{report['dispatch_overhead_per_point_s']:.3f} s Dask, checkpoints and the close, the rest the table "
-        "and figure "
+        f"{report['dispatch_overhead_per_point_s']:.3f} s Dask, checkpoints and the close beyond the fold, "
+        "the rest the table and figure "
         f"({report['fold_s']:.2f} s once)"
     )
     wc = report["worker_cpu_per_point_s"]

@@ -34,8 +34,9 @@ What a sweep costs beyond its points (``benchmarks/sweep_bench.py`` measures it)
 every worker imports the library (:func:`~micromacro.studies.sweep.worker.warm_up`), while this
 process loads pandas, pyarrow and matplotlib in a background thread; a point is one small task
 and one checkpoint; at the end the table and the figure (drawn on matplotlib's Agg canvas,
-without pyplot) are written once, and the local cluster closes (its workers' import-time
-objects are frozen out of the garbage collector, so that they exit quickly).
+without pyplot, laid out from its own texts) are written once while the cluster closes in a
+background thread (the local cluster's workers' import-time objects are frozen out of the
+garbage collector, so that they exit quickly); :func:`sweep` returns once both are done.
 
 Modules: ``spec`` (ranges, validation, points, arguments), ``worker`` (a point, the per-worker
 caches), ``cluster`` (the Dask lifecycle), ``store`` (output directory, checkpoints, table,

@@ -56,7 +56,8 @@ class SweepResult:
         ran: points computed by this call; resumed: points read from checkpoints.
         startup_s: time to start (or connect to) the cluster and import the library in its
             workers [s]; elapsed_s: the whole call [s]; fold_s: building the table and writing
-            sweep.parquet and sweep.png [s].
+            sweep.parquet and sweep.png [s] (the sweep's cluster closes meanwhile: any wait
+            for it beyond the fold is in elapsed_s only).
         arguments: what defines the sweep (as in ``sweep.json``).
     """
 
