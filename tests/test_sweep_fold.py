@@ -261,19 +261,24 @@ def closing_stack(seconds: float, error: BaseException | None, log: list[str]) -
 
 
 def test_the_fold_runs_while_the_cluster_closes_and_returns_once_it_is_closed():
-    log: list[str] = []
-    t0 = time.perf_counter()
+    # each side waits to see the other one running: run one after the other, one would wait in vain
+    fold_started, close_started = threading.Event(), threading.Event()
+    log: list[tuple[str, bool]] = []
+
+    def close() -> None:
+        close_started.set()
+        log.append(("the close saw the fold running", fold_started.wait(10)))
 
     def fold() -> str:
         assert threading.current_thread() is threading.main_thread()
-        time.sleep(0.3)
-        log.append("folded")
+        fold_started.set()
+        log.append(("the fold saw the close running", close_started.wait(10)))
         return "table"
 
-    assert cluster.finish(cluster.Closing(closing_stack(0.3, None, log)), fold) == "table"
-    elapsed = time.perf_counter() - t0
-    assert sorted(log) == ["closed", "folded"]  # both done when finish returns
-    assert elapsed < 0.55  # the two 0.3 s waits overlapped (serially: at least 0.6 s)
+    stack = contextlib.ExitStack()
+    stack.callback(close)
+    assert cluster.finish(cluster.Closing(stack), fold) == "table"
+    assert sorted(log) == [("the close saw the fold running", True), ("the fold saw the close running", True)]
 
 
 def test_an_error_closing_the_cluster_is_raised_after_the_fold():
