@@ -439,6 +439,13 @@ def reach_distance(p_d: Array, tip: Array, ax: IntArray) -> float:
 
 
 @njit
+def reach_distances(p_d: Array, tip: Array, ax: IntArray, out: Array) -> None:
+    """:func:`reach_distance` of each row (N, 3) of ``p_d`` and ``tip`` [m] into ``out`` (N,) [m]."""
+    for i in range(out.shape[0]):
+        out[i] = reach_distance(p_d[i], tip[i], ax)
+
+
+@njit
 def reach_status(p_d: Array, tip: Array, ax: IntArray, reach_limit: float, m_prime: Array, mobility_min: float) -> int:
     """The micro arm's reach and mobility against their thresholds: a status code.
 

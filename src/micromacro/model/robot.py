@@ -138,6 +138,7 @@ class FlexibleRobot:
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
+        self._source_xml: str | None = None
         gravity = as_bool(gravity, "gravity")
         options: dict[str, object] = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
         locked, by_default = _locks(tree, locked_joints, as_bool(lock_grippers, "lock_grippers"))
@@ -306,7 +307,9 @@ class FlexibleRobot:
 
     @property
     def source_xml(self) -> str:
-        return tree_bytes(copy.deepcopy(self._source.tree)).decode()
+        if self._source_xml is None:  # the source tree is never modified: serialised once
+            object.__setattr__(self, "_source_xml", tree_bytes(copy.deepcopy(self._source.tree)).decode())
+        return self._source_xml  # type: ignore[return-value]
 
     @property
     def options(self) -> dict[str, object]:

@@ -41,15 +41,17 @@ def closed_loop_equilibrium(
     controller: ConstraintController,
     q_guess: Array | None = None,
     t: float | None = None,
+    loop: ClosedLoop | None = None,
 ) -> tuple[Array, Array]:
     """The closed loop's static equilibrium at time ``t`` [s] (default: after the motion), by a
-    nonlinear solve of ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q).
+    nonlinear solve of ``B tau(t, q, 0) - h_plant(q, 0) = 0`` (n equations in q). ``loop``: the
+    plain closed loop of this plant and controller on its path to evaluate (default: a new one).
 
     Returns (q, delta) [rad/m, m]. Raises :class:`SimulationError` if no equilibrium is found.
     """
     path = controller.path
     t = path.motion_time + 1.0 if t is None else t
-    loop = ClosedLoop(plant, controller, path)
+    loop = ClosedLoop(plant, controller, path) if loop is None else loop
     zero = np.zeros(plant.nq)
     if q_guess is None:
         q_guess = loop.plant_configuration(controller.reference.configuration(t))

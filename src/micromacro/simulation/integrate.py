@@ -109,7 +109,7 @@ def check_state(x: object, plant: FlexibleRobot, name: str = "x0", extra: int = 
     return a
 
 
-def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Array:
+def initial_state(plant: FlexibleRobot, controller: ConstraintController, loop: ClosedLoop | None = None) -> Array:
     """Rest at the start point under the controller ("rest before t = 0", eq. 20): the closed
     loop's static equilibrium at t = 0 (:func:`closed_loop_equilibrium`), so that the motion
     starts from where the actual robot rests, not from a state the controller would first pull
@@ -121,12 +121,13 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController) -> Arr
     held at its start (``PRESETTLE`` seconds before t = 0) and the solve restarted from there.
 
     With integral action or adaptation the state is [q; q'; z; theta_hat] and the rest state has
-    zero path error (:func:`~micromacro.simulation.equilibrium.augmented_equilibrium`)."""
+    zero path error (:func:`~micromacro.simulation.equilibrium.augmented_equilibrium`). ``loop``:
+    the closed loop of this plant and controller for the first solve (default: a new one)."""
     if controller.config.augmented:
         q, extra, _ = augmented_equilibrium(plant, controller, t=0.0)
         return np.concatenate([q, np.zeros(plant.nq), extra])
     try:
-        q, _ = closed_loop_equilibrium(plant, controller, t=0.0)
+        q, _ = closed_loop_equilibrium(plant, controller, t=0.0, loop=loop)
     except OutOfReach:
         raise
     except SimulationError:
@@ -296,7 +297,9 @@ def simulate(
         )
     loop = ClosedLoop(plant, controller, path)
     rest = x0 is None  # x0 is the rest state at t = 0
-    x0 = initial_state(plant, controller) if x0 is None else x0
+    if x0 is None:
+        x0 = initial_state(plant, controller, loop=None if loop.size != 2 * loop.n else loop)
+        loop.evaluations = 0  # the integration's own from here (the rest solve may have counted some)
     per_sample = 0.0 if rate is None else 60.0 * rate  # [1/s] a hold interval's own solver start and steps
     loop.budget = max_evaluations if max_evaluations is not None else (5000 + per_sample) * duration + 20000
     atol_vec = (
@@ -600,8 +603,8 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
         tip_rigid[i] = place(mp, rigid_data, fid_tip).translation
         fk(mr, ref_data, q_reference[i])
         tip_ref[i] = place(mr, ref_data, fid_ref).translation
-    for i in range(N):
-        reach[i] = law.reach_distance(desired[i], tips[i], ax) / ctrl.micro_reach  # as the loop's test
+    law.reach_distances(desired, tips, ax, reach)  # as the loop's test
+    reach /= ctrl.micro_reach
     if held is not None:
         U, C = held
     s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
