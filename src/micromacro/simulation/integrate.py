@@ -586,10 +586,11 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
     ee, macro_tip, desired = out["ee"], out["macro_tip"], out["desired"]
     tip_rigid, tip_ref = out["macro_tip_rigid"], out["reference_macro_tip"]
     frame = getattr(loop.engine, "plant_frame_position", None)  # the evaluation's own placements
+    # the loop's diagnostics as read-only views of its buffer: each evaluation rewrites them in place
+    u_v, c_v, d_v, dd_v, mt_v, des_v = loop.U, loop.C, loop.delta, loop.ddelta, loop.mtilde, loop.desired
     for i in range(N):
-        ti = float(t[i])
-        evaluate(ti, x[i], diagnose=False)
-        U[i], C[i], delta[i], ddelta[i], mtilde[i] = loop.U, loop.C, loop.delta, loop.ddelta, loop.mtilde
+        evaluate(float(t[i]), x[i], diagnose=False)
+        U[i], C[i], delta[i], ddelta[i], mtilde[i], desired[i] = u_v, c_v, d_v, dd_v, mt_v, des_v
         tips[i] = loop.macro_tip
         if frame is not None:
             ee[i] = frame(fid_ee)
@@ -598,9 +599,10 @@ def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | N
             fk(mp, plant_data, q_full[i])
             ee[i] = place(mp, plant_data, fid_ee).translation
             macro_tip[i] = place(mp, plant_data, fid_tip).translation
-        desired[i] = loop.desired
+    for i in range(N):  # the plant's macro tip with its links held straight
         fk(mp, rigid_data, q_straight[i])
         tip_rigid[i] = place(mp, rigid_data, fid_tip).translation
+    for i in range(N):  # the reference's, on the rigid nominal model
         fk(mr, ref_data, q_reference[i])
         tip_ref[i] = place(mr, ref_data, fid_ref).translation
     law.reach_distances(desired, tips, ax, reach)  # as the loop's test
