@@ -66,17 +66,7 @@ def cholesky_solve(a: Array, b: Array) -> bool:
             for kk in range(j):
                 s -= a[i, kk] * a[j, kk]
             a[i, j] = s / d
-    for i in range(n):  # L y = b
-        s = b[i]
-        for kk in range(i):
-            s -= a[i, kk] * b[kk]
-        b[i] = s / a[i, i]
-    for i in range(n - 1, -1, -1):  # L^T x = y
-        s = b[i]
-        for kk in range(i + 1, n):
-            s -= a[kk, i] * b[kk]
-        b[i] = s / a[i, i]
-    return True
+    return cholesky_factored_solve(a, b)
 
 
 @njit
@@ -257,6 +247,20 @@ def _modal(
 
 
 @njit
+def _partition(cf: Array, ci: NDArray[np.int64]) -> law.Partition:
+    """The partition (4), (6) of the loop's constants, as the law reads it."""
+    return law.Partition(
+        ints1(ci, S.R1),
+        ints1(ci, S.R2),
+        floats2(cf, ci, S.B12_B22INV),
+        floats2(cf, ci, S.BBAR),
+        floats2(cf, ci, S.B21),
+        floats2(cf, ci, S.B22INV),
+        ci[S.SIMPLE] == 1,
+    )
+
+
+@njit
 def closed_loop(
     x: Array,
     m_nom: Array,
@@ -366,15 +370,7 @@ def modal_closed_loop(
     macro = ints1(ci, S.MACRO)
     for i in range(nu):  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
         u[i] = tau_rigid[macro[i]]
-    part = law.Partition(
-        ints1(ci, S.R1),
-        ints1(ci, S.R2),
-        floats2(cf, ci, S.B12_B22INV),
-        floats2(cf, ci, S.BBAR),
-        floats2(cf, ci, S.B21),
-        floats2(cf, ci, S.B22INV),
-        ci[S.SIMPLE] == 1,
-    )
+    part = _partition(cf, ci)
     work = law.LawWork(
         floats2(buf, ci, S.MTILDE),
         floats2(buf, ci, S.LU),
@@ -570,15 +566,7 @@ def structured_jacobian(
             mjk = m_r[j, k] if j <= k else m_r[k, j]  # M's upper triangle
             du[i, k] = dtr_dq[j, k] - kp_macro[k] * mjk
             du[i, n + k] = dtr_dv[j, k] - kd_macro[k] * mjk
-    part = law.Partition(
-        ints1(ci, S.R1),
-        ints1(ci, S.R2),
-        floats2(cf, ci, S.B12_B22INV),
-        floats2(cf, ci, S.BBAR),
-        floats2(cf, ci, S.B21),
-        floats2(cf, ci, S.B22INV),
-        ci[S.SIMPLE] == 1,
-    )
+    part = _partition(cf, ci)
     dc = np.empty((p, n2))
     if not law.constraint_law_derivative(
         floats2(buf, ci, S.M_NOM), floats2(buf, ci, S.MTILDE), dr, dae, dw, du, part, dc
