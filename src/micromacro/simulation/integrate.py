@@ -237,10 +237,11 @@ def simulate(
             (:func:`integrate_sampled`); ``False``: the continuous law all the same (the rest
             state's settling before t = 0).
         jacobian: the implicit methods' Jacobian of the continuous loop: ``"structured"``
-            (:meth:`ClosedLoop.structured_jacobian`: the passes' derivatives and differences of the
-            compiled algebra, a few evaluations' cost) or ``"differences"`` (:meth:`ClosedLoop.jacobian`:
-            forward differences of whole evaluations, 2 n + 1 of them). Both are first-order
-            accurate; the integration's results agree to the integrator's tolerance.
+            (:meth:`ClosedLoop.structured_jacobian`: the law and eq. (1) differentiated in closed
+            form from Pinocchio's RNEA derivatives, exact up to rounding, about two evaluations'
+            cost) or ``"differences"`` (:meth:`ClosedLoop.jacobian`: forward differences of whole
+            evaluations, 2 n + 1 of them, first-order accurate); the integration's results agree
+            to the integrator's tolerance.
 
     Raises:
         ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
