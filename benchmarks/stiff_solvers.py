@@ -1,6 +1,8 @@
 """Stiff integrators side by side (issue 18, item 2): scipy's Radau, BDF and LSODA, SUNDIALS CVODE
 through scikit-sundae (BDF of maximum order 5 and 2, with the loop's forward-difference Jacobian or
-CVODE's own difference-quotient one) and the compiled Radau when it is importable.
+CVODE's own difference-quotient one) and the compiled Radau when it is importable; then BDF, LSODA,
+CVODE with STALD and the compiled Radau (``simulate``'s default) with the loop's closed-form
+structured Jacobian (``ClosedLoop.structured_jacobian``, no evaluations).
 
     python benchmarks/stiff_solvers.py [--quick] [--json]
 
@@ -103,6 +105,7 @@ class Option:
     own_jacobian: bool = False  # CVODE's difference quotients instead of loop.jacobian
     tolerance_scale: float = 1.0  # rtol and atol times this (1: simulate's)
     stability_limit_detection: bool = False  # CVODE's STALD (through benchmarks/cvode_ctypes.py)
+    structured: bool = False  # loop.structured_jacobian (simulate's default) instead of loop.jacobian
 
 
 def options() -> list[Option]:
@@ -127,6 +130,21 @@ def options() -> list[Option]:
             "CVODE BDF5 + STALD, loop.jacobian, tol / 10", "cvode", stability_limit_detection=True, tolerance_scale=0.1
         )
     )
+    # with the closed-form structured Jacobian (no evaluations): simulate's default beside the others
+    out += [
+        Option("scipy BDF, structured", "scipy", scipy.integrate.BDF, structured=True),
+        Option("scipy LSODA, structured", "scipy", scipy.integrate.LSODA, structured=True),
+        Option("CVODE BDF5 + STALD, structured", "cvode", stability_limit_detection=True, structured=True),
+        Option(
+            "CVODE BDF5 + STALD, structured, tol / 10",
+            "cvode",
+            stability_limit_detection=True,
+            tolerance_scale=0.1,
+            structured=True,
+        ),
+    ]
+    if CompiledRadau is not None:
+        out.append(Option("CompiledRadau, structured (the default)", "scipy", CompiledRadau, structured=True))
     return out
 
 
@@ -159,8 +177,9 @@ class Run:
 class Counted:
     """The loop's right-hand side and Jacobian with call counters."""
 
-    def __init__(self, loop: ClosedLoop) -> None:
+    def __init__(self, loop: ClosedLoop, structured: bool = False) -> None:
         self.loop, self.rhs_calls, self.jacobians = loop, 0, 0
+        self._jacobian = loop.structured_jacobian if structured else loop.jacobian
 
     def rhs(self, t: float, x: Array) -> Array:
         self.rhs_calls += 1
@@ -168,16 +187,18 @@ class Counted:
 
     def jac(self, t: float, x: Array) -> Array:
         self.jacobians += 1
-        return self.loop.jacobian(t, x)
+        return self._jacobian(t, x)
 
 
 def _atol(n: int, atol: tuple[float, float]) -> Array:
     return np.concatenate([np.full(n, atol[0]), np.full(n, atol[1])])
 
 
-def run_scipy(solver_cls: type, loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array) -> Run:
+def run_scipy(
+    solver_cls: type, loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array, structured: bool = False
+) -> Run:
     """An OdeSolver (scipy's, or one with its interface) stepped to t_eval[-1], dense output at t_eval."""
-    c = Counted(loop)
+    c = Counted(loop, structured)
     e0 = loop.evaluations
     y = np.empty((t_eval.size, x0.size))
     y[0] = x0
@@ -201,14 +222,16 @@ def run_scipy(solver_cls: type, loop: ClosedLoop, x0: Array, t_eval: Array, rtol
     return Run(t_eval, y, wall, cpu, c.rhs_calls, c.jacobians, steps, loop.evaluations - e0, loop)
 
 
-def run_cvode_stald(loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array, own_jacobian: bool) -> Run:
+def run_cvode_stald(
+    loop: ClosedLoop, x0: Array, t_eval: Array, rtol: float, atol: Array, own_jacobian: bool, structured: bool = False
+) -> Run:
     """CVODE BDF (maximum order 5) with stability limit detection through SUNDIALS's C interface
     (benchmarks/cvode_ctypes.py): its steps, Jacobians and order reductions from CVODE's counters."""
     if CVODE is None:
         raise ImportError(SUNDAE_ERROR)
     import cvode_ctypes
 
-    c = Counted(loop)
+    c = Counted(loop, structured)
     e0 = loop.evaluations
     wall, cpu = time.perf_counter(), time.process_time()
     y, counts = cvode_ctypes.solve(
@@ -290,10 +313,10 @@ def integrate(
     t_eval = np.linspace(0.0, t_final, round(t_final / OUTPUT_DT) + 1)
     rtol, at = rtol * option.tolerance_scale, _atol(case.plant.nq, atol) * option.tolerance_scale
     if option.kind == "cvode" and option.stability_limit_detection:
-        return run_cvode_stald(loop, case.x0, t_eval, rtol, at, option.own_jacobian)
+        return run_cvode_stald(loop, case.x0, t_eval, rtol, at, option.own_jacobian, option.structured)
     if option.kind == "cvode":
         return run_cvode(loop, case.x0, t_eval, rtol, at, option.max_order, option.own_jacobian)
-    return run_scipy(cast(type, option.solver), loop, case.x0, t_eval, rtol, at)
+    return run_scipy(cast(type, option.solver), loop, case.x0, t_eval, rtol, at, option.structured)
 
 
 def end_effector(plant: FlexibleRobot, y: Array) -> Array:
