@@ -56,12 +56,25 @@ def _check(bench, case, reference, option):
     assert run.evaluations >= run.rhs_calls  # every call of the integrator is one loop evaluation
     if option.own_jacobian:  # CVODE's difference quotients go through the counted right-hand side
         assert run.evaluations == run.rhs_calls
+    elif option.structured:  # none where the integrator has just evaluated, one elsewhere
+        assert run.rhs_calls <= run.evaluations <= run.rhs_calls + run.jacobians
     else:  # loop.jacobian: one evaluation per state and one at x
         assert run.evaluations == run.rhs_calls + run.jacobians * (2 * case.plant.nq + 1)
     return run
 
 
-@pytest.mark.parametrize("name", ["scipy Radau", "scipy BDF", "scipy LSODA", "CompiledRadau"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "scipy Radau",
+        "scipy BDF",
+        "scipy LSODA",
+        "CompiledRadau",
+        "scipy BDF, structured",
+        "scipy LSODA, structured",
+        "CompiledRadau, structured (the default)",
+    ],
+)
 def test_scipy_adapters_follow_the_reference(bench, case, reference, name):
     options = {o.name: o for o in bench.options()}
     if name not in options:
