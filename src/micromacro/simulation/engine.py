@@ -107,7 +107,6 @@ class PinocchioEngine:
             mn.frames[nom.end_effector_frame_id].parentJoint,
             mn.frames[nom.end_effector_frame_id].placement,
         )
-        self._zero_plant = np.zeros(mp.nv)
 
     def evaluate(
         self, q_plant: Array, v_plant: Array, q_nom: Array, v_nom: Array, theta: Array, dtheta: Array, acc: Array
@@ -173,10 +172,10 @@ class PinocchioEngine:
         mp, dp = self._bound[5], self._bound[6]
         return pin.updateFramePlacement(mp, dp, frame_id).translation
 
-    def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array, Array]:
-        """(d rnea / d q_full, d rnea / d q_full', M_full) of the plant at (q_plant, v_plant,
-        a_plant) [rad, rad/s, rad/s^2] (segment joints; copies), for the plant's own Jacobian
-        under held torques."""
+    def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array]:
+        """(d rnea / d q_full, d rnea / d q_full') of the plant at (q_plant, v_plant, a_plant)
+        [rad, rad/s, rad/s^2] (segment joints; views of the derivatives' Data, valid until their
+        next pass), for the plant's own Jacobian under held torques."""
         mp, dp = self._bound[5], self._dp
-        dq, dv, m_full = pin.computeRNEADerivatives(mp, dp, q_plant, v_plant, a_plant)
-        return dq.copy(), dv.copy(), np.triu(m_full) + np.triu(m_full, 1).T
+        dq, dv, _ = pin.computeRNEADerivatives(mp, dp, q_plant, v_plant, a_plant)
+        return dq, dv

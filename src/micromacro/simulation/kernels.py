@@ -297,28 +297,11 @@ def closed_loop(
             (14i)) and H_HAT (the estimated gravity mismatch, added to the nominal h when ESTIMATE
             is 1) are read as the caller wrote them.
     """
-    modal_terms(x, m_nom, h_nom, jac_nom, bias_nom, m_plant, h_plant, cf, ci, buf)
-    return modal_closed_loop(x, tip_nom, p_sensor, v_sensor, tau_rigid, cf, ci, out, buf)
-
-
-@njit
-def modal_terms(
-    x: Array,
-    m_nom: Array,
-    h_nom: Array,
-    jac_nom: Array,
-    bias_nom: Array,
-    m_plant: Array,
-    h_plant: Array,
-    cf: Array,
-    ci: NDArray[np.int64],
-    buf: Array,
-) -> None:
-    """The first half of :func:`closed_loop`: the passes in modal coordinates, into the buffer's
-    M_NOM, H_NOM (with the adaptive estimate's H_HAT when ESTIMATE is 1), M_PL, H_PL (eq. 1),
-    A_ROWS, ADQ (8) and EDOT (p_d'' from PATH_ROWS)."""
-    p = ci[S.N_AX]
+    m, p = ci[S.N_ACT], ci[S.N_AX]
+    nu = m - p
     ax, path = ints1(ci, S.AX), floats2(buf, ci, S.PATH_ROWS)
+    u, c, m_prime = floats1(buf, ci, S.U), floats1(buf, ci, S.C), floats2(buf, ci, S.M_PRIME)
+    delta, ddelta = floats1(buf, ci, S.DELTA), floats1(buf, ci, S.DDELTA)
     mn, hn, mp, hp = (
         floats2(buf, ci, S.M_NOM),
         floats1(buf, ci, S.H_NOM),
@@ -337,35 +320,6 @@ def modal_terms(
     for r in range(p):
         adq[r] = bias_nom[ax[r]]  # Adot q' (8)
         edot[r] = path[2, ax[r]]  # Edot = p_d'' (8)
-
-
-@njit
-def modal_closed_loop(
-    x: Array,
-    tip_nom: Array,
-    p_sensor: Array,
-    v_sensor: Array,
-    tau_rigid: Array,
-    cf: Array,
-    ci: NDArray[np.int64],
-    out: Array,
-    buf: Array,
-) -> int:
-    """The second half of :func:`closed_loop`, from the modal terms :func:`modal_terms` left in the
-    buffer (M_PL is overwritten by its Cholesky factor): the measured delta (2), U, C (13), (17),
-    tau within the limits, eq. (1) for x' into ``out``, the reach test."""
-    m, p = ci[S.N_ACT], ci[S.N_AX]
-    nu = m - p
-    ax, path = ints1(ci, S.AX), floats2(buf, ci, S.PATH_ROWS)
-    u, c, m_prime = floats1(buf, ci, S.U), floats1(buf, ci, S.C), floats2(buf, ci, S.M_PRIME)
-    delta, ddelta = floats1(buf, ci, S.DELTA), floats1(buf, ci, S.DDELTA)
-    mn, hn, mp, hp = (
-        floats2(buf, ci, S.M_NOM),
-        floats1(buf, ci, S.H_NOM),
-        floats2(buf, ci, S.M_PL),
-        floats1(buf, ci, S.H_PL),
-    )
-    a, adq, edot = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ), floats1(buf, ci, S.EDOT)
     law.path_error(p_sensor, v_sensor, path, ax, delta, ddelta)  # the measured delta (2)
     macro = ints1(ci, S.MACRO)
     for i in range(nu):  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
@@ -582,7 +536,29 @@ def structured_jacobian(
     for r in range(p):
         if abs(tau[c_idx[r]]) < limit[c_idx[r]]:
             dtau[c_idx[r]] = dc[r]
-    # (1): M_plant dq'' = B dtau - d(M_plant q'' + h_plant), from its Cholesky factor in M_PL
+    return plant_jacobian(x, dhp_dq, dhp_dv, dirs_plant, dtau, cf, ci, buf, jac)
+
+
+@njit
+def plant_jacobian(
+    x: Array,
+    dhp_dq: Array,
+    dhp_dv: Array,
+    dirs_plant: tuple[NDArray[np.int64], NDArray[np.int64], Array],
+    dtau: Array,
+    cf: Array,
+    ci: NDArray[np.int64],
+    buf: Array,
+    jac: Array,
+) -> int:
+    """df/dx (2 n, 2 n) of eq. (1) into ``jac``, at the state whose solve left the plant's
+    Cholesky factor in M_PL (:func:`closed_loop` or :func:`plant_rhs`): M_plant dq'' = B dtau -
+    d(M_plant q'' + h_plant), the plant's RNEA derivatives (``dhp_dq``, ``dhp_dv``, segment joints)
+    taken at its own q'' and carried along ``dirs_plant`` (P_plant, csc), K q + D q' moving with
+    x, and ``dtau`` (m, 2 n) the torques' derivatives (zeros: torques held). Returns OK or
+    PLANT_NOT_PD."""
+    n2 = x.shape[0]
+    n = n2 // 2
     dp = _residual_derivative(
         dhp_dq, dhp_dv, dirs_plant, ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT),
         floats2(cf, ci, S.KD_PLANT),
@@ -593,7 +569,7 @@ def structured_jacobian(
     for c in range(n2):
         for i in range(n):
             s = -dp[i, c]
-            for j in range(m_act):
+            for j in range(dtau.shape[0]):
                 s += b[i, j] * dtau[j, c]
             col[i] = s
         if not cholesky_factored_solve(chol, col):

@@ -590,23 +590,20 @@ class ClosedLoop:
     def plant_structured_jacobian(self, t: float, x: Array, tau: Array) -> Array:
         """d(plant_rhs)/dx (2 n, 2 n) at fixed ``tau`` from one evaluation and Pinocchio's RNEA
         derivatives at the plant's acceleration (eq. 1 differentiated: M dq'' = -d(M q'' + h)
-        at fixed q'' and tau, M = P^T M_full P, h = P^T rnea_full + K q + D q'): exact up to
-        rounding, two evaluations' cost instead of 2 n + 1. Engines without derivatives:
-        :meth:`plant_jacobian`."""
+        at fixed q'' and tau, :func:`~micromacro.simulation.kernels.plant_jacobian`, as the closed
+        loop's :meth:`structured_jacobian` ends): exact up to rounding, two evaluations' cost
+        instead of 2 n + 1. Engines without derivatives: :meth:`plant_jacobian`."""
         if self._derivatives is None:
             return self.plant_jacobian(t, x, tau)
         x = np.ascontiguousarray(x, dtype=np.float64)
-        n = self.n
-        f = self.plant_rhs(t, x, tau)  # counted; q'' for the derivatives' acceleration
-        pp = self._projection_plant
+        f = self.plant_rhs(t, x, tau)  # counted; q'' for the derivatives' acceleration, M's factor
         q_plant, v_plant = self._inputs[0], self._inputs[1]
-        dq, dv, m_full = self.engine.plant_derivatives(q_plant, v_plant, pp @ f[n:])
-        plant = self.plant
-        m = pp.T @ m_full @ pp
-        rhs = np.hstack([pp.T @ dq @ pp + plant.stiffness_matrix, pp.T @ dv @ pp + plant.damping_matrix])
-        jac = np.zeros((2 * n, 2 * n))
-        jac[:n, n:] = np.eye(n)
-        jac[n:] = -np.linalg.solve(m, rhs)
+        dq, dv = self.engine.plant_derivatives(q_plant, v_plant, self._projection_plant @ f[self.n :])
+        jac = np.empty((x.shape[0], x.shape[0]))
+        held = np.zeros((self.B.shape[1], x.shape[0]))  # d tau / d x: held
+        status = kernels.plant_jacobian(x, dq, dv, self._derivatives[1], held, self._cf, self._ci, self._buf, jac)
+        if status != kernels.OK:
+            self._failed(status, float(t), x)
         return jac
 
     def applied_torques(self) -> Array:
