@@ -38,7 +38,19 @@ from .exceptions import (
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
-    from .control import ConstraintController, ControllerConfig, ErrorGains, MacroGains
+    from .control import (
+        ConstraintController,
+        ControllerConfig,
+        ErrorGains,
+        JointPD,
+        MacroGains,
+        OpenLoopTorques,
+        PrescribedMotion,
+        SpinUp,
+        TorqueController,
+        TorqueFunction,
+        ZeroTorque,
+    )
     from .control.paths import ArcPath, LinePath
     from .model.robot import FlexibleRobot, load_robot
     from .model.urdf import FlexibleLink, flexify
@@ -46,6 +58,7 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from .results.result import SimulationResult
     from .results.status import Status
     from .simulation import closed_loop_equilibrium, simulate
+    from .simulation.plant import Plant
     from .studies.compensation import compensate
     from .studies.scenarios import Scenario
     from .studies.scenarios import run as run_scenario
@@ -66,6 +79,14 @@ _LAZY = {
     "ControllerConfig": ("micromacro.control", "ControllerConfig"),
     "ErrorGains": ("micromacro.control", "ErrorGains"),
     "MacroGains": ("micromacro.control", "MacroGains"),
+    "TorqueController": ("micromacro.control", "TorqueController"),
+    "ZeroTorque": ("micromacro.control", "ZeroTorque"),
+    "OpenLoopTorques": ("micromacro.control", "OpenLoopTorques"),
+    "JointPD": ("micromacro.control", "JointPD"),
+    "PrescribedMotion": ("micromacro.control", "PrescribedMotion"),
+    "SpinUp": ("micromacro.control", "SpinUp"),
+    "TorqueFunction": ("micromacro.control", "TorqueFunction"),
+    "Plant": ("micromacro.simulation.plant", "Plant"),
     "ArcPath": ("micromacro.control.paths", "ArcPath"),
     "LinePath": ("micromacro.control.paths", "LinePath"),
     "compensate": ("micromacro.studies.compensation", "compensate"),
@@ -85,14 +106,18 @@ __all__ = [
     "FlexibleLink",
     "FlexibleRobot",
     "FrameNotFound",
+    "JointPD",
     "LinePath",
     "LinkNotFound",
     "MacroGains",
     "MicromacroError",
     "NotAtRest",
+    "OpenLoopTorques",
     "OutOfReach",
     "ParameterError",
     "PathError",
+    "Plant",
+    "PrescribedMotion",
     "ResultFileError",
     "RobotModelError",
     "Scenario",
@@ -100,12 +125,16 @@ __all__ = [
     "SimulationError",
     "SimulationResult",
     "SingularPartition",
+    "SpinUp",
     "StateError",
     "Status",
     "SweepError",
+    "TorqueController",
+    "TorqueFunction",
     "URDFError",
     "ViewerError",
     "Workspace",
+    "ZeroTorque",
     "__version__",
     "closed_loop_equilibrium",
     "compensate",

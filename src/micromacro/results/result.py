@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .schema import ARRAYS, read_result, write_result
+from .schema import ARRAYS, FRAME, FRAME_VELOCITY, read_result, write_result
 
 Array = NDArray[np.float64]
 
@@ -109,6 +109,26 @@ class SimulationResult:
     mtilde_cond: Array
     reach_fraction: Array
     metadata: dict[str, object] = field(default_factory=dict)
+    frames: dict[str, Array] = field(default_factory=dict)
+    frame_velocities: dict[str, Array] = field(default_factory=dict)
+
+    @property
+    def constrained(self) -> bool:
+        """Whether the run had the paper's constraint controller (a path error, a macro tip):
+        False for the plant under another controller, whose U holds every actuator's torque and
+        whose C, delta, desired and macro-tip arrays have no columns."""
+        return bool(self.delta.ndim == 2 and self.delta.shape[1] > 0)
+
+    @property
+    def tau(self) -> Array:
+        """Every actuator's applied torque [N m, N] in actuator order, shape (N, m): U and C
+        placed at their actuators (the constraint controller), or U itself (any other)."""
+        order = self.metadata.get("actuator_order")
+        if not self.constrained or not isinstance(order, list) or len(order) != self.U.shape[1] + self.C.shape[1]:
+            return np.hstack([self.U, self.C])
+        out = np.empty((len(self.t), len(order)))
+        out[:, np.asarray(order, dtype=int)] = np.hstack([self.U, self.C])
+        return out
 
     @property
     def error(self) -> Array:
@@ -126,6 +146,17 @@ class SimulationResult:
         without limits; both null when the metadata has no torque record)."""
         torque = self.metadata.get("torque")
         torque = torque if isinstance(torque, dict) else {}
+        if not self.constrained:  # no path error, macro tip or Mtilde without the constraint controller
+            return {
+                "peak_error_m": None,
+                "final_error_m": None,
+                "peak_macro_deviation_m": None,
+                "min_Mtilde_singular_value": None,
+                "max_reach_fraction": None,
+                "peak_torque": torque.get("peak"),
+                "saturated_fraction": torque.get("saturated_fraction"),
+                "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
+            }
         return {
             "peak_error_m": float(self.error.max()),
             "final_error_m": float(self.error[-1]),
@@ -223,7 +254,10 @@ class SimulationResult:
         """Write ``path`` (.npz) and its ``.json`` metadata beside it, as one unit: both files carry
         the save's run id, and :meth:`load` refuses a pair from different saves (the format:
         :mod:`micromacro.results.schema`); returns the ``.npz`` path. ``self`` is not changed."""
-        return write_result(path, {k: getattr(self, k) for k in ARRAYS}, self.metadata)
+        arrays: dict[str, object] = {k: getattr(self, k) for k in ARRAYS}
+        arrays.update({f"{FRAME}{k}": a for k, a in self.frames.items()})
+        arrays.update({f"{FRAME_VELOCITY}{k}": a for k, a in self.frame_velocities.items()})
+        return write_result(path, arrays, self.metadata)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
@@ -231,4 +265,6 @@ class SimulationResult:
         :class:`~micromacro.exceptions.ResultFileError` if a file is missing, corrupt or not a
         result, or the ``.json`` and ``.npz`` come from different saves."""
         arrays, metadata = read_result(path)
-        return cls(**arrays, metadata=metadata)
+        frames = {k[len(FRAME) :]: arrays.pop(k) for k in list(arrays) if k.startswith(FRAME)}
+        velocities = {k[len(FRAME_VELOCITY) :]: arrays.pop(k) for k in list(arrays) if k.startswith(FRAME_VELOCITY)}
+        return cls(**arrays, metadata=metadata, frames=frames, frame_velocities=velocities)

@@ -80,6 +80,8 @@ ARRAYS = (
     "reach_fraction",
 )
 
+FRAME = "frame:"  # the optional arrays of recorded frames: "frame:<name>" (N, 3) [m]
+FRAME_VELOCITY = "frame_velocity:"  # and "frame_velocity:<name>" (N, 3) [m/s]
 
 RUN_ID = "run_id"  # the metadata key (in both files) naming the save the pair comes from
 EMBEDDED_METADATA = "metadata_json"  # the .npz array holding a copy of the .json's text
@@ -99,7 +101,8 @@ def write_result(
         path = path.with_suffix(".npz")
     meta = json.dumps({**metadata, RUN_ID: uuid.uuid4().hex}, indent=2, sort_keys=True, default=_json_default)
     buf = io.BytesIO()
-    np.savez(buf, **{k: arrays[k] for k in ARRAYS}, **{EMBEDDED_METADATA: np.array(meta)})
+    extra = {k: arrays[k] for k in arrays if k.startswith((FRAME, FRAME_VELOCITY))}  # the recorded frames
+    np.savez(buf, **{k: arrays[k] for k in ARRAYS}, **extra, **{EMBEDDED_METADATA: np.array(meta)})
     json_path = path.with_suffix(".json")
     write_atomic(json_path, meta.encode() + b"\n")  # on disk before the .npz that completes the pair
     write_atomic(path, buf.getvalue())
@@ -132,7 +135,7 @@ def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], di
                     f"{path} is not a micromacro result: missing {', '.join(missing)}; {WHAT_A_RESULT_IS}", path=where
                 )
             arrays: dict[str, np.ndarray] = {}
-            for member in ARRAYS:
+            for member in (*ARRAYS, *(k for k in z.files if k.startswith((FRAME, FRAME_VELOCITY)))):
                 arrays[member] = np.asarray(z[member])
             member = EMBEDDED_METADATA
             embedded = str(z[member][()]) if member in z.files else None

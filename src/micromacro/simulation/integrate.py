@@ -1,21 +1,27 @@
-"""Integrating the closed loop: the rest state before t = 0, ``simulate`` and the result's diagnostics."""
+"""``simulate``: the plant under a controller, integrated (compose, integrate, collect).
+
+The paper's :class:`~micromacro.control.controller.ConstraintController` runs as its compiled closed
+loop (:class:`~micromacro.simulation.loop.ClosedLoop`; the rest state before t = 0, the sampled-data
+loop of :mod:`.sampled`, the result of :mod:`.collect`); any other controller of the protocol
+(:mod:`micromacro.control.protocol`) runs on the compiled plant (:mod:`.plant`) composed with it
+(:mod:`.system`, :mod:`.open_run`). The methods and ``"auto"``: :mod:`.methods`."""
 
 from __future__ import annotations
 
+import logging
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
-import pinocchio as pin
-import scipy.integrate
 from scipy.integrate import solve_ivp
 
-from .. import __version__
-from ..control import law
 from ..control.controller import ConstraintController
-from ..control.paths import Path
+from ..control.protocol import TorqueController
+from ..control.zero import ZeroTorque
 from ..exceptions import (
     BudgetExceeded,
+    ControlError,
     OutOfReach,
     ParameterError,
     SimulationError,
@@ -23,39 +29,18 @@ from ..exceptions import (
 )
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
-from ..results.schema import describe_path, describe_robot
 from ..threads import one_blas_thread
 from ..validate import is_number
+from .collect import collect, record_frames
 from .equilibrium import augmented_equilibrium, closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
+from .methods import DEFAULT_METHOD, IMPLICIT, METHODS, choose, solver, spectral_radius
+from .sampled import integrate_sampled, loop_torques
 from .sensors import Sensors, describe
 
-DEFAULT_METHOD = "Radau"
+_log = logging.getLogger("micromacro")
+
 JACOBIANS = ("structured", "differences")  # ClosedLoop.structured_jacobian, ClosedLoop.jacobian
-IMPLICIT = ("Radau", "BDF", "LSODA", "scipy-Radau")
-METHODS = (
-    "Radau",
-    "BDF",
-    "LSODA",
-    "RK45",
-    "RK23",
-    "DOP853",
-    "scipy-Radau",
-)  # "Radau": the compiled Radau IIA; the others scipy's solve_ivp methods
-
-
-def solver(method: str) -> str | type:
-    """What ``solve_ivp`` gets for ``method``: "Radau" is :class:`~micromacro.simulation.radau.CompiledRadau`
-    (scipy's Radau IIA algorithm with its own work compiled, the same steps and results to
-    rounding), "scipy-Radau" scipy's own (the reference, and the fallback when the compiled one
-    cannot be imported), any other a scipy method by name."""
-    if method == "Radau":
-        try:
-            from .radau import CompiledRadau
-        except ImportError:  # pragma: no cover - the compiled solver ships with the package
-            return "Radau"
-        return CompiledRadau
-    return "Radau" if method == "scipy-Radau" else method
 
 
 MAX_SAMPLES = 10_000_000  # output samples of one run (several hundred bytes of result arrays each: GB at the limit)
@@ -198,10 +183,9 @@ def pole_summary(poles: Array) -> dict[str, float | int]:
 @one_blas_thread
 def simulate(
     plant: FlexibleRobot,
-    controller: ConstraintController,
-    path: Path | None = None,
-    t_final: float | None = None,
+    controller: ConstraintController | TorqueController | None = None,
     *,
+    t_final: float | None = None,
     x0: Array | None = None,
     t0: float = 0.0,
     method: str = DEFAULT_METHOD,
@@ -212,18 +196,29 @@ def simulate(
     min_step: float = 1e-12,
     sampled: bool = True,
     jacobian: str = "structured",
+    frames: Sequence[str] | None = None,
 ) -> SimulationResult:
-    """Integrate the closed loop from ``t0`` to ``t_final`` [s].
+    """Integrate the plant under the controller from ``t0`` to ``t_final`` [s].
 
     Args:
         plant: the actual robot.
-        controller: the controller, built on the nominal robot.
-        path: the desired path (default: the controller's).
-        t_final: end time [s] (default: the path's motion time + 10 s).
-        x0: initial state [q; q'], shape (2 n,) (default :func:`initial_state`).
-        method: "Radau" (default: :class:`~micromacro.simulation.radau.CompiledRadau`, scipy's
-            Radau IIA with its own work compiled), "scipy-Radau" (scipy's, the reference), or
-            another ``solve_ivp`` method (BDF, LSODA, RK45, RK23, DOP853).
+        controller: the paper's :class:`~micromacro.control.controller.ConstraintController`
+            (built on the nominal robot; its path is the run's path), any controller of the
+            protocol (:mod:`micromacro.control.protocol`: :class:`~micromacro.control.zero.ZeroTorque`,
+            :class:`~micromacro.control.open_loop.OpenLoopTorques`, :class:`~micromacro.control.pd.JointPD`,
+            :class:`~micromacro.control.prescribed.PrescribedMotion`,
+            :class:`~micromacro.control.function.TorqueFunction`, your own), or ``None``: zero
+            torque (the free response).
+        t_final: end time [s] (default with the constraint controller: the path's motion time +
+            10 s; required otherwise).
+        x0: initial state [q; q'], shape (2 n,) (default with the constraint controller
+            :func:`initial_state`, the rest under it; otherwise the robot at rest at its neutral
+            configuration, the prescribed joints at their motion's start).
+        method: ``"auto"`` (default: the spectral radius of df/dx at the start decides,
+            :func:`micromacro.simulation.methods.choose`; ``metadata["integrator"]`` says which
+            it chose and why), "Radau" (:class:`~micromacro.simulation.radau.CompiledRadau`,
+            scipy's Radau IIA with its own work compiled), "scipy-Radau" (scipy's, the
+            reference), or another ``solve_ivp`` method (BDF, LSODA, RK45, RK23, DOP853).
         rtol, atol: integrator tolerances; ``atol`` is one value or (positions [rad, m],
             rates [rad/s, m/s]). The rates' tolerance must stay well below the rest tolerance of
             :func:`micromacro.studies.compensation.run_to_rest` (1e-6): the integrated rates of the
@@ -233,27 +228,43 @@ def simulate(
         max_evaluations: budget of right-hand-side evaluations (default 5000 per simulated
             second + 20000); exceeding it raises :class:`SimulationError`.
         min_step: a step below this [s] counts as a stalled integration.
-        sampled: with the controller's ``rate_hz`` set, integrate the sampled-data loop
-            (:func:`integrate_sampled`); ``False``: the continuous law all the same (the rest
-            state's settling before t = 0).
-        jacobian: the implicit methods' Jacobian of the continuous loop: ``"structured"``
-            (:meth:`ClosedLoop.structured_jacobian`: the law and eq. (1) differentiated in closed
-            form from Pinocchio's RNEA derivatives, exact up to rounding, about two evaluations'
-            cost) or ``"differences"`` (:meth:`ClosedLoop.jacobian`: forward differences of whole
-            evaluations, 2 n + 1 of them, first-order accurate); the integration's results agree
-            to the integrator's tolerance.
+        sampled: with the constraint controller's ``rate_hz`` set, integrate the sampled-data
+            loop (:func:`~micromacro.simulation.sampled.integrate_sampled`); ``False``: the
+            continuous law all the same (the rest state's settling before t = 0).
+        jacobian: the implicit methods' Jacobian of the constraint controller's continuous loop:
+            ``"structured"`` (:meth:`ClosedLoop.structured_jacobian`: the law and eq. (1)
+            differentiated in closed form from Pinocchio's RNEA derivatives, exact up to
+            rounding, about two evaluations' cost) or ``"differences"`` (:meth:`ClosedLoop.jacobian`:
+            forward differences of whole evaluations, 2 n + 1 of them, first-order accurate); the
+            integration's results agree to the integrator's tolerance. Other controllers: the
+            plant's closed-form derivatives and the controller's (chain rule).
+        frames: names of frames of the plant whose world position [m] and velocity [m/s] are
+            recorded at the output times (``result.frames``, ``result.frame_velocities``).
 
     Raises:
         ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
             unknown method or a tolerance not > 0 (before any work).
         StateError: ``x0`` of the wrong shape or not finite (names the coordinates).
+        ControlError: a controller for another robot, or not a controller.
+        FrameNotFound: a recorded frame that the plant does not have (the frames listed).
         SimulationError: failed, diverged, stalled or over budget (says when and in which state).
         OutOfReach: the micro arm left its reach or neared singularity.
         SingularPartition: Mtilde became singular (the micro arm cannot move the end-effector).
     """
-    path = path or controller.path
+    if controller is None:
+        controller = ZeroTorque(plant)
+    if not isinstance(controller, ConstraintController | TorqueController):
+        raise ControlError(
+            f"controller must be a ConstraintController or a controller of micromacro.control (ZeroTorque, "
+            f"OpenLoopTorques, JointPD, PrescribedMotion, TorqueFunction, ...), got {type(controller).__name__}"
+        )
+    closed = isinstance(controller, ConstraintController)
     t0 = _number(t0, "t0", "[s]")
-    t_final = float(path.motion_time + 10.0 if t_final is None else _number(t_final, "t_final", "[s]"))
+    if t_final is None and not closed:
+        raise ParameterError(f"t_final [s] is required with a {type(controller).__name__}", name="t_final")
+    t_final = float(
+        controller.path.motion_time + 10.0 if t_final is None else _number(t_final, "t_final", "[s]")  # type: ignore[union-attr]
+    )
     if not t_final > t0:
         raise ParameterError(f"t_final must be > t0 = {t0:g} s, got {t_final:g} s", name="t_final", value=t_final)
     output_dt = _number(output_dt, "output_dt", "[s]")
@@ -272,8 +283,8 @@ def simulate(
         )
     if method not in METHODS:
         raise ParameterError(
-            f"method must be one of {', '.join(METHODS)} (Radau: the compiled Radau IIA; the others scipy's "
-            f"solve_ivp), got {method!r}",
+            f"method must be one of {', '.join(METHODS)} (auto: chosen by the problem's stiffness; Radau: the "
+            f"compiled Radau IIA; the others scipy's solve_ivp), got {method!r}",
             name="method",
             value=method,
         )
@@ -284,10 +295,64 @@ def simulate(
     _tolerance(rtol, "rtol")
     for value in atol if isinstance(atol, tuple) else (atol,):
         _tolerance(value, "atol")
+    frame_names = [] if frames is None else [str(f) for f in frames]
+    for name in frame_names:
+        plant.frame_id(name)  # FrameNotFound listing the frames
+    if not closed:
+        from .open_run import simulate_plant
+
+        return simulate_plant(
+            plant,
+            controller,  # type: ignore[arg-type]
+            t0=t0,
+            t_final=t_final,
+            x0=x0,
+            method=method,
+            rtol=rtol,
+            atol=atol,
+            output_dt=output_dt,
+            max_evaluations=max_evaluations,
+            frames=frame_names,
+        )
+    return _simulate_closed_loop(
+        plant,
+        controller,  # type: ignore[arg-type]
+        t0=t0,
+        t_final=t_final,
+        x0=x0,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        output_dt=output_dt,
+        max_evaluations=max_evaluations,
+        sampled=sampled,
+        jacobian=jacobian,
+        frames=frame_names,
+    )
+
+
+def _simulate_closed_loop(
+    plant: FlexibleRobot,
+    controller: ConstraintController,
+    *,
+    t0: float,
+    t_final: float,
+    x0: Array | None,
+    method: str,
+    rtol: float,
+    atol: float | tuple[float, float],
+    output_dt: float,
+    max_evaluations: int | None,
+    sampled: bool,
+    jacobian: str,
+    frames: list[str],
+) -> SimulationResult:
+    """The constraint controller's run: its compiled closed loop integrated (continuous, or the
+    sampled-data loop), the result collected (:func:`~micromacro.simulation.collect.collect`)."""
+    path = controller.path
+    duration = t_final - t0
     if x0 is not None:
         x0 = check_state(x0, plant, extra=_extra_size(controller))
-    if path is not controller.path:
-        controller = ConstraintController(controller.nominal, path, controller.config)
     rate = controller.config.rate_hz if sampled else None
     if rate is not None and controller.config.delay_s > path.motion_time:
         raise ParameterError(
@@ -309,6 +374,15 @@ def simulate(
     if loop.size != 2 * plant.nq and isinstance(atol, tuple):  # z [m s], theta_hat [kg, kg m]: positions' atol
         atol_vec = np.concatenate([atol_vec, np.full(loop.size - 2 * plant.nq, atol[0])])
     t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
+    poles = None
+    chosen: dict[str, object] = {}
+    if method == "auto":  # the loop linearised at the start: its fastest pole decides (methods.choose)
+        poles = poles_of(loop, t0, x0)
+        rho = spectral_radius(poles)
+        method = choose(rho)
+        chosen = {"chosen_by": "auto", "spectral_radius_1_per_s": rho}
+        _log.info("method='auto' chose %s: the closed loop's spectral radius at the start is %.3g 1/s", method, rho)
+        loop.evaluations = 0  # the integration's own from here
     wall = time.perf_counter()
     held: tuple[Array, Array] | None = None
     try:
@@ -352,7 +426,9 @@ def simulate(
         tl = float(sol.t[-1]) if sol.t.size else t0
         xl = sol.y[:, -1] if sol.y.size else x0
         raise SimulationError(state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
-    result = _collect(loop, sol.t, sol.y.T, held)
+    result = collect(loop, sol.t, sol.y.T, held)
+    if frames:
+        result.frames, result.frame_velocities = record_frames(plant, result.q, result.v, frames)
     result.metadata.update(
         {
             "control_rate_hz": rate,
@@ -368,9 +444,12 @@ def simulate(
                 "nlu": int(sol.nlu),
                 "rhs_evaluations": loop.evaluations,
                 "jacobian": jacobian if method in IMPLICIT else None,
+                **chosen,
             },
             "wall_s": wall,
             "t_final": t_final,
+            "controller_kind": "constraint",
+            "actuator_order": [int(i) for i in (*controller.u_idx, *controller.c_idx)],  # U's, then C's actuators
             "torque": torque_record(
                 result.t,
                 controller.actuator_torques_series(result.U, result.C),
@@ -383,7 +462,8 @@ def simulate(
     )
     # the loop linearised at the run's start (the rest state before the motion by default); after
     # the integration's own statistics, so that rhs_evaluations counts the integration only
-    result.metadata["closed_loop_poles"] = {"t_s": t0, **pole_summary(poles_of(loop, t0, x0))}
+    poles = poles_of(loop, t0, x0) if poles is None else poles
+    result.metadata["closed_loop_poles"] = {"t_s": t0, **pole_summary(poles)}
     return result
 
 
@@ -397,261 +477,3 @@ def _extra_size(controller: ConstraintController) -> int:
     if cfg.adaptive_parameters is None:
         return nz
     return nz + ("payload_mass" in cfg.adaptive_parameters) + 3 * ("payload_com" in cfg.adaptive_parameters)
-
-
-def loop_torques(loop: ClosedLoop, t: float, x: Array) -> Array:
-    """tau = [U; C] [N m] (m,) in actuator order that the loop's law computes at (t [s], x), as
-    applied (after the torque limits): one evaluation of the closed loop without its reach test
-    (a sampling too slow for the loop swings the arm off the path before its rates grow: the
-    run is then reported as diverged, not as a path out of reach)."""
-    loop.evaluate(t, x, diagnose=False)
-    return loop.applied_torques()
-
-
-class _HeldJacobian:
-    """The plant's Jacobian at a held torque for one hold interval's solve_ivp: its first call
-    (the solver's start) returns the previous interval's last Jacobian when there is one,
-    every later call (Newton's failures) a fresh one (:meth:`ClosedLoop.plant_structured_jacobian`)."""
-
-    def __init__(self, loop: ClosedLoop, tau: Array, previous: Array | None) -> None:
-        self.loop, self.tau, self.last = loop, tau, previous
-        self.calls = 0
-
-    def __call__(self, t: float, x: Array) -> Array:
-        self.calls += 1
-        if self.calls > 1 or self.last is None:
-            self.last = self.loop.plant_structured_jacobian(t, np.ascontiguousarray(x, dtype=np.float64), self.tau)
-        return self.last
-
-
-class _Sampled:
-    """What :func:`integrate_sampled` returns in place of solve_ivp's result (t, y, status, ...)."""
-
-    def __init__(self, t: Array, y: Array, nfev: int, njev: int, nlu: int) -> None:
-        self.t, self.y, self.nfev, self.njev, self.nlu = t, y, nfev, njev, nlu
-        self.status, self.message = 0, "sampled-data integration reached the end"
-
-
-def integrate_sampled(
-    loop: ClosedLoop,
-    x0: Array,
-    t_eval: Array,
-    rate_hz: float,
-    delay: int | tuple[int, float],
-    tau_rest: Array,
-    *,
-    method: str,
-    rtol: float,
-    atol: float | Array,
-    sensors: Sensors | None = None,
-) -> tuple[_Sampled, tuple[Array, Array]]:
-    """The sampled-data loop: tau_k = [U; C] computed by the loop's law at t_k = t0 + k / rate_hz
-    [s] from the state measured there, applied from t_k + D to t_{k+1} + D with the delay
-    D = d / rate_hz + f [s] (``delay`` = d or (d, f), 0 <= f < 1 / rate_hz; zero-order hold):
-    the hold interval [t_k, t_{k+1}) holds tau_{k-d-1} on [t_k, t_k + f) and tau_{k-d} on
-    [t_k + f, t_{k+1}), each piece one solve_ivp of the plant alone (:meth:`ClosedLoop.plant_rhs`)
-    started from the previous piece's last step size. Before the first computed torque is due,
-    ``tau_rest`` [N m] (m,). ``sensors``: the measurement model (:mod:`.sensors`; ``None``: the
-    true state, through the loop's kernel).
-
-    Returns:
-        (solution with t = t_eval and y (2 n, N), (U, C) applied at t_eval [N m]).
-    """
-    d, frac = (delay, 0.0) if isinstance(delay, int) else delay
-    t0, t_final = float(t_eval[0]), float(t_eval[-1])
-    period = 1.0 / rate_hz
-    intervals = max(1, math.ceil((t_final - t0) * rate_hz - 1e-9))
-    n_out = len(t_eval)
-    y = np.empty((x0.size, n_out))
-    tau_out = np.empty((n_out, tau_rest.size))
-    queue = [np.array(tau_rest, dtype=np.float64)] * (d + 1)  # tau_{k-d-1} ... tau_{k-1}
-    x = np.array(x0, dtype=np.float64)
-    state = _HoldState(loop, method, rtol, atol, min(1e-4, period), y, tau_out, t_eval)
-    state.tol = 1e-9 * period
-    for k in range(intervals):
-        tk = t0 + k * period
-        tk1 = t_final if k == intervals - 1 else min(t0 + (k + 1) * period, t_final)
-        # the law at the sample, from the measured state
-        queue.append(loop_torques(loop, tk, x) if sensors is None else sensors.torques(k, tk, x))
-        if frac > 0.0 and tk + frac < tk1:
-            x = state.hold(tk, tk + frac, x, queue[0], closed_end=False)
-            tk = tk + frac
-        x = state.hold(tk, tk1, x, queue[1], closed_end=k == intervals - 1)
-        queue.pop(0)
-    return _Sampled(np.array(t_eval), y, state.nfev, state.njev, state.nlu), loop.controller.split_torques(tau_out)
-
-
-class _HoldState:
-    """The sampled loop's integration between samples: one solve_ivp per piece of constant torque,
-    writing the output samples (state and applied torque) that fall in it."""
-
-    def __init__(
-        self,
-        loop: ClosedLoop,
-        method: str,
-        rtol: float,
-        atol: float | Array,
-        step: float,
-        y: Array,
-        tau_out: Array,
-        t_eval: Array,
-    ) -> None:
-        self.loop, self.method, self.rtol, self.atol, self.step = loop, method, rtol, atol, step
-        self.y, self.tau_out, self.t_eval = y, tau_out, t_eval
-        self.jac_last: Array | None = None
-        self.nfev = self.njev = self.nlu = 0
-        self.i = 0  # the next output index to write
-        self.tol = 1e-9 * step  # [s] an output time this close below a piece's end belongs to the next
-
-    def hold(self, ta: float, tb: float, x: Array, tau: Array, *, closed_end: bool) -> Array:
-        """Integrate from ``ta`` to ``tb`` [s] under ``tau`` [N m] from ``x``; fill the outputs in
-        [ta, tb) ([ta, tb] when ``closed_end``, the run's last piece); return x(tb)."""
-        loop, method, t_eval, y = self.loop, self.method, self.t_eval, self.y
-        n_out = len(t_eval)
-        last = self.i
-        while last < n_out and (t_eval[last] < tb - self.tol or closed_end):
-            last += 1
-        jac = _HeldJacobian(loop, tau, self.jac_last) if method in IMPLICIT else None
-        kind = solver(method)
-        solver_class = getattr(scipy.integrate, kind) if isinstance(kind, str) else kind
-        ode = solver_class(
-            lambda t, xi, tau=tau: loop.plant_rhs(t, xi, tau),
-            ta,
-            x,
-            tb,
-            rtol=self.rtol,
-            atol=self.atol,
-            first_step=min(self.step, tb - ta),
-            **({"jac": jac} if jac is not None else {}),
-        )
-        i = self.i
-        while i < last and t_eval[i] <= ta:  # at the piece's start itself: the state there
-            y[:, i] = x
-            i += 1
-        while ode.status == "running":
-            message = ode.step()
-            if ode.status == "failed":
-                raise SimulationError(
-                    state_message(f"{method} failed ({message}) holding from {ta:g} s", ode.t, ode.y, loop.plant),
-                    time=float(ode.t),
-                    state=np.array(ode.y),
-                )
-            if i < last and t_eval[i] <= ode.t:
-                dense = ode.dense_output()
-                while i < last and t_eval[i] <= ode.t:
-                    y[:, i] = dense(t_eval[i])
-                    i += 1
-        if i < last:  # rounding at the piece's end: the state at its end
-            y[:, i:last] = ode.y[:, None]
-        self.tau_out[self.i : last] = tau
-        self.nfev, self.njev, self.nlu = self.nfev + ode.nfev, self.njev + ode.njev, self.nlu + ode.nlu
-        if jac is not None:
-            self.jac_last = jac.last
-        self.step = float(getattr(ode, "h_abs", None) or ode.step_size or self.step)  # its next step
-        self.i = last
-        return np.array(ode.y, dtype=np.float64)
-
-
-def _collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | None = None) -> SimulationResult:
-    """The torques and diagnostics at the output times: one loop evaluation per sample (U, C,
-    delta, delta', Mtilde as the integration saw them; ``held``: the sampled loop's (U, C) as
-    applied at t) and the frames' world positions."""
-    plant, ctrl, n = loop.plant, loop.controller, loop.n
-    x = np.ascontiguousarray(x, dtype=float)
-    N, p = len(t), ctrl.p
-    out = {k: np.zeros((N, 3)) for k in ("ee", "desired", "macro_tip", "macro_tip_rigid", "reference_macro_tip")}
-    U = np.zeros((N, len(ctrl.u_idx)))
-    C = np.zeros((N, p))
-    delta = np.zeros((N, p))
-    ddelta = np.zeros((N, p))
-    reach = np.zeros(N)
-    tip = ctrl.macro_tip_frame
-    fid_ee, fid_tip = plant.end_effector_frame_id, plant.frame_id(tip)
-    plant_data = plant.model.createData()
-    rigid_data = plant.model.createData()  # the plant with its links held straight
-    rigid_nominal = ctrl.macro_law.rigid
-    ref_data, fid_ref = rigid_nominal.model.createData(), rigid_nominal.frame_id(tip)
-    straight = np.ones(n)
-    straight[plant.n_rigid :] = 0.0
-    nn = ctrl.nominal.nq
-    mtilde = np.empty((N, nn, nn))
-    ax = np.asarray(ctrl.ax, dtype=np.int64)
-    q_ref = ctrl.reference.joint_angles(t)
-    # the segment-joint configurations of every sample at once: P q, P (q with the links straight), P_r q_ref
-    q_full = np.ascontiguousarray(x[:, :n] @ plant.projection.T)
-    q_straight = np.ascontiguousarray((x[:, :n] * straight) @ plant.projection.T)
-    q_reference = np.ascontiguousarray(np.asarray(q_ref, dtype=float) @ rigid_nominal.projection.T)
-    mp, mr = plant.model, rigid_nominal.model
-    fk, place = pin.forwardKinematics, pin.updateFramePlacement
-    evaluate, tips = loop.evaluate, np.empty((N, 3))
-    ee, macro_tip, desired = out["ee"], out["macro_tip"], out["desired"]
-    tip_rigid, tip_ref = out["macro_tip_rigid"], out["reference_macro_tip"]
-    frame = getattr(loop.engine, "plant_frame_position", None)  # the evaluation's own placements
-    # the loop's diagnostics as read-only views of its buffer: each evaluation rewrites them in place
-    u_v, c_v, d_v, dd_v, mt_v, des_v = loop.U, loop.C, loop.delta, loop.ddelta, loop.mtilde, loop.desired
-    for i in range(N):
-        evaluate(float(t[i]), x[i], diagnose=False)
-        U[i], C[i], delta[i], ddelta[i], mtilde[i], desired[i] = u_v, c_v, d_v, dd_v, mt_v, des_v
-        tips[i] = loop.macro_tip
-        if frame is not None:
-            ee[i] = frame(fid_ee)
-            macro_tip[i] = frame(fid_tip)
-        else:
-            fk(mp, plant_data, q_full[i])
-            ee[i] = place(mp, plant_data, fid_ee).translation
-            macro_tip[i] = place(mp, plant_data, fid_tip).translation
-    for i in range(N):  # the plant's macro tip with its links held straight
-        fk(mp, rigid_data, q_straight[i])
-        tip_rigid[i] = place(mp, rigid_data, fid_tip).translation
-    for i in range(N):  # the reference's, on the rigid nominal model
-        fk(mr, ref_data, q_reference[i])
-        tip_ref[i] = place(mr, ref_data, fid_ref).translation
-    law.reach_distances(desired, tips, ax, reach)  # as the loop's test
-    reach /= ctrl.micro_reach
-    if held is not None:
-        U, C = held
-    s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
-    smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
-    meta = {
-        "micromacro_version": __version__,
-        "coordinates": plant.coordinate_names,
-        "plant": describe_robot(plant),
-        "nominal": describe_robot(ctrl.nominal),
-        "controller": ctrl.config.to_dict(),
-        "path": describe_path(loop.path),
-        "macro_tip_frame": tip,
-        "end_effector_frame": plant.end_effector_frame,
-    }
-    if loop.size != 2 * n:  # the controller's states: z [m s], theta_hat (docs/method.md)
-        meta["controller_states"] = _controller_states(loop, t, x)
-    return SimulationResult(
-        t=t,
-        q=x[:, :n],
-        v=x[:, n : 2 * n],
-        U=U,
-        C=C,
-        delta=delta,
-        ddelta=ddelta,
-        mtilde_sigma_min=smin,
-        mtilde_cond=cond,
-        reach_fraction=reach,
-        metadata=meta,
-        **out,
-    )
-
-
-def _controller_states(loop: ClosedLoop, t: Array, x: Array) -> dict[str, object]:
-    """The augmented loop's states at the output times, for the result's metadata: their names,
-    values (N, k) and, with adaptation, the estimated payload mass [kg] over time and at the end."""
-    n2 = 2 * loop.n
-    values = x[:, n2:]
-    out: dict[str, object] = {"names": loop.extra_names(), "values": values.tolist()}
-    est = loop.estimate
-    if est is not None:
-        theta = values[:, loop.n_integral :]
-        mass = est.payload_mass(theta)
-        out["payload_mass_kg"] = mass.tolist()
-        out["payload_mass_nominal_kg"] = float(est.pi_nominal[0])
-        out["payload_mass_final_kg"] = float(mass[-1]) if mass.size else math.nan
-        out["estimate_final"] = dict(zip(est.names, theta[-1].tolist(), strict=True)) if len(theta) else {}
-    return out

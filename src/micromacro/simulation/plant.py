@@ -1,0 +1,359 @@
+"""The plant alone, eq. (1): accelerations from the state and the actuator torques, and their derivatives.
+
+    M(q) q'' + h(q, q') = B tau,   h = P^T rnea(P q, P q', 0) + K q + D q'              (1)
+
+In the Model/Data style of Pinocchio and Crocoddyl: :class:`PlantModel` is the frozen, compiled
+description of the plant (the projection P by columns, [K D], B, the divergence limit), built once
+from a :class:`~micromacro.model.robot.FlexibleRobot`; :class:`PlantData` holds the buffers of
+one evaluation (Pinocchio's ``Data``, the segment-joint states, M's Cholesky factor, x', the
+derivatives); :class:`Plant` pairs them with the Pinocchio model:
+
+    plant = Plant(robot);  data = plant.create_data()
+    xdot = plant.calc(data, x, tau)            # [q'; q''] (2 n,)
+    fx, fu = plant.calc_diff(data, x, tau)     # d x'/d x (2 n, 2 n), d x'/d tau (2 n, m)
+
+The compiled work is :func:`lift_state` before Pinocchio's passes and :func:`accelerations` after
+them (one call each); :func:`derivatives` turns Pinocchio's RNEA derivatives into df/dx and df/dtau.
+One ``PlantData`` per thread.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from ..exceptions import Diverged, SimulationError, StateError
+from ..jit import njit
+from ..model.passes import WORLD
+from ..model.projection import csc, lift, project, project_vector
+from ..model.robot import FlexibleRobot
+
+Array = NDArray[np.float64]
+
+DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
+
+# status codes of the compiled functions
+OK = 0
+DIVERGED = 1  # non-finite state or a rate beyond the divergence limit
+BAD_SHAPE = 2  # x is not of length 2 n, or tau not of length m
+NOT_PD = 4  # the plant's mass matrix is not positive definite
+NON_FINITE = 5  # a non-finite right-hand side from a finite state (non-finite torques)
+
+
+class PlantModel(NamedTuple):
+    """The plant's constants of eq. (1), as the compiled functions read them (built by
+    :func:`plant_model`; read-only arrays). Shapes: n coordinates, nv segment joints, m actuators.
+
+    Attributes:
+        n: coordinates.
+        ptr, row, val: P (nv, n) by columns (:func:`micromacro.model.projection.csc`).
+        kd: [K D] (n, 2 n) [N m/rad, N/m; N m s/rad, N s/m]: K q + D q' = [K D] [q; q'].
+        b: the actuation matrix B (n, m).
+        divergence: [rad/s, m/s] a rate beyond it is a diverged state.
+    """
+
+    n: int
+    ptr: NDArray[np.int64]
+    row: NDArray[np.int64]
+    val: Array
+    kd: Array
+    b: Array
+    divergence: float
+
+
+def plant_model(robot: FlexibleRobot, divergence: float = DIVERGENCE_LIMIT) -> PlantModel:
+    """The :class:`PlantModel` of ``robot`` (its P in Pinocchio's joint order, K, D and B)."""
+    ptr, row, val = csc(np.asarray(robot.projection, dtype=np.float64))
+    kd = np.ascontiguousarray(np.hstack([robot.stiffness_matrix, robot.damping_matrix]), dtype=np.float64)
+    b = np.ascontiguousarray(robot.actuation_matrix, dtype=np.float64)
+    for a in (ptr, row, val, kd, b):
+        a.setflags(write=False)
+    return PlantModel(robot.nq, ptr, row, val, kd, b, float(divergence))
+
+
+# ----------------------------------------------------------------------------- compiled work
+@njit
+def check_state(model: PlantModel, x: Array) -> int:
+    """OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond ``model.divergence``)."""
+    n = model.n
+    if x.shape[0] != 2 * n:
+        return BAD_SHAPE
+    for i in range(2 * n):
+        xi = x[i]
+        if not math.isfinite(xi) or (i >= n and abs(xi) > model.divergence):
+            return DIVERGED
+    return OK
+
+
+@njit
+def lift_state(model: PlantModel, x: Array, q_full: Array, v_full: Array) -> int:
+    """q_full = P q, v_full = P q' [rad, rad/s] (the segment joints) from x = [q; q']; returns
+    :func:`check_state`'s status (nothing written unless OK)."""
+    status = check_state(model, x)
+    if status != OK:
+        return status
+    n = model.n
+    lift(x[:n], model.ptr, model.row, model.val, q_full)
+    lift(x[n:], model.ptr, model.row, model.val, v_full)
+    return OK
+
+
+@njit
+def cholesky(a: Array) -> bool:
+    """a (n, n) symmetric positive definite -> its Cholesky factor L in the lower triangle, in
+    place. False when a is not positive definite."""
+    n = a.shape[0]
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= a[i, k] * a[j, k]
+            a[i, j] = s / d
+    return True
+
+
+@njit
+def cholesky_solve(l: Array, b: Array) -> None:
+    """b <- a^-1 b in place (b (n,)) from the Cholesky factor L of a in the lower triangle of ``l``."""
+    n = l.shape[0]
+    for i in range(n):  # L y = b
+        s = b[i]
+        for k in range(i):
+            s -= l[i, k] * b[k]
+        b[i] = s / l[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= l[k, i] * b[k]
+        b[i] = s / l[i, i]
+
+
+@njit
+def accelerations(
+    model: PlantModel, x: Array, tau: Array, m_full: Array, h_full: Array, m: Array, h: Array, tmp: Array, out: Array
+) -> int:
+    """Eq. (1) solved for q'' into out = [q'; q''] (2 n,), M's Cholesky factor left in ``m``.
+
+    Args:
+        x: [q; q'] (2 n,) [rad, m; rad/s, m/s]; tau: actuator torques (m,) [N m, N].
+        m_full, h_full: Pinocchio's CRBA (nv, nv) and rnea(P q, P q', 0) (nv,) at the state.
+        m, h, tmp: workspaces (n, n), (n,), (n, nv).
+    Returns OK, BAD_SHAPE (tau), NOT_PD or NON_FINITE."""
+    n, b = model.n, model.b
+    if tau.shape[0] != b.shape[1]:
+        return BAD_SHAPE
+    project(m_full, model.ptr, model.row, model.val, m, tmp)  # M = P^T M_full P (1)
+    project_vector(h_full, model.ptr, model.row, model.val, h)  # P^T h_full
+    kd = model.kd
+    for i in range(n):
+        s = -h[i]
+        for j in range(2 * n):
+            s -= kd[i, j] * x[j]  # - (K q + D q') (1)
+        for j in range(b.shape[1]):
+            s += b[i, j] * tau[j]  # + B tau (1)
+        h[i] = s
+        out[i] = x[n + i]
+    if not cholesky(m):
+        return NOT_PD
+    cholesky_solve(m, h)
+    for i in range(n):
+        out[n + i] = h[i]
+        if not math.isfinite(h[i]):
+            return NON_FINITE
+    return OK
+
+
+@njit
+def modal_terms(model: PlantModel, x: Array, m_full: Array, h_full: Array, m: Array, h: Array, tmp: Array) -> None:
+    """M = P^T M_full P (n, n) and h = P^T h_full + K q + D q' (n,) of eq. (1) into ``m``, ``h``."""
+    n = model.n
+    project(m_full, model.ptr, model.row, model.val, m, tmp)
+    project_vector(h_full, model.ptr, model.row, model.val, h)
+    for i in range(n):
+        s = 0.0
+        for j in range(2 * n):
+            s += model.kd[i, j] * x[j]
+        h[i] += s
+
+
+@njit
+def partitioned_accelerations(
+    m: Array, h: Array, b_tau: Array, free: NDArray[np.int64], fixed: NDArray[np.int64], a_fixed: Array, out: Array
+) -> bool:
+    """Eq. (1) with the accelerations ``a_fixed`` of the coordinates ``fixed`` given: the free
+    coordinates' accelerations M_ff a_f = (B tau)_f - h_f - M_fp a_p into ``out`` (len(free),)
+    (``m`` (n, n) and ``h`` (n,) of :func:`modal_terms`, ``b_tau`` = B tau (n,)). False when
+    M_ff is not positive definite."""
+    nf = free.shape[0]
+    mff = np.empty((nf, nf))
+    for i in range(nf):
+        s = b_tau[free[i]] - h[free[i]]
+        for k in range(fixed.shape[0]):
+            s -= m[free[i], fixed[k]] * a_fixed[k]
+        out[i] = s
+        for j in range(nf):
+            mff[i, j] = m[free[i], free[j]]
+    if not cholesky(mff):
+        return False
+    cholesky_solve(mff, out)
+    return True
+
+
+@njit
+def derivatives(model: PlantModel, chol: Array, dq_full: Array, dv_full: Array, fx: Array, fu: Array) -> None:
+    """df/dx (2 n, 2 n) into ``fx`` and df/dtau (2 n, m) into ``fu`` of x' = [q'; q''(x, tau)]:
+    M dq'' = B dtau - d(M q'' + h) at fixed q'' (eq. 1 differentiated), from Pinocchio's RNEA
+    derivatives at the plant's own acceleration P q'' (``dq_full``, ``dv_full`` (nv, nv)) carried
+    along P, K q + D q' moving with x, and M's Cholesky factor ``chol`` (:func:`accelerations`')."""
+    n, ptr, row, val, kd, b = model.n, model.ptr, model.row, model.val, model.kd, model.b
+    col = np.empty(n)
+    for c in range(2 * n):
+        d = dq_full if c < n else dv_full
+        cc = c if c < n else c - n
+        for a in range(n):  # - (P^T d[c] P)[a, cc] - kd[a, c]
+            s = -kd[a, c]
+            for e in range(ptr[a], ptr[a + 1]):
+                ra, wa = row[e], val[e]
+                for f in range(ptr[cc], ptr[cc + 1]):
+                    s -= wa * d[ra, row[f]] * val[f]
+            col[a] = s
+        cholesky_solve(chol, col)
+        for i in range(n):
+            fx[i, c] = 1.0 if c == n + i else 0.0  # d q' / d x
+            fx[n + i, c] = col[i]
+    for c in range(b.shape[1]):
+        for a in range(n):
+            col[a] = b[a, c]
+        cholesky_solve(chol, col)
+        for i in range(n):
+            fu[i, c] = 0.0
+            fu[n + i, c] = col[i]
+
+
+# ----------------------------------------------------------------------------- the model/data pair
+class PlantData:
+    """The buffers of one plant evaluation (one per thread): Pinocchio's ``Data``, the
+    segment-joint states ``q_full``, ``v_full`` (nv,), M's Cholesky factor ``m`` (n, n), the
+    right-hand side ``xdot`` (2 n,) and the derivatives ``fx`` (2 n, 2 n), ``fu`` (2 n, m) of the
+    last :meth:`Plant.calc` / :meth:`Plant.calc_diff`."""
+
+    def __init__(self, plant: Plant) -> None:
+        n, nv, m = plant.model.n, plant.nv, plant.m
+        self.pinocchio = plant.pinocchio.createData()
+        self.q_full, self.v_full, self.a_full = np.zeros(nv), np.zeros(nv), np.zeros(nv)
+        self.m, self.h, self.tmp = np.zeros((n, n)), np.zeros(n), np.zeros((n, nv))
+        self.xdot = np.zeros(2 * n)
+        self.fx, self.fu = np.zeros((2 * n, 2 * n)), np.zeros((2 * n, m))
+        self.evaluations = 0  # calls of calc (calc_diff's own evaluation included)
+
+
+class Plant:
+    """Eq. (1) of ``robot`` as a compiled model: :attr:`model` (:class:`PlantModel`) and the
+    Pinocchio model of its segment chain, with :class:`PlantData` buffers from :meth:`create_data`.
+
+    Args:
+        robot: the robot (its P, K, D, B, gravity and segment model).
+        divergence: [rad/s, m/s] a rate beyond it is a diverged state (:class:`Diverged`).
+    """
+
+    def __init__(self, robot: FlexibleRobot, divergence: float = DIVERGENCE_LIMIT) -> None:
+        self.robot = robot
+        self.model = plant_model(robot, divergence)
+        self.pinocchio = robot.model
+        self.nv = int(robot.model.nv)
+        self.n = robot.nq
+        self.m = int(robot.actuation_matrix.shape[1])
+
+    def create_data(self) -> PlantData:
+        """New buffers for :meth:`calc` and :meth:`calc_diff`."""
+        return PlantData(self)
+
+    def calc(self, data: PlantData, x: Array, tau: Array) -> Array:
+        """x' = [q'; q''] [rad/s, m/s; rad/s^2, m/s^2] (2 n,) at the state ``x`` = [q; q'] (2 n,)
+        under the actuator torques ``tau`` [N m, N] (m,): eq. (1). Returns ``data.xdot`` (a view:
+        copy it before the next call).
+
+        Raises:
+            StateError: ``x`` or ``tau`` of the wrong size.
+            Diverged: a non-finite state or a rate beyond the divergence limit.
+            SimulationError: M not positive definite, or non-finite accelerations (non-finite torques).
+        """
+        model = self.model
+        status = lift_state(model, x, data.q_full, data.v_full)
+        if status == OK:
+            pd = data.pinocchio
+            m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
+            h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
+            status = accelerations(model, x, tau, m_full, h_full, data.m, data.h, data.tmp, data.xdot)
+        data.evaluations += 1
+        if status != OK:
+            self._failed(status, x, tau)
+        return data.xdot
+
+    def terms(self, data: PlantData, x: Array) -> tuple[Array, Array]:
+        """(M (n, n), h (n,)) of eq. (1) at ``x`` = [q; q'] (views of ``data``: copy them before
+        the next call); :class:`StateError` / :class:`Diverged` as :meth:`calc`."""
+        model = self.model
+        status = lift_state(model, x, data.q_full, data.v_full)
+        if status != OK:
+            self._failed(status, x, np.zeros(self.m))
+        pd = data.pinocchio
+        m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
+        h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
+        modal_terms(model, x, m_full, h_full, data.m, data.h, data.tmp)
+        data.evaluations += 1
+        return data.m, data.h
+
+    def calc_diff(self, data: PlantData, x: Array, tau: Array, *, evaluated: bool = False) -> tuple[Array, Array]:
+        """(df/dx (2 n, 2 n), df/dtau (2 n, m)) of :meth:`calc` at (x, tau), in closed form from
+        Pinocchio's RNEA derivatives (exact up to rounding). ``evaluated``: :meth:`calc` was just
+        called on ``data`` at this (x, tau) (its factor and x' are reused); otherwise it is called
+        first. Returns views of ``data.fx``, ``data.fu``."""
+        if not evaluated:
+            self.calc(data, x, tau)
+        model = self.model
+        lift(data.xdot[model.n :], model.ptr, model.row, model.val, data.a_full)
+        dq, dv, _ = pin.computeRNEADerivatives(self.pinocchio, data.pinocchio, data.q_full, data.v_full, data.a_full)
+        derivatives(model, data.m, dq, dv, data.fx, data.fu)
+        return data.fx, data.fu
+
+    def _failed(self, status: int, x: Array, tau: Array) -> None:
+        n, m = self.n, self.m
+        if status == BAD_SHAPE:
+            if np.shape(x) != (2 * n,):
+                raise StateError(f"the state x = [q; q'] must have shape ({2 * n},), got {np.shape(x)}")
+            raise StateError(
+                f"the torques must have shape ({m},) (one per actuator: {', '.join(self.robot.actuator_names)}), "
+                f"got {np.shape(tau)}"
+            )
+        if status == DIVERGED:
+            raise Diverged(
+                f"diverged: a non-finite state or a rate above {self.model.divergence:g} rad/s", state=np.array(x)
+            )
+        if status == NOT_PD:
+            raise SimulationError(
+                "the plant's mass matrix is not positive definite: a body without mass or inertia, or a "
+                "flexible link with too few segments for its modes",
+                state=np.array(x),
+            )
+        bad = [
+            name
+            for name, value in zip(self.robot.actuator_names, np.asarray(tau), strict=False)
+            if not math.isfinite(value)
+        ]
+        raise SimulationError(
+            "non-finite accelerations from a finite state"
+            + (f": the torques of {', '.join(bad)} are not finite" if bad else ""),
+            state=np.array(x),
+        )

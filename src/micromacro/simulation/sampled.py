@@ -1,0 +1,167 @@
+"""The sampled-data loop: the law at the samples, the plant alone under the held torques between them
+(zero-order hold, delays), each hold one integration of eq. (1) (:meth:`ClosedLoop.plant_rhs`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.integrate
+
+from ..exceptions import SimulationError
+from .loop import Array, ClosedLoop, state_message
+from .methods import IMPLICIT, solver
+from .sensors import Sensors
+
+
+def loop_torques(loop: ClosedLoop, t: float, x: Array) -> Array:
+    """tau = [U; C] [N m] (m,) in actuator order that the loop's law computes at (t [s], x), as
+    applied (after the torque limits): one evaluation of the closed loop without its reach test
+    (a sampling too slow for the loop swings the arm off the path before its rates grow: the
+    run is then reported as diverged, not as a path out of reach)."""
+    loop.evaluate(t, x, diagnose=False)
+    return loop.applied_torques()
+
+
+class _HeldJacobian:
+    """The plant's Jacobian at a held torque for one hold interval's solve_ivp: its first call
+    (the solver's start) returns the previous interval's last Jacobian when there is one,
+    every later call (Newton's failures) a fresh one (:meth:`ClosedLoop.plant_structured_jacobian`)."""
+
+    def __init__(self, loop: ClosedLoop, tau: Array, previous: Array | None) -> None:
+        self.loop, self.tau, self.last = loop, tau, previous
+        self.calls = 0
+
+    def __call__(self, t: float, x: Array) -> Array:
+        self.calls += 1
+        if self.calls > 1 or self.last is None:
+            self.last = self.loop.plant_structured_jacobian(t, np.ascontiguousarray(x, dtype=np.float64), self.tau)
+        return self.last
+
+
+class _Sampled:
+    """What :func:`integrate_sampled` returns in place of solve_ivp's result (t, y, status, ...)."""
+
+    def __init__(self, t: Array, y: Array, nfev: int, njev: int, nlu: int) -> None:
+        self.t, self.y, self.nfev, self.njev, self.nlu = t, y, nfev, njev, nlu
+        self.status, self.message = 0, "sampled-data integration reached the end"
+
+
+def integrate_sampled(
+    loop: ClosedLoop,
+    x0: Array,
+    t_eval: Array,
+    rate_hz: float,
+    delay: int | tuple[int, float],
+    tau_rest: Array,
+    *,
+    method: str,
+    rtol: float,
+    atol: float | Array,
+    sensors: Sensors | None = None,
+) -> tuple[_Sampled, tuple[Array, Array]]:
+    """The sampled-data loop: tau_k = [U; C] computed by the loop's law at t_k = t0 + k / rate_hz
+    [s] from the state measured there, applied from t_k + D to t_{k+1} + D with the delay
+    D = d / rate_hz + f [s] (``delay`` = d or (d, f), 0 <= f < 1 / rate_hz; zero-order hold):
+    the hold interval [t_k, t_{k+1}) holds tau_{k-d-1} on [t_k, t_k + f) and tau_{k-d} on
+    [t_k + f, t_{k+1}), each piece one solve_ivp of the plant alone (:meth:`ClosedLoop.plant_rhs`)
+    started from the previous piece's last step size. Before the first computed torque is due,
+    ``tau_rest`` [N m] (m,). ``sensors``: the measurement model (:mod:`.sensors`; ``None``: the
+    true state, through the loop's kernel).
+
+    Returns:
+        (solution with t = t_eval and y (2 n, N), (U, C) applied at t_eval [N m]).
+    """
+    d, frac = (delay, 0.0) if isinstance(delay, int) else delay
+    t0, t_final = float(t_eval[0]), float(t_eval[-1])
+    period = 1.0 / rate_hz
+    intervals = max(1, math.ceil((t_final - t0) * rate_hz - 1e-9))
+    n_out = len(t_eval)
+    y = np.empty((x0.size, n_out))
+    tau_out = np.empty((n_out, tau_rest.size))
+    queue = [np.array(tau_rest, dtype=np.float64)] * (d + 1)  # tau_{k-d-1} ... tau_{k-1}
+    x = np.array(x0, dtype=np.float64)
+    state = _HoldState(loop, method, rtol, atol, min(1e-4, period), y, tau_out, t_eval)
+    state.tol = 1e-9 * period
+    for k in range(intervals):
+        tk = t0 + k * period
+        tk1 = t_final if k == intervals - 1 else min(t0 + (k + 1) * period, t_final)
+        # the law at the sample, from the measured state
+        queue.append(loop_torques(loop, tk, x) if sensors is None else sensors.torques(k, tk, x))
+        if frac > 0.0 and tk + frac < tk1:
+            x = state.hold(tk, tk + frac, x, queue[0], closed_end=False)
+            tk = tk + frac
+        x = state.hold(tk, tk1, x, queue[1], closed_end=k == intervals - 1)
+        queue.pop(0)
+    return _Sampled(np.array(t_eval), y, state.nfev, state.njev, state.nlu), loop.controller.split_torques(tau_out)
+
+
+class _HoldState:
+    """The sampled loop's integration between samples: one solve_ivp per piece of constant torque,
+    writing the output samples (state and applied torque) that fall in it."""
+
+    def __init__(
+        self,
+        loop: ClosedLoop,
+        method: str,
+        rtol: float,
+        atol: float | Array,
+        step: float,
+        y: Array,
+        tau_out: Array,
+        t_eval: Array,
+    ) -> None:
+        self.loop, self.method, self.rtol, self.atol, self.step = loop, method, rtol, atol, step
+        self.y, self.tau_out, self.t_eval = y, tau_out, t_eval
+        self.jac_last: Array | None = None
+        self.nfev = self.njev = self.nlu = 0
+        self.i = 0  # the next output index to write
+        self.tol = 1e-9 * step  # [s] an output time this close below a piece's end belongs to the next
+
+    def hold(self, ta: float, tb: float, x: Array, tau: Array, *, closed_end: bool) -> Array:
+        """Integrate from ``ta`` to ``tb`` [s] under ``tau`` [N m] from ``x``; fill the outputs in
+        [ta, tb) ([ta, tb] when ``closed_end``, the run's last piece); return x(tb)."""
+        loop, method, t_eval, y = self.loop, self.method, self.t_eval, self.y
+        n_out = len(t_eval)
+        last = self.i
+        while last < n_out and (t_eval[last] < tb - self.tol or closed_end):
+            last += 1
+        jac = _HeldJacobian(loop, tau, self.jac_last) if method in IMPLICIT else None
+        kind = solver(method)
+        solver_class = getattr(scipy.integrate, kind) if isinstance(kind, str) else kind
+        ode = solver_class(
+            lambda t, xi, tau=tau: loop.plant_rhs(t, xi, tau),
+            ta,
+            x,
+            tb,
+            rtol=self.rtol,
+            atol=self.atol,
+            first_step=min(self.step, tb - ta),
+            **({"jac": jac} if jac is not None else {}),
+        )
+        i = self.i
+        while i < last and t_eval[i] <= ta:  # at the piece's start itself: the state there
+            y[:, i] = x
+            i += 1
+        while ode.status == "running":
+            message = ode.step()
+            if ode.status == "failed":
+                raise SimulationError(
+                    state_message(f"{method} failed ({message}) holding from {ta:g} s", ode.t, ode.y, loop.plant),
+                    time=float(ode.t),
+                    state=np.array(ode.y),
+                )
+            if i < last and t_eval[i] <= ode.t:
+                dense = ode.dense_output()
+                while i < last and t_eval[i] <= ode.t:
+                    y[:, i] = dense(t_eval[i])
+                    i += 1
+        if i < last:  # rounding at the piece's end: the state at its end
+            y[:, i:last] = ode.y[:, None]
+        self.tau_out[self.i : last] = tau
+        self.nfev, self.njev, self.nlu = self.nfev + ode.nfev, self.njev + ode.njev, self.nlu + ode.nlu
+        if jac is not None:
+            self.jac_last = jac.last
+        self.step = float(getattr(ode, "h_abs", None) or ode.step_size or self.step)  # its next step
+        self.i = last
+        return np.array(ode.y, dtype=np.float64)
