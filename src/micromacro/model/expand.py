@@ -244,12 +244,26 @@ def _spread_inertia(inertia: pin.Inertia, geom: BeamGeometry, n: int) -> list[pi
     return [pin.Inertia(m / n, c + alpha * sj * u, own) for sj in s]
 
 
-def expand_tree(tree: ET.ElementTree, flexible: dict[str, FlexibleLink]) -> tuple[ET.ElementTree, list[ExpandedLink]]:
+def expand_tree(
+    tree: ET.ElementTree, flexible: dict[str, FlexibleLink], *, reference: ET.ElementTree | None = None
+) -> tuple[ET.ElementTree, list[ExpandedLink]]:
     """Expand every flexible link of ``tree`` (a parsed URDF); returns the rigid-segment URDF tree
     (no ``<flexible>`` elements, no mimic tags) and one :class:`ExpandedLink` per flexible link in
-    file order of their links."""
-    src_root = tree.getroot()
-    out = ET.ElementTree(copy.deepcopy(src_root))
+    file order of their links.
+
+    Args:
+        tree: the URDF to expand, possibly with joints locked (made ``fixed`` at a value,
+            :func:`micromacro.model.frames.lock_joints`).
+        flexible: flexible link -> its :class:`FlexibleLink`.
+        reference: the same URDF before its joints were locked (``None``: ``tree`` itself). Each
+            link's beam geometry (length [m], direction, bending axes) and tip body are read from
+            it, so a link whose parent joint is locked keeps the bending axis of that joint and
+            every link keeps the modes of the straight arm at zero joint angles: a locked robot's
+            modal coordinates are the unlocked robot's (the beam's root is clamped either way).
+            The segments hang from ``tree``'s link, i.e. from the parent at the locked value.
+    """
+    src_root = (tree if reference is None else reference).getroot()  # geometry and tip bodies
+    out = ET.ElementTree(copy.deepcopy(tree.getroot()))
     root = out.getroot()
     for el in root.findall(TAG):
         root.remove(el)

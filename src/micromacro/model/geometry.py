@@ -231,14 +231,38 @@ def _read_only_vector(v: object, what: str) -> NDArray[np.float64]:
 
 
 def beam_geometry(root: ET.Element, link: str, spec: FlexibleLink) -> BeamGeometry:
-    """Resolve a flexible link's length, beam direction and bending axes; validate them."""
+    """Resolve a flexible link's length, beam direction and bending axes; validate them.
+
+    The beam's root is clamped to its parent joint's child frame (the link's origin), the
+    boundary condition of its modes. The parent joint may be revolute, continuous, prismatic (the
+    bending axis defaults to the joint's axis, in the link frame) or ``fixed`` with the bending
+    axis given (``spec.axis``: a fixed joint has no axis); a joint locked at a value is clamped
+    the same way (:func:`micromacro.model.expand.expand_tree` reads its geometry from the URDF
+    before locking, where the joint still has its axis).
+
+    Raises:
+        URDFError: the root link; a floating or planar parent joint; a fixed parent joint without
+            ``spec.axis``; a length inconsistent with the child joint; an axis along the beam.
+        ParameterError: a link without mass.
+    """
     pj = parent_joint(root, link)
     if pj is None:
         raise URDFError(f"flexible link {link!r} is the root link; only a link after a joint can bend")
-    if pj.get("type") in ("fixed", "floating", "planar"):
+    kind, joint = pj.get("type"), pj.get("name")
+    if kind in ("floating", "planar"):
         raise URDFError(
-            f"flexible link {link!r} hangs on the {pj.get('type')} joint {pj.get('name')!r}; "
-            "EI is only valid for a link after a revolute, continuous or prismatic joint"
+            f"flexible link {link!r} hangs on the {kind} joint {joint!r}; EI is only valid for a link after a "
+            "revolute, continuous, prismatic or fixed joint (the beam's root is clamped to it)",
+            link=link,
+            joint=joint,
+        )
+    if kind == "fixed" and spec.axis is None:
+        raise URDFError(
+            f"flexible link {link!r} hangs on the fixed joint {joint!r}, which has no axis to bend about: give the "
+            "bending axis in the link frame (axis= of its <flexible> element, flexify --axis), or lock a revolute, "
+            "continuous or prismatic joint instead (locked_joints={name: value} keeps the link flexible)",
+            link=link,
+            joint=joint,
         )
     if inertia_of(link_element(root, link)).mass <= 0.0:
         raise ParameterError(f"flexible link {link!r} has no mass; a bending link needs <inertial> mass > 0")

@@ -149,6 +149,7 @@ class FlexibleRobot:
         self._locked = locked
         self._locked_by_default = by_default
         grippers = gripper_joints(tree.getroot())
+        unlocked = tree  # the modes' reference: a flexible link on a locked joint is clamped to its parent
         if locked:
             tree = copy.deepcopy(tree)
             self._locked = lock_joints(tree, locked)  # Pinocchio's buildReducedModel, on the URDF
@@ -163,7 +164,7 @@ class FlexibleRobot:
         flexible = {} if rigid else read_flexible(tree)
         flexible = {k: override(v, modes=modes, shape=shape, segments=segments) for k, v in flexible.items()}
         self._flexible: dict[str, FlexibleLink] = flexible
-        expanded_tree, links = expand_tree(tree, flexible)
+        expanded_tree, links = expand_tree(tree, flexible, reference=unlocked)
         self.links: tuple[ExpandedLink, ...] = tuple(links)
         _continuous_to_revolute(expanded_tree.getroot())
         self._expanded_tree = expanded_tree
@@ -239,7 +240,9 @@ class FlexibleRobot:
         default = end_effector or default_end_effector(frames, tree.getroot(), grippers)
         self.end_effector_frame = default
         self._frame_id = self._frame(default)
-        self.damping_matrix = _read_only(self._modal_damping())
+        self.damping_matrix = _read_only(
+            self._modal_damping(self._damping_mass(unlocked, locked_joints, as_bool(lock_grippers, "lock_grippers")))
+        )
         # the sensors of this robot as a plant (model/measurement.py): kept with the options
         options["elastic_measurement"] = check_kind(elastic_measurement)
         lengths = {info.name: info.geometry.length for info in self.links}
@@ -484,16 +487,37 @@ class FlexibleRobot:
         """The expanded model's configuration ``P q`` [rad], shape (model.nq,)."""
         return self.projection @ self._check(q, "q")
 
-    def _modal_damping(self) -> Array:
+    def _damping_mass(
+        self, unlocked: ET.ElementTree, locked_joints: Mapping[str, float] | None, lock_grippers: bool
+    ) -> Array:
+        """The elastic block of M [kg] the modal damping is set at, shape (n_elastic, n_elastic):
+        M at the neutral configuration (zero joint angles, zero deflection) of the robot without
+        its ``locked_joints``, so that locking a joint leaves D unchanged (the same beams, the same
+        material damping). When that robot cannot be built (a locked joint Pinocchio cannot
+        model), or nothing is locked or damped, this robot's own neutral configuration."""
+        s = self.elastic_index
+        if locked_joints and any(info.spec.damping for info in self.links):
+            opts = {k: self._options[k] for k in ("modes", "shape", "segments")}
+            try:
+                free = FlexibleRobot(unlocked, gravity=False, lock_grippers=lock_grippers, **opts)  # type: ignore[arg-type]
+            except (URDFError, ParameterError):
+                free = None
+            if free is not None and free.coordinate_names[free.n_rigid :] == self.coordinate_names[s]:
+                e = free.elastic_index
+                return free.mass_matrix(free.neutral())[e, e]
+        return self.mass_matrix(self.neutral())[s, s]
+
+    def _modal_damping(self, m: Array) -> Array:
         """D from each link's modal damping ratio: D_LL = M_LL Phi diag(2 zeta w) Phi^T M_LL,
-        (Phi, w) the link's locked modes at the neutral configuration (others locked too)."""
+        (Phi, w) the link's locked modes at the configuration of ``m`` (others locked too); ``m``
+        is the elastic block of M there [kg], shape (n_elastic, n_elastic) (:meth:`_damping_mass`)."""
         d = np.zeros((self.nq, self.nq))
-        m = self.mass_matrix(self.neutral())
         for info in self.links:
             s = self._elastic_slices[info.name]
             if info.spec.damping == 0.0:
                 continue
-            mll, kll = m[s, s], self.stiffness_matrix[s, s]
+            e = slice(s.start - self.n_rigid, s.stop - self.n_rigid)
+            mll, kll = m[e, e], self.stiffness_matrix[s, s]
             w2, phi = scipy.linalg.eigh(kll, mll)
             mp = mll @ phi
             d[s, s] = mp @ np.diag(2.0 * info.spec.damping * np.sqrt(w2)) @ mp.T
@@ -864,8 +888,11 @@ def load_robot(
             overriding the URDF's ``<actuator rotor_inertia>`` of those joints.
         locked_joints: joint -> value [rad or m]: lock those joints there (a reduced model, as
             Pinocchio's ``buildReducedModel``: the joint becomes ``fixed`` at that value, the
-            bodies beyond it are merged into its parent; a joint that mimics one follows it).
-            Each value must lie within the joint's limits.
+            rigid bodies beyond it are merged into its parent; a joint that mimics one follows it).
+            Each value must lie within the joint's limits. A flexible link beyond a locked joint
+            stays flexible: its root is clamped to the parent at that value (the clamped boundary
+            condition of its modes), with the unlocked robot's modes and coordinates. Locking
+            every joint leaves only the elastic coordinates (``n_rigid = 0``, B of shape (nq, 0)).
         lock_grippers: also lock every gripper joint (a name holding ``finger`` or ``gripper``)
             not in ``locked_joints`` at 0 clipped into its limits (logged on the ``micromacro``
             logger); ``False`` keeps them movable.
