@@ -24,7 +24,9 @@ def run(args: argparse.Namespace) -> int:
     from . import reproduce
 
     sc = Scenario.load(args.scenario)  # fails fast with a one-line error
-    if not args.json:
+    if not args.json and sc.kind != "constraint":
+        print(f"{sc.name}: [controller] kind = {sc.kind}, the plant run once over [run] t_final")
+    elif not args.json:
         nominal = sc.nominal_robot()
         cfg = sc.controller_config(nominal)
         locked = ", ".join(f"{k} = {v:g}" for k, v in nominal.locked_joints.items()) or "none"

@@ -26,6 +26,42 @@ def view_plane(result: SimulationResult) -> tuple[int, int]:
     return i, j
 
 
+def plot_motion(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
+    """Three panels for a run without the constraint controller: the coordinates against time
+    (joint angles [rad], modal amplitudes [m]), every actuator's torque [N m] and the recorded
+    frames' (or the end-effector's) world coordinates [m] against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = result.metadata.get("coordinates")
+    names = names if isinstance(names, list) and len(names) == result.q.shape[1] else []
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6))
+    for k in range(result.q.shape[1]):
+        axes[0].plot(result.t, result.q[:, k], lw=1.0, label=names[k] if names else f"q{k}")
+    axes[0].set(xlabel="t [s]", ylabel="[rad, m]", title="coordinates")
+    actuators = result.metadata.get("actuators")
+    actuators = actuators if isinstance(actuators, list) and len(actuators) == result.U.shape[1] else []
+    for k in range(result.U.shape[1]):
+        axes[1].plot(result.t, result.U[:, k], lw=1.0, label=actuators[k] if actuators else f"tau{k}")
+    axes[1].set(xlabel="t [s]", ylabel="[N m]", title="actuator torques")
+    frames = result.frames or {str(result.metadata.get("end_effector_frame", "end-effector")): result.ee}
+    for name, xyz in frames.items():
+        for c, axis in enumerate("xyz"):
+            if np.ptp(xyz[:, c]) > 0 or c < 2:
+                axes[2].plot(result.t, xyz[:, c], lw=1.0, label=f"{name} {axis}")
+    axes[2].set(xlabel="t [s]", ylabel="[m]", title="frames in the world")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        if ax.lines:
+            ax.legend(loc="best", fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save_png(fig, path, dpi=110)
+
+
 def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
     """Four panels: the end-effector path against the desired path in the workspace, the macro
     tip against the rigid reference's macro tip (both in :func:`view_plane`), the tracking
@@ -37,6 +73,8 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if not result.constrained:
+        return plot_motion(result, path, title)
     a, b = view_plane(result)
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.6))
     ax = axes[0]

@@ -91,6 +91,7 @@ from .compensation import (
     integral_term,
     run_to_rest,
 )
+from .open_scenarios import OPEN_KEYS, check_open, kind_of, run_open
 
 COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss", "integral", "adaptive")
 # maneuvers each procedure runs (the summary counts them: len(Outcome.runs)): the paper's (18)
@@ -121,6 +122,8 @@ KEYS: dict[str, tuple[str, ...]] = {
     ),
     "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end", "relative"),
     "controller": (
+        "kind",
+        *OPEN_KEYS,
         "kp",
         "kv",
         "macro_kp",
@@ -146,6 +149,9 @@ KEYS: dict[str, tuple[str, ...]] = {
     "rest": ("settle", "velocity", "max_settle"),
     "limits": ("torque", "torque_scale", "positions", "velocities"),
     "sensors": SENSOR_KEYS,
+    "start": ("state", "gravity", "initial_deg"),  # kinds other than "constraint" (open_scenarios)
+    "run": ("t_final", "output_dt"),
+    "output": ("frames",),
 }
 # [plant] structure: the nominal model's own links, or the converged plant (FlexibleRobot.converged:
 # clamped-mass modes, the default segments' 0.5 % accuracy); modes / shape / segments override either
@@ -223,6 +229,13 @@ def _torque_limits(value: object, where: str) -> str | dict[str, float]:
         name=where,
         value=value,
     )
+
+
+def _frames(value: object, where: str) -> list[str]:
+    """A list of frame names (each checked against the robot when the run starts)."""
+    if isinstance(value, list) and all(isinstance(v, str) and v for v in value):
+        return list(value)
+    raise ParameterError(f"{where} must be a list of frame names, got {shown(value)}", name=where, value=value)
 
 
 def _end_effector(value: object, where: str) -> str | dict[str, object]:
@@ -408,6 +421,9 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("limits", "positions"): lambda v, w: as_choice(v, w, JOINT_LIMIT_ACTIONS),
     ("limits", "velocities"): lambda v, w: as_choice(v, w, JOINT_LIMIT_ACTIONS),
     **{("sensors", key): _sensor_value(key) for key in SENSOR_KEYS},
+    ("output", "frames"): lambda v, w: _frames(v, w),
+    ("run", "t_final"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
+    ("run", "output_dt"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
 }
 PAPER_CASES = (
     "nominal",
@@ -557,6 +573,17 @@ class Scenario:
                         scenario=src,
                         key=f"{key}.{unknown[0]}",
                     )
+        if kind_of(d) != "constraint":  # the plant under another controller: its own checks
+            check_open(self)
+        elif any(k in self.section("controller") for k in OPEN_KEYS) or any(k in d for k in ("start", "run")):
+            key = next((k for k in OPEN_KEYS if k in self.section("controller")), None)
+            where = f"[controller] {key}" if key else ("[start]" if "start" in d else "[run]")
+            raise ScenarioError(
+                f'{self.source}: {where} is for the other controller kinds ("none", "pd", "open-loop", '
+                '"prescribed"); set [controller] kind, or drop it for the paper\'s controller',
+                scenario=src,
+                key=f"controller.{key}" if key else ("start" if "start" in d else "run"),
+            )
         if d.get("compensation", "none") not in COMPENSATIONS:
             raise ScenarioError(
                 f"{self.source}: compensation must be one of {', '.join(COMPENSATIONS)}",
@@ -1042,6 +1069,16 @@ class Scenario:
             cfg = cfg.replace(micro_angles=angles)
         return cfg
 
+    def frames(self) -> list[str]:
+        """``[output] frames``: the frames recorded in the result (none by default)."""
+        return list(self.value("output", "frames", []))  # type: ignore[call-overload]
+
+    @property
+    def kind(self) -> str:
+        """``[controller] kind``: "constraint" (the paper's controller, the default) or another
+        controller of :mod:`micromacro.studies.open_scenarios`."""
+        return kind_of(self.data)
+
     def integrator(self) -> dict[str, object]:
         i = self.section("integrator")
         return {key: self.value("integrator", key) for key in ("method", "rtol", "atol") if key in i}
@@ -1149,6 +1186,8 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
             cross-check values are NaN and :attr:`Outcome.message` says why.
     """
     sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
+    if sc.kind != "constraint":  # the plant under another controller: one run (open_scenarios)
+        return run_open(sc)  # type: ignore[return-value]
     start = time.perf_counter()
     expect = sc.data.get("expect", Status.OK)
     rest_opts = {
@@ -1156,6 +1195,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         "rest_velocity": sc.value("rest", "velocity", DEFAULT_REST_VELOCITY),
         "max_settle": sc.value("rest", "max_settle", DEFAULT_MAX_SETTLE),
         **sc.integrator(),
+        **({"frames": sc.frames()} if sc.frames() else {}),
     }
     try:
         plant, _, controller = sc.build()
