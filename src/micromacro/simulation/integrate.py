@@ -31,6 +31,7 @@ from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
 from ..threads import one_blas_thread
 from ..validate import is_number
+from . import explicit
 from .collect import collect, record_frames
 from .equilibrium import augmented_equilibrium, closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
@@ -398,7 +399,9 @@ def _simulate_closed_loop(
         else:
             kind = solver(method)
             jac = {"jac": loop.structured_jacobian if jacobian == "structured" else loop.jacobian}
-            if not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
+            if method == "DOP853":  # the compiled DOP853 (scipy's algorithm and steps)
+                sol = explicit.integrate(loop, t0, x0, t_final, t_eval, rtol=rtol, atol=atol_vec, first_step=1e-4)
+            elif not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
                 ode = kind(loop, t0, x0, t_final, rtol=rtol, atol=atol_vec, first_step=1e-4, **jac)
                 sol = ode.integrate(t_eval)  # solve_ivp's result with t_eval, to the bit
             else:

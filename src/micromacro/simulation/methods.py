@@ -25,7 +25,8 @@ DEFAULT_METHOD = "auto"
 IMPLICIT = ("Radau", "BDF", "LSODA", "scipy-Radau")
 EXPLICIT = ("RK45", "RK23", "DOP853")
 METHODS = ("auto", "Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853", "scipy-Radau")
-# "auto": chosen per problem (choose); "Radau": the compiled Radau IIA; the others scipy's solve_ivp methods
+# "auto": chosen per problem (choose); "Radau": the compiled Radau IIA; "DOP853": the compiled DOP853
+# (micromacro.simulation.explicit: scipy's algorithm and steps, its algebra compiled); the others scipy's
 EXPLICIT_RHO = 5000.0  # [1/s] the spectral radius up to which "auto" takes DOP853
 
 

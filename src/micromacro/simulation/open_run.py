@@ -1,7 +1,8 @@
 """The plant under a controller of the protocol: compose (:mod:`.system`), integrate, collect.
 
-The integration is scipy's ``solve_ivp`` (an explicit method on the plant, non-stiff under most
-controllers) or the compiled Radau with the composition's closed-form Jacobian; ``"auto"`` chooses
+The integration is the compiled DOP853 (:mod:`.explicit`: scipy's algorithm with its algebra
+compiled; the plant is not stiff under most controllers), scipy's other ``solve_ivp`` methods, or the
+compiled Radau with the composition's closed-form Jacobian; ``"auto"`` chooses
 by the spectral radius of df/dx at the start (:mod:`.methods`). The result is a
 :class:`~micromacro.results.result.SimulationResult` whose ``U`` holds every actuator's torque
 (``C``, ``delta`` and the macro-tip arrays have no columns), with the recorded frames.
@@ -22,6 +23,7 @@ from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_robot
 from ..threads import one_blas_thread
+from . import explicit
 from .collect import record_frames
 from .loop import Array, state_message
 from .methods import IMPLICIT, choose, solver, spectral_radius
@@ -113,7 +115,9 @@ def simulate_plant(
         else:
             kind = solver(method)
             jac = {"jac": system.jacobian} if method in IMPLICIT else {}
-            if not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
+            if method == "DOP853":  # the compiled DOP853 (scipy's algorithm and steps)
+                sol = explicit.integrate(system, t0, y0, t_final, t_eval, rtol=rtol, atol=atol_vec)
+            elif not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
                 sol = kind(system, t0, y0, t_final, rtol=rtol, atol=atol_vec, **jac).integrate(t_eval)
             else:
                 sol = solve_ivp(system, (t0, t_final), y0, method=kind, t_eval=t_eval, rtol=rtol, atol=atol_vec, **jac)
