@@ -202,7 +202,11 @@ def build_scene(
     # the plant: one node per link that carries visuals, plus the two markers
     visuals = slice_flexible(plant, link_visuals(plant.expanded_tree(), plant.source_path, warnings))
     links = list(dict.fromkeys(v.link for v in visuals))
-    tip_frame = str(res.metadata.get("macro_tip_frame") or _macro_tip_frame(res, plant))
+    if res.constrained:
+        tip_frame = str(res.metadata.get("macro_tip_frame") or _macro_tip_frame(res, plant))
+    else:  # no macro tip without the constraint controller: the first recorded frame is marked
+        tip_frame = next(iter(res.frames), plant.end_effector_frame)
+        reference = False  # and no rigid reference
     marker_frames = [plant.end_effector_frame, tip_frame]
     mats = placements(plant, q_draw, links + marker_frames)
     ee_mats, tip_mats = mats[:, len(links)], mats[:, len(links) + 1]
@@ -229,7 +233,9 @@ def build_scene(
             ghost_links, ghost_visuals = [], []
 
     # the view: workspace box, camera and label placement
-    pts = [res.desired, res.ee, tip_mats[:, :3, 3], mats[:, :, :3, 3].reshape(-1, 3)]
+    pts = [res.ee, tip_mats[:, :3, 3], mats[:, :, :3, 3].reshape(-1, 3)]
+    if res.desired.shape[-1] == 3:
+        pts.insert(0, res.desired)
     if ghost_links:
         pts.append(ghost_mats[:, :, :3, 3].reshape(-1, 3))
     view = _View(np.vstack(pts))
@@ -259,7 +265,7 @@ def build_scene(
 
     # paths: desired (static band) and the two trails, revealed piece by piece
     lift = view.normal * 0.002
-    band = _ribbon(res.desired - lift, 0.035, view.normal)
+    band = _ribbon(res.desired - lift, 0.035, view.normal) if res.desired.shape[-1] == 3 else None
     if band is not None:
         vis["paths/desired"].set_object(band, _flat(COLORS["desired"], 0.45))
     ee_trail = frames.ee
