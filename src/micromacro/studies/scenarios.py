@@ -91,7 +91,7 @@ from .compensation import (
     integral_term,
     run_to_rest,
 )
-from .open_scenarios import OPEN_KEYS, check_open, kind_of, run_open
+from .open_scenarios import KINDS, OPEN_KEYS, check_open, kind_of, run_open
 
 COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss", "integral", "adaptive")
 # maneuvers each procedure runs (the summary counts them: len(Outcome.runs)): the paper's (18)
@@ -422,6 +422,7 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("limits", "velocities"): lambda v, w: as_choice(v, w, JOINT_LIMIT_ACTIONS),
     **{("sensors", key): _sensor_value(key) for key in SENSOR_KEYS},
     ("output", "frames"): lambda v, w: _frames(v, w),
+    ("controller", "kind"): lambda v, w: as_choice(v, w, KINDS),
     ("run", "t_final"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
     ("run", "output_dt"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
 }
@@ -573,7 +574,7 @@ class Scenario:
                         scenario=src,
                         key=f"{key}.{unknown[0]}",
                     )
-        if kind_of(d) != "constraint":  # the plant under another controller: its own checks
+        if self.value("controller", "kind", "constraint") != "constraint":  # another controller: its own checks
             check_open(self)
         elif any(k in self.section("controller") for k in OPEN_KEYS) or any(k in d for k in ("start", "run")):
             key = next((k for k in OPEN_KEYS if k in self.section("controller")), None)
