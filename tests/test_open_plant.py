@@ -400,17 +400,12 @@ def test_prescribed_radau_agrees_with_dop853(robot: mm.FlexibleRobot, prescribed
     np.testing.assert_allclose(radau.U, prescribed_run.U, rtol=0, atol=1e-6 * np.abs(prescribed_run.U).max())
 
 
-@pytest.mark.xfail(
-    reason="open_run.simulate_plant labels every implicit run's Jacobian 'closed-form', but "
-    "PrescribedSystem.jacobian is forward differences (system.py)",
-    strict=True,
-)
 def test_prescribed_radau_metadata_names_its_jacobian(robot: mm.FlexibleRobot) -> None:
     """PrescribedSystem.jacobian is documented (and written) as forward differences of whole
     evaluations; the run's metadata must not call it closed-form."""
     ctrl = mm.PrescribedMotion(robot, {"joint1": mm.SpinUp(SPIN_RATE, SPIN_RAMP)})
     res = mm.simulate(robot, ctrl, t_final=0.1, method="Radau")
-    assert res.metadata["integrator"]["jacobian"] != "closed-form"
+    assert res.metadata["integrator"]["jacobian"] == "differences"
 
 
 def test_every_joint_prescribed_torque_is_rnea(rigid: mm.FlexibleRobot) -> None:

@@ -129,9 +129,14 @@ def simulate_plant(
                 )
             sol_t, sol_y, nfev, njev, nlu = sol.t, sol.y, int(sol.nfev), int(sol.njev), int(sol.nlu)
     except BudgetExceeded as stop:
+        hint = (
+            "a tight tolerance for this problem: raise max_evaluations or rtol"
+            if method in IMPLICIT
+            else "a stall, or an explicit method on a stiff problem: use method='Radau'"
+        )
         what = (
             f"the integration exceeded its budget of {system.budget:.0f} right-hand-side evaluations with {method} "
-            "(a stall, or an explicit method on a stiff problem: use method='Radau')"
+            f"({hint})"
         )
         xs = system.full_state(float(stop.time or t0), np.asarray(stop.state))
         raise SimulationError(
@@ -155,7 +160,7 @@ def simulate_plant(
         "njev": njev,
         "nlu": nlu,
         "rhs_evaluations": evaluations,
-        "jacobian": "closed-form" if method in IMPLICIT else None,
+        "jacobian": system.jacobian_kind if method in IMPLICIT else None,
         **chosen,
     })  # fmt: skip
 

@@ -40,6 +40,12 @@ class ControlledSystem:
         self.plant_data, self.controller_data = plant.create_data(), controller.create_data()
         self.n = plant.n
         self.size = 2 * plant.n
+        # the Jacobian's kind (metadata): the plant's closed form and the controller's own derivative
+        self.jacobian_kind = (
+            "closed-form"
+            if type(controller).calc_diff is not TorqueController.calc_diff
+            else ("closed-form plant, controller by differences")
+        )
         self.evaluations = 0
         self.budget = math.inf
         self._bound = (controller.calc, self.controller_data, plant.calc, self.plant_data)
@@ -93,6 +99,7 @@ class PrescribedSystem:
         self.fixed = np.array(controller.index, dtype=np.int64)
         self.free = np.array([i for i in range(n) if i not in set(controller.index)], dtype=np.int64)
         self.size = 2 * self.free.size
+        self.jacobian_kind = "differences"  # forward differences of the reduced system (jacobian)
         self.evaluations = 0
         self.budget = math.inf
         k = self.fixed.size
