@@ -53,7 +53,7 @@ def measure() -> dict[str, object]:
     table: dict[str, object] = {}
     for name, (plant, ctrl, opts) in problems().items():
         ref = mm.simulate(plant, ctrl, method="DOP853" if name.startswith(("free", "spin")) else "Radau",
-                          rtol=1e-11, atol=(1e-13, 1e-11), **opts)  # fmt: skip
+                          rtol=1e-11, atol=(1e-13, 1e-11), max_evaluations=2_000_000, **opts)  # fmt: skip
         auto = mm.simulate(plant, ctrl, method="auto", rtol=RTOL, atol=ATOL, **opts)
         rows: dict[str, object] = {"auto": auto.metadata["integrator"]["method"],  # type: ignore[index]
                                    "spectral_radius_1_per_s": auto.metadata["integrator"].get(  # type: ignore[union-attr]

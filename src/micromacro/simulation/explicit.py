@@ -7,7 +7,11 @@ costs some 15 us; scipy's DOP853 spends about as much again per evaluation in nu
 microseconds each (the stages' combinations, the error norm, the dense output, its wrappers).
 Here each stage is one compiled call, and the step control runs on Python floats:
 :func:`integrate` returns what ``solve_ivp(fun, (t0, t_bound), y0, method="DOP853", t_eval=...)``
-returns, the same steps to rounding (``tests/test_explicit.py``).
+returns. Its sums run in another order than numpy's, so the error estimate differs in its last
+bits: the steps are scipy's (``tests/test_explicit.py``: the same evaluations on oscillators and on
+the plant's free response) except where an error norm within rounding of a step decision tips it
+the other way (seen once: a state starting at zero with atol 1e-12, 2186 against 2219 evaluations,
+both within the tolerance).
 """
 
 from __future__ import annotations
