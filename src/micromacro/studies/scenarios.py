@@ -35,6 +35,13 @@ the end-effector at the start pose). Not given, they are derived from the robot
 actuated joints, the micro posture the best of a reach-margin scan, an arc without ``radius``
 passes through the start point about the base.
 
+``[controller] kind``: ``"constraint"`` (the default: the paper's controller and everything above)
+or another controller run on the plant once, ``"none"`` (the free response), ``"pd"``,
+``"open-loop"`` or ``"prescribed"``, with ``[start]`` (the initial state), ``[run]`` (``t_final``,
+``output_dt``) and the kind's own ``[controller]`` keys: :mod:`micromacro.studies.open_scenarios`.
+``[output] frames = [...]`` (any kind): the frames whose world position and velocity the result
+records.
+
 ``[limits]``: ``torque = "none"`` (the default: no limits), ``"urdf"`` (the actuated joints'
 ``<limit effort>``) or a table ``{joint1 = 500.0, ...}`` [N m] (actuators not named: unlimited);
 ``torque_scale`` [-] multiplies them (default 1). The actuators' torques tau = [U; C] are clamped to
