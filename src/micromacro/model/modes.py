@@ -49,6 +49,7 @@ times heavier than the beam) a :class:`ParameterError` names the mode (and the l
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -348,11 +349,22 @@ class ModeSet:
     def curvature_gram(self) -> NDArray[np.float64]:
         """``int_0^L phi_k'' phi_l'' dx`` [1/m^3], shape (k, k): K = EI times this."""
         points = max(_GAUSS_POINTS, math.ceil(_GAUSS_PER_BL * float(self.beta[-1]) * self.length) + 100)
-        nodes, weights = np.polynomial.legendre.leggauss(points)
+        nodes, weights = _gauss_legendre(points)
         x = 0.5 * self.length * (nodes + 1.0)
         w = 0.5 * self.length * weights
         d2 = self.evaluate(x, 2)
         return d2.T @ (w[:, None] * d2)
+
+
+@functools.lru_cache(maxsize=16)
+def _gauss_legendre(points: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """numpy's Gauss-Legendre nodes and weights on [-1, 1] (read-only), kept: a rule of a few
+    hundred points costs numpy an eigenvalue problem of that size (about 0.1 s), and every robot
+    built with the same modes asks for the same rule."""
+    nodes, weights = np.polynomial.legendre.leggauss(points)
+    nodes.setflags(write=False)
+    weights.setflags(write=False)
+    return nodes, weights
 
 
 def _mode_weights(bl: float, ratios: tuple[float, float, float], k: int, link: str | None) -> NDArray[np.float64]:
