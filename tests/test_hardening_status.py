@@ -155,7 +155,11 @@ BAD_VALUES = [
     # (text in fig3a, replacement, what the one-line message must say)
     ("kp = 100.0", 'kp = "abc"', r"\[controller\] kp must be > 0 \(a finite number\), got 'abc' \(str\)"),
     ("radius = 2.25", 'radius = "far"', r"\[path\] radius must be > 0 \[m\] \(a finite number\), got 'far'"),
-    ('method = "Radau"', 'method = "Euler"', r"\[integrator\] method must be one of 'Radau', 'BDF', .*got 'Euler'"),
+    (
+        'method = "Radau"',
+        'method = "Euler"',
+        r"\[integrator\] method must be one of 'auto', 'Radau', 'BDF', .*got 'Euler'",
+    ),
     ("gravity = false", 'gravity = "no"', r"\[nominal\] gravity must be a boolean: true or false, got 'no'"),
     (
         'constraint_joints = ["joint3", "joint4"]',
@@ -309,7 +313,7 @@ def fig3a_models() -> tuple[object, object, object]:
         ({"t_final": -1.0}, ParameterError, r"^t_final must be > t0 = 0 s, got -1 s$"),
         ({"t_final": math.inf}, ParameterError, r"^t_final must be a finite number \[s\], got inf$"),
         ({"output_dt": 0.0}, ParameterError, r"^output_dt must be > 0 \[s\]"),
-        ({"method": "Euler"}, ParameterError, r"^method must be one of Radau, BDF, LSODA, RK45, RK23, DOP853"),
+        ({"method": "Euler"}, ParameterError, r"^method must be one of auto, Radau, BDF, LSODA, RK45, RK23, DOP853"),
         ({"rtol": 0.0}, ParameterError, r"^rtol must be a number > 0, got 0\.0$"),
         ({"atol": (1e-9, -1.0)}, ParameterError, r"^atol must be a number > 0, got -1\.0$"),
         ({"x0": np.zeros(3)}, StateError, r"^x0 must have shape \(12,\) = \[q; q'\], got \(3,\)$"),

@@ -25,7 +25,6 @@ from ..exceptions import (
     OutOfReach,
     ParameterError,
     SimulationError,
-    StateError,
 )
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
@@ -38,6 +37,7 @@ from .loop import Array, ClosedLoop, state_message
 from .methods import DEFAULT_METHOD, IMPLICIT, METHODS, choose, solver, spectral_radius
 from .sampled import integrate_sampled, loop_torques
 from .sensors import Sensors, describe
+from .states import check_state
 
 _log = logging.getLogger("micromacro")
 
@@ -59,40 +59,6 @@ def _tolerance(value: object, name: str) -> None:
         raise ParameterError(f"{name} must be a number > 0, got {value!r}", name=name, value=value)
     if not math.isfinite(value):  # type: ignore[arg-type]
         raise ParameterError(f"{name} must be a finite number > 0, got {value!r}", name=name, value=value)
-
-
-def check_state(x: object, plant: FlexibleRobot, name: str = "x0", extra: int = 0) -> Array:
-    """``x`` = [q; q'] (and ``extra`` controller states after them: z, theta_hat) as a float
-    array of shape (2 n + extra,) with every value finite.
-
-    Raises:
-        StateError: one line naming the shape expected, or the coordinates (and rates) that
-            are not finite.
-    """
-    n = plant.nq
-    what = "[q; q']" if not extra else f"[q; q'; {extra} controller states]"
-    try:
-        a = np.array(x, dtype=float)
-    except (TypeError, ValueError):
-        raise StateError(
-            f"{name} must be an array of {2 * n + extra} numbers {what}, got {x!r:.60}", name=name
-        ) from None
-    if a.shape != (2 * n + extra,):
-        raise StateError(f"{name} must have shape ({2 * n + extra},) = {what}, got {a.shape}", name=name, value=a)
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        names = plant.coordinate_names
-        shown = ", ".join(
-            f"{names[i]}={a[i]}" if i < n else f"{names[i - n]}'={a[i]}" if i < 2 * n else f"state {i}={a[i]}"
-            for i in bad[:8]
-        )
-        more = f" and {bad.size - 8} more" if bad.size > 8 else ""
-        raise StateError(
-            f"{name} is not finite at {shown}{more}; every coordinate [rad, m] and rate [rad/s, m/s] must be finite",
-            name=name,
-            value=a,
-        )
-    return a
 
 
 def initial_state(plant: FlexibleRobot, controller: ConstraintController, loop: ClosedLoop | None = None) -> Array:

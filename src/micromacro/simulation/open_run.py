@@ -28,6 +28,7 @@ from .collect import record_frames
 from .loop import Array, state_message
 from .methods import IMPLICIT, choose, solver, spectral_radius
 from .plant import Plant
+from .states import check_state
 from .system import ControlledSystem, PrescribedSystem
 
 _log = logging.getLogger("micromacro")
@@ -88,8 +89,6 @@ def simulate_plant(
     frames: list[str],
 ) -> SimulationResult:
     """``simulate`` for a controller of the protocol (the arguments checked there)."""
-    from .integrate import check_state
-
     system = compose(plant, controller)
     n = plant.nq
     if x0 is None:

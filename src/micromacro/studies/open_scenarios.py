@@ -214,10 +214,11 @@ def start_state(sc: object, plant: FlexibleRobot, ctrl: TorqueController) -> np.
     return np.concatenate([q, v])
 
 
-def run_open(sc: object) -> object:
-    """Run a scenario of kind other than "constraint": an :class:`~micromacro.studies.scenarios.Outcome`."""
+def run_open(sc: object) -> tuple[str, Status, str, object, dict[str, object], dict[str, object], float]:
+    """Run a scenario of kind other than "constraint": the fields of its
+    :class:`~micromacro.studies.scenarios.Outcome` (case, status, message, result, summary, runs,
+    wall time [s])."""
     from ..simulation.integrate import simulate
-    from .scenarios import Outcome
 
     name = sc.name  # type: ignore[attr-defined]
     start = time.perf_counter()
@@ -244,9 +245,9 @@ def run_open(sc: object) -> object:
         summary["method"] = result.metadata["integrator"]["method"]  # type: ignore[index]
         wall = time.perf_counter() - start
         summary["wall_s"] = wall
-        return Outcome(name, Status.OK, "", result, summary, {"run": result}, wall)
+        return name, Status.OK, "", result, summary, {"run": result}, wall
     except SimulationError as e:
         status = Status.DIVERGED if isinstance(e, Diverged) else Status.ERROR
-        return Outcome(name, status, str(e), wall_s=time.perf_counter() - start)
+        return name, status, str(e), None, {}, {}, time.perf_counter() - start
     except MicromacroError as e:
-        return Outcome(name, Status.ERROR, str(e), wall_s=time.perf_counter() - start)
+        return name, Status.ERROR, str(e), None, {}, {}, time.perf_counter() - start

@@ -129,8 +129,6 @@ KEYS: dict[str, tuple[str, ...]] = {
     ),
     "path": ("type", "w_over_pi", "radius", "theta_f_deg", "phi0_deg", "centre", "start", "end", "relative"),
     "controller": (
-        "kind",
-        *OPEN_KEYS,
         "kp",
         "kv",
         "macro_kp",
@@ -151,6 +149,8 @@ KEYS: dict[str, tuple[str, ...]] = {
         "adaptive_gain",
         "adaptive_filter",
         "adaptive_min_mass",
+        "kind",  # the controller (studies/open_scenarios.py: the other kinds' keys follow)
+        *OPEN_KEYS,
     ),
     "integrator": ("method", "rtol", "atol"),
     "rest": ("settle", "velocity", "max_settle"),
@@ -1195,7 +1195,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     """
     sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
     if sc.kind != "constraint":  # the plant under another controller: one run (open_scenarios)
-        return run_open(sc)  # type: ignore[return-value]
+        return Outcome(*run_open(sc))
     start = time.perf_counter()
     expect = sc.data.get("expect", Status.OK)
     rest_opts = {
