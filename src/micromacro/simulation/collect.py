@@ -122,20 +122,25 @@ def controller_states(loop: ClosedLoop, t: Array, x: Array) -> dict[str, object]
 
 
 def record_frames(
-    robot: FlexibleRobot, q: Array, v: Array, names: list[str]
+    robot: FlexibleRobot, q: Array, v: Array, names: list[str], position_only: tuple[str, ...] = ()
 ) -> tuple[dict[str, Array], dict[str, Array]]:
     """The world positions [m] and linear velocities [m/s] (world-aligned) of the frames ``names``
-    of ``robot`` at the states (q (N, n), v (N, n)): ({name: (N, 3)}, {name: (N, 3)})."""
+    of ``robot`` at the states (q (N, n), v (N, n)): ({name: (N, 3)}, {name: (N, 3)}), one
+    forward-kinematics pass per sample; the frames of ``position_only`` (also in ``names``) get
+    their positions only (their velocities left zero)."""
     model, data = robot.model, robot.model.createData()
     ids = [robot.frame_id(name) for name in names]
-    pos = {name: np.zeros((len(q), 3)) for name in names}
-    vel = {name: np.zeros((len(q), 3)) for name in names}
+    moving = [name not in position_only for name in names]
+    N, k = len(q), len(names)
+    pos, vel = np.zeros((k, N, 3)), np.zeros((k, N, 3))
     q_full = np.ascontiguousarray(np.asarray(q, dtype=float) @ robot.projection.T)
     v_full = np.ascontiguousarray(np.asarray(v, dtype=float) @ robot.projection.T)
     lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    for i in range(len(q)):
-        pin.forwardKinematics(model, data, q_full[i], v_full[i])
-        for name, fid in zip(names, ids, strict=True):
-            pos[name][i] = pin.updateFramePlacement(model, data, fid).translation
-            vel[name][i] = pin.getFrameVelocity(model, data, fid, lwa).linear
-    return pos, vel
+    fk, place, velocity = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameVelocity
+    for i in range(N):
+        fk(model, data, q_full[i], v_full[i])
+        for j, fid in enumerate(ids):
+            pos[j, i] = place(model, data, fid).translation
+            if moving[j]:
+                vel[j, i] = velocity(model, data, fid, lwa).linear
+    return dict(zip(names, pos, strict=True)), dict(zip(names, vel, strict=True))

@@ -18,11 +18,11 @@ from scipy.integrate import solve_ivp
 
 from .. import __version__
 from ..control.protocol import TorqueController
+from ..control.zero import ZeroTorque
 from ..exceptions import BudgetExceeded, SimulationError, StateError
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_robot
-from ..threads import one_blas_thread
 from . import explicit
 from .collect import record_frames
 from .loop import Array, state_message
@@ -73,7 +73,6 @@ def _reduce(system: ControlledSystem | PrescribedSystem, plant: FlexibleRobot, t
     return np.concatenate([x0[system.free], x0[n + system.free]])
 
 
-@one_blas_thread
 def simulate_plant(
     plant: FlexibleRobot,
     controller: TorqueController,
@@ -149,8 +148,7 @@ def simulate_plant(
         raise type(e)(state_message(str(e), float(e.time), x_fail, plant), time=e.time, state=x_fail) from None
     wall = time.perf_counter() - wall
     evaluations = system.evaluations
-    x = np.array([system.full_state(float(t), y) for t, y in zip(sol_t, sol_y.T, strict=True)]).reshape(-1, 2 * n)
-    tau = np.array([system.torques(float(t), y) for t, y in zip(sol_t, sol_y.T, strict=True)]).reshape(len(sol_t), -1)
+    x, tau = _samples(system, sol_t, sol_y, n, plant.actuation_matrix.shape[1])
     return _result(plant, controller, sol_t, x, tau, frames, output_dt, t0, t_final, wall, {
         "method": method,
         "rtol": rtol,
@@ -162,6 +160,23 @@ def simulate_plant(
         "jacobian": system.jacobian_kind if method in IMPLICIT else None,
         **chosen,
     })  # fmt: skip
+
+
+def _samples(system: ControlledSystem | PrescribedSystem, t: Array, y: Array, n: int, m: int) -> tuple[Array, Array]:
+    """The plant's states (N, 2 n) and the actuator torques (N, m) at the output times from the
+    integrated states ``y`` (size, N)."""
+    if isinstance(system, ControlledSystem):
+        x = np.ascontiguousarray(y.T)
+        if isinstance(system.controller, ZeroTorque):
+            return x, np.zeros((len(t), m))
+        calc, data = system.controller.calc, system.controller_data
+        tau = np.empty((len(t), m))
+        for i in range(len(t)):
+            tau[i] = calc(data, float(t[i]), x[i])
+        return x, tau
+    x = np.array([system.full_state(float(ti), yi) for ti, yi in zip(t, y.T, strict=True)]).reshape(-1, 2 * n)
+    tau = np.array([system.torques(float(ti), yi) for ti, yi in zip(t, y.T, strict=True)]).reshape(len(t), m)
+    return x, tau
 
 
 def _result(
@@ -183,7 +198,8 @@ def _result(
     n, N = plant.nq, len(t)
     q, v = x[:, :n], x[:, n:]
     names = list(dict.fromkeys([plant.end_effector_frame, *frames]))
-    pos, vel = record_frames(plant, q, v, names)
+    ee_only = () if plant.end_effector_frame in frames else (plant.end_effector_frame,)
+    pos, vel = record_frames(plant, q, v, names, position_only=ee_only)
     empty, nan = np.zeros((N, 0)), np.full(N, np.nan)
     limits = np.full(tau.shape[1], np.inf)
     meta: dict[str, object] = {
