@@ -20,8 +20,10 @@ One ``PlantData`` per thread.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -242,6 +244,29 @@ def derivatives(model: PlantModel, chol: Array, dq_full: Array, dv_full: Array, 
 
 
 # ----------------------------------------------------------------------------- the model/data pair
+_F64 = np.dtype(np.float64)
+
+
+def _plain_vector(a: object) -> bool:
+    """A writable, C-contiguous float64 vector: the argument types the kept entry points take."""
+    return (
+        type(a) is np.ndarray
+        and a.dtype == _F64
+        and a.ndim == 1
+        and a.flags.c_contiguous
+        and a.flags.writeable
+        and a.flags.aligned
+    )
+
+
+def _entry_point(dispatcher: Any, args: tuple[object, ...]) -> Callable[..., Any] | None:
+    """The compiled function of ``dispatcher`` for the types of ``args`` (after a call with them):
+    called directly it skips numba's type dispatch, which costs about 2 us on a NamedTuple model
+    (``None`` when numba keeps no overload of exactly those types)."""
+    overload = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
+    return None if overload is None else overload.entry_point
+
+
 class PlantData:
     """The buffers of one plant evaluation (one per thread): Pinocchio's ``Data``, the
     segment-joint states ``q_full``, ``v_full`` (nv,), M's Cholesky factor ``m`` (n, n), the
@@ -274,6 +299,10 @@ class Plant:
         self.nv = int(robot.model.nv)
         self.n = robot.nq
         self.m = int(robot.actuation_matrix.shape[1])
+        # lift_state and accelerations without numba's type dispatch, for the argument types of the
+        # first calc (Pinocchio's arrays, the data's buffers, plain float64 vectors x and tau)
+        self._lift: Callable[..., int] | None = None
+        self._accelerations: Callable[..., int] | None = None
 
     def create_data(self) -> PlantData:
         """New buffers for :meth:`calc` and :meth:`calc_diff`."""
@@ -290,12 +319,21 @@ class Plant:
             SimulationError: M not positive definite, or non-finite accelerations (non-finite torques).
         """
         model = self.model
-        status = lift_state(model, x, data.q_full, data.v_full)
+        fast = self._accelerations is not None and _plain_vector(x) and _plain_vector(tau)
+        lift = self._lift if fast else lift_state
+        status = lift(model, x, data.q_full, data.v_full)  # type: ignore[misc]
         if status == OK:
             pd = data.pinocchio
             m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
             h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
-            status = accelerations(model, x, tau, m_full, h_full, data.m, data.h, data.tmp, data.xdot)
+            args = (model, x, tau, m_full, h_full, data.m, data.h, data.tmp, data.xdot)
+            if fast:
+                status = self._accelerations(*args)  # type: ignore[misc]
+            else:
+                status = accelerations(*args)
+                if self._accelerations is None and _plain_vector(x) and _plain_vector(tau):
+                    self._lift = _entry_point(lift_state, (model, x, data.q_full, data.v_full))
+                    self._accelerations = _entry_point(accelerations, args) if self._lift is not None else None
         data.evaluations += 1
         if status != OK:
             self._failed(status, x, tau)
