@@ -10,6 +10,7 @@ import pinocchio as pin
 
 from .. import __version__
 from ..control import law
+from ..model.kinematics import chain_model, frame_motion
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
 from ..results.schema import describe_path, describe_robot
@@ -125,22 +126,16 @@ def record_frames(
     robot: FlexibleRobot, q: Array, v: Array, names: list[str], position_only: tuple[str, ...] = ()
 ) -> tuple[dict[str, Array], dict[str, Array]]:
     """The world positions [m] and linear velocities [m/s] (world-aligned) of the frames ``names``
-    of ``robot`` at the states (q (N, n), v (N, n)): ({name: (N, 3)}, {name: (N, 3)}), one
-    forward-kinematics pass per sample; the frames of ``position_only`` (also in ``names``) get
-    their positions only (their velocities left zero)."""
-    model, data = robot.model, robot.model.createData()
+    of ``robot`` at the states (q (N, n), v (N, n)): ({name: (N, 3)}, {name: (N, 3)}), in one
+    compiled call (:func:`micromacro.model.kinematics.frame_motion`). ``position_only``: kept for
+    the callers that need no velocities (they cost nothing extra here)."""
+    model = robot.model
     ids = [robot.frame_id(name) for name in names]
-    moving = [name not in position_only for name in names]
+    joints = np.array([model.frames[f].parentJoint for f in ids], dtype=np.int64)
+    offsets = np.array([model.frames[f].placement.translation for f in ids], dtype=np.float64).reshape(-1, 3)
     N, k = len(q), len(names)
     pos, vel = np.zeros((k, N, 3)), np.zeros((k, N, 3))
     q_full = np.ascontiguousarray(np.asarray(q, dtype=float) @ robot.projection.T)
     v_full = np.ascontiguousarray(np.asarray(v, dtype=float) @ robot.projection.T)
-    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    fk, place, velocity = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameVelocity
-    for i in range(N):
-        fk(model, data, q_full[i], v_full[i])
-        for j, fid in enumerate(ids):
-            pos[j, i] = place(model, data, fid).translation
-            if moving[j]:
-                vel[j, i] = velocity(model, data, fid, lwa).linear
+    frame_motion(chain_model(model), q_full, v_full, joints, offsets, pos, vel)
     return dict(zip(names, pos, strict=True)), dict(zip(names, vel, strict=True))

@@ -135,14 +135,14 @@ def integrate(
     rtol, atol = validate_tol(rtol, atol, n)
     atol_vec = np.ascontiguousarray(np.broadcast_to(np.asarray(atol, dtype=np.float64), (n,)))
     t_eval = np.ascontiguousarray(t_eval, dtype=np.float64)
-    calls = [0]
+    calls = [1]  # the evaluations: counted per stage below (fun is called directly, in the stages' loop)
 
     def counted(t: float, x: Array) -> Array:
         calls[0] += 1
         return fun(t, x)
 
     t = float(t0)
-    f = np.array(counted(t, y), dtype=np.float64)
+    f = np.array(fun(t, y), dtype=np.float64)
     if first_step is None:
         h_abs = float(select_initial_step(counted, t, y, t_bound, np.inf, f, 1, 7, rtol, atol))
     else:
@@ -167,11 +167,12 @@ def integrate(
             h = t_new - t
             h_abs = abs(h)
             K[0] = f
+            calls[0] += N_STAGES
             for s in range(1, N_STAGES):
                 stage_state(y, K, A, s, h, ys)
-                K[s] = counted(t + C[s] * h, ys)
+                K[s] = fun(t + C[s] * h, ys)
             advance(y, K, B, h, y_new)
-            f_new = counted(t + h, y_new)
+            f_new = fun(t + h, y_new)
             K[N_STAGES] = f_new
             err = error_norm(K, E5, E3, h, y, y_new, rtol, atol_vec)
             if err < 1.0:
@@ -186,9 +187,10 @@ def integrate(
             break
         j = int(np.searchsorted(t_eval, t_new, side="right"))
         if j > i_out:  # output times in (t, t_new]: the dense output's three extra stages
+            calls[0] += dop.N_STAGES_EXTENDED - N_STAGES - 1
             for s in range(N_STAGES + 1, dop.N_STAGES_EXTENDED):
                 stage_state(y, K, A, s, h, ys)
-                K[s] = counted(t + C[s] * h, ys)
+                K[s] = fun(t + C[s] * h, ys)
             dense_coefficients(K, D, h, y, y_new, f_new, F)
             dense_values(F, y, t, h, t_eval[i_out:j], out, i_out)
             i_out = j

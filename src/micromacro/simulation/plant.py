@@ -320,6 +320,16 @@ class Plant:
         """
         model = self.model
         fast = self._accelerations is not None and _plain_vector(x) and _plain_vector(tau)
+        if not fast:
+            try:
+                x = np.ascontiguousarray(x, dtype=np.float64)
+                tau = np.ascontiguousarray(tau, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise StateError(
+                    f"the state x [rad, m; rad/s, m/s] ({2 * self.n},) and the torques [N m] ({self.m},) must be "
+                    "arrays "
+                    "of numbers"
+                ) from None
         lift = self._lift if fast else lift_state
         status = lift(model, x, data.q_full, data.v_full)  # type: ignore[misc]
         if status == OK:

@@ -60,10 +60,13 @@ class ControlledSystem:
         self.evaluations += 1
         if self.evaluations > self.budget:
             raise BudgetExceeded("budget", time=t, state=np.array(x))
-        if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
-            x = np.ascontiguousarray(x, dtype=np.float64)
         calc, cdata, plant_calc, pdata = self._bound
-        return plant_calc(pdata, x, calc(cdata, t, x)).copy()
+        try:
+            return plant_calc(pdata, x, calc(cdata, t, x)).copy()
+        except SimulationError as e:
+            if e.time is not None:
+                raise
+            raise type(e)(str(e), time=t, state=np.array(x)) from None
 
     def jacobian(self, t: float, x: Array) -> Array:
         """df/dx (2 n, 2 n) = F_x + F_tau dtau/dx: the plant's closed-form derivatives
@@ -142,7 +145,12 @@ class PrescribedSystem:
         if self.evaluations > self.budget:
             raise BudgetExceeded("budget", time=t, state=np.array(y))
         y = np.ascontiguousarray(y, dtype=np.float64)
-        self._accelerations(t, y)
+        try:
+            self._accelerations(t, y)
+        except SimulationError as e:
+            if e.time is not None:
+                raise
+            raise type(e)(str(e), time=t, state=np.array(self._x)) from None
         nf = self.free.size
         out = np.empty(2 * nf)
         out[:nf] = y[nf:]
