@@ -55,6 +55,7 @@ def test_regressor_times_the_parameter_error_is_the_gravity_mismatch(fig6a: tupl
         assert np.abs(est.mismatch(q, theta_true) - mismatch).max() < 1e-9 * np.abs(mismatch).max()
 
 
+@pytest.mark.slow
 def test_exact_model_started_at_the_true_values_stays_there(fig6a: tuple) -> None:
     _, nominal, controller = fig6a
     x0 = initial_state(nominal, controller)

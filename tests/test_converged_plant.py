@@ -176,6 +176,7 @@ def test_scenario_plant_structure_keys(tmp_path):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.slow
 def test_reproduce_plant_converged_json(capsys, tmp_path):
     """`micromacro reproduce nominal --plant converged --json`: a status and the same metric keys as the
     paper's model."""

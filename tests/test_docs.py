@@ -214,6 +214,7 @@ def test_link_checker_finds_a_missing_page_and_a_missing_anchor(tmp_path):
     assert sorted(_broken_links(tmp_path)) == ["a.html: b.html#there (no such anchor)", "b.html: c.html (no such file)"]
 
 
+@pytest.mark.slow
 def test_site_builds_with_warnings_as_errors_and_no_broken_internal_links(tmp_path):
     """The build command of the README and CONTRIBUTING.md (plus ``-D nb_execution_mode=off``:
     the tutorials are executed by tests/test_tutorials.py) in a temporary directory."""

@@ -120,6 +120,7 @@ while True:  # every save differs: the counter is in the metadata and in every a
 """
 
 
+@pytest.mark.slow
 def test_a_save_killed_at_any_time_never_leaves_a_pair_that_loads_wrong(tmp_path):
     """A process saves a changing result in a loop and is killed (SIGKILL) at a random time, 20
     times (seeded). After each kill ``load`` either refuses the pair (ResultFileError) or returns

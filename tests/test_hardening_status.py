@@ -73,6 +73,7 @@ def test_high_gain_fig3a_is_ok_with_finite_metrics() -> None:
     assert o.summary["rest_mismatch_m"] < 1e-9  # [m] the exact rest state is found at high gain too
 
 
+@pytest.mark.slow
 def test_failed_cross_check_is_a_warning_on_an_ok_run(cheap: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(scenarios_module, "closed_loop_equilibrium", failing_cross_check)
     o = run_scenario(Scenario.load(str(cheap)).with_values({"kp": HIGH_GAIN}))
@@ -83,6 +84,7 @@ def test_failed_cross_check_is_a_warning_on_an_ok_run(cheap: Path, monkeypatch: 
     assert "\n" not in o.message
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cross_check", ["real", "failing"])
 def test_sweep_over_kp_reports_high_gains_ok(
     cheap: Path, inproc: object, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cross_check: str

@@ -101,6 +101,7 @@ TOL_ENERGY_DRIFT = 1e-6  # relative to the largest kinetic energy along the moti
 TOL_ENERGY_AGREE = 1e-9  # library energy vs independent energy, relative
 
 
+@pytest.mark.slow
 def test_free_undamped_motion_conserves_energy():
     """Undamped free motion of the paper robot under gravity, q'' = solve(M, -h), integrated
     10 s with DOP853 (rtol 1e-11, atol 1e-12) from a non-equilibrium state: the energy drifts by

@@ -56,6 +56,7 @@ def _error(r: SimulationResult) -> np.ndarray:
     return np.linalg.norm(r.ee - r.desired, axis=1)  # [m]
 
 
+@pytest.mark.slow
 def test_fast_sampling_follows_the_continuous_loop(fig3a: Fig3a, continuous: SimulationResult) -> None:
     """At |lambda_fastest| T <= 0.2 the sampled loop's end-effector stays within 1 % of the
     continuous run's peak path error of it, on the same output grid."""
@@ -70,6 +71,7 @@ def test_fast_sampling_follows_the_continuous_loop(fig3a: Fig3a, continuous: Sim
     assert continuous.metadata["control_rate_hz"] is None and continuous.metadata["delay_s"] is None
 
 
+@pytest.mark.slow
 def test_fast_sampling_follows_the_continuous_loop_on_fig6a() -> None:
     """fig6a (its controller before compensation, G = 0): at |lambda_fastest| T = 0.2 the sampled
     end-effector stays within 1 % of the continuous run's peak path error of it."""
@@ -213,6 +215,7 @@ def test_too_slow_a_rate_diverges_with_its_time(fig3a: Fig3a, tmp_path: Path) ->
     assert "diverged" in outcome.message and "t = 0.0" in outcome.message
 
 
+@pytest.mark.slow
 def test_a_loop_slowed_by_rotor_inertia_runs_to_rest_at_1_khz() -> None:
     """5 kg m^2 of rotor inertia on every joint slows fig3a's fastest pole to about -310 1/s
     (|lambda| T = 0.3 at 1 kHz): the sampled case runs to rest, ok, and its summary names the rate."""

@@ -358,6 +358,7 @@ def _bash_blocks(path) -> list[str]:
     return re.findall(r"<!-- tested-by: tests/test_stock_arms.py -->\n```bash\n(.*?)```", text, re.S)
 
 
+@pytest.mark.slow
 def test_docs_walkthrough_runs_as_written(tmp_path):
     """Every bash block of docs/stock-arms.md marked as tested here runs, as written, in a fresh
     directory (the TOML block written there as the file it names first)."""

@@ -100,6 +100,7 @@ def same_table(a: pd.DataFrame, b: pd.DataFrame) -> None:
 
 
 # ------------------------------------------------------------------------------- the closed loop
+@pytest.mark.slow
 def test_sweep_equals_serial_runs_bitwise_on_2_and_1_workers(cheap, client2, tmp_path):
     vary = {"payload_mass": (12.0, 14.0, 2), "link1_length": (0.98, 1.02, 2)}
     client2.run(sw.reset_worker_stats)
@@ -206,6 +207,7 @@ def _children(pid: int) -> list[int]:
         return []
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_to_the_same_table(cheap, client2, tmp_path, capsys):
     import psutil
 
@@ -262,6 +264,7 @@ def test_killed_sweep_resumes_to_the_same_table(cheap, client2, tmp_path, capsys
     same_table(resumed, whole.table)
 
 
+@pytest.mark.slow
 def test_existing_cluster_through_scheduler_address(cheap, tmp_path, capsys):
     """The README's recipe: `dask scheduler`, `dask worker tcp://...`, then `--scheduler`."""
     dask = [sys.executable, "-m", "dask"]  # this interpreter's (a venv may have no `dask` script of its own)
