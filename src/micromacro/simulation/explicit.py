@@ -126,10 +126,12 @@ def integrate(
     rtol: float = 1e-3,
     atol: float | Array = 1e-6,
     first_step: float | None = None,
+    fun_into: Callable[[float, Array, Array], object] | None = None,
 ) -> OdeResult:
     """Integrate y' = fun(t, y) from ``t0`` to ``t_bound`` [s] (> t0) with DOP853, the solution
     at ``t_eval`` (ascending, within [t0, t_bound]): solve_ivp's result (t, y (n, N), nfev, njev,
-    nlu, status 0 or -1, message, success)."""
+    nlu, status 0 or -1, message, success). ``fun_into(t, y, out)``: the same right-hand side
+    written into ``out`` (n,) (the stages' rows: no copies); ``fun`` then serves the start."""
     y = np.array(y0, dtype=np.float64)
     n = y.size
     rtol, atol = validate_tol(rtol, atol, n)
@@ -148,6 +150,12 @@ def integrate(
     else:
         h_abs = float(first_step)
     K = np.empty((dop.N_STAGES_EXTENDED, n))
+    rows = list(K)  # the stages' rows as views, made once
+    if fun_into is None:
+
+        def fun_into(t: float, x: Array, row: Array) -> None:
+            row[:] = fun(t, x)
+
     F = np.empty((dop.INTERPOLATOR_POWER, n))
     ys, y_new = np.empty(n), np.empty(n)
     out = np.empty((n, t_eval.size))
@@ -170,10 +178,10 @@ def integrate(
             calls[0] += N_STAGES
             for s in range(1, N_STAGES):
                 stage_state(y, K, A, s, h, ys)
-                K[s] = fun(t + C[s] * h, ys)
+                fun_into(t + C[s] * h, ys, rows[s])
             advance(y, K, B, h, y_new)
-            f_new = fun(t + h, y_new)
-            K[N_STAGES] = f_new
+            f_new = rows[N_STAGES]
+            fun_into(t + h, y_new, f_new)
             err = error_norm(K, E5, E3, h, y, y_new, rtol, atol_vec)
             if err < 1.0:
                 factor = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, SAFETY * err**ERROR_EXPONENT)
@@ -190,7 +198,7 @@ def integrate(
             calls[0] += dop.N_STAGES_EXTENDED - N_STAGES - 1
             for s in range(N_STAGES + 1, dop.N_STAGES_EXTENDED):
                 stage_state(y, K, A, s, h, ys)
-                K[s] = fun(t + C[s] * h, ys)
+                fun_into(t + C[s] * h, ys, rows[s])
             dense_coefficients(K, D, h, y, y_new, f_new, F)
             dense_values(F, y, t, h, t_eval[i_out:j], out, i_out)
             i_out = j

@@ -114,7 +114,8 @@ def simulate_plant(
             kind = solver(method)
             jac = {"jac": system.jacobian} if method in IMPLICIT else {}
             if method == "DOP853":  # the compiled DOP853 (scipy's algorithm and steps)
-                sol = explicit.integrate(system, t0, y0, t_final, t_eval, rtol=rtol, atol=atol_vec)
+                into = system.into if isinstance(system, ControlledSystem) else None
+                sol = explicit.integrate(system, t0, y0, t_final, t_eval, rtol=rtol, atol=atol_vec, fun_into=into)
             elif not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
                 sol = kind(system, t0, y0, t_final, rtol=rtol, atol=atol_vec, **jac).integrate(t_eval)
             else:

@@ -247,16 +247,12 @@ def derivatives(model: PlantModel, chol: Array, dq_full: Array, dv_full: Array, 
 _F64 = np.dtype(np.float64)
 
 
+_PLAIN = 0x1 | 0x100 | 0x400  # numpy's C_CONTIGUOUS | ALIGNED | WRITEABLE flag bits
+
+
 def _plain_vector(a: object) -> bool:
-    """A writable, C-contiguous float64 vector: the argument types the kept entry points take."""
-    return (
-        type(a) is np.ndarray
-        and a.dtype == _F64
-        and a.ndim == 1
-        and a.flags.c_contiguous
-        and a.flags.writeable
-        and a.flags.aligned
-    )
+    """A writable, aligned, C-contiguous float64 vector: the argument types the kept entry points take."""
+    return type(a) is np.ndarray and a.ndim == 1 and a.dtype == _F64 and a.flags.num & _PLAIN == _PLAIN
 
 
 def _entry_point(dispatcher: Any, args: tuple[object, ...]) -> Callable[..., Any] | None:
@@ -308,10 +304,10 @@ class Plant:
         """New buffers for :meth:`calc` and :meth:`calc_diff`."""
         return PlantData(self)
 
-    def calc(self, data: PlantData, x: Array, tau: Array) -> Array:
+    def calc(self, data: PlantData, x: Array, tau: Array, out: Array | None = None) -> Array:
         """x' = [q'; q''] [rad/s, m/s; rad/s^2, m/s^2] (2 n,) at the state ``x`` = [q; q'] (2 n,)
         under the actuator torques ``tau`` [N m, N] (m,): eq. (1). Returns ``data.xdot`` (a view:
-        copy it before the next call).
+        copy it before the next call), or ``out`` (a float64 vector of 2 n) filled in its place.
 
         Raises:
             StateError: ``x`` or ``tau`` of the wrong size.
@@ -336,7 +332,12 @@ class Plant:
             pd = data.pinocchio
             m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
             h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
-            args = (model, x, tau, m_full, h_full, data.m, data.h, data.tmp, data.xdot)
+            xdot = data.xdot
+            if out is not None:
+                if not _plain_vector(out) or out.shape != xdot.shape:
+                    raise StateError(f"out must be a writable float64 vector of {xdot.size} values")
+                xdot = out
+            args = (model, x, tau, m_full, h_full, data.m, data.h, data.tmp, xdot)
             if fast:
                 status = self._accelerations(*args)  # type: ignore[misc]
             else:
@@ -347,7 +348,26 @@ class Plant:
         data.evaluations += 1
         if status != OK:
             self._failed(status, x, tau)
-        return data.xdot
+        return data.xdot if out is None else out
+
+    def calc_plain(self, data: PlantData, x: Array, tau: Array, out: Array) -> Array:
+        """:meth:`calc` into ``out`` for callers whose ``x``, ``tau`` and ``out`` are plain float64
+        vectors of the right sizes (an integrator's own stage arrays, a controller's torque
+        buffer): without the argument checks once :meth:`calc` has bound the entry points."""
+        lift, acc = self._lift, self._accelerations
+        if acc is None:
+            return self.calc(data, x, tau, out)
+        model = self.model
+        status = lift(model, x, data.q_full, data.v_full)  # type: ignore[misc]
+        if status == OK:
+            pd = data.pinocchio
+            m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
+            h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
+            status = acc(model, x, tau, m_full, h_full, data.m, data.h, data.tmp, out)
+        data.evaluations += 1
+        if status != OK:
+            self._failed(status, x, tau)
+        return out
 
     def terms(self, data: PlantData, x: Array) -> tuple[Array, Array]:
         """(M (n, n), h (n,)) of eq. (1) at ``x`` = [q; q'] (views of ``data``: copy them before

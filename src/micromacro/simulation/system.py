@@ -49,6 +49,7 @@ class ControlledSystem:
         self.evaluations = 0
         self.budget = math.inf
         self._bound = (controller.calc, self.controller_data, plant.calc, self.plant_data)
+        self._plain = plant.calc_plain  # the integrator's stages: plain vectors (explicit.integrate)
 
     def _count(self, t: float, y: Array) -> None:
         self.evaluations += 1
@@ -63,6 +64,19 @@ class ControlledSystem:
         calc, cdata, plant_calc, pdata = self._bound
         try:
             return plant_calc(pdata, x, calc(cdata, t, x)).copy()
+        except SimulationError as e:
+            if e.time is not None:
+                raise
+            raise type(e)(str(e), time=t, state=np.array(x)) from None
+
+    def into(self, t: float, x: Array, out: Array) -> None:
+        """:meth:`__call__` written into ``out`` (2 n,) (counted)."""
+        self.evaluations += 1
+        if self.evaluations > self.budget:
+            raise BudgetExceeded("budget", time=t, state=np.array(x))
+        calc, cdata, _, pdata = self._bound
+        try:
+            self._plain(pdata, x, calc(cdata, t, x), out)
         except SimulationError as e:
             if e.time is not None:
                 raise
