@@ -5,11 +5,15 @@ segment joints, and the two products every evaluation of eq. (1) needs:
 
 P is sparse (a rigid joint's column has one entry, a mode's one per segment joint of its link),
 so it is kept by columns (:func:`csc`) and the products are compiled loops over its non-zeros.
-The robot's numpy API (:meth:`micromacro.model.robot.FlexibleRobot.mass_matrix`) and the
-compiled closed loop (:mod:`micromacro.simulation.kernels`) both call these.
+The robot's numpy API (:meth:`micromacro.model.robot.FlexibleRobot.mass_matrix`), the plant
+(:mod:`micromacro.simulation.plant`) and the compiled closed loop (:mod:`micromacro.simulation.kernels`)
+all call these: eq. (1)'s terms in modal coordinates (:func:`modal_terms`) and their derivatives
+(:func:`residual_derivative`) are written here once, for the plant and for the controller's model.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,10 +21,23 @@ from numpy.typing import NDArray
 from ..jit import njit
 
 Array = NDArray[np.float64]
-Csc = tuple[NDArray[np.int64], NDArray[np.int64], Array]
 
 
-def csc(p: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+class Csc(NamedTuple):
+    """A constant matrix (nv, n) by columns, as :func:`csc` builds it (read-only arrays).
+
+    Attributes:
+        ptr: column pointers, shape (n + 1,): column b's entries are ``ptr[b]:ptr[b + 1]``.
+        row: their rows (ascending within a column), shape (nnz,).
+        val: their values, shape (nnz,).
+    """
+
+    ptr: NDArray[np.int64]
+    row: NDArray[np.int64]
+    val: Array
+
+
+def csc(p: Array) -> Csc:
     """The projection q_full = P q (shape (nv, n)) by columns: (column pointers (n + 1,), rows, values).
     A rigid joint's column has one entry; a mode's column has one per segment joint of its link."""
     ptr, rows, vals = [0], [], []
@@ -29,7 +46,10 @@ def csc(p: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
         rows += nz.tolist()
         vals += column[nz].tolist()
         ptr.append(len(rows))
-    return np.array(ptr, np.int64), np.array(rows, np.int64), np.array(vals, np.float64)
+    out = Csc(np.array(ptr, np.int64), np.array(rows, np.int64), np.array(vals, np.float64))
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 @njit
@@ -82,6 +102,65 @@ def project_rows(
             j, w = row[e], val[e]
             for r in range(rows.shape[0]):
                 out[r, b] += jac[rows[r], j] * w
+
+
+@njit
+def modal_terms(p: Csc, kd: Array, x: Array, mf: Array, hf: Array, m: Array, h: Array, tmp: Array) -> None:
+    """(M, h) of eq. (1) in modal coordinates into ``m`` (n, n) and ``h`` (n,): M = P^T M_full P,
+    h = P^T h_full + [K D] x, from the engine's M_full (nv, nv) and rnea(P q, P q', 0) (nv,)
+    [N m, N] and the state ``x`` = [q; q'] (2 n,) the stiffness and damping act on (for a model
+    reached through the map T of :mod:`micromacro.model.measurement`, ``kd`` = [K T, D T] and x the
+    plant's state, eq. M1). ``p``: P (nv, n) by columns; ``tmp``: (n, nv) workspace."""
+    project(mf, p.ptr, p.row, p.val, m, tmp)
+    project_vector(hf, p.ptr, p.row, p.val, h)
+    for a in range(h.shape[0]):
+        s = 0.0
+        for j in range(kd.shape[1]):
+            s += kd[a, j] * x[j]  # K q + D q' = [K D] [q; q'] (1)
+        h[a] += s
+
+
+@njit
+def times_columns(a: Array, d: Csc) -> Array:
+    """a @ D (rows of a, n) for a (rows, nv) and D (nv, n) by columns."""
+    ptr, row, val = d
+    out = np.zeros((a.shape[0], ptr.shape[0] - 1))
+    for c in range(ptr.shape[0] - 1):
+        for e in range(ptr[c], ptr[c + 1]):
+            j, w = row[e], val[e]
+            for i in range(a.shape[0]):
+                out[i, c] += a[i, j] * w
+    return out
+
+
+@njit
+def project_columns(w: Array, p: Csc) -> Array:
+    """P^T w (n, k) for w (nv, k), P (nv, n) by columns."""
+    ptr, row, val = p
+    out = np.zeros((ptr.shape[0] - 1, w.shape[1]))
+    for a in range(ptr.shape[0] - 1):
+        for e in range(ptr[a], ptr[a + 1]):
+            for j in range(w.shape[1]):
+                out[a, j] += val[e] * w[row[e], j]
+    return out
+
+
+@njit
+def residual_derivative(dq: Array, dv: Array, dirs: Csc, p: Csc, kd: Array) -> Array:
+    """d(M a + h)/dx (n, 2 m) of eq. (1) in modal coordinates at a fixed acceleration a, from the
+    segment joints' RNEA derivatives there (``dq``, ``dv`` (nv, nv)): [P^T dq D, P^T dv D] +
+    [K D], with D (nv, m) each state coordinate's direction in the segment joints by columns
+    (P itself for the plant; P T for a model reached through T, eq. M1, whose ``kd`` is then
+    [K T, D T]) and P (nv, n) by columns."""
+    hq = project_columns(times_columns(dq, dirs), p)
+    hv = project_columns(times_columns(dv, dirs), p)
+    n = hq.shape[1]
+    out = np.empty((hq.shape[0], 2 * n))
+    for i in range(hq.shape[0]):
+        for c in range(n):
+            out[i, c] = hq[i, c] + kd[i, c]
+            out[i, n + c] = hv[i, c] + kd[i, n + c]
+    return out
 
 
 def project_matrix(mf: Array, p: Csc) -> Array:

@@ -13,8 +13,10 @@ derivatives); :class:`Plant` pairs them with the Pinocchio model:
     fx, fu = plant.calc_diff(data, x, tau)     # d x'/d x (2 n, 2 n), d x'/d tau (2 n, m)
 
 The compiled work is :func:`lift_state` before Pinocchio's passes and :func:`accelerations` after
-them (one call each); :func:`derivatives` turns Pinocchio's RNEA derivatives into df/dx and df/dtau.
-One ``PlantData`` per thread.
+them (one call each); :func:`derivatives` and :func:`torque_derivatives` turn Pinocchio's RNEA
+derivatives into df/dx and df/dtau. The closed loop (:mod:`micromacro.simulation.kernels`) calls the
+same functions on the same :class:`PlantModel`: eq. (1) is written here once. One ``PlantData``
+per thread.
 """
 
 from __future__ import annotations
@@ -28,8 +30,9 @@ from numpy.typing import NDArray
 
 from ..exceptions import Diverged, SimulationError, StateError
 from ..jit import njit
+from ..model import projection as proj
 from ..model.passes import WORLD
-from ..model.projection import csc, lift, project, project_vector
+from ..model.projection import Csc, csc, lift
 from ..model.robot import FlexibleRobot
 
 Array = NDArray[np.float64]
@@ -50,29 +53,30 @@ class PlantModel(NamedTuple):
 
     Attributes:
         n: coordinates.
-        ptr, row, val: P (nv, n) by columns (:func:`micromacro.model.projection.csc`).
+        projection: P (nv, n) by columns (:func:`micromacro.model.projection.csc`), q_full = P q.
         kd: [K D] (n, 2 n) [N m/rad, N/m; N m s/rad, N s/m]: K q + D q' = [K D] [q; q'].
         b: the actuation matrix B (n, m).
         divergence: [rad/s, m/s] a rate beyond it is a diverged state.
     """
 
     n: int
-    ptr: NDArray[np.int64]
-    row: NDArray[np.int64]
-    val: Array
+    projection: Csc
     kd: Array
     b: Array
     divergence: float
 
 
-def plant_model(robot: FlexibleRobot, divergence: float = DIVERGENCE_LIMIT) -> PlantModel:
-    """The :class:`PlantModel` of ``robot`` (its P in Pinocchio's joint order, K, D and B)."""
-    ptr, row, val = csc(np.asarray(robot.projection, dtype=np.float64))
+def plant_model(
+    robot: FlexibleRobot, divergence: float = DIVERGENCE_LIMIT, projection: Array | None = None
+) -> PlantModel:
+    """The :class:`PlantModel` of ``robot``: its K, D and B, and its P (default: the robot's own,
+    in Pinocchio's joint order; an engine with another joint order gives its own, shape (nv, n))."""
+    p = csc(np.asarray(robot.projection if projection is None else projection, dtype=np.float64))
     kd = np.ascontiguousarray(np.hstack([robot.stiffness_matrix, robot.damping_matrix]), dtype=np.float64)
     b = np.ascontiguousarray(robot.actuation_matrix, dtype=np.float64)
-    for a in (ptr, row, val, kd, b):
+    for a in (kd, b):
         a.setflags(write=False)
-    return PlantModel(robot.nq, ptr, row, val, kd, b, float(divergence))
+    return PlantModel(robot.nq, p, kd, b, float(divergence))
 
 
 # ----------------------------------------------------------------------------- compiled work
@@ -96,9 +100,9 @@ def lift_state(model: PlantModel, x: Array, q_full: Array, v_full: Array) -> int
     status = check_state(model, x)
     if status != OK:
         return status
-    n = model.n
-    lift(x[:n], model.ptr, model.row, model.val, q_full)
-    lift(x[n:], model.ptr, model.row, model.val, v_full)
+    n, p = model.n, model.projection
+    lift(x[:n], p.ptr, p.row, p.val, q_full)
+    lift(x[n:], p.ptr, p.row, p.val, v_full)
     return OK
 
 
@@ -124,10 +128,13 @@ def cholesky(a: Array) -> bool:
 
 
 @njit
-def cholesky_solve(l: Array, b: Array) -> None:
-    """b <- a^-1 b in place (b (n,)) from the Cholesky factor L of a in the lower triangle of ``l``."""
+def cholesky_solve(l: Array, b: Array) -> bool:
+    """b <- a^-1 b in place (b (n,)) from the Cholesky factor L of a in the lower triangle of ``l``
+    (as :func:`cholesky` leaves it). False (b partly written) when a pivot is not positive."""
     n = l.shape[0]
     for i in range(n):  # L y = b
+        if not l[i, i] > 0.0:
+            return False
         s = b[i]
         for k in range(i):
             s -= l[i, k] * b[k]
@@ -137,54 +144,53 @@ def cholesky_solve(l: Array, b: Array) -> None:
         for k in range(i + 1, n):
             s -= l[k, i] * b[k]
         b[i] = s / l[i, i]
+    return True
+
+
+@njit
+def modal_terms(model: PlantModel, x: Array, m_full: Array, h_full: Array, m: Array, h: Array, tmp: Array) -> None:
+    """M = P^T M_full P (n, n) and h = P^T h_full + K q + D q' (n,) of eq. (1) into ``m``, ``h``
+    (:func:`micromacro.model.projection.modal_terms`; ``tmp`` (n, nv) workspace)."""
+    proj.modal_terms(model.projection, model.kd, x, m_full, h_full, m, h, tmp)
+
+
+@njit
+def solve(model: PlantModel, x: Array, m: Array, h: Array, tau: Array, out: Array) -> int:
+    """Eq. (1) solved for q'': M q'' = B tau - h, into out = [q'; q''] (2 n,), from the modal M
+    (overwritten by its Cholesky factor) and h of :func:`modal_terms` at ``x`` = [q; q'] and the
+    actuator torques ``tau`` (m,) [N m, N]. Returns OK, NOT_PD or NON_FINITE."""
+    n, b = model.n, model.b
+    for i in range(n):
+        s = -h[i]
+        for j in range(tau.shape[0]):
+            s += b[i, j] * tau[j]
+        out[n + i] = s
+        out[i] = x[n + i]
+    if not cholesky(m) or not cholesky_solve(m, out[n:]):
+        return NOT_PD
+    for i in range(2 * n):
+        if not math.isfinite(out[i]):
+            return NON_FINITE
+    return OK
 
 
 @njit
 def accelerations(
     model: PlantModel, x: Array, tau: Array, m_full: Array, h_full: Array, m: Array, h: Array, tmp: Array, out: Array
 ) -> int:
-    """Eq. (1) solved for q'' into out = [q'; q''] (2 n,), M's Cholesky factor left in ``m``.
+    """Eq. (1) solved for q'' into out = [q'; q''] (2 n,), M's Cholesky factor left in ``m``:
+    :func:`modal_terms`, then :func:`solve`. The one solve of the plant alone and of the closed
+    loop (:func:`micromacro.simulation.kernels.closed_loop`).
 
     Args:
         x: [q; q'] (2 n,) [rad, m; rad/s, m/s]; tau: actuator torques (m,) [N m, N].
         m_full, h_full: Pinocchio's CRBA (nv, nv) and rnea(P q, P q', 0) (nv,) at the state.
         m, h, tmp: workspaces (n, n), (n,), (n, nv).
     Returns OK, BAD_SHAPE (tau), NOT_PD or NON_FINITE."""
-    n, b = model.n, model.b
-    if tau.shape[0] != b.shape[1]:
+    if tau.shape[0] != model.b.shape[1]:
         return BAD_SHAPE
-    project(m_full, model.ptr, model.row, model.val, m, tmp)  # M = P^T M_full P (1)
-    project_vector(h_full, model.ptr, model.row, model.val, h)  # P^T h_full
-    kd = model.kd
-    for i in range(n):
-        s = -h[i]
-        for j in range(2 * n):
-            s -= kd[i, j] * x[j]  # - (K q + D q') (1)
-        for j in range(b.shape[1]):
-            s += b[i, j] * tau[j]  # + B tau (1)
-        h[i] = s
-        out[i] = x[n + i]
-    if not cholesky(m):
-        return NOT_PD
-    cholesky_solve(m, h)
-    for i in range(n):
-        out[n + i] = h[i]
-        if not math.isfinite(h[i]):
-            return NON_FINITE
-    return OK
-
-
-@njit
-def modal_terms(model: PlantModel, x: Array, m_full: Array, h_full: Array, m: Array, h: Array, tmp: Array) -> None:
-    """M = P^T M_full P (n, n) and h = P^T h_full + K q + D q' (n,) of eq. (1) into ``m``, ``h``."""
-    n = model.n
-    project(m_full, model.ptr, model.row, model.val, m, tmp)
-    project_vector(h_full, model.ptr, model.row, model.val, h)
-    for i in range(n):
-        s = 0.0
-        for j in range(2 * n):
-            s += model.kd[i, j] * x[j]
-        h[i] += s
+    modal_terms(model, x, m_full, h_full, m, h, tmp)
+    return solve(model, x, m, h, tau, out)
 
 
 @njit
@@ -211,27 +217,36 @@ def partitioned_accelerations(
 
 
 @njit
-def derivatives(model: PlantModel, chol: Array, dq_full: Array, dv_full: Array, fx: Array, fu: Array) -> None:
-    """df/dx (2 n, 2 n) into ``fx`` and df/dtau (2 n, m) into ``fu`` of x' = [q'; q''(x, tau)]:
-    M dq'' = B dtau - d(M q'' + h) at fixed q'' (eq. 1 differentiated), from Pinocchio's RNEA
-    derivatives at the plant's own acceleration P q'' (``dq_full``, ``dv_full`` (nv, nv)) carried
-    along P, K q + D q' moving with x, and M's Cholesky factor ``chol`` (:func:`accelerations`')."""
-    n, ptr, row, val, kd, b = model.n, model.ptr, model.row, model.val, model.kd, model.b
+def derivatives(model: PlantModel, chol: Array, dq_full: Array, dv_full: Array, dtau: Array, fx: Array) -> bool:
+    """df/dx (2 n, 2 n) of x' = [q'; q''(x, tau(x))] into ``fx``: M dq'' = B dtau - d(M q'' + h)
+    at fixed q'' (eq. 1 differentiated), from Pinocchio's RNEA derivatives at the plant's own
+    acceleration P q'' (``dq_full``, ``dv_full`` (nv, nv)) carried along P
+    (:func:`micromacro.model.projection.residual_derivative`), K q + D q' moving with x, the
+    torques' derivatives ``dtau`` (m, 2 n) (zeros: torques held) and M's Cholesky factor
+    ``chol`` (:func:`accelerations`'). False when a pivot of ``chol`` is not positive."""
+    n, p, b = model.n, model.projection, model.b
+    dp = proj.residual_derivative(dq_full, dv_full, p, p, model.kd)
     col = np.empty(n)
     for c in range(2 * n):
-        d = dq_full if c < n else dv_full
-        cc = c if c < n else c - n
-        for a in range(n):  # - (P^T d[c] P)[a, cc] - kd[a, c]
-            s = -kd[a, c]
-            for e in range(ptr[a], ptr[a + 1]):
-                ra, wa = row[e], val[e]
-                for f in range(ptr[cc], ptr[cc + 1]):
-                    s -= wa * d[ra, row[f]] * val[f]
-            col[a] = s
-        cholesky_solve(chol, col)
+        for i in range(n):
+            s = -dp[i, c]
+            for j in range(dtau.shape[0]):
+                s += b[i, j] * dtau[j, c]
+            col[i] = s
+        if not cholesky_solve(chol, col):
+            return False
         for i in range(n):
             fx[i, c] = 1.0 if c == n + i else 0.0  # d q' / d x
             fx[n + i, c] = col[i]
+    return True
+
+
+@njit
+def torque_derivatives(model: PlantModel, chol: Array, fu: Array) -> None:
+    """df/dtau (2 n, m) of x' = [q'; q''] into ``fu``: [0; M^-1 B] (eq. 1), from M's Cholesky
+    factor ``chol`` (:func:`accelerations`')."""
+    n, b = model.n, model.b
+    col = np.empty(n)
     for c in range(b.shape[1]):
         for a in range(n):
             col[a] = b[a, c]
@@ -255,6 +270,7 @@ class PlantData:
         self.m, self.h, self.tmp = np.zeros((n, n)), np.zeros(n), np.zeros((n, nv))
         self.xdot = np.zeros(2 * n)
         self.fx, self.fu = np.zeros((2 * n, 2 * n)), np.zeros((2 * n, m))
+        self.held = np.zeros((m, 2 * n))  # d tau / d x of fx: the torques held
         self.evaluations = 0  # calls of calc (calc_diff's own evaluation included)
 
 
@@ -322,10 +338,11 @@ class Plant:
         first. Returns views of ``data.fx``, ``data.fu``."""
         if not evaluated:
             self.calc(data, x, tau)
-        model = self.model
-        lift(data.xdot[model.n :], model.ptr, model.row, model.val, data.a_full)
+        model, p = self.model, self.model.projection
+        lift(data.xdot[model.n :], p.ptr, p.row, p.val, data.a_full)
         dq, dv, _ = pin.computeRNEADerivatives(self.pinocchio, data.pinocchio, data.q_full, data.v_full, data.a_full)
-        derivatives(model, data.m, dq, dv, data.fx, data.fu)
+        derivatives(model, data.m, dq, dv, data.held, data.fx)
+        torque_derivatives(model, data.m, data.fu)
         return data.fx, data.fu
 
     def _failed(self, status: int, x: Array, tau: Array) -> None:
