@@ -140,11 +140,13 @@ class MujocoMacro:
 class MujocoEngine:
     """MuJoCo as the engine of the plant, the controller model and the macro law (the
     :class:`micromacro.simulation.engine.Engine` interface): its projections are in MuJoCo's dof
-    order, everything else is the library's loop (the same kernels, constants and control law).
+    order, everything else is the library's loop (the same kernels, models and control law).
 
     ``pipeline``: ``forward`` (mj_forward, then mj_fullM and qfrc_bias; mj_inverse for the macro
     law: MuJoCo's documented way to its mass matrix and bias forces) or ``stages`` (only the
     pipeline stages those terms need, called one by one)."""
+
+    fixed_types = True  # its passes are its own buffers and MjData's arrays: the same types at every call
 
     def __init__(self, plant: FlexibleRobot, controller: ConstraintController, pipeline: str = "forward") -> None:
         self.plant = MujocoRobot(plant, pipeline)

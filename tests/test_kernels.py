@@ -44,8 +44,8 @@ from micromacro.control.paths import ArcPath, LinePath, Path, compiled_path, kin
 from micromacro.exceptions import ControlError, MicromacroError, OutOfReach, SimulationError
 from micromacro.model import projection
 from micromacro.model.robot import FlexibleRobot
-from micromacro.simulation import constants, engine, kernels
-from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop, loop_constants
+from micromacro.simulation import engine, kernels, plant
+from micromacro.simulation.loop import DIVERGENCE_LIMIT, ClosedLoop
 from micromacro.studies.scenarios import Scenario
 
 Array = NDArray[np.float64]
@@ -357,18 +357,17 @@ def eq20_rows(path: ArcPath | LinePath, t: float) -> Array:
 @pytest.mark.parametrize("path", PATHS, ids=lambda p: type(p).__name__)
 def test_path_rows(path: ArcPath | LinePath) -> None:
     """paths.kinematics(path, t), the paths' position, velocity, acceleration and the kernel's own
-    rows (paths.path_rows with the parameters compiled_path packs) equal eq. (20) / the line in
+    rows (paths.path_rows with the path's model, compiled_path) equal eq. (20) / the line in
     numpy to 1e-14 absolute, at t < 0, t = 0, inside, t = motion_time and after; at rest outside
     the motion."""
     T = path.motion_time
-    kind, params = compiled_path(path)
     for t in (-1.0, 0.0, 1e-3 * T, 0.3 * T, 0.5 * T, 0.999 * T, T, T + 2.0):
         expected = eq20_rows(path, t)
         np.testing.assert_allclose(kinematics(path, t), expected, rtol=0, atol=1e-14)
         methods = np.array([path.position(t), path.velocity(t), path.acceleration(t)])
         np.testing.assert_allclose(methods, expected, rtol=0, atol=1e-14)
         rows = np.full((3, 3), np.nan)
-        paths_module.path_rows(float(t), kind, np.array(params, dtype=np.float64), rows)
+        paths_module.path_rows(compiled_path(path), float(t), rows)
         np.testing.assert_allclose(rows, expected, rtol=0, atol=1e-14)
         if t <= 0.0 or t >= T:
             np.testing.assert_array_equal(expected[1:], 0.0)
@@ -421,9 +420,15 @@ def test_lu_solve_flags_singular(n: int) -> None:
                 assert np.isfinite(b).all()
 
 
+def _cholesky_solve(a: Array, b: Array) -> bool:
+    """a x = b in place by the plant's compiled factorisation and solve (a overwritten by L)."""
+    return bool(plant.cholesky(a)) and bool(plant.cholesky_solve(a, b))
+
+
 @pytest.mark.parametrize("n", range(1, 13))
 def test_cholesky_solve_matches_numpy(n: int) -> None:
-    """cholesky_solve(a, b) solves a x = b for SPD a (condition <= 100) to a relative 1e-10."""
+    """plant.cholesky and plant.cholesky_solve (eq. 1's one solve) solve a x = b for SPD a
+    (condition <= 100) to a relative 1e-10."""
     rng = np.random.default_rng(300 + n)
     for _ in range(3):
         u, _ = np.linalg.qr(rng.standard_normal((n, n)))
@@ -432,7 +437,7 @@ def test_cholesky_solve_matches_numpy(n: int) -> None:
         b = rng.standard_normal(n)
         expected = np.linalg.solve(a, b)
         x = b.copy()
-        assert kernels.cholesky_solve(a.copy(), x)
+        assert _cholesky_solve(a.copy(), x)
         assert relative_difference(x, expected) < LINALG_RTOL
 
 
@@ -448,10 +453,10 @@ def test_cholesky_solve_flags_not_positive_definite(n: int) -> None:
         a = 0.5 * (a + a.T)
         if bad == 0.0:  # exactly semidefinite: a zero row and column
             a = np.diag(lam)
-        assert not kernels.cholesky_solve(a, rng.standard_normal(n))
+        assert not _cholesky_solve(a, rng.standard_normal(n))
     a = np.eye(n)
     a[n - 1, n - 1] = np.nan
-    assert not kernels.cholesky_solve(a, np.ones(n))
+    assert not _cholesky_solve(a, np.ones(n))
 
 
 def _dense_from_csc(ptr: NDArray[np.int64], rows: NDArray[np.int64], vals: Array, shape: tuple[int, int]) -> Array:
@@ -895,104 +900,131 @@ def test_a_slow_first_evaluation_is_announced(
         assert simulation._warmed
 
 
-# ----------------------------------------------------------------------------- the constants' table
-def test_constants_table_packs_and_unpacks(scenario: Callable[[str], Case]) -> None:
-    """The packed constants unpack to the controller's own values (B, B12 B22^-1, Bbar, B21, B22^-1,
-    G, the reference's pieces and knots, gains, indices, path parameters); every table name is a
-    slot; the buffer's views tile it without gap or overlap."""
-    for name in ("fig3a", "ur5-flex"):
+# ----------------------------------------------------------------------------- the models and data
+def test_loop_models_hold_their_modules_values(scenario: Callable[[str], Case]) -> None:
+    """The loop's models are its parts' own (each built by the module that owns the quantity):
+    the plant's P (by columns), [K D] and B; the nominal model's P_nom T, P_nom and [K T, D T];
+    the macro law's spline, gains and macro joints; the path's parameters; the controller's law
+    model (gains, G, axes, partition, torque limits, reach thresholds); all read-only."""
+    for name in ("fig3a", "ur5-flex", "fig4b"):
         case = scenario(name)
-        ctrl, law_u, plant = case.controller, case.controller.macro_law, case.plant
-        cf, ci = loop_constants(plant, ctrl)
-        got = constants.unpack(cf, ci)
+        ctrl, law_u, robot, loop = case.controller, case.controller.macro_law, case.plant, case.loop
+        model = loop.model
+        pp, pn = (np.asarray(p) for p in loop.engine.projections)
+        t_map = loop.T
         expected = {
-            "N_COORD": plant.nq,
-            "N_AX": ctrl.p,
-            "SIMPLE": int(ctrl.simple),
-            "KP": ctrl.gains.kp,
-            "REACH_LIMIT": ctrl.reach_limit,
-            "B_MAT": plant.actuation_matrix,
-            "B12_B22INV": ctrl.B12_B22inv,
-            "BBAR": ctrl.Bbar,
-            "B21": ctrl.B21,
-            "B22INV": ctrl.B22_inv,
-            "G_TERM": ctrl.G,
-            "KNOTS": law_u.knots,
-            "PIECES": law_u.pieces,
-            "REST_FF": law_u.rest_feedforward,
-            "MACRO_KP": law_u.joint_kp,
-            "AX": ctrl.ax,
-            "R1": ctrl.r1,
-            "U_IDX": ctrl.u_idx,
-            "MACRO": law_u.macro,
-            "PATH": compiled_path(ctrl.path)[1],
+            "plant.projection": _dense_from_csc(*model.plant.projection, pp.shape) - pp,
+            "plant.kd": model.plant.kd - np.hstack([robot.stiffness_matrix, robot.damping_matrix]),
+            "plant.b": model.plant.b - robot.actuation_matrix,
+            "nominal.lift": _dense_from_csc(*model.nominal.lift, (pn.shape[0], robot.nq)) - pn @ t_map,
+            "nominal.projection": _dense_from_csc(*model.nominal.projection, pn.shape) - pn,
+            "nominal.kd": model.nominal.kd
+            - np.hstack([case.nominal.stiffness_matrix @ t_map, case.nominal.damping_matrix @ t_map]),
         }
-        for key, value in expected.items():
-            np.testing.assert_array_equal(got[key], value, err_msg=key)
-        assert set(constants.SLOT._fields) == {e.name for e in constants.TABLE}
-        buf = np.zeros(constants.buffer_size(ci))
-        views = constants.views(buf, ci)
-        covered = np.zeros(buf.size, dtype=int)
-        for view in views.values():
-            view[...] = 1.0
-            covered += buf != 0
-            buf[:] = 0.0
-        np.testing.assert_array_equal(covered, 1)
+        for key, diff in expected.items():
+            np.testing.assert_allclose(diff, 0.0, rtol=0, atol=1e-12, err_msg=f"{name}: {key}")
+        assert model.plant.n == robot.nq and model.plant.divergence == DIVERGENCE_LIMIT
+        for got, want in (
+            (model.macro.knots, law_u.knots),
+            (model.macro.pieces, law_u.pieces),
+            (model.macro.rest, law_u.rest_feedforward),
+            (model.macro.kp, law_u.joint_kp),
+            (model.macro.kd, law_u.joint_kd),
+            (model.macro.macro, law_u.macro),
+            (model.path.params, compiled_path(ctrl.path).params),
+            (model.law.g, ctrl.G),
+            (model.law.ax, ctrl.ax),
+            (model.law.partition.r1, ctrl.r1),
+            (model.law.partition.r2, ctrl.r2),
+            (model.law.partition.b12_b22inv, ctrl.B12_B22inv),
+            (model.law.partition.bbar, ctrl.Bbar),
+            (model.law.partition.b21, ctrl.B21),
+            (model.law.partition.b22inv, ctrl.B22_inv),
+            (model.law.tau_limit, ctrl.torque_limits),
+            (model.law.u_idx, ctrl.u_idx),
+            (model.law.c_idx, ctrl.c_idx),
+        ):
+            np.testing.assert_array_equal(got, want)
+        assert model.path.kind == compiled_path(ctrl.path).kind
+        assert (model.law.kp, model.law.kv, model.law.ki) == (ctrl.gains.kp, ctrl.gains.kv, ctrl.ki)
+        assert (model.law.reach_limit, model.law.mobility_min) == (ctrl.reach_limit, ctrl.mobility_min)
+        assert model.law.partition.simple == ctrl.simple and not model.law.estimate
+        sensor = model.nominal.lift if loop.nominal_kinematics else model.plant.projection
+        assert model.sensor is sensor
+        arrays = [a for part in model for a in _arrays(part)]
+        assert arrays and not any(a.flags.writeable for a in arrays)
 
 
-def test_pack_refuses_wrong_or_missing_values(scenario: Callable[[str], Case]) -> None:
-    """A value of the wrong shape is refused naming the entry and its declared shape; a missing
-    or unknown name is refused naming it."""
-    case = scenario("fig3a")
-    values = constants.unpack(*loop_constants(case.plant, case.controller))
-    shape = r"must have shape \('p', 'm - p'\) = \(2, 2\), got \(2, 3\)"
-    with pytest.raises(ValueError, match=r"B21 \(B21 \(4\)\) " + shape):
-        constants.pack({**values, "B21": np.zeros((2, 3))})
-    with pytest.raises(ValueError, match=r"missing \['G_TERM'\], unknown \['G'\]"):
-        constants.pack({**{k: v for k, v in values.items() if k != "G_TERM"}, "G": np.zeros(2)})
+def _arrays(value: object) -> list[NDArray[np.generic]]:
+    """The arrays of a (nested) NamedTuple."""
+    if isinstance(value, np.ndarray):
+        return [value]
+    if isinstance(value, tuple):
+        return [a for v in value for a in _arrays(v)]
+    return []
+
+
+def test_loop_data_buffers_are_distinct(scenario: Callable[[str], Case]) -> None:
+    """The loop's data are named arrays of their documented shapes sharing no memory (a write
+    to one leaves every other unchanged)."""
+    loop = scenario("ur5-flex").loop
+    data, n, p = loop.data, loop.n, loop.controller.p
+    nn, m = loop.controller.nominal.nq, loop.B.shape[1]
+    nv_plant, nv_nom = (np.asarray(q).shape[0] for q in loop.engine.projections)
+    shapes = {
+        "q_plant": (nv_plant,), "q_nom": (nv_nom,), "path_rows": (3, 3), "x_eval": (2 * n + 1,),
+        "u": (m - p,), "c": (p,), "m_prime": (p, p), "f_eval": (2 * n,), "m_nom": (nn, nn),
+        "tmp_nom": (nn, nv_nom), "m_plant": (n, n), "tmp_plant": (n, nv_plant), "a_rows": (p, nn), "tau": (m,),
+    }  # fmt: skip
+    for key, shape in shapes.items():
+        assert getattr(data, key).shape == shape, key
+    arrays = _arrays(data)
+    assert len(arrays) == len(data) - 1 + len(data.law)
+    for i, a in enumerate(arrays):
+        for b in arrays[i + 1 :]:
+            assert not np.shares_memory(a, b)
 
 
 @numba.njit
-def _unpacked(buf: Array, cf: Array, ci: NDArray[np.int64], s1: int, s2: int, s3: int, si: int) -> tuple:
-    return (
-        constants.floats1(buf, ci, s1).copy(),
-        constants.floats2(cf, ci, s2).copy(),
-        constants.floats3(cf, ci, s3).copy(),
-        constants.ints1(ci, si).copy(),
-    )
+def _through_the_loop(loop: kernels.Loop, value: float) -> tuple[float, float, int]:
+    """Writes ``value`` into the data's z through the compiled loop; reads back its model."""
+    model, data = kernels.borrowed(loop)
+    data.z[0] = value
+    return model.law.kp, data.m_plant[0, 0], model.plant.n
 
 
-def test_compiled_unpacking_equals_the_python_views(scenario: Callable[[str], Case]) -> None:
-    """floats1 / floats2 / floats3 / ints1 (borrowed views, compiled) give the entries unpack()
-    and views() give, with their declared shapes."""
-    case = scenario("ur5-flex")
-    cf, ci = loop_constants(case.plant, case.controller)
-    buf = np.random.default_rng(3).standard_normal(constants.buffer_size(ci))
-    S = constants.SLOT
-    v1, v2, v3, vi = _unpacked(buf, cf, ci, S.Q_NOM, S.BBAR, S.PIECES, S.R1)
-    packed = constants.unpack(cf, ci)
-    np.testing.assert_array_equal(v1, constants.views(buf, ci)["Q_NOM"])
-    np.testing.assert_array_equal(v2, packed["BBAR"])
-    np.testing.assert_array_equal(v3, packed["PIECES"])
-    np.testing.assert_array_equal(vi, packed["R1"])
+def test_the_compiled_loop_refers_to_the_models_and_data(scenario: Callable[[str], Case]) -> None:
+    """The kernels' one argument (kernels.Loop, a structref) refers to the loop's own model and
+    data (no copies): compiled code reading them through kernels.borrowed sees the Python-side
+    values, its writes are seen from Python; the loop stays valid after evaluations."""
+    case = scenario("fig3a")
+    loop = ClosedLoop(case.plant, case.controller, case.controller.path)
+    x = near_reference_state(case.controller, 0.5, np.random.default_rng(8))
+    loop(0.5, x)
+    kp, m00, n = _through_the_loop(loop.compiled_loop, 0.25)
+    assert (kp, n) == (case.controller.gains.kp, case.plant.nq)
+    assert m00 == loop.data.m_plant[0, 0] != 0.0  # the plant's Cholesky factor of that evaluation
+    assert loop.data.z[0] == 0.25
 
 
 def test_engine_passes_are_the_kernels_arguments() -> None:
-    """The engine's outputs (engine.PASSES) are closed_loop's arguments after x, in that order."""
+    """The engine's outputs (engine.PASSES) are closed_loop's arguments after the loop and x, in
+    that order."""
     params = list(inspect.signature(kernels.closed_loop.py_func).parameters)
-    assert params[1 : 1 + len(engine.PASSES)] == list(engine.PASSES)
+    assert params[:2] == ["loop", "x"]
+    assert params[2 : 2 + len(engine.PASSES)] == list(engine.PASSES)
 
 
 def test_kernel_caches_are_keyed_on_every_compiled_module_and_load_in_another_process(
     scenario: Callable[[str], Case],
 ) -> None:
     """numba keys a cache on the function's own file; the library's njit adds the digest of every
-    module that holds compiled code (the law, paths, macro law, projections, the constants' table,
-    the kernels), so that editing law.py recompiles the kernels that inline it. A second process
+    module that holds compiled code (the law, paths, macro law, projections, the plant, the
+    kernels), so that editing law.py recompiles the kernels that inline it. A second process
     loads the compiled loop from the disk cache (cache hits, no miss)."""
     names = {p.relative_to(jit.PACKAGE).as_posix() for p in jit.compiled_sources()}
     assert {"control/law.py", "control/paths.py", "control/macro.py", "model/projection.py"} <= names
-    assert {"simulation/constants.py", "simulation/kernels.py"} <= names
+    assert {"simulation/plant.py", "simulation/kernels.py"} <= names
     for fn in (kernels.closed_loop, kernels.prepare, law.constraint_law, paths_module.path_rows):
         assert fn._cache._cache_file._source_stamp[1] == jit.compiled_sources_digest(), fn
     scenario("fig3a").loop(0.5, near_reference_state(scenario("fig3a").controller, 0.5, np.random.default_rng(0)))

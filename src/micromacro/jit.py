@@ -2,8 +2,8 @@
 
 numba keys a function's disk cache on its own source file only, but a compiled function carries
 inside it the compiled functions it calls and the module constants it reads (the closed loop's
-kernels call the law in :mod:`micromacro.control.law` and read the slot numbers of
-:mod:`micromacro.simulation.constants`). The cache is therefore keyed here on the sources of every
+kernels call the law in :mod:`micromacro.control.law`, the plant's eq. (1) in
+:mod:`micromacro.simulation.plant`, ...). The cache is therefore keyed here on the sources of every
 module of the package that uses ``njit``: editing any of them recompiles them all, never leaves a
 stale kernel behind.
 """

@@ -10,6 +10,7 @@ the closed loop's kernel calls them with its own. The reach and singularity mess
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +45,8 @@ class ConstraintController:
         B22, B22_inv, B12_B22inv, Bbar, B21: the constant blocks of (6).
         simple: B12 = B21 = 0 (the paper robot, B = [I; 0]).
         partition: those blocks as :func:`micromacro.control.law.constraint_law` takes them.
+        law_model: the law's constants (:class:`micromacro.control.law.LawModel`: gains, G, axes,
+            partition, torque limits, reach thresholds), as the compiled law reads them.
         G: the gravity-compensation term of (17) [N m], shape (p,), read-only.
         gains: kp, kv of (14); reference: the rigid reference; macro_law: the macro torques U.
         macro_tip_frame, macro_tip_frame_id: the first constraint joint along the chain (the
@@ -120,12 +123,12 @@ class ConstraintController:
         self.B21 = b21
         self.simple = not np.any(b12) and not np.any(b21)  # the paper robot: B = [I; 0]
         self.partition = law.Partition(
-            np.array(self.r1, dtype=np.int64),
-            np.array(self.r2, dtype=np.int64),
-            np.ascontiguousarray(self.B12_B22inv, dtype=np.float64),
-            np.ascontiguousarray(self.Bbar, dtype=np.float64),
-            np.ascontiguousarray(b21, dtype=np.float64),
-            np.ascontiguousarray(self.B22_inv, dtype=np.float64),
+            _read_only(np.array(self.r1, dtype=np.int64)),
+            _read_only(np.array(self.r2, dtype=np.int64)),
+            _read_only(np.array(self.B12_B22inv, dtype=np.float64)),
+            _read_only(np.array(self.Bbar, dtype=np.float64)),
+            _read_only(np.array(b21, dtype=np.float64)),
+            _read_only(np.array(self.B22_inv, dtype=np.float64)),
             bool(self.simple),
         )
         self.ax = list(config.axes)
@@ -139,6 +142,17 @@ class ConstraintController:
         self.G.setflags(write=False)  # a closed loop copies it when built: change it with with_G()
         self.gains = config.error_gains
         self.ki = 0.0 if config.integral_gain is None else float(config.integral_gain)  # (14i) [1/s^3]
+        if config.torque_limits is not None and len(config.torque_limits) != m:
+            raise ControlError(
+                f"torque_limits has {len(config.torque_limits)} values for {m} actuators "
+                f"({', '.join(nominal.actuator_names)}): one per actuator [N m]",
+                setting="torque_limits",
+                value=config.torque_limits,
+            )
+        limits = np.full(m, np.inf) if config.torque_limits is None else np.array(config.torque_limits, float)
+        limits.setflags(write=False)
+        self.torque_limits = limits  # [N m] (m,), +inf: unlimited
+        self.law_model = self._law_model(math.inf, 0.0)  # the reach thresholds: once measured (below)
         micro = list(self.c_idx)
         macro = [i for i in range(nominal.n_rigid) if i not in micro]
         try:
@@ -170,16 +184,8 @@ class ConstraintController:
         self.micro_reach = self._micro_reach()
         self.reach_limit = config.reach_ratio * self.micro_reach
         self._u, self._c = _index(self.u_idx), _index(self.c_idx)  # tau[_u] = U, tau[_c] = C
-        if config.torque_limits is not None and len(config.torque_limits) != m:
-            raise ControlError(
-                f"torque_limits has {len(config.torque_limits)} values for {m} actuators "
-                f"({', '.join(nominal.actuator_names)}): one per actuator [N m]",
-                setting="torque_limits",
-                value=config.torque_limits,
-            )
-        limits = np.full(m, np.inf) if config.torque_limits is None else np.array(config.torque_limits, float)
-        limits.setflags(write=False)
-        self.torque_limits = limits  # [N m] (m,), +inf: unlimited
+        # the reach thresholds, measured on the law itself (the mobility at the start), complete its model
+        self.law_model = self._law_model(float(self.reach_limit), float(self.mobility_min))
 
     def __repr__(self) -> str:
         """A few lines: the robot, the path, the partition, the gains and G (not the reference)."""
@@ -199,6 +205,24 @@ class ConstraintController:
         """The same controller (same reference) with another gravity-compensation term G [N m] (17)."""
         cfg = dataclasses.replace(self.config, G=tuple(float(g) for g in G))
         return ConstraintController(self.nominal, self.path, cfg, reference=self.reference)
+
+    def _law_model(self, reach_limit: float, mobility_min: float) -> law.LawModel:
+        """The law's constants (:class:`micromacro.control.law.LawModel`) with the reach
+        thresholds ``reach_limit`` [m] and ``mobility_min`` [m/s^2 per N m]."""
+        return law.LawModel(
+            float(self.gains.kp),
+            float(self.gains.kv),
+            self.ki,
+            _read_only(self._g.copy()),
+            _read_only(self._ax.copy()),
+            self.partition,
+            self.torque_limits,
+            _read_only(np.array(self.u_idx, dtype=np.int64)),
+            _read_only(np.array(self.c_idx, dtype=np.int64)),
+            reach_limit,
+            mobility_min,
+            self.config.adaptive_parameters is not None,
+        )
 
     def _check_micro_rank(self, q: Array, rtol: float = 1e-6) -> None:
         """Raise :class:`SingularPartition` when the constraint joints cannot move the
@@ -260,6 +284,7 @@ class ConstraintController:
         p = self.p
         m_prime, c = np.empty((p, p)), np.empty(p)
         ok = law.constraint_law(
+            self.law_model,
             np.ascontiguousarray(m, dtype=np.float64),
             np.ascontiguousarray(h, dtype=np.float64),
             np.ascontiguousarray(jac[self.ax], dtype=np.float64),  # A
@@ -268,12 +293,7 @@ class ConstraintController:
             np.ascontiguousarray(u, dtype=np.float64),
             _vector(delta, p, "delta"),
             _vector(ddelta, p, "ddelta"),
-            float(self.gains.kp),
-            float(self.gains.kv),
-            self.ki,
             np.zeros(p) if z is None else _vector(z, p, "z"),
-            self._g,
-            self.partition,
             law.law_work(m.shape[0], p),
             m_prime,
             c,
@@ -384,6 +404,11 @@ def _vector(x: object, p: int, what: str) -> Array:
     a = np.ascontiguousarray(x, dtype=np.float64)
     if a.shape != (p,):
         raise ControlError(f"{what} must have shape ({p},) (one value per constrained axis), got {a.shape}")
+    return a
+
+
+def _read_only(a: NDArray[np.generic]) -> NDArray[np.generic]:
+    a.setflags(write=False)
     return a
 
 

@@ -20,11 +20,16 @@ Edot = p_d''. With an exact model delta'' + kv delta' + kp delta = 0 (14). With 
 delta'' + kv delta' + kp delta + ki z = 0, z' = delta (14i, docs/method.md "Integral action"); with
 ki = 0 the term is not evaluated and (14) is computed exactly as before.
 
+The law's constants are one frozen :class:`LawModel` (the gains, G, the constrained axes, the
+partition, the torque limits and the reach thresholds), built by the controller that owns them
+(:class:`micromacro.control.controller.ConstraintController`); :class:`LawWork` is its workspace.
 :meth:`micromacro.control.controller.ConstraintController.torques` (numpy arrays from Python) and
-the closed loop's kernel (:func:`micromacro.simulation.kernels.closed_loop`, views of its packed
-constants and workspace) both call :func:`constraint_law`; the reach test of the micro arm is
-:func:`reach_status` for both. Shapes: n coordinates, m actuators, p constrained axes, k = n - p.
-The numpy transcription of the same equations lives in the tests only (``tests/oracle.py``).
+the closed loop's kernel (:func:`micromacro.simulation.kernels.closed_loop`) both call
+:func:`constraint_law` with it, and the kernel's Jacobian :func:`constraint_law_derivative`; the
+reach test of the micro arm is :func:`reach_status` for both. A new term of the law is a field
+of :class:`LawModel` and the lines of the law and its derivative that use it. Shapes: n
+coordinates, m actuators, p constrained axes, k = n - p. The numpy transcription of the same
+equations lives in the tests only (``tests/oracle.py``).
 """
 
 from __future__ import annotations
@@ -85,6 +90,39 @@ class LawWork(NamedTuple):
     rhs: Array
     w: Array
     mw_h: Array
+
+
+class LawModel(NamedTuple):
+    """The constraint law's constants (built by
+    :class:`~micromacro.control.controller.ConstraintController`, read-only arrays).
+
+    Attributes:
+        kp: kp of the error dynamics (14) [1/s^2].
+        kv: kv of (14) [1/s].
+        ki: ki of the integral action (14i) [1/s^3]; 0: none.
+        g: the gravity-compensation term G (17) [N m], shape (p,).
+        ax: the constrained world axes, shape (p,).
+        partition: the constant blocks of (4), (6).
+        tau_limit: the actuators' torque limits [N m] (m,): tau clamped to +-them (+inf: none).
+        u_idx: the U actuators (columns of B), shape (m - p,).
+        c_idx: the C actuators, shape (p,).
+        reach_limit: reach_ratio times the micro arm's reach [m] (:func:`reach_status`).
+        mobility_min: singularity_ratio times the mobility at the start [m/s^2 per N m].
+        estimate: the nominal h gets an estimated gravity mismatch added (adaptive compensation).
+    """
+
+    kp: float
+    kv: float
+    ki: float
+    g: Array
+    ax: IntArray
+    partition: Partition
+    tau_limit: Array
+    u_idx: IntArray
+    c_idx: IntArray
+    reach_limit: float
+    mobility_min: float
+    estimate: bool
 
 
 def law_work(n: int, p: int) -> LawWork:
@@ -290,6 +328,7 @@ def saturate(tau: Array, limit: Array) -> None:
 
 @njit
 def constraint_law(
+    model: LawModel,
     m: Array,
     h: Array,
     a: Array,
@@ -298,12 +337,7 @@ def constraint_law(
     u: Array,
     delta: Array,
     ddelta: Array,
-    kp: float,
-    kv: float,
-    ki: float,
     z: Array,
-    g: Array,
-    part: Partition,
     work: LawWork,
     m_prime: Array,
     c: Array,
@@ -311,32 +345,84 @@ def constraint_law(
     """The constraint torques C (13), (17) and M' (12) from the nominal model's terms at (q, q').
 
     (14), (14i) :func:`error_dynamics`, (6), (10) :func:`partition_system`, (12)
-    :func:`effective_terms`, (13), (17) :func:`constraint_torques`. Arguments as there: delta [m],
-    ddelta [m/s] (p,) the measured path error (2), kp [1/s^2], kv [1/s], ki [1/s^3] and z [m s]
-    (p,) the integral action (ki = 0: none), g the G of (17) [N m] (p,); ``work`` is written
-    (Mtilde as assembled in ``work.mtilde``), ``m_prime`` (p, p) and ``c`` (p,) [N m].
+    :func:`effective_terms`, (13), (17) :func:`constraint_torques`, with the gains, G and the
+    partition of ``model``. Arguments as there: delta [m], ddelta [m/s] (p,) the measured path
+    error (2), z [m s] (p,) the integral state (read only when ``model.ki`` is not 0); ``work``
+    is written (Mtilde as assembled in ``work.mtilde``), ``m_prime`` (p, p) and ``c`` (p,) [N m].
 
     Returns:
         False (C and M' not written) when Mtilde is singular.
     """
-    error_dynamics(delta, ddelta, kp, kv, ki, z, work.w)  # (14), (14i)
+    part = model.partition
+    error_dynamics(delta, ddelta, model.kp, model.kv, model.ki, z, work.w)  # (14), (14i)
     partition_system(m, h, a, adq, edot, u, work.w, part, work.mtilde, work.rhs)  # (6), (10)
     work.lu[:, :] = work.mtilde
     if not effective_terms(work.lu, work.rhs, m, h, u, part, m_prime, work.mw_h):  # (12)
         return False
-    constraint_torques(work.mw_h, g, part.b22inv, c)  # (13), (17)
+    constraint_torques(work.mw_h, model.g, part.b22inv, c)  # (13), (17)
     return True
 
 
 @njit
+def applied_torques(model: LawModel, u: Array, c: Array, tau: Array) -> None:
+    """tau = [U; C] (m,) [N m] in actuator order, clamped to the torque limits (:func:`saturate`):
+    the torques the plant receives; ``u`` (m - p,) and ``c`` (p,) are overwritten by their values
+    as applied."""
+    u_idx, c_idx = model.u_idx, model.c_idx
+    for i in range(u_idx.shape[0]):
+        tau[u_idx[i]] = u[i]
+    for r in range(c_idx.shape[0]):
+        tau[c_idx[r]] = c[r]
+    saturate(tau, model.tau_limit)  # the actuators' effort limits: the torques applied
+    for i in range(u_idx.shape[0]):
+        u[i] = tau[u_idx[i]]
+    for r in range(c_idx.shape[0]):
+        c[r] = tau[c_idx[r]]
+
+
+@njit
+def applied_torque_derivative(model: LawModel, tau: Array, du: Array, dc: Array, dtau: Array) -> None:
+    """d tau / d x (m, r) into ``dtau`` of :func:`applied_torques` from dU (m - p, r) and dC (p, r):
+    a torque at its limit (``tau`` as applied) does not move."""
+    u_idx, c_idx, limit = model.u_idx, model.c_idx, model.tau_limit
+    dtau[:, :] = 0.0
+    for i in range(u_idx.shape[0]):
+        if abs(tau[u_idx[i]]) < limit[u_idx[i]]:
+            dtau[u_idx[i]] = du[i]
+    for r in range(c_idx.shape[0]):
+        if abs(tau[c_idx[r]]) < limit[c_idx[r]]:
+            dtau[c_idx[r]] = dc[r]
+
+
+@njit
+def path_derivatives(
+    model: LawModel, acc_dq: Array, acc_dv: Array, pos_dq: Array, vel_dq: Array, dae: Array, dw: Array
+) -> None:
+    """The derivatives along x = [q; q'] (2 n) of the law's path inputs, on the constrained axes:
+    d(A q'' + Adot q') (8) into ``dae`` (p, 2 n) from the end-effector's classical acceleration's
+    (``acc_dq``, ``acc_dv`` (3, n)), and dw of (14) into ``dw`` (p, 2 n) from the measured point's
+    position (``pos_dq`` (3, n): d delta / d q = d delta' / d q') and velocity (``vel_dq``, d delta' / d q)."""
+    ax = model.ax
+    kp, kv = model.kp, model.kv
+    n = acc_dq.shape[1]
+    for r in range(ax.shape[0]):
+        a = ax[r]
+        for c in range(n):
+            dae[r, c] = acc_dq[a, c]
+            dae[r, n + c] = acc_dv[a, c]
+            dw[r, c] = -kv * vel_dq[a, c] - kp * pos_dq[a, c]  # w = -kv delta' - kp delta (14), delta (2)
+            dw[r, n + c] = -kv * pos_dq[a, c]
+
+
+@njit
 def constraint_law_derivative(
+    model: LawModel,
     m: Array,
     mtilde: Array,
     dr: Array,
     dae: Array,
     dw: Array,
     du: Array,
-    part: Partition,
     dc: Array,
 ) -> bool:
     """The derivative of C (13), (17) along r directions of the state, from its inputs' derivatives:
@@ -357,12 +443,13 @@ def constraint_law_derivative(
         dr: d(M q'' + h) (n, r) at the law's q'' held [N m per unit of each direction].
         dae: d(A q'' + Adot q') (p, r) at the law's q'' held [m/s^2 per unit].
         dw: dw (p, r) of (14) [m/s^2 per unit]; du: dU (m - p, r) [N m per unit].
-        part: the partition (4), (6).
+        model: the law's constants (its partition (4), (6)).
         dc: written, dC (p, r) [N m per unit].
 
     Returns:
         False (dc not written) when Mtilde is singular.
     """
+    part = model.partition
     n, p, r, nu = m.shape[0], dae.shape[0], dr.shape[1], du.shape[0]
     k = n - p
     r1, r2, b12 = part.r1, part.r2, part.b12_b22inv

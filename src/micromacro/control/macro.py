@@ -6,12 +6,16 @@ with M_r, h_r the rigid version of the nominal robot (Pinocchio's rigid model of
 gravity as the nominal model has it), theta the measured joint angles, and the PD acting on the
 macro joint errors only (Kp, Kd are zero on the micro joints). The bracket is one RNEA call; its
 reference part q_r'' + Kp q_r + Kd q_r' is a single cubic spline in t (the reference's splines,
-combined once), so that U costs one spline piece and one RNEA per evaluation. The joint-space
+combined once), so that U costs one spline piece and one RNEA per evaluation. The law's constants
+are one frozen :class:`MacroModel` (built by :class:`MacroComputedTorque`); the joint-space
 acceleration is one compiled function, :func:`macro_acceleration`, which
-:class:`MacroComputedTorque` and the closed loop's kernel both call.
+:class:`MacroComputedTorque` and the closed loop's kernel both call, and
+:func:`macro_torque_derivative` its derivative for the closed loop's Jacobian.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -22,22 +26,38 @@ from ..model.robot import FlexibleRobot
 from .config import MacroGains
 from .reference import RigidReference
 
-__all__ = ["MacroComputedTorque", "MacroGains", "feedforward", "macro_acceleration"]
+__all__ = ["MacroComputedTorque", "MacroGains", "MacroModel", "feedforward", "macro_acceleration"]
 
 Array = NDArray[np.float64]
 
 
-@njit
-def feedforward(t: float, knots: Array, pieces: Array, rest: Array, out: Array) -> None:
-    """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2] into ``out`` (nr,): the spline piece of ``t``.
+class MacroModel(NamedTuple):
+    """The macro law's constants as the compiled functions read them (built by
+    :class:`MacroComputedTorque`, read-only). Shapes: nr rigid joints, n_knots the reference's grid.
 
-    Args:
-        t: time [s].
+    Attributes:
         knots: the reference's grid (n_knots,) [s], ascending.
-        pieces: the combined spline, (n_knots - 1, nr, 4): on [knots[i], knots[i + 1]) the
-            coefficients of dt^3, dt^2, dt, 1 (dt = t - knots[i] [s]).
-        rest: its value at rest before and after the grid, (2, nr) (Kp q_r(t0), Kp q_r(t1)).
+        pieces: q_r'' + Kp q_r + Kd q_r' as one spline, (n_knots - 1, nr, 4): on
+            [knots[i], knots[i + 1]) the coefficients of dt^3, dt^2, dt, 1 (dt = t - knots[i] [s]).
+        rest: its value at rest before and after the grid, (2, nr) [rad/s^2] (Kp q_r(t0), Kp q_r(t1)).
+        kp: Kp per rigid joint (nr,) [1/s^2], zero on the micro joints.
+        kd: Kd per rigid joint (nr,) [1/s].
+        macro: the macro joints (indices among the rigid joints), one U actuator each (m - p,).
     """
+
+    knots: Array
+    pieces: Array
+    rest: Array
+    kp: Array
+    kd: Array
+    macro: NDArray[np.int64]
+
+
+@njit
+def feedforward(model: MacroModel, t: float, out: Array) -> None:
+    """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2] into ``out`` (nr,) at time ``t`` [s]: the spline
+    piece of ``t`` (:class:`MacroModel`), its value at rest outside the grid."""
+    knots, pieces, rest = model.knots, model.pieces, model.rest
     n_knots, nr = knots.shape[0], out.shape[0]
     if t <= knots[0] or t >= knots[n_knots - 1]:  # at rest outside the grid
         r = 0 if t <= knots[0] else 1
@@ -58,24 +78,40 @@ def feedforward(t: float, knots: Array, pieces: Array, rest: Array, out: Array) 
 
 
 @njit
-def macro_acceleration(
-    t: float,
-    theta: Array,
-    dtheta: Array,
-    knots: Array,
-    pieces: Array,
-    rest: Array,
-    kp: Array,
-    kd: Array,
-    out: Array,
-) -> None:
+def macro_acceleration(model: MacroModel, t: float, theta: Array, dtheta: Array, out: Array) -> None:
     """q_r'' + Kp (q_r - theta) + Kd (q_r' - theta') [rad/s^2] into ``out`` (nr,): the macro law's
-    joint-space acceleration from the measured angles ``theta`` [rad] and rates ``dtheta``
-    [rad/s] (nr,); ``kp`` [1/s^2], ``kd`` [1/s] (nr,), zero on the micro joints; the spline as in
-    :func:`feedforward`."""
-    feedforward(t, knots, pieces, rest, out)
+    joint-space acceleration at time ``t`` [s] from the measured angles ``theta`` [rad] and rates
+    ``dtheta`` [rad/s] (nr,); the spline as in :func:`feedforward`."""
+    feedforward(model, t, out)
+    kp, kd = model.kp, model.kd
     for i in range(out.shape[0]):
         out[i] -= kp[i] * theta[i] + kd[i] * dtheta[i]
+
+
+@njit
+def macro_torques(model: MacroModel, tau_rigid: Array, u: Array) -> None:
+    """U = S_U rnea_rigid(theta, theta', acc) [N m] into ``u`` (m - p,): the macro joints' entries
+    of the rigid model's RNEA ``tau_rigid`` (nr,) at the acceleration of :func:`macro_acceleration`."""
+    macro = model.macro
+    for i in range(u.shape[0]):
+        u[i] = tau_rigid[macro[i]]
+
+
+@njit
+def macro_torque_derivative(model: MacroModel, dtau_dq: Array, dtau_dv: Array, m_rigid: Array, du: Array) -> None:
+    """dU/dx (m - p, 2 n) into ``du`` of U = S_U rnea_rigid(theta, theta', acc(theta, theta')),
+    theta the first nr coordinates of x = [q; q']: the rigid model's RNEA derivatives ``dtau_dq``,
+    ``dtau_dv`` (nr, nr) at acc held, and its mass matrix ``m_rigid`` (upper triangle, d rnea / d acc)
+    times d acc / d theta = -Kp, d acc / d theta' = -Kd. ``du`` zero elsewhere."""
+    n = du.shape[1] // 2
+    kp, kd, macro = model.kp, model.kd, model.macro
+    du[:, :] = 0.0
+    for k in range(min(kp.shape[0], n)):
+        for i in range(du.shape[0]):
+            j = macro[i]
+            mjk = m_rigid[j, k] if j <= k else m_rigid[k, j]  # M's upper triangle
+            du[i, k] = dtau_dq[j, k] - kp[k] * mjk
+            du[i, n + k] = dtau_dv[j, k] - kd[k] * mjk
 
 
 class MacroComputedTorque:
@@ -86,6 +122,8 @@ class MacroComputedTorque:
         reference: the rigid reference q_r(t).
         macro: the macro joints (indices among the rigid joints), one U actuator each.
         gains: the PD gains.
+        model: the law's constants for the compiled functions (:class:`MacroModel`; ``None`` when
+            the reference has no cubic spline).
     """
 
     def __init__(self, rigid: FlexibleRobot, reference: RigidReference, macro: list[int], gains: MacroGains) -> None:
@@ -98,8 +136,8 @@ class MacroComputedTorque:
         self._kd = np.zeros(n)
         self._kp[self.macro] = gains.kp
         self._kd[self.macro] = gains.kd
-        self._model = rigid.model
-        self._data = rigid.model.createData()
+        self._rigid_model = rigid.model
+        self._rigid_data = rigid.model.createData()
         m = self.macro
         consecutive = bool(m) and m == list(range(m[0], m[0] + len(m)))
         self._macro = slice(m[0], m[0] + len(m)) if consecutive else np.array(m, dtype=np.intp)
@@ -109,6 +147,16 @@ class MacroComputedTorque:
             self._rest[0], self._rest[1] = self._at_rest(self._knots[0] - 1.0), self._at_rest(self._knots[-1] + 1.0)
         self._views = {k: _read_only(a) for k, a in (("kp", self._kp), ("kd", self._kd), ("knots", self._knots))}
         self._views["rest"] = _read_only(self._rest)
+        self.model: MacroModel | None = None  # the compiled law's constants (None: no spline)
+        if self._pieces is not None:
+            self.model = MacroModel(
+                self._views["knots"],
+                _read_only(self._pieces),
+                self._views["rest"],
+                self._views["kp"],
+                self._views["kd"],
+                _read_only(np.array(self.macro, dtype=np.int64)),
+            )
 
     # ------------------------------------------------------------------ read-only views
     @property
@@ -158,10 +206,10 @@ class MacroComputedTorque:
 
     def feedforward(self, t: float) -> Array:
         """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2], shape (nr,)."""
-        if self._pieces is None:
+        if self.model is None:
             return self._at_rest(t)
         out = np.empty(self._kp.shape[0])
-        feedforward(float(t), self._knots, self._pieces, self._rest, out)
+        feedforward(self.model, float(t), out)
         return out
 
     def acceleration(self, t: float, theta: Array, dtheta: Array) -> Array:
@@ -169,17 +217,17 @@ class MacroComputedTorque:
         joint angles [rad] and rates [rad/s]."""
         theta = np.ascontiguousarray(theta, dtype=np.float64)
         dtheta = np.ascontiguousarray(dtheta, dtype=np.float64)
-        if self._pieces is None:
+        if self.model is None:
             return self._at_rest(t) - self._kp * theta - self._kd * dtheta
         out = np.empty(self._kp.shape[0])
-        macro_acceleration(float(t), theta, dtheta, self._knots, self._pieces, self._rest, self._kp, self._kd, out)
+        macro_acceleration(self.model, float(t), theta, dtheta, out)
         return out
 
     def __call__(self, t: float, theta: Array, dtheta: Array) -> Array:
         """U [N m], shape (len(macro),), from the measured joint angles [rad] and rates [rad/s]."""
         theta = np.ascontiguousarray(theta, dtype=np.float64)
         dtheta = np.ascontiguousarray(dtheta, dtype=np.float64)
-        tau = pin.rnea(self._model, self._data, theta, dtheta, self.acceleration(t, theta, dtheta))
+        tau = pin.rnea(self._rigid_model, self._rigid_data, theta, dtheta, self.acceleration(t, theta, dtheta))
         return tau[self._macro]
 
 

@@ -4,9 +4,9 @@ A path gives the desired end-effector position p_d(t) [m], velocity p_d'(t) [m/s
 acceleration p_d''(t) [m/s^2] in the world frame, each shape (3,). ``Edot = p_d''`` in eq. (8).
 
 The arc's and the line's kinematics are one compiled function, :func:`path_rows`, which their
-methods call and which the closed loop's kernel calls with the parameters :func:`compiled_path`
-packs; any other path (a subclass, a wrapper, a user's own class) is evaluated through its
-methods (kind :data:`PATH_PYTHON`).
+methods call and which the closed loop's kernel calls with the path's :class:`PathModel`
+(:func:`compiled_path`); any other path (a subclass, a wrapper, a user's own class) is evaluated
+through its methods (kind :data:`PATH_PYTHON`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +27,18 @@ Array = NDArray[np.float64]
 # kinds of path for the compiled loop: evaluated in Python and passed in, or the library's own arc
 # and line, evaluated by path_rows
 PATH_PYTHON, PATH_ARC, PATH_LINE = range(3)
+
+
+class PathModel(NamedTuple):
+    """A path as :func:`path_rows` reads it (built by :func:`compiled_path`).
+
+    Attributes:
+        kind: :data:`PATH_ARC`, :data:`PATH_LINE`, or :data:`PATH_PYTHON` (evaluated in Python).
+        params: the kind's parameters (see :func:`path_rows`), float64, read-only.
+    """
+
+    kind: int
+    params: Array
 
 
 @runtime_checkable
@@ -63,16 +75,18 @@ def sample(path: Path, times: Array) -> Array:
 
 
 @njit
-def path_rows(t: float, kind: int, c: Array, out: Array) -> None:
+def path_rows(model: PathModel, t: float, out: Array) -> None:
     """Rows p_d [m], p_d' [m/s], p_d'' [m/s^2] at ``t`` [s] into ``out`` (3, 3), world frame.
 
     Timing (both kinds): s(t) = (1 - cos w t) / 2 on [0, pi / w], at rest (s = 0 or 1) outside.
 
     Args:
-        kind: :data:`PATH_ARC`: the arc of eq. (20), p_d = centre + r (cos phi, sin phi, 0) with
-            phi = phi0 + theta_f s, ``c`` = (w [rad/s], r [m], theta_f [rad], phi0 [rad], centre (3,) [m]);
-            :data:`PATH_LINE`: p_d = start + s (end - start), ``c`` = (w [rad/s], start (3,) [m], end (3,) [m]).
+        model: ``kind`` :data:`PATH_ARC`: the arc of eq. (20), p_d = centre + r (cos phi, sin phi, 0)
+            with phi = phi0 + theta_f s, ``params`` = (w [rad/s], r [m], theta_f [rad], phi0 [rad],
+            centre (3,) [m]); :data:`PATH_LINE`: p_d = start + s (end - start), ``params`` =
+            (w [rad/s], start (3,) [m], end (3,) [m]).
     """
+    kind, c = model.kind, model.params
     w = c[0]
     if t <= 0.0:  # s(t) = (1 - cos w t) / 2 on [0, pi / w], at rest outside
         s, ds, dds = 0.0, 0.0, 0.0
@@ -97,18 +111,27 @@ def path_rows(t: float, kind: int, c: Array, out: Array) -> None:
             out[2, i] = dds * d
 
 
-def compiled_path(path: Path) -> tuple[int, Array]:
-    """(kind, parameters) of a path :func:`path_rows` evaluates (the library's own paths, exactly
-    their types: a subclass may override a method), else (:data:`PATH_PYTHON`, [0.0])."""
+def compiled_path(path: Path) -> PathModel:
+    """The :class:`PathModel` of a path :func:`path_rows` evaluates (the library's own paths,
+    exactly their types: a subclass may override a method), else kind :data:`PATH_PYTHON` with
+    the parameters [0.0]."""
     if type(path) is ArcPath or type(path) is LinePath:
-        return path.kind, path.parameters.copy()
-    return PATH_PYTHON, np.zeros(1)
+        return path.model
+    return _PYTHON
 
 
 def _check_w(w: float) -> float:
     if not (math.isfinite(w) and w > 0):
         raise PathError(f"path frequency w must be > 0 [rad/s], got {w}")
     return float(w)
+
+
+def _read_only(a: Array) -> Array:
+    a.setflags(write=False)
+    return a
+
+
+_PYTHON = PathModel(PATH_PYTHON, _read_only(np.zeros(1)))
 
 
 class _Compiled:
@@ -121,10 +144,15 @@ class _Compiled:
         """The parameters :func:`path_rows` reads (see there), float64."""
         raise NotImplementedError
 
+    @cached_property
+    def model(self) -> PathModel:
+        """The path as :func:`path_rows` reads it (its parameters copied, read-only)."""
+        return PathModel(self.kind, _read_only(self.parameters.copy()))
+
     def kinematics(self, t: float) -> Array:
         """Rows p_d [m], p_d' [m/s], p_d'' [m/s^2] at ``t`` [s], shape (3, 3)."""
         out = np.empty((3, 3))
-        path_rows(float(t), self.kind, self.parameters, out)
+        path_rows(self.model, float(t), out)
         return out
 
     def position(self, t: float) -> Array:

@@ -21,20 +21,22 @@ nominal model's shapes), so that, with the rigid joints copied,
 
     q_nom = T q_plant,  q_nom' = T q_plant',  T = diag(I, pinv(S_nom) S_plant per link)     (M1)
 
-a constant matrix. The loop folds T into the nominal model's projection
-(:func:`micromacro.simulation.loop.loop_constants`).
+a constant matrix. The closed loop folds T into the nominal model's projection: the
+:class:`NominalModel` of :func:`nominal_model` lifts the plant's state to the nominal segment
+joints with P_nom T and applies the nominal K and D as [K T, D T].
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import ParameterError
+from .projection import Csc, csc
 
 if TYPE_CHECKING:
     from .expand import ExpandedLink
@@ -194,3 +196,35 @@ def coordinate_map(plant: FlexibleRobot, nominal: FlexibleRobot) -> Array:
         rows, cols = nominal.elastic_slices[name], plant.elastic_slices[name]
         t[rows, cols] = np.linalg.pinv(s_nom) @ s_plant  # (M1)
     return t
+
+
+class NominalModel(NamedTuple):
+    """The controller's model's constants of eq. (1) on the plant's coordinates (M1), as the
+    compiled closed loop reads them (built by :func:`nominal_model`, read-only). Shapes: n the
+    plant's coordinates, nn the nominal model's, nv its segment joints.
+
+    Attributes:
+        lift: P_nom T (nv, n) by columns: the nominal segment joints per plant coordinate (the
+            nominal model's passes run at P_nom T q, P_nom T q').
+        projection: P_nom (nv, nn) by columns: M = P_nom^T M_full P_nom (1).
+        kd: [K T, D T] (nn, 2 n): K q_nom + D q_nom' from the plant's [q; q'] (1, M1).
+    """
+
+    lift: Csc
+    projection: Csc
+    kd: Array
+
+
+def nominal_model(nominal: FlexibleRobot, t_map: Array, projection: Array | None = None) -> NominalModel:
+    """The :class:`NominalModel` of the controller's model ``nominal`` under the map T (M1)
+    ``t_map`` (nn, n) of :func:`coordinate_map`, with its P (default: the robot's own, in
+    Pinocchio's joint order; an engine with another joint order gives its own, shape (nv, nn))."""
+    pn = nominal.projection if projection is None else projection
+    t_map = np.asarray(t_map, dtype=np.float64)
+    identity = t_map.shape == (nominal.nq, nominal.nq) and np.array_equal(t_map, np.eye(nominal.nq))
+    lift = pn if identity else pn @ t_map  # (M1): the nominal segment joints per plant coordinate
+    k, d = nominal.stiffness_matrix, nominal.damping_matrix
+    kd = np.hstack([k, d]) if identity else np.hstack([k @ t_map, d @ t_map])
+    kd = np.ascontiguousarray(kd, dtype=np.float64)
+    kd.setflags(write=False)
+    return NominalModel(csc(lift), csc(pn), kd)

@@ -1,11 +1,11 @@
-"""The closed loop and its integration: the constants' table (``constants``), the rigid-body
-engine (``engine``), the compiled kernels, the right-hand side (``loop``), the rest state
-(``equilibrium``) and ``simulate`` (``integrate``)."""
+"""The closed loop and its integration: the plant's compiled model (``plant``), the rigid-body
+engine (``engine``), the compiled kernels composing the parts' models (``kernels``), the
+right-hand side (``loop``), the rest state (``equilibrium``) and ``simulate`` (``integrate``)."""
 
 from .engine import Engine, PinocchioEngine
 from .equilibrium import closed_loop_equilibrium
 from .integrate import closed_loop_poles, initial_state, simulate
-from .loop import ClosedLoop, is_diverged, loop_constants
+from .loop import ClosedLoop, is_diverged
 
 __all__ = [
     "ClosedLoop",
@@ -15,6 +15,5 @@ __all__ = [
     "closed_loop_poles",
     "initial_state",
     "is_diverged",
-    "loop_constants",
     "simulate",
 ]

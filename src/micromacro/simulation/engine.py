@@ -1,7 +1,7 @@
 """The rigid-body passes of one closed-loop evaluation behind one small interface.
 
 An engine computes, from the segment-joint states that :func:`micromacro.simulation.kernels.prepare`
-wrote, the arrays :func:`micromacro.simulation.kernels.closed_loop` needs (:data:`PASSES`, in that
+wrote into the loop's data, the arrays :func:`micromacro.simulation.kernels.closed_loop` needs (:data:`PASSES`, in that
 order): the nominal model's M, h, end-effector Jacobian, Jdot q' and macro-tip position, the plant's
 M and h, the measured end-effector position and velocity, and the rigid macro model's RNEA.
 :class:`PinocchioEngine` is the library's; another engine (MuJoCo, in ``benchmarks/mujoco_peer.py``)
@@ -59,6 +59,11 @@ class Engine(Protocol):
     Attributes:
         projections: (P of the plant, P of the nominal model): q_full = P q in the engine's
             joint order, shapes (nv_plant, n) and (nv_nom, n).
+
+    An engine may also declare ``fixed_types = True``: the arrays of :meth:`evaluate` have the
+    same types (float64, dimensions, memory layout) at every evaluation, so that the loop binds
+    its kernel to them once (:func:`micromacro.simulation.kernels.compiled`) instead of numba
+    typing them at each call (~1 us). Without it (the default) the loop dispatches.
     """
 
     projections: tuple[Array, Array]
@@ -83,6 +88,8 @@ class PinocchioEngine:
     user's queries): the nominal model's :func:`micromacro.model.passes.dynamics_and_frame` (with
     its macro tip's position), the plant's CRBA and RNEA, the measured frame's placement and velocity (the plant's
     end-effector, or the nominal one's with ``nominal-kinematics``), the rigid model's RNEA."""
+
+    fixed_types = True  # the passes are Pinocchio's Data arrays (and a frame's vectors): the same types always
 
     def __init__(self, plant: FlexibleRobot, controller: ConstraintController) -> None:
         nom = controller.nominal

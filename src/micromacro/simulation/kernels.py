@@ -7,172 +7,291 @@ algebra is some fifty small array operations; in numpy each costs a fixed ~0.5 u
 overhead, together about twice Pinocchio's own time. Here it is two compiled calls: :func:`prepare`
 before the passes and :func:`closed_loop` after.
 
-The equations are not written here: the projections of eq. (1) are
-:mod:`micromacro.model.projection`'s, the macro law's acceleration :mod:`micromacro.control.macro`'s,
-the path :mod:`micromacro.control.paths`'s, the constraint law (eqs. 2, 6-17) and the reach test
-:mod:`micromacro.control.law`'s, the same functions the Python API calls. What is here: unpacking the
-constants (laid out by :mod:`micromacro.simulation.constants`), the plant's eq. (1) and the status
-codes. Shapes: n coordinates, nv segment joints of a model, m actuators, p constrained axes,
-k = n - p, nr rigid joints.
+The closed loop is the composition of compiled models, in the Model/Data style of Pinocchio and
+Crocoddyl, each built by the module that owns its quantities (:class:`LoopModel`):
+
+    plant    PlantModel    micromacro.simulation.plant      eq. (1): P by columns, [K D], B
+    nominal  NominalModel  micromacro.model.measurement     the controller's model on the plant's
+                                                            coordinates: P_nom T, P_nom, [K T, D T]
+    macro    MacroModel    micromacro.control.macro         the reference's spline, Kp, Kd, the macro joints
+    path     PathModel     micromacro.control.paths         the path's kind and parameters
+    law      LawModel      micromacro.control.law           gains, G, axes, partition, torque limits, reach
+
+and the buffers of one evaluation are the named arrays of one :class:`LoopData`. The equations are
+those modules' compiled functions, the same the Python API calls: eq. (1) for the plant
+(:func:`micromacro.simulation.plant.accelerations`, its derivative
+:func:`~micromacro.simulation.plant.derivatives`) and for the nominal model
+(:func:`micromacro.model.projection.modal_terms`), the macro law's acceleration, the path, the
+constraint law (eqs. 2, 6-17) and the reach test; the closed loop's Jacobian is the chain rule of
+their derivatives (:func:`structured_jacobian`). What is here: that composition, the loop's
+bookkeeping (the state of the last evaluation) and the status codes.
+
+A kernel takes the model and data as one :class:`Loop` (a numba structref: numba types a call's
+NamedTuple arguments by walking their fields, ~0.3 us per array, and the models and data hold
+some sixty; a structref is one pointer), and :func:`compiled` gives a kernel's compiled overload
+for given argument types, called without numba's type dispatch. Shapes: n coordinates of the
+plant, nn of the nominal model, nv segment joints of a model, m actuators, p constrained axes,
+nr rigid joints.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
+import numba
 import numpy as np
+from numba.core import cgutils, types
+from numba.experimental import structref
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array
 from numpy.typing import NDArray
 
 from ..control import law
-from ..control.macro import macro_acceleration
-from ..control.paths import PATH_PYTHON, path_rows
+from ..control.law import LawModel, LawWork
+from ..control.macro import MacroModel, macro_acceleration, macro_torque_derivative, macro_torques
+from ..control.paths import PATH_PYTHON, PathModel, path_rows
 from ..jit import njit
-from ..model.projection import lift, project, project_rows, project_vector
-from .constants import SLOT as S
-from .constants import borrowed_view, floats1, floats2, floats3, ints1
+from ..model import projection
+from ..model.measurement import NominalModel
+from ..model.projection import Csc
+from . import plant
+from .plant import PlantModel
 
 Array = NDArray[np.float64]
 
 # status codes of prepare() and closed_loop(): errors, then (from REACH on) the reach tests of
 # micromacro.control.law.reach_status, which leave a complete, finite right-hand side behind
 OK = law.OK
-DIVERGED = 1  # non-finite state or a rate beyond the divergence limit
-BAD_SHAPE = 2  # x is not of length 2 n
+DIVERGED = plant.DIVERGED  # non-finite state or a rate beyond the divergence limit
+BAD_SHAPE = plant.BAD_SHAPE  # x is not of length 2 n
 MTILDE_SINGULAR = 3  # eq. (10)'s Mtilde has a zero pivot
-PLANT_NOT_PD = 4  # the plant's mass matrix is not positive definite
-NON_FINITE = 5  # a non-finite right-hand side from a finite state (a non-finite G, t or path)
+PLANT_NOT_PD = plant.NOT_PD  # the plant's mass matrix is not positive definite
+NON_FINITE = plant.NON_FINITE  # a non-finite right-hand side from a finite state (a non-finite G, t or path)
 REACH = law.OUT_OF_REACH
 OUT_OF_REACH = law.OUT_OF_REACH  # the path point is beyond reach_ratio of the micro arm's reach
 NEAR_SINGULAR = law.NEAR_SINGULAR  # 1 / sigma_max(M') below the singularity threshold (exact, p <= 2)
 CHECK_MOBILITY = law.CHECK_MOBILITY  # p > 2 and the Frobenius bound is inconclusive: decide in Python
 
 
-# ----------------------------------------------------------------------------- linear algebra
-@njit
-def cholesky_solve(a: Array, b: Array) -> bool:
-    """Solve a x = b in place for symmetric positive definite a (n, n; overwritten by its
-    Cholesky factor L in the lower triangle) and b (n,). False when a is not positive definite."""
-    n = a.shape[0]
-    for j in range(n):
-        s = a[j, j]
-        for kk in range(j):
-            s -= a[j, kk] * a[j, kk]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        a[j, j] = d
-        for i in range(j + 1, n):
-            s = a[i, j]
-            for kk in range(j):
-                s -= a[i, kk] * a[j, kk]
-            a[i, j] = s / d
-    return cholesky_factored_solve(a, b)
+# ----------------------------------------------------------------------------- model and data
+class LoopModel(NamedTuple):
+    """The closed loop's models, each its module's (built by :class:`micromacro.simulation.ClosedLoop`).
 
-
-@njit
-def cholesky_factored_solve(l: Array, b: Array) -> bool:
-    """Solve a x = b in place (b (n,)) from the Cholesky factor L of a in the lower triangle of
-    ``l`` (as :func:`cholesky_solve` leaves it). False when a pivot is not positive."""
-    n = l.shape[0]
-    for i in range(n):  # L y = b
-        if not l[i, i] > 0.0:
-            return False
-        s = b[i]
-        for kk in range(i):
-            s -= l[i, kk] * b[kk]
-        b[i] = s / l[i, i]
-    for i in range(n - 1, -1, -1):  # L^T x = y
-        s = b[i]
-        for kk in range(i + 1, n):
-            s -= l[kk, i] * b[kk]
-        b[i] = s / l[i, i]
-    return True
-
-
-# ----------------------------------------------------------------------------- the plant's eq. (1)
-@njit
-def plant_accelerations(x: Array, mp: Array, hp: Array, tau: Array, b: Array, out: Array) -> int:
-    """Eq. (1) solved for q'': M q'' = B tau - h, into out = [q'; q''] (2 n,); returns OK,
-    PLANT_NOT_PD or NON_FINITE. The one solve of the closed loop (:func:`closed_loop`) and of the
-    plant alone under held torques (:func:`plant_rhs`).
-
-    Args:
-        x: state [q; q'] (2 n,) [rad, m; rad/s, m/s].
-        mp: the plant's modal M (n, n), overwritten by its Cholesky factor; hp: its h (n,) [N m, N].
-        tau: the actuator torques (m,) [N m]; b: the actuation matrix B (n, m).
+    Attributes:
+        plant: eq. (1) of the plant (:func:`micromacro.simulation.plant.plant_model`).
+        nominal: the controller's model on the plant's coordinates (:func:`micromacro.model.measurement.nominal_model`).
+        macro: the macro law (:attr:`micromacro.control.macro.MacroComputedTorque.model`).
+        path: the path (:func:`micromacro.control.paths.compiled_path`).
+        law: the constraint law (:attr:`micromacro.control.controller.ConstraintController.law_model`).
+        sensor: each plant coordinate's direction in the measured model's segment joints, by
+            columns (the plant's P, or the nominal model's P_nom T with nominal kinematics): what
+            the measured point's derivatives are carried along.
     """
-    n, m = mp.shape[0], tau.shape[0]
-    for i in range(n):
-        s = -hp[i]
-        for j in range(m):
-            s += b[i, j] * tau[j]
-        out[n + i] = s
-        out[i] = x[n + i]
-    if not cholesky_solve(mp, out[n:]):
-        return PLANT_NOT_PD
-    for i in range(2 * n):
-        if not math.isfinite(out[i]):
-            return NON_FINITE
-    return OK
+
+    plant: PlantModel
+    nominal: NominalModel
+    macro: MacroModel
+    path: PathModel
+    law: LawModel
+    sensor: Csc
+
+
+class LoopData(NamedTuple):
+    """The buffers of one closed-loop evaluation (built by :func:`loop_data`; one per loop and
+    thread). :func:`prepare` writes the first group (the engine's inputs), :func:`closed_loop` the
+    diagnostics and its workspace.
+
+    Attributes:
+        q_plant, v_plant: P q [rad], P q' [rad/s], the plant's segment joints (nv_plant,).
+        q_nom, v_nom: P_nom T q, P_nom T q' (nv_nom,), the nominal model's (M1).
+        theta, dtheta: the rigid joints' angles [rad] and rates [rad/s] (nr,).
+        acc: the macro law's acceleration q_r'' + Kp (q_r - theta) + Kd (q_r' - theta') (nr,) [rad/s^2].
+        path_rows: p_d, p_d', p_d'' at t (3, 3) [m, m/s, m/s^2] (written by Python for a path of
+            kind PATH_PYTHON).
+        z: the integral state (p,) [m s] of (14i), written by Python before :func:`closed_loop`.
+        h_hat: the estimated gravity mismatch Y(q) (theta_hat - theta_nom) (nn,) [N m, N] (adaptive),
+            written by Python.
+        x_eval: [q; q'; t] of the last :func:`prepare` (2 n + 1,) (t NaN after the plant's passes alone).
+        u: the macro torques U as applied (m - p,) [N m].
+        c: the constraint torques C (13) as applied (p,) [N m].
+        m_prime: M' (12) (p, p).
+        delta, ddelta: the measured path error (2) [m] and its rate [m/s] (p,).
+        f_eval: x' = [q'; q''] of the last complete :func:`closed_loop` (2 n,).
+        m_nom, h_nom: the nominal model's M and h (1) (nn, nn), (nn,); tmp_nom (nn, nv_nom) workspace.
+        m_plant, h_plant: the plant's M (then its Cholesky factor) and h (n, n), (n,); tmp_plant (n, nv_plant).
+        law: the constraint law's workspace (Mtilde (10) as assembled, its LU factors, the
+            right-hand sides, w, M' w + h').
+        a_rows, adq, edot: A = dg/dq (p, nn), Adot q' (p,), Edot = p_d'' (p,) [m/s^2] (8).
+        tau: tau = [U; C] in actuator order, as applied (m,) [N m].
+        a_plant, a_nom: the accelerations the Jacobian's RNEA derivatives are taken at (nv_plant,),
+            (nv_nom,) [rad/s^2] (:func:`jacobian_inputs`).
+    """
+
+    q_plant: Array
+    v_plant: Array
+    q_nom: Array
+    v_nom: Array
+    theta: Array
+    dtheta: Array
+    acc: Array
+    path_rows: Array
+    z: Array
+    h_hat: Array
+    x_eval: Array
+    u: Array
+    c: Array
+    m_prime: Array
+    delta: Array
+    ddelta: Array
+    f_eval: Array
+    m_nom: Array
+    h_nom: Array
+    tmp_nom: Array
+    m_plant: Array
+    h_plant: Array
+    tmp_plant: Array
+    law: LawWork
+    a_rows: Array
+    adq: Array
+    edot: Array
+    tau: Array
+    a_plant: Array
+    a_nom: Array
+
+
+def loop_data(model: LoopModel, nv_plant: int, nv_nom: int) -> LoopData:
+    """Fresh (zero) buffers of :class:`LoopData` for ``model``, whose plant and nominal model have
+    ``nv_plant`` and ``nv_nom`` segment joints (the engine's models')."""
+    n = model.plant.n
+    m = model.plant.b.shape[1]
+    nn = model.nominal.kd.shape[0]
+    p = model.law.ax.shape[0]
+    nr = model.macro.kp.shape[0]
+    z = np.zeros
+    return LoopData(
+        q_plant=z(nv_plant),
+        v_plant=z(nv_plant),
+        q_nom=z(nv_nom),
+        v_nom=z(nv_nom),
+        theta=z(nr),
+        dtheta=z(nr),
+        acc=z(nr),
+        path_rows=z((3, 3)),
+        z=z(p),
+        h_hat=z(nn),
+        x_eval=z(2 * n + 1),
+        u=z(m - p),
+        c=z(p),
+        m_prime=z((p, p)),
+        delta=z(p),
+        ddelta=z(p),
+        f_eval=z(2 * n),
+        m_nom=z((nn, nn)),
+        h_nom=z(nn),
+        tmp_nom=z((nn, nv_nom)),
+        m_plant=z((n, n)),
+        h_plant=z(n),
+        tmp_plant=z((n, nv_plant)),
+        law=law.law_work(nn, p),
+        a_rows=z((p, nn)),
+        adq=z(p),
+        edot=z(p),
+        tau=z(m),
+        a_plant=z(nv_plant),
+        a_nom=z(nv_nom),
+    )
+
+
+@structref.register
+class LoopType(types.StructRef):
+    """numba's type of :class:`Loop` (its fields: ``model``, ``data``)."""
+
+    def preprocess_fields(self, fields: Any) -> Any:
+        return tuple((name, types.unliteral(t)) for name, t in fields)
+
+
+class Loop(structref.StructRefProxy):
+    """The closed loop's :class:`LoopModel` and :class:`LoopData` as one compiled object, the
+    kernels' first argument (``loop.model``, ``loop.data`` in compiled code). It refers to the
+    data's arrays (no copy): the kernels' writes are seen through them. Built by :func:`bind`."""
+
+    __slots__ = ()
+
+    def __new__(cls, model: LoopModel, data: LoopData) -> Loop:
+        return bind(model, data)  # type: ignore[no-any-return]
+
+
+structref.define_constructor(Loop, LoopType, ["model", "data"])
+structref.define_boxing(LoopType, Loop)
 
 
 @njit
-def _state_status(x: Array, cf: Array, ci: NDArray[np.int64]) -> int:
-    """OK, BAD_SHAPE, or DIVERGED (x not finite, or a rate beyond the divergence limit)."""
-    n = ci[S.N_COORD]
-    if x.shape[0] != 2 * n:
-        return BAD_SHAPE
-    lim = cf[S.DIVERGENCE]
-    for i in range(2 * n):
-        xi = x[i]
-        if not math.isfinite(xi) or (i >= n and abs(xi) > lim):
-            return DIVERGED
-    return OK
+def bind(model: LoopModel, data: LoopData) -> Loop:
+    """The :class:`Loop` of ``model`` and ``data`` (compiled once, cached on disk)."""
+    return Loop(model, data)
 
 
-@njit
-def prepare_plant(x: Array, cf: Array, ci: NDArray[np.int64], buf: Array) -> int:
-    """Before the plant's passes alone: Q_PLANT, V_PLANT = P_plant q, P_plant q' in ``buf``.
-    Returns OK, BAD_SHAPE or DIVERGED (nothing written), as :func:`prepare`."""
-    status = _state_status(x, cf, ci)
-    if status != OK:
-        return status
-    n = ci[S.N_COORD]
-    floats1(buf, ci, S.X_EVAL)[2 * n] = math.nan  # the plant's passes no longer those of the last prepare()
-    ptr, row, val = ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT)
-    lift(x[:n], ptr, row, val, floats1(buf, ci, S.Q_PLANT))
-    lift(x[n:], ptr, row, val, floats1(buf, ci, S.V_PLANT))
-    return OK
+def _unowned(context: Any, builder: Any, ty: Any, value: Any) -> Any:
+    """``value`` of type ``ty`` with every array's meminfo null (recursively through tuples)."""
+    if isinstance(ty, types.Array):
+        ary = make_array(ty)(context, builder, value=value)
+        ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+        return getattr(ary, "_getvalue")()  # noqa: B009  numba's struct-proxy accessor (its extending API)
+    if isinstance(ty, types.BaseTuple):
+        for i, member in enumerate(ty):
+            value = builder.insert_value(value, _unowned(context, builder, member, builder.extract_value(value, i)), i)
+    return value
 
 
-@njit
-def plant_rhs(
-    x: Array, m_plant: Array, h_plant: Array, tau: Array, cf: Array, ci: NDArray[np.int64], out: Array, buf: Array
-) -> int:
-    """The plant alone under given actuator torques (sampled-data control: tau held between
-    samples): eq. (1) with the plant's modal M and h, x' = [q'; q''] into ``out`` (2 n,).
+@intrinsic
+def borrowed(typingctx: Any, loop: Any) -> Any:
+    """``(loop.model, loop.data)`` in compiled code without reference counts: every array's
+    meminfo null, so that numba counts no references to the models' and data's sixty arrays
+    (their operations on a null meminfo are removed when compiled). Valid while ``loop`` is
+    alive, as it is within a kernel's call (the arrays are the Python-side NamedTuples')."""
+    if not isinstance(loop, LoopType):
+        return None
+    model_ty, data_ty = loop.field_dict["model"], loop.field_dict["data"]
+    retty = types.Tuple((model_ty, data_ty))
 
-    Args:
-        x: state [q; q'] (2 n,); m_plant, h_plant: the plant's CRBA and RNEA (segment joints).
-        tau: the actuator torques (m,) [N m], applied as given (already within the limits).
-    Returns OK, PLANT_NOT_PD or NON_FINITE."""
-    mp, hp, tmp = floats2(buf, ci, S.M_PL), floats1(buf, ci, S.H_PL), floats1(buf, ci, S.TMP)
-    _modal(x, m_plant, h_plant, cf, ci, S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.KD_PLANT, mp, hp, tmp)
-    return plant_accelerations(x, mp, hp, tau, floats2(cf, ci, S.B_MAT), out)
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        meminfo = cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0]).meminfo
+        payload_ty = sig.args[0].get_data_type()
+        ptr = builder.bitcast(
+            context.nrt.meminfo_data(builder, meminfo), context.get_value_type(payload_ty).as_pointer()
+        )
+        payload = cgutils.create_struct_proxy(payload_ty)(context, builder, ref=ptr)
+        model = _unowned(context, builder, model_ty, payload.model)
+        data = _unowned(context, builder, data_ty, payload.data)
+        return context.make_tuple(builder, retty, (model, data))
+
+    return retty(loop), codegen
+
+
+def compiled(kernel: Any, *args: object) -> Callable[..., Any]:
+    """``kernel``'s compiled overload for the types of ``args`` (compiled, or loaded from numba's
+    disk cache, now): called with arguments of exactly those types (dtype, dimensions, layout),
+    it runs without numba's type dispatch, which a :class:`Loop` argument makes ~1 us. ``kernel``
+    itself when it is not a numba dispatcher."""
+    compile_overload = getattr(kernel, "compile", None)
+    if compile_overload is None:
+        return kernel  # type: ignore[no-any-return]
+    return compile_overload(tuple(numba.typeof(a) for a in args))  # type: ignore[no-any-return]
 
 
 # ----------------------------------------------------------------------------- the closed loop
 @njit
-def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) -> int:
+def prepare(loop: Loop, x: Array, t: float) -> int:
     """Before the engine's passes: the segment-joint states of both models, the macro law's
-    joint-space acceleration and the path, in the ``work`` part of the loop's buffer ``buf``
-    (:data:`~micromacro.simulation.constants.TABLE`):
+    joint-space acceleration and the path, into the loop's data:
 
-        Q_PLANT, V_PLANT = P_plant q, P_plant q';  Q_NOM, V_NOM = P_nom T q, P_nom T q' (T: eq. M1 of
+        q_plant, v_plant = P q, P q';  q_nom, v_nom = P_nom T q, P_nom T q' (T: eq. M1 of
                            micromacro.model.measurement, I when the structures are equal)
-        THETA, DTHETA    = the rigid joints' angles [rad] and rates [rad/s]
-        ACC              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')  (macro_acceleration)
-        PATH_ROWS        = p_d, p_d', p_d'' at t (path_rows; the arc of eq. 20 or the line; a
+        theta, dtheta    = the rigid joints' angles [rad] and rates [rad/s]
+        acc              = q_r'' + Kp (q_r - theta) + Kd (q_r' - theta')  (macro_acceleration)
+        path_rows        = p_d, p_d', p_d'' at t (path_rows; the arc of eq. 20 or the line; a
                            path of kind PATH_PYTHON: Python writes them)
 
     Args:
@@ -180,37 +299,22 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) ->
 
     Returns OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond the divergence limit;
     nothing written)."""
-    n, nr = ci[S.N_COORD], ci[S.N_RIGID]
-    status = _state_status(x, cf, ci)
+    model, data = borrowed(loop)
+    status = plant.lift_state(model.plant, x, data.q_plant, data.v_plant)  # P q, P q' (1)
     if status != OK:
         return status
-    q, v = x[:n], x[n:]
-    for s_ptr, s_row, s_val, s_q, s_v in (
-        (S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.Q_PLANT, S.V_PLANT),
-        (S.PTR_NOM, S.ROW_NOM, S.VAL_NOM, S.Q_NOM, S.V_NOM),
-    ):
-        ptr, row, val = ints1(ci, s_ptr), ints1(ci, s_row), floats1(cf, ci, s_val)
-        lift(q, ptr, row, val, floats1(buf, ci, s_q))  # q_full = P q
-        lift(v, ptr, row, val, floats1(buf, ci, s_v))  # q_full' = P q'
-    theta, dtheta = floats1(buf, ci, S.THETA), floats1(buf, ci, S.DTHETA)
-    for i in range(nr):
+    n = model.plant.n
+    lift = model.nominal.lift
+    projection.lift(x[:n], lift.ptr, lift.row, lift.val, data.q_nom)  # P_nom T q (M1)
+    projection.lift(x[n:], lift.ptr, lift.row, lift.val, data.v_nom)
+    theta, dtheta = data.theta, data.dtheta
+    for i in range(theta.shape[0]):
         theta[i] = x[i]
         dtheta[i] = x[n + i]
-    macro_acceleration(
-        t,
-        theta,
-        dtheta,
-        floats1(cf, ci, S.KNOTS),
-        floats3(cf, ci, S.PIECES),
-        floats2(cf, ci, S.REST_FF),
-        floats1(cf, ci, S.MACRO_KP),
-        floats1(cf, ci, S.MACRO_KD),
-        floats1(buf, ci, S.ACC),
-    )
-    kind = ci[S.PATH_KIND]
-    if kind != PATH_PYTHON:
-        path_rows(t, kind, floats1(cf, ci, S.PATH), floats2(buf, ci, S.PATH_ROWS))
-    x_eval = floats1(buf, ci, S.X_EVAL)  # what the engine's passes are about to be evaluated at
+    macro_acceleration(model.macro, t, theta, dtheta, data.acc)
+    if model.path.kind != PATH_PYTHON:
+        path_rows(model.path, t, data.path_rows)
+    x_eval = data.x_eval  # what the engine's passes are about to be evaluated at
     for i in range(2 * n):
         x_eval[i] = x[i]
     x_eval[2 * n] = t
@@ -218,50 +322,8 @@ def prepare(x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array) ->
 
 
 @njit
-def _modal(
-    x: Array,
-    mf: Array,
-    hf: Array,
-    cf: Array,
-    ci: NDArray[np.int64],
-    s_ptr: int,
-    s_row: int,
-    s_val: int,
-    s_kd: int,
-    m: Array,
-    h: Array,
-    tmp: Array,
-) -> None:
-    """(M, h) of eq. (1) in modal coordinates into m, h: M = P^T M_full P, h = P^T h_full + K q + D q'
-    (the nominal model's from the plant's state x: [K T, D T] x, eq. M1 of micromacro.model.measurement)."""
-    n, nv = m.shape[0], mf.shape[0]
-    ptr, row, val = ints1(ci, s_ptr), ints1(ci, s_row), floats1(cf, ci, s_val)
-    project(mf, ptr, row, val, m, borrowed_view(tmp, 0, (n, nv)))
-    project_vector(hf, ptr, row, val, h)
-    kd = floats2(cf, ci, s_kd)
-    for a in range(n):
-        s = 0.0
-        for j in range(kd.shape[1]):
-            s += kd[a, j] * x[j]  # K q + D q' = [K D] [q; q'] (1)
-        h[a] += s
-
-
-@njit
-def _partition(cf: Array, ci: NDArray[np.int64]) -> law.Partition:
-    """The partition (4), (6) of the loop's constants, as the law reads it."""
-    return law.Partition(
-        ints1(ci, S.R1),
-        ints1(ci, S.R2),
-        floats2(cf, ci, S.B12_B22INV),
-        floats2(cf, ci, S.BBAR),
-        floats2(cf, ci, S.B21),
-        floats2(cf, ci, S.B22INV),
-        ci[S.SIMPLE] == 1,
-    )
-
-
-@njit
 def closed_loop(
+    loop: Loop,
     x: Array,
     m_nom: Array,
     h_nom: Array,
@@ -273,14 +335,11 @@ def closed_loop(
     p_sensor: Array,
     v_sensor: Array,
     tau_rigid: Array,
-    cf: Array,
-    ci: NDArray[np.int64],
     out: Array,
-    buf: Array,
 ) -> int:
     """After the engine's passes: eqs. (1), (2), (5)-(17) and the reach test; returns a status code.
-    tau = [U; C] is clamped to the actuators' limits TAU_LIMIT (:func:`micromacro.control.law.saturate`)
-    before eq. (1): U and C in ``aux`` are the torques applied.
+    tau = [U; C] is clamped to the actuators' limits (:func:`micromacro.control.law.applied_torques`)
+    before eq. (1): U and C in the data are the torques applied.
 
     Args:
         x: state [q; q'] (2 n,).
@@ -291,87 +350,82 @@ def closed_loop(
         p_sensor, v_sensor: the measured end-effector position [m] and velocity [m/s] (3,).
         tau_rigid: RNEA of the rigid macro model at (theta, theta', acc) (nr,) [N m].
         out: x' = [q'; q''] (2 n,), written.
-        buf: the loop's buffer: its ``work`` part as :func:`prepare` left it (PATH_ROWS: p_d,
-            p_d', p_d'' at t [m, m/s, m/s^2]); its ``aux`` part (U, C, M', delta, delta') and
-            ``ws`` part (MTILDE: Mtilde (10) as built) are written. Its Z (the integral state of
-            (14i)) and H_HAT (the estimated gravity mismatch, added to the nominal h when ESTIMATE
-            is 1) are read as the caller wrote them.
+
+    The loop's data: as :func:`prepare` left it (path_rows: p_d, p_d', p_d'' at t); its z (the
+    integral state of (14i)) and h_hat (the estimated gravity mismatch, added to the nominal h when
+    the law's ``estimate`` is set) as the caller wrote them; the diagnostics (U, C, M', delta,
+    delta', Mtilde) written.
     """
-    m, p = ci[S.N_ACT], ci[S.N_AX]
-    nu = m - p
-    ax, path = ints1(ci, S.AX), floats2(buf, ci, S.PATH_ROWS)
-    u, c, m_prime = floats1(buf, ci, S.U), floats1(buf, ci, S.C), floats2(buf, ci, S.M_PRIME)
-    delta, ddelta = floats1(buf, ci, S.DELTA), floats1(buf, ci, S.DDELTA)
-    mn, hn, mp, hp = (
-        floats2(buf, ci, S.M_NOM),
-        floats1(buf, ci, S.H_NOM),
-        floats2(buf, ci, S.M_PL),
-        floats1(buf, ci, S.H_PL),
-    )
-    a, adq, edot = floats2(buf, ci, S.A_ROWS), floats1(buf, ci, S.ADQ), floats1(buf, ci, S.EDOT)
-    tmp = floats1(buf, ci, S.TMP)
-    _modal(x, m_nom, h_nom, cf, ci, S.PTR_NOMP, S.ROW_NOMP, S.VAL_NOMP, S.KD_NOM, mn, hn, tmp)  # (1), nominal
-    if ci[S.ESTIMATE] == 1:  # adaptive: the nominal model with its estimated gravity mismatch
-        h_hat = floats1(buf, ci, S.H_HAT)
+    model, data = borrowed(loop)
+    law_model, nominal = model.law, model.nominal
+    ax, path, delta, ddelta = law_model.ax, data.path_rows, data.delta, data.ddelta
+    mn, hn = data.m_nom, data.h_nom
+    projection.modal_terms(nominal.projection, nominal.kd, x, m_nom, h_nom, mn, hn, data.tmp_nom)  # (1), nominal
+    if law_model.estimate:  # adaptive: the nominal model with its estimated gravity mismatch
+        h_hat = data.h_hat
         for i in range(hn.shape[0]):
             hn[i] += h_hat[i]
-    _modal(x, m_plant, h_plant, cf, ci, S.PTR_PLANT, S.ROW_PLANT, S.VAL_PLANT, S.KD_PLANT, mp, hp, tmp)  # plant
-    project_rows(jac_nom, ax, ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP), a)  # A (8)
-    for r in range(p):
+    a, adq, edot, p_nom = data.a_rows, data.adq, data.edot, nominal.projection
+    projection.project_rows(jac_nom, ax, p_nom.ptr, p_nom.row, p_nom.val, a)  # A (8)
+    for r in range(ax.shape[0]):
         adq[r] = bias_nom[ax[r]]  # Adot q' (8)
         edot[r] = path[2, ax[r]]  # Edot = p_d'' (8)
     law.path_error(p_sensor, v_sensor, path, ax, delta, ddelta)  # the measured delta (2)
-    macro = ints1(ci, S.MACRO)
-    for i in range(nu):  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
-        u[i] = tau_rigid[macro[i]]
-    part = _partition(cf, ci)
-    work = law.LawWork(
-        floats2(buf, ci, S.MTILDE),
-        floats2(buf, ci, S.LU),
-        floats2(buf, ci, S.RHS),
-        floats1(buf, ci, S.W),
-        floats1(buf, ci, S.MW_H),
+    u, c, m_prime = data.u, data.c, data.m_prime
+    macro_torques(model.macro, tau_rigid, u)  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
+    if not law.constraint_law(law_model, mn, hn, a, adq, edot, u, delta, ddelta, data.z, data.law, m_prime, c):
+        return MTILDE_SINGULAR  # C (13), (17) with M' (12), Mtilde (10), w (14), (14i)
+    law.applied_torques(law_model, u, c, data.tau)  # tau = [U; C], clamped to the torque limits
+    # (1): M_plant q'' = B tau - h_plant
+    status = plant.accelerations(
+        model.plant, x, data.tau, m_plant, h_plant, data.m_plant, data.h_plant, data.tmp_plant, out
     )
-    if not law.constraint_law(
-        mn,
-        hn,
-        a,
-        adq,
-        edot,
-        u,
-        delta,
-        ddelta,
-        cf[S.KP],
-        cf[S.KV],
-        cf[S.KI],
-        floats1(buf, ci, S.Z),
-        floats1(cf, ci, S.G_TERM),
-        part,
-        work,
-        m_prime,
-        c,
-    ):  # C (13), (17) with M' (12), Mtilde (10), w (14), (14i)
-        return MTILDE_SINGULAR
-
-    # (1): M_plant q'' = B tau - h_plant, tau = [U; C] in actuator order, clamped to the torque limits
-    tau, u_idx, c_idx = floats1(buf, ci, S.TAU), ints1(ci, S.U_IDX), ints1(ci, S.C_IDX)
-    for i in range(nu):
-        tau[u_idx[i]] = u[i]
-    for r in range(p):
-        tau[c_idx[r]] = c[r]
-    law.saturate(tau, floats1(cf, ci, S.TAU_LIMIT))  # the actuators' effort limits: the torques applied
-    for i in range(nu):  # U and C as applied (the loop's diagnostics, the result's records)
-        u[i] = tau[u_idx[i]]
-    for r in range(p):
-        c[r] = tau[c_idx[r]]
-    status = plant_accelerations(x, mp, hp, tau, floats2(cf, ci, S.B_MAT), out)
     if status != OK:
         return status
-    f_eval = floats1(buf, ci, S.F_EVAL)
+    f_eval = data.f_eval
     for i in range(out.shape[0]):
         f_eval[i] = out[i]
     # the micro arm's reach |p_d - macro tip| and mobility 1 / sigma_max(M') against their thresholds
-    return law.reach_status(path[0], tip_nom, ax, cf[S.REACH_LIMIT], m_prime, cf[S.MOBILITY_MIN])
+    return law.reach_status(path[0], tip_nom, ax, law_model.reach_limit, m_prime, law_model.mobility_min)
+
+
+# ----------------------------------------------------------------------------- the plant alone
+@njit
+def prepare_plant(loop: Loop, x: Array) -> int:
+    """Before the plant's passes alone: q_plant, v_plant = P q, P q' in the loop's data.
+    Returns OK, BAD_SHAPE or DIVERGED (nothing written), as :func:`prepare`."""
+    model, data = borrowed(loop)
+    status = plant.lift_state(model.plant, x, data.q_plant, data.v_plant)
+    if status == OK:
+        data.x_eval[2 * model.plant.n] = math.nan  # the plant's passes no longer those of the last prepare()
+    return status
+
+
+@njit
+def plant_rhs(loop: Loop, x: Array, m_full: Array, h_full: Array, tau: Array, out: Array) -> int:
+    """The plant alone under given actuator torques (sampled-data control: tau held between
+    samples): eq. (1) (:func:`micromacro.simulation.plant.accelerations`), x' = [q'; q''] into
+    ``out`` (2 n,), M's Cholesky factor left in the data's m_plant.
+
+    Args:
+        x: state [q; q'] (2 n,); m_full, h_full: the plant's CRBA and RNEA (segment joints).
+        tau: the actuator torques (m,) [N m], applied as given (already within the limits).
+    Returns OK, BAD_SHAPE (tau), PLANT_NOT_PD or NON_FINITE."""
+    model, data = borrowed(loop)
+    return plant.accelerations(model.plant, x, tau, m_full, h_full, data.m_plant, data.h_plant, data.tmp_plant, out)
+
+
+@njit
+def plant_jacobian(loop: Loop, dq_full: Array, dv_full: Array, dtau: Array, jac: Array) -> int:
+    """df/dx (2 n, 2 n) of eq. (1) into ``jac`` (:func:`micromacro.simulation.plant.derivatives`),
+    at the state whose solve left the plant's Cholesky factor in the data (:func:`closed_loop` or
+    :func:`plant_rhs`): the plant's RNEA derivatives (``dq_full``, ``dv_full``, segment joints)
+    taken at its own q'', and ``dtau`` (m, 2 n) the torques' derivatives (zeros: torques held).
+    Returns OK or PLANT_NOT_PD."""
+    model, data = borrowed(loop)
+    if not plant.derivatives(model.plant, data.m_plant, dq_full, dv_full, dtau, jac):
+        return PLANT_NOT_PD
+    return OK
 
 
 # ----------------------------------------------------------------------------- the structured Jacobian
@@ -379,80 +433,32 @@ JAC_STEP = 1e-7  # relative finite-difference step of the closed-loop Jacobians 
 
 
 @njit
-def jacobian_inputs(
-    x: Array, t: float, cf: Array, ci: NDArray[np.int64], buf: Array, a_plant: Array, a_nom: Array
-) -> bool:
+def jacobian_inputs(loop: Loop, x: Array, t: float) -> bool:
     """Whether the loop's last evaluation (:func:`prepare` and :func:`closed_loop`) was at
     (t [s], x), and if so the accelerations :func:`structured_jacobian`'s derivatives are taken
-    at, from it, written: the plant's segment-joint accelerations ``a_plant`` = P_plant q''
-    [rad/s^2] (nv_plant,) of that evaluation's x', and the nominal model's ``a_nom`` = P_nom q''_law
-    (nv_nom,) of the law's planned accelerations (the last column of the law's RHS, eq. 10).
-    False (nothing written) when it was not."""
+    at, from it, written into the data: the plant's segment-joint accelerations ``a_plant`` =
+    P q'' [rad/s^2] (nv_plant,) of that evaluation's x', and the nominal model's ``a_nom`` =
+    P_nom q''_law (nv_nom,) of the law's planned accelerations (the last column of the law's
+    right-hand sides, eq. 10). False (nothing written) when it was not."""
+    model, data = borrowed(loop)
     n2 = x.shape[0]
     n = n2 // 2
-    x_eval = floats1(buf, ci, S.X_EVAL)
+    x_eval = data.x_eval
     if not x_eval[n2] == t:  # (NaN after the plant's passes alone)
         return False
     for i in range(n2):
         if not x_eval[i] == x[i]:
             return False
-    f_eval = floats1(buf, ci, S.F_EVAL)
-    lift(f_eval[n:], ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT), a_plant)
-    rhs = floats2(buf, ci, S.RHS)
-    lift(rhs[:, rhs.shape[1] - 1], ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP), a_nom)
+    p_plant, p_nom = model.plant.projection, model.nominal.projection
+    projection.lift(data.f_eval[n:], p_plant.ptr, p_plant.row, p_plant.val, data.a_plant)
+    rhs = data.law.rhs
+    projection.lift(rhs[:, rhs.shape[1] - 1], p_nom.ptr, p_nom.row, p_nom.val, data.a_nom)
     return True
 
 
 @njit
-def _times(a: Array, d: tuple[NDArray[np.int64], NDArray[np.int64], Array]) -> Array:
-    """a @ D (rows of a, n) for a (rows, nv) and D (nv, n) given by columns (csc: ptr, row, val)."""
-    ptr, row, val = d
-    out = np.zeros((a.shape[0], ptr.shape[0] - 1))
-    for c in range(ptr.shape[0] - 1):
-        for e in range(ptr[c], ptr[c + 1]):
-            j, w = row[e], val[e]
-            for i in range(a.shape[0]):
-                out[i, c] += a[i, j] * w
-    return out
-
-
-@njit
-def _project_columns(w: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array) -> Array:
-    """P^T w (nn, n) for w (nv, n), P (nv, nn) by columns (csc)."""
-    out = np.zeros((ptr.shape[0] - 1, w.shape[1]))
-    for a in range(ptr.shape[0] - 1):
-        for e in range(ptr[a], ptr[a + 1]):
-            for j in range(w.shape[1]):
-                out[a, j] += val[e] * w[row[e], j]
-    return out
-
-
-@njit
-def _residual_derivative(
-    dq: Array,
-    dv: Array,
-    dirs: tuple[NDArray[np.int64], NDArray[np.int64], Array],
-    ptr: NDArray[np.int64],
-    row: NDArray[np.int64],
-    val: Array,
-    kd: Array,
-) -> Array:
-    """d(M a + h)/dx (nn, 2 n) in modal coordinates at fixed a from the segment joints' RNEA
-    derivatives (dq, dv, (nv, nv)): [P^T dq D, P^T dv D] + [K T, D T] (eq. 1, M1), with D each
-    state coordinate's direction in the segment joints (csc, (nv, n)) and P (csc ptr, row, val)."""
-    hq = _project_columns(_times(dq, dirs), ptr, row, val)
-    hv = _project_columns(_times(dv, dirs), ptr, row, val)
-    n = hq.shape[1]
-    out = np.empty((hq.shape[0], 2 * n))
-    for i in range(hq.shape[0]):
-        for c in range(n):
-            out[i, c] = hq[i, c] + kd[i, c]
-            out[i, n + c] = hv[i, c] + kd[i, n + c]
-    return out
-
-
-@njit
 def structured_jacobian(
+    loop: Loop,
     x: Array,
     dhn_dq: Array,
     dhn_dv: Array,
@@ -465,116 +471,44 @@ def structured_jacobian(
     dtr_dq: Array,
     dtr_dv: Array,
     m_r: Array,
-    dirs_nom: tuple[NDArray[np.int64], NDArray[np.int64], Array],
-    dirs_plant: tuple[NDArray[np.int64], NDArray[np.int64], Array],
-    dirs_sensor: tuple[NDArray[np.int64], NDArray[np.int64], Array],
-    cf: Array,
-    ci: NDArray[np.int64],
-    buf: Array,
     jac: Array,
 ) -> int:
     """df/dx (2 n, 2 n) of the closed loop at the state of its last evaluation, into ``jac``, in
     closed form from the engine's derivatives (:data:`micromacro.simulation.engine.DERIVATIVES`,
-    in segment joints) and what that evaluation left in the buffer (M, Mtilde, the law's q'', the
-    torques as applied, the plant's Cholesky factor): eq. (1), (2), (8)-(14), (17) differentiated.
+    in segment joints) and what that evaluation left in the data (M, Mtilde, the law's q'', the
+    torques as applied, the plant's Cholesky factor): the chain rule through the parts' derivatives.
 
-    Each state direction e_c moves, through its direction in the segment joints (``dirs_nom`` =
-    P_nom T, ``dirs_plant`` = P_plant, ``dirs_sensor`` = the measured model's; csc (nv, n)):
-    the nominal residual M q'' + h and the end-effector's classical acceleration at the law's q''
-    held (Pinocchio's RNEA derivatives there; K q + D q' move with x); the measured delta and
-    delta' (2), hence w (14); the rigid macro model's torque U through the macro law's
-    acceleration (d acc / d theta = -Kp, d acc / d theta' = -Kd). :func:`~micromacro.control.law.
-    constraint_law_derivative` gives dC; a torque clamped at its limit does not move; then
-    M_plant dq'' = B dtau - d(M_plant q'' + h_plant), the plant's RNEA derivatives taken at its
-    own q''. Exact up to rounding: no differences, no engine pass per direction.
+    Each state direction e_c moves, through its direction in the segment joints (the nominal
+    model's lift P_nom T, the plant's P, the measured model's ``sensor``): the nominal residual
+    M q'' + h (:func:`micromacro.model.projection.residual_derivative`, Pinocchio's RNEA
+    derivatives at the law's q'' held) and the end-effector's classical acceleration there; the
+    measured delta and delta' (2), hence w (14) (:func:`micromacro.control.law.path_derivatives`);
+    the macro torques U (:func:`micromacro.control.macro.macro_torque_derivative`).
+    :func:`~micromacro.control.law.constraint_law_derivative` gives dC; a torque clamped at its
+    limit does not move (:func:`~micromacro.control.law.applied_torque_derivative`); then eq. (1)
+    differentiated (:func:`micromacro.simulation.plant.derivatives`, the plant's RNEA derivatives
+    taken at its own q''). Exact up to rounding: no differences, no engine pass per direction.
 
     Returns OK, or MTILDE_SINGULAR or PLANT_NOT_PD when the evaluation's factorisations cannot
     be reused (a state the integration cannot be at)."""
+    model, data = borrowed(loop)
+    law_model, nominal = model.law, model.nominal
     n2 = x.shape[0]
-    n, nr, p = n2 // 2, ci[S.N_RIGID], ci[S.N_AX]
-    m_act = ci[S.N_ACT]
-    nu = m_act - p
-    kp_macro, kd_macro = floats1(cf, ci, S.MACRO_KP), floats1(cf, ci, S.MACRO_KD)
-    ax, macro = ints1(ci, S.AX), ints1(ci, S.MACRO)
+    p = law_model.ax.shape[0]
     # the nominal residual (1) and the end-effector's classical acceleration (8) at the law's q''
-    dr = _residual_derivative(
-        dhn_dq, dhn_dv, dirs_nom, ints1(ci, S.PTR_NOMP), ints1(ci, S.ROW_NOMP), floats1(cf, ci, S.VAL_NOMP),
-        floats2(cf, ci, S.KD_NOM),
-    )  # fmt: skip
-    aq, av = _times(da_dq, dirs_nom), _times(da_dv, dirs_nom)  # (3, n)
-    sq, vq = _times(dps_dq, dirs_sensor), _times(dvs_dq, dirs_sensor)  # d v / d q' = d p / d q
-    kp, kv = cf[S.KP], cf[S.KV]
-    dae = np.empty((p, n2))
-    dw = np.empty((p, n2))
-    for r in range(p):
-        a = ax[r]
-        for c in range(n):
-            dae[r, c] = aq[a, c]
-            dae[r, n + c] = av[a, c]
-            dw[r, c] = -kv * vq[a, c] - kp * sq[a, c]  # w = -kv delta' - kp delta (14), delta (2)
-            dw[r, n + c] = -kv * sq[a, c]
-    du = np.zeros((nu, n2))  # U = S_U rnea_rigid(theta, theta', acc(theta, theta'))
-    for k in range(min(nr, n)):
-        for i in range(nu):
-            j = macro[i]
-            mjk = m_r[j, k] if j <= k else m_r[k, j]  # M's upper triangle
-            du[i, k] = dtr_dq[j, k] - kp_macro[k] * mjk
-            du[i, n + k] = dtr_dv[j, k] - kd_macro[k] * mjk
-    part = _partition(cf, ci)
+    dr = projection.residual_derivative(dhn_dq, dhn_dv, nominal.lift, nominal.projection, nominal.kd)
+    aq, av = projection.times_columns(da_dq, nominal.lift), projection.times_columns(da_dv, nominal.lift)  # (3, n)
+    sq = projection.times_columns(dps_dq, model.sensor)  # d v / d q' = d p / d q
+    vq = projection.times_columns(dvs_dq, model.sensor)
+    dae, dw = np.empty((p, n2)), np.empty((p, n2))
+    law.path_derivatives(law_model, aq, av, sq, vq, dae, dw)
+    du = np.empty((law_model.u_idx.shape[0], n2))
+    macro_torque_derivative(model.macro, dtr_dq, dtr_dv, m_r, du)
     dc = np.empty((p, n2))
-    if not law.constraint_law_derivative(
-        floats2(buf, ci, S.M_NOM), floats2(buf, ci, S.MTILDE), dr, dae, dw, du, part, dc
-    ):
+    if not law.constraint_law_derivative(law_model, data.m_nom, data.law.mtilde, dr, dae, dw, du, dc):
         return MTILDE_SINGULAR
-    # tau = [U; C] as applied: a torque at its limit stays there (saturate)
-    tau, limit = floats1(buf, ci, S.TAU), floats1(cf, ci, S.TAU_LIMIT)
-    u_idx, c_idx = ints1(ci, S.U_IDX), ints1(ci, S.C_IDX)
-    dtau = np.zeros((m_act, n2))
-    for i in range(nu):
-        if abs(tau[u_idx[i]]) < limit[u_idx[i]]:
-            dtau[u_idx[i]] = du[i]
-    for r in range(p):
-        if abs(tau[c_idx[r]]) < limit[c_idx[r]]:
-            dtau[c_idx[r]] = dc[r]
-    return plant_jacobian(x, dhp_dq, dhp_dv, dirs_plant, dtau, cf, ci, buf, jac)
-
-
-@njit
-def plant_jacobian(
-    x: Array,
-    dhp_dq: Array,
-    dhp_dv: Array,
-    dirs_plant: tuple[NDArray[np.int64], NDArray[np.int64], Array],
-    dtau: Array,
-    cf: Array,
-    ci: NDArray[np.int64],
-    buf: Array,
-    jac: Array,
-) -> int:
-    """df/dx (2 n, 2 n) of eq. (1) into ``jac``, at the state whose solve left the plant's
-    Cholesky factor in M_PL (:func:`closed_loop` or :func:`plant_rhs`): M_plant dq'' = B dtau -
-    d(M_plant q'' + h_plant), the plant's RNEA derivatives (``dhp_dq``, ``dhp_dv``, segment joints)
-    taken at its own q'' and carried along ``dirs_plant`` (P_plant, csc), K q + D q' moving with
-    x, and ``dtau`` (m, 2 n) the torques' derivatives (zeros: torques held). Returns OK or
-    PLANT_NOT_PD."""
-    n2 = x.shape[0]
-    n = n2 // 2
-    dp = _residual_derivative(
-        dhp_dq, dhp_dv, dirs_plant, ints1(ci, S.PTR_PLANT), ints1(ci, S.ROW_PLANT), floats1(cf, ci, S.VAL_PLANT),
-        floats2(cf, ci, S.KD_PLANT),
-    )  # fmt: skip
-    b = floats2(cf, ci, S.B_MAT)
-    chol = floats2(buf, ci, S.M_PL)
-    col = np.empty(n)
-    for c in range(n2):
-        for i in range(n):
-            s = -dp[i, c]
-            for j in range(dtau.shape[0]):
-                s += b[i, j] * dtau[j, c]
-            col[i] = s
-        if not cholesky_factored_solve(chol, col):
-            return PLANT_NOT_PD
-        for i in range(n):
-            jac[i, c] = 1.0 if c == n + i else 0.0  # d q' / d x
-            jac[n + i, c] = col[i]
+    dtau = np.empty((data.tau.shape[0], n2))
+    law.applied_torque_derivative(law_model, data.tau, du, dc, dtau)  # tau = [U; C] as applied
+    if not plant.derivatives(model.plant, data.m_plant, dhp_dq, dhp_dv, dtau, jac):
+        return PLANT_NOT_PD
     return OK

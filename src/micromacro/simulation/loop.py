@@ -38,15 +38,14 @@ from ..exceptions import (
     SingularPartition,
     StateError,
 )
-from ..model.measurement import coordinate_map
-from ..model.projection import Csc, csc
+from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
-from . import constants, kernels
+from . import kernels
 from .engine import PASSES, Engine, PinocchioEngine
+from .plant import DIVERGENCE_LIMIT, plant_model
 
 Array = NDArray[np.float64]
 _JAC_STEP = kernels.JAC_STEP  # relative finite-difference step of the closed-loop Jacobian
-DIVERGENCE_LIMIT = 1e4  # [rad/s, m/s] a coordinate rate beyond this is a diverged integration
 _TIP = PASSES.index("tip_nom")
 
 
@@ -56,9 +55,9 @@ _warmed = False  # the kernels have run once in this process (compiled, or loade
 
 
 def _warm_up(loop: ClosedLoop) -> None:
-    """One evaluation of the first loop a process builds, so that numba's compilation (seconds,
-    on the first run after installation only) happens here, announced on the ``micromacro``
-    logger when it takes longer than half a second."""
+    """The first loop a process builds binds its kernels and evaluates once, so that numba's
+    compilation (seconds, on the first run after installation only) happens here, announced on
+    the ``micromacro`` logger when it takes longer than half a second."""
     global _warmed
     _warmed = True
     timer = threading.Timer(
@@ -67,6 +66,7 @@ def _warm_up(loop: ClosedLoop) -> None:
     timer.daemon = True
     timer.start()
     try:
+        loop._bind()
         x = np.concatenate(
             [loop.plant_configuration(loop.controller.reference.configuration(0.0)), np.zeros(loop.n), loop.rest_extra]
         )
@@ -101,90 +101,6 @@ def check_actuation(plant: FlexibleRobot, nominal: FlexibleRobot, t_map: Array) 
         )
 
 
-def loop_constants(
-    plant: FlexibleRobot,
-    controller: ConstraintController,
-    projections: tuple[Array, Array] | None = None,
-    t_map: Array | None = None,
-) -> tuple[Array, NDArray[np.int64]]:
-    """The closed loop's constants packed for :mod:`micromacro.simulation.kernels`: (cf, ci), laid
-    out by :data:`micromacro.simulation.constants.TABLE` (one value per entry, checked there).
-
-    ``projections``: (P of the plant, P of the nominal model), each mapping the modal coordinates
-    to the engine's segment joints (default: the robots' own, in Pinocchio's joint order).
-    ``t_map``: T of :func:`micromacro.model.measurement.coordinate_map`, the nominal coordinates
-    per plant coordinate (default: that function's, I when the structures are equal); the kernel
-    lifts the plant's state to the nominal segment joints with P_nom T (M1)."""
-    nom, macro_law = controller.nominal, controller.macro_law
-    pp, pn = projections or (plant.projection, nom.projection)
-    t_map = coordinate_map(plant, nom) if t_map is None else np.asarray(t_map, dtype=float)
-    if macro_law.pieces is None:
-        raise ControlError("the macro law's reference has no spline: build it with solve_reference")
-    check_actuation(plant, nom, t_map)
-    if len(macro_law.macro) != len(controller.u_idx):
-        raise ControlError(
-            f"{len(controller.u_idx)} U actuators but {len(macro_law.macro)} macro joints: the macro law drives one "
-            "actuator per macro joint (the actuators must be the rigid joints)"
-        )
-    identity = t_map.shape == (nom.nq, nom.nq) and np.array_equal(t_map, np.eye(nom.nq))
-    lift_nom = pn if identity else pn @ t_map  # (M1): the nominal segment joints per plant coordinate
-    kd_nom = np.hstack([nom.stiffness_matrix, nom.damping_matrix])
-    if not identity:
-        kd_nom = np.hstack([nom.stiffness_matrix @ t_map, nom.damping_matrix @ t_map])
-    (ptr_p, row_p, val_p), (ptr_n, row_n, val_n), (ptr_np, row_np, val_np) = csc(pp), csc(lift_nom), csc(pn)
-    kind, params = compiled_path(controller.path)
-    return constants.pack(
-        {
-            "N_COORD": plant.nq,
-            "N_NOM": nom.nq,
-            "N_ACT": plant.actuation_matrix.shape[1],
-            "N_AX": controller.p,
-            "N_RIGID": nom.n_rigid,
-            "NV_PLANT": pp.shape[0],
-            "NV_NOM": pn.shape[0],
-            "SIMPLE": int(controller.simple),
-            "PATH_KIND": kind,
-            "KP": controller.gains.kp,
-            "KV": controller.gains.kv,
-            "KI": controller.ki,
-            "ESTIMATE": int(controller.config.adaptive_parameters is not None),
-            "REACH_LIMIT": controller.reach_limit,
-            "MOBILITY_MIN": controller.mobility_min,
-            "DIVERGENCE": DIVERGENCE_LIMIT,
-            "PTR_PLANT": ptr_p,
-            "ROW_PLANT": row_p,
-            "VAL_PLANT": val_p,
-            "PTR_NOM": ptr_n,
-            "ROW_NOM": row_n,
-            "VAL_NOM": val_n,
-            "PTR_NOMP": ptr_np,
-            "ROW_NOMP": row_np,
-            "VAL_NOMP": val_np,
-            "KD_PLANT": np.hstack([plant.stiffness_matrix, plant.damping_matrix]),  # K q + D q' = [K D] [q; q']
-            "KD_NOM": kd_nom,
-            "B_MAT": plant.actuation_matrix,
-            "B12_B22INV": controller.B12_B22inv,
-            "BBAR": controller.Bbar,
-            "B21": controller.B21,
-            "B22INV": controller.B22_inv,
-            "G_TERM": controller.G,
-            "KNOTS": macro_law.knots,
-            "PIECES": macro_law.pieces,
-            "REST_FF": macro_law.rest_feedforward,
-            "MACRO_KP": macro_law.joint_kp,
-            "MACRO_KD": macro_law.joint_kd,
-            "AX": controller.ax,
-            "R1": controller.r1,
-            "R2": controller.r2,
-            "U_IDX": controller.u_idx,
-            "C_IDX": controller.c_idx,
-            "MACRO": macro_law.macro,
-            "PATH": params,
-            "TAU_LIMIT": controller.torque_limits,
-        }
-    )
-
-
 class ClosedLoop:
     """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)); with integral
     action or adaptation x = [q; q'; z; theta_hat] (shape (:attr:`size`,), docs/method.md "Beyond
@@ -201,8 +117,11 @@ class ClosedLoop:
     under given torques (the sampled-data loop's hold intervals: the law's tau from
     :meth:`applied_torques` after an evaluation at the sample).
 
-    The loop copies its constants (gains, G, B, K, D, the path's parameters) when it is built:
-    build a new loop after changing any of them. It owns its buffers and its engine's
+    The loop gathers its parts' compiled models when it is built (:attr:`model`, a
+    :class:`~micromacro.simulation.kernels.LoopModel`: the plant's eq. (1), the nominal model on the
+    plant's coordinates, the macro law, the path, the constraint law; frozen, with read-only
+    arrays): build a new loop after changing the robots, the controller or the path. It owns its buffers
+    (:attr:`data`, a :class:`~micromacro.simulation.kernels.LoopData`) and its engine's
     workspaces: use one loop per thread.
 
     Args:
@@ -230,26 +149,23 @@ class ClosedLoop:
         self.evaluations = 0
         self.budget = math.inf
         self.engine = engine if engine is not None else PinocchioEngine(plant, controller)
-        self._cf, self._ci = loop_constants(plant, controller, self.engine.projections, t_map)
+        self.model = self._models(t_map)  # the parts' compiled models, as the kernels read them
+        pp, pn = (np.asarray(p) for p in self.engine.projections)
+        self.data = data = kernels.loop_data(self.model, pp.shape[0], pn.shape[0])  # the buffers of an evaluation
+        self.compiled_loop = kernels.Loop(self.model, data)  # both, as the kernels' one argument
         self._evaluate = self.engine.evaluate  # bound once: one evaluation's engine call
-        ci = self._ci
-        self._buf = np.zeros(constants.buffer_size(ci))  # the kernels' one buffer, as views:
-        v = constants.views(self._buf, ci)
-        self._inputs = tuple(v[k] for k in ("Q_PLANT", "V_PLANT", "Q_NOM", "V_NOM", "THETA", "DTHETA", "ACC"))
-        self._compiled_path = int(ci[constants.SLOT.PATH_KIND]) != PATH_PYTHON
-        self._path_rows = v["PATH_ROWS"]  # the path at t: prepare writes it, or _rhs from Python
-        self._read_only_path = _read_only(self._path_rows)
-        self._u, self._c, self._m_prime, self._delta, self._ddelta = (
-            v[k] for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA")
-        )
-        self._mtilde = v["MTILDE"]  # eq. (10), as evaluated
-        self._read_only = {k: _read_only(v[k]) for k in ("U", "C", "M_PRIME", "DELTA", "DDELTA", "MTILDE", "M_NOM")}
+        self._inputs = (data.q_plant, data.v_plant, data.q_nom, data.v_nom, data.theta, data.dtheta, data.acc)
+        self._compiled_path = self.model.path.kind != PATH_PYTHON
+        self._read_only_path = _read_only(data.path_rows)
+        self._read_only = {
+            k: _read_only(a)
+            for k, a in (
+                ("U", data.u), ("C", data.c), ("M_PRIME", data.m_prime), ("DELTA", data.delta),
+                ("DDELTA", data.ddelta), ("MTILDE", data.law.mtilde), ("M_NOM", data.m_nom),
+            )
+        }  # fmt: skip
         self._paths: dict[float, Array] = {}
         self._passes: tuple[Array, ...] = ()  # the engine's arrays of the last evaluation
-        self._bound = (  # what one evaluation reads, in one tuple (fewer attribute lookups)
-            kernels.prepare, kernels.closed_loop, self._cf, ci, self._buf, self._evaluate, self._inputs,
-            self._compiled_path, 2 * self.n,
-        )  # fmt: skip
         # the controller's own states after [q; q'] (docs/method.md "Integral action", "Adaptive
         # gravity compensation"): z [m s] (p,) with integral action, theta_hat (k,) with adaptation
         cfg = controller.config
@@ -263,29 +179,58 @@ class ClosedLoop:
         )
         self.n_estimate = 0 if self.estimate is None else len(self.estimate.theta0)
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
-        self._x_eval, self._f_eval = v["X_EVAL"], v["F_EVAL"]
-        self._derivatives = self._directions() if hasattr(self.engine, "derivatives") else None
-        self._projection_plant = np.ascontiguousarray(self.engine.projections[0], dtype=np.float64)
-        if self._derivatives is not None:  # the accelerations of kernels.jacobian_inputs
-            nv_nom = np.asarray(self.engine.projections[1]).shape[0]
-            self._jacobian_work = (np.empty(self._projection_plant.shape[0]), np.empty(nv_nom))
+        self._has_derivatives = hasattr(self.engine, "derivatives")
+        self._projection_plant = np.ascontiguousarray(pp, dtype=np.float64)
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
-            self._z, self._h_hat, self._m_nom = v["Z"], v["H_HAT"], self._read_only["M_NOM"]
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
             self._rhs = self._rhs_augmented  # type: ignore[method-assign]
-        if not _warmed:
+        if _warmed:
+            self._bind()
+        else:
             _warm_up(self)
 
-    def _directions(self) -> tuple[Csc, Csc, Csc]:
-        """Each coordinate's direction in the segment joints of the nominal model (P_nom T), the
-        plant (P_plant) and the measured model, (nv, n) each by columns (csc): what
-        :func:`~micromacro.simulation.kernels.structured_jacobian` carries the engine's derivatives
-        along."""
-        pp, pn = (np.asarray(p, dtype=np.float64) for p in self.engine.projections)
-        dirs_nom = np.ascontiguousarray(pn @ self.T)
-        dirs_plant = np.ascontiguousarray(pp)
-        nom, plant = csc(dirs_nom), csc(dirs_plant)
-        return nom, plant, nom if self.nominal_kinematics else plant
+    def _models(self, t_map: Array) -> kernels.LoopModel:
+        """The closed loop's models, each from the module that owns it (the engine's joint order
+        for the plant's and the nominal model's projections); :class:`ControlError` when the
+        plant and the controller do not fit together."""
+        plant, controller = self.plant, self.controller
+        nom, macro_law = controller.nominal, controller.macro_law
+        if macro_law.model is None:
+            raise ControlError("the macro law's reference has no spline: build it with solve_reference")
+        check_actuation(plant, nom, t_map)
+        if len(macro_law.macro) != len(controller.u_idx):
+            raise ControlError(
+                f"{len(controller.u_idx)} U actuators but {len(macro_law.macro)} macro joints: the macro law drives "
+                "one actuator per macro joint (the actuators must be the rigid joints)"
+            )
+        pp, pn = self.engine.projections
+        plant_part = plant_model(plant, projection=pp)
+        nominal = nominal_model(nom, t_map, pn)
+        return kernels.LoopModel(
+            plant=plant_part,
+            nominal=nominal,
+            macro=macro_law.model,
+            path=compiled_path(self.path),
+            law=controller.law_model,
+            sensor=nominal.lift if self.nominal_kinematics else plant_part.projection,
+        )
+
+    def _bind(self) -> None:
+        """The kernels of one evaluation as their compiled overloads for this loop's argument types
+        (:func:`~micromacro.simulation.kernels.compiled`: no type dispatch per call), in one tuple
+        (fewer attribute lookups): :func:`~micromacro.simulation.kernels.prepare` always (its
+        arguments are the loop's), :func:`~micromacro.simulation.kernels.closed_loop` when the
+        engine declares its passes' types fixed (``fixed_types``, as
+        :class:`~micromacro.simulation.engine.PinocchioEngine` does); otherwise numba's dispatch
+        types them at each call."""
+        loop, x, out = self.compiled_loop, np.zeros(2 * self.n), np.empty(2 * self.n)
+        closed_loop = kernels.closed_loop
+        if getattr(self.engine, "fixed_types", False):
+            closed_loop = kernels.compiled(closed_loop, loop, x, *self.engine.evaluate(*self._inputs), out)
+        self._bound = (
+            kernels.compiled(kernels.prepare, loop, x, 0.0), closed_loop, loop, self._evaluate, self._inputs,
+            self._compiled_path, 2 * self.n,
+        )  # fmt: skip
 
     @property
     def rest_extra(self) -> Array:
@@ -397,8 +342,9 @@ class ClosedLoop:
             parts.append(self.rest_extra if extra is None else np.asarray(extra, dtype=float))
         x = np.concatenate(parts)
         qdd = self._rhs(float(t), x, diagnose=False)[self.n : 2 * self.n]  # no reach test: solvers probe far-off
-        tau = self.controller.actuator_torques(self._u, self._c)
-        return qdd, tau, self._m_prime.copy(), self._delta.copy()
+        data = self.data
+        tau = self.controller.actuator_torques(data.u, data.c)
+        return qdd, tau, data.m_prime.copy(), data.delta.copy()
 
     def reference_rhs(self, t: float, x: Array) -> Array:
         """The same right-hand side from the public API (eq. 1 with the controller's
@@ -416,7 +362,7 @@ class ClosedLoop:
         """x' [rad/s, m/s; rad/s^2, m/s^2] at (t, x) without counting it against the budget;
         leaves U, C, M', delta, delta' and Mtilde of this evaluation in :attr:`U` ... :attr:`mtilde`.
         ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
-        return self._rhs(float(t), np.ascontiguousarray(x, dtype=np.float64), diagnose)
+        return self._rhs(float(t), _state_vector(x), diagnose)
 
     def _path_at(self, t: float) -> Array:
         """Rows p_d, p_d', p_d'' at t, kept for the evaluations at the same t (Radau's stages,
@@ -435,16 +381,16 @@ class ClosedLoop:
         return rows
 
     def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
-        """One evaluation (x contiguous float64): prepare, the engine's passes, closed_loop."""
-        prepare, closed_loop, cf, ci, buf, evaluate, inputs, compiled_path, size = self._bound
-        status = prepare(x, t, cf, ci, buf)
+        """One evaluation (x float64, 1-d, contiguous): prepare, the engine's passes, closed_loop."""
+        prepare, closed_loop, loop, evaluate, inputs, compiled_path, size = self._bound
+        status = prepare(loop, x, t)
         if status != kernels.OK:
             self._failed(status, t, x)
         self._passes = passes = evaluate(*inputs)
         if not compiled_path:
-            self._path_rows[:] = self._path_at(t)
+            self.data.path_rows[:] = self._path_at(t)
         out = np.empty(size)
-        status = closed_loop(x, *passes, cf, ci, out, buf)
+        status = closed_loop(loop, x, *passes, out)
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
         return out
@@ -461,21 +407,22 @@ class ClosedLoop:
         xs = x[:n2]
         theta = x[n2 + nz :]
         if nz:
-            self._z[:] = x[n2 : n2 + nz]
+            self.data.z[:] = x[n2 : n2 + nz]
         est = self.estimate
         y = None
         if not np.all(np.isfinite(x[n2:])):
             self._failed(kernels.DIVERGED, t, x)
         if est is not None:
             y = est.regressor(self.T @ xs[: self.n])  # on the nominal coordinates (M1)
-            self._h_hat[:] = y @ (theta - est.theta0)  # (A1): the model's gravity corrected by the estimate
+            self.data.h_hat[:] = y @ (theta - est.theta0)  # (A1): the model's gravity corrected by the estimate
         out = np.empty(self.size)
         out[:n2] = ClosedLoop._rhs(self, t, xs, diagnose)  # the plain evaluation on [q; q'] (its errors)
         if nz:
-            law.integral_rate(self._delta, self._c, self._c_limit, out[n2 : n2 + nz])  # (14i), anti-windup
+            law.integral_rate(self.data.delta, self.data.c, self._c_limit, out[n2 : n2 + nz])  # (14i), anti-windup
         if est is not None and y is not None:
-            y_c = adaptive.constraint_regressor(y, self._m_nom, self._mtilde, self.controller.partition)  # (A2)
-            out[n2 + nz :] = adaptive.adaptation_rate(est, theta, y_c, self._m_prime, self._delta, self._ddelta)
+            data = self.data
+            y_c = adaptive.constraint_regressor(y, data.m_nom, data.law.mtilde, self.controller.partition)  # (A2)
+            out[n2 + nz :] = adaptive.adaptation_rate(est, theta, y_c, data.m_prime, data.delta, data.ddelta)
         return out
 
     def _failed(self, status: int, t: float, x: Array) -> None:
@@ -505,15 +452,15 @@ class ClosedLoop:
                 time=t,
                 state=x.copy(),
             )
-        self.controller.check_reach(t, self.T @ x[: self.n], self._m_prime)  # raises OutOfReach with the diagnosis
+        self.controller.check_reach(t, self.T @ x[: self.n], self.data.m_prime)  # raises OutOfReach with the diagnosis
 
     def __call__(self, t: float, x: Array) -> Array:
         """x' [rad/s, m/s; rad/s^2, m/s^2], shape (2 n,), at time ``t`` [s] and state ``x``."""
         self.evaluations += 1
         if self.evaluations > self.budget:
             raise BudgetExceeded("budget", time=t, state=x.copy())
-        if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
-            x = np.ascontiguousarray(x, dtype=np.float64)  # one compiled signature: float64, contiguous
+        if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous or x.ndim != 1:
+            x = _state_vector(x)  # the kernels' one signature: float64, 1-d, contiguous
         return self._rhs(float(t), x)
 
     def jacobian(self, t: float, x: Array) -> Array:
@@ -537,24 +484,21 @@ class ClosedLoop:
 
         The augmented loop (integral action, adaptation) and engines without derivatives use
         :meth:`jacobian`."""
-        if self._derivatives is None or self.size != 2 * self.n:
+        if not self._has_derivatives or self.size != 2 * self.n:
             return self.jacobian(t, x)
         t = float(t)
-        if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous:
-            x = np.ascontiguousarray(x, dtype=np.float64)
-        dirs_nom, dirs_plant, dirs_sensor = self._derivatives
-        a_plant, a_nom = self._jacobian_work
-        cf, ci, buf = self._cf, self._ci, self._buf
+        x = _state_vector(x)
+        loop = self.compiled_loop
         # the accelerations from the last evaluation when it was at (t, x), as a stiff integrator asks
-        if not kernels.jacobian_inputs(x, t, cf, ci, buf, a_plant, a_nom):
+        if not kernels.jacobian_inputs(loop, x, t):
             self.evaluations += 1  # the evaluation the Jacobian linearises (counted, within the budget)
             if self.evaluations > self.budget:
                 raise BudgetExceeded("budget", time=t, state=x.copy())
             self._rhs(t, x, diagnose=False)  # no reach verdict: the integrator's steps give it
-            kernels.jacobian_inputs(x, t, cf, ci, buf, a_plant, a_nom)
-        derivs = self.engine.derivatives(*self._inputs, a_plant, a_nom)
+            kernels.jacobian_inputs(loop, x, t)
+        derivs = self.engine.derivatives(*self._inputs, self.data.a_plant, self.data.a_nom)  # type: ignore[attr-defined]
         jac = np.empty((x.shape[0], x.shape[0]))
-        status = kernels.structured_jacobian(x, *derivs, dirs_nom, dirs_plant, dirs_sensor, cf, ci, buf, jac)
+        status = kernels.structured_jacobian(loop, x, *derivs, jac)
         if status != kernels.OK:
             self._failed(status, t, x)
         return jac
@@ -572,13 +516,13 @@ class ClosedLoop:
         if self.evaluations > self.budget:
             raise BudgetExceeded("budget", time=t, state=np.array(x, dtype=float))
         x = np.ascontiguousarray(x, dtype=np.float64)
-        _, _, cf, ci, buf, _, inputs, _, size = self._bound
-        status = kernels.prepare_plant(x, cf, ci, buf)
+        status = kernels.prepare_plant(self.compiled_loop, x)
         if status != kernels.OK:
             self._failed(status, float(t), x)
-        m_pl, h_pl = self.engine.plant(inputs[0], inputs[1])
-        out = np.empty(size)
-        status = kernels.plant_rhs(x, m_pl, h_pl, tau, cf, ci, out, buf)
+        m_pl, h_pl = self.engine.plant(self.data.q_plant, self.data.v_plant)
+        out = np.empty(2 * self.n)
+        tau = np.ascontiguousarray(tau, dtype=np.float64)
+        status = kernels.plant_rhs(self.compiled_loop, x, m_pl, h_pl, tau, out)
         if status != kernels.OK:
             self._failed(status, float(t), x)
         return out
@@ -593,7 +537,7 @@ class ClosedLoop:
         at fixed q'' and tau, :func:`~micromacro.simulation.kernels.plant_jacobian`, as the closed
         loop's :meth:`structured_jacobian` ends): exact up to rounding, two evaluations' cost
         instead of 2 n + 1. Engines without derivatives: :meth:`plant_jacobian`."""
-        if self._derivatives is None:
+        if not self._has_derivatives:
             return self.plant_jacobian(t, x, tau)
         x = np.ascontiguousarray(x, dtype=np.float64)
         f = self.plant_rhs(t, x, tau)  # counted; q'' for the derivatives' acceleration, M's factor
@@ -601,14 +545,14 @@ class ClosedLoop:
         dq, dv = self.engine.plant_derivatives(q_plant, v_plant, self._projection_plant @ f[self.n :])
         jac = np.empty((x.shape[0], x.shape[0]))
         held = np.zeros((self.B.shape[1], x.shape[0]))  # d tau / d x: held
-        status = kernels.plant_jacobian(x, dq, dv, self._derivatives[1], held, self._cf, self._ci, self._buf, jac)
+        status = kernels.plant_jacobian(self.compiled_loop, dq, dv, held, jac)
         if status != kernels.OK:
             self._failed(status, float(t), x)
         return jac
 
     def applied_torques(self) -> Array:
         """tau = [U; C] [N m] (m,) in actuator order of the last evaluation, as applied (a copy)."""
-        return np.array(self.controller.actuator_torques(self._u, self._c), dtype=np.float64)
+        return np.array(self.controller.actuator_torques(self.data.u, self.data.c), dtype=np.float64)
 
     def central_jacobian(self, t: float, x: Array) -> Array:
         """df/dx by central differences with the step of :meth:`jacobian` (error O(step^2)
@@ -653,6 +597,15 @@ def state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
     n = robot.nq
     parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))
     return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n : 2 * n]).max():.3g}"
+
+
+def _state_vector(x: object) -> Array:
+    """``x`` as the kernels take a state: float64, one dimension, contiguous (:class:`StateError`
+    for an array of more dimensions)."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    if a.ndim != 1:
+        raise StateError(f"the state x = [q; q'] must be a vector, got an array of shape {a.shape}")
+    return a
 
 
 def _read_only(a: Array) -> Array:
