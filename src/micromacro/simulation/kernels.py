@@ -22,9 +22,12 @@ those modules' compiled functions, the same the Python API calls: eq. (1) for th
 (:func:`micromacro.simulation.plant.accelerations`, its derivative
 :func:`~micromacro.simulation.plant.derivatives`) and for the nominal model
 (:func:`micromacro.model.projection.modal_terms`), the macro law's acceleration, the path, the
-constraint law (eqs. 2, 6-17) and the reach test; the closed loop's Jacobian is the chain rule of
-their derivatives (:func:`structured_jacobian`). What is here: that composition, the loop's
-bookkeeping (the state of the last evaluation) and the status codes.
+constraint law (eqs. 2, 6-17) and the reach test. The closed loop is the plant under the paper's
+controller, :func:`constraint_controller` (the torques from the time, the state and the
+controller's own states) then eq. (1); its Jacobian is the chain rule, the controller's
+d tau / d x (:func:`constraint_controller_derivative`) through eq. (1) differentiated
+(:func:`structured_jacobian`). What is here: that composition, the loop's bookkeeping (the state
+of the last evaluation) and the status codes.
 
 A kernel takes the model and data as one :class:`Loop` (a numba structref: numba types a call's
 NamedTuple arguments by walking their fields, ~0.3 us per array, and the models and data hold
@@ -321,6 +324,54 @@ def prepare(loop: Loop, x: Array, t: float) -> int:
     return OK
 
 
+@njit(inline=True)
+def constraint_controller(
+    model: LoopModel,
+    data: LoopData,
+    x: Array,
+    m_nom: Array,
+    h_nom: Array,
+    jac_nom: Array,
+    bias_nom: Array,
+    p_sensor: Array,
+    v_sensor: Array,
+    tau_rigid: Array,
+) -> int:
+    """The paper's controller: the actuator torques tau = [U; C] (m,) [N m] into ``data.tau``,
+    clamped to the actuators' limits (:func:`micromacro.control.law.applied_torques`), from the
+    time (the path's rows and the macro law's acceleration :func:`prepare` left in the data), the
+    state x = [q; q'] and the controller's own states (z, h_hat in the data): eqs. (1) of the
+    nominal model, (2), (5)-(17). Writes U, C as applied, M', delta, delta' and the law's
+    workspace (Mtilde). Returns OK or MTILDE_SINGULAR.
+
+    Args:
+        m_nom, h_nom: the nominal model's CRBA (nv, nv) and RNEA at q'' = 0 (nv,), segment joints.
+        jac_nom: its end-effector Jacobian (6 or 3, nv), world-aligned; bias_nom: Jdot q' (3,) [m/s^2].
+        p_sensor, v_sensor: the measured end-effector position [m] and velocity [m/s] (3,).
+        tau_rigid: RNEA of the rigid macro model at (theta, theta', acc) (nr,) [N m].
+    """
+    law_model, nominal = model.law, model.nominal
+    ax, path, delta, ddelta = law_model.ax, data.path_rows, data.delta, data.ddelta
+    mn, hn = data.m_nom, data.h_nom
+    projection.modal_terms(nominal.projection, nominal.kd, x, m_nom, h_nom, mn, hn, data.tmp_nom)  # (1), nominal
+    if law_model.estimate:  # adaptive: the nominal model with its estimated gravity mismatch
+        h_hat = data.h_hat
+        for i in range(hn.shape[0]):
+            hn[i] += h_hat[i]
+    a, adq, edot, p_nom = data.a_rows, data.adq, data.edot, nominal.projection
+    projection.project_rows(jac_nom, ax, p_nom.ptr, p_nom.row, p_nom.val, a)  # A (8)
+    for r in range(ax.shape[0]):
+        adq[r] = bias_nom[ax[r]]  # Adot q' (8)
+        edot[r] = path[2, ax[r]]  # Edot = p_d'' (8)
+    law.path_error(p_sensor, v_sensor, path, ax, delta, ddelta)  # the measured delta (2)
+    u, c = data.u, data.c
+    macro_torques(model.macro, tau_rigid, u)  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
+    if not law.constraint_law(law_model, mn, hn, a, adq, edot, u, delta, ddelta, data.z, data.law, data.m_prime, c):
+        return MTILDE_SINGULAR  # C (13), (17) with M' (12), Mtilde (10), w (14), (14i)
+    law.applied_torques(law_model, u, c, data.tau)  # tau = [U; C], clamped to the torque limits
+    return OK
+
+
 @njit
 def closed_loop(
     loop: Loop,
@@ -337,18 +388,17 @@ def closed_loop(
     tau_rigid: Array,
     out: Array,
 ) -> int:
-    """After the engine's passes: eqs. (1), (2), (5)-(17) and the reach test; returns a status code.
-    tau = [U; C] is clamped to the actuators' limits (:func:`micromacro.control.law.applied_torques`)
-    before eq. (1): U and C in the data are the torques applied.
+    """After the engine's passes: the controller's torques (:func:`constraint_controller`), the
+    plant's accelerations under them (eq. 1, :func:`micromacro.simulation.plant.accelerations`)
+    and the reach test; returns a status code.
 
     Args:
         x: state [q; q'] (2 n,).
-        m_nom, h_nom: the nominal model's CRBA (nv, nv) and RNEA at q'' = 0 (nv,), segment joints.
-        jac_nom: its end-effector Jacobian (6 or 3, nv), world-aligned; bias_nom: Jdot q' (3,) [m/s^2].
+        m_nom, h_nom, jac_nom, bias_nom: the nominal model's passes (:func:`constraint_controller`).
         tip_nom: its macro tip position (3,) [m].
         m_plant, h_plant: the plant's CRBA and RNEA, segment joints.
-        p_sensor, v_sensor: the measured end-effector position [m] and velocity [m/s] (3,).
-        tau_rigid: RNEA of the rigid macro model at (theta, theta', acc) (nr,) [N m].
+        p_sensor, v_sensor, tau_rigid: the measurement and the rigid macro model's RNEA
+            (:func:`constraint_controller`).
         out: x' = [q'; q''] (2 n,), written.
 
     The loop's data: as :func:`prepare` left it (path_rows: p_d, p_d', p_d'' at t); its z (the
@@ -357,25 +407,9 @@ def closed_loop(
     delta', Mtilde) written.
     """
     model, data = borrowed(loop)
-    law_model, nominal = model.law, model.nominal
-    ax, path, delta, ddelta = law_model.ax, data.path_rows, data.delta, data.ddelta
-    mn, hn = data.m_nom, data.h_nom
-    projection.modal_terms(nominal.projection, nominal.kd, x, m_nom, h_nom, mn, hn, data.tmp_nom)  # (1), nominal
-    if law_model.estimate:  # adaptive: the nominal model with its estimated gravity mismatch
-        h_hat = data.h_hat
-        for i in range(hn.shape[0]):
-            hn[i] += h_hat[i]
-    a, adq, edot, p_nom = data.a_rows, data.adq, data.edot, nominal.projection
-    projection.project_rows(jac_nom, ax, p_nom.ptr, p_nom.row, p_nom.val, a)  # A (8)
-    for r in range(ax.shape[0]):
-        adq[r] = bias_nom[ax[r]]  # Adot q' (8)
-        edot[r] = path[2, ax[r]]  # Edot = p_d'' (8)
-    law.path_error(p_sensor, v_sensor, path, ax, delta, ddelta)  # the measured delta (2)
-    u, c, m_prime = data.u, data.c, data.m_prime
-    macro_torques(model.macro, tau_rigid, u)  # the macro law: U = S_U RNEA_rigid(theta, theta', acc)
-    if not law.constraint_law(law_model, mn, hn, a, adq, edot, u, delta, ddelta, data.z, data.law, m_prime, c):
-        return MTILDE_SINGULAR  # C (13), (17) with M' (12), Mtilde (10), w (14), (14i)
-    law.applied_torques(law_model, u, c, data.tau)  # tau = [U; C], clamped to the torque limits
+    status = constraint_controller(model, data, x, m_nom, h_nom, jac_nom, bias_nom, p_sensor, v_sensor, tau_rigid)
+    if status != OK:
+        return status
     # (1): M_plant q'' = B tau - h_plant
     status = plant.accelerations(
         model.plant, x, data.tau, m_plant, h_plant, data.m_plant, data.h_plant, data.tmp_plant, out
@@ -386,7 +420,10 @@ def closed_loop(
     for i in range(out.shape[0]):
         f_eval[i] = out[i]
     # the micro arm's reach |p_d - macro tip| and mobility 1 / sigma_max(M') against their thresholds
-    return law.reach_status(path[0], tip_nom, ax, law_model.reach_limit, m_prime, law_model.mobility_min)
+    law_model = model.law
+    return law.reach_status(
+        data.path_rows[0], tip_nom, law_model.ax, law_model.reach_limit, data.m_prime, law_model.mobility_min
+    )
 
 
 # ----------------------------------------------------------------------------- the plant alone
@@ -456,6 +493,54 @@ def jacobian_inputs(loop: Loop, x: Array, t: float) -> bool:
     return True
 
 
+@njit(inline=True)
+def constraint_controller_derivative(
+    model: LoopModel,
+    data: LoopData,
+    x: Array,
+    dhn_dq: Array,
+    dhn_dv: Array,
+    da_dq: Array,
+    da_dv: Array,
+    dps_dq: Array,
+    dvs_dq: Array,
+    dtr_dq: Array,
+    dtr_dv: Array,
+    m_r: Array,
+    dtau: Array,
+) -> bool:
+    """d tau / d x (m, 2 n) of :func:`constraint_controller` into ``dtau``, at the state of its
+    last evaluation (M, Mtilde, the law's q'' and the torques as applied, in the data), from the
+    engine's derivatives (:data:`micromacro.simulation.engine.DERIVATIVES`, segment joints).
+
+    Each state direction e_c moves, through its direction in the segment joints (the nominal
+    model's lift P_nom T, the measured model's ``sensor``): the nominal residual M q'' + h
+    (:func:`micromacro.model.projection.residual_derivative`, Pinocchio's RNEA derivatives at the
+    law's q'' held) and the end-effector's classical acceleration there; the measured delta and
+    delta' (2), hence w (14) (:func:`micromacro.control.law.path_derivatives`); the macro torques
+    U (:func:`micromacro.control.macro.macro_torque_derivative`).
+    :func:`~micromacro.control.law.constraint_law_derivative` gives dC; a torque clamped at its
+    limit does not move (:func:`~micromacro.control.law.applied_torque_derivative`). False when
+    Mtilde's factorisation cannot be reused."""
+    law_model, nominal = model.law, model.nominal
+    n2 = x.shape[0]
+    p = law_model.ax.shape[0]
+    # the nominal residual (1) and the end-effector's classical acceleration (8) at the law's q''
+    dr = projection.residual_derivative(dhn_dq, dhn_dv, nominal.lift, nominal.projection, nominal.kd)
+    aq, av = projection.times_columns(da_dq, nominal.lift), projection.times_columns(da_dv, nominal.lift)  # (3, n)
+    sq = projection.times_columns(dps_dq, model.sensor)  # d v / d q' = d p / d q
+    vq = projection.times_columns(dvs_dq, model.sensor)
+    dae, dw = np.empty((p, n2)), np.empty((p, n2))
+    law.path_derivatives(law_model, aq, av, sq, vq, dae, dw)
+    du = np.empty((law_model.u_idx.shape[0], n2))
+    macro_torque_derivative(model.macro, dtr_dq, dtr_dv, m_r, du)
+    dc = np.empty((p, n2))
+    if not law.constraint_law_derivative(law_model, data.m_nom, data.law.mtilde, dr, dae, dw, du, dc):
+        return False
+    law.applied_torque_derivative(law_model, data.tau, du, dc, dtau)  # tau = [U; C] as applied
+    return True
+
+
 @njit
 def structured_jacobian(
     loop: Loop,
@@ -474,41 +559,20 @@ def structured_jacobian(
     jac: Array,
 ) -> int:
     """df/dx (2 n, 2 n) of the closed loop at the state of its last evaluation, into ``jac``, in
-    closed form from the engine's derivatives (:data:`micromacro.simulation.engine.DERIVATIVES`,
-    in segment joints) and what that evaluation left in the data (M, Mtilde, the law's q'', the
-    torques as applied, the plant's Cholesky factor): the chain rule through the parts' derivatives.
-
-    Each state direction e_c moves, through its direction in the segment joints (the nominal
-    model's lift P_nom T, the plant's P, the measured model's ``sensor``): the nominal residual
-    M q'' + h (:func:`micromacro.model.projection.residual_derivative`, Pinocchio's RNEA
-    derivatives at the law's q'' held) and the end-effector's classical acceleration there; the
-    measured delta and delta' (2), hence w (14) (:func:`micromacro.control.law.path_derivatives`);
-    the macro torques U (:func:`micromacro.control.macro.macro_torque_derivative`).
-    :func:`~micromacro.control.law.constraint_law_derivative` gives dC; a torque clamped at its
-    limit does not move (:func:`~micromacro.control.law.applied_torque_derivative`); then eq. (1)
-    differentiated (:func:`micromacro.simulation.plant.derivatives`, the plant's RNEA derivatives
+    closed form: the chain rule of its parts' derivatives, df/dx = F_x + F_tau dtau/dx, written as
+    one solve per direction, M_plant dq'' = B dtau - d(M_plant q'' + h_plant)
+    (:func:`micromacro.simulation.plant.derivatives` with the controller's dtau of
+    :func:`constraint_controller_derivative`; the plant's RNEA derivatives ``dhp_dq``, ``dhp_dv``
     taken at its own q''). Exact up to rounding: no differences, no engine pass per direction.
 
     Returns OK, or MTILDE_SINGULAR or PLANT_NOT_PD when the evaluation's factorisations cannot
     be reused (a state the integration cannot be at)."""
     model, data = borrowed(loop)
-    law_model, nominal = model.law, model.nominal
-    n2 = x.shape[0]
-    p = law_model.ax.shape[0]
-    # the nominal residual (1) and the end-effector's classical acceleration (8) at the law's q''
-    dr = projection.residual_derivative(dhn_dq, dhn_dv, nominal.lift, nominal.projection, nominal.kd)
-    aq, av = projection.times_columns(da_dq, nominal.lift), projection.times_columns(da_dv, nominal.lift)  # (3, n)
-    sq = projection.times_columns(dps_dq, model.sensor)  # d v / d q' = d p / d q
-    vq = projection.times_columns(dvs_dq, model.sensor)
-    dae, dw = np.empty((p, n2)), np.empty((p, n2))
-    law.path_derivatives(law_model, aq, av, sq, vq, dae, dw)
-    du = np.empty((law_model.u_idx.shape[0], n2))
-    macro_torque_derivative(model.macro, dtr_dq, dtr_dv, m_r, du)
-    dc = np.empty((p, n2))
-    if not law.constraint_law_derivative(law_model, data.m_nom, data.law.mtilde, dr, dae, dw, du, dc):
+    dtau = np.empty((data.tau.shape[0], x.shape[0]))
+    if not constraint_controller_derivative(
+        model, data, x, dhn_dq, dhn_dv, da_dq, da_dv, dps_dq, dvs_dq, dtr_dq, dtr_dv, m_r, dtau
+    ):
         return MTILDE_SINGULAR
-    dtau = np.empty((data.tau.shape[0], n2))
-    law.applied_torque_derivative(law_model, data.tau, du, dc, dtau)  # tau = [U; C] as applied
     if not plant.derivatives(model.plant, data.m_plant, dhp_dq, dhp_dv, dtau, jac):
         return PLANT_NOT_PD
     return OK
