@@ -62,7 +62,8 @@ OUTPUT_DT = 1e-3  # [s]
 FRAME = "payload"
 METHOD = "DOP853"
 RTOLS = (1.0, 0.3, 0.1, 1e-2, 1e-3, 1e-4, 1e-6, 1e-8)  # the library's tolerances [-] (loose: DOP853 is
-# stability-bound here, ~1500 evaluations at any rtol >= 0.01)
+# stability-bound here, ~1500 evaluations at any rtol >= 0.01; at rtol 1 its step control may let it
+# diverge, which the table shows)
 REFERENCE_RTOL = 1e-10  # [-]
 ATOL_PER_RTOL = 1e-3  # atol = 1e-3 rtol [rad, m; rad/s, m/s] (the coordinates are ~0.2, the rates ~1)
 ELEMENTS = (2, 4, 8, 16)  # ANCF elements per beam
@@ -234,11 +235,15 @@ def exudyn_table() -> dict[str, Any]:
 
 def library_table() -> dict[str, Any]:
     """The library's convergence: each tolerance of :data:`RTOLS` against :data:`REFERENCE_RTOL`."""
-    library_run(RTOLS[0])  # warm-up: the compiled functions
+    library_run(1e-3)  # warm-up: the compiled functions
     _, ref, ref_stats = library_free_response(REFERENCE_RTOL)
     rows = []
     for rtol in RTOLS:
-        _, xy, st = library_free_response(rtol)
+        try:
+            _, xy, st = library_free_response(rtol)
+        except mm.SimulationError as e:  # a tolerance too loose for the step control: shown, never picked
+            rows.append({"rtol": rtol, "evaluations": 0, "cpu_s": math.nan, "rms_m": math.inf, "failed": str(e)[:60]})
+            continue
         rows.append({"rtol": rtol, "evaluations": int(st["evaluations"]), "cpu_s": st["cpu_s"], "rms_m": rms(xy, ref)})
     plant, x0 = library_problem()
     sag = np.asarray(plant.frame_placement(x0[: plant.nq], FRAME).translation[:2])
@@ -357,6 +362,9 @@ def report(out: dict[str, Any]) -> str:
         "  rtol      evaluations  CPU [s]  RMS [m]",
     ]
     for r in lib["table"]:
+        if "failed" in r:
+            lines.append(f"  {r['rtol']:<8g}  failed: {r['failed']}")
+            continue
         lines.append(f"  {r['rtol']:<8g}  {r['evaluations']:>11}  {r['cpu_s']:7.3f}  {_e(r['rms_m'])}")
     exu = out["exudyn"]
     ne_ref, h_ref = exu["reference"]["elements"], exu["reference"]["step_s"]

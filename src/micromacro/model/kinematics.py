@@ -37,6 +37,8 @@ class ChainModel(NamedTuple):
         parent: (nj,) each joint's parent joint. kind: (nj,) REVOLUTE or PRISMATIC.
         rotation, translation: (nj, 3, 3), (nj, 3) each joint's placement in its parent [m].
         axis: (nj, 3) the joint's axis in its own frame. index: (nj,) its coordinate in q_full.
+        aligned: (nj,) 1 where the placement's rotation is the identity (the segments of a beam:
+            the product with it skipped).
     """
 
     parent: NDArray[np.int64]
@@ -45,6 +47,7 @@ class ChainModel(NamedTuple):
     translation: Array
     axis: Array
     index: NDArray[np.int64]
+    aligned: NDArray[np.int64]
 
 
 def chain_model(model: Any) -> ChainModel:
@@ -76,7 +79,8 @@ def chain_model(model: Any) -> ChainModel:
         rotation[i] = placement.rotation
         translation[i] = placement.translation
         index[i] = joint.idx_q
-    return ChainModel(parent, kind, rotation, translation, axis, index)
+    aligned = np.array([int(np.array_equal(r, np.eye(3))) for r in rotation], dtype=np.int64)
+    return ChainModel(parent, kind, rotation, translation, axis, index, aligned)
 
 
 @njit
@@ -120,21 +124,34 @@ def frame_motion(
     world_axis = np.zeros((nj, 3))
     joint_rot = np.empty((3, 3))
     tmp = np.empty((3, 3))
+    pf = np.empty(3)
+    rot[0] = 0.0
+    pos[0] = 0.0
+    for r in range(3):
+        rot[0, r, r] = 1.0  # the universe: the identity
     for sample in range(q_full.shape[0]):
-        rot[0] = np.eye(3)
-        pos[0] = 0.0
         for i in range(1, nj):
             p = chain.parent[i]
             # parent * placement
             for r in range(3):
-                acc = pos[p, r]
-                for c in range(3):
-                    acc += rot[p, r, c] * chain.translation[i, c]
-                    s = 0.0
-                    for k in range(3):
-                        s += rot[p, r, k] * chain.rotation[i, k, c]
-                    tmp[r, c] = s
-                pos[i, r] = acc
+                pos[i, r] = (
+                    pos[p, r]
+                    + rot[p, r, 0] * chain.translation[i, 0]
+                    + rot[p, r, 1] * chain.translation[i, 1]
+                    + rot[p, r, 2] * chain.translation[i, 2]
+                )
+            if chain.aligned[i]:
+                for r in range(3):
+                    for c in range(3):
+                        tmp[r, c] = rot[p, r, c]
+            else:
+                for r in range(3):
+                    for c in range(3):
+                        tmp[r, c] = (
+                            rot[p, r, 0] * chain.rotation[i, 0, c]
+                            + rot[p, r, 1] * chain.rotation[i, 1, c]
+                            + rot[p, r, 2] * chain.rotation[i, 2, c]
+                        )
             value = q_full[sample, chain.index[i]]
             if chain.kind[i] == 0:  # revolute: * R(axis, q)
                 _rotation(chain.axis[i], value, joint_rot)
@@ -157,7 +174,6 @@ def frame_motion(
                 )
         for f in range(frame_joint.shape[0]):
             j = frame_joint[f]
-            pf = np.empty(3)
             for r in range(3):
                 acc = pos[j, r]
                 for c in range(3):
