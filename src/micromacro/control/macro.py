@@ -25,6 +25,7 @@ from ..jit import njit
 from ..model.robot import FlexibleRobot
 from .config import MacroGains
 from .reference import RigidReference
+from .trajectory import interval
 
 __all__ = ["MacroComputedTorque", "MacroGains", "MacroModel", "feedforward", "macro_acceleration"]
 
@@ -64,13 +65,7 @@ def feedforward(model: MacroModel, t: float, out: Array) -> None:
         for i in range(nr):
             out[i] = rest[r, i]
         return
-    lo, hi = 0, n_knots - 1  # bisection for the piece: knots[lo] <= t < knots[lo + 1]
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if knots[mid] <= t:
-            lo = mid
-        else:
-            hi = mid
+    lo = interval(knots, t)  # the piece: knots[lo] <= t < knots[lo + 1]
     dt = t - knots[lo]
     for i in range(nr):
         c = pieces[lo, i]

@@ -11,6 +11,7 @@ from ..exceptions import ControlError
 from ..jit import njit
 from ..model.robot import FlexibleRobot
 from .protocol import ControllerData, TorqueController
+from .trajectory import interval
 
 Array = NDArray[np.float64]
 
@@ -34,13 +35,8 @@ def interpolate(table: TorqueTable, t: float, out: Array) -> None:
     if t >= times[k - 1]:
         out[:] = tau[k - 1]
         return
-    lo, hi = 0, k - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if times[mid] <= t:
-            lo = mid
-        else:
-            hi = mid
+    lo = interval(times, t)
+    hi = lo + 1
     w = (t - times[lo]) / (times[hi] - times[lo])
     for j in range(out.shape[0]):
         out[j] = (1.0 - w) * tau[lo, j] + w * tau[hi, j]

@@ -73,6 +73,20 @@ def spline(times: object, values: object, what: str = "trajectory", *, at_rest: 
     return out
 
 
+@njit(inline=True)
+def interval(knots: Array, t: float) -> int:
+    """The piece of ``t`` [s] by bisection: lo with knots[lo] <= t < knots[lo + 1] (``knots``
+    ascending, knots[0] <= t < knots[-1])."""
+    lo, hi = 0, knots.shape[0] - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if knots[mid] <= t:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 @njit
 def evaluate(s: Spline, t: float, q: Array, v: Array, a: Array) -> None:
     """Positions q, velocities v and accelerations a of the spline ``s`` at ``t`` [s] into the
@@ -86,13 +100,7 @@ def evaluate(s: Spline, t: float, q: Array, v: Array, a: Array) -> None:
             v[i] = 0.0
             a[i] = 0.0
         return
-    lo, hi = 0, n_knots - 1  # bisection: knots[lo] <= t < knots[lo + 1]
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if knots[mid] <= t:
-            lo = mid
-        else:
-            hi = mid
+    lo = interval(knots, t)
     dt = t - knots[lo]
     for i in range(k):
         c = pieces[lo, i]

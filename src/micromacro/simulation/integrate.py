@@ -265,25 +265,7 @@ def simulate(
     frame_names = [] if frames is None else [str(f) for f in frames]
     for name in frame_names:
         plant.frame_id(name)  # FrameNotFound listing the frames
-    if not closed:
-        from .open_run import simulate_plant
-
-        return simulate_plant(
-            plant,
-            controller,  # type: ignore[arg-type]
-            t0=t0,
-            t_final=t_final,
-            x0=x0,
-            method=method,
-            rtol=rtol,
-            atol=atol,
-            output_dt=output_dt,
-            max_evaluations=max_evaluations,
-            frames=frame_names,
-        )
-    return _simulate_closed_loop(
-        plant,
-        controller,  # type: ignore[arg-type]
+    common = dict(
         t0=t0,
         t_final=t_final,
         x0=x0,
@@ -292,10 +274,13 @@ def simulate(
         atol=atol,
         output_dt=output_dt,
         max_evaluations=max_evaluations,
-        sampled=sampled,
-        jacobian=jacobian,
         frames=frame_names,
     )
+    if not closed:
+        from .open_run import simulate_plant
+
+        return simulate_plant(plant, controller, **common)  # type: ignore[arg-type]
+    return _simulate_closed_loop(plant, controller, sampled=sampled, jacobian=jacobian, **common)  # type: ignore[arg-type]
 
 
 def _simulate_closed_loop(

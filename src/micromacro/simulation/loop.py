@@ -469,7 +469,7 @@ class ClosedLoop:
         scipy's own adaptive finite differences pick steps near 1e-13 for rates close to zero,
         where rounding dominates; with that Jacobian Radau, BDF and LSODA all stall once the
         arm is at rest (measured on fig4a / fig4b). This fixed step does not."""
-        return _forward_jacobian(self, t, x)
+        return forward_jacobian(self, t, x)
 
     def structured_jacobian(self, t: float, x: Array) -> Array:
         """df/dx (2 n, 2 n) at (t [s], x) in closed form from one evaluation and the engine's
@@ -529,7 +529,7 @@ class ClosedLoop:
 
     def plant_jacobian(self, t: float, x: Array, tau: Array) -> Array:
         """d(plant_rhs)/dx at fixed ``tau`` by the forward differences of :meth:`jacobian`."""
-        return _forward_jacobian(lambda ti, xi: self.plant_rhs(ti, xi, tau), t, x)
+        return forward_jacobian(lambda ti, xi: self.plant_rhs(ti, xi, tau), t, x)
 
     def plant_structured_jacobian(self, t: float, x: Array, tau: Array) -> Array:
         """d(plant_rhs)/dx (2 n, 2 n) at fixed ``tau`` from one evaluation and Pinocchio's RNEA
@@ -569,7 +569,7 @@ class ClosedLoop:
         return jac
 
 
-def _forward_jacobian(f: Callable[[float, Array], Array], t: float, x: Array) -> Array:
+def forward_jacobian(f: Callable[[float, Array], Array], t: float, x: Array) -> Array:
     """df/dx at (t, x) by forward differences with the relative step 1e-7 max(1, |x_i|)."""
     f0 = f(t, x)
     jac = np.empty((x.size, x.size))

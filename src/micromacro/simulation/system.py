@@ -19,11 +19,11 @@ from numpy.typing import NDArray
 from ..control.prescribed import PrescribedMotion
 from ..control.protocol import TorqueController
 from ..exceptions import BudgetExceeded, SimulationError
+from .loop import forward_jacobian
 from .plant import Plant, partitioned_accelerations
 
 Array = NDArray[np.float64]
 _F64 = np.dtype(np.float64)
-JAC_STEP = 1e-7  # relative forward-difference step of PrescribedSystem.jacobian
 
 
 class ControlledSystem:
@@ -174,16 +174,9 @@ class PrescribedSystem:
         return out
 
     def jacobian(self, t: float, y: Array) -> Array:
-        """dy'/dy by forward differences (relative step 1e-7 max(1, |y_i|))."""
-        y = np.ascontiguousarray(y, dtype=np.float64)
-        f0 = self(t, y)
-        jac = np.empty((y.size, y.size))
-        for i in range(y.size):
-            yi = y.copy()
-            step = JAC_STEP * max(1.0, abs(y[i]))
-            yi[i] += step
-            jac[:, i] = (self(t, yi) - f0) / step
-        return jac
+        """dy'/dy by forward differences (relative step 1e-7 max(1, |y_i|),
+        :func:`~micromacro.simulation.loop.forward_jacobian`)."""
+        return forward_jacobian(self, t, np.ascontiguousarray(y, dtype=np.float64))
 
     def torques(self, t: float, x_or_y: Array) -> Array:
         """The actuator torques [N m, N] (m,) at ``t`` [s] and the integrated state ``y``: the
