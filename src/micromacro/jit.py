@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numba
+import numpy as np
 
 PACKAGE = Path(__file__).resolve().parent
 
@@ -69,3 +70,28 @@ def njit(f: Callable[..., Any] | None = None, *, inline: bool = False) -> Any:
         return numba.njit(**options)(f)
     _key_cache_on_package(dispatcher)
     return dispatcher
+
+
+_ENTRY_POINTS: dict[tuple[object, ...], Callable[..., Any] | None] = {}  # by dispatcher and argument layouts
+
+
+def layout(a: object) -> object:
+    """What numba's type of ``a`` depends on, cheaply: an array's dtype, dimensions and flags, a
+    tuple's fields', a scalar's Python type."""
+    if isinstance(a, np.ndarray):
+        return (a.dtype.str, a.ndim, a.flags.num)
+    if isinstance(a, tuple):
+        return (type(a), tuple(layout(f) for f in a))
+    return type(a)
+
+
+def entry_point(dispatcher: Any, args: tuple[object, ...]) -> Callable[..., Any] | None:
+    """The compiled function of ``dispatcher`` for the types of ``args`` (after a call with them):
+    called directly it skips numba's type dispatch, which costs about 2 us on a NamedTuple model
+    (``None`` when numba keeps no overload of exactly those types). Kept per argument layout: a
+    new plant of the same layout (every plant, in practice) skips numba's typeof (about 1 ms)."""
+    key = (id(dispatcher), *(layout(a) for a in args))
+    if key not in _ENTRY_POINTS:
+        overload = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
+        _ENTRY_POINTS[key] = None if overload is None else overload.entry_point
+    return _ENTRY_POINTS[key]

@@ -4,6 +4,7 @@ evaluation per sample, and the recorded frames."""
 from __future__ import annotations
 
 import math
+import weakref
 
 import numpy as np
 import pinocchio as pin
@@ -122,6 +123,18 @@ def controller_states(loop: ClosedLoop, t: Array, x: Array) -> dict[str, object]
     return out
 
 
+_CHAINS: weakref.WeakKeyDictionary[FlexibleRobot, object] = weakref.WeakKeyDictionary()
+
+
+def _chain(robot: FlexibleRobot) -> object:
+    """The robot's :class:`~micromacro.model.kinematics.ChainModel`, kept while the robot lives
+    (a robot is frozen: its Pinocchio model never changes)."""
+    chain = _CHAINS.get(robot)
+    if chain is None:
+        chain = _CHAINS[robot] = chain_model(robot.model)
+    return chain
+
+
 def record_frames(
     robot: FlexibleRobot, q: Array, v: Array, names: list[str], position_only: tuple[str, ...] = ()
 ) -> tuple[dict[str, Array], dict[str, Array]]:
@@ -137,5 +150,5 @@ def record_frames(
     pos, vel = np.zeros((k, N, 3)), np.zeros((k, N, 3))
     q_full = np.ascontiguousarray(np.asarray(q, dtype=float) @ robot.projection.T)
     v_full = np.ascontiguousarray(np.asarray(v, dtype=float) @ robot.projection.T)
-    frame_motion(chain_model(model), q_full, v_full, joints, offsets, pos, vel)
+    frame_motion(_chain(robot), q_full, v_full, joints, offsets, pos, vel)
     return dict(zip(names, pos, strict=True)), dict(zip(names, vel, strict=True))

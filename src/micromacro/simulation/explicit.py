@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,7 +26,7 @@ from scipy.integrate._ivp import dop853_coefficients as dop
 from scipy.integrate._ivp.common import select_initial_step, validate_tol
 from scipy.integrate._ivp.ivp import OdeResult
 
-from ..jit import njit
+from ..jit import entry_point, njit
 
 Array = NDArray[np.float64]
 
@@ -38,6 +39,15 @@ E3 = np.ascontiguousarray(dop.E3, dtype=np.float64)
 E5 = np.ascontiguousarray(dop.E5, dtype=np.float64)
 D = np.ascontiguousarray(dop.D, dtype=np.float64)
 ERROR_EXPONENT = -1.0 / (7 + 1)  # DOP853's error estimator is of order 7
+C_STAGES = [float(c) for c in C]  # the stages' times as Python floats (cheaper in the step loop)
+
+
+def _bound(kernel: Any, *args: object) -> Any:
+    """``kernel`` called once with ``args`` (harmless: it writes only its outputs), then its
+    compiled entry point for their types (no type dispatch per call), or ``kernel`` itself."""
+    kernel(*args)
+    ep = entry_point(kernel, args)
+    return kernel if ep is None else ep
 
 
 @njit
@@ -135,6 +145,7 @@ def integrate(
     y = np.array(y0, dtype=np.float64)
     n = y.size
     rtol, atol = validate_tol(rtol, atol, n)
+    rtol = float(rtol)
     atol_vec = np.ascontiguousarray(np.broadcast_to(np.asarray(atol, dtype=np.float64), (n,)))
     t_eval = np.ascontiguousarray(t_eval, dtype=np.float64)
     calls = [1]  # the evaluations: counted per stage below (fun is called directly, in the stages' loop)
@@ -159,6 +170,12 @@ def integrate(
     F = np.empty((dop.INTERPOLATOR_POWER, n))
     ys, y_new = np.empty(n), np.empty(n)
     out = np.empty((n, t_eval.size))
+    K[:] = 0.0
+    stage = _bound(stage_state, y, K, A, 1, 1e-3, ys)
+    step_to = _bound(advance, y, K, B, 1e-3, y_new)
+    norm = _bound(error_norm, K, E5, E3, 1e-3, y, y_new, float(rtol), atol_vec)
+    dense = _bound(dense_coefficients, K, D, 1e-3, y, y_new, rows[N_STAGES], F)
+    values = _bound(dense_values, F, y, 0.0, 1e-3, t_eval[:0], out, 0)
     i_out = 0
     status, message = 0, "The solver successfully reached the end of the integration interval."
     while True:
@@ -177,12 +194,12 @@ def integrate(
             K[0] = f
             calls[0] += N_STAGES
             for s in range(1, N_STAGES):
-                stage_state(y, K, A, s, h, ys)
-                fun_into(t + C[s] * h, ys, rows[s])
-            advance(y, K, B, h, y_new)
+                stage(y, K, A, s, h, ys)
+                fun_into(t + C_STAGES[s] * h, ys, rows[s])
+            step_to(y, K, B, h, y_new)
             f_new = rows[N_STAGES]
             fun_into(t + h, y_new, f_new)
-            err = error_norm(K, E5, E3, h, y, y_new, rtol, atol_vec)
+            err = norm(K, E5, E3, h, y, y_new, rtol, atol_vec)
             if err < 1.0:
                 factor = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, SAFETY * err**ERROR_EXPONENT)
                 if rejected:
@@ -197,10 +214,10 @@ def integrate(
         if j > i_out:  # output times in (t, t_new]: the dense output's three extra stages
             calls[0] += dop.N_STAGES_EXTENDED - N_STAGES - 1
             for s in range(N_STAGES + 1, dop.N_STAGES_EXTENDED):
-                stage_state(y, K, A, s, h, ys)
-                fun_into(t + C[s] * h, ys, rows[s])
-            dense_coefficients(K, D, h, y, y_new, f_new, F)
-            dense_values(F, y, t, h, t_eval[i_out:j], out, i_out)
+                stage(y, K, A, s, h, ys)
+                fun_into(t + C_STAGES[s] * h, ys, rows[s])
+            dense(K, D, h, y, y_new, f_new, F)
+            values(F, y, t, h, t_eval[i_out:j], out, i_out)
             i_out = j
         t = t_new
         y, y_new = y_new.copy(), y

@@ -23,14 +23,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
-import numba
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..exceptions import Diverged, SimulationError, StateError
+from ..jit import entry_point as _entry_point
 from ..jit import njit
 from ..model import projection as proj
 from ..model.passes import WORLD
@@ -268,14 +268,6 @@ _PLAIN = 0x1 | 0x100 | 0x400  # numpy's C_CONTIGUOUS | ALIGNED | WRITEABLE flag 
 def _plain_vector(a: object) -> bool:
     """A writable, aligned, C-contiguous float64 vector: the argument types the kept entry points take."""
     return type(a) is np.ndarray and a.ndim == 1 and a.dtype == _F64 and a.flags.num & _PLAIN == _PLAIN
-
-
-def _entry_point(dispatcher: Any, args: tuple[object, ...]) -> Callable[..., Any] | None:
-    """The compiled function of ``dispatcher`` for the types of ``args`` (after a call with them):
-    called directly it skips numba's type dispatch, which costs about 2 us on a NamedTuple model
-    (``None`` when numba keeps no overload of exactly those types)."""
-    overload = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
-    return None if overload is None else overload.entry_point
 
 
 class PlantData:
