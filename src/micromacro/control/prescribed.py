@@ -125,7 +125,6 @@ class PrescribedMotion(TorqueController):
             self.index.append(i)
             self.actuator.append(int(drivers[0]))
             self.motions.append(self._motion(name, motion))
-        self.prescribed = self
 
     @staticmethod
     def _motion(name: str, motion: object) -> Motion:

@@ -18,8 +18,6 @@ loop, :mod:`micromacro.simulation.loop`).
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -54,7 +52,6 @@ class TorqueController:
     """
 
     kind = "controller"
-    prescribed: Any = None  # a PrescribedMotion's joints and motion (the simulation integrates the rest)
 
     def __init__(self, robot: FlexibleRobot) -> None:
         if not isinstance(robot, FlexibleRobot):

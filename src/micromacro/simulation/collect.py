@@ -136,12 +136,11 @@ def _chain(robot: FlexibleRobot) -> object:
 
 
 def record_frames(
-    robot: FlexibleRobot, q: Array, v: Array, names: list[str], position_only: tuple[str, ...] = ()
+    robot: FlexibleRobot, q: Array, v: Array, names: list[str]
 ) -> tuple[dict[str, Array], dict[str, Array]]:
     """The world positions [m] and linear velocities [m/s] (world-aligned) of the frames ``names``
     of ``robot`` at the states (q (N, n), v (N, n)): ({name: (N, 3)}, {name: (N, 3)}), in one
-    compiled call (:func:`micromacro.model.kinematics.frame_motion`). ``position_only``: kept for
-    the callers that need no velocities (they cost nothing extra here)."""
+    compiled call (:func:`micromacro.model.kinematics.frame_motion`)."""
     model = robot.model
     ids = [robot.frame_id(name) for name in names]
     joints = np.array([model.frames[f].parentJoint for f in ids], dtype=np.int64)

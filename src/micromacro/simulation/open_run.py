@@ -15,10 +15,11 @@ import time
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.integrate._ivp.ivp import OdeResult
 
 from .. import __version__
+from ..control.prescribed import PrescribedMotion
 from ..control.protocol import TorqueController
-from ..control.zero import ZeroTorque
 from ..exceptions import BudgetExceeded, SimulationError, StateError
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
@@ -38,17 +39,9 @@ def compose(plant: FlexibleRobot, controller: TorqueController) -> ControlledSys
     """The system x' = f(t, x) of ``plant`` under ``controller`` (:class:`ControlError` for a
     controller built for another robot)."""
     model = Plant(plant)
-    if controller.prescribed is not None:
-        return PrescribedSystem(model, controller.prescribed)
+    if isinstance(controller, PrescribedMotion):
+        return PrescribedSystem(model, controller)
     return ControlledSystem(model, controller)
-
-
-def initial_plant_state(plant: FlexibleRobot, system: ControlledSystem | PrescribedSystem, t0: float) -> Array:
-    """The default start: at rest at the neutral configuration (the prescribed joints at their
-    motion at ``t0``), as the integrated state (2 n,) or, prescribed, (2 n_free,)."""
-    if isinstance(system, PrescribedSystem):
-        return np.zeros(system.size)
-    return np.zeros(2 * plant.nq)
 
 
 def _reduce(system: ControlledSystem | PrescribedSystem, plant: FlexibleRobot, t0: float, x0: Array) -> Array:
@@ -90,8 +83,8 @@ def simulate_plant(
     """``simulate`` for a controller of the protocol (the arguments checked there)."""
     system = compose(plant, controller)
     n = plant.nq
-    if x0 is None:
-        y0 = initial_plant_state(plant, system, t0)
+    if x0 is None:  # at rest at the neutral configuration (the prescribed joints at their motion at t0)
+        y0 = np.zeros(system.size)
     else:
         y0 = _reduce(system, plant, t0, check_state(x0, plant))
     half = system.size // 2
@@ -109,24 +102,17 @@ def simulate_plant(
     wall = time.perf_counter()
     try:
         if system.size == 0:  # nothing to integrate (every coordinate prescribed)
-            sol_t, sol_y, nfev, njev, nlu = t_eval, np.zeros((0, t_eval.size)), 0, 0, 0
+            sol = OdeResult(t=t_eval, y=np.zeros((0, t_eval.size)), nfev=0, njev=0, nlu=0, status=0, message="")
+        elif method == "DOP853":  # the compiled DOP853 (scipy's algorithm and steps)
+            into = system.into if isinstance(system, ControlledSystem) else None
+            sol = explicit.integrate(system, t0, y0, t_final, t_eval, rtol=rtol, atol=atol_vec, fun_into=into)
         else:
             kind = solver(method)
             jac = {"jac": system.jacobian} if method in IMPLICIT else {}
-            if method == "DOP853":  # the compiled DOP853 (scipy's algorithm and steps)
-                into = system.into if isinstance(system, ControlledSystem) else None
-                sol = explicit.integrate(system, t0, y0, t_final, t_eval, rtol=rtol, atol=atol_vec, fun_into=into)
-            elif not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
+            if not isinstance(kind, str) and hasattr(kind, "integrate"):  # the compiled Radau: its own driver
                 sol = kind(system, t0, y0, t_final, rtol=rtol, atol=atol_vec, **jac).integrate(t_eval)
             else:
                 sol = solve_ivp(system, (t0, t_final), y0, method=kind, t_eval=t_eval, rtol=rtol, atol=atol_vec, **jac)
-            if sol.status != 0:
-                tl = float(sol.t[-1]) if sol.t.size else t0
-                xl = system.full_state(tl, sol.y[:, -1] if sol.y.size else y0)
-                raise SimulationError(
-                    state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl
-                )
-            sol_t, sol_y, nfev, njev, nlu = sol.t, sol.y, int(sol.nfev), int(sol.njev), int(sol.nlu)
     except BudgetExceeded as stop:
         hint = (
             "a tight tolerance for this problem: raise max_evaluations or rtol"
@@ -141,43 +127,30 @@ def simulate_plant(
         raise SimulationError(
             state_message(what, float(stop.time or t0), xs, plant), time=stop.time, state=xs
         ) from None
-    except SimulationError as e:
-        if e.time is None or e.state is None or "at t =" in str(e):
+    except SimulationError as e:  # from an evaluation (the systems give it its time and state)
+        if e.time is None or e.state is None:
             raise
         x_fail = np.asarray(e.state)
         x_fail = x_fail if x_fail.size == 2 * n else system.full_state(float(e.time), x_fail)
         raise type(e)(state_message(str(e), float(e.time), x_fail, plant), time=e.time, state=x_fail) from None
+    if sol.status != 0:
+        tl = float(sol.t[-1]) if sol.t.size else t0
+        xl = system.full_state(tl, sol.y[:, -1] if sol.y.size else y0)
+        raise SimulationError(state_message(f"{method} failed ({sol.message})", tl, xl, plant), time=tl, state=xl)
     wall = time.perf_counter() - wall
     evaluations = system.evaluations
-    x, tau = _samples(system, sol_t, sol_y, n, plant.actuation_matrix.shape[1])
-    return _result(plant, controller, sol_t, x, tau, frames, output_dt, t0, t_final, wall, {
+    x, tau = system.samples(sol.t, sol.y)
+    return _result(plant, controller, sol.t, x, tau, frames, output_dt, t0, t_final, wall, {
         "method": method,
         "rtol": rtol,
         "atol": list(atol) if isinstance(atol, tuple) else atol,
-        "nfev": nfev,
-        "njev": njev,
-        "nlu": nlu,
+        "nfev": int(sol.nfev),
+        "njev": int(sol.njev),
+        "nlu": int(sol.nlu),
         "rhs_evaluations": evaluations,
         "jacobian": system.jacobian_kind if method in IMPLICIT else None,
         **chosen,
     })  # fmt: skip
-
-
-def _samples(system: ControlledSystem | PrescribedSystem, t: Array, y: Array, n: int, m: int) -> tuple[Array, Array]:
-    """The plant's states (N, 2 n) and the actuator torques (N, m) at the output times from the
-    integrated states ``y`` (size, N)."""
-    if isinstance(system, ControlledSystem):
-        x = np.ascontiguousarray(y.T)
-        if isinstance(system.controller, ZeroTorque):
-            return x, np.zeros((len(t), m))
-        calc, data = system.controller.calc, system.controller_data
-        tau = np.empty((len(t), m))
-        for i in range(len(t)):
-            tau[i] = calc(data, float(t[i]), x[i])
-        return x, tau
-    x = np.array([system.full_state(float(ti), yi) for ti, yi in zip(t, y.T, strict=True)]).reshape(-1, 2 * n)
-    tau = np.array([system.torques(float(ti), yi) for ti, yi in zip(t, y.T, strict=True)]).reshape(len(t), m)
-    return x, tau
 
 
 def _result(
@@ -198,9 +171,7 @@ def _result(
     diagnostics NaN)."""
     n, N = plant.nq, len(t)
     q, v = x[:, :n], x[:, n:]
-    names = list(dict.fromkeys([plant.end_effector_frame, *frames]))
-    ee_only = () if plant.end_effector_frame in frames else (plant.end_effector_frame,)
-    pos, vel = record_frames(plant, q, v, names, position_only=ee_only)
+    pos, vel = record_frames(plant, q, v, list(dict.fromkeys([plant.end_effector_frame, *frames])))
     empty, nan = np.zeros((N, 0)), np.full(N, np.nan)
     limits = np.full(tau.shape[1], np.inf)
     meta: dict[str, object] = {

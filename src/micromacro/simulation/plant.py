@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -322,55 +322,44 @@ class Plant:
             Diverged: a non-finite state or a rate beyond the divergence limit.
             SimulationError: M not positive definite, or non-finite accelerations (non-finite torques).
         """
+        xdot = data.xdot
+        if out is not None:
+            if not _plain_vector(out) or out.shape != xdot.shape:
+                raise StateError(f"out must be a writable float64 vector of {xdot.size} values")
+            xdot = out
+        if self._accelerations is not None and _plain_vector(x) and _plain_vector(tau):
+            return self.calc_plain(data, x, tau, xdot)
+        try:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+            tau = np.ascontiguousarray(tau, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise StateError(
+                f"the state x [rad, m; rad/s, m/s] ({2 * self.n},) and the torques [N m] ({self.m},) must be "
+                "arrays of numbers"
+            ) from None
         model = self.model
-        fast = self._accelerations is not None and _plain_vector(x) and _plain_vector(tau)
-        if not fast:
-            try:
-                x = np.ascontiguousarray(x, dtype=np.float64)
-                tau = np.ascontiguousarray(tau, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise StateError(
-                    f"the state x [rad, m; rad/s, m/s] ({2 * self.n},) and the torques [N m] ({self.m},) must be "
-                    "arrays of numbers"
-                ) from None
-        lift = self._lift if fast else lift_state
-        status = lift(model, x, data.q_full, data.v_full)  # type: ignore[misc]
+        status, m_full, h_full = self._passes(lift_state, data, x)
         if status == OK:
-            pd = data.pinocchio
-            m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
-            h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
-            xdot = data.xdot
-            if out is not None:
-                if not _plain_vector(out) or out.shape != xdot.shape:
-                    raise StateError(f"out must be a writable float64 vector of {xdot.size} values")
-                xdot = out
             args = (model, x, tau, m_full, h_full, data.m, data.h, data.tmp, xdot)
-            if fast:
-                status = self._accelerations(*args)  # type: ignore[misc]
-            else:
-                status = accelerations(*args)
-                if self._accelerations is None and _plain_vector(x) and _plain_vector(tau):
-                    self._lift = _entry_point(lift_state, (model, x, data.q_full, data.v_full))
-                    self._accelerations = _entry_point(accelerations, args) if self._lift is not None else None
+            status = accelerations(*args)
+            if self._accelerations is None and _plain_vector(x) and _plain_vector(tau):
+                self._lift = _entry_point(lift_state, (model, x, data.q_full, data.v_full))
+                self._accelerations = _entry_point(accelerations, args) if self._lift is not None else None
         data.evaluations += 1
         if status != OK:
             self._failed(status, x, tau)
-        return data.xdot if out is None else out
+        return xdot
 
     def calc_plain(self, data: PlantData, x: Array, tau: Array, out: Array) -> Array:
         """:meth:`calc` into ``out`` for callers whose ``x``, ``tau`` and ``out`` are plain float64
         vectors of the right sizes (an integrator's own stage arrays, a controller's torque
         buffer): without the argument checks once :meth:`calc` has bound the entry points."""
-        lift, acc = self._lift, self._accelerations
+        acc = self._accelerations
         if acc is None:
             return self.calc(data, x, tau, out)
-        model = self.model
-        status = lift(model, x, data.q_full, data.v_full)  # type: ignore[misc]
+        status, m_full, h_full = self._passes(self._lift, data, x)
         if status == OK:
-            pd = data.pinocchio
-            m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
-            h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
-            status = acc(model, x, tau, m_full, h_full, data.m, data.h, data.tmp, out)
+            status = acc(self.model, x, tau, m_full, h_full, data.m, data.h, data.tmp, out)
         data.evaluations += 1
         if status != OK:
             self._failed(status, x, tau)
@@ -379,16 +368,22 @@ class Plant:
     def terms(self, data: PlantData, x: Array) -> tuple[Array, Array]:
         """(M (n, n), h (n,)) of eq. (1) at ``x`` = [q; q'] (views of ``data``: copy them before
         the next call); :class:`StateError` / :class:`Diverged` as :meth:`calc`."""
-        model = self.model
-        status = lift_state(model, x, data.q_full, data.v_full)
+        status, m_full, h_full = self._passes(lift_state, data, x)
         if status != OK:
             self._failed(status, x, np.zeros(self.m))
-        pd = data.pinocchio
-        m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
-        h_full = pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
-        modal_terms(model, x, m_full, h_full, data.m, data.h, data.tmp)
+        modal_terms(self.model, x, m_full, h_full, data.m, data.h, data.tmp)
         data.evaluations += 1
         return data.m, data.h
+
+    def _passes(self, lift: Any, data: PlantData, x: Array) -> tuple[int, Array | None, Array | None]:
+        """The segment-joint state of ``x`` (``lift``: :func:`lift_state` or its entry point), then
+        Pinocchio's CRBA and RNEA there: (status, M_full, h_full), the arrays None unless OK."""
+        status = lift(self.model, x, data.q_full, data.v_full)
+        if status != OK:
+            return status, None, None
+        pd = data.pinocchio
+        m_full = pin.crba(self.pinocchio, pd, data.q_full, WORLD)
+        return status, m_full, pin.nonLinearEffects(self.pinocchio, pd, data.q_full, data.v_full)
 
     def calc_diff(self, data: PlantData, x: Array, tau: Array, *, evaluated: bool = False) -> tuple[Array, Array]:
         """(df/dx (2 n, 2 n), df/dtau (2 n, m)) of :meth:`calc` at (x, tau), in closed form from

@@ -23,7 +23,12 @@ from .loop import forward_jacobian
 from .plant import Plant, partitioned_accelerations
 
 Array = NDArray[np.float64]
-_F64 = np.dtype(np.float64)
+
+
+def at_time(e: SimulationError, t: float, x: Array) -> SimulationError:
+    """``e`` with the time [s] and state of the evaluation it came from (a plant's error carries
+    neither); ``e`` itself when it has them."""
+    return e if e.time is not None else type(e)(str(e), time=t, state=np.array(x))
 
 
 class ControlledSystem:
@@ -58,29 +63,22 @@ class ControlledSystem:
 
     def __call__(self, t: float, x: Array) -> Array:
         """x' [rad/s, m/s; rad/s^2, m/s^2] (2 n,) at ``t`` [s] and ``x`` = [q; q'] (counted)."""
-        self.evaluations += 1
-        if self.evaluations > self.budget:
-            raise BudgetExceeded("budget", time=t, state=np.array(x))
+        self._count(t, x)
         calc, cdata, plant_calc, pdata = self._bound
         try:
             return plant_calc(pdata, x, calc(cdata, t, x)).copy()
         except SimulationError as e:
-            if e.time is not None:
-                raise
-            raise type(e)(str(e), time=t, state=np.array(x)) from None
+            raise at_time(e, t, x) from None
 
     def into(self, t: float, x: Array, out: Array) -> None:
-        """:meth:`__call__` written into ``out`` (2 n,) (counted)."""
-        self.evaluations += 1
-        if self.evaluations > self.budget:
-            raise BudgetExceeded("budget", time=t, state=np.array(x))
+        """:meth:`__call__` written into ``out`` (2 n,) for an integrator's plain float64 vectors
+        ``x`` and ``out`` (:meth:`~micromacro.simulation.plant.Plant.calc_plain`; counted)."""
+        self._count(t, x)
         calc, cdata, _, pdata = self._bound
         try:
             self._plain(pdata, x, calc(cdata, t, x), out)
         except SimulationError as e:
-            if e.time is not None:
-                raise
-            raise type(e)(str(e), time=t, state=np.array(x)) from None
+            raise at_time(e, t, x) from None
 
     def jacobian(self, t: float, x: Array) -> Array:
         """df/dx (2 n, 2 n) = F_x + F_tau dtau/dx: the plant's closed-form derivatives
@@ -97,9 +95,15 @@ class ControlledSystem:
         """The plant's state [q; q'] (2 n,) of the integrated state ``y`` (itself here)."""
         return np.asarray(y, dtype=np.float64)
 
-    def torques(self, t: float, x: Array) -> Array:
-        """The actuator torques [N m, N] (m,) at (t, x) (a copy)."""
-        return np.array(self.controller.calc(self.controller_data, t, np.ascontiguousarray(x, dtype=np.float64)))
+    def samples(self, t: Array, y: Array) -> tuple[Array, Array]:
+        """The plant's states (N, 2 n) and the actuator torques [N m, N] (N, m) at the times ``t``
+        (N,) [s] of the integrated states ``y`` (2 n, N)."""
+        x = np.ascontiguousarray(np.asarray(y, dtype=np.float64).T)
+        calc, cdata = self.controller.calc, self.controller_data
+        tau = np.empty((len(t), self.controller.m))
+        for i in range(len(t)):
+            tau[i] = calc(cdata, float(t[i]), x[i])
+        return x, tau
 
 
 class PrescribedSystem:
@@ -162,9 +166,7 @@ class PrescribedSystem:
         try:
             self._accelerations(t, y)
         except SimulationError as e:
-            if e.time is not None:
-                raise
-            raise type(e)(str(e), time=t, state=np.array(self._x)) from None
+            raise at_time(e, t, self._x) from None
         nf = self.free.size
         out = np.empty(2 * nf)
         out[:nf] = y[nf:]
@@ -177,6 +179,13 @@ class PrescribedSystem:
         """dy'/dy by forward differences (relative step 1e-7 max(1, |y_i|),
         :func:`~micromacro.simulation.loop.forward_jacobian`)."""
         return forward_jacobian(self, t, np.ascontiguousarray(y, dtype=np.float64))
+
+    def samples(self, t: Array, y: Array) -> tuple[Array, Array]:
+        """The plant's states (N, 2 n) and the actuator torques [N m, N] (N, m) at the times ``t``
+        (N,) [s] of the integrated states ``y`` (size, N)."""
+        x = np.array([self.full_state(float(ti), yi) for ti, yi in zip(t, y.T, strict=True)]).reshape(-1, 2 * self.n)
+        tau = np.array([self.torques(float(ti), yi) for ti, yi in zip(t, y.T, strict=True)])
+        return x, tau.reshape(len(t), self.controller.m)
 
     def torques(self, t: float, x_or_y: Array) -> Array:
         """The actuator torques [N m, N] (m,) at ``t`` [s] and the integrated state ``y``: the

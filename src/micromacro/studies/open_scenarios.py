@@ -201,7 +201,7 @@ def start_state(sc: object, plant: FlexibleRobot, ctrl: TorqueController) -> np.
             )
         q[plant.coordinate_names.index(joint)] = math.radians(deg)
     v = np.zeros(plant.nq)
-    presc = ctrl.prescribed
+    presc = ctrl if isinstance(ctrl, PrescribedMotion) else None
     if presc is not None:
         k = len(presc.joints)
         qp, vp, ap = np.zeros(k), np.zeros(k), np.zeros(k)
