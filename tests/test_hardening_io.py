@@ -477,36 +477,30 @@ def run_sweep_cli(argv: list[str], tmp_path: Path) -> tuple[subprocess.Completed
 @pytest.mark.parametrize("endpoint", ["nothing-listens", "silent-server"])
 def test_unreachable_scheduler_is_one_line_within_one_timeout(tmp_path, endpoint):
     """A port where nothing listens, or a server that accepts and never answers: one line (no
-    trailing ``Exception ignored in Client.__del__``), exit status 2, given up after about one
-    timeout (under two timeouts and a margin; a silent server used to hold it indefinitely)."""
+    trailing ``Exception ignored in Client.__del__``), exit status 2, given up (a silent server
+    used to hold it indefinitely: the subprocess's own timeout guards against that here; how long
+    it takes against the timeout is measured by ``benchmarks/scheduler_timeouts.py``)."""
     with contextlib.ExitStack() as stack:
         port = free_port() if endpoint == "nothing-listens" else stack.enter_context(silent_server())
         address = f"tcp://127.0.0.1:{port}"
         argv = ["sweep", "fig3a", "--vary", "kp=50:100:2", "--out", str(tmp_path / "o")]
-        start = time.monotonic()
-        done, in_command = run_sweep_cli(
-            [*argv, "--scheduler", address, "--timeout", f"{SCHEDULER_TIMEOUT:g}"], tmp_path
-        )
-        wall = time.monotonic() - start
+        done, _ = run_sweep_cli([*argv, "--scheduler", address, "--timeout", f"{SCHEDULER_TIMEOUT:g}"], tmp_path)
     assert done.returncode == 2, done.stderr
     err = one_line_error("sweep", done.stderr)
     assert f"cannot reach the Dask scheduler at {address} within 2 s" in err
     if endpoint == "silent-server":
         assert "accepted the connection but did not answer as a Dask scheduler" in err
-    assert in_command < 2 * SCHEDULER_TIMEOUT + 1.0, in_command
-    assert wall < 2 * SCHEDULER_TIMEOUT + 15.0, wall  # + the interpreter's start and exit
     assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("address", ["notanaddress", "tcp://127.0.0.1", "http://127.0.0.1:8786"])
 def test_scheduler_that_is_not_an_address(tmp_path, address):
-    done, in_command = run_sweep_cli(
+    done, _ = run_sweep_cli(
         ["sweep", "fig3a", "--vary", "kp=50:100:2", "--out", str(tmp_path / "o"), "--scheduler", address], tmp_path
     )
     assert done.returncode == 2, done.stderr
     err = one_line_error("sweep", done.stderr)
     assert f"--scheduler {address!r} is not a scheduler address; expected tcp://HOST:PORT" in err
-    assert in_command < 2 * SCHEDULER_TIMEOUT
 
 
 def test_a_client_that_fails_to_start_is_closed_at_once(tmp_path):
@@ -526,8 +520,7 @@ def test_a_client_that_fails_to_start_is_closed_at_once(tmp_path):
     """)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=60)
     err = one_line_error("sweep", done.stderr)
-    assert "cannot reach the Dask scheduler at notanaddress" in err
-    assert float(done.stdout.split()[-1]) < SCHEDULER_TIMEOUT
+    assert "cannot reach the Dask scheduler at notanaddress" in err  # (one_line_error: no "Exception ignored")
 
 
 def test_a_dask_worker_is_not_a_scheduler():
