@@ -35,7 +35,7 @@ from .collect import collect, record_frames
 from .equilibrium import augmented_equilibrium, closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
 from .methods import DEFAULT_METHOD, IMPLICIT, METHODS, choose, solver, spectral_radius
-from .sampled import integrate_sampled, loop_torques
+from .sampled import HOLDS, integrate_sampled, loop_torques
 from .sensors import Sensors, describe
 from .states import check_state
 
@@ -44,6 +44,7 @@ _log = logging.getLogger("micromacro")
 JACOBIANS = ("structured", "differences")  # ClosedLoop.structured_jacobian, ClosedLoop.jacobian
 
 
+MAX_HOLDS = 5_000_000  # control samples of one sampled run by default (some 80 us each at high rates: ~7 min)
 MAX_SAMPLES = 10_000_000  # output samples of one run (several hundred bytes of result arrays each: GB at the limit)
 PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
 
@@ -164,6 +165,8 @@ def simulate(
     sampled: bool = True,
     jacobian: str = "structured",
     frames: Sequence[str] | None = None,
+    holds: str = "carried",
+    max_holds: int | None = None,
 ) -> SimulationResult:
     """Integrate the plant under the controller from ``t0`` to ``t_final`` [s].
 
@@ -207,6 +210,12 @@ def simulate(
             plant's closed-form derivatives and the controller's (chain rule).
         frames: names of frames of the plant whose world position [m] and velocity [m/s] are
             recorded at the output times (``result.frames``, ``result.frame_velocities``).
+        holds: the sampled-data loop between its samples: ``"carried"`` (one integrator state
+            for the whole run, the method chosen by the plant's stiffness over one hold,
+            :mod:`~micromacro.simulation.holds`) or ``"restart"`` (one solve_ivp of ``method``
+            per hold: the reference scheme, slower).
+        max_holds: the sampled run's budget of control samples (default :data:`MAX_HOLDS`): a
+            run that needs more is refused before it starts.
 
     Raises:
         ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
@@ -280,7 +289,17 @@ def simulate(
         from .open_run import simulate_plant
 
         return simulate_plant(plant, controller, **common)  # type: ignore[arg-type]
-    return _simulate_closed_loop(plant, controller, sampled=sampled, jacobian=jacobian, **common)  # type: ignore[arg-type]
+    if holds not in HOLDS:
+        raise ParameterError(f"holds must be one of {', '.join(HOLDS)}, got {holds!r}", name="holds", value=holds)
+    return _simulate_closed_loop(
+        plant,
+        controller,
+        sampled=sampled,
+        jacobian=jacobian,
+        holds=holds,
+        max_holds=max_holds,
+        **common,  # type: ignore[arg-type]
+    )
 
 
 def _simulate_closed_loop(
@@ -298,6 +317,8 @@ def _simulate_closed_loop(
     sampled: bool,
     jacobian: str,
     frames: list[str],
+    holds: str = "carried",
+    max_holds: int | None = None,
 ) -> SimulationResult:
     """The constraint controller's run: its compiled closed loop integrated (continuous, or the
     sampled-data loop), the result collected (:func:`~micromacro.simulation.collect.collect`)."""
@@ -313,6 +334,8 @@ def _simulate_closed_loop(
             name="delay_s",
             value=controller.config.delay_s,
         )
+    if rate is not None:
+        check_holds(rate, duration, max_holds)
     loop = ClosedLoop(plant, controller, path)
     rest = x0 is None  # x0 is the rest state at t = 0
     if x0 is None:
@@ -345,8 +368,9 @@ def _simulate_closed_loop(
             sensor_cfg = controller.config.sensors
             sensors = None if sensor_cfg is None or sensor_cfg.ideal else Sensors(sensor_cfg, plant, controller, rate)
             sol, held = integrate_sampled(
-                loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec, sensors=sensors
-            )
+                loop, x0, t_eval, rate, delay, tau_rest, method=method, rtol=rtol, atol=atol_vec, sensors=sensors,
+                holds=holds,
+            )  # fmt: skip
         else:
             kind = solver(method)
             jac = {"jac": loop.structured_jacobian if jacobian == "structured" else loop.jacobian}
@@ -399,6 +423,7 @@ def _simulate_closed_loop(
                 "rhs_evaluations": loop.evaluations,
                 "jacobian": jacobian if method in IMPLICIT else None,
                 **chosen,
+                **({"holds": sol.holds} if getattr(sol, "holds", None) else {}),
             },
             "wall_s": wall,
             "t_final": t_final,
@@ -419,6 +444,23 @@ def _simulate_closed_loop(
     poles = poles_of(loop, t0, x0) if poles is None else poles
     result.metadata["closed_loop_poles"] = {"t_s": t0, **pole_summary(poles)}
     return result
+
+
+def check_holds(rate_hz: float, duration: float, max_holds: int | None = None) -> int:
+    """The control samples a sampled run of ``duration`` [s] at ``rate_hz`` [Hz] needs; a
+    one-line :class:`ParameterError` naming rate_hz when they exceed ``max_holds`` (default
+    :data:`MAX_HOLDS`)."""
+    budget = MAX_HOLDS if max_holds is None else int(max_holds)
+    needed = math.ceil(duration * rate_hz - 1e-9)
+    if needed > budget:
+        raise ParameterError(
+            f"controller setting rate_hz = {rate_hz:g} Hz over {duration:g} s is {needed:.3g} control samples, more "
+            f"than the budget of {budget:.3g} (max_holds): lower rate_hz (<= {budget / duration:.3g} Hz), shorten "
+            "the run, or raise max_holds",
+            name="rate_hz",
+            value=rate_hz,
+        )
+    return needed
 
 
 def _extra_size(controller: ConstraintController) -> int:

@@ -21,6 +21,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -180,6 +181,7 @@ class ClosedLoop:
         self.n_estimate = 0 if self.estimate is None else len(self.estimate.theta0)
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
         self._has_derivatives = hasattr(self.engine, "derivatives")
+        self._plant_bound: tuple[Any, ...] | None = None  # plant_into's kernels, bound at its first call
         self._projection_plant = np.ascontiguousarray(pp, dtype=np.float64)
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
@@ -526,6 +528,32 @@ class ClosedLoop:
         if status != kernels.OK:
             self._failed(status, float(t), x)
         return out
+
+    def plant_into(self, t: float, x: Array, tau: Array, out: Array) -> None:
+        """:meth:`plant_rhs` written into ``out`` (2 n,), for an integrator's own stage rows:
+        ``x``, ``tau`` and ``out`` plain float64 vectors of the right sizes (unchecked), the
+        kernels called through their compiled entry points (bound at the first call). Counts
+        against the budget; M's Cholesky factor at ``x`` is left in ``data.m_plant``."""
+        bound = self._plant_bound
+        if bound is None:
+            args = (self.compiled_loop, x)
+            fixed = getattr(self.engine, "fixed_types", False)
+            prep = kernels.compiled(kernels.prepare_plant, *args) if fixed else kernels.prepare_plant
+            passes = self.engine.plant(self.data.q_plant, self.data.v_plant)
+            rhs = kernels.compiled(kernels.plant_rhs, *args, *passes, tau, out) if fixed else kernels.plant_rhs
+            self._plant_bound = bound = (prep, rhs, self.engine.plant, self.compiled_loop, self.data.q_plant,
+                                         self.data.v_plant)  # fmt: skip
+        prep, rhs, passes, loop, q_plant, v_plant = bound
+        self.evaluations += 1
+        if self.evaluations > self.budget:
+            raise BudgetExceeded("budget", time=t, state=np.array(x, dtype=float))
+        status = prep(loop, x)
+        if status != kernels.OK:
+            self._failed(status, float(t), x)
+        m_pl, h_pl = passes(q_plant, v_plant)
+        status = rhs(loop, x, m_pl, h_pl, tau, out)
+        if status != kernels.OK:
+            self._failed(status, float(t), x)
 
     def plant_jacobian(self, t: float, x: Array, tau: Array) -> Array:
         """d(plant_rhs)/dx at fixed ``tau`` by the forward differences of :meth:`jacobian`."""

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import scipy.integrate
 
-from ..exceptions import SimulationError
+from ..exceptions import ParameterError, SimulationError
+from .holds import CarriedHolds, choose_hold_method
 from .loop import Array, ClosedLoop, state_message
 from .methods import IMPLICIT, solver
 from .sensors import Sensors
@@ -44,7 +45,11 @@ class _Sampled:
 
     def __init__(self, t: Array, y: Array, nfev: int, njev: int, nlu: int) -> None:
         self.t, self.y, self.nfev, self.njev, self.nlu = t, y, nfev, njev, nlu
+        self.holds: dict[str, object] = {}  # the scheme between the samples, for the metadata
         self.status, self.message = 0, "sampled-data integration reached the end"
+
+
+HOLDS = ("carried", "restart")  # the schemes between samples: one integrator state, or one solve_ivp per hold
 
 
 def integrate_sampled(
@@ -59,28 +64,46 @@ def integrate_sampled(
     rtol: float,
     atol: float | Array,
     sensors: Sensors | None = None,
+    holds: str = "carried",
+    hold_method: str | None = None,
 ) -> tuple[_Sampled, tuple[Array, Array]]:
     """The sampled-data loop: tau_k = [U; C] computed by the loop's law at t_k = t0 + k / rate_hz
     [s] from the state measured there, applied from t_k + D to t_{k+1} + D with the delay
     D = d / rate_hz + f [s] (``delay`` = d or (d, f), 0 <= f < 1 / rate_hz; zero-order hold):
     the hold interval [t_k, t_{k+1}) holds tau_{k-d-1} on [t_k, t_k + f) and tau_{k-d} on
-    [t_k + f, t_{k+1}), each piece one solve_ivp of the plant alone (:meth:`ClosedLoop.plant_rhs`)
-    started from the previous piece's last step size. Before the first computed torque is due,
-    ``tau_rest`` [N m] (m,). ``sensors``: the measurement model (:mod:`.sensors`; ``None``: the
-    true state, through the loop's kernel).
+    [t_k + f, t_{k+1}). Before the first computed torque is due, ``tau_rest`` [N m] (m,).
+    ``sensors``: the measurement model (:mod:`.sensors`; ``None``: the true state, through the
+    loop's kernel).
+
+    ``holds``: "carried" (default): the plant between the samples on one integrator state for the
+    whole run (:class:`~micromacro.simulation.holds.CarriedHolds`; ``hold_method`` "RK23",
+    "DOP853" or "Radau", default chosen from the plant's eigenvalues at the start,
+    :func:`~micromacro.simulation.holds.choose_hold_method`); "restart": each piece of constant
+    torque one solve_ivp of ``method`` started from the previous piece's last step size (the
+    reference scheme, :class:`_HoldState`).
 
     Returns:
         (solution with t = t_eval and y (2 n, N), (U, C) applied at t_eval [N m]).
     """
+    if holds not in HOLDS:
+        raise ParameterError(f"holds must be one of {', '.join(HOLDS)}, got {holds!r}", name="holds", value=holds)
     d, frac = (delay, 0.0) if isinstance(delay, int) else delay
     t0, t_final = float(t_eval[0]), float(t_eval[-1])
     period = 1.0 / rate_hz
     intervals = max(1, math.ceil((t_final - t0) * rate_hz - 1e-9))
-    n_out = len(t_eval)
-    y = np.empty((x0.size, n_out))
-    tau_out = np.empty((n_out, tau_rest.size))
     queue = [np.array(tau_rest, dtype=np.float64)] * (d + 1)  # tau_{k-d-1} ... tau_{k-1}
     x = np.array(x0, dtype=np.float64)
+    atol_vec = np.ascontiguousarray(np.broadcast_to(np.asarray(atol, dtype=np.float64), x.shape))
+    if holds == "carried":
+        if hold_method is None:
+            eig = np.linalg.eigvals(loop.plant_structured_jacobian(t0, x, queue[-1]))
+            hold_method = choose_hold_method(period, eig)
+        carried = CarriedHolds(
+            loop, x, t_eval, method=hold_method, rtol=rtol, atol=atol_vec, first_step=min(1e-4, period)
+        )
+        return _carried(carried, sensors, queue, t0, t_final, period, intervals, frac)
+    y = np.empty((x0.size, len(t_eval)))
+    tau_out = np.empty((len(t_eval), tau_rest.size))
     state = _HoldState(loop, method, rtol, atol, min(1e-4, period), y, tau_out, t_eval)
     state.tol = 1e-9 * period
     for k in range(intervals):
@@ -93,7 +116,58 @@ def integrate_sampled(
             tk = tk + frac
         x = state.hold(tk, tk1, x, queue[1], closed_end=k == intervals - 1)
         queue.pop(0)
-    return _Sampled(np.array(t_eval), y, state.nfev, state.njev, state.nlu), loop.controller.split_torques(tau_out)
+    sol = _Sampled(np.array(t_eval), y, state.nfev, state.njev, state.nlu)
+    sol.holds = {"scheme": "restart", "method": method}
+    return sol, loop.controller.split_torques(tau_out)
+
+
+def _carried(
+    c: CarriedHolds,
+    sensors: Sensors | None,
+    queue: list[Array],
+    t0: float,
+    t_final: float,
+    period: float,
+    intervals: int,
+    frac: float,
+) -> tuple[_Sampled, tuple[Array, Array]]:
+    """:func:`integrate_sampled`'s "carried" scheme: the law at each sample (with ideal sensors
+    evaluated as the last stage of the hold before it), the pieces of constant torque on one
+    integrator state."""
+    loop = c.loop
+    if sensors is None:
+        tau_k, f = c.law(t0, c.x)
+        c.start(t0, tau_k, f)
+    else:
+        tau_k = sensors.torques(0, t0, c.x)
+        c.start(t0, tau_k, None)
+    for k in range(intervals):
+        tk = t0 + k * period
+        last = k == intervals - 1
+        tk1 = t_final if last else min(t0 + (k + 1) * period, t_final)
+        queue.append(tau_k)
+        if frac > 0.0 and tk + frac < tk1:
+            c.switch(queue[0])
+            c.hold(tk + frac, closed_end=False)
+        c.switch(queue[1])
+        queue.pop(0)
+        fast = sensors is None and not last
+        at_end = c.hold(tk1, closed_end=last, law_at_end=tk1 if fast else None)
+        if not last:
+            if at_end is not None:
+                tau_k = at_end[0]
+            else:
+                tau_k = sensors.torques(k + 1, tk1, c.x) if sensors is not None else c.law(tk1, c.x)[0]
+    sol = _Sampled(np.array(c.t_eval), c.y, loop.evaluations, c.njev, c.nlu)
+    sol.holds = {
+        "scheme": "carried",
+        "method": c.method,
+        "steps": c.steps,
+        "rejected_steps": c.rejected,
+        "law_evaluations": c.laws,
+        **({"switched": [{"t_s": t, "to": to} for t, to in c.switches]} if c.switches else {}),
+    }
+    return sol, loop.controller.split_torques(c.tau_out)
 
 
 class _HoldState:
