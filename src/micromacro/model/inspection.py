@@ -193,8 +193,10 @@ def convergence(robot: FlexibleRobot) -> dict[str, Any]:
     links = []
     for info in robot.links:
         name = info.name
-        k = len(f_model[name])
         err = (f_model[name] - f_fine[name]) / 0.75 / f_fine[name]
+        # the reference has REFERENCE_MODES modes per family: the model's lowest frequencies
+        # against as many of the reference's (a model with more modes: its higher ones have none)
+        k = min(len(f_model[name]), len(f_ref[name]))
         ref = f_ref[name][:k]
         sag_r = sag_ref[name]
         links.append(
@@ -220,7 +222,7 @@ def convergence(robot: FlexibleRobot) -> dict[str, Any]:
                     "frequencies_hz": f_conv[name].tolist(),
                     "tip_sag_m": sag_conv[name],
                 },
-                "frequency_difference_to_reference": (f_model[name] / ref - 1.0).tolist(),
+                "frequency_difference_to_reference": (f_model[name][:k] / ref - 1.0).tolist(),
                 "tip_sag_difference_to_reference": (sag_model[name] / sag_r - 1.0) if sag_r else 0.0,
                 "converged_plant_tip_sag_difference_to_reference": (sag_conv[name] / sag_r - 1.0) if sag_r else 0.0,
             }
