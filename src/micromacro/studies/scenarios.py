@@ -166,6 +166,7 @@ STRUCTURES = ("nominal", "converged")
 SAMPLED_PARAMETERS = ("rate_hz", "delay_s")  # sweep parameters of [controller]
 SENSOR_PARAMETERS = tuple(k for k in SENSOR_KEYS if k.endswith("_noise"))  # sweep parameters of [sensors]
 JOINT_LIMIT_ACTIONS = ("none", "warn", "stop")  # [limits] positions / velocities
+LIMIT_KEYS = {"position": "positions", "velocity": "velocities"}  # a violation's kind -> its [limits] key
 # the hardware keys of every case's summary (null when the feature is absent or the case failed)
 HARDWARE_KEYS = ("control_rate_hz", "peak_torque", "saturated_fraction", "limit_violations")
 TORQUE_SOURCES = ("none", "urdf")  # [limits] torque: no limits, the URDF's efforts, or a table [N m]
@@ -555,7 +556,24 @@ class Scenario:
                     scenario=case,
                 )
         try:
-            data = tomllib.loads(p.read_text())
+            raw = p.read_bytes()
+        except OSError as e:
+            raise ScenarioError(
+                f"scenario file {p} cannot be read ({e.strerror or type(e).__name__}); give a readable .toml file",
+                scenario=str(p),
+            ) from None
+        raw = raw.removeprefix(b"\xef\xbb\xbf")  # a byte-order mark is let through
+        try:
+            text = raw.decode("utf-8")  # TOML is UTF-8, whatever the locale
+        except UnicodeDecodeError as e:
+            line = raw[: e.start].count(b"\n") + 1
+            raise ScenarioError(
+                f"scenario file {p} is not UTF-8 text (byte 0x{raw[e.start]:02x} on line {line}); a TOML file is "
+                "UTF-8: save it with that encoding",
+                scenario=str(p),
+            ) from None
+        try:
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ScenarioError(f"scenario file {p} is malformed: {e}", scenario=str(p)) from None
         name = check_name(data.get("name", p.stem), p, from_file_name="name" not in data)
@@ -1260,7 +1278,8 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
             if stops:
                 first = min(stops, key=lambda v: v["time_s"])  # type: ignore[arg-type, return-value]
                 raise LimitExceeded(
-                    f'{violation_message(first)} ([limits] {first["kind"]}s = "stop")', time=first["time_s"]
+                    f'{violation_message(first)} ([limits] {LIMIT_KEYS[first["kind"]]} = "stop")',  # type: ignore[index]
+                    time=first["time_s"],
                 )  # type: ignore[arg-type]
             if found:
                 note = (
