@@ -123,8 +123,10 @@ while True:  # every save differs: the counter is in the metadata and in every a
 @pytest.mark.slow
 def test_a_save_killed_at_any_time_never_leaves_a_pair_that_loads_wrong(tmp_path):
     """A process saves a changing result in a loop and is killed (SIGKILL) at a random time, 20
-    times (seeded). After each kill ``load`` either refuses the pair (ResultFileError) or returns
-    one whose .json and .npz agree; a disagreeing pair is never accepted."""
+    times (seeded). After each kill ``load`` returns one whose .json and .npz agree (read from the
+    disk after the load: a save killed between its two renames is rolled forward by the load,
+    issue 30); a disagreeing pair is never accepted. (tests/test_bad_inputs_30.py kills saves at
+    every step too and checks that the result is the previous or the new one.)"""
     if not hasattr(signal, "SIGKILL"):
         pytest.skip("needs SIGKILL")
     rng = random.Random(16)
@@ -144,13 +146,8 @@ def test_a_save_killed_at_any_time_never_leaves_a_pair_that_loads_wrong(tmp_path
         finally:
             child.kill()  # SIGKILL: no cleanup, no finally blocks in the child
             child.communicate()
+        back = SimulationResult.load(npz)
         json_counter, json_run, npz_counter, npz_run = on_disk(npz)
-        try:
-            back = SimulationResult.load(npz)
-        except ResultFileError as e:
-            assert "not from the same save" in str(e) and "\n" not in str(e)
-            assert (json_counter, json_run) != (npz_counter, npz_run)
-            continue
         assert json_counter == npz_counter and json_run == npz_run, f"trial {trial}: accepted a mismatched pair"
         assert back.metadata["counter"] == int(back.t[0, 0]) == npz_counter
 

@@ -25,13 +25,20 @@ A result is two files, written by :func:`write_result` and read by :func:`read_r
     ``compensation``          the gravity compensation's procedure, delta_st, delta_ss, G1, G2
     ========================  =================================================================
 
-The two files are one unit. Each save draws a new :data:`RUN_ID` and writes it into both; the
-``.json`` is written first, the ``.npz`` last, each through a temporary file, a rename and an
-fsync of the file and its directory. A save killed half-way therefore leaves either the previous
-pair or a new ``.json`` beside the previous ``.npz``, and :func:`read_result` refuses a pair whose
-run ids differ (:class:`~micromacro.exceptions.ResultFileError` naming both files). A pair written
-before run ids existed (neither file has one) reads as before; readers that predate them ignore
-the extra key and the extra array.
+The two files are one unit. Each save draws a new :data:`RUN_ID` and writes it into both. Holding
+the directory's lock (:func:`micromacro.files.directory_lock`), a save first removes the
+temporaries that a killed save of the same name left, then writes both files in full to
+temporaries beside them (``.NAME.npz.<run id>.tmp``, ``.NAME.json.<run id>.tmp``, fsynced), then
+renames the ``.npz`` onto its name (the commit: the ``.npz`` holds the arrays and the metadata)
+and last the ``.json`` (its view), with an fsync of the directory after each rename. A save
+killed at any moment therefore leaves the previous complete pair (before the commit), the new
+complete pair (after the last rename), or, between the two renames, the new ``.npz`` with its
+``.json`` still in its temporary: :func:`read_result` reads that temporary as the ``.json`` and
+moves it onto its name (rolls the save forward) when the directory can be written. Any other pair
+whose run ids differ (one file replaced by hand) is refused
+(:class:`~micromacro.exceptions.ResultFileError` naming both files). A pair written before run
+ids existed (neither file has one) reads as before; readers that predate them ignore the extra
+key and the extra array.
 
 The first eight entries are built by :func:`result_metadata`; the robots, the path and the
 controller are rebuilt from a result by :func:`robot_from_description`,
@@ -41,6 +48,7 @@ through this module and :mod:`micromacro.results.result` only, never through the
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
@@ -54,7 +62,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..exceptions import ResultFileError, RobotModelError
-from ..files import write_atomic
+from ..files import directory_lock, fsync_dir, remove_stray_temporaries, temporary_path, write_temporary
 
 if TYPE_CHECKING:
     from ..control.controller import ConstraintController, ControllerConfig
@@ -93,29 +101,53 @@ def write_result(
     path: str | os.PathLike[str], arrays: Mapping[str, object], metadata: Mapping[str, object]
 ) -> FilePath:
     """Write ``path`` (``.npz``, the :data:`ARRAYS` of ``arrays``) and its ``.json`` metadata
-    beside it, as one unit (see the module docstring: a new :data:`RUN_ID` in both files, the
-    ``.json`` first and the ``.npz`` last, each atomic and fsynced); returns the ``.npz`` path
-    (``.npz`` is appended if missing). ``metadata[RUN_ID]``, if any, is replaced."""
+    beside it, as one unit (see the module docstring: a new :data:`RUN_ID` in both files, both
+    written to temporaries, the ``.npz`` renamed onto its name first, the ``.json`` last; the
+    temporaries of an earlier, killed save of this name removed first); returns the ``.npz`` path
+    (``.npz`` is appended if missing). ``metadata[RUN_ID]``, if any, is replaced.
+
+    Raises:
+        OSError: a file cannot be written (a full disk, no permission): the previous pair, if
+            any, is left as it was and this save's temporaries are removed.
+    """
     path = FilePath(path)
     if path.suffix != ".npz":
         path = path.with_suffix(".npz")
-    meta = json.dumps({**metadata, RUN_ID: uuid.uuid4().hex}, indent=2, sort_keys=True, default=_json_default)
+    run = uuid.uuid4().hex
+    meta = json.dumps({**metadata, RUN_ID: run}, indent=2, sort_keys=True, default=_json_default)
     buf = io.BytesIO()
     extra = {k: arrays[k] for k in arrays if k.startswith((FRAME, FRAME_VELOCITY))}  # the recorded frames
     np.savez(buf, **{k: arrays[k] for k in ARRAYS}, **extra, **{EMBEDDED_METADATA: np.array(meta)})
     json_path = path.with_suffix(".json")
-    write_atomic(json_path, meta.encode() + b"\n")  # on disk before the .npz that completes the pair
-    write_atomic(path, buf.getvalue())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with directory_lock(path.parent) as locked:
+        if locked:  # every other save of this library waits: a temporary found now is a killed save's
+            for name in (path, json_path):
+                remove_stray_temporaries(name)
+        written: list[FilePath] = []
+        try:
+            written.append(write_temporary(json_path, meta.encode() + b"\n", run))
+            written.append(write_temporary(path, buf.getvalue(), run))
+        except BaseException:
+            for tmp in written:
+                tmp.unlink(missing_ok=True)
+            raise
+        os.replace(written[1], path)  # the commit: the new .npz (arrays and metadata) is the result
+        fsync_dir(path.parent)
+        os.replace(written[0], json_path)  # its .json view (until then a reader takes the temporary)
+        fsync_dir(path.parent)
     return path
 
 
 def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[str, object]]:
     """(arrays, metadata) of a result written by :func:`write_result`.
 
-    The metadata is the ``.json``'s (with its :data:`RUN_ID`); it is empty when the ``.json`` is
-    missing. Raises :class:`ResultFileError` (``path`` set), in one line, for a missing file, a
-    file that is not a result (not an ``.npz`` archive, or without the result's arrays), a corrupt
-    file, a ``.json`` and ``.npz`` from different saves (both named), or arrays of unequal length.
+    The metadata is the ``.json``'s (with its :data:`RUN_ID`), or, after a save killed between its
+    two renames, the one in the ``.json``'s temporary (moved onto the ``.json`` when the directory
+    can be written: the save rolled forward); it is empty when the ``.json`` is missing. Raises
+    :class:`ResultFileError` (``path`` set), in one line, for a missing file, a file that is not a
+    result (not an ``.npz`` archive, or without the result's arrays), a corrupt file, a ``.json``
+    and ``.npz`` from different saves (both named), or arrays of unequal length.
     """
     path = FilePath(path)
     meta_path = path.with_suffix(".json")
@@ -149,15 +181,18 @@ def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], di
             path=where,
         ) from None
     npz_run = _run_id(_json_object(embedded, f"{path} ({EMBEDDED_METADATA})", where)) if embedded is not None else None
-    if not meta_path.is_file():
-        metadata: dict[str, object] = {}
-    else:
-        try:
-            text = meta_path.read_text()
-        except (OSError, UnicodeDecodeError) as e:
-            raise ResultFileError(f"{meta_path} cannot be read: {e.__class__.__name__}", path=str(meta_path)) from None
-        metadata = _json_object(text, str(meta_path), str(meta_path))
-        json_run = _run_id(metadata)
+    metadata: dict[str, object] = {}
+    if meta_path.is_file():
+        metadata = _read_json(meta_path)
+    json_run = _run_id(metadata) if meta_path.is_file() else None
+    if npz_run is not None and json_run != npz_run:  # a save killed between its two renames?
+        pending = _roll_forward(meta_path, npz_run)
+        if pending is not None:
+            metadata, json_run = pending, npz_run
+        elif meta_path.is_file():  # read again: a live save may have renamed its .json meanwhile
+            metadata = _read_json(meta_path)
+            json_run = _run_id(metadata)
+    if meta_path.is_file() or json_run is not None:
         if json_run != npz_run:
             raise ResultFileError(
                 f"{meta_path} and {path} are not from the same save (run id {json_run or 'none'} in the .json, "
@@ -170,6 +205,33 @@ def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], di
     if bad:
         raise ResultFileError(f"{path} is inconsistent: {', '.join(bad)} do not have {n} rows", path=where)
     return arrays, metadata
+
+
+def _read_json(meta_path: FilePath) -> dict[str, object]:
+    try:
+        text = meta_path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ResultFileError(f"{meta_path} cannot be read: {e.__class__.__name__}", path=str(meta_path)) from None
+    return _json_object(text, str(meta_path), str(meta_path))
+
+
+def _roll_forward(meta_path: FilePath, run: str) -> dict[str, object] | None:
+    """The metadata of save ``run`` whose ``.npz`` was committed but whose ``.json`` is still in
+    its temporary (the save was killed between its two renames), or None when there is no such
+    temporary. The temporary is moved onto ``meta_path`` (the save completed) when the directory
+    can be locked and written; otherwise it is only read."""
+    pending = temporary_path(meta_path, run)
+    try:
+        metadata = _read_json(pending)
+    except ResultFileError:
+        return None  # none (or gone: a live save renamed it meanwhile, the caller refuses then)
+    if _run_id(metadata) != run:
+        return None
+    with contextlib.suppress(OSError), directory_lock(meta_path.parent, blocking=False) as locked:
+        if locked and pending.is_file():
+            os.replace(pending, meta_path)
+            fsync_dir(meta_path.parent)
+    return metadata
 
 
 def _json_object(text: str, what: str, where: str) -> dict[str, object]:
