@@ -16,9 +16,9 @@ from micromacro.model.robot import FlexibleRobot
 from micromacro.results.result import SimulationResult
 from micromacro.simulation import explicit
 from micromacro.simulation.holds import (
-    RK23_A,
-    RK23_B,
+    TABLEAUX,
     CarriedHolds,
+    LoopSide,
     choose_hold_method,
     stability_function,
     switch_torque,
@@ -64,10 +64,14 @@ def _agree(a: float, b: float) -> bool:
 
 
 # ----------------------------------------------------------------------------- theory
-def test_rk23_stability_function_is_its_taylor_polynomial() -> None:
-    """A 3-stage explicit method of order 3: R(z) = 1 + z + z^2 / 2 + z^3 / 6 exactly."""
+def test_rk23_and_rk45_stability_functions_are_their_polynomials() -> None:
+    """A 3-stage method of order 3: R(z) = 1 + z + z^2 / 2 + z^3 / 6; Dormand-Prince 5(4)'s six
+    stages: the degree-5 Taylor polynomial + z^6 / 600 (Hairer, Norsett & Wanner I, II.4)."""
+    rk23, rk45 = TABLEAUX["RK23"], TABLEAUX["RK45"]
     for z in (0.3, -1.7, 0.5j, -0.2 + 1.1j, -2.5):
-        assert abs(stability_function(RK23_A, RK23_B, z) - (1 + z + z**2 / 2 + z**3 / 6)) < 1e-14
+        assert abs(stability_function(rk23.a, rk23.b, z) - (1 + z + z**2 / 2 + z**3 / 6)) < 1e-14
+        taylor5 = sum(z**k / math.factorial(k) for k in range(6))
+        assert abs(stability_function(rk45.a[:6, :6], rk45.b, z) - (taylor5 + z**6 / 600)) < 1e-13
 
 
 def test_dop853_stability_function_matches_the_exponential_to_order_8() -> None:
@@ -79,12 +83,13 @@ def test_dop853_stability_function_matches_the_exponential_to_order_8() -> None:
 
 
 def test_the_hold_method_follows_the_plants_stiffness_over_one_hold() -> None:
-    """A lightly damped mode of 200 rad/s: RK23 for a hold short against it, DOP853 for a longer
-    one inside DOP853's stability region, the implicit method beyond it; a growing mode (gravity's
-    rigid-body one) does not count against stability."""
+    """A lightly damped mode of 200 rad/s: RK23 for a hold short against it, RK45 and DOP853 for
+    longer ones inside their stability regions, the implicit method beyond them; a growing mode
+    (gravity's rigid-body one) does not count against stability."""
     lam = np.array([-2.0 + 200j, -2.0 - 200j, 3.0, -3.0])
     assert choose_hold_method(1e-5, lam) == "RK23"
-    assert choose_hold_method(1e-3, lam) == "DOP853"
+    assert choose_hold_method(1e-3, lam) == "RK45"
+    assert choose_hold_method(5e-3, lam) == "DOP853"
     assert choose_hold_method(0.1, lam) == "Radau"
     # the borders are the stability functions': DOP853 holds where |R(T lambda)| <= 1
     s = explicit.N_STAGES
@@ -144,7 +149,7 @@ def test_one_rk23_step_per_hold_at_high_rates(fig3a: Case) -> None:
     assert r.metadata["integrator"]["nfev"] == 2 * 500 + 2
 
 
-@pytest.mark.parametrize("method", ["RK23", "DOP853", "Radau"])
+@pytest.mark.parametrize("method", ["RK23", "RK45", "DOP853", "Radau"])
 def test_the_three_hold_methods_agree(fig3a_inertia: Case, method: str) -> None:
     """Each hold method on fig3a with rotor inertia at 1 kHz over 0.3 s gives the restarted
     scheme's peak and final errors (1e-9 m, or 1e-6 of them)."""
@@ -202,6 +207,6 @@ def test_an_unknown_scheme_is_refused(fig3a: Case) -> None:
 def test_carried_holds_refuse_an_unknown_method(fig3a: Case) -> None:
     loop = ClosedLoop(fig3a.plant, fig3a.controller, fig3a.controller.path)
     x = initial_state(fig3a.plant, fig3a.controller, loop=loop)
-    with pytest.raises(ParameterError, match="hold method must be one of RK23, DOP853, Radau, got 'RK45'"):
-        CarriedHolds(loop, x, np.linspace(0, 1e-3, 2), method="RK45", rtol=1e-6, atol=np.full(x.size, 1e-9),
+    with pytest.raises(ParameterError, match="hold method must be one of RK23, RK45, DOP853, Radau, got 'BDF'"):
+        CarriedHolds(LoopSide(loop), x, np.linspace(0, 1e-3, 2), method="BDF", rtol=1e-6, atol=np.full(x.size, 1e-9),
                      first_step=1e-4)  # fmt: skip

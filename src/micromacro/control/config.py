@@ -189,6 +189,17 @@ class SensorConfig:
         return cls(**out)  # type: ignore[arg-type]
 
 
+def delay_split(rate_hz: float, delay_s: float) -> tuple[int, float]:
+    """(d, f): ``delay_s`` [s] = d / ``rate_hz`` [Hz] + f with d whole samples and 0 <= f < 1 / rate_hz
+    [s] (a delay within 1e-9 of a whole number of samples is whole)."""
+    samples = delay_s * rate_hz
+    whole = round(samples)
+    if abs(samples - whole) <= 1e-9 * max(1.0, samples):
+        return int(whole), 0.0
+    d = math.floor(samples)
+    return int(d), (samples - d) / rate_hz
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Everything the controller is built from (saved with each result).
@@ -314,14 +325,7 @@ class ControllerConfig:
         """(d, f): delay_s = d / rate_hz + f [s] with d whole samples and 0 <= f < 1 / rate_hz [s]
         the fraction of a sample (a delay within 1e-9 of a whole number of samples is whole);
         (0, 0.0) when continuous."""
-        if self.rate_hz is None:
-            return 0, 0.0
-        samples = self.delay_s * self.rate_hz
-        whole = round(samples)
-        if abs(samples - whole) <= 1e-9 * max(1.0, samples):
-            return int(whole), 0.0
-        d = math.floor(samples)
-        return int(d), (samples - d) / self.rate_hz
+        return (0, 0.0) if self.rate_hz is None else delay_split(self.rate_hz, self.delay_s)
 
     def to_dict(self) -> dict[str, object]:
         """The settings as plain JSON values (lists, dicts); :meth:`from_dict` inverts it."""

@@ -21,15 +21,19 @@ the whole run (no restart at a sample):
   one step. The last stage of a step that ends at a sample (f at its end under the held torque,
   for the error estimate) is the law's evaluation there switched back to the held torque, so a
   hold of one RK23 step costs the law and two plant evaluations;
-- **RK23** (Bogacki-Shampine 3(2), scipy's tableau: 3 stages, the last one first-same-as-last)
-  when one step of the period is inside its stability region for every eigenvalue of the plant at
-  the start and the period is short against the plant (T rho <= :data:`RK23_RHO_T`);
-  **DOP853** (the coefficients of :mod:`~micromacro.simulation.explicit`) for longer holds within
-  its own stability region, and from RK23 when a hold takes more than :data:`RK23_MAX_STEPS`
-  steps (one-way: the higher order is then the cheaper); the **compiled Radau**
+- **the method** is the lowest order that suits the hold, from the plant's eigenvalues at the
+  start (:func:`choose_hold_method`): **RK23** (Bogacki-Shampine 3(2), 3 stages) when the period
+  is short against the plant (T rho <= :data:`RK23_RHO_T`, rho its spectral radius), **RK45**
+  (Dormand-Prince 5(4), 6 stages) up to T rho <= :data:`RK45_RHO_T`, **DOP853** (12 stages)
+  beyond, each only where one step of the period lies in its stability region for every
+  decaying or oscillating eigenvalue; a hold that takes more than :data:`MAX_STEPS` steps moves
+  the run to the next order (one-way: the higher order is then the cheaper). The bounds on T rho
+  are accuracy's: RK23's one step per 1 ms hold at T rho = 0.035 (fig3a with 5 kg m^2 of rotor
+  inertia) passes its error test at rtol 1e-6 but leaves 6e-6 of the final error, against 1e-13
+  with the higher orders. The **compiled Radau**
   (:class:`~micromacro.simulation.radau.CompiledRadau`) carried across the holds (its bound moved
-  to each switch, f and the Jacobian's torque updated there) when a hold is longer than the
-  explicit methods' stability limit.
+  to each switch, f and the Jacobian's torque updated there) when a hold is longer than every
+  explicit method's stability limit.
 
 The outputs between the ends of a step come from the method's own interpolant (RK23's cubic,
 DOP853's 7th-order one with its three extra stages, Radau's collocation polynomial). The
@@ -40,31 +44,78 @@ scheme it replaces (one solve_ivp per hold, restarted) is kept as the reference:
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate._ivp.rk import RK23
+from scipy.integrate._ivp.rk import RK23, RK45
 
-from ..exceptions import Diverged, ParameterError, SimulationError
+from ..control.protocol import TorqueController
+from ..exceptions import BudgetExceeded, Diverged, ParameterError, SimulationError
 from ..jit import njit
 from . import explicit, kernels
 from .loop import ClosedLoop, state_message
-from .plant import cholesky_solve
+from .plant import Plant, cholesky_solve
 
 Array = NDArray[np.float64]
 
-HOLD_METHODS = ("RK23", "DOP853", "Radau")
+HOLD_METHODS = ("RK23", "RK45", "DOP853", "Radau")
 RK23_RHO_T = 0.02  # the largest T rho (period x the plant's spectral radius) at which RK23 is chosen
-RK23_MAX_STEPS = 4  # a hold taking more RK23 steps than this moves the run to DOP853
+RK45_RHO_T = 0.3  # ... RK45
+MAX_STEPS = 4  # a hold taking more steps than this moves the run to the next explicit method (RK23, RK45, DOP853)
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's step control
 
-RK23_A = np.ascontiguousarray(RK23.A, dtype=np.float64)
-RK23_B = np.ascontiguousarray(RK23.B, dtype=np.float64)
-RK23_E = np.ascontiguousarray(RK23.E, dtype=np.float64)
-RK23_P = np.ascontiguousarray(RK23.P, dtype=np.float64)
-RK23_C = [float(c) for c in RK23.C]
-RK23_EXPONENT = -1.0 / (RK23.error_estimator_order + 1)
+
+class Tableau(NamedTuple):
+    """An explicit embedded Runge-Kutta pair as the holds step it (scipy's coefficients): ``a``
+    (rows, rows) with the first-same-as-last row, ``b``, the stage times ``c``, the error weights
+    ``e`` (and ``e3``: DOP853's second estimator), the interpolant's ``p`` (None: DOP853's own,
+    three extra stages), ``stages`` (the last one evaluated at the step's end), ``exponent``
+    -1 / (the estimator's order + 1), ``rows`` of the stage array."""
+
+    a: Array
+    b: Array
+    c: list[float]
+    e: Array
+    e3: Array | None
+    p: Array | None
+    stages: int
+    exponent: float
+    rows: int
+
+
+def _scipy_pair(method: type) -> Tableau:
+    """The :class:`Tableau` of one of scipy's RungeKutta classes (RK23, RK45)."""
+    s = method.n_stages
+    return Tableau(
+        a=np.ascontiguousarray(method.A, dtype=np.float64),
+        b=np.ascontiguousarray(method.B, dtype=np.float64),
+        c=[float(c) for c in method.C],
+        e=np.ascontiguousarray(method.E, dtype=np.float64),
+        e3=None,
+        p=np.ascontiguousarray(method.P, dtype=np.float64),
+        stages=s,
+        exponent=-1.0 / (method.error_estimator_order + 1),
+        rows=s + 1,
+    )
+
+
+TABLEAUX = {
+    "RK23": _scipy_pair(RK23),  # Bogacki-Shampine 3(2)
+    "RK45": _scipy_pair(RK45),  # Dormand-Prince 5(4)
+    "DOP853": Tableau(
+        a=explicit.A,
+        b=explicit.B,
+        c=explicit.C_STAGES,
+        e=explicit.E5,
+        e3=explicit.E3,
+        p=None,
+        stages=explicit.N_STAGES,
+        exponent=explicit.ERROR_EXPONENT,
+        rows=16,  # the 12 stages, f_new, the interpolant's 3 extra stages
+    ),
+}
+NEXT = {"RK23": "RK45", "RK45": "DOP853"}  # the move when a hold takes more than MAX_STEPS steps
 
 
 # ----------------------------------------------------------------------------- compiled algebra
@@ -112,9 +163,9 @@ def embedded_error_norm(K: Array, e: Array, h: float, y: Array, y_new: Array, rt
 
 
 @njit
-def rk23_values(K: Array, p: Array, h: float, y_old: Array, t_old: float, ts: Array, out: Array, col: int) -> None:
-    """RK23's cubic interpolant (scipy's RkDenseOutput: y_old + h (K^T P) [x, x^2, x^3],
-    x = (t - t_old) / h) at the times ``ts`` into columns col, col + 1, ... of ``out`` (n, N)."""
+def rk_values(K: Array, p: Array, h: float, y_old: Array, t_old: float, ts: Array, out: Array, col: int) -> None:
+    """scipy's RK interpolant (RkDenseOutput: y_old + h (K^T P) [x, x^2, ...], x = (t - t_old) / h)
+    at the times ``ts`` into columns col, col + 1, ... of ``out`` (n, N)."""
     n = y_old.shape[0]
     for k in range(ts.shape[0]):
         x = (ts[k] - t_old) / h
@@ -148,23 +199,90 @@ def stable(a: Array, b: Array, period: float, eigenvalues: Array) -> bool:
 
 
 def choose_hold_method(period: float, eigenvalues: Array) -> str:
-    """RK23, DOP853 or Radau for holds of ``period`` [s] on a plant with these eigenvalues [1/s]
-    (module docstring)."""
+    """RK23, RK45, DOP853 or Radau for holds of ``period`` [s] on a plant with these eigenvalues
+    [1/s] (module docstring): the lowest order whose T rho bound and stability region hold."""
     rho = float(np.max(np.abs(eigenvalues))) if eigenvalues.size else 0.0
-    if period * rho <= RK23_RHO_T and stable(RK23_A, RK23_B, period, eigenvalues):
-        return "RK23"
-    s = explicit.N_STAGES
-    if stable(explicit.A[:s, :s], explicit.B, period, eigenvalues):
-        return "DOP853"
+    for name, bound in (("RK23", RK23_RHO_T), ("RK45", RK45_RHO_T), ("DOP853", math.inf)):
+        t = TABLEAUX[name]
+        s = t.stages
+        if period * rho <= bound and stable(t.a[:s, :s], t.b, period, eigenvalues):
+            return name
     return "Radau"
 
 
 # ----------------------------------------------------------------------------- the integrator
+class LoopSide:
+    """The closed loop's plant as :class:`CarriedHolds` reads it (eq. 1 alone under held torques
+    through the loop's kernels), and the constraint law at the samples (:meth:`law`)."""
+
+    def __init__(self, loop: ClosedLoop) -> None:
+        self.loop = loop
+        self.robot = loop.plant
+        self.b = np.ascontiguousarray(loop.B, dtype=np.float64)
+        self.factor = loop.data.m_plant  # where each evaluation leaves M's Cholesky factor
+        self.plant_into = loop.plant_into
+        self.plant_rhs = loop.plant_rhs
+        self.plant_jacobian = loop.plant_structured_jacobian
+        self.failed = loop._failed
+        self._tau = loop.data.tau  # where the law's evaluation leaves its applied tau
+
+    def law(self, t: float, x: Array) -> tuple[Array, Array | None]:
+        """The law at (t [s], x): (its applied tau [N m] (m,), f(x, tau) (2 n,)), M's factor at x
+        left in the loop's data (the closed loop's one evaluation, no reach verdict)."""
+        f = self.loop._rhs(t, x, False)
+        return self._tau.copy(), f
+
+
+class PlantSide:
+    """A :class:`~micromacro.simulation.plant.Plant` as :class:`CarriedHolds` reads it, under a
+    controller of the protocol (``law``: its torques, no plant accelerations with them).
+
+    Args:
+        plant: the compiled plant; controller: the controller (its ``calc`` at the samples).
+        budget: the plant evaluations allowed (:class:`BudgetExceeded` beyond).
+    """
+
+    def __init__(self, plant: Plant, controller: TorqueController, budget: float) -> None:
+        self.plant, self.data = plant, plant.create_data()
+        self.controller, self.cdata = controller, controller.create_data()
+        self.robot = plant.robot
+        self.b = np.ascontiguousarray(plant.model.b, dtype=np.float64)
+        self.factor = self.data.m
+        self.evaluations, self.budget = 0, budget
+
+    def plant_into(self, t: float, x: Array, tau: Array, out: Array) -> None:
+        """x' under ``tau`` into ``out`` (counted against the budget), M's factor in :attr:`factor`."""
+        self.evaluations += 1
+        if self.evaluations > self.budget:
+            raise BudgetExceeded("budget", time=t, state=np.array(x))
+        try:
+            self.plant.calc_plain(self.data, x, tau, out)
+        except SimulationError as e:
+            raise type(e)(str(e), time=t, state=np.array(x)) from None
+
+    def plant_rhs(self, t: float, x: Array, tau: Array) -> Array:
+        out = np.empty(x.size)
+        self.plant_into(t, np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(tau), out)
+        return out
+
+    def plant_jacobian(self, t: float, x: Array, tau: Array) -> Array:
+        self.plant_rhs(t, x, tau)
+        return np.array(self.plant.calc_diff(self.data, x, tau, evaluated=True)[0])
+
+    def failed(self, status: int, t: float, x: Array) -> None:
+        raise SimulationError("the plant's mass matrix is not positive definite", time=t, state=np.array(x))
+
+    def law(self, t: float, x: Array) -> tuple[Array, Array | None]:
+        """The controller's torques [N m, N] (m,) at (t [s], x) (a copy), no accelerations."""
+        return np.array(self.controller.calc(self.cdata, t, x), dtype=np.float64), None
+
+
 class CarriedHolds:
     """The plant between the samples of one sampled run, one integrator state throughout.
 
     Args:
-        loop: the closed loop (its plant alone under held torques, its law at the samples).
+        side: the plant and the law (:class:`LoopSide`: the paper's closed loop; :class:`PlantSide`:
+            a controller of the protocol).
         x0: the state at ``t_eval[0]`` [rad, m; rad/s, m/s] (2 n,).
         t_eval: the output times [s] (ascending); ``y`` (2 n, N) and ``tau_out`` (N, m) are filled.
         method: "RK23", "DOP853" or "Radau" (:func:`choose_hold_method`).
@@ -174,7 +292,7 @@ class CarriedHolds:
 
     def __init__(
         self,
-        loop: ClosedLoop,
+        side: LoopSide | PlantSide,
         x0: Array,
         t_eval: Array,
         *,
@@ -190,23 +308,23 @@ class CarriedHolds:
                 value=method,
             )
         n2 = x0.size
-        self.loop, self.method, self.rtol, self.atol = loop, method, float(rtol), np.ascontiguousarray(atol)
+        self.side, self.method, self.rtol, self.atol = side, method, float(rtol), np.ascontiguousarray(atol)
+        m = side.b.shape[1]
         self.t_eval = np.ascontiguousarray(t_eval, dtype=np.float64)
         self.y = np.empty((n2, self.t_eval.size))
-        self.tau_out = np.empty((self.t_eval.size, loop.B.shape[1]))
+        self.tau_out = np.empty((self.t_eval.size, m))
         self.i = 0  # the next output to write
         self.t, self.x = float(t_eval[0]), np.array(x0, dtype=np.float64)
         self.f = np.empty(n2)  # f(x, self.tau) at (t, x)
-        self.tau = np.zeros(loop.B.shape[1])
+        self.tau = np.zeros(m)
         self.chol = np.empty((n2 // 2, n2 // 2))  # M's Cholesky factor at x
-        self.b = np.ascontiguousarray(loop.B, dtype=np.float64)
-        self.m_plant = loop.data.m_plant  # where each evaluation leaves M's factor
-        self.tau_law = loop.data.tau  # where the law's evaluation leaves its applied tau
+        self.b = side.b
+        self.m_plant = side.factor  # where each evaluation leaves M's factor
         self._switch = explicit._bound(switch_torque, self.chol, self.b, self.tau.copy(), self.tau, self.f.copy())
         self.h_abs = float(first_step)
         self.steps = self.rejected = self.laws = 0
         self.nfev = self.njev = self.nlu = 0
-        self.switches = [] if method == "RK23" else None  # (t [s], "RK23" -> "DOP853") when it moves
+        self.switches: list[tuple[float, str]] = []  # (t [s], "RK23 -> RK45") when a hold needs a higher order
         self.tol = 1e-9 * first_step  # [s] an output time this close to a step's end is at it
         self.h_floor = 1e-6 * first_step  # [s] a diverged evaluation in a step this short: the run diverged
         self._radau: Any = None
@@ -218,33 +336,29 @@ class CarriedHolds:
         self.ys, self.y_new = np.empty(n2), np.empty(n2)
         if method == "Radau":
             return
-        if method == "RK23":
-            self.K = K = np.zeros((4, n2))
-            a, b = RK23_A, RK23_B
-            self._norm = explicit._bound(embedded_error_norm, K, RK23_E, 1e-3, self.x, self.y_new, 1e-6, self.atol)
+        self.tableau = tb = TABLEAUX[method]
+        self.K = K = np.zeros((tb.rows, n2))
+        if tb.e3 is None:
+            self._norm = explicit._bound(embedded_error_norm, K, tb.e, 1e-3, self.x, self.y_new, 1e-6, self.atol)
         else:
-            self.K = K = np.zeros((16, n2))  # the 12 stages, f_new, the interpolant's 3 extra stages
             self.F = np.empty((7, n2))
-            a, b = explicit.A, explicit.B
-            self._norm = explicit._bound(
-                explicit.error_norm, K, explicit.E5, explicit.E3, 1e-3, self.x, self.y_new, 1e-6, self.atol
-            )
+            self._norm = explicit._bound(explicit.error_norm, K, tb.e, tb.e3, 1e-3, self.x, self.y_new, 1e-6, self.atol)
+        a, b = tb.a, tb.b
         self.rows = list(K)
         self._stage = explicit._bound(explicit.stage_state, self.x, K, a, 1, 1e-3, self.ys)
         self._advance = explicit._bound(explicit.advance, self.x, K, b, 1e-3, self.y_new)
 
     # ------------------------------------------------------------------ the evaluations
-    def law(self, t: float, x: Array) -> tuple[Array, Array]:
-        """The law at (t [s], x): (its applied tau [N m] (m,), f(x, tau) (2 n,)), M's factor at x
-        left in the loop's data (the closed loop's one evaluation, no reach verdict)."""
+    def law(self, t: float, x: Array) -> tuple[Array, Array | None]:
+        """The law at (t [s], x): (tau [N m] (m,), f(x, tau) (2 n,) when the law's evaluation
+        gives it, with M's factor at x, else None)."""
         self.laws += 1
-        f = self.loop._rhs(t, x, False)
-        return self.tau_law.copy(), f
+        return self.side.law(t, x)
 
     def start(self, t: float, tau: Array, f: Array | None) -> None:
         """The run's start: f at (t, x) under ``tau`` (``f``: already evaluated by :meth:`law`)."""
         if f is None:
-            self.loop.plant_into(t, self.x, tau, self.f)
+            self.side.plant_into(t, self.x, tau, self.f)
         else:
             self.f[:] = f
         self.tau[:] = tau
@@ -254,7 +368,7 @@ class CarriedHolds:
         """The applied torque from here on: f at the current state moved to ``tau`` [N m]."""
         changed = self._radau is not None and not np.array_equal(tau, self.tau)
         if not self._switch(self.chol, self.b, self.tau, tau, self.f):
-            self.loop._failed(kernels.PLANT_NOT_PD, self.t, self.x)
+            self.side.failed(kernels.PLANT_NOT_PD, self.t, self.x)
         if changed:
             from .radau import R_F
 
@@ -281,25 +395,20 @@ class CarriedHolds:
         if self.method == "Radau":
             self._radau_hold(tb)
             return None if law_at_end is None else self.law(tb, self.x)
-        if self.method == "RK23":
-            steps_before = self.steps
-            result = self._rk_hold(tb, law_at_end)
-            if self.steps - steps_before > RK23_MAX_STEPS:
-                self.switches.append((self.t, "RK23 -> DOP853"))  # type: ignore[union-attr]
-                self.method = "DOP853"
-                self._stages("DOP853")
-            return result
-        return self._rk_hold(tb, law_at_end)
+        steps_before = self.steps
+        result = self._rk_hold(tb, law_at_end)
+        if self.steps - steps_before > MAX_STEPS and self.method in NEXT:
+            higher = NEXT[self.method]
+            self.switches.append((self.t, f"{self.method} -> {higher}"))
+            self.method = higher
+            self._stages(higher)
+        return result
 
     def _rk_hold(self, tb: float, law_at_end: float | None) -> tuple[Array, Array] | None:
-        loop, K, rows, x, ys, y_new = self.loop, self.K, self.rows, self.x, self.ys, self.y_new
-        rk23 = self.method == "RK23"
-        if rk23:
-            a, b, cs, stages, e, exponent = RK23_A, RK23_B, RK23_C, 3, RK23_E, RK23_EXPONENT
-        else:
-            a, b, cs, stages = explicit.A, explicit.B, explicit.C_STAGES, explicit.N_STAGES
-            e, exponent = explicit.E5, explicit.ERROR_EXPONENT
-        stage, advance, norm, plant_into = self._stage, self._advance, self._norm, loop.plant_into
+        side, K, rows, x, ys, y_new = self.side, self.K, self.rows, self.x, self.ys, self.y_new
+        tbl = self.tableau
+        a, b, cs, stages, e, e3, exponent = tbl.a, tbl.b, tbl.c, tbl.stages, tbl.e, tbl.e3, tbl.exponent
+        stage, advance, norm, plant_into = self._stage, self._advance, self._norm, side.plant_into
         tau, rtol, atol = self.tau, self.rtol, self.atol
         law_out: tuple[Array, Array] | None = None
         while self.t < tb:
@@ -313,7 +422,7 @@ class CarriedHolds:
                 h = t_new - t
                 if h < 10 * abs(math.nextafter(t, math.inf) - t):
                     raise SimulationError(
-                        state_message(f"{self.method} step size below the spacing of numbers", t, x, loop.plant),
+                        state_message(f"{self.method} step size below the spacing of numbers", t, x, side.robot),
                         time=t,
                         state=x.copy(),
                     )
@@ -326,9 +435,12 @@ class CarriedHolds:
                     advance(x, K, b, h, y_new)
                     if law_at_end is not None and t_new == tb:
                         law_out = self.law(law_at_end, y_new)
-                        f_new[:] = law_out[1]
-                        if not self._switch(self.m_plant, self.b, law_out[0].copy(), tau, f_new):
-                            loop._failed(kernels.PLANT_NOT_PD, t_new, y_new)
+                        if law_out[1] is None:  # the law gives no accelerations: the plant's own
+                            plant_into(t_new, y_new, tau, f_new)
+                        else:
+                            f_new[:] = law_out[1]
+                            if not self._switch(self.m_plant, self.b, law_out[0].copy(), tau, f_new):
+                                side.failed(kernels.PLANT_NOT_PD, t_new, y_new)
                     else:
                         law_out = None
                         plant_into(t_new, y_new, tau, f_new)
@@ -341,7 +453,7 @@ class CarriedHolds:
                     self.rejected += 1
                     rejected = True
                     continue
-                err = norm(K, e, h, x, y_new, rtol, atol) if rk23 else norm(K, e, explicit.E3, h, x, y_new, rtol, atol)
+                err = norm(K, e, h, x, y_new, rtol, atol) if e3 is None else norm(K, e, e3, h, x, y_new, rtol, atol)
                 if err < 1.0:
                     factor = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, SAFETY * err**exponent)
                     if rejected:
@@ -353,13 +465,13 @@ class CarriedHolds:
                 rejected = True
             self.steps += 1
             np.copyto(self.chol, self.m_plant)  # M's factor at y_new (the interpolant's stages evaluate elsewhere)
-            self._outputs(t, t_new, h, rk23)
+            self._outputs(t, t_new, h)
             x[:] = y_new
             self.f[:] = f_new
             self.t = t_new
         return law_out
 
-    def _outputs(self, t: float, t_new: float, h: float, rk23: bool) -> None:
+    def _outputs(self, t: float, t_new: float, h: float) -> None:
         """The outputs in (t, t_new]: the step's end itself, or the interpolant."""
         i, last, t_eval = self.i, self.last, self.t_eval
         if i >= last or t_eval[i] > t_new + self.tol:
@@ -370,13 +482,13 @@ class CarriedHolds:
         inner = j if t_eval[j - 1] < t_new - self.tol else j - 1  # the last one at the step's end
         if inner > i:
             ts = t_eval[i:inner]
-            if rk23:
-                rk23_values(self.K, RK23_P, h, self.x, t, ts, self.y, i)
+            if self.tableau.p is not None:
+                rk_values(self.K, self.tableau.p, h, self.x, t, ts, self.y, i)
             else:
                 K, rows, x, ys = self.K, self.rows, self.x, self.ys
                 for s in range(explicit.N_STAGES + 1, 16):
                     explicit.stage_state(x, K, explicit.A, s, h, ys)
-                    self.loop.plant_into(t + explicit.C_STAGES[s] * h, ys, self.tau, rows[s])
+                    self.side.plant_into(t + explicit.C_STAGES[s] * h, ys, self.tau, rows[s])
                 explicit.dense_coefficients(K, explicit.D, h, x, self.y_new, rows[explicit.N_STAGES], self.F)
                 explicit.dense_values(self.F, x, t, h, ts, self.y, i)
         if inner < j:
@@ -388,13 +500,13 @@ class CarriedHolds:
         if ode is None:
             from .radau import CompiledRadau
 
-            loop, held = self.loop, self.tau
+            side, held = self.side, self.tau
 
             def fun(t: float, x: Array) -> Array:
-                return loop.plant_rhs(t, x, held)
+                return side.plant_rhs(t, x, held)
 
             def jac(t: float, x: Array) -> Array:
-                return loop.plant_structured_jacobian(t, x, held)
+                return side.plant_jacobian(t, x, held)
 
             ode = self._radau = CompiledRadau(
                 fun, self.t, self.x, tb, rtol=self.rtol, atol=self.atol, jac=jac, first_step=self.h_abs
@@ -406,7 +518,7 @@ class CarriedHolds:
             message = ode.step()
             if ode.status == "failed":
                 raise SimulationError(
-                    state_message(f"Radau failed ({message}) holding to {tb:g} s", ode.t, ode.y, self.loop.plant),
+                    state_message(f"Radau failed ({message}) holding to {tb:g} s", ode.t, ode.y, self.side.robot),
                     time=float(ode.t),
                     state=np.array(ode.y),
                 )
@@ -423,5 +535,5 @@ class CarriedHolds:
         self.f = np.array(ode.f, dtype=np.float64)
         self.nfev, self.njev, self.nlu = ode.nfev, ode.njev, ode.nlu
         # M's factor at the hold's end for the switch: one plant evaluation there
-        self.loop.plant_into(self.t, self.x, self.tau, np.empty_like(self.x))
+        self.side.plant_into(self.t, self.x, self.tau, np.empty_like(self.x))
         np.copyto(self.chol, self.m_plant)

@@ -167,6 +167,8 @@ def simulate(
     frames: Sequence[str] | None = None,
     holds: str = "carried",
     max_holds: int | None = None,
+    rate_hz: float | None = None,
+    delay_s: float = 0.0,
 ) -> SimulationResult:
     """Integrate the plant under the controller from ``t0`` to ``t_final`` [s].
 
@@ -216,6 +218,11 @@ def simulate(
             per hold: the reference scheme, slower).
         max_holds: the sampled run's budget of control samples (default :data:`MAX_HOLDS`): a
             run that needs more is refused before it starts.
+        rate_hz, delay_s: a controller of the protocol run as a sampled-data controller: its
+            torque computed at t_k = t0 + k / rate_hz [Hz] from the state there, applied
+            ``delay_s`` [s] later and held (zero-order hold). Default: the controller's own
+            ``rate_hz`` attribute when it has one (a controller designed for a rate), else
+            continuous. The constraint controller's rate is its config's (``rate_hz``, ``delay_s``).
 
     Raises:
         ParameterError: t_final not after t0, more than :data:`MAX_SAMPLES` output samples, an
@@ -288,7 +295,26 @@ def simulate(
     if not closed:
         from .open_run import simulate_plant
 
-        return simulate_plant(plant, controller, **common)  # type: ignore[arg-type]
+        rate = rate_hz if rate_hz is not None else getattr(controller, "rate_hz", None)
+        if rate is not None:
+            rate = _number(rate, "rate_hz", "[Hz]")
+            if not rate > 0:
+                raise ParameterError(f"rate_hz must be > 0 [Hz], got {rate:g}", name="rate_hz", value=rate)
+            delay_s = _number(delay_s, "delay_s", "[s]")
+            if not delay_s >= 0:
+                raise ParameterError(f"delay_s must be >= 0 [s], got {delay_s:g}", name="delay_s", value=delay_s)
+            check_holds(rate, t_final - t0, max_holds)
+        elif delay_s != 0.0:
+            raise ParameterError(
+                f"delay_s = {delay_s:g} s needs rate_hz (a delay of the sampled-data controller)", name="delay_s"
+            )
+        return simulate_plant(plant, controller, rate_hz=rate, delay_s=delay_s, **common)  # type: ignore[arg-type]
+    if rate_hz is not None or delay_s != 0.0:
+        raise ParameterError(
+            "the constraint controller's rate and delay are its config's: ControllerConfig.replace(rate_hz=..., "
+            "delay_s=...) ([controller] rate_hz, delay_s in a scenario), not simulate's rate_hz / delay_s",
+            name="rate_hz",
+        )
     if holds not in HOLDS:
         raise ParameterError(f"holds must be one of {', '.join(HOLDS)}, got {holds!r}", name="holds", value=holds)
     return _simulate_closed_loop(

@@ -20,15 +20,17 @@ from scipy.integrate._ivp.ivp import OdeResult
 from .. import __version__
 from ..control.prescribed import PrescribedMotion
 from ..control.protocol import TorqueController
-from ..exceptions import BudgetExceeded, SimulationError, StateError
+from ..exceptions import BudgetExceeded, ParameterError, SimulationError, StateError
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_robot
 from . import explicit
 from .collect import record_frames
+from .holds import PlantSide
 from .loop import Array, state_message
 from .methods import IMPLICIT, choose, solver, spectral_radius
 from .plant import Plant
+from .sampled import integrate_sampled_plant
 from .states import check_state
 from .system import ControlledSystem, PrescribedSystem
 
@@ -79,8 +81,16 @@ def simulate_plant(
     output_dt: float,
     max_evaluations: int | None,
     frames: list[str],
+    rate_hz: float | None = None,
+    delay_s: float = 0.0,
 ) -> SimulationResult:
-    """``simulate`` for a controller of the protocol (the arguments checked there)."""
+    """``simulate`` for a controller of the protocol (the arguments checked there); with
+    ``rate_hz`` [Hz] the sampled-data controller (:func:`simulate_sampled`)."""
+    if rate_hz is not None:
+        return simulate_sampled(
+            plant, controller, rate_hz=rate_hz, delay_s=delay_s, t0=t0, t_final=t_final, x0=x0, rtol=rtol,
+            atol=atol, output_dt=output_dt, max_evaluations=max_evaluations, frames=frames, method=method,
+        )  # fmt: skip
     system = compose(plant, controller)
     n = plant.nq
     if x0 is None:  # at rest at the neutral configuration (the prescribed joints at their motion at t0)
@@ -151,6 +161,68 @@ def simulate_plant(
         "jacobian": system.jacobian_kind if method in IMPLICIT else None,
         **chosen,
     })  # fmt: skip
+
+
+def simulate_sampled(
+    plant: FlexibleRobot,
+    controller: TorqueController,
+    *,
+    rate_hz: float,
+    delay_s: float,
+    t0: float,
+    t_final: float,
+    x0: Array | None,
+    rtol: float,
+    atol: float | tuple[float, float],
+    output_dt: float,
+    max_evaluations: int | None,
+    frames: list[str],
+    method: str,
+) -> SimulationResult:
+    """A controller of the protocol as a sampled-data controller at ``rate_hz`` [Hz] with the
+    delay ``delay_s`` [s] on the plant (:func:`~micromacro.simulation.sampled.integrate_sampled_plant`);
+    ``method`` is not used (the holds' method follows the plant's stiffness over one hold)."""
+    if isinstance(controller, PrescribedMotion):
+        raise ParameterError(
+            "a prescribed motion is not a sampled-data controller: run it continuous (no rate_hz)", name="rate_hz"
+        )
+    model = Plant(plant)
+    controller.check_plant(plant)
+    x = np.zeros(2 * plant.nq) if x0 is None else check_state(x0, plant)
+    n = plant.nq
+    atol_vec = np.concatenate([np.full(n, atol[0]), np.full(n, atol[1])]) if isinstance(atol, tuple) else atol
+    atol_vec = np.ascontiguousarray(np.broadcast_to(np.asarray(atol_vec, dtype=np.float64), (2 * n,)))
+    duration = t_final - t0
+    budget = max_evaluations if max_evaluations is not None else (5000 + 60 * rate_hz) * duration + 20000
+    side = PlantSide(model, controller, budget)
+    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
+    wall = time.perf_counter()
+    try:
+        sol, tau = integrate_sampled_plant(side, x, t_eval, rate_hz, delay_s, rtol=rtol, atol=atol_vec)
+    except BudgetExceeded as stop:
+        what = f"the sampled run exceeded its budget of {budget:.0f} plant evaluations (raise max_evaluations)"
+        raise SimulationError(
+            state_message(what, float(stop.time or t0), np.asarray(stop.state), plant), time=stop.time, state=stop.state
+        ) from None
+    except SimulationError as e:
+        if e.time is None or e.state is None:
+            raise
+        raise type(e)(state_message(str(e), float(e.time), np.asarray(e.state), plant), time=e.time,
+                      state=e.state) from None  # fmt: skip
+    wall = time.perf_counter() - wall
+    result = _result(plant, controller, sol.t, sol.y.T, tau, frames, output_dt, t0, t_final, wall, {
+        "method": sol.holds.get("method"),
+        "rtol": rtol,
+        "atol": list(atol) if isinstance(atol, tuple) else atol,
+        "nfev": int(sol.nfev),
+        "njev": int(sol.njev),
+        "nlu": int(sol.nlu),
+        "rhs_evaluations": side.evaluations,
+        "holds": sol.holds,
+    })  # fmt: skip
+    result.metadata["control_rate_hz"] = rate_hz
+    result.metadata["delay_s"] = delay_s
+    return result
 
 
 def _result(

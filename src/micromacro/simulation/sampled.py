@@ -8,8 +8,9 @@ import math
 import numpy as np
 import scipy.integrate
 
+from ..control.config import delay_split
 from ..exceptions import ParameterError, SimulationError
-from .holds import CarriedHolds, choose_hold_method
+from .holds import CarriedHolds, LoopSide, PlantSide, choose_hold_method
 from .loop import Array, ClosedLoop, state_message
 from .methods import IMPLICIT, solver
 from .sensors import Sensors
@@ -99,9 +100,11 @@ def integrate_sampled(
             eig = np.linalg.eigvals(loop.plant_structured_jacobian(t0, x, queue[-1]))
             hold_method = choose_hold_method(period, eig)
         carried = CarriedHolds(
-            loop, x, t_eval, method=hold_method, rtol=rtol, atol=atol_vec, first_step=min(1e-4, period)
+            LoopSide(loop), x, t_eval, method=hold_method, rtol=rtol, atol=atol_vec, first_step=min(1e-4, period)
         )
-        return _carried(carried, sensors, queue, t0, t_final, period, intervals, frac)
+        sol = _carried(carried, sensors, queue, t0, t_final, period, intervals, frac)
+        sol.nfev = loop.evaluations
+        return sol, loop.controller.split_torques(carried.tau_out)
     y = np.empty((x0.size, len(t_eval)))
     tau_out = np.empty((len(t_eval), tau_rest.size))
     state = _HoldState(loop, method, rtol, atol, min(1e-4, period), y, tau_out, t_eval)
@@ -121,6 +124,40 @@ def integrate_sampled(
     return sol, loop.controller.split_torques(tau_out)
 
 
+def integrate_sampled_plant(
+    side: PlantSide,
+    x0: Array,
+    t_eval: Array,
+    rate_hz: float,
+    delay_s: float,
+    *,
+    rtol: float,
+    atol: Array,
+    hold_method: str | None = None,
+) -> tuple[_Sampled, Array]:
+    """A controller of the protocol at ``rate_hz`` [Hz] on the plant (``side``: both): tau_k =
+    calc(t_k, x(t_k)) at t_k = t0 + k / rate_hz [s], applied from t_k + ``delay_s`` [s] and held
+    (zero-order hold; before the first is due, the controller's torque at the start), the holds
+    on one carried integrator state (:class:`~micromacro.simulation.holds.CarriedHolds`).
+
+    Returns:
+        (solution with t = t_eval and y (2 n, N), the applied torques at t_eval (N, m) [N m, N]).
+    """
+    d, frac = delay_split(rate_hz, delay_s)
+    t0, t_final = float(t_eval[0]), float(t_eval[-1])
+    period = 1.0 / rate_hz
+    intervals = max(1, math.ceil((t_final - t0) * rate_hz - 1e-9))
+    x = np.array(x0, dtype=np.float64)
+    tau_start = side.law(t0, x)[0]
+    if hold_method is None:
+        hold_method = choose_hold_method(period, np.linalg.eigvals(side.plant_jacobian(t0, x, tau_start)))
+    queue = [tau_start] * (d + 1)
+    c = CarriedHolds(side, x, t_eval, method=hold_method, rtol=rtol, atol=atol, first_step=min(1e-4, period))
+    sol = _carried(c, None, queue, t0, t_final, period, intervals, frac)
+    sol.nfev = side.evaluations
+    return sol, c.tau_out
+
+
 def _carried(
     c: CarriedHolds,
     sensors: Sensors | None,
@@ -130,11 +167,10 @@ def _carried(
     period: float,
     intervals: int,
     frac: float,
-) -> tuple[_Sampled, tuple[Array, Array]]:
+) -> _Sampled:
     """:func:`integrate_sampled`'s "carried" scheme: the law at each sample (with ideal sensors
     evaluated as the last stage of the hold before it), the pieces of constant torque on one
     integrator state."""
-    loop = c.loop
     if sensors is None:
         tau_k, f = c.law(t0, c.x)
         c.start(t0, tau_k, f)
@@ -158,7 +194,7 @@ def _carried(
                 tau_k = at_end[0]
             else:
                 tau_k = sensors.torques(k + 1, tk1, c.x) if sensors is not None else c.law(tk1, c.x)[0]
-    sol = _Sampled(np.array(c.t_eval), c.y, loop.evaluations, c.njev, c.nlu)
+    sol = _Sampled(np.array(c.t_eval), c.y, 0, c.njev, c.nlu)
     sol.holds = {
         "scheme": "carried",
         "method": c.method,
@@ -167,7 +203,7 @@ def _carried(
         "law_evaluations": c.laws,
         **({"switched": [{"t_s": t, "to": to} for t, to in c.switches]} if c.switches else {}),
     }
-    return sol, loop.controller.split_torques(c.tau_out)
+    return sol
 
 
 class _HoldState:
