@@ -100,8 +100,9 @@ def sweep_fractions(dirs: Iterable[str], tolerance: float = SETTLE_TOLERANCE) ->
     reached ``tolerance`` [m] at the final point (``final_error_m`` below it), and that fraction.
 
     Raises:
-        ParameterError: a directory without ``sweep.parquet``, or sweeps that vary different
-            parameters or share no point (one line naming it).
+        ParameterError: a directory without ``sweep.parquet``, or with one that cannot be read or
+            is not a sweep table, or sweeps that vary different parameters or share no point (one
+            line naming it).
     """
     import pandas as pd
 
@@ -113,7 +114,21 @@ def sweep_fractions(dirs: Iterable[str], tolerance: float = SETTLE_TOLERANCE) ->
         path = FilePath(d) / "sweep.parquet"
         if not path.is_file():
             raise ParameterError(f"--sweep {d}: no sweep.parquet there (run micromacro sweep --out {d})", name=d)
-        t = pd.read_parquet(path)
+        try:
+            t = pd.read_parquet(path)
+        except Exception as e:  # pyarrow raises many kinds (ArrowInvalid, OSError, ...) for a damaged file
+            raise ParameterError(
+                f"--sweep {d}: {path} cannot be read, it is corrupt or not a sweep table "
+                f"({type(e).__name__}); rebuild it with micromacro sweep ... --out {d} --resume",
+                name=d,
+            ) from None
+        missing = [c for c in ("point", "status", "final_error_m") if c not in t.columns]
+        if missing:
+            raise ParameterError(
+                f"--sweep {d}: {path} is not a sweep table (no column {', '.join(missing)}); "
+                f"rebuild it with micromacro sweep ... --out {d} --resume",
+                name=d,
+            )
         varied = [c for c in t.columns if c not in (*SWEEP_COLUMNS, "point")]
         if names is not None and sorted(varied) != sorted(names):
             raise ParameterError(f"--sweep {d} varies {varied}, the first sweep {names}", name=d)
