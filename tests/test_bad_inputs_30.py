@@ -328,3 +328,99 @@ def test_a_save_waits_for_a_concurrent_one_and_keeps_its_temporaries(tmp_path: P
     assert child.wait(timeout=60) == 0
     assert not live.exists()  # once the concurrent writer is gone, its leftover is a stray
     assert pair_on_disk(npz)[0] == 2
+
+
+# ============================================================================ 3. a corrupt sweep table
+def _corrupt_tables(tmp_path: Path) -> dict[str, Path]:
+    """Copies of the shipped sweep docs/sweep-fig6a with its sweep.parquet damaged."""
+    import shutil
+
+    import pandas as pd
+
+    good = REPO / "docs" / "sweep-fig6a"
+    out = {}
+    for kind in ("truncated", "garbage", "empty", "other-table"):
+        d = tmp_path / kind
+        shutil.copytree(good, d)
+        table = d / "sweep.parquet"
+        data = table.read_bytes()
+        if kind == "truncated":
+            table.write_bytes(data[: len(data) // 2])
+        elif kind == "garbage":
+            table.write_bytes(bytes(range(256)) * 8)
+        elif kind == "empty":
+            table.write_bytes(b"")
+        else:
+            pd.DataFrame({"x": [1.0, 2.0]}).to_parquet(table)
+        out[kind] = d
+    return out
+
+
+def test_compare_on_a_corrupt_sweep_table_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    good = REPO / "docs" / "sweep-fig6a"
+    assert cli.main(["compare", "--sweep", str(good), "--json"]) == 0  # the shipped table reads
+    assert json.loads(capsys.readouterr().out)["sweeps"][0]["points"] == 77
+    for kind, d in _corrupt_tables(tmp_path).items():
+        for json_flag in ([], ["--json"]):
+            line = cli_error(["compare", "--sweep", str(good), str(d), *json_flag], capsys)
+            expected = "cannot be read, it is corrupt or not a sweep table" if kind != "other-table" else "no column"
+            assert f"--sweep {d}: {d / 'sweep.parquet'}" in line and expected in line, (kind, line)
+            assert f"--out {d} --resume" in line
+
+
+# ============================================================================ 9. sweep ranges checked as values
+@pytest.mark.parametrize(
+    ("vary", "says"),
+    [
+        ("payload_mass=-5:5:3", r"\[plant\] payload_mass must be > 0 \[kg\]"),
+        ("damping=-1:1:3", r"\[plant\] damping must be >= 0"),
+        ("link1_EI=-1:5:2", r"\[plant\] EI\['link1'\] must be > 0 \[N m\^2\]"),
+        ("link1_length=0:2:3", r"\[plant\] lengths\['link1'\] must be > 0 \[m\]"),
+        ("kp=-100:100:3", r"\[controller\] kp must be > 0"),
+    ],
+)
+def test_a_sweep_range_is_checked_as_the_scenario_value(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], vary: str, says: str
+) -> None:
+    """A range whose end the scenario file would refuse is refused before the cluster starts,
+    with the file's own message."""
+    import re
+
+    from micromacro.exceptions import SweepError
+    from micromacro.studies.sweep import parse_ranges, validate
+
+    sc = Scenario.load(str(scenario_file(tmp_path)))
+    with pytest.raises(SweepError) as err:
+        validate(sc, parse_ranges([vary]), None)
+    assert re.search(says, str(err.value)) and "\n" not in str(err.value), str(err.value)
+    assert err.value.argument == vary.split("=")[0]
+    for json_flag in ([], ["--json"]):
+        line = cli_error(
+            ["sweep", str(scenario_file(tmp_path)), "--vary", vary, "--out", str(tmp_path / "sw"), *json_flag], capsys
+        )
+        assert re.search(says, line), line
+    assert not (tmp_path / "sw").exists()
+
+
+# ============================================================================ 10. a foreign directory
+def test_a_sweep_into_a_directory_with_foreign_files_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from micromacro.exceptions import SweepError
+    from micromacro.studies.sweep.store import check_out
+
+    sw = tmp_path / "sw"
+    sw.mkdir()
+    (sw / "mine.txt").write_text("my notes\n")
+    path = str(scenario_file(tmp_path))
+    for json_flag in ([], ["--json"]):
+        line = cli_error(["sweep", path, "--vary", "kp=50:100:2", "--out", str(sw), *json_flag], capsys)
+        assert f"{sw} holds files that are not a sweep's (mine.txt); choose another --out" in line, line
+    assert sorted(p.name for p in sw.iterdir()) == ["mine.txt"]  # nothing written beside it
+    for resume in (False, True):
+        with pytest.raises(SweepError, match=r"not a sweep's \(mine\.txt\)"):
+            check_out(sw, {}, resume, [])
+    (sw / "mine.txt").unlink()
+    (sw / "checkpoints").mkdir()  # what a sweep stopped before its sweep.json leaves
+    (sw / ".sweep.json.tmp").write_text("{")
+    assert check_out(sw, {}, False, []) == ({}, True)  # empty, or only a sweep's own leftovers: accepted

@@ -17,7 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
             "or at --samples random points in their box, on Dask: a local cluster of process workers by "
             "default, or the cluster of --scheduler. Writes DIR/sweep.json (the arguments), "
             "DIR/checkpoints/ (one file per finished point), DIR/sweep.parquet and DIR/sweep.png. "
-            "An existing DIR is refused unless it holds this very sweep and --resume is given."
+            "An existing DIR is refused unless it is empty, or holds this very sweep and --resume is given."
         ),
     )
     p.add_argument("scenario", help="a case name (e.g. fig6a) or a scenario .toml file")

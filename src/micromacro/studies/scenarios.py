@@ -641,8 +641,7 @@ class Scenario:
             raise ScenarioError(
                 f"{self.source}: no 'robot' (the URDF file, relative to the scenario)", scenario=src, key="robot"
             )
-        for section, key in CHECKS:
-            self.value(section, key)
+        self._check_values()
         if self.section("sensors") and "rate_hz" not in self.section("controller"):
             raise ScenarioError(
                 f"{self.source}: [sensors] needs [controller] rate_hz: the measurement model (noise, quantisation, "
@@ -659,6 +658,11 @@ class Scenario:
                 scenario=src,
                 key="rest.max_settle",
             )
+
+    def _check_values(self) -> None:
+        """Every value of the file checked by :data:`CHECKS` (one-line :class:`ScenarioError`)."""
+        for section, key in CHECKS:
+            self.value(section, key)
 
     def value(self, section: str, key: str, default: object = None) -> object:
         """The value of ``key`` in ``[section]`` ("" the top level), checked and normalised as
@@ -789,7 +793,9 @@ class Scenario:
                 scenario=self.name,
                 key="sensors",
             )
-        return Scenario(name=self.name, data=data, source=self.source)
+        sc = Scenario(name=self.name, data=data, source=self.source)
+        sc._check_values()  # the values set are checked as a file's are (payload_mass > 0 [kg], ...)
+        return sc
 
     def on_converged_plant(self) -> Scenario:
         """A copy whose ``[plant]`` has ``structure = "converged"`` (the same parametric error;

@@ -14,7 +14,8 @@ figure); see :mod:`~micromacro.studies.sweep.store`.
 Rules for an existing ``DIR``: a ``sweep.json`` with other arguments is refused (choose another
 ``DIR``); one with the same arguments is refused unless ``resume=True``, which runs only the
 points that have no checkpoint (and, when none is missing, only rewrites the table and figure).
-``resume=True`` on a new ``DIR`` simply starts the sweep. A point whose procedure fails is a row
+``resume=True`` on a new ``DIR`` simply starts the sweep. An existing ``DIR`` without
+``sweep.json`` must be empty (files of your own beside a sweep are refused). A point whose procedure fails is a row
 with its :class:`~micromacro.results.status.Status` (``out-of-reach``, ``diverged``,
 ``unsettled``, ``singular``, ``error`` for an unexpected exception). A point whose worker dies is
 run again on another worker (see :mod:`~micromacro.studies.sweep.cluster`); a point lost even so

@@ -10,7 +10,8 @@ The output directory ``DIR`` holds:
 
 Rules for an existing ``DIR`` (:func:`check_out`): a ``sweep.json`` with other arguments is
 refused; one with the same arguments is refused unless resuming, which runs only the points that
-have no checkpoint.
+have no checkpoint; a directory without ``sweep.json`` is refused unless it is empty (or holds
+only what a sweep stopped before writing it left: an empty ``checkpoints/``, temporaries).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from ...exceptions import ParameterError, SweepError
-from ...files import check_output_dir, write_atomic
+from ...files import TEMPORARY_SUFFIX, check_output_dir, write_atomic
 from ...results.status import Status
 from .spec import describe, one_line
 
@@ -124,8 +125,8 @@ def check_out(
     out: Path, arguments: dict[str, object], resume: bool, points: list[dict[str, float]]
 ) -> tuple[dict[int, dict[str, object]], bool]:
     """The checkpoints already in ``out`` (raises :class:`SweepError` for a directory that
-    cannot be written, another sweep, or this one without ``resume``); writes nothing. Returns
-    (done, is_new)."""
+    cannot be written, another sweep, this one without ``resume``, or files that are no sweep's);
+    writes nothing. Returns (done, is_new)."""
     where = str(out)
     spec = out / "sweep.json"
     ck = out / "checkpoints"
@@ -161,7 +162,27 @@ def check_out(
         return done, False
     if ck.is_dir() and any(ck.glob("point-*.json")):
         raise SweepError(f"{ck} holds checkpoints but {spec} is missing; choose another --out", out=where)
+    foreign = sorted(p.name for p in out.iterdir() if not _own_entry(p)) if out.is_dir() else []
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise SweepError(
+            f"{out} holds files that are not a sweep's ({shown}); choose another --out (a new or empty "
+            "directory, or one that holds this very sweep, with --resume)",
+            out=where,
+        )
     return {}, True
+
+
+# what a sweep writes into its directory (OUTPUTS) and, while it writes them, their temporaries
+OUTPUTS = ("sweep.json", "sweep.parquet", "sweep.png")
+
+
+def _own_entry(p: Path) -> bool:
+    """An entry of a sweep directory that a sweep (perhaps one stopped before its sweep.json)
+    may have made: its empty checkpoints/, or the temporary of one of its outputs."""
+    if p.name == "checkpoints":
+        return p.is_dir()
+    return any(p.name.startswith(f".{name}.") and p.name.endswith(TEMPORARY_SUFFIX) for name in OUTPUTS)
 
 
 def write_spec(out: Path, arguments: dict[str, object]) -> None:
