@@ -149,6 +149,23 @@ def switch_torque(chol: Array, b: Array, tau_from: Array, tau_to: Array, f: Arra
 
 
 @njit
+def moved_torque(chol: Array, b: Array, tau_from: Array, tau_to: Array, f: Array) -> bool:
+    """:func:`switch_torque` leaving ``tau_from`` as it is."""
+    n = b.shape[0]
+    col = np.empty(n)
+    for i in range(n):
+        s = 0.0
+        for j in range(b.shape[1]):
+            s += b[i, j] * (tau_to[j] - tau_from[j])
+        col[i] = s
+    if not cholesky_solve(chol, col):
+        return False
+    for i in range(n):
+        f[n + i] += col[i]
+    return True
+
+
+@njit
 def embedded_error_norm(K: Array, e: Array, h: float, y: Array, y_new: Array, rtol: float, atol: Array) -> float:
     """scipy's RK error norm: rms of h K^T e over the scale atol + max(|y|, |y_new|) rtol."""
     n = y.shape[0]
@@ -320,7 +337,9 @@ class CarriedHolds:
         self.chol = np.empty((n2 // 2, n2 // 2))  # M's Cholesky factor at x
         self.b = side.b
         self.m_plant = side.factor  # where each evaluation leaves M's factor
+        self._factor = self.m_plant  # M's factor at x: the last evaluation's, or a copy (self.chol)
         self._switch = explicit._bound(switch_torque, self.chol, self.b, self.tau.copy(), self.tau, self.f.copy())
+        self._moved = explicit._bound(moved_torque, self.chol, self.b, self.tau, self.tau, self.f.copy())
         self.h_abs = float(first_step)
         self.steps = self.rejected = self.laws = 0
         self.nfev = self.njev = self.nlu = 0
@@ -362,12 +381,12 @@ class CarriedHolds:
         else:
             self.f[:] = f
         self.tau[:] = tau
-        np.copyto(self.chol, self.m_plant)
+        self._factor = self.m_plant
 
     def switch(self, tau: Array) -> None:
         """The applied torque from here on: f at the current state moved to ``tau`` [N m]."""
         changed = self._radau is not None and not np.array_equal(tau, self.tau)
-        if not self._switch(self.chol, self.b, self.tau, tau, self.f):
+        if not self._switch(self._factor, self.b, self.tau, tau, self.f):
             self.side.failed(kernels.PLANT_NOT_PD, self.t, self.x)
         if changed:
             from .radau import R_F
@@ -390,7 +409,8 @@ class CarriedHolds:
         while i < last and t_eval[i] <= self.t + self.tol:  # at the hold's start: the state there
             y[:, i] = self.x
             i += 1
-        self.tau_out[self.i : last] = self.tau
+        if last > self.i:
+            self.tau_out[self.i : last] = self.tau
         self.i, self.last = i, last
         if self.method == "Radau":
             self._radau_hold(tb)
@@ -409,8 +429,10 @@ class CarriedHolds:
         tbl = self.tableau
         a, b, cs, stages, e, e3, exponent = tbl.a, tbl.b, tbl.c, tbl.stages, tbl.e, tbl.e3, tbl.exponent
         stage, advance, norm, plant_into = self._stage, self._advance, self._norm, side.plant_into
-        tau, rtol, atol = self.tau, self.rtol, self.atol
-        law_out: tuple[Array, Array] | None = None
+        tau, rtol, atol, t_eval = self.tau, self.rtol, self.atol, self.t_eval
+        law_out: tuple[Array, Array | None] | None = None
+        f_new = rows[stages]  # f at the step's end under the held torque (the error estimate's last stage)
+        min_step = 10 * abs(math.nextafter(tb, math.inf) - tb)
         while self.t < tb:
             t = self.t
             rejected = False
@@ -420,27 +442,30 @@ class CarriedHolds:
                 if t_new >= tb - 1e-3 * h_abs:  # to the switch (a remainder under 0.1 % of the step: included)
                     t_new = tb
                 h = t_new - t
-                if h < 10 * abs(math.nextafter(t, math.inf) - t):
+                if h < min_step:
                     raise SimulationError(
                         state_message(f"{self.method} step size below the spacing of numbers", t, x, side.robot),
                         time=t,
                         state=x.copy(),
                     )
                 K[0] = self.f
-                f_new = rows[stages]
+                next_f = f_new  # f at the step's end under the torque that follows it
                 try:
                     for s in range(1, stages):
                         stage(x, K, a, s, h, ys)
                         plant_into(t + cs[s] * h, ys, tau, rows[s])
                     advance(x, K, b, h, y_new)
                     if law_at_end is not None and t_new == tb:
-                        law_out = self.law(law_at_end, y_new)
-                        if law_out[1] is None:  # the law gives no accelerations: the plant's own
+                        self.laws += 1
+                        law_out = side.law(law_at_end, y_new)
+                        f_law = law_out[1]
+                        if f_law is None:  # the law gives no accelerations: the plant's own
                             plant_into(t_new, y_new, tau, f_new)
-                        else:
-                            f_new[:] = law_out[1]
-                            if not self._switch(self.m_plant, self.b, law_out[0].copy(), tau, f_new):
+                        else:  # the law's evaluation, moved back to the held torque
+                            f_new[:] = f_law
+                            if not self._moved(self.m_plant, self.b, law_out[0], tau, f_new):
                                 side.failed(kernels.PLANT_NOT_PD, t_new, y_new)
+                            next_f = f_law
                     else:
                         law_out = None
                         plant_into(t_new, y_new, tau, f_new)
@@ -464,11 +489,17 @@ class CarriedHolds:
                 self.rejected += 1
                 rejected = True
             self.steps += 1
-            np.copyto(self.chol, self.m_plant)  # M's factor at y_new (the interpolant's stages evaluate elsewhere)
-            self._outputs(t, t_new, h)
-            x[:] = y_new
-            self.f[:] = f_new
+            self._factor = self.m_plant
+            if self.i < self.last and t_eval[self.i] <= t_new + self.tol:
+                self._outputs(t, t_new, h)
+            x, y_new = y_new, x  # the step's end is the state (the arrays swapped, not copied)
+            self.x, self.y_new = x, y_new
             self.t = t_new
+            if next_f is f_new:
+                self.f[:] = f_new
+            else:  # f under the law's torque: the torque held from here until the next switch
+                self.f = next_f
+                tau[:] = law_out[0]  # type: ignore[index]
         return law_out
 
     def _outputs(self, t: float, t_new: float, h: float) -> None:
@@ -486,6 +517,8 @@ class CarriedHolds:
                 rk_values(self.K, self.tableau.p, h, self.x, t, ts, self.y, i)
             else:
                 K, rows, x, ys = self.K, self.rows, self.x, self.ys
+                np.copyto(self.chol, self.m_plant)  # the factor at the step's end, for the next switch
+                self._factor = self.chol
                 for s in range(explicit.N_STAGES + 1, 16):
                     explicit.stage_state(x, K, explicit.A, s, h, ys)
                     self.side.plant_into(t + explicit.C_STAGES[s] * h, ys, self.tau, rows[s])
@@ -536,4 +569,4 @@ class CarriedHolds:
         self.nfev, self.njev, self.nlu = ode.nfev, ode.njev, ode.nlu
         # M's factor at the hold's end for the switch: one plant evaluation there
         self.side.plant_into(self.t, self.x, self.tau, np.empty_like(self.x))
-        np.copyto(self.chol, self.m_plant)
+        self._factor = self.m_plant
