@@ -11,12 +11,15 @@ the limit to about 150 Hz, docs/hardware.md), in one run and one process:
 - **cost per sample** at 1, 10 and 100 kHz, in units of that case's ``rhs_us``: the marginal CPU
   time (``time.process_time``) of the sampled run between two spans of the motion, divided by the
   control samples between them (the fixed work of a run, its rest state, poles and result,
-  cancels), for the scheme between samples of the library (``holds="carried"``) and the one it
+  cancels; the median of three such pairs), for the scheme between samples of the library (``holds="carried"``) and the one it
   replaced (``holds="restart"``, one solve_ivp per hold). A rate below the loop's stability limit
   (1 kHz with the paper's gains) diverges within milliseconds: reported as such.
 - **whole run at 1 kHz** (the motion and 0.5 s of settling, fig3a's and fig6a's rotor-inertia
   variants, which hold at 1 kHz): CPU of the sampled run against the continuous one (``method`` of
   the scenario: the compiled Radau), both schemes.
+- **agreement** of the two schemes' peak and final path errors on :data:`AGREEMENT` (the sampled
+  cases of tests/test_sampled.py and the confirming runs of docs/hardware.md's rate table), the
+  first also against a reference at rtol 1e-10.
 
 One BLAS thread (single_thread). ``sampled_cost`` (fig6a, 1 kHz, wall times) is what
 benchmarks/run.py reports under ``sampled_1khz``.
@@ -60,6 +63,7 @@ SPANS = {
     ("restart", 1e5): (0.004, 0.012),
 }
 SETTLE = 0.5  # [s] after the motion, in the whole-run comparison
+REPEATS = 3  # pairs of runs per cost per sample (their median)
 
 
 def _timed(plant: object, ctrl: ConstraintController, span: float) -> dict[str, object]:
@@ -130,20 +134,26 @@ def _cpu(plant: FlexibleRobot, ctrl: ConstraintController, span: float, holds: s
 
 def per_sample(plant: FlexibleRobot, nominal: FlexibleRobot, ctrl: ConstraintController, rate: float,
                holds: str, quick: bool) -> dict[str, object]:  # fmt: skip
-    """The marginal CPU [us] per control sample between the two spans of :data:`SPANS`."""
+    """The marginal CPU [us] per control sample between the two spans of :data:`SPANS`: the
+    median of :data:`REPEATS` pairs of runs (one in quick mode), each pair's difference over the
+    samples between them."""
     sampled = _at_rate(nominal, ctrl, rate)
     short, long_ = SPANS[(holds, rate)]
     if quick:
         long_ = short + (long_ - short) / 4
     _cpu(plant, sampled, max(2.0 / rate, 2e-3), holds)  # warm: the first run of a layout binds its kernels
-    c_short, _, div = _cpu(plant, sampled, short, holds)
-    if div is not None:
-        return {"diverged_at_s": div, "cpu_s": c_short}
-    c_long, method, div = _cpu(plant, sampled, long_, holds)
-    if div is not None:
-        return {"diverged_at_s": div, "cpu_s": c_long}
     samples = round((long_ - short) * rate)
-    return {"us_per_sample": 1e6 * (c_long - c_short) / samples, "method": method, "spans_s": [short, long_]}
+    costs, method = [], None
+    for _ in range(1 if quick else REPEATS):
+        c_short, _, div = _cpu(plant, sampled, short, holds)
+        if div is not None:
+            return {"diverged_at_s": div, "cpu_s": c_short}
+        c_long, method, div = _cpu(plant, sampled, long_, holds)
+        if div is not None:
+            return {"diverged_at_s": div, "cpu_s": c_long}
+        costs.append(1e6 * (c_long - c_short) / samples)
+    return {"us_per_sample": float(np.median(costs)), "us_per_sample_all": costs, "method": method,
+            "spans_s": [short, long_]}  # fmt: skip
 
 
 def whole_run(
@@ -161,6 +171,41 @@ def whole_run(
         out[holds] = {"cpu_s": cpu, "method": method, "diverged_at_s": div,
                       "ratio_to_continuous": cpu / float(out["continuous_cpu_s"])}  # type: ignore[arg-type]  # fmt: skip
     return out
+
+
+# the agreement runs: (case, rotor inertia [kg m^2], rate [Hz], span [s]): the sampled cases of
+# tests/test_sampled.py and the confirming runs of docs/hardware.md's rate table
+AGREEMENT = [
+    ("fig3a", 0.0, 1e4, 0.5), ("fig3a", 0.0, 1e5, 0.2), ("fig6a", 0.0, 1e5, 0.1), ("fig3a", 5.0, 1e3, 2.5),
+    ("fig3a", 0.0, 9710.0, 0.515), ("fig6a", 0.0, 6590.0, 0.759), ("fig3a", 0.5, 1920.0, 2.0),
+    ("fig3a", 5.0, 160.0, 2.0), ("fig6a", 5.0, 160.0, 5.0), ("fig6a", 0.5, 1830.0, 4.12),
+]  # fmt: skip
+TIGHT = {"rtol": 1e-10, "atol": (1e-13, 1e-11)}  # the reference of the first agreement run
+
+
+def agreement(quick: bool) -> list[dict[str, object]]:
+    """Peak and final path errors [m] of the carried and the restarted holds on :data:`AGREEMENT`
+    (the first also at :data:`TIGHT` tolerances, the reference both are measured against)."""
+    rows = []
+    for i, (case, armature, rate, span) in enumerate(AGREEMENT[:3] if quick else AGREEMENT):
+        sc = Scenario.load(case)
+        plant, nominal, ctrl = (sc.with_values({"armature": armature}) if armature else sc).build()
+        sampled = _at_rate(nominal, ctrl, rate)
+        row: dict[str, object] = {"case": case, "armature_kg_m2": armature, "rate_hz": rate, "span_s": span}
+        runs = [("carried", {}), ("restart", {})] + ([("reference", TIGHT)] if i == 0 else [])
+        for name, tol in runs:
+            holds = "restart" if name == "restart" else "carried"
+            r = simulate(plant, sampled, t_final=span, output_dt=1e-3, holds=holds, **tol)  # type: ignore[arg-type]
+            e = np.linalg.norm(r.ee - r.desired, axis=1)
+            row[name] = {"peak_m": float(e.max()), "final_m": float(e[-1]),
+                         "method": r.metadata["integrator"]["holds"]["method"]}  # type: ignore[index]  # fmt: skip
+        new, old = row["carried"], row["restart"]
+        for key in ("peak_m", "final_m"):
+            d = abs(new[key] - old[key])  # type: ignore[index, operator]
+            row[f"{key[:-2]}_difference_m"] = d
+            row[f"{key[:-2]}_agrees"] = bool(d <= max(1e-9, 1e-6 * abs(old[key])))  # type: ignore[index, arg-type]
+        rows.append(row)
+    return rows
 
 
 def run(quick: bool) -> dict[str, object]:
@@ -189,8 +234,10 @@ def run(quick: bool) -> dict[str, object]:
                 row["whole_run_1khz"] = whole_run(plant, nominal, ctrl, quick)
             cases.append(row)
             print(f"# {case} armature {armature:g}: done at {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    agree = agreement(quick)
     return {
         "cases": cases,
+        "agreement": agree,
         "machine": machine(),
         "command": "python benchmarks/sampled.py" + (" --quick" if quick else ""),
         "wall_s": time.perf_counter() - started,
@@ -223,6 +270,21 @@ def table(r: dict[str, object]) -> str:
             cells = [f"{w[h]['cpu_s']:.2f} ({w[h]['ratio_to_continuous']:.2f}x)" for h in ("carried", "restart")]
             lines.append(f"  {c['case']:6s} {c['armature_kg_m2']:8g} {w['continuous_cpu_s']:10.2f} "
                          f"{cells[0]:>16s} {cells[1]:>16s}")  # fmt: skip
+    lines.append("agreement with the restarted holds: peak and final path error [m] (1e-9 m or 1e-6 of it)")
+    lines.append(f"  {'case':6s} {'armature':>8s} {'rate [Hz]':>9s} {'span [s]':>8s} {'peak carried':>13s} "
+                 f"{'peak restart':>13s} {'d peak':>8s} {'d final':>8s} {'agree':>5s} {'methods':>14s}")  # fmt: skip
+    for a in r.get("agreement", []):  # type: ignore[attr-defined]
+        ok = "yes" if a["peak_agrees"] and a["final_agrees"] else "NO"
+        lines.append(
+            f"  {a['case']:6s} {a['armature_kg_m2']:8g} {a['rate_hz']:9g} {a['span_s']:8g} "
+            f"{a['carried']['peak_m']:13.6e} {a['restart']['peak_m']:13.6e} {a['peak_difference_m']:8.1e} "
+            f"{a['final_difference_m']:8.1e} {ok:>5s} {a['carried']['method'] + '/' + a['restart']['method']:>14s}"
+        )
+        if "reference" in a:
+            ref = a["reference"]["peak_m"]
+            off_new, off_old = abs(a["carried"]["peak_m"] - ref), abs(a["restart"]["peak_m"] - ref)
+            lines.append(f"  {'':6s} reference (rtol 1e-10) peak {ref:.6e}: carried off by {off_new:.1e}, "
+                         f"restart by {off_old:.1e}")  # fmt: skip
     lines.append(f"({r['command']}; {r['wall_s']:.0f} s; load {r['machine']['load_average_1min']:.2f})")  # type: ignore[index]
     return "\n".join(lines)
 
