@@ -12,8 +12,9 @@ the limit to about 150 Hz, docs/hardware.md), in one run and one process:
   time (``time.process_time``) of the sampled run between two spans of the motion, divided by the
   control samples between them (the fixed work of a run, its rest state, poles and result,
   cancels; the median of three such pairs), for the scheme between samples of the library
-  (``holds="carried"``) and the one it replaced (``holds="restart"``, one solve_ivp per hold). A rate below the loop's stability limit
-  (1 kHz with the paper's gains) diverges within milliseconds: reported as such.
+  (``holds="carried"``) and the one it replaced (``holds="restart"``, one solve_ivp per hold). A
+  rate below the loop's stability limit (1 kHz with the paper's gains) diverges within
+  milliseconds: reported as such.
 - **whole run at 1 kHz** (the motion and 0.5 s of settling, fig3a's and fig6a's rotor-inertia
   variants, which hold at 1 kHz): CPU of the sampled run against the continuous one (``method`` of
   the scenario: the compiled Radau), both schemes.
