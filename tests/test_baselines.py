@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -416,8 +417,10 @@ def test_one_line_errors_name_the_bad_setting(case, task):
         joint_gains([1.0, -1.0, 1.0, 1.0], 1.0, 4)
     with pytest.raises(mm.ControlError, match=r"fast_actuators: joint9 is not an actuator; the actuators are joint1"):
         CompositeController(nominal, task, fast_actuators=["joint9"])
-    with pytest.raises(mm.ControlError, match=r"baseline 'pd': unexpected settings shaper"):
+    with pytest.raises(mm.ControlError, match=r"baseline 'pd': unknown setting\(s\) shaper; valid: \(none\)"):
         build_baseline("pd", nominal, task, shaper="zv")
+    with pytest.raises(mm.ControlError, match=r"baseline 'shaped': unknown setting\(s\) zeta; valid: shaper, modes"):
+        build_baseline("shaped", nominal, task, zeta=0.1)
     with pytest.raises(mm.ControlError, match=r"a shaper's frequency must be finite and > 0 \[Hz\], got -1"):
         zv_shaper(-1.0, 0.0)
 
@@ -427,3 +430,13 @@ def test_the_registry_names_each_kind_once():
     assert kinds == set(BASELINES)
     for kind, cls in BASELINES.items():
         assert CONTROLLERS[kind] is cls
+
+
+def test_baselines_pickle_for_a_worker_process(case, task):
+    """A pickled baseline (sent to a Dask worker) gives the same torques once unpickled."""
+    plant, _, paper = case
+    x = task.start() + 0.01
+    for kind, ctl in baselines_for(paper, plant=plant).items():
+        want = ctl.calc(ctl.create_data(), 0.4, x).copy()
+        back = pickle.loads(pickle.dumps(ctl))
+        np.testing.assert_array_equal(back.calc(back.create_data(), 0.4, x), want, err_msg=kind)

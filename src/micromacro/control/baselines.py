@@ -23,6 +23,7 @@ gives each one's source, parameters and test.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -100,16 +101,27 @@ def build_baseline(
     """
     if kind not in BASELINES:
         raise ControlError(f"unknown baseline {kind!r}; valid: {', '.join(BASELINES)}", setting="kind")
-    try:
-        if kind == "pd":
-            if settings:
-                raise TypeError(f"unexpected settings {', '.join(settings)}")
-            return joint_pd(nominal, task, gains, plant=plant)
-        if kind == "lqr":
-            return DiscreteLQR(nominal, task, rate_hz, plant=plant, **settings)  # type: ignore[arg-type]
-        return BASELINES[kind](nominal, task, gains, plant=plant, **settings)  # type: ignore[no-any-return]
-    except TypeError as e:
-        raise ControlError(f"baseline {kind!r}: {e}", setting="settings") from None
+    valid = settings_of(kind)
+    unknown = [k for k in settings if k not in valid]
+    if unknown:
+        raise ControlError(
+            f"baseline {kind!r}: unknown setting(s) {', '.join(unknown)}; valid: {', '.join(valid) or '(none)'}",
+            setting=unknown[0],
+        )
+    if kind == "pd":
+        return joint_pd(nominal, task, gains, plant=plant)
+    if kind == "lqr":
+        return DiscreteLQR(nominal, task, rate_hz, plant=plant, **settings)  # type: ignore[arg-type]
+    return BASELINES[kind](nominal, task, gains, plant=plant, **settings)  # type: ignore[no-any-return]
+
+
+def settings_of(kind: str) -> list[str]:
+    """The keyword settings of the baseline ``kind`` besides those :func:`build_baseline` takes
+    itself (its class's keyword-only arguments; none for "pd")."""
+    if kind == "pd":
+        return []
+    params = inspect.signature(BASELINES[kind].__init__).parameters.values()
+    return [p.name for p in params if p.kind is p.KEYWORD_ONLY and p.name not in ("plant", "rate_hz")]
 
 
 def baselines_for(

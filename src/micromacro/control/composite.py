@@ -255,6 +255,16 @@ class CompositeController(TaskController):
         self._plant = Plant(nominal)
         self._fast = Bound(fast_torques)
 
+    def __getstate__(self) -> dict[str, object]:
+        """The controller without its compiled plant (rebuilt when unpickled)."""
+        state = dict(self.__dict__)
+        del state["_plant"]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._plant = Plant(self.nominal)
+
     def create_data(self) -> ControllerData:
         data = ControllerData(self.m, self.n)
         data.slow = self.slow.create_data()  # type: ignore[attr-defined]

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from ..exceptions import ControlError, ParameterError
 from ..jit import entry_point
-from ..model.measurement import coordinate_map
+from ..model.measurement import coordinate_map, same_structure
 from ..model.robot import FlexibleRobot
 from .controller import ConstraintController
 from .paths import Path
@@ -158,8 +158,8 @@ def joint_task(controller: ConstraintController, gains: JointGains | None = None
         kp[list(macro)], kd[list(macro)] = mg.kp, mg.kd
         kp[list(micro)], kd[list(micro)] = eg.kp, eg.kv
         gains = joint_gains(kp, kd, nr)
-    elif gains.kp.shape != (nr,) or gains.kd.shape != (nr,):
-        raise ControlError(f"the joint gains must have {nr} values each (one per rigid joint)", setting="gains")
+    else:
+        gains = joint_gains(gains.kp, gains.kd, nr)
     return task_of(ref, controller.path, gains)
 
 
@@ -256,6 +256,14 @@ class Bound:
         self._entry = entry_point(self.dispatcher, args) or self.dispatcher
         return out
 
+    def __getstate__(self) -> dict[str, object]:
+        """The dispatcher only: the entry point is bound again after the first call (a pickled
+        controller goes to a worker process)."""
+        return {"dispatcher": self.dispatcher}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.dispatcher, self._entry = state["dispatcher"], None
+
 
 class TaskController(TorqueController):
     """Base class of the baselines: a controller of a :class:`JointTask` designed on ``nominal``.
@@ -293,7 +301,7 @@ class TaskController(TorqueController):
                 setting="plant",
             )
         self.coordinate_map: Array | None = None
-        if plant is not None and plant is not nominal and plant.coordinate_names != nominal.coordinate_names:
+        if plant is not None and plant is not nominal and not same_structure(plant, nominal):
             try:
                 t_map = coordinate_map(plant, nominal)
             except ParameterError as e:
