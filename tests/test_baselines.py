@@ -411,6 +411,12 @@ def test_one_line_errors_name_the_bad_setting(case, task):
         DiscreteLQR(nominal, task, rate_hz=0)
     with pytest.raises(mm.ControlError, match=r"damping_ratio must lie in \(0, 1\), got 1.5"):
         StrainRateDamping(nominal, task, damping_ratio=1.5)
+    with pytest.raises(mm.ControlError, match=r"link 'link1': strain-rate feedback cannot damp the mode to 0.95"):
+        StrainRateDamping(nominal, task, damping_ratio=0.95)
+    with pytest.raises(
+        mm.ControlError, match=r"rate_gains must be one or 2 finite numbers \[N m\^2 s\] .*joint1, joint2"
+    ):
+        StrainRateDamping(nominal, task, rate_gains=[1.0, 2.0, 3.0])
     with pytest.raises(mm.ControlError, match=r"unknown shaper 'zvdd'; valid: zv, zvd"):
         ShapedComputedTorque(nominal, task, shaper="zvdd")
     with pytest.raises(mm.ControlError, match=r"the joint gain kp must be finite and > 0 \[1/s\^2\]"):

@@ -162,7 +162,7 @@ def design_rate_gain(m2: Array, k: float, d: float, kp: float, kd: float, dampin
                 break
             lo, g = g, 1.2 * g
     raise ControlError(
-        f"strain-rate feedback cannot damp this link's mode to {damping_ratio:g}: it reaches at most {best:.3g} "
+        f"strain-rate feedback cannot damp the mode to {damping_ratio:g}: it reaches at most {best:.3g} "
         "before the loop turns unstable; lower damping_ratio or change the joint gains",
         setting="damping_ratio",
         value=damping_ratio,
@@ -228,9 +228,14 @@ class StrainRateDamping(TaskController):
         self.links = {j: roots[j].name for j in task.macro if j in roots}
         given = None
         if rate_gains is not None:
-            given = np.broadcast_to(np.asarray(rate_gains, dtype=float), (len(self.links),))
-            if not np.all(np.isfinite(given)):
-                raise ControlError(f"rate_gains must be finite [N m^2 s], got {given.tolist()}", setting="rate_gains")
+            values = np.ravel(np.asarray(rate_gains, dtype=float))
+            if values.size not in (1, len(self.links)) or not np.all(np.isfinite(values)):
+                raise ControlError(
+                    f"rate_gains must be one or {len(self.links)} finite numbers [N m^2 s] (one per macro joint "
+                    f"{', '.join(nominal.rigid_joints[j] for j in self.links)}), got {values.tolist()}",
+                    setting="rate_gains",
+                )
+            given = np.broadcast_to(values, (len(self.links),))
         self.damping_ratio = float(damping_ratio)
         gmat = np.zeros((m, nominal.n_elastic))
         strain, modal, achieved = [], [], []
@@ -241,7 +246,10 @@ class StrainRateDamping(TaskController):
             m2, k, d = single_mode_model(nominal, q0, j, s.start)
             act = int(np.flatnonzero(self.joint == j)[0])
             if given is None:
-                ge = design_rate_gain(m2, k, d, kp[act], kd[act], self.damping_ratio)
+                try:
+                    ge = design_rate_gain(m2, k, d, kp[act], kd[act], self.damping_ratio)
+                except ControlError as e:
+                    raise ControlError(f"link {link!r}: {e}", setting=e.setting, value=e.value) from None
                 gj = ge / curvature[0]
             else:
                 gj = float(given[i])
