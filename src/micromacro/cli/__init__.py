@@ -28,6 +28,7 @@ COMMANDS = {
     "compare": "micromacro.cli.compare",
     "run": "micromacro.cli.run",
     "robots": "micromacro.cli.robots",
+    "design": "micromacro.cli.design",
 }
 
 

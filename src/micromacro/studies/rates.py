@@ -74,12 +74,15 @@ class Linearised:
         return self.A + self.B @ self.K
 
 
-def linearise(plant: FlexibleRobot, controller: ConstraintController, x0: Array | None = None) -> Linearised:
-    """A, B, K of the loop at the rest state ``x0`` (default the rest state at t = 0) by central
+def linearise(
+    plant: FlexibleRobot, controller: ConstraintController, x0: Array | None = None, *, t: float = 0.0
+) -> Linearised:
+    """A, B, K of the loop at the state ``x0`` and time ``t`` [s] (default the rest state at t = 0;
+    a state of a run: the loop linearised along the path, the law's time held) by central
     differences (relative step 1e-7) of :meth:`ClosedLoop.plant_rhs` and of the law's torques."""
     loop = ClosedLoop(plant, controller, controller.path)
     x0 = initial_state(plant, controller) if x0 is None else np.asarray(x0, dtype=np.float64)
-    tau0 = loop_torques(loop, 0.0, x0)
+    tau0 = loop_torques(loop, t, x0)
     nx, m = x0.size, tau0.size
     a, b, k = np.empty((nx, nx)), np.empty((nx, m)), np.empty((m, nx))
     for i in range(nx):
@@ -87,14 +90,14 @@ def linearise(plant: FlexibleRobot, controller: ConstraintController, x0: Array 
         xp, xm = x0.copy(), x0.copy()
         xp[i] += h
         xm[i] -= h
-        a[:, i] = (loop.plant_rhs(0.0, xp, tau0) - loop.plant_rhs(0.0, xm, tau0)) / (2 * h)
-        k[:, i] = (loop_torques(loop, 0.0, xp) - loop_torques(loop, 0.0, xm)) / (2 * h)
+        a[:, i] = (loop.plant_rhs(t, xp, tau0) - loop.plant_rhs(t, xm, tau0)) / (2 * h)
+        k[:, i] = (loop_torques(loop, t, xp) - loop_torques(loop, t, xm)) / (2 * h)
     for j in range(m):
         h = _STEP * max(1.0, abs(tau0[j]))
         tp, tm = tau0.copy(), tau0.copy()
         tp[j] += h
         tm[j] -= h
-        b[:, j] = (loop.plant_rhs(0.0, x0, tp) - loop.plant_rhs(0.0, x0, tm)) / (2 * h)
+        b[:, j] = (loop.plant_rhs(t, x0, tp) - loop.plant_rhs(t, x0, tm)) / (2 * h)
     return Linearised(a, b, k, x0, tau0)
 
 
