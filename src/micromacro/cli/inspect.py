@@ -134,10 +134,13 @@ def _print(d: dict[str, Any]) -> None:
         print("\nconvergence per flexible link (joints and other links locked, neutral configuration):")
         for lk in conv["links"]:
             r, c = lk["reference"], lk["converged_plant"]
-            pct = ", ".join(f"{100 * x:+.2f}" for x in lk["discretisation_error"])
             print(f"  {lk['link']}: {lk['shape']}, {lk['modes']} mode(s), {lk['segments']} segments")
             print(f"    frequencies [Hz]     {', '.join(f'{x:.4g}' for x in lk['frequencies_hz'])}")
-            print(f"    discretisation error {pct} % (estimated from twice the segments)")
+            if lk["discretisation_error"] is None:
+                print(f"    discretisation error {lk.get('discretisation_note', 'not estimated')}")
+            else:
+                pct = ", ".join(f"{100 * x:+.2f}" for x in lk["discretisation_error"])
+                print(f"    discretisation error {pct} % (estimated from twice the segments)")
             diff = ", ".join(f"{100 * x:+.2f}" for x in lk["frequency_difference_to_reference"])
             print(
                 f"    vs reference          {diff}"

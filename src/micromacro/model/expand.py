@@ -48,6 +48,7 @@ __all__ = [  # the URDF geometry helpers stay importable from here, as before
     "BeamGeometry",
     "ExpandedLink",
     "beam_geometry",
+    "check_segment_joints",
     "default_segments",
     "expand_tree",
     "inertia_of",
@@ -65,6 +66,12 @@ FREQUENCY_TOLERANCE = 0.005  # [-] the default discretisation's target: every mo
 # to ~1/12): tests/test_elastica.py holds the default it gives to Euler-Bernoulli's frequencies
 _SEGMENT_ERROR_C = 0.09
 SEGMENTS_PER_BL = math.sqrt(_SEGMENT_ERROR_C / FREQUENCY_TOLERANCE)  # [-] segments per unit b_max L
+# [joints] the work budget of one robot's segment joints ((segments + 1) per bending family of each
+# flexible link): Pinocchio's model and data grow faster than linearly with them (measured on the
+# paper arm: 258 joints, 128 segments per link, the finest of tests/test_model_theory.py, take
+# about 1.3 s and 1.4 GB to build, 320 take 2.8 s and 2.4 GB, 400 did not fit in 8 GB); the
+# shipped robots have 18-41, their converged plants 18-42
+MAX_SEGMENT_JOINTS = 300
 
 
 def default_segments(modes: Sequence[ModeSet]) -> int:
@@ -75,6 +82,27 @@ def default_segments(modes: Sequence[ModeSet]) -> int:
     bl = max(float(ms.beta[-1]) * ms.length for ms in modes)
     count = max(ms.count for ms in modes)
     return max(DEFAULT_SEGMENTS, count + 1, math.ceil(SEGMENTS_PER_BL * bl - 1e-9))
+
+
+def check_segment_joints(links: dict[str, tuple[int, int]], budget: int | None = None) -> int:
+    """The segment joints of the flexible links ``links`` (link -> (segments, bending families)):
+    (segments + 1) per family, summed; a one-line :class:`ParameterError` naming each link's
+    segments when they exceed ``budget`` (default :data:`MAX_SEGMENT_JOINTS`)."""
+    limit = MAX_SEGMENT_JOINTS if budget is None else int(budget)
+    total = sum((n + 1) * families for n, families in links.values())
+    if total > limit:
+        each = ", ".join(
+            f"{link} {n} segments" + (f" x {families} bending families" if families > 1 else "")
+            for link, (n, families) in links.items()
+        )
+        raise ParameterError(
+            f"{each} is {total} segment joints, more than the budget of {limit} (max_segment_joints: the model's "
+            "build time and memory grow faster than linearly with them): use fewer segments or modes, or raise "
+            "max_segment_joints",
+            name="max_segment_joints",
+            value=total,
+        )
+    return total
 
 
 def subtree_inertia(root: ET.Element, link: str, at: pin.SE3) -> pin.Inertia:
@@ -245,7 +273,11 @@ def _spread_inertia(inertia: pin.Inertia, geom: BeamGeometry, n: int) -> list[pi
 
 
 def expand_tree(
-    tree: ET.ElementTree, flexible: dict[str, FlexibleLink], *, reference: ET.ElementTree | None = None
+    tree: ET.ElementTree,
+    flexible: dict[str, FlexibleLink],
+    *,
+    reference: ET.ElementTree | None = None,
+    max_segment_joints: int | None = None,
 ) -> tuple[ET.ElementTree, list[ExpandedLink]]:
     """Expand every flexible link of ``tree`` (a parsed URDF); returns the rigid-segment URDF tree
     (no ``<flexible>`` elements, no mimic tags) and one :class:`ExpandedLink` per flexible link in
@@ -261,6 +293,13 @@ def expand_tree(
             every link keeps the modes of the straight arm at zero joint angles: a locked robot's
             modal coordinates are the unlocked robot's (the beam's root is clamped either way).
             The segments hang from ``tree``'s link, i.e. from the parent at the locked value.
+        max_segment_joints: the work budget of segment joints, (segments + 1) per bending family
+            summed over the links (default :data:`MAX_SEGMENT_JOINTS`), checked before anything
+            is built.
+
+    Raises:
+        ParameterError: an invalid flexible link, or more segment joints than the budget (one
+            line naming the links, their segments and the budget; ``name`` "max_segment_joints").
     """
     src_root = (tree if reference is None else reference).getroot()  # geometry and tip bodies
     out = ET.ElementTree(copy.deepcopy(tree.getroot()))
@@ -269,19 +308,23 @@ def expand_tree(
         root.remove(el)
     expanded: list[ExpandedLink] = []
     order = [lk.get("name") for lk in src_root.findall("link")]
+    plans = []  # each link's geometry, modes and segment count: the work, known before it is done
     for name in [n for n in order if n in flexible]:
         spec = flexible[name]
         spec.validate(name)
         geom = beam_geometry(src_root, name, spec)
-        link_el = link_element(root, name)
-        inertia = inertia_of(link_el)
-        rho = inertia.mass / geom.length
+        rho = inertia_of(link_element(root, name)).mass / geom.length
         modes: list[ModeSet] = []
-        joints: list[str] = []
         for axis, _ in geom.families:
             body = tip_body(src_root, name, geom, axis) if spec.shape == "clamped-mass" else None
             modes.append(mode_set(spec.shape, spec.modes, geom.length, rho, body, link=name))
         n_seg = spec.segments if spec.segments is not None else default_segments(modes)
+        plans.append((name, spec, geom, modes, n_seg))
+    check_segment_joints({name: (n_seg, len(geom.families)) for name, _, geom, _, n_seg in plans}, max_segment_joints)
+    for name, spec, geom, modes, n_seg in plans:
+        link_el = link_element(root, name)
+        inertia = inertia_of(link_el)
+        joints: list[str] = []
         h = geom.length / n_seg
         # links and joints of the chain: name -> seg0 -> ... -> seg(N-1) -> tip, with one
         # intermediate node link per extra family at each node

@@ -180,20 +180,31 @@ def convergence(robot: FlexibleRobot) -> dict[str, Any]:
     error O(1/N^2): (f_N - f_2N) / (1 - 1/4) / f_2N) and its static tip sag [m], beside a
     converged reference (clamped-mass, :data:`REFERENCE_MODES` modes, at least
     :data:`REFERENCE_MIN_SEGMENTS` segments and the 0.5 % default) and the converged plant
-    (:meth:`FlexibleRobot.converged`), with the relative differences [-]."""
+    (:meth:`FlexibleRobot.converged`), with the relative differences [-]. When twice the
+    segments would exceed the robot's budget of segment joints
+    (:data:`~micromacro.model.expand.MAX_SEGMENT_JOINTS`) the discretisation error is not
+    estimated (``null``, and ``discretisation_note`` says why)."""
+    from ..exceptions import ParameterError
+
     segs = {info.name: info.segments for info in robot.links}
-    fine = robot.with_structure(segments={k: 2 * v for k, v in segs.items()})
+    note = None
+    try:
+        fine = robot.with_structure(segments={k: 2 * v for k, v in segs.items()})
+    except ParameterError as e:
+        if e.name != "max_segment_joints":
+            raise
+        fine, note = None, f"not estimated: twice the segments would be {e}"
     reference = robot.with_structure(modes=REFERENCE_MODES, shape="clamped-mass")
     ref_segs = {info.name: max(REFERENCE_MIN_SEGMENTS, info.segments) for info in reference.links}
     reference = reference.with_structure(segments=ref_segs)
     converged = robot.converged()
-    f_model, f_fine = _link_frequencies(robot), _link_frequencies(fine)
+    f_model, f_fine = _link_frequencies(robot), None if fine is None else _link_frequencies(fine)
     f_ref, f_conv = _link_frequencies(reference), _link_frequencies(converged)
     sag_model, sag_ref, sag_conv = _tip_sag(robot), _tip_sag(reference), _tip_sag(converged)
     links = []
     for info in robot.links:
         name = info.name
-        err = (f_model[name] - f_fine[name]) / 0.75 / f_fine[name]
+        err = None if f_fine is None else (f_model[name] - f_fine[name]) / 0.75 / f_fine[name]
         # the reference has REFERENCE_MODES modes per family: the model's lowest frequencies
         # against as many of the reference's (a model with more modes: its higher ones have none)
         k = min(len(f_model[name]), len(f_ref[name]))
@@ -206,7 +217,8 @@ def convergence(robot: FlexibleRobot) -> dict[str, Any]:
                 "modes": info.spec.modes,
                 "segments": info.segments,
                 "frequencies_hz": f_model[name].tolist(),
-                "discretisation_error": err.tolist(),
+                "discretisation_error": None if err is None else err.tolist(),
+                **({"discretisation_note": note} if note else {}),
                 "tip_sag_m": sag_model[name],
                 "reference": {
                     "shape": "clamped-mass",

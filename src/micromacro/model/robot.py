@@ -33,7 +33,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
-from ..validate import as_bool, as_float_map
+from ..validate import as_bool, as_float_map, as_int
 from .expand import ExpandedLink, expand_tree, with_mimic
 from .frames import default_end_effector, gripper_joints, lock_joints
 from .geometry import check_graph, inertia_of
@@ -135,6 +135,7 @@ class FlexibleRobot:
         strain_stations: Mapping[str, Sequence[float]] | None = None,
         locked_joints: Mapping[str, float] | None = None,
         lock_grippers: bool = True,
+        max_segment_joints: int | None = None,
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
@@ -146,6 +147,8 @@ class FlexibleRobot:
             options["locked_joints"] = dict(as_float_map(locked_joints, "locked_joints"))
         if not lock_grippers:
             options["lock_grippers"] = False
+        if max_segment_joints is not None:  # kept with the options: a copy may need the raised budget too
+            options["max_segment_joints"] = max_segment_joints = as_int(max_segment_joints, "max_segment_joints", lo=1)
         self._locked = locked
         self._locked_by_default = by_default
         grippers = gripper_joints(tree.getroot())
@@ -164,7 +167,7 @@ class FlexibleRobot:
         flexible = {} if rigid else read_flexible(tree)
         flexible = {k: override(v, modes=modes, shape=shape, segments=segments) for k, v in flexible.items()}
         self._flexible: dict[str, FlexibleLink] = flexible
-        expanded_tree, links = expand_tree(tree, flexible, reference=unlocked)
+        expanded_tree, links = expand_tree(tree, flexible, reference=unlocked, max_segment_joints=max_segment_joints)
         self.links: tuple[ExpandedLink, ...] = tuple(links)
         _continuous_to_revolute(expanded_tree.getroot())
         self._expanded_tree = expanded_tree
@@ -318,7 +321,7 @@ class FlexibleRobot:
     def options(self) -> dict[str, object]:
         """The load options that rebuild this robot (a copy: gravity, modes, shape, segments,
         rigid, actuation when B is not the default, armature when given as an argument,
-        locked_joints when given, lock_grippers when false)."""
+        locked_joints when given, lock_grippers when false, max_segment_joints when given)."""
         return copy.deepcopy(self._options)
 
     @property
@@ -399,6 +402,7 @@ class FlexibleRobot:
         *,
         elastic_measurement: str | None = None,
         strain_stations: Mapping[str, Sequence[float]] | None = None,
+        max_segment_joints: int | None = None,
     ) -> FlexibleRobot:
         """A copy with another discretisation of its flexible links, and the sensors it has as a
         plant (docs/converged-plant.md).
@@ -412,10 +416,13 @@ class FlexibleRobot:
                 coordinates on this robot: ``"tip"``, ``"strain"`` or ``"exact"``
                 (:mod:`micromacro.model.measurement`); ``None`` keeps this robot's.
             strain_stations: flexible link -> stations x [m] from its root (``"strain"``).
+            max_segment_joints: the copy's budget of segment joints (:func:`load_robot`; ``None``
+                keeps this robot's).
 
         Raises:
             LinkNotFound: a table names a link that is not flexible.
-            ParameterError: an invalid value (one line naming the link).
+            ParameterError: an invalid value (one line naming the link), or more segment joints
+                than the budget.
         """
         from .urdf import TAG, to_element
 
@@ -453,6 +460,8 @@ class FlexibleRobot:
             opts["elastic_measurement"] = elastic_measurement
         if strain_stations is not None:
             opts["strain_stations"] = strain_stations
+        if max_segment_joints is not None:
+            opts["max_segment_joints"] = max_segment_joints
         return FlexibleRobot(tree, path=self._source.path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
 
     def converged(self, elastic_measurement: str | None = None) -> FlexibleRobot:
@@ -497,7 +506,8 @@ class FlexibleRobot:
         model), or nothing is locked or damped, this robot's own neutral configuration."""
         s = self.elastic_index
         if locked_joints and any(info.spec.damping for info in self.links):
-            opts = {k: self._options[k] for k in ("modes", "shape", "segments")}
+            keys = ("modes", "shape", "segments", "max_segment_joints")
+            opts = {k: self._options[k] for k in keys if k in self._options}
             try:
                 free = FlexibleRobot(unlocked, gravity=False, lock_grippers=lock_grippers, **opts)  # type: ignore[arg-type]
             except (URDFError, ParameterError):
@@ -870,6 +880,7 @@ def load_robot(
     armature: Mapping[str, float] | None = None,
     locked_joints: Mapping[str, float] | None = None,
     lock_grippers: bool = True,
+    max_segment_joints: int | None = None,
 ) -> FlexibleRobot:
     """Load a URDF whose links may carry ``<flexible>`` descriptions.
 
@@ -896,6 +907,11 @@ def load_robot(
         lock_grippers: also lock every gripper joint (a name holding ``finger`` or ``gripper``)
             not in ``locked_joints`` at 0 clipped into its limits (logged on the ``micromacro``
             logger); ``False`` keeps them movable.
+        max_segment_joints: the work budget of the flexible links' segment joints ((segments +
+            1) per bending family, summed; default
+            :data:`micromacro.model.expand.MAX_SEGMENT_JOINTS`), checked before the model is
+            built: more is a one-line ParameterError naming the links' segments. Kept in the
+            options, so that the robot's copies (``with_structure``, ...) have it too.
     """
     text = str(path)
     if text.startswith("example-robot-data:"):
@@ -920,6 +936,7 @@ def load_robot(
         armature=armature,
         locked_joints=locked_joints,
         lock_grippers=lock_grippers,
+        max_segment_joints=max_segment_joints,
     )
     if robot.locked_by_default:
         import logging
