@@ -14,6 +14,7 @@ from ..files import write_atomic
 from .result import SimulationResult, torque_traces
 
 _AXES = "xyz"
+PNG_BYTES = 160_000  # [bytes] about what plot_result writes (155 kB for fig3a), for the free-space check
 __all__ = ["plot_overlay", "plot_result", "torque_traces", "view_plane"]
 
 

@@ -139,6 +139,16 @@ def write_result(
     return path
 
 
+def estimated_bytes(samples: int, coordinates: int, actuators: int, axes: int, metadata_chars: int) -> int:
+    """About how many bytes :func:`write_result` writes for a run of ``samples`` output samples
+    of a robot of ``coordinates`` coordinates and ``actuators`` actuators, ``axes`` of them
+    constrained (0 without the paper's controller), with ``metadata_chars`` characters of
+    metadata: the :data:`ARRAYS` as float64 (1 + 2 n + m + 2 p + 18 columns), the ``.json`` and
+    the ``.npz``'s own copy of it (4 bytes a character)."""
+    columns = 1 + 2 * coordinates + actuators + 2 * axes + 18
+    return 8 * samples * columns + 5 * metadata_chars
+
+
 def read_result(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[str, object]]:
     """(arrays, metadata) of a result written by :func:`write_result`.
 

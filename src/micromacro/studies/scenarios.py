@@ -80,6 +80,7 @@ from ..exceptions import (
     SimulationError,
     SingularPartition,
 )
+from ..model.expand import MAX_SEGMENT_JOINTS
 from ..model.measurement import KINDS as MEASUREMENT_KINDS
 from ..model.modes import SHAPES
 from ..model.robot import CONVERGED_STRUCTURE, FlexibleRobot, load_robot
@@ -87,7 +88,11 @@ from ..model.urdf import parse_urdf, read_flexible
 from ..results.result import SimulationResult
 from ..results.status import Status
 from ..simulation.equilibrium import augmented_equilibrium
-from ..simulation.integrate import METHODS  # [integrator] method: the compiled Radau, scipy's solve_ivp methods
+from ..simulation.integrate import (
+    MAX_HOLDS,
+    METHODS,  # [integrator] method: the compiled Radau, scipy's solve_ivp methods
+    check_holds,
+)
 from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, shown
 from .compensation import (
     DEFAULT_MAX_SETTLE,
@@ -98,7 +103,7 @@ from .compensation import (
     integral_term,
     run_to_rest,
 )
-from .open_scenarios import KINDS, OPEN_KEYS, check_open, kind_of, run_open
+from .open_scenarios import DEFAULT_OUTPUT_DT, KINDS, OPEN_KEYS, check_open, kind_of, run_open
 
 COMPENSATIONS = ("none", "delta_st", "delta_st+delta_ss", "integral", "adaptive")
 # maneuvers each procedure runs (the summary counts them: len(Outcome.runs)): the paper's (18)
@@ -159,6 +164,16 @@ KEYS: dict[str, tuple[str, ...]] = {
     "start": ("state", "gravity", "initial_deg"),  # kinds other than "constraint" (open_scenarios)
     "run": ("t_final", "output_dt"),
     "output": ("frames",),
+    "budget": ("max_holds", "max_reference_grid", "max_output_samples", "max_segment_joints"),
+}
+# the work budgets a scenario is checked against before any work ([budget] overrides each; docs/cli.md)
+MAX_REFERENCE_GRID = 10_000  # [intervals] of the rigid reference's grid: one solve per point (~1 ms, paper arm)
+MAX_OUTPUT_SAMPLES = 1_000_000  # [samples] of one run's output (~300 B each on the paper arm: ~300 MB)
+BUDGETS = {  # [budget] key -> its default (holds [control samples], grid [intervals], samples, segment joints)
+    "max_holds": MAX_HOLDS,
+    "max_reference_grid": MAX_REFERENCE_GRID,
+    "max_output_samples": MAX_OUTPUT_SAMPLES,
+    "max_segment_joints": MAX_SEGMENT_JOINTS,
 }
 # [plant] structure: the nominal model's own links, or the converged plant (FlexibleRobot.converged:
 # clamped-mass modes, the default segments' 0.5 % accuracy); modes / shape / segments override either
@@ -191,6 +206,7 @@ CONTROLLER_SETTINGS = {
     "adaptive_filter": "adaptive_filter",
     "adaptive_min_mass": "adaptive_min_mass",
 }
+_REFERENCE_GRID = ControllerConfig.__dataclass_fields__["reference_grid"].default  # [intervals] the default
 # the [controller] keys each new compensation reads: refused with the others
 INTEGRAL_KEYS = ("integral_time_constant", "ki")
 ADAPTIVE_KEYS = ("adaptive_parameters", "adaptive_gain", "adaptive_filter", "adaptive_min_mass")
@@ -263,6 +279,17 @@ def _end_effector(value: object, where: str) -> str | dict[str, object]:
         name=where,
         value=value,
     )
+
+
+def _in_budget(message: str, key: str) -> str:
+    """A budget's message as a scenario gives it: "raise KEY" -> "raise [budget] KEY"."""
+    return message.replace(f"raise {key}", f"raise [budget] {key}")
+
+
+def _where(key: str) -> str:
+    """A scenario key as the messages write it: "plant.masses" -> "[plant] masses", "plant" -> "[plant]"."""
+    section, _, name = key.partition(".")
+    return f"[{section}] {name}" if name else f"[{section}]"
 
 
 def urdf_efforts(robot: FlexibleRobot) -> dict[str, float]:
@@ -433,6 +460,7 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("controller", "kind"): lambda v, w: as_choice(v, w, KINDS),
     ("run", "t_final"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
     ("run", "output_dt"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[s]"),
+    **{("budget", key): (lambda v, w: as_int(v, w, lo=1)) for key in BUDGETS},
 }
 PAPER_CASES = (
     "nominal",
@@ -658,11 +686,93 @@ class Scenario:
                 scenario=src,
                 key="rest.max_settle",
             )
+        self._check_controller()
+        self._check_budgets()
 
     def _check_values(self) -> None:
         """Every value of the file checked by :data:`CHECKS` (one-line :class:`ScenarioError`)."""
         for section, key in CHECKS:
             self.value(section, key)
+
+    def budget(self, key: str) -> int:
+        """The work budget ``key`` of :data:`BUDGETS`: ``[budget] key``, else its default."""
+        return int(self.value("budget", key, BUDGETS[key]))  # type: ignore[call-overload]
+
+    def motion_time(self) -> float:
+        """The path's motion time [s]: pi / w with w = pi ``[path] w_over_pi`` (as
+        :attr:`ArcPath.motion_time`; :meth:`path`)."""
+        return math.pi / self._w()
+
+    def _w(self) -> float:
+        """w [rad/s] of the path: pi times ``[path] w_over_pi`` (default 0.2)."""
+        return math.pi * float(self.value("path", "w_over_pi", 0.2))  # type: ignore[arg-type]
+
+    def run_duration(self) -> float:
+        """How long one run simulates [s]: the paper's controller's first run to rest is the
+        motion and ``[rest] settle`` (doubled up to ``max_settle`` while not at rest, each run
+        checked again by the simulator); another kind's run is ``[run] t_final``."""
+        if self.kind != "constraint":
+            return float(self.value("run", "t_final"))  # type: ignore[arg-type]
+        return self.motion_time() + float(self.value("rest", "settle", DEFAULT_SETTLE))  # type: ignore[arg-type]
+
+    def output_dt(self) -> float:
+        """The output step [s]: ``[run] output_dt`` (other kinds), else :data:`DEFAULT_OUTPUT_DT`."""
+        return float(self.value("run", "output_dt", DEFAULT_OUTPUT_DT))  # type: ignore[arg-type]
+
+    def output_samples(self) -> int:
+        """The output samples of one run (:meth:`run_duration` over :meth:`output_dt`, plus one)."""
+        return round(self.run_duration() / self.output_dt()) + 1
+
+    def _check_budgets(self) -> None:
+        """The run's work against the budgets (:data:`BUDGETS`, ``[budget]``) before any work: the
+        sampled-data controller's control samples (hold intervals), the reference grid's points
+        and the output samples (the segment joints are checked when the robots are built, before
+        their model is). Each refusal is one line naming the key, the estimated work and the budget."""
+        duration = self.run_duration()
+        if self.kind == "constraint":
+            rate = self.value("controller", "rate_hz")
+            if rate is not None:
+                try:
+                    check_holds(float(rate), duration, self.budget("max_holds"))  # type: ignore[arg-type]
+                except ParameterError as e:
+                    text = str(e).replace("controller setting rate_hz", "[controller] rate_hz", 1)
+                    raise self._error(_in_budget(text, "max_holds"), "controller.rate_hz") from None
+            grid = int(self.value("controller", "reference_grid", _REFERENCE_GRID))  # type: ignore[call-overload]
+            if grid > self.budget("max_reference_grid"):
+                raise self._error(
+                    f"[controller] reference_grid = {grid} intervals is {grid + 1} solves of the rigid reference "
+                    f"(about 1 ms each on the paper arm), more than the budget of {self.budget('max_reference_grid')} "
+                    "intervals: use fewer, or raise [budget] max_reference_grid",
+                    "controller.reference_grid",
+                )
+        samples, budget = self.output_samples(), self.budget("max_output_samples")
+        if samples > budget:
+            if self.kind == "constraint":
+                what = (
+                    f"the motion ({self.motion_time():.4g} s, [path] w_over_pi) and [rest] settle "
+                    f"({duration - self.motion_time():.4g} s) at the output step {self.output_dt():g} s"
+                )
+                key, fix = "path.w_over_pi", "shorten the motion or the settling"
+            else:
+                what = f"[run] t_final = {duration:g} s and output_dt = {self.output_dt():g} s"
+                key, fix = "run.t_final", f"shorten t_final or raise output_dt (>= {duration / (budget - 1):.3g} s)"
+            raise self._error(
+                f"{what} give {samples:.3g} output samples, more than the budget of {budget:.3g}: {fix}, or raise "
+                "[budget] max_output_samples",
+                key,
+            )
+
+    def _check_controller(self) -> None:
+        """The paper's controller's settings together (ControllerConfig's own checks, no robot
+        needed: the endpoint sensor's rate within rate_hz, sampled-data control of the augmented
+        loop, ...)."""
+        if self.kind != "constraint":
+            return
+        try:
+            self.controller_config()
+        except ControlError as e:
+            setting = e.setting or "controller"
+            raise self._error(str(e), setting if setting.startswith("sensors") else f"controller.{setting}") from None
 
     def value(self, section: str, key: str, default: object = None) -> object:
         """The value of ``key`` in ``[section]`` ("" the top level), checked and normalised as
@@ -795,6 +905,9 @@ class Scenario:
             )
         sc = Scenario(name=self.name, data=data, source=self.source)
         sc._check_values()  # the values set are checked as a file's are (payload_mass > 0 [kg], ...)
+        if check_sampled:
+            sc._check_controller()
+        sc._check_budgets()
         return sc
 
     def on_converged_plant(self) -> Scenario:
@@ -825,6 +938,7 @@ class Scenario:
             locked_joints=self.value("nominal", "locked_joints"),  # type: ignore[arg-type]
             lock_grippers=self.value("nominal", "lock_grippers", True),  # type: ignore[arg-type]
             end_effector=self.value("nominal", "end_effector"),  # type: ignore[arg-type]
+            max_segment_joints=self.value("budget", "max_segment_joints"),  # type: ignore[arg-type]
         )
 
     def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
@@ -856,7 +970,11 @@ class Scenario:
                     strain_stations=stations,  # type: ignore[arg-type]
                 )
             except (ParameterError, LinkNotFound) as e:
-                raise ScenarioError(f"{self.source}: [plant]: {e}", scenario=str(self.source), key="plant") from None
+                raise ScenarioError(
+                    f"{self.source}: [plant]: {_in_budget(str(e), 'max_segment_joints')}",
+                    scenario=str(self.source),
+                    key="plant",
+                ) from None
         return base.with_parameters(
             payload_mass=payload,  # type: ignore[arg-type]
             payload_link=self.payload_link,
@@ -870,6 +988,94 @@ class Scenario:
 
     def _error(self, message: str, key: str) -> ScenarioError:
         return ScenarioError(f"{self.source}: {message}", scenario=str(self.source), key=key)
+
+    def output_bytes(self, plant: FlexibleRobot) -> int:
+        """About how many bytes the case's files take (``.npz``, ``.json`` and ``.png`` of its
+        final run, :func:`~micromacro.results.schema.estimated_bytes`) for its first run's
+        :meth:`output_samples` on ``plant``: what ``micromacro reproduce`` and ``run`` check the
+        output's free space against before any run."""
+        from ..results.plots import PNG_BYTES
+        from ..results.schema import estimated_bytes
+
+        axes = len(self.controller_config().axes) if self.kind == "constraint" else 0
+        metadata = 2 * len(plant.source_xml) + len(str(self.data)) + 4096  # the two robots' URDFs, the file
+        return estimated_bytes(self.output_samples(), plant.nq, len(plant.actuator_names), axes, metadata) + PNG_BYTES
+
+    def preflight(self) -> FlexibleRobot:
+        """Check before any run what only the robot can tell: the robot file, every link, joint
+        and frame the file names (``[plant] masses``, ``lengths``, ``EI``, ``armature``, ``[limits]
+        torque``, ``[nominal] locked_joints``, ``end_effector``, ``armature``, ``[controller]
+        initial_deg``, ``constraint_joints``, the other kinds' joints, ``[output] frames``), the
+        derived controller settings, the start pose and the path. It builds the nominal and plant
+        robots (a fraction of a second for the shipped robots), not the controller's reference:
+        ``micromacro run``, ``reproduce``, ``compare`` and ``sweep`` call it before their work.
+
+        Returns:
+            the plant robot it built (for :meth:`output_bytes`).
+
+        Raises:
+            ScenarioError: one line naming the file and the key (``key``) and what is valid.
+        """
+        key = "robot"
+        try:
+            try:
+                nominal = self.nominal_robot()
+            except MicromacroError as e:
+                key = self._nominal_key(e)
+                raise
+            key = "plant"
+            self._check_plant_names(nominal)
+            plant = self.plant_robot(nominal)
+            key = "controller"
+            if self.kind == "constraint":
+                cfg = self.controller_config(nominal)  # constraint joints, the torque table, the sensors' rate
+                self.start_pose(nominal, cfg)  # initial_deg's joints, the joint limits
+                key = "path"
+                self.path(nominal)
+            else:
+                from .open_scenarios import controller, start_state
+
+                start_state(self, plant, controller(self, plant))
+            key = "output.frames"
+            for frame in self.frames():
+                plant.frame_id(frame)
+            return plant
+        except ScenarioError as e:
+            if str(e).startswith(f"{self.source}:"):
+                raise
+            raise self._error(str(e), e.key or key) from None
+        except MicromacroError as e:
+            where = "robot = " + repr(self.data.get("robot")) if key == "robot" else _where(key)
+            raise self._error(f"{where}: {_in_budget(str(e), 'max_segment_joints')}", key) from None
+
+    def _nominal_key(self, error: MicromacroError) -> str:
+        """The ``[nominal]`` key an error building the nominal robot is about ("robot" when none)."""
+        name = getattr(error, "name", None)
+        ee = self.value("nominal", "end_effector")
+        for k in ("locked_joints", "armature"):
+            if name is not None and name in (self.value("nominal", k) or {}):  # type: ignore[operator]
+                return f"nominal.{k}"
+        if name is not None and name in (ee, ee.get("link") if isinstance(ee, dict) else None):
+            return "nominal.end_effector"
+        if isinstance(error, ParameterError) and self.section("nominal"):
+            return "nominal"
+        return "robot"
+
+    def _check_plant_names(self, nominal: FlexibleRobot) -> None:
+        """The links and joints of ``[plant]`` masses, lengths, EI and armature: the nominal robot's."""
+        valid = {
+            "masses": ("a link", nominal.link_names()),
+            "lengths": ("a link", nominal.link_names()),
+            "EI": ("a flexible link", list(nominal.flexible)),
+            "armature": ("an actuated joint", nominal.rigid_joints),
+        }
+        for k, (what, names) in valid.items():
+            for name in self.value("plant", k) or {}:  # type: ignore[attr-defined]
+                if name not in names:
+                    raise self._error(
+                        f"[plant] {k} names {name!r}, not {what} of the robot; valid: {', '.join(names) or 'none'}",
+                        f"plant.{k}",
+                    )
 
     def start_pose(self, nominal: FlexibleRobot, config: ControllerConfig | None = None) -> np.ndarray:
         """The rigid joint angles [rad] the motion starts from: ``[controller] initial_deg`` for
@@ -921,7 +1127,7 @@ class Scenario:
         2.25 m."""
         v = self.value
         kind = v("path", "type", "arc")
-        w = math.pi * float(v("path", "w_over_pi", 0.2))  # type: ignore[arg-type]
+        w = self._w()
         relative = bool(v("path", "relative", False))
         sec = self.section("path")
         derived = kind == "arc" and "radius" not in sec and nominal is not None
@@ -1226,6 +1432,8 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         "settle": sc.value("rest", "settle", DEFAULT_SETTLE),
         "rest_velocity": sc.value("rest", "velocity", DEFAULT_REST_VELOCITY),
         "max_settle": sc.value("rest", "max_settle", DEFAULT_MAX_SETTLE),
+        "output_dt": sc.output_dt(),  # [s] (the simulator's default too)
+        **({"max_holds": sc.budget("max_holds")} if "max_holds" in sc.section("budget") else {}),
         **sc.integrator(),
         **({"frames": sc.frames()} if sc.frames() else {}),
     }

@@ -158,6 +158,8 @@ def sweep(
     Raises:
         SweepError: bad arguments, an output directory that cannot be written or holds another
             sweep (or this one without ``resume``), a scheduler that cannot be reached.
+        ScenarioError: a name of the scenario that its robot lacks
+            (:meth:`~micromacro.studies.scenarios.Scenario.preflight`), before the cluster starts.
     """
     from ..scenarios import Scenario
 
@@ -165,6 +167,7 @@ def sweep(
     sc = scenario if isinstance(scenario, Scenario) else Scenario.load(str(scenario))
     ranges = parse_ranges(vary)
     validate(sc, ranges, samples)
+    sc.preflight()  # the names against the robot, before the cluster starts
     check_cluster_arguments(client, workers)
     seed = check_seed(seed)
     points = make_points(ranges, samples, seed)

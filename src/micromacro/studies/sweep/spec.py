@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from ..scenarios import Scenario
 
 MAX_POINTS = 1_000_000
+MAX_CHECKED_VALUES = 1000  # a grid axis with up to this many values has each checked (beyond: LO and HI only)
 MAX_SEED = 2**32  # seeds are 0 <= seed < MAX_SEED (numpy's SeedSequence takes any, the command line 32 bits)
 SPEC_VERSION = 1  # of the arguments recorded in sweep.json
 
@@ -88,7 +89,10 @@ def parse_ranges(vary: Mapping[str, object] | list[str] | list[Range]) -> list[R
 
 def validate(scenario: Scenario, ranges: list[Range], samples: int | None) -> None:
     """Raise :class:`SweepError` (one line, ``argument`` the offending parameter) for unknown
-    names or unusable ranges."""
+    names or unusable ranges: LO and HI of each range, and each value of a grid axis (up to
+    :data:`MAX_CHECKED_VALUES` of them, the other ranges at LO), are checked as the scenario
+    file's values are (:meth:`~micromacro.studies.scenarios.Scenario.with_values`: types, ranges,
+    the work budgets, the controller's settings together)."""
     if not ranges:
         raise SweepError("nothing to vary: give at least one --vary NAME=LO:HI:N", argument="--vary")
     valid = scenario.parameter_names
@@ -134,6 +138,15 @@ def validate(scenario: Scenario, ranges: list[Range], samples: int | None) -> No
         scenario.with_values({r.name: r.lo for r in ranges})
     except MicromacroError as e:
         raise SweepError(f"{' '.join(map(str, ranges))}: {e}", argument=ranges[0].name) from None
+    low = {r.name: r.lo for r in ranges}
+    for r in ranges:  # every value of a grid axis, with the others at LO (rate_hz must suit the sensors' rate)
+        if samples is not None or r.n is None or r.n > MAX_CHECKED_VALUES:
+            continue
+        for v in np.linspace(r.lo, r.hi, r.n)[1:-1]:
+            try:
+                scenario.with_values({**low, r.name: float(v)})
+            except MicromacroError as e:
+                raise SweepError(f"{r}: at {r.name} = {v:g}: {e}", argument=r.name) from None
 
 
 def check_seed(seed: object) -> int:
