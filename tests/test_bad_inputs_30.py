@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -41,11 +42,16 @@ def one_line_error(command: str, err: str) -> str:
 
 
 def cli_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
-    """Run the command line in this process expecting bad input: status 2 and one line on stderr."""
+    """Run the command line in this process expecting bad input: status 2 and one line on stderr
+    (after the progress bar's lines, if the work had started)."""
     status = cli.main(argv)
     captured = capsys.readouterr()
     assert status == 2, captured.err
-    return one_line_error(argv[0], captured.err)
+    start = captured.err.find(f"micromacro {argv[0]}: error: ")
+    assert start >= 0, captured.err
+    before = [part for part in re.split(r"[\r\n]+", captured.err[:start]) if part.strip()]
+    assert all(part.startswith("reproduce:") for part in before), captured.err  # only the closed bar's lines
+    return one_line_error(argv[0], captured.err[start:])
 
 
 def scenario_file(tmp_path: Path, case: str = "fig3a", replace: dict[str, str] | None = None, extra: str = "") -> Path:
@@ -384,8 +390,6 @@ def test_a_sweep_range_is_checked_as_the_scenario_value(
 ) -> None:
     """A range whose end the scenario file would refuse is refused before the cluster starts,
     with the file's own message."""
-    import re
-
     from micromacro.exceptions import SweepError
     from micromacro.studies.sweep import parse_ranges, validate
 
@@ -424,3 +428,398 @@ def test_a_sweep_into_a_directory_with_foreign_files_is_refused(
     (sw / "checkpoints").mkdir()  # what a sweep stopped before its sweep.json leaves
     (sw / ".sweep.json.tmp").write_text("{")
     assert check_out(sw, {}, False, []) == ({}, True)  # empty, or only a sweep's own leftovers: accepted
+
+
+# ============================================================================ 11. names checked before any work
+@pytest.fixture
+def no_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every command's work replaced by a failure: a test passes only if it is never reached."""
+    import micromacro.studies.comparison as comparison
+    import micromacro.studies.scenarios as scenarios
+
+    def work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the work started before the input was checked")
+
+    monkeypatch.setattr(scenarios, "run", work)  # run, reproduce
+    monkeypatch.setattr(comparison, "compare", work)  # compare
+    monkeypatch.setattr("micromacro.studies.sweep.client_of", work)  # sweep: the cluster
+
+
+BAD_NAMES = [  # (section, key, value, the key named, what the message says)
+    (
+        "plant",
+        "masses",
+        "{nope = 1.0}",
+        "plant.masses",
+        "[plant] masses names 'nope', not a link of the robot; valid: base,",
+    ),
+    ("plant", "lengths", "{nope = 1.0}", "plant.lengths", "[plant] lengths names 'nope', not a link of the robot"),
+    (
+        "plant",
+        "EI",
+        "{link3 = 1.0}",
+        "plant.EI",
+        "[plant] EI names 'link3', not a flexible link of the robot; valid: link1, link2",
+    ),
+    ("plant", "armature", "{nope = 0.1}", "plant.armature", "[plant] armature names 'nope', not an actuated joint"),
+    ("nominal", "armature", "{nope = 0.1}", "nominal.armature", "[nominal] armature: unknown actuated joint 'nope'"),
+    (
+        "nominal",
+        "locked_joints",
+        "{nope = 0.0}",
+        "nominal.locked_joints",
+        "[nominal] locked_joints: unknown joint to lock",
+    ),
+    ("nominal", "end_effector", '"nope"', "nominal.end_effector", "[nominal] end_effector: unknown frame 'nope'"),
+    (
+        "nominal",
+        "end_effector",
+        '{link = "nope"}',
+        "nominal.end_effector",
+        "[nominal] end_effector: unknown link 'nope'",
+    ),
+    ("limits", "torque", "{nope = 10.0}", "limits.torque", "[limits] torque names 'nope', not an actuated joint"),
+    ("controller", "initial_deg", "{nope = 3.0}", "controller.initial_deg", "[controller] initial_deg names 'nope'"),
+    ("output", "frames", '["nope"]', "output.frames", "[output] frames: unknown frame 'nope'"),
+    ("plant", "segments", "{nope = 10}", "plant", "[plant]: unknown flexible link 'nope'"),
+]
+
+
+def _with(tmp_path: Path, section: str, key: str, value: str) -> Path:
+    """fig3a with ``[section] key = value`` (the section added or extended)."""
+    path = scenario_file(tmp_path)
+    text = path.read_text()
+    if f"[{section}]" in text:
+        text = text.replace(f"[{section}]", f"[{section}]\n{key} = {value}", 1)
+    else:
+        text += f"\n[{section}]\n{key} = {value}\n"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "named", "says"), BAD_NAMES, ids=[f"{b[0]}.{b[1]}" for b in BAD_NAMES]
+)
+def test_a_name_the_robot_lacks_is_one_line_before_any_work(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    no_run: None,
+    section: str,
+    key: str,
+    value: str,
+    named: str,
+    says: str,
+) -> None:
+    path = _with(tmp_path, section, key, value)
+    sc = Scenario.load(str(path))  # the file itself is well formed
+    with pytest.raises(ScenarioError) as err:
+        sc.preflight()
+    assert str(err.value).startswith(f"{path}: {says}") and "\n" not in str(err.value), str(err.value)
+    assert err.value.key == named
+    for argv in (["run", str(path)], ["reproduce", str(path)], ["compare", str(path)]):
+        for json_flag in ([], ["--json"]):
+            line = cli_error(
+                [*argv, "--out", str(tmp_path / "out"), *json_flag] if argv[0] != "compare" else [*argv, *json_flag],
+                capsys,
+            )
+            assert line.endswith(str(err.value)), line
+    line = cli_error(["sweep", str(path), "--vary", "kp=50:100:2", "--out", str(tmp_path / "sw")], capsys)
+    assert line.endswith(str(err.value))
+
+
+def test_an_endpoint_rate_that_does_not_fit_is_refused_at_load(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The endpoint sensor's rate must divide the control rate: found at load (no robot needed),
+    not when the case is built."""
+    for rate, fits in (("300.0", False), ("250.0", True)):
+        path = scenario_file(tmp_path, extra=f"\n[sensors]\nendpoint_rate_hz = {rate}\n")
+        path.write_text(path.read_text().replace("[controller]", "[controller]\nrate_hz = 1000.0", 1))
+        if fits:
+            assert Scenario.load(str(path)).name == "fig3a"
+            continue
+        with pytest.raises(
+            ScenarioError, match=r"endpoint_rate_hz = 300 Hz must be the control rate rate_hz = 1000 Hz"
+        ):
+            Scenario.load(str(path))
+        for json_flag in ([], ["--json"]):
+            cli_error(["run", str(path), *json_flag], capsys)
+
+
+# ============================================================================ 7. work budgets
+BUDGET_CASES = [  # (the edit of fig3a, the key named, what the message says)
+    (
+        ("controller", "rate_hz", "1e9"),
+        "controller.rate_hz",
+        "[controller] rate_hz = 1e+09 Hz over 4 s is 4e+09 control samples, more than the budget of 5e+06",
+    ),
+    (
+        ("controller", "reference_grid", "1000000000"),
+        "controller.reference_grid",
+        "[controller] reference_grid = 1000000000 intervals is 1000000001 solves",
+    ),
+    (("path", "w_over_pi", "1e-5"), "path.w_over_pi", "give 1e+07 output samples, more than the budget of 1e+06"),
+]
+
+
+@pytest.mark.parametrize(("edit", "named", "says"), BUDGET_CASES, ids=[c[0][1] for c in BUDGET_CASES])
+def test_work_beyond_a_budget_is_refused_at_load(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_run: None, edit: tuple[str, str, str], named: str, says: str
+) -> None:
+    path = scenario_file(tmp_path, replace={"settle = 15.0": "settle = 2.0"})
+    section, key, value = edit
+    text = path.read_text()
+    if key == "w_over_pi":
+        text = text.replace("w_over_pi = 0.5", f"w_over_pi = {value}")
+    else:
+        text = text.replace(f"[{section}]", f"[{section}]\n{key} = {value}", 1)
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        Scenario.load(str(path))
+    assert says in str(err.value) and "\n" not in str(err.value) and err.value.key == named, str(err.value)
+    assert "[budget] max_" in str(err.value)  # how to raise it
+    for json_flag in ([], ["--json"]):
+        cli_error(["run", str(path), "--out", str(tmp_path / "out"), *json_flag], capsys)
+    budget = {"rate_hz": "max_holds = 10000000000", "reference_grid": "max_reference_grid = 2000000000",
+              "w_over_pi": "max_output_samples = 20000000"}[key]  # fmt: skip
+    path.write_text(f"{path.read_text()}\n[budget]\n{budget}\n")
+    assert Scenario.load(str(path)).name == "fig3a"  # raised in the file: accepted
+
+
+@pytest.mark.parametrize("section", ["plant", "nominal"])
+def test_segments_beyond_the_budget_are_refused_before_the_model_is_built(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_run: None, section: str
+) -> None:
+    """[plant] or [nominal] segments = 100000 (200002 segment joints; the model would not fit in
+    memory): one line naming the links' segments and the budget, before anything is built."""
+    path = _with(tmp_path, section, "segments", "100000")
+    with pytest.raises(ScenarioError) as err:
+        Scenario.load(str(path)).preflight()
+    assert str(err.value) == (
+        f"{path}: [{section}]: link1 100000 segments, link2 100000 segments is 200002 segment joints, more than the "
+        "budget of 300 (max_segment_joints: the model's build time and memory grow faster than linearly with them): "
+        "use fewer segments or modes, or raise [budget] max_segment_joints"
+    )
+    for json_flag in ([], ["--json"]):
+        cli_error(["run", str(path), *json_flag], capsys)
+    lowered = _with(tmp_path, "budget", "max_segment_joints", "10")  # the paper arm has 18
+    with pytest.raises(ScenarioError, match=r"is 18 segment joints, more than the budget of 10"):
+        Scenario.load(str(lowered)).preflight()
+
+
+def test_the_segment_budget_is_the_models_and_travels_with_its_copies() -> None:
+    from micromacro.exceptions import ParameterError
+    from micromacro.model.expand import MAX_SEGMENT_JOINTS
+    from micromacro.model.robot import load_robot
+
+    with pytest.raises(ParameterError, match=r"is 200002 segment joints, more than the budget of 300") as err:
+        load_robot(str(PAPER_URDF), segments=100000)
+    assert err.value.name == "max_segment_joints" and MAX_SEGMENT_JOINTS == 300
+    robot = load_robot(str(PAPER_URDF), max_segment_joints=20)  # 2 x 9 = 18 joints: within it
+    assert robot.options["max_segment_joints"] == 20
+    with pytest.raises(ParameterError, match=r"link1 10 segments, link2 10 segments is 22 segment joints, more than"):
+        robot.with_structure(segments=10)  # the copy keeps the budget
+    assert sum(len(info.joints) for info in load_robot(str(PAPER_URDF)).with_structure(segments=10).links) == 22
+    assert sum(len(info.joints) for info in robot.with_structure(segments=10, max_segment_joints=22).links) == 22
+
+
+def test_a_sweep_range_beyond_a_budget_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = str(scenario_file(tmp_path, replace={"settle = 15.0": "settle = 2.0"}))
+    line = cli_error(["sweep", path, "--vary", "rate_hz=1000:1e9:2", "--out", str(tmp_path / "sw")], capsys)
+    assert "rate_hz=1000:1e+09:2:" in line and "[controller] rate_hz = 1e+09 Hz over 4 s" in line, line
+
+
+def test_the_heartbeat_shows_a_running_case() -> None:
+    """A case that runs for long shows its name and time on the progress bar every interval."""
+    from micromacro.cli.reproduce import Heartbeat
+
+    class Bar:
+        disable = False
+
+        def __init__(self) -> None:
+            self.shown: list[str] = []
+
+        def set_postfix_str(self, text: str) -> None:
+            self.shown.append(text)
+
+    bar = Bar()
+    with Heartbeat(bar, "fig6a", interval=0.01):
+        while len(bar.shown) < 3:
+            time.sleep(0.01)
+    assert bar.shown[0].startswith("fig6a: running ") and bar.shown[-1].endswith(" s")
+    quiet = Bar()
+    quiet.disable = True  # --json
+    with Heartbeat(quiet, "fig6a", interval=0.01):
+        time.sleep(0.05)
+    assert quiet.shown == []
+
+
+# ============================================================================ 4. a full disk
+def test_too_little_free_space_is_refused_before_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_run: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 200 * 1024, 200 * 1024))
+    path = str(scenario_file(tmp_path))
+    for argv in (["run", path], ["reproduce", path, "fig3b"]):
+        for json_flag in ([], ["--json"]):
+            line = cli_error([*argv, "--out", str(tmp_path / "out"), *json_flag], capsys)
+            assert f"--out {tmp_path / 'out'}: 200 KiB free on its file system, the results of" in line, line
+            assert "case(s) need about" in line and "free some space or choose another --out" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_tiny_file_system_is_refused_before_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_run: None
+) -> None:
+    """A real 200 KiB tmpfs (where mounting one is allowed): refused before the run, nothing written."""
+    tiny = tmp_path / "tiny"
+    tiny.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(tiny)], capture_output=True, check=False
+    )
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        line = cli_error(["run", str(scenario_file(tmp_path)), "--out", str(tiny)], capsys)
+        assert "KiB free on its file system" in line
+        assert list(tiny.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(tiny)], check=False)
+
+
+def test_a_write_that_fails_after_the_run_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The disk fills during the run: the figure cannot be written. One line naming the file and
+    the reason (exit 2), not an OSError traceback; the pair written is complete."""
+    import errno
+
+    import micromacro.results.plots as plots
+    import micromacro.studies.scenarios as scenarios
+    from micromacro.results.status import Status
+
+    def ran(sc: Scenario) -> scenarios.Outcome:
+        return scenarios.Outcome(sc.name, Status.OK, result=small_result(5))
+
+    def full(result: object, path: Path, title: str = "") -> Path:
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(scenarios, "run", ran)
+    monkeypatch.setattr(plots, "plot_result", full)
+    out = tmp_path / "out"
+    for json_flag in ([], ["--json"]):
+        line = cli_error(["run", str(scenario_file(tmp_path)), "--out", str(out), *json_flag], capsys)
+        assert line.endswith(
+            f"--out {out}: the results of fig3a cannot be written (No space left on device: {out / 'fig3a.png'}); its "
+            "run finished, nothing of it is half written: free some space or choose another --out, and run it again"
+        ), line
+    assert SimulationResult.load(out / "fig3a.npz").metadata["counter"] == 5
+
+
+def test_an_os_error_anywhere_is_one_line(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    import micromacro.cli.robots as robots
+
+    def unreadable(args: object) -> int:
+        raise PermissionError(13, "Permission denied", "/somewhere/cache.json")
+
+    monkeypatch.setattr(robots, "run", unreadable)
+    assert cli_error(["robots"], capsys) == "micromacro robots: error: /somewhere/cache.json: Permission denied"
+
+
+# ============================================================================ 8. exit codes, with and without --json
+def _missing_robot(tmp_path: Path) -> Path:
+    return scenario_file(tmp_path, replace={f'robot = "{PAPER_URDF.as_posix()}"': 'robot = "no-such-robot.urdf"'})
+
+
+def test_bad_input_exits_2_with_and_without_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_run: None
+) -> None:
+    """Every command, on bad input, exits 2 with one line; the commands with --json the same with it."""
+    bad = str(_missing_robot(tmp_path))
+    missing = str(tmp_path / "missing.npz")
+    with_json = {
+        "run": [bad, "--out", str(tmp_path / "o")],
+        "reproduce": [bad, "--out", str(tmp_path / "o")],
+        "compare": [bad],
+        "sweep": [bad, "--vary", "kp=50:100:2", "--out", str(tmp_path / "sw")],
+        "inspect": [str(tmp_path / "missing.urdf")],
+    }
+    for command, args in with_json.items():
+        lines = [cli_error([command, *args, *json_flag], capsys) for json_flag in ([], ["--json"])]
+        assert lines[0] == lines[1], command
+    without_json = {
+        "expand": [str(tmp_path / "missing.urdf"), "-o", str(tmp_path / "x.urdf")],
+        "flexify": [str(tmp_path / "missing.urdf"), "-o", str(tmp_path / "x.urdf"), "--link", "link1", "--EI", "1"],
+        "export": [missing, "--csv", str(tmp_path / "x.csv")],
+        "figures": ["--results", str(tmp_path)],
+    }
+    for command, args in without_json.items():
+        cli_error([command, *args], capsys)
+    for argv in (["robots", "--bogus"], ["robots", "--json", "--bogus"], ["run"], ["run", "--json"]):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(argv)
+        assert exit_.value.code == 2  # argparse: usage, then exit 2
+        capsys.readouterr()
+    line = cli_error(["run", bad], capsys)
+    assert "robot = 'no-such-robot.urdf': URDF file not found" in line  # the issue's case: 2, not 1 with --json
+
+
+def test_a_failed_case_exits_1_and_an_ok_one_0_with_and_without_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import pandas as pd
+
+    import micromacro.studies.comparison as comparison
+    import micromacro.studies.scenarios as scenarios
+    import micromacro.studies.sweep as sweep_package
+    from micromacro.results.status import Status
+    from micromacro.studies.sweep.store import SweepResult
+
+    path = str(scenario_file(tmp_path))
+    for status, expected in ((Status.ERROR, 1), (Status.DIVERGED, 1), (Status.OK, 0)):
+        monkeypatch.setattr(scenarios, "run", lambda sc, status=status: scenarios.Outcome(sc.name, status, "stand-in"))
+        monkeypatch.setattr(
+            comparison, "compare", lambda cases, status=status: [{"case": "fig3a", "status": str(status)}]
+        )
+        summary = {"points": 2, "statuses": {str(status): 2}, "ran": 2, "resumed": 0, "all_failed": expected == 1,
+                   "median_final_error_m": None}  # fmt: skip
+        table = pd.DataFrame({"message": ["stand-in", "stand-in"]})
+        monkeypatch.setattr(
+            sweep_package, "sweep", lambda *a, summary=summary, table=table, **k: SweepResult(table, summary)
+        )
+        for argv in (
+            ["run", path, "--out", str(tmp_path / "o")],
+            ["reproduce", path, "--out", str(tmp_path / "o")],
+            ["compare", path],
+            ["sweep", path, "--vary", "kp=50:100:2", "--out", str(tmp_path / "sw")],
+        ):
+            codes = []
+            for json_flag in ([], ["--json"]):
+                codes.append(cli.main([*argv, *json_flag]))
+                capsys.readouterr()
+            assert codes == [expected, expected], (argv[0], status, codes)
+
+
+@pytest.mark.slow
+def test_a_case_that_fails_for_real_exits_1_with_and_without_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """fig3a marked infeasible runs to completion: status error, exit 1 either way."""
+    path = str(
+        scenario_file(
+            tmp_path,
+            replace={
+                'expect = "ok"': 'expect = "infeasible"',
+                "settle = 15.0": "settle = 2.0",
+                "velocity = 1e-6": "velocity = 1e-2",
+            },
+        )
+    )
+    assert cli.main(["run", path, "--out", str(tmp_path / "o"), "--json"]) == 1
+    report = json.loads(capsys.readouterr().out)["cases"]["fig3a"]
+    assert report["status"] == "error" and "marked infeasible but ran to completion" in report["message"]
+    assert cli.main(["run", path, "--out", str(tmp_path / "o")]) == 1

@@ -53,7 +53,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 ok, 1 a case failed, 2 bad input)."""
+    """Run the command line; returns the exit status (0 ok or as expected, 1 a case failed, 2 bad
+    input, or a file that cannot be read or written; 130 interrupted), with or without ``--json``
+    (docs/cli.md)."""
     parser = get_argument_parser()
     args = parser.parse_args(argv)
     log = logging.getLogger("micromacro")  # the library's notices (e.g. a first-run compilation) on stderr
@@ -66,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except MicromacroError as e:
         print(f"micromacro {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a file that cannot be read or written (a full disk, no permission): one line
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"micromacro {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"micromacro {args.command}: interrupted", file=sys.stderr)

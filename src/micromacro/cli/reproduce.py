@@ -6,7 +6,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..exceptions import ParameterError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -37,7 +45,6 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..files import check_output_dir
-    from ..results.plots import plot_result
     from ..studies.scenarios import PAPER_CASES, Scenario, available_cases, check_unique_names
     from ..studies.scenarios import run as run_case
 
@@ -47,25 +54,27 @@ def run(args: argparse.Namespace) -> int:
         scenarios = [sc.on_converged_plant() for sc in scenarios]
     check_unique_names(scenarios)  # two cases with one name would overwrite each other's files
     out = check_output_dir(args.out, "--out")  # before the first case runs, not after
+    # every case's names against its robot, and room for its files, before the first case runs
+    check_free_space(out, sum(sc.output_bytes(sc.preflight()) for sc in scenarios), len(scenarios))
     report: dict[str, dict[str, object]] = {}
     failed = 0
     last = None
-    bar = tqdm(scenarios, desc="reproduce", unit="case", file=sys.stderr, disable=args.json)
-    for sc in bar:
-        bar.set_postfix_str(sc.name)
-        o = run_case(sc)
-        entry: dict[str, object] = {"status": o.status}
-        if o.message:
-            entry["message"] = o.message
-        entry.update(o.summary)
-        if o.result is not None:
-            npz = o.result.save(out / f"{sc.name}.npz")
-            plot_result(o.result, out / f"{sc.name}.png", title=f"{sc.name}: {sc.data.get('description', '')}")
-            entry["result"] = str(npz)
-            last = npz
-        entry.setdefault("wall_s", o.wall_s)
-        report[sc.name] = entry
-        failed += not o.expected
+    # closed on an error too, so that a one-line error starts on its own line
+    with tqdm(scenarios, desc="reproduce", unit="case", file=sys.stderr, disable=args.json) as bar:
+        for sc in bar:
+            bar.set_postfix_str(sc.name)
+            with Heartbeat(bar, sc.name):  # the case's time shown every second while it runs
+                o = run_case(sc)
+            entry: dict[str, object] = {"status": o.status}
+            if o.message:
+                entry["message"] = o.message
+            entry.update(o.summary)
+            if o.result is not None:
+                last = _write(o.result, out, sc.name, f"{sc.name}: {sc.data.get('description', '')}")
+                entry["result"] = str(last)
+            entry.setdefault("wall_s", o.wall_s)
+            report[sc.name] = entry
+            failed += not o.expected
     if args.json:
         print(json.dumps({"cases": report}, indent=2, sort_keys=True))
     else:
@@ -75,6 +84,78 @@ def run(args: argparse.Namespace) -> int:
 
         view(last)
     return 1 if failed else 0
+
+
+def _write(result: Any, out: Path, name: str, title: str) -> Path:
+    """Write ``out/NAME.npz`` (with its ``.json``) and ``out/NAME.png``; returns the ``.npz``.
+
+    Raises:
+        ParameterError: a file cannot be written (a full disk, ...): one line naming it.
+    """
+    from ..results.plots import plot_result
+
+    try:
+        npz = result.save(out / f"{name}.npz")
+        plot_result(result, out / f"{name}.png", title=title)
+    except OSError as e:
+        raise ParameterError(
+            f"--out {out}: the results of {name} cannot be written ({e.strerror or type(e).__name__}"
+            f"{f': {e.filename}' if e.filename else ''}); its run finished, nothing of it is half "
+            "written: free some space or choose another --out, and run it again",
+            name="--out",
+            value=str(out),
+        ) from None
+    return npz  # type: ignore[no-any-return]
+
+
+def check_free_space(out: Path, need: int, cases: int) -> None:
+    """Refuse an output directory whose file system has less room than ``need`` [bytes] (the
+    estimate of the cases' files), before any case runs: one line with both sizes.
+
+    Raises:
+        ParameterError: less free space than ``need`` (``name`` "--out").
+    """
+    existing = Path(os.path.abspath(out))
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent
+    try:
+        free = shutil.disk_usage(existing).free
+    except OSError:
+        return  # no figure to check against: the writes will say
+    if free < need:
+        raise ParameterError(
+            f"--out {out}: {free / 1024:.0f} KiB free on its file system, the results of {cases} case(s) need about "
+            f"{need / 1024:.0f} KiB (each case's .npz, .json and .png): free some space or choose another --out",
+            name="--out",
+            value=str(out),
+        )
+
+
+class Heartbeat:
+    """While a case runs (a ``with`` block), refresh the progress bar every ``interval`` [s] with
+    the case's name and how long it has run, so that a run of minutes shows that it is alive (the
+    bar itself moves once per case). Nothing with a disabled bar (``--json``)."""
+
+    def __init__(self, bar: Any, name: str, interval: float = 1.0) -> None:
+        self.bar, self.name, self.interval = bar, name, interval
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> Heartbeat:
+        if not getattr(self.bar, "disable", True):
+            self._thread = threading.Thread(target=self._beat, name="micromacro-heartbeat", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    def _beat(self) -> None:
+        start = time.perf_counter()
+        while not self._stop.wait(self.interval):
+            self.bar.set_postfix_str(f"{self.name}: running {time.perf_counter() - start:.0f} s")
 
 
 def _print_table(report: dict[str, dict[str, object]]) -> None:

@@ -24,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from . import reproduce
 
     sc = Scenario.load(args.scenario)  # fails fast with a one-line error
+    sc.preflight()  # the names against the robot, with or without --json: exit 2 before any run
     if not args.json and sc.kind != "constraint":
         print(f"{sc.name}: [controller] kind = {sc.kind}, the plant run once over [run] t_final")
     elif not args.json:
