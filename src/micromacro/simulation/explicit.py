@@ -42,7 +42,7 @@ ERROR_EXPONENT = -1.0 / (7 + 1)  # DOP853's error estimator is of order 7
 C_STAGES = [float(c) for c in C]  # the stages' times as Python floats (cheaper in the step loop)
 
 
-def _bound(kernel: Any, *args: object) -> Any:
+def bound(kernel: Any, *args: object) -> Any:
     """``kernel`` called once with ``args`` (harmless: it writes only its outputs), then its
     compiled entry point for their types (no type dispatch per call), or ``kernel`` itself."""
     kernel(*args)
@@ -171,11 +171,11 @@ def integrate(
     ys, y_new = np.empty(n), np.empty(n)
     out = np.empty((n, t_eval.size))
     K[:] = 0.0
-    stage = _bound(stage_state, y, K, A, 1, 1e-3, ys)
-    step_to = _bound(advance, y, K, B, 1e-3, y_new)
-    norm = _bound(error_norm, K, E5, E3, 1e-3, y, y_new, float(rtol), atol_vec)
-    dense = _bound(dense_coefficients, K, D, 1e-3, y, y_new, rows[N_STAGES], F)
-    values = _bound(dense_values, F, y, 0.0, 1e-3, t_eval[:0], out, 0)
+    stage = bound(stage_state, y, K, A, 1, 1e-3, ys)
+    step_to = bound(advance, y, K, B, 1e-3, y_new)
+    norm = bound(error_norm, K, E5, E3, 1e-3, y, y_new, float(rtol), atol_vec)
+    dense = bound(dense_coefficients, K, D, 1e-3, y, y_new, rows[N_STAGES], F)
+    values = bound(dense_values, F, y, 0.0, 1e-3, t_eval[:0], out, 0)
     i_out = 0
     status, message = 0, "The solver successfully reached the end of the integration interval."
     while True:

@@ -240,13 +240,13 @@ class LoopSide:
         self.plant_into = loop.plant_into
         self.plant_rhs = loop.plant_rhs
         self.plant_jacobian = loop.plant_structured_jacobian
-        self.failed = loop._failed
+        self.failed = loop.fail
         self._tau = loop.data.tau  # where the law's evaluation leaves its applied tau
 
     def law(self, t: float, x: Array) -> tuple[Array, Array | None]:
         """The law at (t [s], x): (its applied tau [N m] (m,), f(x, tau) (2 n,)), M's factor at x
         left in the loop's data (the closed loop's one evaluation, no reach verdict)."""
-        f = self.loop._rhs(t, x, False)
+        f = self.loop.evaluate_plain(t, x)
         return self._tau.copy(), f
 
 
@@ -338,8 +338,8 @@ class CarriedHolds:
         self.b = side.b
         self.m_plant = side.factor  # where each evaluation leaves M's factor
         self._factor = self.m_plant  # M's factor at x: the last evaluation's, or a copy (self.chol)
-        self._switch = explicit._bound(switch_torque, self.chol, self.b, self.tau.copy(), self.tau, self.f.copy())
-        self._moved = explicit._bound(moved_torque, self.chol, self.b, self.tau, self.tau, self.f.copy())
+        self._switch = explicit.bound(switch_torque, self.chol, self.b, self.tau.copy(), self.tau, self.f.copy())
+        self._moved = explicit.bound(moved_torque, self.chol, self.b, self.tau, self.tau, self.f.copy())
         self.h_abs = float(first_step)
         self.steps = self.rejected = self.laws = 0
         self.nfev = self.njev = self.nlu = 0
@@ -358,14 +358,14 @@ class CarriedHolds:
         self.tableau = tb = TABLEAUX[method]
         self.K = K = np.zeros((tb.rows, n2))
         if tb.e3 is None:
-            self._norm = explicit._bound(embedded_error_norm, K, tb.e, 1e-3, self.x, self.y_new, 1e-6, self.atol)
+            self._norm = explicit.bound(embedded_error_norm, K, tb.e, 1e-3, self.x, self.y_new, 1e-6, self.atol)
         else:
             self.F = np.empty((7, n2))
-            self._norm = explicit._bound(explicit.error_norm, K, tb.e, tb.e3, 1e-3, self.x, self.y_new, 1e-6, self.atol)
+            self._norm = explicit.bound(explicit.error_norm, K, tb.e, tb.e3, 1e-3, self.x, self.y_new, 1e-6, self.atol)
         a, b = tb.a, tb.b
         self.rows = list(K)
-        self._stage = explicit._bound(explicit.stage_state, self.x, K, a, 1, 1e-3, self.ys)
-        self._advance = explicit._bound(explicit.advance, self.x, K, b, 1e-3, self.y_new)
+        self._stage = explicit.bound(explicit.stage_state, self.x, K, a, 1, 1e-3, self.ys)
+        self._advance = explicit.bound(explicit.advance, self.x, K, b, 1e-3, self.y_new)
 
     # ------------------------------------------------------------------ the evaluations
     def law(self, t: float, x: Array) -> tuple[Array, Array | None]:

@@ -366,6 +366,17 @@ class ClosedLoop:
         ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
         return self._rhs(float(t), _state_vector(x), diagnose)
 
+    def evaluate_plain(self, t: float, x: Array) -> Array:
+        """:meth:`evaluate` with ``diagnose=False`` for callers whose ``t`` is a float and ``x`` a
+        plain float64 vector of the loop's size (an integrator's own arrays): without the
+        conversions (the sampled loop's law at each sample)."""
+        return self._rhs(t, x, False)
+
+    def fail(self, status: int, t: float, x: Array) -> None:
+        """Raise the error the kernel status ``status`` stands for at (t [s], x) (one line,
+        with the time and state: :class:`Diverged`, :class:`SimulationError`, ...)."""
+        self._failed(status, t, x)
+
     def _path_at(self, t: float) -> Array:
         """Rows p_d, p_d', p_d'' at t, kept for the evaluations at the same t (Radau's stages,
         the Jacobian's columns)."""

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import logging
 import math
 from pathlib import Path
 
@@ -204,8 +205,14 @@ def design(
     plant, _, base = sc.build()
     t_final = base.path.motion_time + SETTLE
     tried = family() if candidates is None else candidates
-    for c in tried:
-        _try(c, plant, base, rate_hz, delay_s, t_final, literal)
+    log = logging.getLogger("micromacro")
+    level = log.level
+    log.setLevel(max(level, logging.WARNING))  # not the method choice of each candidate's rest solve
+    try:
+        for c in tried:
+            _try(c, plant, base, rate_hz, delay_s, t_final, literal)
+    finally:
+        log.setLevel(level)
     out = Design(sc.name, float(rate_hz), delay_samples, literal, None, tried)
     for c in sorted((c for c in tried if c.status == "ok"), key=lambda c: c.peak_error_m or math.inf):
         designed = sc.with_values({**c.gains, "rate_hz": float(rate_hz), "delay_s": delay_s})
