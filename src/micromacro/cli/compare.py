@@ -1,15 +1,31 @@
-"""``micromacro compare [CASE ...] [--json]``: the gravity-compensation methods side by side."""
+"""``micromacro compare [CASE ...] [--json]``: the gravity-compensation methods side by side;
+``micromacro compare --controllers paper,pd,... CASE``: the paper's controller and the baselines on
+the same plant, path and task at one control rate (:mod:`micromacro.studies.controller_comparison`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 
+# the options of --controllers only, with their defaults (None in the parser: given or not)
+CONTROLLER_OPTIONS = {
+    "plant": "converged",
+    "rate": 1000.0,
+    "delay_samples": 1,
+    "settle": 2.0,
+    "tolerance": 1e-4,
+    "nominal_modes": None,
+    "nominal_shape": None,
+    "set": None,
+    "out": None,
+}
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "compare",
-        help="compare the gravity compensations (paper's two-run G, integral action, adaptive estimate) on fig6a/b",
+        help="compare the gravity compensations (paper's two-run G, integral action, adaptive estimate) on fig6a/b, "
+        "or with --controllers the paper's controller and the baselines on one plant at one rate",
     )
     p.add_argument(
         "cases", nargs="*", help="case names or scenario .toml files (default: fig6a, fig6b and the new ones)"
@@ -22,10 +38,46 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="instead: the fraction of grid points reaching 1e-4 m at the final point in each sweep "
         "directory (on the points they share)",
     )
+    g = p.add_argument_group("controllers (--controllers)")
+    g.add_argument(
+        "--controllers",
+        metavar="LIST",
+        help="instead: run these controllers on each CASE, comma-separated: paper (the paper's constraint "
+        "controller), pd (joint PD), computed-torque, damping, shaped, composite, lqr; 'all' for every one",
+    )
+    g.add_argument("--plant", choices=("case", "converged"), help="the plant: the case's own or converged (default)")
+    g.add_argument("--rate", type=float, metavar="HZ", help="the control rate [Hz] (default 1000)")
+    g.add_argument(
+        "--delay-samples", type=int, metavar="K", help="the delay from a sample to its torque [periods] (default 1)"
+    )
+    g.add_argument("--settle", type=float, metavar="S", help="[s] simulated after the path's motion (default 2)")
+    g.add_argument("--tolerance", type=float, metavar="M", help="the settle band of the path error [m] (default 1e-4)")
+    g.add_argument("--nominal-modes", type=int, metavar="N", help="the controllers' model: N modes per flexible link")
+    g.add_argument(
+        "--nominal-shape", metavar="SHAPE", help="the controllers' model's mode shape: clamped-free or clamped-mass"
+    )
+    g.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="a scenario parameter for every controller, e.g. armature=5 [kg m^2] (repeatable; the names of "
+        "micromacro sweep --vary)",
+    )
+    g.add_argument("--out", metavar="DIR", help="write each case's plot there as <case>-controllers.png")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..exceptions import ParameterError
+
+    given = [f"--{k.replace('_', '-')}" for k in CONTROLLER_OPTIONS if getattr(args, k) is not None]
+    if args.controllers is not None:
+        if args.sweep:
+            raise ParameterError("--controllers and --sweep are two different comparisons: give one", name="--sweep")
+        return run_controllers(args)
+    if given:
+        raise ParameterError(f"{given[0]} is an option of --controllers: add --controllers LIST", name=given[0])
+
     from ..studies.comparison import CASES, compare, sweep_fractions, table
     from ..studies.scenarios import Scenario
 
@@ -42,10 +94,81 @@ def run(args: argparse.Namespace) -> int:
 
     cases = args.cases or list(CASES)
     for case in cases:
-        Scenario.load(case).preflight()  # fails fast on an unknown case or a name the robot lacks
+        Scenario.load(case)  # fails fast on an unknown case
     rows = compare(cases)
     if args.json:
         print(json.dumps({"rows": rows}, indent=2, sort_keys=True))
     else:
         print(table(rows))
     return 0 if all(r.get("status") == "ok" for r in rows) else 1
+
+
+def run_controllers(args: argparse.Namespace) -> int:
+    """``--controllers``: each case's rows (a table, or JSON with ``--json``); each case's plot
+    into ``--out``. 0 when every run ended ``ok``, else 1."""
+    from pathlib import Path
+
+    from ..exceptions import ParameterError
+    from ..files import check_output_dir
+    from ..studies import controller_comparison as cc
+    from ..studies.scenarios import Scenario
+
+    opts = {k: default if getattr(args, k) is None else getattr(args, k) for k, default in CONTROLLER_OPTIONS.items()}
+    names = [k.strip() for k in str(args.controllers).split(",") if k.strip()]
+    kinds = cc.check_kinds(list(cc.CONTROLLERS) if names == ["all"] else names)
+    if not args.cases:
+        raise ParameterError("--controllers needs a CASE (a case name or a scenario .toml file)", name="cases")
+    values = _values(opts["set"] or [])  # type: ignore[arg-type]
+    out = None if opts["out"] is None else check_output_dir(opts["out"], "--out")
+    for case in args.cases:
+        Scenario.load(case)  # fails fast on an unknown case
+    rows: list[dict[str, object]] = []
+    for case in args.cases:
+        case_rows = cc.compare_controllers(
+            case,
+            kinds,
+            plant=opts["plant"],  # type: ignore[arg-type]
+            rate_hz=opts["rate"],  # type: ignore[arg-type]
+            delay_samples=opts["delay_samples"],  # type: ignore[arg-type]
+            settle=opts["settle"],  # type: ignore[arg-type]
+            tolerance=opts["tolerance"],  # type: ignore[arg-type]
+            nominal_modes=opts["nominal_modes"],  # type: ignore[arg-type]
+            nominal_shape=opts["nominal_shape"],  # type: ignore[arg-type]
+            values=values,
+        )
+        if out is not None:
+            name = str(case_rows[0]["case"])
+            cc.plot(case_rows, Path(out) / f"{name}-controllers.png", title=_title(case_rows[0]))
+        rows += case_rows
+    if args.json:
+        print(json.dumps({"rows": cc.json_rows(rows)}, indent=2, sort_keys=True))
+    else:
+        print(cc.table(rows))
+    return 0 if all(r["status"] == "ok" for r in rows) else 1
+
+
+def _values(items: list[str]) -> dict[str, float]:
+    """NAME=VALUE items of --set as a dict (:class:`ParameterError` naming a malformed one)."""
+    from ..exceptions import ParameterError
+
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not (sep and name.strip()):
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ParameterError(
+                f"--set {item!r}: give NAME=VALUE with a number, e.g. --set armature=5", name="--set", value=item
+            ) from None
+    return out
+
+
+def _title(r: dict[str, object]) -> str:
+    values = r.get("values")
+    changed = ", ".join(f"{k} = {v:g}" for k, v in values.items()) if isinstance(values, dict) else ""
+    return (
+        f"{r['case']}{f' ({changed})' if changed else ''} on the {r['plant']} plant, model {r['nominal']}: "
+        f"{float(r['rate_hz']):g} Hz, {r['delay_samples']} sample(s) of delay"  # type: ignore[arg-type]
+    )
