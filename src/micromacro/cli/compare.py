@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
 
     cases = args.cases or list(CASES)
     for case in cases:
-        Scenario.load(case)  # fails fast on an unknown case
+        Scenario.load(case).preflight()  # fails fast on an unknown case or a name the robot lacks
     rows = compare(cases)
     if args.json:
         print(json.dumps({"rows": rows}, indent=2, sort_keys=True))
