@@ -747,6 +747,7 @@ def test_bad_input_exits_2_with_and_without_json(
         "compare": [bad],
         "sweep": [bad, "--vary", "kp=50:100:2", "--out", str(tmp_path / "sw")],
         "inspect": [str(tmp_path / "missing.urdf")],
+        "design": [bad, "--rate", "1000"],
     }
     for command, args in with_json.items():
         lines = [cli_error([command, *args, *json_flag], capsys) for json_flag in ([], ["--json"])]
@@ -823,3 +824,23 @@ def test_a_case_that_fails_for_real_exits_1_with_and_without_json(
     report = json.loads(capsys.readouterr().out)["cases"]["fig3a"]
     assert report["status"] == "error" and "marked infeasible but ran to completion" in report["message"]
     assert cli.main(["run", path, "--out", str(tmp_path / "o")]) == 1
+
+
+def test_the_docs_state_the_exit_codes_and_the_budgets(tmp_path: Path) -> None:
+    """docs/cli.md: the exit codes, and each budget's key with its default (the constants)."""
+    import tomllib
+
+    from micromacro.studies.scenarios import BUDGETS
+
+    text = (REPO / "docs" / "cli.md").read_text()
+    assert "## Exit codes" in text and "## Work budgets" in text
+    for status in ("| 0 |", "| 1 |", "| 2 |"):
+        assert status in text
+    for key, default in BUDGETS.items():
+        row = next(line for line in text.splitlines() if line.startswith(f"| `{key}` |"))
+        assert f"{default:,}".replace(",", " ") in row, (key, row)
+    example = text.split("```toml\n", 1)[1].split("```", 1)[0]  # the [budget] example loads
+    path = scenario_file(tmp_path, extra="\n" + example)
+    assert (
+        Scenario.load(str(path)).budget("max_segment_joints") == tomllib.loads(example)["budget"]["max_segment_joints"]
+    )
