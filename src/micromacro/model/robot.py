@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from ..exceptions import FrameNotFound, LinkNotFound, ParameterError, StateError, URDFError
 from ..validate import as_bool, as_float_map, as_int
+from .base import BaseSpec, actuated_base_joints, attach_base, base_spec, is_planar, translation_joints
 from .expand import ExpandedLink, expand_tree, with_mimic
 from .frames import default_end_effector, gripper_joints, lock_joints
 from .geometry import check_graph, inertia_of
@@ -117,6 +118,7 @@ class FlexibleRobot:
     n_elastic: int
     nq: int
     end_effector_frame: str
+    base: BaseSpec
 
     def __init__(
         self,
@@ -136,6 +138,11 @@ class FlexibleRobot:
         locked_joints: Mapping[str, float] | None = None,
         lock_grippers: bool = True,
         max_segment_joints: int | None = None,
+        base: str = "fixed",
+        base_mass: float | None = None,
+        base_inertia: float | Sequence[float] | None = None,
+        base_actuators: str | Sequence[str] | None = None,
+        falling: bool = False,
     ) -> None:
         check_graph(tree, path)  # parse_urdf checked a file; a tree built in memory is checked here
         self._source = _Source(copy.deepcopy(tree), path)
@@ -149,6 +156,9 @@ class FlexibleRobot:
             options["lock_grippers"] = False
         if max_segment_joints is not None:  # kept with the options: a copy may need the raised budget too
             options["max_segment_joints"] = max_segment_joints = as_int(max_segment_joints, "max_segment_joints", lo=1)
+        base_kind = base_spec(base, base_mass, base_inertia, base_actuators, as_bool(falling, "falling"))
+        options.update(base_kind.options())
+        self.base = base_kind
         self._locked = locked
         self._locked_by_default = by_default
         grippers = gripper_joints(tree.getroot())
@@ -170,12 +180,13 @@ class FlexibleRobot:
         expanded_tree, links = expand_tree(tree, flexible, reference=unlocked, max_segment_joints=max_segment_joints)
         self.links: tuple[ExpandedLink, ...] = tuple(links)
         _continuous_to_revolute(expanded_tree.getroot())
+        model = _build(expanded_tree, path)
+        base_joints: tuple[str, ...] = ()
+        if base_kind.floating:  # the root floats: base joints ahead of the arm's (model/base.py)
+            expanded_tree, base_joints = attach_base(expanded_tree, base_kind, is_planar(model))
+            model = _build(expanded_tree, path)
         self._expanded_tree = expanded_tree
-        xml = tree_bytes(copy.deepcopy(expanded_tree)).decode()
-        try:
-            model = pin.buildModelFromXML(xml)
-        except (RuntimeError, ValueError) as e:
-            raise URDFError(f"Pinocchio cannot build {path or 'the URDF'}: {e}") from None
+        self._base_joints = base_joints
         for j in model.joints[1:]:
             if j.nq != 1 or j.nv != 1:
                 name = model.names[j.id]
@@ -184,6 +195,15 @@ class FlexibleRobot:
                     "only revolute, continuous and prismatic joints are supported"
                 )
         g = _gravity_of(tree.getroot())
+        actuated_base = actuated_base_joints(base_kind, base_joints)
+        held = set(translation_joints(base_joints)) <= set(actuated_base)
+        if base_kind.floating and gravity and any(g) and not held and not base_kind.falling:
+            raise ParameterError(
+                f"gravity with a {base_kind.kind} base: nothing holds the base up, so the whole arm falls at "
+                f"{float(np.linalg.norm(g)):g} m/s^2; set gravity = false (on orbit), "
+                "or falling = true to simulate the fall",
+                name="gravity",
+            )
         self.gravity_enabled = bool(gravity)
         model.gravity.linear = np.asarray(g if gravity else (0.0, 0.0, 0.0), dtype=float)
         self.model = model
@@ -228,6 +248,8 @@ class FlexibleRobot:
             k_mat[s, s] = info.stiffness
         self.stiffness_matrix = _read_only(k_mat)
         b = np.vstack([np.eye(self.n_rigid), np.zeros((self.n_elastic, self.n_rigid))])
+        actuated = [j for j in rigid_joints if j not in base_joints or j in actuated_base]
+        b = b[:, [rigid_joints.index(j) for j in actuated]]  # a free-floating base: no columns there
         if actuation is not None:
             b = np.array(actuation, dtype=float)
             if b.ndim != 2 or b.shape[0] != self.nq or not np.all(np.isfinite(b)):
@@ -238,7 +260,7 @@ class FlexibleRobot:
             options["actuation"] = b.tolist()
         self.actuation_matrix = _read_only(b)
         self._options = options
-        self._actuator_names = rigid_joints
+        self._actuator_names = tuple(actuated) if b.shape[1] == len(actuated) else rigid_joints
         frames = [f.name for f in model.frames]
         default = end_effector or default_end_effector(frames, tree.getroot(), grippers)
         self.end_effector_frame = default
@@ -357,6 +379,18 @@ class FlexibleRobot:
     def rigid_joints(self) -> list[str]:
         """The rigid (URDF) joints in chain order: the first ``n_rigid`` coordinates (a new list)."""
         return list(self._rigid_joints)
+
+    @property
+    def base_joints(self) -> list[str]:
+        """The floating base's coordinates (the first ones of ``q``, :mod:`micromacro.model.base`):
+        ``base_x``, ``base_y`` [m], ``base_theta`` [rad] for a planar arm, six for a spatial one,
+        none for a fixed base (a new list)."""
+        return list(self._base_joints)
+
+    @property
+    def arm_joints(self) -> list[str]:
+        """The rigid joints that are not the base's (a new list)."""
+        return [j for j in self._rigid_joints if j not in self._base_joints]
 
     @property
     def coordinate_names(self) -> list[str]:
@@ -714,6 +748,7 @@ class FlexibleRobot:
                         armature=self._options.get("armature"),  # type: ignore[arg-type]
                         locked_joints=self._options.get("locked_joints"),  # type: ignore[arg-type]
                         lock_grippers=bool(self._options.get("lock_grippers", True)),
+                        **self.base.options(),  # type: ignore[arg-type]
                     )
                     object.__setattr__(self, "_rigid_cache", cached)
         return cached  # type: ignore[no-any-return]
@@ -856,6 +891,15 @@ def _gravity_of(root: ET.Element) -> tuple[float, float, float]:
     return g  # type: ignore[return-value]
 
 
+def _build(tree: ET.ElementTree, path: str | None) -> Any:
+    """Pinocchio's model of the expanded ``tree`` (a URDFError naming the file when it cannot)."""
+    xml = tree_bytes(copy.deepcopy(tree)).decode()
+    try:
+        return pin.buildModelFromXML(xml)
+    except (RuntimeError, ValueError) as e:
+        raise URDFError(f"Pinocchio cannot build {path or 'the URDF'}: {e}") from None
+
+
 def _continuous_to_revolute(root: ET.Element) -> None:
     """Pinocchio models a continuous joint with (cos, sin); we need one angle per joint."""
     for j in root.findall("joint"):
@@ -881,6 +925,11 @@ def load_robot(
     locked_joints: Mapping[str, float] | None = None,
     lock_grippers: bool = True,
     max_segment_joints: int | None = None,
+    base: str = "fixed",
+    base_mass: float | None = None,
+    base_inertia: float | Sequence[float] | None = None,
+    base_actuators: str | Sequence[str] | None = None,
+    falling: bool = False,
 ) -> FlexibleRobot:
     """Load a URDF whose links may carry ``<flexible>`` descriptions.
 
@@ -912,6 +961,17 @@ def load_robot(
             :data:`micromacro.model.expand.MAX_SEGMENT_JOINTS`), checked before the model is
             built: more is a one-line ParameterError naming the links' segments. Kept in the
             options, so that the robot's copies (``with_structure``, ...) have it too.
+        base: ``"fixed"`` (default), ``"free-floating"`` or ``"free-flying"``: the root link on
+            a spacecraft (:mod:`micromacro.model.base`, docs/space.md). A floating base's pose is
+            the first coordinates (``base_x``, ``base_y``, ``base_theta`` for a planar arm; six
+            with z-y-x Euler angles for a spatial one); free-floating: unactuated.
+        base_mass: the base's mass [kg] (> 0; default the URDF root link's).
+        base_inertia: its inertia about its centre of mass [kg m^2]: one number (planar), three
+            principal moments or six (ixx, ixy, ixz, iyy, iyz, izz); a body that can exist.
+        base_actuators: a free-flying base's actuated coordinates: ``"attitude"``, ``"all"`` or
+            their names; further columns of B, ahead of the arm's.
+        falling: accept gravity with a floating base whose position is not actuated (the whole
+            arm falls); refused otherwise.
     """
     text = str(path)
     if text.startswith("example-robot-data:"):
@@ -937,6 +997,11 @@ def load_robot(
         locked_joints=locked_joints,
         lock_grippers=lock_grippers,
         max_segment_joints=max_segment_joints,
+        base=base,
+        base_mass=base_mass,
+        base_inertia=base_inertia,
+        base_actuators=base_actuators,
+        falling=falling,
     )
     if robot.locked_by_default:
         import logging
