@@ -74,9 +74,13 @@ def test_a_failed_row_shows_its_status_and_time_and_dashes():
     r |= {key: None for key, _, _ in cc.COLUMNS} | {"lowest_stable_rate_hz": math.inf, "spectral_radius": 4.5}
     cells = [c.strip() for c in cc.table([r]).splitlines()[2].strip("|").split("|")]
     assert cells[:3] == ["pd", "diverged at 0.0123 s", "-"]
-    assert cells[-2:] == ["4.500", "unstable"]
+    assert cells[-2:] == ["4.5000", "unstable"]
     ok = {**r, "status": "ok", "time_s": None}
     assert cc.table([ok]).splitlines()[2].split("|")[7].strip() == "> 2"  # ended outside the band
+    unbuilt = {**r, "status": "error", "time_s": None, "message": "the damping baseline cannot be built: why"}
+    lines = cc.table([r, unbuilt]).splitlines()
+    assert lines[-2:] == ["", "- pd: the damping baseline cannot be built: why"]  # the diverged one: no note
+    assert len(cc.table([r, unbuilt], notes=False).splitlines()) == 4
 
 
 def test_the_paper_row_equals_the_runs_own_measurements(bench):
@@ -205,6 +209,19 @@ def test_the_paper_out_of_reach_in_its_compensation_on_the_converged_plant():
     assert r["message"].startswith("in the compensation procedure (delta_st+delta_ss)")
     assert r["time_s"] == pytest.approx(2.17, abs=0.02)
     assert r["result"] is None and r["peak_error_m"] is None
+
+
+def test_a_baseline_that_cannot_be_built_gets_a_row_saying_why():
+    """With micromacro design's 1 kHz gains for fig3a (macro PD 4 1/s^2, 0.5 1/s) the strain-rate
+    feedback cannot reach its damping ratio of 0.5 (StrainRateDamping refuses): an ``error`` row
+    with the design's message, no run and no stability, and the other rows as usual."""
+    gains = {"kp": 400.0, "kv": 40.0, "macro_kp": 4.0, "macro_kd": 0.5}
+    rows = cc.compare_controllers("fig3a", ["damping", "pd"], plant="case", settle=0.1, values=gains)
+    damping, pd = rows
+    assert damping["status"] == Status.ERROR and damping["result"] is None
+    assert damping["message"].startswith("the damping baseline cannot be built: link 'link1'")
+    assert damping["lowest_stable_rate_hz"] is None and damping["stability_message"].startswith("link 'link1'")
+    assert pd["status"] == Status.OK and pd["values"] == gains
 
 
 def test_the_controllers_model_and_plant_options():

@@ -121,7 +121,7 @@ def run_controllers(args: argparse.Namespace) -> int:
     values = _values(opts["set"] or [])  # type: ignore[arg-type]
     out = None if opts["out"] is None else check_output_dir(opts["out"], "--out")
     for case in args.cases:
-        Scenario.load(case)  # fails fast on an unknown case
+        Scenario.load(case).preflight()  # fails fast on an unknown case or a name the robot lacks
     rows: list[dict[str, object]] = []
     for case in args.cases:
         case_rows = cc.compare_controllers(

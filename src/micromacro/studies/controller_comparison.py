@@ -32,7 +32,7 @@ import math
 import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import NamedTuple
 
@@ -40,10 +40,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import root
 
-from ..control.baselines import BASELINES, baselines_for
+from ..control.baselines import BASELINES, build_baseline
 from ..control.controller import ConstraintController
 from ..control.paths import sample
 from ..control.protocol import TorqueController
+from ..control.task import joint_task
 from ..exceptions import Diverged, MicromacroError, OutOfReach, ParameterError, SimulationError, SingularPartition
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
@@ -76,7 +77,7 @@ COLUMNS = (  # (row key, title, format) of the table after the controller and st
     ("settle_time_s", "settle time [s]", ".2f"),
     ("peak_macro_torque_nm", "peak macro torque [N m]", ".0f"),
     ("peak_micro_torque_nm", "peak micro torque [N m]", ".1f"),
-    ("spectral_radius", "spectral radius at the rate", ".3f"),
+    ("spectral_radius", "spectral radius at the rate", ".4f"),
     ("lowest_stable_rate_hz", "lowest stable rate [Hz]", ",.0f"),
 )
 
@@ -91,7 +92,9 @@ class Setup:
         plant: the actual robot every controller runs on.
         nominal: the controllers' model of the robot.
         paper: the paper's controller, continuous, with the G of the case's compensation.
-        baselines: kind -> baseline controller (the LQR designed at ``rate_hz``), read on ``plant``.
+        baselines: kind -> baseline controller (the LQR designed at ``rate_hz``), read on ``plant``
+            (:func:`~micromacro.control.baselines.build_baseline` on the paper controller's
+            :func:`~micromacro.control.task.joint_task`).
         compensation: the case's procedure ("none", "delta_st", "delta_st+delta_ss").
         rate_hz: the control rate [Hz]; delay_samples: the delay [control periods].
         settle: [s] simulated after the path's motion.
@@ -99,6 +102,7 @@ class Setup:
         output_dt: [s] spacing of the output samples.
         values: the scenario parameters set (:meth:`~micromacro.studies.scenarios.Scenario.with_values`).
         error: why the paper's controller has no G (its compensation failed), or None.
+        unbuilt: kind -> why that baseline could not be built (its design has no solution here).
     """
 
     case: str
@@ -115,6 +119,7 @@ class Setup:
     output_dt: float
     values: Mapping[str, float]
     error: MicromacroError | None = None
+    unbuilt: Mapping[str, MicromacroError] = field(default_factory=dict)
 
     @property
     def delay_s(self) -> float:
@@ -218,7 +223,7 @@ def setup(
     """Build the case for :func:`compare_controllers` (its arguments): the plant and model of
     :func:`scenario`, the paper's controller with the G of the case's compensation procedure (run
     with the continuous law, as the rate study does; a procedure that fails is kept in
-    ``error``), and the baselines of ``kinds``.
+    ``error``), and the baselines of ``kinds`` (one that cannot be built is kept in ``unbuilt``).
 
     Raises:
         ParameterError: an unknown controller, a rate not > 0, a delay not a whole number >= 0, a
@@ -245,10 +250,17 @@ def setup(
             paper = paper.with_G(comp.G1 if procedure == "delta_st" else comp.G2)  # type: ignore[arg-type]
         except MicromacroError as e:
             error = e
-    baselines = baselines_for(paper, [k for k in names if k != PAPER], plant=robot, rate_hz=rate_hz)
+    task = joint_task(paper)
+    baselines: dict[str, TorqueController] = {}
+    unbuilt: dict[str, MicromacroError] = {}
+    for kind in (k for k in names if k != PAPER):
+        try:
+            baselines[kind] = build_baseline(kind, nominal, task, plant=robot, rate_hz=rate_hz)
+        except MicromacroError as e:  # its design has no solution here (a damping ratio out of reach, ...)
+            unbuilt[kind] = e
     return Setup(
         sc.name, plant, robot, nominal, paper, baselines, procedure, rate_hz, int(delay_samples), settle, tolerance,
-        output_dt, dict(values or {}), error,
+        output_dt, dict(values or {}), error, unbuilt,
     )  # fmt: skip
 
 
@@ -335,7 +347,11 @@ def linearised(s: Setup, kind: str) -> rates.Linearised:
     A, B (:meth:`~micromacro.simulation.plant.Plant.calc_diff`) and K = d tau / d x of its
     ``calc_diff``, at its rest state before the motion (:func:`start_state`)."""
     if kind == PAPER:
+        if s.error is not None:
+            raise s.error
         return rates.linearise(s.plant, s.paper)
+    if kind in s.unbuilt:
+        raise s.unbuilt[kind]
     controller = s.baselines[kind]
     x0 = start_state(s, controller)
     t_rest = float(s.paper.reference.times[0]) - REST_BEFORE
@@ -369,6 +385,8 @@ def run(s: Setup, kind: str) -> SimulationResult:
         if s.error is not None:
             raise s.error
         return simulate(s.plant, sampled_paper(s), t_final=s.t_final, output_dt=s.output_dt, frames=frames)
+    if kind in s.unbuilt:
+        raise s.unbuilt[kind]
     controller = s.baselines[kind]
     return simulate(
         s.plant, controller, t_final=s.t_final, x0=start_state(s, controller), output_dt=s.output_dt,
@@ -470,7 +488,7 @@ def row(s: Setup, kind: str) -> dict[str, object]:
         "nominal": model_name(s.nominal),
         "values": dict(s.values),
         "controller": kind,
-        "class": type(s.paper if kind == PAPER else s.baselines[kind]).__name__,
+        "class": (ConstraintController if kind == PAPER else BASELINES[kind]).__name__,
         "rate_hz": s.rate_hz,
         "delay_samples": s.delay_samples,
         "motion_time_s": s.motion_time,
@@ -490,13 +508,15 @@ def row(s: Setup, kind: str) -> dict[str, object]:
         out.update(status=str(status_of(e)), message=str(e), time_s=getattr(e, "time", None))
         if kind == PAPER and e is s.error:
             out["message"] = f"in the compensation procedure ({s.compensation}): {e}"
+        elif e is s.unbuilt.get(kind):
+            out["message"] = f"the {kind} baseline cannot be built: {e}"
     else:
         out.update(metrics(s, result))
         out["result"] = result
         out["trace"] = Trace(result.t, path_error(s, result), macro_tip_distances(s, result)[1])
     try:
         out["spectral_radius"], out["lowest_stable_rate_hz"] = stability(s, kind)
-    except MicromacroError as e:  # no rest state at the start to linearise at
+    except MicromacroError as e:  # no controller, or no rest state at the start to linearise at
         out["stability_message"] = str(e)
     out["wall_s"] = time.perf_counter() - start
     return out
@@ -581,10 +601,12 @@ def status_cell(r: dict[str, object]) -> str:
     return str(r["status"]) + (f" at {float(at):.4f} s" if isinstance(at, float | int) else "")
 
 
-def table(rows: Sequence[dict[str, object]]) -> str:
+def table(rows: Sequence[dict[str, object]], *, notes: bool = True) -> str:
     """The rows as a Markdown table, one line per controller (with a case column when there are
     several cases). "-": not measured (the run failed); a settle time "> S": the run ended outside
-    the band S seconds after the motion; a lowest stable rate "unstable": not stable up to 1 MHz."""
+    the band S seconds after the motion; a lowest stable rate "unstable": not stable up to 1 MHz.
+    With ``notes``, a list after the table gives the message of each row that ended neither
+    ``ok`` nor ``diverged`` (a baseline that cannot be built, a compensation out of reach)."""
     several = len({str(r["case"]) for r in rows}) > 1
     head = [*(["case"] if several else []), "controller", "status", *(title for _, title, _ in COLUMNS)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -597,6 +619,12 @@ def table(rows: Sequence[dict[str, object]]) -> str:
             else:
                 cells.append(_cell(v, fmt))
         lines.append("| " + " | ".join(cells) + " |")
+    explained = [r for r in rows if r["status"] not in (Status.OK, Status.DIVERGED) and r.get("message")]
+    if notes and explained:
+        lines.append("")
+        for r in explained:
+            where = f"{r['case']}, " if several else ""
+            lines.append(f"- {where}{r['controller']}: {r['message']}")
     return "\n".join(lines)
 
 
