@@ -69,7 +69,9 @@ class ConstraintController:
         self.config = config = config or ControllerConfig()
         if config.measurement not in MEASUREMENTS:
             raise ControlError(f"unknown measurement {config.measurement!r}; valid: {', '.join(MEASUREMENTS)}")
-        joints = nominal.rigid_joints
+        joints = nominal.actuator_names  # a floating base's unactuated coordinates are no actuators (model/base.py)
+        rigid_joints = nominal.rigid_joints
+        base_joints = nominal.base_joints
         self.p = p = len(config.axes)
         default = config.constraint_joints == _DEFAULT.constraint_joints  # the paper robot's joint3, joint4
         for j in config.constraint_joints:
@@ -82,9 +84,9 @@ class ConstraintController:
                         setting="constraint_joints",
                     )
                 raise ControlError(f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}")
-        macro_joints = [j for j in joints if j not in config.constraint_joints]
+        macro_joints = [j for j in joints if j not in config.constraint_joints and j not in base_joints]
         if len(config.constraint_joints) == p and len(macro_joints) != p:
-            msg = macro_count_message(joints, list(config.constraint_joints), p)
+            msg = macro_count_message([j for j in joints if j not in base_joints], list(config.constraint_joints), p)
             if default:
                 msg += (
                     f"; the default constraint joints {list(config.constraint_joints)} are the paper robot's: "
@@ -153,9 +155,25 @@ class ConstraintController:
         limits.setflags(write=False)
         self.torque_limits = limits  # [N m] (m,), +inf: unlimited
         self.law_model = self._law_model(math.inf, 0.0)  # the reach thresholds: once measured (below)
-        micro = list(self.c_idx)
-        macro = [i for i in range(nominal.n_rigid) if i not in micro]
+        # the same joints among the coordinates: the micro (C) joints, the arm's macro joints (the
+        # reference solves them), every U actuator's joint (the macro law's rows, in U's order)
+        self.micro_idx = micro = [rigid_joints.index(j) for j in config.constraint_joints]
+        macro = [rigid_joints.index(j) for j in macro_joints]
+        self.macro_idx = [rigid_joints.index(joints[i]) for i in self.u_idx]
         try:
+            if reference is None and nominal.base.floating:
+                from .floating import solve_floating_reference
+
+                reference = solve_floating_reference(
+                    nominal,
+                    path,
+                    macro,
+                    micro,
+                    np.asarray(config.micro_angles, float),
+                    axes=config.axes,
+                    grid=config.reference_grid,
+                    initial_guess=initial_guess,
+                )
             self.reference = reference or solve_reference(
                 nominal,
                 path,
@@ -176,10 +194,10 @@ class ConstraintController:
                 ) from None
             raise
         self._check_micro_rank(self.reference.configuration(0.0))
-        self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, macro, config.macro_gains)
+        self.macro_law = MacroComputedTorque(nominal.rigid(), self.reference, self.macro_idx, config.macro_gains)
         self.mobility0 = self.mobility(self.reference.configuration(0.0))
         self.mobility_min = config.singularity_ratio * self.mobility0
-        self.macro_tip_frame = joints[min(self.c_idx)]  # the first constraint joint along the chain
+        self.macro_tip_frame = rigid_joints[min(micro)]  # the first constraint joint along the chain
         self.macro_tip_frame_id = nominal.frame_id(self.macro_tip_frame)
         self.micro_reach = self._micro_reach()
         self.reach_limit = config.reach_ratio * self.micro_reach
@@ -195,7 +213,7 @@ class ConstraintController:
             f"ConstraintController(nominal {self.nominal.name!r}, {type(self.path).__name__} of "
             f"{self.path.motion_time:g} s,\n"
             f"  C on {list(self.config.constraint_joints)} for axes {axes}, U on "
-            f"{[self.nominal.rigid_joints[i] for i in self.u_idx]},\n"
+            f"{[self.nominal.actuator_names[i] for i in self.u_idx]},\n"
             f"  kp {self.gains.kp:g} 1/s^2, kv {self.gains.kv:g} 1/s, G [{g}] N m, "
             f"measurement {self.config.measurement!r})"
         )
@@ -228,7 +246,7 @@ class ConstraintController:
         """Raise :class:`SingularPartition` when the constraint joints cannot move the
         end-effector in some constrained direction at ``q``: their end-effector Jacobian columns
         have rank < p. The message gives the direction(s) (world unit vectors)."""
-        jac = self.nominal.end_effector_jacobian(q)[np.ix_(self.ax, self.c_idx)]
+        jac = self.nominal.end_effector_jacobian(q)[np.ix_(self.ax, self.micro_idx)]
         u, s, _ = np.linalg.svd(jac)
         weak = [k for k in range(self.p) if s[k] <= rtol * max(s[0], 1e-9)]
         if not weak:
@@ -362,7 +380,7 @@ class ConstraintController:
     def _micro_reach(self) -> float:
         """Sum of the micro arm's link lengths [m]: from each constraint joint to the next, and
         from the last to the end-effector (rigid nominal robot at zero angles, :func:`micro_reach`)."""
-        return micro_reach(self.nominal, self.c_idx)
+        return micro_reach(self.nominal, self.micro_idx)
 
     def reach_fraction(self, t: float, q: Array) -> float:
         """|p_d(t) - macro tip| / micro reach [-] (nominal kinematics at q): 1 is the edge

@@ -52,7 +52,7 @@ def worst_joint(controller: ConstraintController, q: Array) -> str:
     """The micro joint (after the first) whose angle [rad] at ``q`` is nearest to folding the arm
     straight."""
     names = controller.nominal.rigid_joints
-    chain = sorted(controller.c_idx)
+    chain = sorted(controller.micro_idx)
     micro = chain[1:] or chain
     dist = [abs(math.remainder(float(q[i]), math.pi)) for i in micro]
     return names[micro[int(np.argmin(dist))]]

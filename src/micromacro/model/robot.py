@@ -428,6 +428,25 @@ class FlexibleRobot:
             self._source.tree, path=self._source.path, end_effector=self.end_effector_frame, actuation=actuation, **opts
         )  # type: ignore[arg-type]
 
+    def with_base(
+        self,
+        base: str | None = None,
+        base_mass: float | None = None,
+        base_inertia: float | Sequence[float] | None = None,
+        base_actuators: str | Sequence[str] | None = None,
+        falling: bool | None = None,
+    ) -> FlexibleRobot:
+        """A copy on another base (:func:`load_robot`'s base arguments; ``None`` keeps this
+        robot's): e.g. the plant's base of another mass [kg] or inertia [kg m^2] than the model's."""
+        given = {"base": base, "base_mass": base_mass, "base_inertia": base_inertia}
+        given.update(base_actuators=base_actuators, falling=falling)
+        opts = dict(self._options)
+        if base == "fixed":
+            for k in ("base", "base_mass", "base_inertia", "base_actuators", "falling"):
+                opts.pop(k, None)
+        opts.update({k: v for k, v in given.items() if v is not None})
+        return FlexibleRobot(self._source.tree, path=self._source.path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
+
     def with_structure(
         self,
         modes: int | Mapping[str, int] | None = None,

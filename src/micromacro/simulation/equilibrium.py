@@ -99,7 +99,7 @@ def _check_reach(controller: ConstraintController, t: float, q_a: Array, q_b: Ar
             f"tip, {100 * frac:.0f}% of the micro arm's {controller.micro_reach:.3f} m reach "
             f"(limit {100 * controller.config.reach_ratio:.0f}%)",
             time=t,
-            joint=controller.nominal.rigid_joints[max(controller.c_idx)],
+            joint=controller.nominal.rigid_joints[max(controller.micro_idx)],
         )
 
 

@@ -80,6 +80,7 @@ from ..exceptions import (
     SimulationError,
     SingularPartition,
 )
+from ..model.base import BASES
 from ..model.expand import MAX_SEGMENT_JOINTS
 from ..model.measurement import KINDS as MEASUREMENT_KINDS
 from ..model.modes import SHAPES
@@ -93,7 +94,7 @@ from ..simulation.integrate import (
     METHODS,  # [integrator] method: the compiled Radau, scipy's solve_ivp methods
     check_holds,
 )
-from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, shown
+from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, as_int, as_names, is_number, shown
 from .compensation import (
     DEFAULT_MAX_SETTLE,
     DEFAULT_REST_VELOCITY,
@@ -112,11 +113,24 @@ MANEUVERS = {"none": 1, "delta_st": 2, "delta_st+delta_ss": 3, "integral": 1, "a
 DEFAULT_INTEGRAL_TIME_CONSTANT = 0.1  # [s] the triple pole of (14i) when a scenario gives no gains
 DEFAULT_ADAPTIVE_GAIN = 20.0  # gamma of (A3) when a scenario gives none (docs/compensation.md)
 DEFAULT_ADAPTIVE_PARAMETERS = ("payload_mass", "payload_com")
+# the floating base (issue 27, model/base.py, docs/space.md): [nominal] and [plant] keys
+BASE_KEYS = ("base", "base_mass", "base_inertia", "base_actuators", "falling")
 # every key a scenario file may have, by section ("" is the top level)
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "robot", "compensation", "expect"),
-    "nominal": ("gravity", "modes", "shape", "segments", "armature", "locked_joints", "lock_grippers", "end_effector"),
+    "nominal": (
+        "gravity",
+        "modes",
+        "shape",
+        "segments",
+        "armature",
+        "locked_joints",
+        "lock_grippers",
+        "end_effector",
+        *BASE_KEYS,
+    ),
     "plant": (
+        *BASE_KEYS,
         "gravity",
         "payload_mass",
         "payload_link",
@@ -281,6 +295,28 @@ def _end_effector(value: object, where: str) -> str | dict[str, object]:
     )
 
 
+def _base_inertia(value: object, where: str) -> float | list[float]:
+    """A floating base's inertia [kg m^2]: one number (planar) or a list of 3 or 6 (model/base.py)."""
+    if is_number(value):
+        return as_float(value, where, lo=0.0, lo_open=True, unit="[kg m^2]")
+    values = list(as_floats(value, where, unit="[kg m^2]"))
+    if len(values) not in (3, 6):
+        raise ParameterError(
+            f"{where} must be one number (a planar base) or a list of 3 (principal) or 6 (ixx, ixy, ixz, iyy, iyz, "
+            f"izz) [kg m^2], got {len(values)} values",
+            name=where,
+            value=value,
+        )
+    return values
+
+
+def _base_actuators(value: object, where: str) -> str | list[str]:
+    """A free-flying base's actuators: "attitude", "all" or a list of base coordinates."""
+    if isinstance(value, str):
+        return as_choice(value, where, ("attitude", "all"))
+    return list(as_names(value, where, example='["base_theta"]'))
+
+
 def _in_budget(message: str, key: str) -> str:
     """A budget's message as a scenario gives it: "raise KEY" -> "raise [budget] KEY"."""
     return message.replace(f"raise {key}", f"raise [budget] {key}")
@@ -416,6 +452,14 @@ CHECKS: dict[tuple[str, str], Callable[[object, str], object]] = {
     ("nominal", "locked_joints"): lambda v, w: as_float_map(v, w, unit="[rad or m]"),
     ("nominal", "lock_grippers"): as_bool,
     ("nominal", "end_effector"): _end_effector,
+    **{(section, "base"): (lambda v, w: as_choice(v, w, BASES)) for section in ("nominal", "plant")},
+    **{
+        (section, "base_mass"): (lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[kg]"))
+        for section in ("nominal", "plant")
+    },
+    **{(section, "base_inertia"): _base_inertia for section in ("nominal", "plant")},
+    **{(section, "base_actuators"): _base_actuators for section in ("nominal", "plant")},
+    **{(section, "falling"): as_bool for section in ("nominal", "plant")},
     ("plant", "payload_link"): _text,
     ("plant", "gravity"): as_bool,
     ("plant", "payload_mass"): lambda v, w: as_float(v, w, lo=0.0, lo_open=True, unit="[kg]"),
@@ -939,7 +983,12 @@ class Scenario:
             lock_grippers=self.value("nominal", "lock_grippers", True),  # type: ignore[arg-type]
             end_effector=self.value("nominal", "end_effector"),  # type: ignore[arg-type]
             max_segment_joints=self.value("budget", "max_segment_joints"),  # type: ignore[arg-type]
+            **self._base("nominal"),  # type: ignore[arg-type]
         )
+
+    def _base(self, section: str) -> dict[str, object]:
+        """The ``load_robot`` base arguments of ``[section]`` (only the keys it gives)."""
+        return {k: self.value(section, k) for k in BASE_KEYS if k in self.section(section)}
 
     def plant_robot(self, nominal: FlexibleRobot) -> FlexibleRobot:
         """The actual robot: the nominal model with ``[plant]``'s parameters and, with
@@ -957,6 +1006,17 @@ class Scenario:
                 key="plant.payload_link",
             )
         base = nominal
+        plant_base = self._base("plant")
+        if plant_base.get("base", nominal.base.kind) != nominal.base.kind:
+            raise ScenarioError(
+                f"{self.source}: [plant] base = {plant_base['base']!r} differs from the controller's model's "
+                f"{nominal.base.kind!r} ([nominal] base): the controller measures the plant's coordinates, so both "
+                "need the same base; change base_mass / base_inertia in [plant] for a model error",
+                scenario=str(self.source),
+                key="plant.base",
+            )
+        if plant_base:
+            base = nominal.with_base(**plant_base)  # type: ignore[arg-type]
         structure = {k: self.value("plant", k) for k in ("modes", "shape", "segments")}
         if self.value("plant", "structure", "nominal") == "converged":
             structure = {**CONVERGED_STRUCTURE, **{k: v for k, v in structure.items() if v is not None}}
@@ -1263,7 +1323,7 @@ class Scenario:
         from ..control.reference import scan_micro_angles
 
         c = self.section("controller")
-        joints = nominal.rigid_joints
+        joints = nominal.arm_joints  # a floating base's coordinates are neither macro nor micro joints
         p = len(cfg.axes)
         if "constraint_joints" not in c:
             if len(joints) < p:
