@@ -86,7 +86,8 @@ def test_a_failed_row_shows_its_status_and_time_and_dashes():
 def test_the_paper_row_equals_the_runs_own_measurements(bench):
     """The row reads the recorded frames and the path; the constraint controller's result has
     its own delta, macro tip, straight-link macro tip and reference macro tip (collected by a
-    Pinocchio pass per sample): they agree to round-off."""
+    Pinocchio pass per sample; without gravity the reference's is the rigid one): they agree to
+    round-off."""
     _, rows = bench
     r = rows["paper"]
     res = r["result"]
@@ -104,8 +105,8 @@ def test_the_paper_row_equals_the_runs_own_measurements(bench):
 @pytest.mark.parametrize("kind", ["pd", "lqr"])
 def test_a_baseline_row_against_its_run_read_here(bench, kind):
     """The path error from the end-effector and the path evaluated point by point, the macro tip
-    from the plant's own forward kinematics (its links straight, and the rigid nominal arm at the
-    reference's joint angles), the settle time by a scan: to 1e-12."""
+    from the robots' own forward kinematics (the plant's with its links straight, the nominal arm
+    at the reference configuration), the settle time by a scan: to 1e-9."""
     s, rows = bench
     r = rows[kind]
     res = r["result"]
@@ -114,14 +115,13 @@ def test_a_baseline_row_against_its_run_read_here(bench, kind):
     assert r["peak_error_m"] == pytest.approx(err.max(), rel=1e-12)
     assert r["final_error_m"] == pytest.approx(err[-1], rel=1e-12)
     tip, nr = s.paper.macro_tip_frame, s.plant.n_rigid
-    rigid = s.nominal.rigid()
     deviation, from_reference = [], []
     for t, q in zip(res.t, res.q, strict=True):
         actual = s.plant.end_effector_position(q, frame=tip)
         straight = np.concatenate([q[:nr], np.zeros(q.size - nr)])
         deviation.append(np.linalg.norm(actual - s.plant.end_effector_position(straight, frame=tip)))
-        q_ref = s.paper.reference(float(t))[0]
-        from_reference.append(np.linalg.norm(actual - rigid.end_effector_position(q_ref, frame=tip)))
+        q_ref = s.paper.reference.configuration(float(t))
+        from_reference.append(np.linalg.norm(actual - s.nominal.end_effector_position(q_ref, frame=tip)))
     assert r["peak_macro_deviation_m"] == pytest.approx(max(deviation), rel=1e-9)
     assert r["peak_macro_tip_from_reference_m"] == pytest.approx(max(from_reference), rel=1e-9)
     inside = [t for t, e in zip(res.t, err, strict=True) if t >= s.motion_time and e >= s.tolerance]

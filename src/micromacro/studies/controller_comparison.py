@@ -10,8 +10,10 @@ over the path's motion and ``settle`` seconds after it, and reads the run (:func
 - the peak and the final path error |p_ee - p_d(t)| [m] on the paper controller's constrained axes,
 - the peak macro-tip deviation [m]: the plant's macro tip (the first micro joint) from where it
   would be with the links straight at the same joint angles (the library's ``macro_deviation``),
-- the peak distance [m] of the macro tip from the rigid reference's macro tip (the reference's
-  joint angles on the rigid nominal arm),
+- the peak distance [m] of the macro tip from the reference's macro tip: the nominal arm's at the
+  task's reference configuration [theta_r(t); e_r(t)] (:class:`~micromacro.control.task.JointTask`:
+  the rigid reference's joint angles and, under gravity, the nominal's static sag there; without
+  gravity the rigid reference's macro tip),
 - the settle time [s]: from the end of the path's motion until the path error stays below
   ``tolerance`` [m],
 - the peak torque [N m] of the macro and of the micro actuators,
@@ -44,7 +46,7 @@ from ..control.baselines import BASELINES, build_baseline
 from ..control.controller import ConstraintController
 from ..control.paths import sample
 from ..control.protocol import TorqueController
-from ..control.task import joint_task
+from ..control.task import JointTask, joint_task
 from ..exceptions import Diverged, MicromacroError, OutOfReach, ParameterError, SimulationError, SingularPartition
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
@@ -92,6 +94,7 @@ class Setup:
         plant: the actual robot every controller runs on.
         nominal: the controllers' model of the robot.
         paper: the paper's controller, continuous, with the G of the case's compensation.
+        task: the baselines' joint task (:func:`~micromacro.control.task.joint_task` of ``paper``).
         baselines: kind -> baseline controller (the LQR designed at ``rate_hz``), read on ``plant``
             (:func:`~micromacro.control.baselines.build_baseline` on the paper controller's
             :func:`~micromacro.control.task.joint_task`).
@@ -110,6 +113,7 @@ class Setup:
     plant: FlexibleRobot
     nominal: FlexibleRobot
     paper: ConstraintController
+    task: JointTask
     baselines: dict[str, TorqueController]
     compensation: str
     rate_hz: float
@@ -259,8 +263,9 @@ def setup(
         except MicromacroError as e:  # its design has no solution here (a damping ratio out of reach, ...)
             unbuilt[kind] = e
     return Setup(
-        sc.name, plant, robot, nominal, paper, baselines, procedure, rate_hz, int(delay_samples), settle, tolerance,
-        output_dt, dict(values or {}), error, unbuilt,
+        case=sc.name, plant_kind=plant, plant=robot, nominal=nominal, paper=paper, task=task, baselines=baselines,
+        compensation=procedure, rate_hz=rate_hz, delay_samples=int(delay_samples), settle=settle,
+        tolerance=tolerance, output_dt=output_dt, values=dict(values or {}), error=error, unbuilt=unbuilt,
     )  # fmt: skip
 
 
@@ -401,17 +406,17 @@ def path_error(s: Setup, result: SimulationResult) -> Array:
 
 
 def macro_tip_distances(s: Setup, result: SimulationResult) -> tuple[Array, Array]:
-    """(the macro tip's distance from its straight-link position, from the rigid reference's macro
-    tip) [m], each (N,): the recorded macro tip frame against the plant's frame with the elastic
-    coordinates zero, and against the rigid nominal arm's at the reference's joint angles."""
+    """(the macro tip's distance from its straight-link position, from the reference's macro tip)
+    [m], each (N,): the recorded macro tip frame against the plant's frame with the elastic
+    coordinates zero, and against the nominal arm's at the task's reference configuration
+    [theta_r(t); e_r(t)] (its planned sag)."""
     tip = s.paper.macro_tip_frame
     actual = result.frames[tip]
     straight = np.array(result.q, dtype=np.float64)
     straight[:, s.plant.n_rigid :] = 0.0
     rigid_tip = record_frames(s.plant, straight, np.zeros_like(straight), [tip])[0][tip]
-    rigid = s.nominal.rigid()
-    q_ref = s.paper.reference.joint_angles(result.t)
-    ref_tip = record_frames(rigid, q_ref, np.zeros_like(q_ref), [tip])[0][tip]
+    q_ref = np.array([s.task.state(float(t))[0] for t in result.t])
+    ref_tip = record_frames(s.nominal, q_ref, np.zeros_like(q_ref), [tip])[0][tip]
     return np.linalg.norm(actual - rigid_tip, axis=1), np.linalg.norm(actual - ref_tip, axis=1)
 
 
@@ -463,7 +468,7 @@ class Trace(NamedTuple):
     Attributes:
         t: times [s] (N,).
         error: the path error [m] (N,) (:func:`path_error`).
-        from_reference: the macro tip's distance from the rigid reference's [m] (N,).
+        from_reference: the macro tip's distance from the reference's [m] (N,).
     """
 
     t: Array
@@ -630,7 +635,7 @@ def table(rows: Sequence[dict[str, object]], *, notes: bool = True) -> str:
 
 def plot(rows: Sequence[dict[str, object]], path: str | os.PathLike[str], title: str = "") -> FilePath:
     """Two panels of the rows' runs against time [s], log scale, one line per controller: the path
-    error [m] and the macro tip's distance from the rigid reference's macro tip [m]; a failed run
+    error [m] and the macro tip's distance from the reference's macro tip [m]; a failed run
     is named in the legend with its status. Written to ``path`` as a PNG (returned).
 
     Raises:
@@ -653,7 +658,7 @@ def plot(rows: Sequence[dict[str, object]], path: str | os.PathLike[str], title:
         axes[0].semilogy(trace.t, np.maximum(trace.error, 1e-16), color=f"C{k}", lw=1.0, label=label)
         axes[1].semilogy(trace.t, np.maximum(trace.from_reference, 1e-16), color=f"C{k}", lw=1.0, label=label)
     motion = rows[0].get("motion_time_s") if rows else None
-    for ax, what in zip(axes, ("path error [m]", "macro tip from the rigid reference's macro tip [m]"), strict=True):
+    for ax, what in zip(axes, ("path error [m]", "macro tip from the reference's macro tip [m]"), strict=True):
         if isinstance(motion, float):
             ax.axvline(motion, color="0.6", ls=":", label="end of motion")
         ax.set(xlabel="t [s]", ylabel="[m]", title=what)
