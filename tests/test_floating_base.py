@@ -1,0 +1,170 @@
+"""The arm on a floating base (issue 27): physics against independent references.
+
+Momentum and the centre of mass come from Pinocchio's centroidal functions on the expanded
+segment model (not from the library's M = P^T M_full P); the generalised Jacobian of Umetani and
+Yoshida is built here from the centroidal momentum map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import micromacro as mm
+from micromacro.control.floating import generalised_jacobian
+from micromacro.exceptions import ParameterError, ScenarioError
+from micromacro.model.robot import load_robot
+from micromacro.studies.scenarios import Scenario, models_dir
+
+URDF = str(models_dir() / "micro_macro_4link.urdf")
+BASE = {"base": "free-floating", "base_mass": 100.0, "base_inertia": 20.0}  # [kg], [kg m^2]
+PLANAR = [0, 1, 5]  # rows of the centroidal momentum of a planar motion: x, y linear, z angular
+
+
+def _momentum(robot: mm.FlexibleRobot, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(planar centroidal momentum [kg m/s, kg m^2/s] (3,), centre of mass [m] (3,)) from Pinocchio."""
+    model, data = robot.model, robot.model.createData()
+    qf, vf = robot.projection @ q, robot.projection @ v
+    h = pin.computeCentroidalMomentum(model, data, qf, vf)
+    return np.concatenate([h.linear, h.angular])[PLANAR], data.com[0].copy()
+
+
+def _momentum_scale(robot: mm.FlexibleRobot, q: np.ndarray, v: np.ndarray) -> float:
+    """sum_i m_i |v_i| over the segment bodies [kg m/s]: the size of the momenta that cancel."""
+    model, data = robot.model, robot.model.createData()
+    pin.forwardKinematics(model, data, robot.projection @ q, robot.projection @ v)
+    total = 0.0
+    for i in range(1, model.njoints):
+        com = model.inertias[i].lever
+        vel = data.v[i].linear + np.cross(data.v[i].angular, com)
+        total += model.inertias[i].mass * float(np.linalg.norm(vel))
+    return total
+
+
+def _generalised_jacobian_from_momentum(robot: mm.FlexibleRobot, q: np.ndarray) -> np.ndarray:
+    """J* (2, n_arm) [m/rad]: the end-effector velocity per arm joint rate with zero momentum,
+    from Pinocchio's centroidal map A (h = A v = 0 gives the base rates) and the frame Jacobian."""
+    model, data = robot.model, robot.model.createData()
+    qf = robot.projection @ q
+    a = pin.computeCentroidalMap(model, data, qf)[PLANAR] @ robot.projection  # (3, nq)
+    pin.computeJointJacobians(model, data, qf)
+    pin.updateFramePlacements(model, data)
+    jac = pin.getFrameJacobian(model, data, robot.end_effector_frame_id, pin.LOCAL_WORLD_ALIGNED)[:2]
+    jac = jac @ robot.projection
+    b, j = [0, 1, 2], list(range(3, robot.nq))
+    base_rates = -np.linalg.solve(a[:, b], a[:, j])
+    return jac[:, j] + jac[:, b] @ base_rates
+
+
+class TestFreeDrift:
+    """Internal torques only (the controller acting), no gravity: momentum and the centre of mass."""
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def run(cls) -> tuple[mm.FlexibleRobot, object]:
+        s = Scenario.load("space-fig3a")
+        plant, _, ctrl = s.build()
+        res = mm.simulate(
+            plant, ctrl, t_final=2.5, rtol=1e-9, atol=(1e-11, 1e-11), output_dt=0.05, max_evaluations=400_000
+        )
+        return plant, res
+
+    def test_momentum_conserved(self, run: tuple[mm.FlexibleRobot, object]) -> None:
+        plant, res = run
+        scale = max(_momentum_scale(plant, q, v) for q, v in zip(res.q, res.v, strict=True))  # type: ignore[attr-defined]
+        assert scale > 10.0  # the arm moves: tens of kg m/s cancel
+        worst = max(float(np.abs(_momentum(plant, q, v)[0]).max()) for q, v in zip(res.q, res.v, strict=True))  # type: ignore[attr-defined]
+        assert worst / scale < 1e-9
+
+    def test_centre_of_mass_fixed(self, run: tuple[mm.FlexibleRobot, object]) -> None:
+        plant, res = run
+        coms = np.array([_momentum(plant, q, np.zeros(plant.nq))[1] for q in res.q])  # type: ignore[attr-defined]
+        assert np.abs(coms - coms[0]).max() < 1e-9
+        assert np.abs(res.q[:, :2] - res.q[0, :2]).max() > 0.05  # type: ignore[attr-defined]  # the base did move
+
+    def test_path_tracked_in_the_inertial_frame(self, run: tuple[mm.FlexibleRobot, object]) -> None:
+        _, res = run
+        assert np.abs(res.ee - res.desired).max() < 5e-3  # type: ignore[attr-defined]  # [m] fig3a's order
+
+
+class TestRigidLimit:
+    """The rigid arm on a free-floating base: the end-effector velocity is J* theta'."""
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def rigid(cls) -> mm.FlexibleRobot:
+        return load_robot(URDF, gravity=False, rigid=True, **BASE)
+
+    @pytest.mark.parametrize("seed", [0, 1, 2])
+    def test_library_jacobian_matches_momentum(self, rigid: mm.FlexibleRobot, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        q = np.concatenate([rng.normal(size=3), rng.uniform(-1.5, 1.5, size=4)])
+        expected = _generalised_jacobian_from_momentum(rigid, q)
+        got = generalised_jacobian(rigid, q, [0, 1, 2], [3, 4, 5, 6], [0, 1])
+        assert np.abs(got - expected).max() < 1e-9 * max(1.0, np.abs(expected).max())
+
+    def test_simulated_velocity_is_generalised_jacobian_times_rates(self, rigid: mm.FlexibleRobot) -> None:
+        times = np.array([0.0, 0.5, 1.0])
+        torques = np.array([[5.0, -3.0, 1.0, 0.5], [-4.0, 2.0, -1.0, 0.2], [0.0, 0.0, 0.0, 0.0]])  # [N m]
+        x0 = np.zeros(2 * rigid.nq)
+        x0[3:7] = (-0.2, 0.4, -1.22, 1.92)
+        res = mm.simulate(
+            rigid, mm.OpenLoopTorques(rigid, times, torques), t_final=1.0, x0=x0, rtol=1e-12, atol=(1e-13, 1e-13)
+        )
+        worst, scale = 0.0, 0.0
+        for q, v in zip(res.q, res.v, strict=True):
+            ee_velocity = (rigid.end_effector_jacobian(q) @ v)[:2]
+            predicted = _generalised_jacobian_from_momentum(rigid, q) @ v[3:]
+            worst = max(worst, float(np.abs(ee_velocity - predicted).max()))
+            scale = max(scale, float(np.abs(ee_velocity).max()))
+        assert scale > 0.1
+        assert worst < 1e-9 * max(1.0, scale)
+
+
+def test_heavy_base_reproduces_fixed_base() -> None:
+    """A base of 1e9 kg and 1e9 kg m^2 gives fig3a's metrics to 1e-6 relative."""
+    from micromacro.studies.scenarios import run
+
+    fixed = run("fig3a")
+    data = dict(Scenario.load("fig3a").data)
+    data["name"] = "fig3a-heavy-base"
+    data["nominal"] = {**data["nominal"], "base": "free-floating", "base_mass": 1e9, "base_inertia": 1e9}  # type: ignore[dict-item]
+    heavy = run(Scenario("fig3a-heavy-base", data, models_dir() / "fig3a.toml"))
+    assert str(fixed.status) == str(heavy.status) == "ok"
+    for key in ("peak_error_m", "peak_macro_deviation_m", "max_reach_fraction"):
+        a, b = float(fixed.summary[key]), float(heavy.summary[key])
+        assert abs(a - b) <= 1e-6 * abs(a), key
+    # the final error at rest is the integrator's zero (1e-11..1e-15 m) in both: compared absolutely
+    assert abs(float(fixed.summary["final_error_m"]) - float(heavy.summary["final_error_m"])) < 1e-9
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"base": "free-floating", "base_mass": 0.0, "base_inertia": 20.0, "gravity": False}, "base_mass must be > 0"),
+        ({"base": "free-floating", "base_mass": 100.0, "base_inertia": -1.0, "gravity": False}, "base_inertia"),
+        ({"base": "free-floating", "base_mass": 100.0, "base_inertia": [1.0, 1.0, 3.0], "gravity": False}, "triangle"),
+        ({"base": "free-floating", "gravity": False}, "needs a mass"),
+        ({"base": "free-flying", "base_mass": 100.0, "base_inertia": 20.0, "gravity": False}, "needs base_actuators"),
+        ({"base": "free-floating", "base_mass": 100.0, "base_inertia": 20.0}, "the whole arm falls"),
+        ({"base": "floating"}, "'fixed', 'free-floating', 'free-flying'"),
+    ],
+)
+def test_bad_base_is_one_line(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(ParameterError, match=match) as info:
+        load_robot(URDF, **kwargs)  # type: ignore[arg-type]
+    assert "\n" not in str(info.value)
+
+
+def test_falling_when_asked() -> None:
+    robot = load_robot(URDF, falling=True, **BASE)  # type: ignore[arg-type]
+    g = robot.gravity_vector(robot.neutral())
+    assert g[1] == pytest.approx(145.0 * 9.81)  # [N] the whole 145 kg on base_y
+
+
+def test_plant_base_must_match() -> None:
+    data = dict(Scenario.load("space-fig3a").data)
+    data["plant"] = {**data["plant"], "base": "fixed"}  # type: ignore[dict-item]
+    with pytest.raises(ScenarioError, match="differs from the controller's model"):
+        Scenario("space-fig3a", data, models_dir() / "space-fig3a.toml").preflight()
