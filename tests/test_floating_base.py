@@ -168,3 +168,26 @@ def test_plant_base_must_match() -> None:
     data["plant"] = {**data["plant"], "base": "fixed"}  # type: ignore[dict-item]
     with pytest.raises(ScenarioError, match="differs from the controller's model"):
         Scenario("space-fig3a", data, models_dir() / "space-fig3a.toml").preflight()
+
+
+def test_exact_model_error_follows_designed_dynamics_on_a_floating_base() -> None:
+    """space-nominal (the plant is the controller's model, the base free-floating, no gravity)
+    started off the path at rest: delta(t) equals the closed-form solution of (14) to 1e-6 m
+    during and after the motion while the base drifts, as on a fixed base (tests/test_control.py)."""
+    from test_control import closed_form
+
+    plant, _, ctrl = Scenario.load("space-nominal").build()
+    names = plant.coordinate_names
+    q0 = ctrl.reference.configuration(0.0).copy()
+    q0[names.index("joint3")] += 0.03  # [rad] the end-effector starts ~1 cm off the path
+    q0[names.index("joint4")] -= 0.02
+    x0 = np.concatenate([q0, np.zeros(plant.nq)])
+    res = mm.simulate(plant, ctrl, t_final=ctrl.path.motion_time + 1.0, x0=x0, rtol=1e-9, atol=(1e-11, 1e-8),
+                      output_dt=0.02)  # fmt: skip
+    d0 = res.delta[0]
+    assert np.linalg.norm(d0) > 5e-3  # really off the path [m]
+    gains = ctrl.gains
+    expected = closed_form(res.t, d0, res.ddelta[0], gains.kp, gains.kv)
+    assert np.abs(res.delta - expected).max() < 1e-6
+    base = res.q[:, [names.index("base_x"), names.index("base_y")]]
+    assert np.abs(base - base[0]).max() > 0.05  # [m] while the base really drifts
