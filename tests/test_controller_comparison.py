@@ -49,6 +49,7 @@ def test_the_table_has_the_columns_and_one_line_per_controller(bench):
     assert head == [
         "controller",
         "status",
+        "path error at the start [m]",
         "peak path error [m]",
         "final path error [m]",
         "peak macro-tip deviation [m]",
@@ -64,7 +65,7 @@ def test_the_table_has_the_columns_and_one_line_per_controller(bench):
     for line, kind in zip(lines[2:], KINDS, strict=True):
         cells = [c.strip() for c in line.strip("|").split("|")]
         assert len(cells) == len(head) and cells[:2] == [kind, "ok"]
-        assert float(cells[2]) == pytest.approx(rows[kind]["peak_error_m"], rel=1e-2)
+        assert float(cells[3]) == pytest.approx(rows[kind]["peak_error_m"], rel=1e-2)
     several = cc.table([*rows.values(), {**rows["pd"], "case": "other"}]).splitlines()
     assert several[0].startswith("| case | controller |")
 
@@ -76,7 +77,7 @@ def test_a_failed_row_shows_its_status_and_time_and_dashes():
     assert cells[:3] == ["pd", "diverged at 0.0123 s", "-"]
     assert cells[-2:] == ["4.5000", "unstable"]
     ok = {**r, "status": "ok", "time_s": None}
-    assert cc.table([ok]).splitlines()[2].split("|")[7].strip() == "> 2"  # ended outside the band
+    assert cc.table([ok]).splitlines()[2].split("|")[8].strip() == "> 2"  # ended outside the band
     unbuilt = {**r, "status": "error", "time_s": None, "message": "the damping baseline cannot be built: why"}
     lines = cc.table([r, unbuilt]).splitlines()
     assert lines[-2:] == ["", "- pd: the damping baseline cannot be built: why"]  # the diverged one: no note
@@ -91,6 +92,7 @@ def test_the_paper_row_equals_the_runs_own_measurements(bench):
     _, rows = bench
     r = rows["paper"]
     res = r["result"]
+    assert r["start_error_m"] == pytest.approx(res.error[0], rel=1e-9, abs=1e-12)
     assert r["peak_error_m"] == pytest.approx(res.error.max(), rel=1e-9, abs=1e-12)
     assert r["final_error_m"] == pytest.approx(res.error[-1], rel=1e-9, abs=1e-12)
     assert r["peak_macro_deviation_m"] == pytest.approx(res.macro_deviation.max(), rel=1e-9)
@@ -112,6 +114,7 @@ def test_a_baseline_row_against_its_run_read_here(bench, kind):
     res = r["result"]
     axes = list(s.paper.ax)
     err = np.array([np.linalg.norm((e - s.paper.path.position(t))[axes]) for t, e in zip(res.t, res.ee, strict=True)])
+    assert r["start_error_m"] == pytest.approx(err[0], rel=1e-12, abs=1e-15)
     assert r["peak_error_m"] == pytest.approx(err.max(), rel=1e-12)
     assert r["final_error_m"] == pytest.approx(err[-1], rel=1e-12)
     tip, nr = s.paper.macro_tip_frame, s.plant.n_rigid

@@ -7,7 +7,8 @@ runs each controller named in ``kinds`` as a sampled-data controller at ``rate_h
 ``delay_samples`` control periods of delay (zero-order hold), from its own rest state at the start
 over the path's motion and ``settle`` seconds after it, and reads the run (:func:`metrics`):
 
-- the peak and the final path error |p_ee - p_d(t)| [m] on the paper controller's constrained axes,
+- the path error |p_ee - p_d(t)| [m] on the paper controller's constrained axes at the start (at
+  rest: what the controller's rest state leaves), its peak over the run and its final value,
 - the peak macro-tip deviation [m]: the plant's macro tip (the first micro joint) from where it
   would be with the links straight at the same joint angles (the library's ``macro_deviation``),
 - the peak distance [m] of the macro tip from the reference's macro tip: the nominal arm's at the
@@ -72,6 +73,7 @@ REST_BEFORE = 1.0  # [s] the baselines' rest state is their equilibrium this lon
 _REST_TOLERANCE = 1e-9  # the rest residual |B tau - h| relative to the gravity torques (at least 1 N m)
 
 COLUMNS = (  # (row key, title, format) of the table after the controller and status
+    ("start_error_m", "path error at the start [m]", ".2e"),
     ("peak_error_m", "peak path error [m]", ".2e"),
     ("final_error_m", "final path error [m]", ".2e"),
     ("peak_macro_deviation_m", "peak macro-tip deviation [m]", ".3f"),
@@ -433,13 +435,14 @@ def settle_time(t: Array, error: Array, motion_time: float, tolerance: float) ->
 
 
 def metrics(s: Setup, result: SimulationResult) -> dict[str, object]:
-    """The row's values of one run (module docstring): ``peak_error_m``, ``final_error_m``,
+    """The row's values of one run (module docstring): ``start_error_m``, ``peak_error_m``, ``final_error_m``,
     ``settle_time_s``, ``peak_macro_deviation_m``, ``peak_macro_tip_from_reference_m``,
     ``peak_torque`` (per actuator [N m, N]), ``peak_macro_torque_nm``, ``peak_micro_torque_nm``."""
     err = path_error(s, result)
     deviation, from_reference = macro_tip_distances(s, result)
     peak = np.abs(result.tau).max(axis=0)
     return {
+        "start_error_m": float(err[0]),
         "peak_error_m": float(err.max()),
         "final_error_m": float(err[-1]),
         "settle_time_s": settle_time(result.t, err, s.motion_time, s.tolerance),
