@@ -191,3 +191,20 @@ def test_exact_model_error_follows_designed_dynamics_on_a_floating_base() -> Non
     assert np.abs(res.delta - expected).max() < 1e-6
     base = res.q[:, [names.index("base_x"), names.index("base_y")]]
     assert np.abs(base - base[0]).max() > 0.05  # [m] while the base really drifts
+
+
+def test_the_viewer_draws_the_base_where_the_run_has_it() -> None:
+    """The viewer's placements (Pinocchio's forward kinematics of the expanded model) put the base
+    link at the run's base coordinates: the base moves in the animation as it drifts."""
+    from micromacro.viz.animation import drawn_configurations, placements
+
+    plant, _, ctrl = Scenario.load("space-fig3a").build()
+    res = mm.simulate(plant, ctrl, t_final=1.0, output_dt=0.1)
+    names = plant.coordinate_names
+    drawn = drawn_configurations(plant, res.q, 5.0)  # the deflection magnified, the base not
+    pose = placements(plant, drawn, ["base"])[:, 0]
+    bx, by, bt = (res.q[:, names.index(k)] for k in ("base_x", "base_y", "base_theta"))
+    np.testing.assert_allclose(pose[:, 0, 3], bx, atol=1e-12)
+    np.testing.assert_allclose(pose[:, 1, 3], by, atol=1e-12)
+    np.testing.assert_allclose(np.arctan2(pose[:, 1, 0], pose[:, 0, 0]), bt, atol=1e-12)
+    assert np.hypot(bx - bx[0], by - by[0]).max() > 0.01  # [m] it drifted
