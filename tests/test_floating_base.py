@@ -122,6 +122,53 @@ class TestRigidLimit:
         assert worst < 1e-9 * max(1.0, scale)
 
 
+class TestStiffLimit:
+    """EI -> infinity: the flexible arm on a free-floating base, its links' EI scaled by 1e6 and
+    1e8 (``with_parameters``), moves as the rigid arm: its simulated end-effector velocity equals
+    the rigid arm's J* (from the rigid model's centroidal map) at the run's joint angles times the
+    run's joint rates. The residual is the elastic motion, ~1/EI under smooth torques (a torque
+    step would ring the modes at ~sqrt(EI) with rates ~1/sqrt(EI)): measured 3.4e-8 and 3.4e-10
+    relative (peak |p_ee'| 2.1 m/s)."""
+
+    SCALES = (1e6, 1e8)  # [-] the factors on EI
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def residuals(cls) -> dict[float, tuple[float, float]]:
+        rigid = load_robot(URDF, gravity=False, rigid=True, **BASE)
+        flexible = load_robot(URDF, gravity=False, **BASE)
+        times = np.linspace(0.0, 1.0, 201)  # [s]
+        ramp = (np.sin(np.pi * times) ** 2 * np.cos(2.0 * np.pi * times))[:, None]  # from 0: no step
+        torques = ramp * np.array([50.0, -30.0, 10.0, 5.0])  # [N m]
+        out: dict[float, tuple[float, float]] = {}
+        for scale in cls.SCALES:
+            stiff = flexible.with_parameters(EI={k: link.EI * scale for k, link in flexible.flexible.items()})
+            x0 = np.zeros(2 * stiff.nq)
+            x0[3:7] = (-0.2, 0.4, -1.22, 1.92)  # [rad] at rest, undeflected (the torques start at 0)
+            res = mm.simulate(stiff, mm.OpenLoopTorques(stiff, times, torques), t_final=1.0, x0=x0, rtol=1e-12,
+                              atol=(1e-13, 1e-13), output_dt=0.02, max_evaluations=1_000_000)  # fmt: skip
+            nr = stiff.n_rigid
+            worst, peak = 0.0, 0.0
+            for q, v in zip(res.q, res.v, strict=True):
+                ee_velocity = (stiff.end_effector_jacobian(q) @ v)[:2]
+                predicted = _generalised_jacobian_from_momentum(rigid, q[:nr]) @ v[3:nr]
+                worst = max(worst, float(np.abs(ee_velocity - predicted).max()))
+                peak = max(peak, float(np.abs(ee_velocity).max()))
+            out[scale] = (worst, peak)
+        return out
+
+    def test_velocity_is_rigid_generalised_jacobian_times_rates(
+        self, residuals: dict[float, tuple[float, float]]
+    ) -> None:
+        worst, peak = residuals[1e8]
+        assert peak > 1.0  # [m/s] the arm really moves
+        assert worst < 1e-9 * peak
+
+    def test_residual_falls_as_one_over_EI(self, residuals: dict[float, tuple[float, float]]) -> None:
+        ratio = residuals[1e6][0] / residuals[1e8][0]
+        assert 50.0 < ratio < 200.0  # 100 for a residual ~1/EI
+
+
 def test_heavy_base_reproduces_fixed_base() -> None:
     """A base of 1e9 kg and 1e9 kg m^2 gives fig3a's metrics to 1e-6 relative."""
     from micromacro.studies.scenarios import run
