@@ -155,6 +155,10 @@ def test_the_lowest_stable_rate_is_where_the_spectral_radius_crosses_one(bench, 
     assert rates.spectral_radius(lin, 1.01 * limit, 1.0) < 1.0
     assert rows[kind]["spectral_radius"] == pytest.approx(rates.spectral_radius(lin, s.rate_hz, 1.0), rel=1e-12)
     assert rows[kind]["spectral_radius"] < 1.0  # the runs at 1 kHz are stable (above)
+    poles = np.linalg.eigvals(lin.closed)
+    assert rows[kind]["fastest_pole_1_per_s"] == pytest.approx(poles.real.min(), rel=1e-9)
+    right = rows[kind]["rightmost_pole_1_per_s"]
+    assert right[0] == pytest.approx(poles.real.max(), rel=1e-9) and right[0] < 0.0 and right[1] >= 0.0
 
 
 @pytest.mark.parametrize("kind", ["pd", "lqr"])

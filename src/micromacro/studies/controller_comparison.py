@@ -370,16 +370,23 @@ def linearised(s: Setup, kind: str) -> rates.Linearised:
     return rates.Linearised(a, b, k, x0, tau0)
 
 
-def stability(s: Setup, kind: str) -> tuple[float, float]:
-    """(the sampled loop's spectral radius at ``s.rate_hz`` with ``s.delay_samples`` of delay, the
-    lowest stable rate [Hz] with that delay: :func:`micromacro.studies.rates.stability_limit`,
-    inf when unstable up to 1 MHz, 10 when stable down to 10 Hz) of the loop at rest at the start
-    (:func:`linearised`). The LQR's gain is the one designed at ``s.rate_hz`` at every rate."""
+def stability(s: Setup, kind: str) -> dict[str, object]:
+    """The loop at rest at the start (:func:`linearised`): ``spectral_radius``, of the sampled loop
+    at ``s.rate_hz`` with ``s.delay_samples`` of delay; ``lowest_stable_rate_hz`` [Hz] with that
+    delay (:func:`micromacro.studies.rates.stability_limit`: inf when unstable up to 1 MHz, 10 when
+    stable down to 10 Hz); and of the continuous loop A + B K, ``fastest_pole_1_per_s`` (the most
+    negative real part [1/s]) and ``rightmost_pole_1_per_s`` ([real, |imaginary|] [1/s] of the
+    pole with the largest real part). The LQR's gain is the one designed at ``s.rate_hz`` at every
+    rate."""
     lin = linearised(s, kind)
-    return (
-        rates.spectral_radius(lin, s.rate_hz, float(s.delay_samples)),
-        rates.stability_limit(lin, float(s.delay_samples)),
-    )
+    poles = np.linalg.eigvals(lin.closed)
+    right = poles[int(np.argmax(poles.real))]
+    return {
+        "spectral_radius": rates.spectral_radius(lin, s.rate_hz, float(s.delay_samples)),
+        "lowest_stable_rate_hz": rates.stability_limit(lin, float(s.delay_samples)),
+        "fastest_pole_1_per_s": float(poles.real.min()),
+        "rightmost_pole_1_per_s": [float(right.real), float(abs(right.imag))],
+    }
 
 
 def run(s: Setup, kind: str) -> SimulationResult:
@@ -485,8 +492,9 @@ NOT_JSON = ("result", "trace")  # a row's Python-only values (:func:`json_rows` 
 def row(s: Setup, kind: str) -> dict[str, object]:
     """One controller's row: the case, the plant, the controller's model, the controller, the
     status with its message and time [s] (of a failure), :func:`metrics` (None where the run
-    failed), the spectral radius and the lowest stable rate [Hz] (:func:`stability`; None, with
-    ``stability_message``, when there is no rest state to linearise at), the rate [Hz], the delay
+    failed), the spectral radius, the lowest stable rate [Hz] and the continuous loop's fastest
+    and rightmost poles at rest (:func:`stability`; None, with ``stability_message``, when there is
+    no controller or no rest state to linearise at), the rate [Hz], the delay
     [control periods], the motion and the settle [s] and the wall time [s]; ``result`` the run and
     ``trace`` its :class:`Trace` (None when it failed; not JSON values: :func:`json_rows`)."""
     start = time.perf_counter()
@@ -507,6 +515,8 @@ def row(s: Setup, kind: str) -> dict[str, object]:
         "time_s": None,
         **dict.fromkeys(key for key, _, _ in COLUMNS),
         "peak_torque": None,
+        "fastest_pole_1_per_s": None,
+        "rightmost_pole_1_per_s": None,
         "result": None,
         "trace": None,
     }
@@ -523,7 +533,7 @@ def row(s: Setup, kind: str) -> dict[str, object]:
         out["result"] = result
         out["trace"] = Trace(result.t, path_error(s, result), macro_tip_distances(s, result)[1])
     try:
-        out["spectral_radius"], out["lowest_stable_rate_hz"] = stability(s, kind)
+        out.update(stability(s, kind))
     except MicromacroError as e:  # no controller, or no rest state at the start to linearise at
         out["stability_message"] = str(e)
     out["wall_s"] = time.perf_counter() - start
