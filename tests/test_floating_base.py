@@ -186,6 +186,71 @@ def test_heavy_base_reproduces_fixed_base() -> None:
     assert abs(float(fixed.summary["final_error_m"]) - float(heavy.summary["final_error_m"])) < 1e-9
 
 
+class TestFreeFlyingAll:
+    """A free-flying base with ``base_actuators = "all"`` (thrusters and reaction wheels on the
+    planar base): its coordinates are U actuators, and the macro law holds it at its start."""
+
+    @staticmethod
+    def _scenario() -> Scenario:
+        data = dict(Scenario.load("space-nominal").data)
+        data["nominal"] = {**data["nominal"], "base": "free-flying", "base_actuators": "all"}  # type: ignore[dict-item]
+        return Scenario("space-nominal-all", data, models_dir() / "space-nominal.toml")
+
+    def test_base_coordinates_are_columns_of_B(self) -> None:
+        robot = load_robot(URDF, gravity=False, base="free-flying", base_actuators="all", base_mass=100.0,
+                           base_inertia=20.0)  # fmt: skip
+        assert robot.actuator_names == ["base_x", "base_y", "base_theta", "joint1", "joint2", "joint3", "joint4"]
+        b = robot.actuation_matrix
+        assert b.shape == (robot.nq, 7)
+        np.testing.assert_array_equal(b[: robot.n_rigid], np.eye(robot.n_rigid))  # one actuator per coordinate
+        assert not np.any(b[robot.n_rigid :])  # none on the elastic coordinates
+        named = load_robot(URDF, gravity=False, base="free-flying", base_actuators="base_theta", base_mass=100.0,
+                           base_inertia=20.0)  # fmt: skip
+        assert named.actuator_names[0] == "base_theta"  # one name as a string: that coordinate alone
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def held(cls) -> dict[float, np.ndarray]:
+        """The base's peak |q_base - q_base(0)| (3,) [m, m, rad] on the exact model (the plant is
+        the controller's model) over the motion and 1 s after, with EI scaled by 1 and 1e4."""
+        _, nominal, ctrl = cls._scenario().build()
+        out: dict[float, np.ndarray] = {}
+        for scale in (1.0, 1e4):
+            robot = nominal.with_parameters(EI={k: link.EI * scale for k, link in nominal.flexible.items()})
+            c = ctrl if scale == 1.0 else mm.ConstraintController(robot, ctrl.path, ctrl.config)
+            res = mm.simulate(robot, c, t_final=ctrl.path.motion_time + 1.0, output_dt=0.01, rtol=1e-9,
+                              atol=(1e-11, 1e-9))  # fmt: skip
+            assert np.abs(res.ee - res.desired).max() < 1e-6  # [m] the path tracked (exact model)
+            out[scale] = np.abs(res.q[:, :3] - res.q[0, :3]).max(axis=0)
+        return out
+
+    def test_attitude_held_exactly(self, held: dict[float, np.ndarray]) -> None:
+        """joint1 sits at the base's origin, so base_theta's row minus joint1's is the base's own
+        I_b theta'' = tau_theta - tau_1 in the plant and in the rigid model alike: the macro PD's
+        error obeys e'' + kd e' + kp e = 0 from e = 0 (measured 5e-18 rad)."""
+        assert held[1.0][2] < 1e-12
+
+    def test_position_held_within_the_elastic_motion(self, held: dict[float, np.ndarray]) -> None:
+        """The macro law is the rigid model's computed torque: the links' elastic motion is its
+        only disturbance, so the base's position error is mm (3.3 mm measured) and falls as 1/EI
+        (2.6e-7 m with EI x 1e4)."""
+        assert held[1.0][:2].max() < 1e-2  # [m]
+        assert held[1e4][:2].max() < 1e-6  # [m]
+        assert held[1.0][:2].max() / held[1e4][:2].max() > 1e3  # ~1e4: the residual ~1/EI
+
+    @pytest.mark.parametrize("actuators", [["base_z"], "thrusters", ["base_theta", "base_phi"]])
+    def test_unknown_base_actuator_is_one_line(self, actuators: object) -> None:
+        with pytest.raises(ParameterError, match="not a base coordinate; this base's: base_x, base_y, base_theta") as e:
+            load_robot(URDF, gravity=False, base="free-flying", base_actuators=actuators, base_mass=100.0,  # type: ignore[arg-type]
+                       base_inertia=20.0)  # fmt: skip
+        assert "\n" not in str(e.value)
+        data = dict(Scenario.load("space-fig3a-flying").data)
+        data["nominal"] = {**data["nominal"], "base_actuators": actuators}  # type: ignore[dict-item]
+        with pytest.raises(ScenarioError, match=r"\[nominal\].*not a base coordinate") as e2:
+            Scenario("x", data, models_dir() / "space-fig3a-flying.toml").preflight()
+        assert "\n" not in str(e2.value)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -119,8 +119,8 @@ def base_spec(
     inertia = None if base_inertia is None else _check_inertia(base_inertia)
     actuators: tuple[str, ...] = ()
     if base_actuators is not None and base_actuators != []:
-        if isinstance(base_actuators, str):
-            actuators = (as_choice(base_actuators, "base_actuators", ("attitude", "all")),)
+        if isinstance(base_actuators, str):  # "attitude", "all" or one coordinate's name
+            actuators = (base_actuators,)  # checked against the base's coordinates when attached
         elif isinstance(base_actuators, Sequence) and all(isinstance(a, str) for a in base_actuators):
             actuators = tuple(base_actuators)
         else:
@@ -322,7 +322,7 @@ def actuated_base_joints(spec: BaseSpec, joints: Sequence[str]) -> tuple[str, ..
         named = tuple(joints)
     else:
         named = spec.actuators
-        bad = [a for a in named if a not in joints]
+        bad = [a for a in named if a not in joints]  # "attitude" / "all" among names: not a coordinate
         if bad:
             raise ParameterError(
                 f"base_actuators: {', '.join(map(repr, bad))} not a base coordinate; this base's: "

@@ -987,8 +987,8 @@ def load_robot(
         base_mass: the base's mass [kg] (> 0; default the URDF root link's).
         base_inertia: its inertia about its centre of mass [kg m^2]: one number (planar), three
             principal moments or six (ixx, ixy, ixz, iyy, iyz, izz); a body that can exist.
-        base_actuators: a free-flying base's actuated coordinates: ``"attitude"``, ``"all"`` or
-            their names; further columns of B, ahead of the arm's.
+        base_actuators: a free-flying base's actuated coordinates: ``"attitude"``, ``"all"``, one
+            coordinate's name or a list of them; further columns of B, ahead of the arm's.
         falling: accept gravity with a floating base whose position is not actuated (the whole
             arm falls); refused otherwise.
     """

@@ -311,9 +311,10 @@ def _base_inertia(value: object, where: str) -> float | list[float]:
 
 
 def _base_actuators(value: object, where: str) -> str | list[str]:
-    """A free-flying base's actuators: "attitude", "all" or a list of base coordinates."""
+    """A free-flying base's actuators: "attitude", "all", a base coordinate or a list of them
+    (the names checked against the base's coordinates when the robot is built)."""
     if isinstance(value, str):
-        return as_choice(value, where, ("attitude", "all"))
+        return value
     return list(as_names(value, where, example='["base_theta"]'))
 
 
