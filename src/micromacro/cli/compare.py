@@ -7,16 +7,16 @@ from __future__ import annotations
 import argparse
 import json
 
-# the options of --controllers only, with their defaults (None in the parser: given or not)
+# the options of --controllers only (None: not given) -> compare_controllers' keyword
 CONTROLLER_OPTIONS = {
-    "plant": "converged",
-    "rate": 1000.0,
-    "delay_samples": 1,
-    "settle": 2.0,
-    "tolerance": 1e-4,
-    "nominal_modes": None,
-    "nominal_shape": None,
-    "set": None,
+    "plant": "plant",
+    "rate": "rate_hz",
+    "delay_samples": "delay_samples",
+    "settle": "settle",
+    "tolerance": "tolerance",
+    "nominal_modes": "nominal_modes",
+    "nominal_shape": "nominal_shape",
+    "set": "values",
     "out": None,
 }
 
@@ -113,29 +113,19 @@ def run_controllers(args: argparse.Namespace) -> int:
     from ..studies import controller_comparison as cc
     from ..studies.scenarios import Scenario
 
-    opts = {k: default if getattr(args, k) is None else getattr(args, k) for k, default in CONTROLLER_OPTIONS.items()}
+    options = {key: getattr(args, k) for k, key in CONTROLLER_OPTIONS.items() if key and getattr(args, k) is not None}
     names = [k.strip() for k in str(args.controllers).split(",") if k.strip()]
     kinds = cc.check_kinds(list(cc.CONTROLLERS) if names == ["all"] else names)
     if not args.cases:
         raise ParameterError("--controllers needs a CASE (a case name or a scenario .toml file)", name="cases")
-    values = _values(opts["set"] or [])  # type: ignore[arg-type]
-    out = None if opts["out"] is None else check_output_dir(opts["out"], "--out")
+    if "values" in options:
+        options["values"] = _values(options["values"])
+    out = None if args.out is None else check_output_dir(args.out, "--out")
     for case in args.cases:
         Scenario.load(case).preflight()  # fails fast on an unknown case or a name the robot lacks
     rows: list[dict[str, object]] = []
     for case in args.cases:
-        case_rows = cc.compare_controllers(
-            case,
-            kinds,
-            plant=opts["plant"],  # type: ignore[arg-type]
-            rate_hz=opts["rate"],  # type: ignore[arg-type]
-            delay_samples=opts["delay_samples"],  # type: ignore[arg-type]
-            settle=opts["settle"],  # type: ignore[arg-type]
-            tolerance=opts["tolerance"],  # type: ignore[arg-type]
-            nominal_modes=opts["nominal_modes"],  # type: ignore[arg-type]
-            nominal_shape=opts["nominal_shape"],  # type: ignore[arg-type]
-            values=values,
-        )
+        case_rows = cc.compare_controllers(case, kinds, **options)
         if out is not None:
             name = str(case_rows[0]["case"])
             cc.plot(case_rows, Path(out) / f"{name}-controllers.png", title=_title(case_rows[0]))

@@ -56,6 +56,7 @@ from ..simulation.collect import record_frames
 from ..simulation.integrate import simulate
 from ..simulation.plant import Plant
 from . import rates
+from .comparison import SETTLE_TOLERANCE  # [m] the band a settled path error stays in
 from .compensation import compensate
 from .scenarios import CHECKS, SAMPLED_PARAMETERS, SENSOR_PARAMETERS, Scenario
 
@@ -67,7 +68,6 @@ PLANTS = ("case", "converged")  # the case's own plant, or it with the converged
 DEFAULT_RATE_HZ = 1000.0  # [Hz] the control rate
 DEFAULT_DELAY_SAMPLES = 1  # [control periods] from the sample to the torque's application
 DEFAULT_SETTLE = 2.0  # [s] simulated after the path's motion
-SETTLE_TOLERANCE = 1e-4  # [m] the path error below which a run counts as settled (as studies.comparison)
 OUTPUT_DT = 1e-3  # [s] spacing of the output samples the metrics are read from
 REST_BEFORE = 1.0  # [s] the baselines' rest state is their equilibrium this long before the motion
 _REST_TOLERANCE = 1e-9  # the rest residual |B tau - h| relative to the gravity torques (at least 1 N m)
