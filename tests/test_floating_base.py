@@ -7,6 +7,8 @@ Yoshida is built here from the centroidal momentum map.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -320,3 +322,117 @@ def test_the_viewer_draws_the_base_where_the_run_has_it() -> None:
     np.testing.assert_allclose(pose[:, 1, 3], by, atol=1e-12)
     np.testing.assert_allclose(np.arctan2(pose[:, 1, 0], pose[:, 0, 0]), bt, atol=1e-12)
     assert np.hypot(bx - bx[0], by - by[0]).max() > 0.01  # [m] it drifted
+
+
+class TestBaseInTheURDF:
+    """``mm.flexify(..., base=...)`` and ``micromacro flexify --base`` write a ``<floating_base>``
+    element; ``load_robot`` reads it (docs/space.md, "The base in the URDF")."""
+
+    DOCS_COMMAND = "micromacro flexify models/micro_macro_4link.urdf --link link1 --EI 1120 --damping 0.02 --base free-floating --base-mass 100 --base-inertia 20 -o space_arm.urdf"  # noqa: E501  (docs/space.md's line, as written)
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def written(cls, tmp_path_factory: pytest.TempPathFactory) -> str:
+        out = tmp_path_factory.mktemp("base") / "space_arm.urdf"
+        mm.flexify(URDF, out, {}, base="free-floating", base_mass=100.0, base_inertia=20.0)
+        return str(out)
+
+    def test_the_file_loads_on_its_base(self, written: str) -> None:
+        """The file's robot is the one of load_robot's arguments: same base, coordinates and
+        mass matrix (at random configurations, to rounding)."""
+        carried = load_robot(written, gravity=False)
+        given = load_robot(URDF, gravity=False, **BASE)  # type: ignore[arg-type]
+        assert carried.base == given.base
+        assert carried.coordinate_names == given.coordinate_names
+        rng = np.random.default_rng(3)
+        for _ in range(3):
+            q = rng.normal(size=given.nq) * 0.5
+            np.testing.assert_allclose(carried.mass_matrix(q), given.mass_matrix(q), rtol=1e-12, atol=1e-12)
+
+    def test_arguments_override_the_element(self, written: str) -> None:
+        heavier = load_robot(written, gravity=False, base_mass=200.0)
+        assert heavier.base.kind == "free-floating" and heavier.base.mass == 200.0
+        assert heavier.with_parameters(payload_mass=3.0).base == heavier.base  # the copies keep it
+        assert heavier.rigid().base == heavier.base
+        fixed = load_robot(written, base="fixed")  # gravity allowed: the element is replaced
+        assert fixed.base_joints == [] and not fixed.rigid().base.floating
+        assert not fixed.with_parameters(payload_mass=3.0).base.floating
+        assert not load_robot(written, gravity=False).with_base("fixed").base.floating
+        assert "floating_base" not in load_robot(written, gravity=False).expanded_urdf()  # its joints instead
+
+    def test_flexify_base_fixed_removes_it_and_settings_need_a_base(self, written: str, tmp_path: Path) -> None:
+        out = f"{tmp_path}/fixed.urdf"
+        mm.flexify(written, out, {}, base="fixed")
+        assert "floating_base" not in open(out).read()
+        assert not load_robot(out).base.floating
+        mm.flexify(written, out, {})  # no base given: the source's is kept
+        assert load_robot(out, gravity=False).base.floating
+        with pytest.raises(ParameterError, match="base_mass given without base") as e:
+            mm.flexify(URDF, out, {}, base_mass=100.0)
+        assert "\n" not in str(e.value)
+
+    def test_the_command_of_the_docs(self, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        import shlex
+
+        from conftest import REPO
+
+        from micromacro.cli import main
+
+        monkeypatch.chdir(str(tmp_path))
+        Path("models").symlink_to(REPO / "models")
+        assert main(shlex.split(self.DOCS_COMMAND)[1:]) == 0
+        robot = load_robot("space_arm.urdf", gravity=False)
+        assert robot.base.kind == "free-floating" and robot.base.mass == 100.0 and robot.base.inertia == (20.0,)
+        assert robot.base_joints == ["base_x", "base_y", "base_theta"]
+        flying = [
+            *shlex.split(self.DOCS_COMMAND)[1:-2],
+            "--base",
+            "free-flying",
+            "--base-actuators",
+            "base_x,base_theta",
+        ]
+        assert main([*flying, "-o", "flying.urdf"]) == 0
+        assert load_robot("flying.urdf", gravity=False).actuator_names[:2] == ["base_x", "base_theta"]
+
+    @pytest.mark.parametrize(
+        ("argv", "match"),
+        [
+            (["--base-mass", "100"], "--base-mass given without --base"),
+            (["--base", "free-floating", "--base-mass", "-3"], "base_mass must be > 0"),
+            (["--base", "free-flying", "--base-mass", "100", "--base-inertia", "20"], "needs base_actuators"),
+            (["--base", "free-floating", "--base-mass", "100", "--base-inertia", "1 1 3"], "triangle"),
+        ],
+    )
+    def test_bad_base_options_are_one_line(
+        self, argv: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    ) -> None:
+        from micromacro.cli import main
+
+        assert main(["flexify", URDF, "--link", "link1", "--EI", "1120", *argv, "-o", f"{tmp_path}/x.urdf"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert match in err and "\n" not in err
+
+    @pytest.mark.parametrize(
+        ("element", "match"),
+        [
+            (
+                '<floating_base type="free-floating" mass="-1" inertia="20"/>',
+                "<floating_base> of .*base_mass must be > 0",
+            ),
+            ('<floating_base type="free-floating" mass="heavy"/>', "mass='heavy' is not a number"),
+            ('<floating_base type="free-floating" mass="100" density="3"/>', "unknown attribute.*density"),
+            ('<floating_base mass="100" inertia="20"/>', "no type attribute"),
+            ('<floating_base type="floating" mass="100" inertia="20"/>', "'fixed', 'free-floating', 'free-flying'"),
+            ('<floating_base type="free-floating"/><floating_base type="free-floating"/>', "2 <floating_base>"),
+        ],
+    )
+    def test_bad_element_is_one_line(self, element: str, match: str, tmp_path: Path) -> None:
+        from micromacro.exceptions import URDFError
+
+        text = open(URDF).read().replace("</robot>", f"{element}\n</robot>")
+        path = f"{tmp_path}/bad.urdf"
+        with open(path, "w") as f:
+            f.write(text)
+        with pytest.raises(URDFError, match=match) as e:
+            load_robot(path, gravity=False)
+        assert "\n" not in str(e.value)

@@ -3,13 +3,17 @@
     micromacro flexify IN.urdf --link NAME --EI VALUE [--EI-transverse V] [--modes K]
         [--shape clamped-free|clamped-mass] [--segments N] [--length L] [--damping Z]
         [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"]
-        [--lock JOINT=VALUE ...] -o OUT.urdf [--force]
+        [--lock JOINT=VALUE ...] [--base free-floating|free-flying|fixed [--base-mass KG]
+        [--base-inertia "I" | "I1 I2 I3" | "IXX IXY IXZ IYY IYZ IZZ"] [--base-actuators A]]
+        -o OUT.urdf [--force]
 
 Every option after a ``--link`` belongs to that link, up to the next ``--link``. ``IN`` may be
 ``example-robot-data:<name>`` (the package's own file; its ``package://`` mesh paths are kept,
 they are resolved when the robot is loaded). ``--lock JOINT=VALUE`` writes that joint as a
 ``fixed`` joint at VALUE [rad or m] (Pinocchio's ``buildReducedModel``). An existing ``OUT`` is replaced only with
-``--force``; the source file itself is never overwritten.
+``--force``; the source file itself is never overwritten. ``--base`` writes the robot's base as a
+``<floating_base>`` element (:mod:`micromacro.model.urdf`): the file then loads on a spacecraft
+(docs/space.md); ``--base fixed`` removes one the source has.
 """
 
 from __future__ import annotations
@@ -91,7 +95,52 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "offset end_effector frame); repeatable",
     )
     add_lock_option(p)
+    p.add_argument(
+        "--base",
+        choices=["fixed", "free-floating", "free-flying"],
+        help="the robot on a spacecraft: a <floating_base> element (fixed: remove it); docs/space.md",
+    )
+    p.add_argument(
+        "--base-mass", type=float, metavar="KG", help="the floating base's mass [kg] (default: the root link's)"
+    )
+    p.add_argument(
+        "--base-inertia",
+        type=_numbers,
+        metavar='"I ..."',
+        help="its inertia about its centre of mass [kg m^2]: 1 number (planar), 3 principal or 6 "
+        '"ixx ixy ixz iyy iyz izz" (default: the root link\'s)',
+    )
+    p.add_argument(
+        "--base-actuators",
+        metavar="A",
+        help="a free-flying base's actuated coordinates: attitude, all, or names separated by commas",
+    )
     p.set_defaults(func=run, link_groups=[])
+
+
+def _numbers(text: str) -> tuple[float, ...]:
+    try:
+        v = tuple(float(a) for a in text.replace(",", " ").split())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not numbers") from None
+    if not v:
+        raise argparse.ArgumentTypeError(f"{text!r} is not numbers")
+    return v
+
+
+def _base_arguments(args: argparse.Namespace) -> dict[str, object]:
+    """``mm.flexify``'s base arguments of ``--base``, ``--base-mass``, ``--base-inertia``, ``--base-actuators``."""
+    inertia = args.base_inertia
+    actuators = args.base_actuators
+    if actuators is not None:
+        names = [a for a in actuators.replace(",", " ").split() if a]
+        actuators = names[0] if len(names) == 1 else names
+    return {
+        "base": args.base,
+        "base_mass": args.base_mass,
+        "base_inertia": inertia[0] if inertia is not None and len(inertia) == 1 else inertia,
+        "base_actuators": actuators,
+    }
 
 
 def add_lock_option(p: argparse.ArgumentParser) -> None:
@@ -153,6 +202,10 @@ def run(args: argparse.Namespace) -> int:
     src = source_path(args.urdf)
     out = check_output_file(args.output, "-o", args.force, source=src)
     locks = parse_locks(args.lock)
+    base = {k.replace("_", "-"): v for k, v in _base_arguments(args).items()}
+    if args.base is None and any(v is not None for v in base.values()):
+        given = ", ".join(f"--{k}" for k, v in base.items() if v is not None)
+        raise ParameterError(f"{given} given without --base: add --base free-floating or free-flying", name="--base")
     with tempfile.TemporaryDirectory(prefix="micromacro-flexify-") as tmp:
         if args.add_frame or locks:
             tree = parse_urdf(src)
@@ -168,8 +221,8 @@ def run(args: argparse.Namespace) -> int:
         fd, candidate = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".urdf")
         os.close(fd)
         try:
-            flexify(src, candidate, links)
-            robot = load_robot(candidate)
+            flexify(src, candidate, links, **_base_arguments(args))  # type: ignore[arg-type]
+            robot = load_robot(candidate, gravity=False)  # it loads (a floating base refuses gravity)
             mask = os.umask(0)
             os.umask(mask)
             os.chmod(candidate, 0o666 & ~mask)  # a normal file, not the 0600 of a temporary one
@@ -182,6 +235,12 @@ def run(args: argparse.Namespace) -> int:
         for lk, s in links.items()
     )
     print(f"wrote {out}: flexible {names}; coordinates {', '.join(robot.coordinate_names)}")
+    if robot.base.floating:
+        mass = "the root link's mass" if robot.base.mass is None else f"{robot.base.mass:g} kg"
+        print(
+            f"floating base ({robot.base.kind}, <floating_base>): {mass}; coordinates {', '.join(robot.base_joints)}; "
+            f"actuated: {', '.join(robot.actuator_names)}"
+        )
     if locks:
         print(f"locked (fixed in the file): {', '.join(f'{k} = {v:g}' for k, v in locks.items())}")
     if robot.locked_by_default:

@@ -42,7 +42,16 @@ from .measurement import check_kind, check_stations
 from .modes import SHAPES
 from .passes import dynamics_and_frame
 from .projection import csc, project_matrix, project_vector_of
-from .urdf import FlexibleLink, override, parse_urdf, read_actuators, read_flexible, tree_bytes
+from .urdf import (
+    BASE_TAG,
+    FlexibleLink,
+    override,
+    parse_urdf,
+    read_actuators,
+    read_flexible,
+    read_floating_base,
+    tree_bytes,
+)
 from .workspace import Workspace
 
 Array = NDArray[np.float64]
@@ -138,7 +147,7 @@ class FlexibleRobot:
         locked_joints: Mapping[str, float] | None = None,
         lock_grippers: bool = True,
         max_segment_joints: int | None = None,
-        base: str = "fixed",
+        base: str | None = None,
         base_mass: float | None = None,
         base_inertia: float | Sequence[float] | None = None,
         base_actuators: str | Sequence[str] | None = None,
@@ -156,8 +165,10 @@ class FlexibleRobot:
             options["lock_grippers"] = False
         if max_segment_joints is not None:  # kept with the options: a copy may need the raised budget too
             options["max_segment_joints"] = max_segment_joints = as_int(max_segment_joints, "max_segment_joints", lo=1)
-        base_kind = base_spec(base, base_mass, base_inertia, base_actuators, as_bool(falling, "falling"))
+        base_kind, carried = _resolve_base(tree, path, base, base_mass, base_inertia, base_actuators, falling)
         options.update(base_kind.options())
+        if carried and not base_kind.floating:
+            options["base"] = "fixed"  # the copies too: the URDF's <floating_base> overridden
         self.base = base_kind
         self._locked = locked
         self._locked_by_default = by_default
@@ -178,6 +189,8 @@ class FlexibleRobot:
         flexible = {k: override(v, modes=modes, shape=shape, segments=segments) for k, v in flexible.items()}
         self._flexible: dict[str, FlexibleLink] = flexible
         expanded_tree, links = expand_tree(tree, flexible, reference=unlocked, max_segment_joints=max_segment_joints)
+        for el in expanded_tree.getroot().findall(BASE_TAG):  # the expanded file has the base's joints instead
+            expanded_tree.getroot().remove(el)
         self.links: tuple[ExpandedLink, ...] = tuple(links)
         _continuous_to_revolute(expanded_tree.getroot())
         model = _build(expanded_tree, path)
@@ -767,7 +780,7 @@ class FlexibleRobot:
                         armature=self._options.get("armature"),  # type: ignore[arg-type]
                         locked_joints=self._options.get("locked_joints"),  # type: ignore[arg-type]
                         lock_grippers=bool(self._options.get("lock_grippers", True)),
-                        **self.base.options(),  # type: ignore[arg-type]
+                        **{k: v for k, v in self._options.items() if k in _BASE_OPTIONS},  # type: ignore[arg-type]
                     )
                     object.__setattr__(self, "_rigid_cache", cached)
         return cached  # type: ignore[no-any-return]
@@ -850,6 +863,40 @@ class FlexibleRobot:
             f"  flexible: {links or 'none'},\n"
             f"  end effector {self.end_effector_frame!r}, gravity {'on' if self.gravity_enabled else 'off'})"
         )
+
+
+_BASE_OPTIONS = ("base", "base_mass", "base_inertia", "base_actuators", "falling")
+
+
+def _resolve_base(
+    tree: ET.ElementTree,
+    path: str | None,
+    base: str | None,
+    base_mass: object,
+    base_inertia: object,
+    base_actuators: object,
+    falling: object,
+) -> tuple[BaseSpec, bool]:
+    """(the checked base, whether the URDF carries a ``<floating_base>``): the arguments when
+    ``base`` is given; else the element (``base_mass``, ``base_inertia``, ``base_actuators``
+    given override its attributes), else a fixed base.
+
+    Raises:
+        URDFError: a malformed element, or one whose values :func:`base_spec` refuses (its
+            message, naming the element).
+        ParameterError: bad arguments.
+    """
+    carried = read_floating_base(tree)
+    falls = as_bool(falling, "falling")
+    if base is not None or not carried:
+        spec = base_spec("fixed" if base is None else base, base_mass, base_inertia, base_actuators, falls)
+        return spec, bool(carried)
+    given = {"base_mass": base_mass, "base_inertia": base_inertia, "base_actuators": base_actuators}
+    merged = {**carried, **{k: v for k, v in given.items() if v is not None}}
+    try:
+        return base_spec(**merged, falling=falls), True  # type: ignore[arg-type]
+    except ParameterError as e:
+        raise URDFError(f"<{BASE_TAG}> of {path or 'the URDF'}: {e}") from None
 
 
 def _check_armature(value: object, where: str) -> dict[str, float]:
@@ -944,7 +991,7 @@ def load_robot(
     locked_joints: Mapping[str, float] | None = None,
     lock_grippers: bool = True,
     max_segment_joints: int | None = None,
-    base: str = "fixed",
+    base: str | None = None,
     base_mass: float | None = None,
     base_inertia: float | Sequence[float] | None = None,
     base_actuators: str | Sequence[str] | None = None,
@@ -980,10 +1027,14 @@ def load_robot(
             :data:`micromacro.model.expand.MAX_SEGMENT_JOINTS`), checked before the model is
             built: more is a one-line ParameterError naming the links' segments. Kept in the
             options, so that the robot's copies (``with_structure``, ...) have it too.
-        base: ``"fixed"`` (default), ``"free-floating"`` or ``"free-flying"``: the root link on
-            a spacecraft (:mod:`micromacro.model.base`, docs/space.md). A floating base's pose is
+        base: ``"fixed"``, ``"free-floating"`` or ``"free-flying"``: the root link on a
+            spacecraft (:mod:`micromacro.model.base`, docs/space.md). A floating base's pose is
             the first coordinates (``base_x``, ``base_y``, ``base_theta`` for a planar arm; six
-            with z-y-x Euler angles for a spatial one); free-floating: unactuated.
+            with z-y-x Euler angles for a spatial one); free-floating: unactuated. Default: the
+            URDF's ``<floating_base>`` element (:mod:`micromacro.model.urdf`, written by
+            ``micromacro flexify --base``) when it has one, whose attributes ``base_mass``,
+            ``base_inertia`` and ``base_actuators`` override; else fixed. Given, it replaces the
+            element.
         base_mass: the base's mass [kg] (> 0; default the URDF root link's).
         base_inertia: its inertia about its centre of mass [kg m^2]: one number (planar), three
             principal moments or six (ixx, ixy, ixz, iyy, iyz, izz); a body that can exist.

@@ -15,6 +15,18 @@ A joint's motor is described by one ``<actuator>`` element, also a direct child 
 
 ``rotor_inertia`` [kg m^2] is the rotor's inertia reflected to the joint side (n^2 J_rotor for a
 gear ratio n), Pinocchio's ``model.armature`` of that joint. Plain URDF tools ignore it too.
+
+A robot on a spacecraft (issue 27, docs/space.md) carries its base in at most one
+``<floating_base>`` element, a direct child of ``<robot>``::
+
+    <floating_base type="free-floating" mass="100.0" inertia="20.0"/>
+    <floating_base type="free-flying" mass="100.0" inertia="20.0" actuators="attitude"/>
+
+``type`` is ``free-floating`` or ``free-flying``; ``mass`` [kg] and ``inertia`` [kg m^2] (one,
+three or six numbers: :func:`micromacro.model.base.base_spec`) default to the root link's
+``<inertial>``; ``actuators`` is ``attitude``, ``all`` or base coordinates separated by spaces.
+:func:`~micromacro.model.robot.load_robot` floats the root link as the element says unless its
+``base`` argument is given; plain URDF tools ignore the element (the fixed-base robot).
 """
 
 from __future__ import annotations
@@ -23,6 +35,7 @@ import math
 import numbers
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -34,6 +47,8 @@ from .modes import SHAPES
 
 TAG = "flexible"
 ACTUATOR_TAG = "actuator"
+BASE_TAG = "floating_base"
+_BASE_FIELDS = ("type", "mass", "inertia", "actuators")
 DEFAULT_SEGMENTS = 8
 _FIELDS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "axis", "damping")
 
@@ -254,6 +269,63 @@ def read_actuators(tree: ET.ElementTree) -> dict[str, float]:
     return out
 
 
+def read_floating_base(tree: ET.ElementTree) -> dict[str, object]:
+    """The ``<floating_base>`` element of a parsed URDF as :func:`~micromacro.model.robot.load_robot`'s
+    base arguments (``base``, ``base_mass`` [kg], ``base_inertia`` [kg m^2], ``base_actuators``;
+    only those it gives); empty without one. Parsed only: the values are checked by
+    :func:`micromacro.model.base.base_spec`.
+
+    Raises:
+        URDFError: two elements, an unknown attribute, no ``type``, or a mass or inertia that is
+            not numbers.
+    """
+    found = tree.getroot().findall(BASE_TAG)
+    if not found:
+        return {}
+    if len(found) > 1:
+        raise URDFError(f"the URDF has {len(found)} <{BASE_TAG}> elements; a robot has one base")
+    el = found[0]
+    unknown = sorted(set(el.attrib) - set(_BASE_FIELDS))
+    if unknown:
+        raise URDFError(f"<{BASE_TAG}>: unknown attribute(s) {', '.join(unknown)}; valid: {', '.join(_BASE_FIELDS)}")
+    if el.get("type") is None:
+        raise URDFError(f"<{BASE_TAG}> has no type attribute: free-floating or free-flying")
+    out: dict[str, object] = {"base": el.get("type")}
+    for attr, key, unit in (("mass", "base_mass", "[kg]"), ("inertia", "base_inertia", "[kg m^2]")):
+        raw = el.get(attr)
+        if raw is None:
+            continue
+        try:
+            values = [float(v) for v in raw.replace(",", " ").split()]
+        except ValueError:
+            values = []
+        if not values or (attr == "mass" and len(values) != 1):
+            what = "a number" if attr == "mass" else "1, 3 or 6 numbers"
+            raise URDFError(f"<{BASE_TAG}>: {attr}={raw!r} is not {what} {unit}")
+        out[key] = values[0] if len(values) == 1 else values
+    if el.get("actuators") is not None:
+        names = el.get("actuators", "").replace(",", " ").split()
+        out["base_actuators"] = names[0] if len(names) == 1 else names
+    return out
+
+
+def floating_base_element(
+    kind: str, mass: float | None, inertia: tuple[float, ...] | None, actuators: tuple[str, ...]
+) -> ET.Element:
+    """The ``<floating_base>`` element of a checked floating base (attributes in a fixed order):
+    ``kind`` free-floating or free-flying, ``mass`` [kg], ``inertia`` [kg m^2] (``None``: the root
+    link's), ``actuators`` (empty for none)."""
+    el = ET.Element(BASE_TAG)
+    el.set("type", kind)
+    if mass is not None:
+        el.set("mass", _fmt(mass))
+    if inertia is not None:
+        el.set("inertia", " ".join(_fmt(v) for v in inertia))
+    if actuators:
+        el.set("actuators", " ".join(actuators))
+    return el
+
+
 def tree_bytes(tree: ET.ElementTree) -> bytes:
     """Serialise a URDF tree deterministically (indented, UTF-8, with an XML declaration)."""
     root = tree.getroot()
@@ -265,6 +337,11 @@ def flexify(
     src_urdf: str | os.PathLike[str],
     dst_urdf: str | os.PathLike[str],
     links: dict[str, FlexibleLink],
+    *,
+    base: str | None = None,
+    base_mass: float | None = None,
+    base_inertia: float | Sequence[float] | None = None,
+    base_actuators: str | Sequence[str] | None = None,
 ) -> None:
     """Mark links of any URDF flexible and write the result to ``dst_urdf`` (atomically).
 
@@ -278,12 +355,32 @@ def flexify(
         src_urdf: the source URDF path, or ``example-robot-data:<name>`` (the package's file).
         dst_urdf: where to write the flexified URDF.
         links: link name -> :class:`FlexibleLink`.
+        base: ``"free-floating"`` or ``"free-flying"``: write a ``<floating_base>`` element (the
+            robot on a spacecraft, read back by ``load_robot``), replacing one the source has;
+            ``"fixed"``: remove it; ``None`` (default): keep the source's.
+        base_mass, base_inertia, base_actuators: its mass [kg], inertia about its centre of mass
+            [kg m^2] (1, 3 or 6 numbers) and a free-flying base's actuated coordinates, checked as
+            ``load_robot`` checks them (:func:`micromacro.model.base.base_spec`); ``None``: the
+            root link's mass and inertia, no actuators.
 
     Raises:
         LinkNotFound: a name is not a link of the robot (the message lists the links).
         URDFError: the link has no child joint and no ``length``, or is not movable.
-        ParameterError: a non-physical value.
+        ParameterError: a non-physical value; base settings without ``base``.
     """
+    from .base import base_spec
+
+    if base is None:
+        given = [k for k, v in (("base_mass", base_mass), ("base_inertia", base_inertia)) if v is not None]
+        if base_actuators:
+            given.append("base_actuators")
+        if given:
+            raise ParameterError(
+                f"{', '.join(given)} given without base: set base = 'free-floating' or 'free-flying'", name=given[0]
+            )
+        floating = None
+    else:
+        floating = base_spec(base, base_mass, base_inertia, base_actuators)
     if str(src_urdf).startswith("example-robot-data:"):
         from .robot_data import source_urdf
 
@@ -302,6 +399,11 @@ def flexify(
             root.remove(el)
     for name in sorted(links):
         root.append(to_element(name, links[name]))
+    if floating is not None:
+        for el in list(root.findall(BASE_TAG)):
+            root.remove(el)
+        if floating.floating:
+            root.append(floating_base_element(floating.kind, floating.mass, floating.inertia, floating.actuators))
     write_atomic(dst_urdf, tree_bytes(tree))
 
 
