@@ -436,3 +436,42 @@ class TestBaseInTheURDF:
         with pytest.raises(URDFError, match=match) as e:
             load_robot(path, gravity=False)
         assert "\n" not in str(e.value)
+
+
+SPATIAL_BASE = {"base": "free-floating", "base_mass": 100.0, "base_inertia": [20.0, 0.5, 0.0, 18.0, 0.0, 15.0]}
+# [kg], [kg m^2] (ixx, ixy, ixz, iyy, iyz, izz): a full 3 x 3 tensor
+
+
+@pytest.mark.parametrize("case", ["panda-flex", "z1-flex"])
+def test_spatial_arm_on_a_free_floating_base(case: str) -> None:
+    """A shipped spatial arm (exact model, its 3D line) on a free-floating base of 100 kg with a
+    full inertia tensor, gravity off: the case runs to ``ok`` with the path error at the
+    integrator's level (eq. (14) from zero error), while the base really translates and turns
+    (its pitch far from the Euler angles' singularity at +-90 deg) and the six components of
+    the momentum (Pinocchio's centroidal momentum) stay zero to 1e-9 of sum m_i |v_i|."""
+    from micromacro.studies.scenarios import run
+
+    data = dict(Scenario.load(case).data)
+    data["nominal"] = {**data["nominal"], **SPATIAL_BASE, "gravity": False}  # type: ignore[dict-item]
+    data["plant"] = {**data["plant"], "gravity": False}  # type: ignore[dict-item]
+    scenario = Scenario(f"{case}-space", data, models_dir() / f"{case}.toml")
+    outcome = run(scenario)
+    assert str(outcome.status) == "ok", outcome.message
+    assert float(outcome.summary["peak_error_m"]) < 1e-6  # [m]
+    plant, _, ctrl = scenario.build()
+    assert plant.base_joints == ["base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll"]
+    res = mm.simulate(plant, ctrl, t_final=ctrl.path.motion_time + 1.0, rtol=1e-9, atol=(1e-11, 1e-11),
+                      output_dt=0.05, max_evaluations=800_000)  # fmt: skip
+    assert np.abs(res.ee - res.desired).max() < 1e-9  # [m]
+    base = res.q[:, :6] - res.q[0, :6]
+    assert np.abs(base[:, :3]).max() > 1e-3  # [m] the base translates (mm: 100 kg against the arm's few kg)
+    assert np.abs(base[:, 3:]).max() > np.radians(0.1)  # [rad] and turns
+    assert np.abs(res.q[:, 4]).max() < np.radians(30.0)  # pitch: far from +-90 deg
+    model, data_ = plant.model, plant.model.createData()
+    worst, scale = 0.0, 0.0
+    for q, v in zip(res.q, res.v, strict=True):
+        h = pin.computeCentroidalMomentum(model, data_, plant.projection @ q, plant.projection @ v)
+        worst = max(worst, float(np.abs(np.concatenate([h.linear, h.angular])).max()))
+        scale = max(scale, _momentum_scale(plant, q, v))
+    assert scale > 0.1  # [kg m/s] the arm moves
+    assert worst < 1e-9 * scale

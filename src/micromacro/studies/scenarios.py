@@ -1352,11 +1352,12 @@ class Scenario:
             if all(j in initial for j in constraint):
                 angles = [math.radians(initial[j]) for j in constraint]
             else:
+                rigid = nominal.rigid_joints  # the indices among the rigid joints: a floating base's come first
                 macro_start = nominal.default_pose()
                 for name, deg in initial.items():
                     if name in joints:
-                        macro_start[joints.index(name)] = math.radians(deg)
-                micro = [joints.index(j) for j in constraint]
+                        macro_start[rigid.index(name)] = math.radians(deg)
+                micro = [rigid.index(j) for j in constraint]
                 try:
                     angles = scan_micro_angles(nominal, micro, macro_start, cfg.axes)[0].tolist()
                 except ControlError as e:
