@@ -43,6 +43,7 @@ def small_design() -> dz.Design:
     return dz.design("fig3a", 1000.0, 1, candidates=[dz.Candidate(**c.gains) for c in SMALL])
 
 
+@pytest.mark.slow
 def test_a_small_family_on_fig3a_at_1_khz_with_a_delay(small_design: dz.Design) -> None:
     d = small_design
     held, paper = d.candidates
@@ -56,13 +57,14 @@ def test_a_small_family_on_fig3a_at_1_khz_with_a_delay(small_design: dz.Design) 
     assert "kp = 400 1/s^2" in d.statement() and "ends ok" in d.statement()
 
 
-def test_the_unstable_candidate_diverges_when_run(small_design: dz.Design) -> None:
+def test_the_unstable_candidate_diverges_when_run() -> None:
     """The analysis's verdict on the paper's gains, checked by a sampled run: it diverges."""
     sc = Scenario.load("fig3a").with_values({"rate_hz": 1000.0, "delay_s": 1e-3})
     outcome = run(sc)
     assert outcome.status.value == "diverged"
 
 
+@pytest.mark.slow
 def test_the_designed_scenario_file_loads_with_its_gains(small_design: dz.Design, tmp_path: Path) -> None:
     out = dz.write(small_design, tmp_path / "designed.toml")
     data = tomllib.loads(out.read_text())
@@ -77,7 +79,7 @@ def test_the_designed_scenario_file_loads_with_its_gains(small_design: dz.Design
     assert "# gains from: micromacro design fig3a --rate 1000 --delay-samples 1" in out.read_text()
 
 
-def test_the_literal_radius_holds_for_no_candidate(small_design: dz.Design) -> None:
+def test_the_literal_radius_holds_for_no_candidate() -> None:
     d = dz.design("fig3a", 1000.0, 1, literal=True, candidates=[dz.Candidate(**SMALL[0].gains)])
     assert d.chosen is None
     assert "no gains in the family hold" in d.statement() and "cannot reach 0.95" in d.statement()

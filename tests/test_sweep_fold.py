@@ -304,6 +304,7 @@ def test_finish_without_a_cluster_just_folds():
     assert cluster.finish(None, lambda: 42) == 42
 
 
+@pytest.mark.slow
 def test_a_sweep_on_its_own_cluster_returns_with_the_workers_gone(tmp_path):
     text = (REPO / "models" / "fig3a.toml").read_text()
     text = text.replace('robot = "micro_macro_4link.urdf"', f'robot = "{REPO / "models" / "micro_macro_4link.urdf"}"')

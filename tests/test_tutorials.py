@@ -22,7 +22,11 @@ def test_there_are_at_least_three_tutorials_and_the_index_lists_them():
     assert all(f"\n{name}\n" in index for name in names)
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+# the sweep tutorial starts a Dask cluster (about 20 s): the slow tier
+TUTORIALS = [pytest.param(p, marks=pytest.mark.slow) if p.stem == "sweep" else p for p in NOTEBOOKS]
+
+
+@pytest.mark.parametrize("path", TUTORIALS, ids=lambda p: p.stem)
 def test_tutorial_executes(path, tmp_path, monkeypatch):
     jupytext = pytest.importorskip("jupytext")
     nbclient = pytest.importorskip("nbclient")

@@ -100,6 +100,7 @@ def robot_pixels(img: np.ndarray, px: np.ndarray, radius: int = 4) -> np.ndarray
     return np.array(hits)
 
 
+@pytest.mark.slow
 def test_exported_page_draws_and_plays(chromium, tmp_path):
     """Export a 2 s run, screenshot it at two times: at each, the robot's links are drawn
     where the model puts them at about that time, and the two screenshots differ."""
