@@ -195,6 +195,7 @@ def served(result: Path, *options: str) -> Iterator[tuple[subprocess.Popen, int,
 needs_proc = pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="reads the sockets in /proc/net (Linux)")
 
 
+@pytest.mark.slow  # waits on a timeout or a subprocess (seconds): the slow tier
 @needs_proc
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
 def test_viewer_listens_on_this_machine_only_and_stops_with_its_command(short_result, sig):
@@ -218,6 +219,7 @@ def test_viewer_listens_on_this_machine_only_and_stops_with_its_command(short_re
         assert not children_of(proc.pid)
 
 
+@pytest.mark.slow  # waits on a timeout or a subprocess (seconds): the slow tier
 @needs_proc
 def test_viewer_server_ends_when_its_command_dies(short_result):
     """A command killed outright (SIGKILL: no handler runs) still takes its server with it."""
@@ -474,6 +476,7 @@ def run_sweep_cli(argv: list[str], tmp_path: Path) -> tuple[subprocess.Completed
     return done, float(done.stdout.split()[-1]) if done.stdout.split() else float("nan")
 
 
+@pytest.mark.slow  # waits on a timeout or a subprocess (seconds): the slow tier
 @pytest.mark.parametrize("endpoint", ["nothing-listens", "silent-server"])
 def test_unreachable_scheduler_is_one_line_within_one_timeout(tmp_path, endpoint):
     """A port where nothing listens, or a server that accepts and never answers: one line (no
@@ -493,6 +496,7 @@ def test_unreachable_scheduler_is_one_line_within_one_timeout(tmp_path, endpoint
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # waits on a timeout or a subprocess (seconds): the slow tier
 @pytest.mark.parametrize("address", ["notanaddress", "tcp://127.0.0.1", "http://127.0.0.1:8786"])
 def test_scheduler_that_is_not_an_address(tmp_path, address):
     done, _ = run_sweep_cli(
