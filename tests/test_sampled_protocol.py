@@ -108,3 +108,19 @@ def test_sampling_settings_are_checked_before_the_run(plant: FlexibleRobot) -> N
     _, _, ctrl = Scenario.load("fig3a").build()
     with pytest.raises(ParameterError, match="constraint controller's rate and delay are its config's"):
         simulate(plant, ctrl, t_final=0.1, rate_hz=1000.0)
+
+
+def test_a_run_shorter_than_half_an_output_interval_ends_at_its_end(plant: FlexibleRobot) -> None:
+    """t_final - t0 < output_dt / 2: the output grid is [t0, t_final], not [t0] alone (the end
+    was lost), continuous and sampled, the free response and the paper's controller."""
+    pd = JointPD(plant, kp=KP, kd=KD, setpoint=np.full(4, AMPLITUDE))
+    for r in (
+        simulate(plant, pd, t_final=2e-3, output_dt=0.01),
+        simulate(plant, pd, t_final=2e-3, output_dt=0.01, rate_hz=RATE),
+        simulate(plant, None, t_final=2e-3, output_dt=0.01),
+    ):
+        np.testing.assert_array_equal(r.t, [0.0, 2e-3])
+    _, _, ctrl = Scenario.load("fig3a").build()
+    r = simulate(plant, ctrl, t_final=2e-3, output_dt=0.01)
+    np.testing.assert_array_equal(r.t, [0.0, 2e-3])
+    assert np.abs(r.q[-1] - r.q[0]).max() > 0.0  # the end is the state after the motion's start

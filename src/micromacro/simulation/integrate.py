@@ -37,7 +37,7 @@ from .loop import Array, ClosedLoop, state_message
 from .methods import DEFAULT_METHOD, IMPLICIT, METHODS, choose, solver, spectral_radius
 from .sampled import HOLDS, integrate_sampled, loop_torques
 from .sensors import Sensors, describe
-from .states import check_state
+from .states import check_state, output_times
 
 _log = logging.getLogger("micromacro")
 
@@ -254,7 +254,7 @@ def simulate(
     if not output_dt > 0:
         raise ParameterError(f"output_dt must be > 0 [s], got {output_dt:g}", name="output_dt", value=output_dt)
     duration = t_final - t0
-    samples = round(duration / output_dt) + 1
+    samples = max(1, round(duration / output_dt)) + 1
     if samples > MAX_SAMPLES:
         raise ParameterError(
             f"t_final = {t_final:g} s from t0 = {t0:g} s at output_dt = {output_dt:g} s is {samples:.3g} output "
@@ -374,7 +374,7 @@ def _simulate_closed_loop(
     )
     if loop.size != 2 * plant.nq and isinstance(atol, tuple):  # z [m s], theta_hat [kg, kg m]: positions' atol
         atol_vec = np.concatenate([atol_vec, np.full(loop.size - 2 * plant.nq, atol[0])])
-    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
+    t_eval = output_times(t0, t_final, output_dt)
     poles = None
     chosen: dict[str, object] = {}
     if method == "auto":  # the loop linearised at the start: its fastest pole decides (methods.choose)

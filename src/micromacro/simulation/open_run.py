@@ -31,7 +31,7 @@ from .loop import Array, state_message
 from .methods import IMPLICIT, choose, solver, spectral_radius
 from .plant import Plant
 from .sampled import integrate_sampled_plant
-from .states import check_state
+from .states import check_state, output_times
 from .system import ControlledSystem, PrescribedSystem
 
 _log = logging.getLogger("micromacro")
@@ -101,7 +101,7 @@ def simulate_plant(
     atol_vec = np.concatenate([np.full(half, atol[0]), np.full(half, atol[1])]) if isinstance(atol, tuple) else atol
     duration = t_final - t0
     system.budget = max_evaluations if max_evaluations is not None else 5000 * duration + 20000
-    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
+    t_eval = output_times(t0, t_final, output_dt)
     chosen: dict[str, object] = {}
     if method == "auto":
         rho = spectral_radius(np.linalg.eigvals(system.jacobian(t0, y0))) if system.size else 0.0
@@ -195,7 +195,7 @@ def simulate_sampled(
     duration = t_final - t0
     budget = max_evaluations if max_evaluations is not None else (5000 + 60 * rate_hz) * duration + 20000
     side = PlantSide(model, controller, budget)
-    t_eval = np.linspace(t0, t_final, round(duration / output_dt) + 1)
+    t_eval = output_times(t0, t_final, output_dt)
     wall = time.perf_counter()
     try:
         sol, tau = integrate_sampled_plant(side, x, t_eval, rate_hz, delay_s, rtol=rtol, atol=atol_vec)

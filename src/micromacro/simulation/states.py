@@ -41,3 +41,10 @@ def check_state(x: object, plant: FlexibleRobot, name: str = "x0", extra: int = 
             value=a,
         )
     return a
+
+
+def output_times(t0: float, t_final: float, output_dt: float) -> Array:
+    """The output grid [s] of a run from ``t0`` to ``t_final`` at about ``output_dt``: the
+    nearest whole number of intervals, at least one (a run shorter than half an interval still
+    ends at ``t_final``)."""
+    return np.linspace(t0, t_final, max(1, round((t_final - t0) / output_dt)) + 1)
