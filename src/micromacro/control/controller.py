@@ -161,29 +161,16 @@ class ConstraintController:
         macro = [rigid_joints.index(j) for j in macro_joints]
         self.macro_idx = [rigid_joints.index(joints[i]) for i in self.u_idx]
         try:
+            solve_args = (nominal, path, macro, micro, np.asarray(config.micro_angles, float))
+            common = {"axes": config.axes, "grid": config.reference_grid, "initial_guess": initial_guess}
             if reference is None and nominal.base.floating:
                 from .floating import solve_floating_reference
 
-                reference = solve_floating_reference(
-                    nominal,
-                    path,
-                    macro,
-                    micro,
-                    np.asarray(config.micro_angles, float),
-                    axes=config.axes,
-                    grid=config.reference_grid,
-                    initial_guess=initial_guess,
-                )
+                reference = solve_floating_reference(*solve_args, **common)  # type: ignore[arg-type]
             self.reference = reference or solve_reference(
-                nominal,
-                path,
-                macro,
-                micro,
-                np.asarray(config.micro_angles, float),
-                axes=config.axes,
+                *solve_args,
                 sag_correction=config.sag_correction,
-                grid=config.reference_grid,
-                initial_guess=initial_guess,
+                **common,  # type: ignore[arg-type]
             )
         except PathError as e:
             if type(path) is ArcPath and path.radius == _DEFAULT_ARC.radius and path.centre == _DEFAULT_ARC.centre:

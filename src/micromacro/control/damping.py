@@ -278,13 +278,11 @@ class StrainRateDamping(TaskController):
         return data
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:
-        self._torques(self.model, float(t), self.nominal_state(x), data.tau, *data.work)  # type: ignore[attr-defined]
-        return data.tau
+        return self.linear_calc(data, t, x)
 
     def calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:
         """d tau / d x: constant (-kp, -kd on each actuator's joint, -G on the modal rates)."""
-        self.calc(data, t, x)
-        return self.plant_derivative(self._derivative, data.dtau)
+        return self.linear_calc_diff(data, t, x)
 
     def describe(self) -> dict[str, object]:
         out = super().describe()

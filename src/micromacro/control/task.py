@@ -39,7 +39,7 @@ from ..model.robot import FlexibleRobot
 from .controller import ConstraintController
 from .paths import Path
 from .pd import collocated_joints
-from .protocol import TorqueController
+from .protocol import ControllerData, TorqueController
 from .reference import RigidReference
 from .trajectory import Spline, evaluate, spline
 
@@ -323,6 +323,18 @@ class TaskController(TorqueController):
         else:
             np.dot(dtau, self._t2, out=out)
         return out
+
+    def linear_calc(self, data: ControllerData, t: float, x: Array) -> Array:
+        """:meth:`calc` of a baseline whose compiled ``_torques(model, t, x_nom, tau, *data.work)``
+        writes its torques (the damping and the LQR: a constant gain about the task)."""
+        self._torques(self.model, float(t), self.nominal_state(x), data.tau, *data.work)  # type: ignore[attr-defined]
+        return data.tau
+
+    def linear_calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:
+        """:meth:`calc_diff` of such a baseline: its constant ``_derivative`` (m, 2 nominal.nq)
+        through the coordinate map (``data`` left at (t, x))."""
+        self.linear_calc(data, t, x)
+        return self.plant_derivative(self._derivative, data.dtau)  # type: ignore[attr-defined]
 
     def describe(self) -> dict[str, object]:
         out: dict[str, object] = {"kind": self.kind, "nominal": self.nominal.name, "task": self.task.describe()}

@@ -120,37 +120,10 @@ NEXT = {"RK23": "RK45", "RK45": "DOP853"}  # the move when a hold takes more tha
 
 # ----------------------------------------------------------------------------- compiled algebra
 @njit
-def switch_torque(chol: Array, b: Array, tau_from: Array, tau_to: Array, f: Array) -> bool:
-    """f = [q'; q''] (2 n,) under ``tau_from`` -> under ``tau_to`` [N m] at the same state:
-    q'' += M^-1 B (tau_to - tau_from), M's Cholesky factor ``chol`` (lower triangle) at the state;
-    ``tau_from`` then holds ``tau_to`` (f untouched when they are equal). False when a pivot is
-    not positive."""
-    m = b.shape[1]
-    same = True
-    for j in range(m):
-        if tau_to[j] != tau_from[j]:
-            same = False
-    if same:
-        return True
-    n = b.shape[0]
-    col = np.empty(n)
-    for i in range(n):
-        s = 0.0
-        for j in range(m):
-            s += b[i, j] * (tau_to[j] - tau_from[j])
-        col[i] = s
-    for j in range(m):
-        tau_from[j] = tau_to[j]
-    if not cholesky_solve(chol, col):
-        return False
-    for i in range(n):
-        f[n + i] += col[i]
-    return True
-
-
-@njit
 def moved_torque(chol: Array, b: Array, tau_from: Array, tau_to: Array, f: Array) -> bool:
-    """:func:`switch_torque` leaving ``tau_from`` as it is."""
+    """f = [q'; q''] (2 n,) under ``tau_from`` -> under ``tau_to`` [N m] at the same state:
+    q'' += M^-1 B (tau_to - tau_from), M's Cholesky factor ``chol`` (lower triangle) at the state.
+    False when a pivot is not positive."""
     n = b.shape[0]
     col = np.empty(n)
     for i in range(n):
@@ -163,6 +136,21 @@ def moved_torque(chol: Array, b: Array, tau_from: Array, tau_to: Array, f: Array
     for i in range(n):
         f[n + i] += col[i]
     return True
+
+
+@njit
+def switch_torque(chol: Array, b: Array, tau_from: Array, tau_to: Array, f: Array) -> bool:
+    """:func:`moved_torque`, then ``tau_from`` holds ``tau_to`` (f untouched when they are equal)."""
+    same = True
+    for j in range(b.shape[1]):
+        if tau_to[j] != tau_from[j]:
+            same = False
+    if same:
+        return True
+    ok = moved_torque(chol, b, tau_from, tau_to, f)
+    for j in range(b.shape[1]):
+        tau_from[j] = tau_to[j]
+    return ok
 
 
 @njit
