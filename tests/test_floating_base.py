@@ -475,3 +475,16 @@ def test_spatial_arm_on_a_free_floating_base(case: str) -> None:
         scale = max(scale, _momentum_scale(plant, q, v))
     assert scale > 0.1  # [kg m/s] the arm moves
     assert worst < 1e-9 * scale
+
+
+def test_micromacro_run_space_fig3a_ends_ok(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`micromacro run space-fig3a` (the run to rest, the rest test) ends ok, exit 0, and its
+    result records the base's pose."""
+    import json
+
+    from micromacro.cli import main
+
+    assert main(["run", "space-fig3a", "--out", str(tmp_path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)["cases"]["space-fig3a"]
+    assert summary["status"] == "ok" and summary["peak_error_m"] < 1e-2
+    assert (tmp_path / "space-fig3a.npz").is_file()
