@@ -278,11 +278,11 @@ class StrainRateDamping(TaskController):
         return data
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:
-        return self.linear_calc(data, t, x)
+        return self.linear_calc(self._torques, data, t, x)
 
     def calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:
         """d tau / d x: constant (-kp, -kd on each actuator's joint, -G on the modal rates)."""
-        return self.linear_calc_diff(data, t, x)
+        return self.linear_calc_diff(self._torques, self._derivative, data, t, x)
 
     def describe(self) -> dict[str, object]:
         out = super().describe()

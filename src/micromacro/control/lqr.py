@@ -200,11 +200,11 @@ class DiscreteLQR(TaskController):
         return data
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:
-        return self.linear_calc(data, t, x)
+        return self.linear_calc(self._torques, data, t, x)
 
     def calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:
         """d tau / d x = -K (constant)."""
-        return self.linear_calc_diff(data, t, x)
+        return self.linear_calc_diff(self._torques, self._derivative, data, t, x)
 
     def describe(self) -> dict[str, object]:
         out = super().describe()

@@ -324,17 +324,19 @@ class TaskController(TorqueController):
             np.dot(dtau, self._t2, out=out)
         return out
 
-    def linear_calc(self, data: ControllerData, t: float, x: Array) -> Array:
-        """:meth:`calc` of a baseline whose compiled ``_torques(model, t, x_nom, tau, *data.work)``
+    def linear_calc(self, torques: Callable[..., None], data: ControllerData, t: float, x: Array) -> Array:
+        """:meth:`calc` of a baseline whose compiled ``torques(model, t, x_nom, tau, *data.work)``
         writes its torques (the damping and the LQR: a constant gain about the task)."""
-        self._torques(self.model, float(t), self.nominal_state(x), data.tau, *data.work)  # type: ignore[attr-defined]
+        torques(self.model, float(t), self.nominal_state(x), data.tau, *data.work)  # type: ignore[attr-defined]
         return data.tau
 
-    def linear_calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:
-        """:meth:`calc_diff` of such a baseline: its constant ``_derivative`` (m, 2 nominal.nq)
+    def linear_calc_diff(
+        self, torques: Callable[..., None], derivative: Array, data: ControllerData, t: float, x: Array
+    ) -> Array:
+        """:meth:`calc_diff` of such a baseline: its constant ``derivative`` (m, 2 nominal.nq)
         through the coordinate map (``data`` left at (t, x))."""
-        self.linear_calc(data, t, x)
-        return self.plant_derivative(self._derivative, data.dtau)  # type: ignore[attr-defined]
+        self.linear_calc(torques, data, t, x)
+        return self.plant_derivative(derivative, data.dtau)
 
     def describe(self) -> dict[str, object]:
         out: dict[str, object] = {"kind": self.kind, "nominal": self.nominal.name, "task": self.task.describe()}
