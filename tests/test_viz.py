@@ -338,7 +338,8 @@ def test_served_viewer(short_result, tmp_path):
             assert r.status == 200 and b"meshcat" in r.read().lower()
         port = int(re.search(r":(\d+)/", url.group(1)).group(1))
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        # a hang guard, not a speed test: a loaded 2-core machine took over 20 s (a fresh clone's run)
+        assert proc.wait(timeout=90) == 0
         time.sleep(0.2)
         with socket.socket() as s:  # the server is gone: its port is free again
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
