@@ -4,6 +4,8 @@ files written as one unit (the file format: :mod:`micromacro.results.schema`).""
 from __future__ import annotations
 
 import os
+import tempfile
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,6 +16,16 @@ from numpy.typing import NDArray
 from .schema import ARRAYS, FRAME, FRAME_VELOCITY, read_result, write_result
 
 Array = NDArray[np.float64]
+
+# SimulationResult.plot: the figures pyplot creates while micromacro.results.plots draws, caught by
+# matplotlib's public ``figure.hooks`` (rcParams; "module:function" names called with each new figure)
+_DRAWN: list[Any] = []
+_DRAWING = threading.Lock()
+
+
+def _catch_figure(fig: Any) -> None:
+    """A ``figure.hooks`` entry of :meth:`SimulationResult.plot`: keep ``fig`` (a matplotlib Figure)."""
+    _DRAWN.append(fig)
 
 
 def torque_record(
@@ -249,6 +261,43 @@ class SimulationResult:
         df = pd.DataFrame(cols)
         df.attrs["units"] = units
         return df
+
+    def plot(self, path: str | os.PathLike[str] | None = None, *, title: str = "") -> Any:
+        """The result's figure as a :class:`matplotlib.figure.Figure`, drawn by
+        :func:`micromacro.results.plots.plot_result` (the figure ``micromacro run`` writes): for the
+        constraint controller the end-effector and the macro tip in the workspace [m], the tracking
+        error [m] and the applied torques U, C [N m] against time [s]; for any other controller
+        :func:`~micromacro.results.plots.plot_motion`'s coordinates, torques and frames.
+
+        Args:
+            path: also write the figure there as a PNG (the file ``plot_result`` writes); none by
+                default.
+            title: the figure's title (none by default).
+
+        Returns:
+            The Figure: a notebook displays it, ``fig.savefig(...)`` writes it, its ``fig.axes``
+            are the panels. It is not left open in pyplot (``plt.show()`` does not show it, nothing
+            accumulates over many calls) and the matplotlib backend in use is kept.
+        """
+        import matplotlib
+
+        from .plots import plot_result
+
+        backend = matplotlib.get_backend()
+        hook = f"{__name__}:{_catch_figure.__name__}"
+        with _DRAWING:
+            _DRAWN.clear()
+            try:
+                with tempfile.TemporaryDirectory() as tmp, matplotlib.rc_context({"figure.hooks": [hook]}):
+                    plot_result(self, Path(tmp) / "result.png" if path is None else path, title)
+                drawn = list(_DRAWN)
+            finally:
+                _DRAWN.clear()
+                if matplotlib.get_backend() != backend:  # plots selects Agg; a notebook keeps its backend
+                    matplotlib.use(backend)
+        if len(drawn) != 1:
+            raise RuntimeError(f"micromacro.results.plots drew {len(drawn)} figures for one result (expected 1)")
+        return drawn[0]
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``path`` (.npz) and its ``.json`` metadata beside it, as one unit: both files carry
