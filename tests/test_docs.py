@@ -327,3 +327,18 @@ def test_to_dataframe_holds_every_array_with_named_columns_and_units():
     assert set(df.attrs["units"]) == set(df.columns)
     # every array entry is a column: n coordinates twice, U, C, 2 x p delta, 5 x 3 points, 5 scalars
     assert len(df.columns) == 1 + 2 * 3 + 1 + 1 + 2 * 2 + 1 + 5 * 3 + 1 + 3
+
+
+def test_dir_of_the_package_lists_its_public_names_only():
+    """``dir(micromacro)`` (tab completion) shows every public name and none of the module's
+    machinery; every listed name resolves (the lazy ones import their module)."""
+    import inspect
+
+    import micromacro as mm
+    from micromacro import exceptions
+
+    errors = {n for n, c in inspect.getmembers(exceptions, inspect.isclass) if issubclass(c, mm.MicromacroError)}
+    lazy = set(mm.__getattr__.__globals__["_LAZY"])
+    assert set(dir(mm)) == errors | lazy | {"__version__"}
+    assert not {"TYPE_CHECKING", "annotations", "importlib", "exceptions", "_LAZY"} & set(dir(mm))
+    assert all(getattr(mm, name) is not None for name in dir(mm))

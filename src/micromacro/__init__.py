@@ -18,6 +18,7 @@ from .exceptions import (
     ControlError,
     Diverged,
     FrameNotFound,
+    LimitExceeded,
     LinkNotFound,
     MicromacroError,
     NotAtRest,
@@ -107,6 +108,7 @@ __all__ = [
     "FlexibleRobot",
     "FrameNotFound",
     "JointPD",
+    "LimitExceeded",
     "LinePath",
     "LinkNotFound",
     "MacroGains",
@@ -156,4 +158,6 @@ def __getattr__(name: str) -> object:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    """The public names (``__all__``): not the module's machinery (``TYPE_CHECKING``, ``importlib``,
+    the ``annotations`` of ``from __future__``) nor the subpackages imported so far."""
+    return sorted(__all__)
