@@ -204,7 +204,7 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
     return link, spec
 
 
-def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.ElementTree:
+def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.ElementTree[ET.Element]:
     """Parse a URDF file (or XML text) into an ElementTree; raise :class:`URDFError` if malformed.
     ``comments``: keep the XML comments inside ``<robot>`` (for files written back for the user).
 
@@ -215,7 +215,7 @@ def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.Ele
     try:
         if text.lstrip().startswith("<"):
             root = ET.fromstring(text, parser=parser)
-            tree = ET.ElementTree(root)
+            tree: ET.ElementTree[ET.Element] = ET.ElementTree(root)
         else:
             if not Path(text).is_file():
                 raise URDFError(f"URDF file not found: {text}")
@@ -228,7 +228,7 @@ def parse_urdf(source: str | os.PathLike[str], comments: bool = False) -> ET.Ele
     return tree
 
 
-def read_flexible(tree: ET.ElementTree) -> dict[str, FlexibleLink]:
+def read_flexible(tree: ET.ElementTree[ET.Element]) -> dict[str, FlexibleLink]:
     """All flexible links declared in a parsed URDF, by link name."""
     out: dict[str, FlexibleLink] = {}
     links = [lk.get("name", "") for lk in tree.getroot().findall("link")]
@@ -242,7 +242,7 @@ def read_flexible(tree: ET.ElementTree) -> dict[str, FlexibleLink]:
     return out
 
 
-def read_actuators(tree: ET.ElementTree) -> dict[str, float]:
+def read_actuators(tree: ET.ElementTree[ET.Element]) -> dict[str, float]:
     """The rotor inertias [kg m^2] of the ``<actuator>`` elements of a parsed URDF, by joint name
     (parsed only: :class:`~micromacro.model.robot.FlexibleRobot` checks the joints and values)."""
     out: dict[str, float] = {}
@@ -269,7 +269,7 @@ def read_actuators(tree: ET.ElementTree) -> dict[str, float]:
     return out
 
 
-def read_floating_base(tree: ET.ElementTree) -> dict[str, object]:
+def read_floating_base(tree: ET.ElementTree[ET.Element]) -> dict[str, object]:
     """The ``<floating_base>`` element of a parsed URDF as :func:`~micromacro.model.robot.load_robot`'s
     base arguments (``base``, ``base_mass`` [kg], ``base_inertia`` [kg m^2], ``base_actuators``;
     only those it gives); empty without one. Parsed only: the values are checked by
@@ -326,7 +326,7 @@ def floating_base_element(
     return el
 
 
-def tree_bytes(tree: ET.ElementTree) -> bytes:
+def tree_bytes(tree: ET.ElementTree[ET.Element]) -> bytes:
     """Serialise a URDF tree deterministically (indented, UTF-8, with an XML declaration)."""
     root = tree.getroot()
     ET.indent(root, space="  ")
