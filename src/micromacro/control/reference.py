@@ -162,7 +162,11 @@ def _solve_point(
         th[macro] -= np.clip(step, -0.3, 0.3)
     raise PathError(
         f"the path point {np.round(target, 4).tolist()} m at t = {t:.3f} s is outside the workspace of the macro arm "
-        f"with the micro joints held at their reference angles (residual {np.linalg.norm(r):.3g} m)"
+        f"with the micro joints held at their reference angles (residual {np.linalg.norm(r):.3g} m): in a scenario, "
+        "bring the path within reach ([path] radius, centre, theta_f_deg, start or end, or relative = true), or "
+        "change the micro posture ([controller] micro_angles_deg) or the end-effector ([nominal] end_effector); "
+        "`micromacro check FILE` says which and by how much, in a second",
+        time=t,
     )
 
 
