@@ -77,7 +77,8 @@ def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, monkeypatch, 
     monkeypatch.chdir(tmp_path)
     synthetic().save("r.npz")
     cases = {
-        "micromacro export r.npz": "choose the output format: --csv",
+        "micromacro export r.npz -o r.json": "-o r.json is one of the result's own files",
+        "micromacro export r.npz -o a.csv --csv b.csv": "give the file once",
         "micromacro export missing.npz --csv": "result file not found: missing.npz",
         "micromacro export r.npz --csv r.json": "is one of the result's own files",
         "micromacro export r.npz --csv r.npz --force": "is one of the result's own files",
@@ -97,6 +98,12 @@ def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, monkeypatch, 
     assert run("micromacro export r.npz --csv --force") == 0
     assert run("micromacro export r.npz --csv sub/table.csv") == 0  # a new directory is made
     assert len(pd.read_csv(tmp_path / "sub" / "table.csv")) == 60
+    # the convention's spelling: -o/--out (default RESULT.csv, CSV the one format)
+    assert run("micromacro export r.npz") == 2
+    assert "-o r.csv exists; give --force" in capsys.readouterr().err
+    (tmp_path / "r.csv").unlink()
+    assert run("micromacro export r.npz") == 0 and len(pd.read_csv(tmp_path / "r.csv")) == 60
+    assert run("micromacro export r.npz --out other.csv") == 0 and len(pd.read_csv(tmp_path / "other.csv")) == 60
 
 
 def test_figures_overlays_the_three_stages_of_each_pair(tmp_path, capsys):

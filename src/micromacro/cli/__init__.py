@@ -7,36 +7,37 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import logging
 import sys
 
 from .. import __version__
 from ..exceptions import MicromacroError
 from . import registry
+from .common import WORKFLOW, WORKFLOW_HELP, add_verbosity
 
-# sub-command -> module defining add_parser(subparsers) (which sets ``func``); ``view`` plugs in
-# the viewer's command (or says that the viewer is missing)
+# sub-command -> module defining add_parser(subparsers) (which sets ``func``), in the order of the
+# work (common.WORKFLOW: ``micromacro --help`` lists them so); ``view`` plugs in the viewer's
+# command (or says that the viewer is missing); ``check`` only when its module is there
+_MODULES = {name: f"micromacro.cli.{name}" for name in WORKFLOW}
 COMMANDS = {
-    "reproduce": "micromacro.cli.reproduce",
-    "expand": "micromacro.cli.expand",
-    "view": "micromacro.cli.view",
-    "flexify": "micromacro.cli.flexify",
-    "inspect": "micromacro.cli.inspect",
-    "sweep": "micromacro.cli.sweep",
-    "export": "micromacro.cli.export",
-    "figures": "micromacro.cli.figures",
-    "compare": "micromacro.cli.compare",
-    "run": "micromacro.cli.run",
-    "robots": "micromacro.cli.robots",
-    "design": "micromacro.cli.design",
+    name: module
+    for name, module in _MODULES.items()
+    if name != "check" or importlib.util.find_spec("micromacro.cli.check") is not None
 }
+
+# the library's notices in the Python API's terms -> the command line's
+_CLI_TERMS = {"lock_grippers=False": "a scenario's [nominal] lock_grippers = false"}
 
 
 def get_argument_parser() -> argparse.ArgumentParser:
-    """The top-level parser of ``micromacro`` with every sub-command (the docs' CLI reference
-    is generated from it)."""
+    """The top-level parser of ``micromacro`` with every sub-command, in the order of the work
+    (the docs' CLI reference is generated from it)."""
     parser = argparse.ArgumentParser(
-        prog="micromacro", description="Flexible micro-macro manipulators: model, control, simulate, view."
+        prog="micromacro",
+        description="Flexible micro-macro manipulators: model, control, simulate, view.",
+        epilog=WORKFLOW_HELP.format(check="check (a scenario file, before its run), " if "check" in COMMANDS else ""),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"micromacro {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -49,7 +50,54 @@ def get_argument_parser() -> argparse.ArgumentParser:
     for name in registry.plugin_commands():  # other packages' commands (not the core's own names)
         if name not in COMMANDS:
             registry.add_plugin(sub, name)
+    for p in sub.choices.values():  # a plugin's command without the convention's -q / -v gets them
+        if "-" in p.prefix_chars and "--quiet" not in p._option_string_actions:
+            add_verbosity(p)
     return parser
+
+
+class _CliNotices(logging.Filter):
+    """The ``micromacro`` logger's notices as the command line prints them: in its terms
+    (:data:`_CLI_TERMS`), and each one once per command (two robots of one run, the nominal and
+    the plant, log the same notice)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        for api, cli in _CLI_TERMS.items():
+            message = message.replace(api, cli)
+        if message in self.seen:
+            return False
+        self.seen.add(message)
+        record.msg, record.args = message, None
+        return True
+
+
+def _logger(args: argparse.Namespace) -> logging.Logger:
+    """The ``micromacro`` logger for this command: its notices on stderr (at INFO; WARNING with
+    ``--quiet``, DEBUG with ``--verbose``), through :class:`_CliNotices`."""
+    log = logging.getLogger("micromacro")  # the library's notices (e.g. a first-run compilation) on stderr
+    ours = [h for h in log.handlers if getattr(h, "micromacro_cli", False)]
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("micromacro: %(message)s"))
+        handler.micromacro_cli = True  # type: ignore[attr-defined]
+        log.addHandler(handler)
+        ours = [handler]
+    for h in ours:
+        for f in [f for f in h.filters if isinstance(f, _CliNotices)]:
+            h.removeFilter(f)
+        h.addFilter(_CliNotices())  # a new one per command: a notice of the last command is not "seen"
+    if getattr(args, "verbose", False):
+        log.setLevel(logging.DEBUG)
+    elif getattr(args, "quiet", False):
+        log.setLevel(logging.WARNING)
+    elif ours:
+        log.setLevel(logging.INFO)
+    return log
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,12 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     (docs/cli.md)."""
     parser = get_argument_parser()
     args = parser.parse_args(argv)
-    log = logging.getLogger("micromacro")  # the library's notices (e.g. a first-run compilation) on stderr
-    if not log.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("micromacro: %(message)s"))
-        log.addHandler(handler)
-        log.setLevel(logging.INFO)
+    _logger(args)
     try:
         return int(args.func(args) or 0)
     except MicromacroError as e:

@@ -7,6 +7,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from .common import add_command, add_out, load_scenario
+
 # the options of --controllers only (None: not given) -> compare_controllers' keyword
 CONTROLLER_OPTIONS = {
     "plant": "plant",
@@ -22,11 +24,18 @@ CONTROLLER_OPTIONS = {
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "compare",
         help="compare the gravity compensations (paper's two-run G, integral action, adaptive estimate) on fig6a/b, "
         "or with --controllers the paper's controller and the baselines on one plant at one rate",
-    )
+        examples=[
+            ("micromacro compare", "the gravity compensations on fig6a, fig6b and their variants: one table"),
+            ("micromacro compare --controllers paper,pd,lqr fig3a -o plots", "three controllers on fig3a; "
+             "plots/fig3a-controllers.png"),
+            ("micromacro compare --sweep sweeps/a sweeps/b", "the fraction of grid points reaching 1e-4 m"),
+        ],
+    )  # fmt: skip
     p.add_argument(
         "cases", nargs="*", help="case names or scenario .toml files (default: fig6a, fig6b and the new ones)"
     )
@@ -63,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="a scenario parameter for every controller, e.g. armature=5 [kg m^2] (repeatable; the names of "
         "micromacro sweep --vary)",
     )
-    g.add_argument("--out", metavar="DIR", help="write each case's plot there as <case>-controllers.png")
+    add_out(g, metavar="DIR", help="write each case's plot there as <case>-controllers.png (replaced)")
     p.set_defaults(func=run)
 
 
@@ -79,7 +88,6 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"{given[0]} is an option of --controllers: add --controllers LIST", name=given[0])
 
     from ..studies.comparison import CASES, compare, sweep_fractions, table
-    from ..studies.scenarios import Scenario
 
     if args.sweep:
         fractions = sweep_fractions(args.sweep)
@@ -94,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
 
     cases = args.cases or list(CASES)
     for case in cases:
-        Scenario.load(case).preflight()  # fails fast on an unknown case or a name the robot lacks
+        load_scenario(case).preflight()  # fails fast on an unknown case or a name the robot lacks
     rows = compare(cases)
     if args.json:
         print(json.dumps({"rows": rows}, indent=2, sort_keys=True))
@@ -111,7 +119,6 @@ def run_controllers(args: argparse.Namespace) -> int:
     from ..exceptions import ParameterError
     from ..files import check_output_dir
     from ..studies import controller_comparison as cc
-    from ..studies.scenarios import Scenario
 
     options = {key: getattr(args, k) for k, key in CONTROLLER_OPTIONS.items() if key and getattr(args, k) is not None}
     names = [k.strip() for k in str(args.controllers).split(",") if k.strip()]
@@ -122,7 +129,7 @@ def run_controllers(args: argparse.Namespace) -> int:
         options["values"] = _values(options["values"])
     out = None if args.out is None else check_output_dir(args.out, "--out")
     for case in args.cases:
-        Scenario.load(case).preflight()  # fails fast on an unknown case or a name the robot lacks
+        load_scenario(case).preflight()  # fails fast on an unknown case or a name the robot lacks
     rows: list[dict[str, object]] = []
     for case in args.cases:
         case_rows = cc.compare_controllers(case, kinds, **options)

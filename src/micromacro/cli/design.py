@@ -1,4 +1,4 @@
-"""``micromacro design CASE --rate HZ [--delay-samples K] [--out FILE]``: gains for the rate a
+"""``micromacro design CASE --rate HZ [--delay-samples K] [-o FILE] [--force]``: gains for the rate a
 controller has (:mod:`micromacro.studies.design`): the error gains and the macro PD of the family
 whose sampled loop holds at that rate with that delay and gives the smallest peak path error,
 written as a scenario; or the statement that none in the family holds (exit 1)."""
@@ -9,12 +9,20 @@ import argparse
 import json
 from pathlib import Path
 
+from .common import add_command, add_force, add_out, info, load_scenario, out_option
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "design",
         help="choose the error gains and the macro PD for a controller's rate and delay; write the scenario",
-    )
+        examples=[
+            ("micromacro design fig6a --rate 500", "fig6a-500hz.toml here (then: micromacro run fig6a-500hz.toml)"),
+            ("micromacro design fig6a --rate 200 --delay-samples 1 --table -o slow.toml --force",
+             "every candidate as a table; the design written to slow.toml, replacing it"),
+        ],
+    )  # fmt: skip
     p.add_argument("case", help="a shipped case name or a scenario .toml file")
     p.add_argument("--rate", type=float, required=True, metavar="HZ", help="the controller's rate [Hz]")
     p.add_argument("--delay-samples", type=int, default=0, metavar="K", help="whole samples of delay (default 0)")
@@ -34,7 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="the literal test: every eigenvalue of the sampled loop within radius 0.95 (unreachable: "
         "docs/controllers.md)",
     )
-    p.add_argument("--out", metavar="FILE", help="the designed scenario (default: CASE-RATEhz.toml here)")
+    add_out(p, metavar="FILE", help="the designed scenario (default: CASE-RATEhz.toml here)")
+    add_force(p, "FILE")
     p.add_argument("--table", action="store_true", help="also print every candidate as a markdown table")
     p.add_argument("--json", action="store_true", help="print the design as one JSON object")
     p.set_defaults(func=run)
@@ -44,12 +53,12 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from ..exceptions import ParameterError
+    from ..files import check_output_file
     from ..studies import design as dz
-    from ..studies.scenarios import Scenario
 
     if args.nominal_modes is not None and args.nominal_modes < 1:
         raise ParameterError(f"--nominal-modes must be >= 1, got {args.nominal_modes}", name="nominal_modes")
-    sc = Scenario.load(args.case)
+    sc = load_scenario(args.case)
     sc.preflight()  # names against the robot: exit 2 before any work
     if sc.kind != "constraint":
         raise ParameterError(
@@ -60,10 +69,12 @@ def run(args: argparse.Namespace) -> int:
     nominal = {k: v for k, v in (("modes", args.nominal_modes), ("shape", args.nominal_shape)) if v is not None}
     if nominal:
         sc = dz.copy_with(sc, nominal=nominal)
+    target = Path(args.out) if args.out else Path(f"{sc.name}-{args.rate:g}hz.toml")
+    check_output_file(target, out_option(args), args.force, source=sc.source)  # before the design's runs
     d = dz.design(sc, args.rate, args.delay_samples, literal=args.literal)
     out = None
     if d.chosen is not None:
-        out = dz.write(d, Path(args.out) if args.out else Path(f"{sc.name}-{args.rate:g}hz.toml"))
+        out = dz.write(d, target)
     if args.json:
         print(json.dumps({
             "case": d.case, "rate_hz": d.rate_hz, "delay_samples": d.delay_samples, "literal": d.literal,
@@ -76,5 +87,5 @@ def run(args: argparse.Namespace) -> int:
             print(dz.table(d))
         print(d.statement())
         if out is not None:
-            print(f"wrote {out}: micromacro run {out}")
+            info(args, f"wrote {out}: micromacro run {out}")
     return 0 if d.chosen is not None else 1

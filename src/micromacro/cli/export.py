@@ -1,25 +1,35 @@
-"""``micromacro export RESULT.npz --csv [OUT.csv] [--force]``: a result's arrays as one table
+"""``micromacro export RESULT.npz [-o OUT.csv] [--force]``: a result's arrays as one table
 (:meth:`~micromacro.results.result.SimulationResult.to_dataframe`), for plotting of your own. The
-table goes to ``OUT.csv`` (default: ``RESULT.csv`` beside the result), written atomically; an
-existing file is replaced only with ``--force``, the result's own files never."""
+table goes to ``OUT.csv`` (default: ``RESULT.csv`` beside the result), written atomically as CSV
+(the one format so far); an existing file is replaced only with ``--force``, the result's own
+files never. ``--csv [OUT.csv]`` is the older spelling (kept)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from .common import add_command, add_force, add_out, info
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("export", help="write a result's arrays as a table (CSV) for your own plotting")
-    p.add_argument("result", help="a result .npz written by reproduce, simulate or SimulationResult.save")
-    p.add_argument(
-        "--csv",
-        nargs="?",
-        const="",
-        metavar="OUT.csv",
-        help="write CSV: one row per output time, one column per array entry (default file: RESULT.csv)",
+    p = add_command(
+        sub,
+        "export",
+        help="write a result's arrays as a table (CSV) for your own plotting",
+        examples=[
+            ("micromacro export results/fig3a.npz", "results/fig3a.csv: one row per output time"),
+            ("micromacro export results/fig3a.npz -o fig3a-table.csv --force", "to another file, replacing it"),
+        ],
     )
-    p.add_argument("--force", action="store_true", help="replace OUT.csv if it exists")
+    p.add_argument("result", help="a result .npz written by reproduce, simulate or SimulationResult.save")
+    add_out(
+        p,
+        metavar="OUT.csv",
+        help="the CSV file: one row per output time, one column per array entry (default: RESULT.csv)",
+    )
+    p.add_argument("--csv", nargs="?", const="", metavar="OUT.csv", help=argparse.SUPPRESS)  # the older spelling
+    add_force(p, "OUT.csv")
     p.set_defaults(func=run)
 
 
@@ -28,15 +38,17 @@ def run(args: argparse.Namespace) -> int:
     from ..files import check_output_file, write_atomic
     from ..results.result import SimulationResult
 
-    if args.csv is None:
-        raise ParameterError("choose the output format: --csv [OUT.csv] (the only format so far)", name="--csv")
+    if args.out is not None and args.csv:
+        raise ParameterError(f"-o {args.out} and --csv {args.csv}: give the file once (-o OUT.csv)", name="--out")
+    option = "--csv" if args.csv else "-o"
     source = Path(args.result)
-    out = Path(args.csv) if args.csv else source.with_suffix(".csv")
+    given = args.out or args.csv
+    out = Path(given) if given else source.with_suffix(".csv")
     if out.suffix.lower() in (".npz", ".json") and out.with_suffix("") == source.with_suffix(""):
-        raise ParameterError(f"--csv {out} is one of the result's own files; write to another file", name="--csv")
-    check_output_file(out, "--csv", args.force, source=source)  # before reading: fail fast
+        raise ParameterError(f"{option} {out} is one of the result's own files; write to another file", name=option)
+    check_output_file(out, option, args.force, source=source)  # before reading: fail fast
     result = SimulationResult.load(source)
     df = result.to_dataframe()
     write_atomic(out, df.to_csv(index=False, float_format="%.10g").encode())
-    print(f"wrote {out}: {len(df)} rows x {len(df.columns)} columns (units: SimulationResult.to_dataframe)")
+    info(args, f"wrote {out}: {len(df)} rows x {len(df.columns)} columns (units: SimulationResult.to_dataframe)")
     return 0

@@ -1,4 +1,4 @@
-"""``micromacro figures [--results DIR] [--out DIR] [--pairs a b]``: the paper's comparison
+"""``micromacro figures [--results DIR] [-o DIR] [--pairs a b]``: the paper's comparison
 figure of each case pair, Figs. 4, 5 and 6 overlaid (:func:`~micromacro.results.plots.plot_overlay`),
 from the results ``micromacro reproduce`` wrote (``DIR/fig4a.npz``, ``fig5a.npz``, ``fig6a.npz``;
 the same for b). Writes ``OUT/overlay-a.png`` and ``OUT/overlay-b.png``."""
@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from .common import add_command, add_out, info
 
 PAIRS = ("a", "b")
 STAGES = (  # (case prefix, label) in drawing order
@@ -18,9 +20,20 @@ WHAT = {"a": "payload 13 kg vs 10 kg", "b": "link 1 1.05 m vs 1.00 m"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("figures", help="overlay Figs. 4, 5 and 6 per case pair (from reproduce's results)")
+    p = add_command(
+        sub,
+        "figures",
+        help="overlay Figs. 4, 5 and 6 per case pair (from reproduce's results)",
+        examples=[
+            ("micromacro reproduce fig4a fig5a fig6a fig4b fig5b fig6b && micromacro figures",
+             "results/overlay-a.png and overlay-b.png"),
+            ("micromacro figures --results results --pairs a -o figs", "the a pair only, into figs/"),
+        ],
+        description="Overlay the paper's Figs. 4, 5 and 6 per case pair (from the results reproduce wrote): "
+        "OUT/overlay-a.png and OUT/overlay-b.png (replaced when there).",
+    )  # fmt: skip
     p.add_argument("--results", default="results", help="where reproduce wrote fig4a.npz ... (default: results/)")
-    p.add_argument("--out", default=None, help="output directory (default: the results directory)")
+    add_out(p, metavar="DIR", help="output directory (default: the results directory)")
     p.add_argument("--pairs", nargs="+", default=list(PAIRS), choices=PAIRS, help="case pairs (default: a b)")
     p.set_defaults(func=run)
 
@@ -57,5 +70,5 @@ def run(args: argparse.Namespace) -> int:
 
     out = check_output_dir(args.out or args.results, "--out")
     for pair in args.pairs:
-        print(f"wrote {overlay(args.results, out, pair)}")
+        info(args, f"wrote {overlay(args.results, out, pair)}")
     return 0

@@ -1,13 +1,16 @@
 """``micromacro flexify``: mark links of any URDF flexible.
 
-    micromacro flexify IN.urdf --link NAME --EI VALUE [--EI-transverse V] [--modes K]
+    micromacro flexify IN.urdf --link NAME (--EI VALUE | --frequency HZ) [--EI-transverse V] [--modes K]
         [--shape clamped-free|clamped-mass] [--segments N] [--length L] [--damping Z]
         [--axis "X Y Z"] [--link NAME2 --EI ...] [--add-frame NAME PARENT "X Y Z"]
         [--lock JOINT=VALUE ...] [--base free-floating|free-flying|fixed [--base-mass KG]
         [--base-inertia "I" | "I1 I2 I3" | "IXX IXY IXZ IYY IYZ IZZ"] [--base-actuators A]]
         -o OUT.urdf [--force]
 
-Every option after a ``--link`` belongs to that link, up to the next ``--link``. ``IN`` may be
+``--frequency HZ`` instead of ``--EI``: the EI that gives the link that first locked natural
+frequency (the link clamped at its root, carrying what lies beyond it;
+:func:`micromacro.model.sizing.ei_for_frequency`); ``--frequency-transverse`` the same for
+``--EI-transverse``. Every option after a ``--link`` belongs to that link, up to the next ``--link``. ``IN`` may be
 ``example-robot-data:<name>`` (the package's own file; its ``package://`` mesh paths are kept,
 they are resolved when the robot is loaded). ``--lock JOINT=VALUE`` writes that joint as a
 ``fixed`` joint at VALUE [rad or m] (Pinocchio's ``buildReducedModel``). An existing ``OUT`` is replaced only with
@@ -20,7 +23,10 @@ from __future__ import annotations
 
 import argparse
 
+from .common import add_command, add_force, add_out, info, out_option, required_group
+
 _LINK_KEYS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "damping", "axis")
+TRIAL_EI = 100.0  # [N m^2] the EI of the one eigen-analysis of --frequency (any value: f scales as sqrt(EI))
 
 
 class _LinkGroup(argparse.Action):
@@ -57,26 +63,78 @@ def _axis(text: str) -> tuple[float, float, float]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "flexify",
         help="mark links of a URDF flexible (adds <flexible> elements, keeps everything else)",
-        description="Mark links of any URDF flexible. Options after --link NAME belong to that link.",
+        description="Mark links of any URDF flexible. Options after --link NAME belong to that link, up to the "
+        "next --link; each link takes --EI or --frequency.",
+        examples=[
+            (
+                "micromacro flexify example-robot-data:xarm7 --lock joint3=0 --link link4 --EI 100 "
+                "--EI-transverse 100 -o xarm7_flex.urdf",
+                "the xArm7's forearm flexible in both bending planes, joint 3 locked (docs/stock-arms.md)",
+            ),
+            (
+                "micromacro flexify robot.urdf --link forearm --frequency 8 -o robot_flex.urdf",
+                "the EI that gives the forearm a first locked natural frequency of 8 Hz",
+            ),
+            (
+                "micromacro inspect robot.urdf",
+                "first: the link lengths and joint offsets, to choose the link (then inspect the result)",
+            ),
+        ],
     )
     p.add_argument("urdf", help="source URDF (or example-robot-data:<name>)")
-    p.add_argument("-o", "--output", required=True, help="where to write the flexified URDF")
-    p.add_argument("--force", action="store_true", help="replace OUT.urdf if it exists (never the source)")
-    p.add_argument("--link", action=_LinkGroup, metavar="NAME", help="a link to make flexible (repeatable)")
-    p.add_argument("--EI", action=_LinkOption, type=float, help="bending stiffness [N m^2] (required)")
+    req = required_group(p)
+    add_out(req, metavar="OUT.urdf", help="where to write the flexified URDF", required=True,
+            aliases=("--output",))  # fmt: skip
+    req.add_argument("--link", action=_LinkGroup, metavar="NAME", help="a link to make flexible (repeatable)")
+    req.add_argument(
+        "--EI",
+        action=_LinkOption,
+        type=float,
+        metavar="N_M2",
+        help="bending stiffness [N m^2] of the link (this or --frequency, for each --link)",
+    )
+    req.add_argument(
+        "--frequency",
+        action=_LinkOption,
+        type=float,
+        metavar="HZ",
+        help="instead of --EI: the link's first locked natural frequency [Hz] (clamped at its root, carrying "
+        "what lies beyond it, joints at the neutral pose); its EI is computed with this model",
+    )
+    add_force(p, "OUT.urdf")
     p.add_argument(
         "--EI-transverse",
         dest="EI_transverse",
         action=_LinkOption,
         type=float,
+        metavar="N_M2",
         help="stiffness [N m^2] of the second bending family (about beam x axis): spatial bending",
     )
+    p.add_argument(
+        "--frequency-transverse",
+        dest="frequency_transverse",
+        action=_LinkOption,
+        type=float,
+        metavar="HZ",
+        help="instead of --EI-transverse: the second family's first locked natural frequency [Hz]",
+    )
     p.add_argument("--modes", action=_LinkOption, type=int, help="assumed modes per family (default 1)")
-    p.add_argument("--shape", action=_LinkOption, choices=["clamped-free", "clamped-mass"])
-    p.add_argument("--segments", action=_LinkOption, type=int, help="rigid segments (default 8)")
+    p.add_argument(
+        "--shape",
+        action=_LinkOption,
+        choices=["clamped-free", "clamped-mass"],
+        help="the assumed mode shapes: clamped-free (default) or clamped-mass (with the mass the link carries)",
+    )
+    p.add_argument(
+        "--segments",
+        action=_LinkOption,
+        type=int,
+        help="rigid segments (default: 0.5 %% accurate, 8 for one clamped-free mode)",
+    )
     p.add_argument("--length", action=_LinkOption, type=float, help="beam length [m] (default: to the child joint)")
     p.add_argument("--damping", action=_LinkOption, type=float, help="modal damping ratio [-] (default 0)")
     p.add_argument(
@@ -180,7 +238,43 @@ def parse_locks(items: list[str]) -> dict[str, float] | None:
     return out or None
 
 
+def _link_specs(groups: list[dict[str, object]]) -> tuple[dict[str, object], dict[str, dict[str, float]]]:
+    """The ``FlexibleLink`` of each ``--link`` group (``--frequency``: EI at :data:`TRIAL_EI` for
+    now) and the target frequencies [Hz] by link and bending family.
+
+    Raises:
+        ParameterError: a group with neither or both of --EI and --frequency (or of their transverse pair).
+    """
+    from ..exceptions import ParameterError
+    from ..model.urdf import FlexibleLink
+
+    links: dict[str, object] = {}
+    targets: dict[str, dict[str, float]] = {}
+    for g in groups:
+        name = str(g["link"])
+        fields = {k: g[k] for k in _LINK_KEYS if k in g}
+        for family, ei_key, f_key in (
+            ("primary", "EI", "frequency"),
+            ("transverse", "EI_transverse", "frequency_transverse"),
+        ):
+            option, f_option = "--" + ei_key.replace("_", "-"), "--" + f_key.replace("_", "-")
+            if ei_key in g and f_key in g:
+                raise ParameterError(f"--link {name}: give {option} or {f_option}, not both", name=f_option)
+            if f_key in g:
+                fields[ei_key] = TRIAL_EI
+                targets.setdefault(name, {})[family] = float(g[f_key])  # type: ignore[arg-type]
+        if "EI" not in fields:
+            raise ParameterError(
+                f"--link {name}: --EI VALUE is required (bending stiffness [N m^2]), or instead --frequency HZ "
+                "(the link's first locked natural frequency)",
+                name="--EI",
+            )
+        links[name] = FlexibleLink(**fields)  # type: ignore[arg-type]
+    return links, targets
+
+
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     import os
     import tempfile
     from pathlib import Path
@@ -188,19 +282,17 @@ def run(args: argparse.Namespace) -> int:
     from ..exceptions import ParameterError
     from ..files import check_output_file, write_atomic
     from ..model.frames import add_fixed_frame, lock_joints
+    from ..model.inspection import mark_locked
     from ..model.robot import load_robot
-    from ..model.urdf import FlexibleLink, flexify, parse_urdf, tree_bytes
+    from ..model.sizing import ei_for_frequency
+    from ..model.urdf import flexify, parse_urdf, tree_bytes
     from .sources import source_path
 
     if not args.link_groups:
-        raise ParameterError("give at least one --link NAME --EI VALUE", name="--link")
-    links: dict[str, FlexibleLink] = {}
-    for g in args.link_groups:
-        if "EI" not in g:
-            raise ParameterError(f"--link {g['link']}: --EI VALUE is required (bending stiffness [N m^2])", name="--EI")
-        links[g["link"]] = FlexibleLink(**{k: g[k] for k in _LINK_KEYS if k in g})
+        raise ParameterError("give at least one --link NAME --EI VALUE (or --frequency HZ)", name="--link")
+    links, targets = _link_specs(args.link_groups)
     src = source_path(args.urdf)
-    out = check_output_file(args.output, "-o", args.force, source=src)
+    out = check_output_file(args.out, out_option(args), args.force, source=src)
     locks = parse_locks(args.lock)
     base = {k.replace("_", "-"): v for k, v in _base_arguments(args).items()}
     if args.base is None and any(v is not None for v in base.values()):
@@ -212,7 +304,7 @@ def run(args: argparse.Namespace) -> int:
             for name, parent, xyz in args.add_frame:
                 add_fixed_frame(tree, name, parent, _axis_or_error(xyz, name))
             if locks:
-                lock_joints(tree, locks)
+                mark_locked(tree, lock_joints(tree, locks))  # recorded in the file: inspect and run list them
             staged = Path(tmp) / Path(src).name
             write_atomic(staged, tree_bytes(tree))
             src = str(staged)
@@ -223,6 +315,15 @@ def run(args: argparse.Namespace) -> int:
         try:
             flexify(src, candidate, links, **_base_arguments(args))  # type: ignore[arg-type]
             robot = load_robot(candidate, gravity=False)  # it loads (a floating base refuses gravity)
+            if targets:  # --frequency: EI = EI_trial (f / f_trial)^2 from this model, then the file again
+                for name, t in targets.items():
+                    changes = {
+                        ("EI" if family == "primary" else "EI_transverse"): ei_for_frequency(robot, name, f, family)
+                        for family, f in t.items()
+                    }
+                    links[name] = dataclasses.replace(links[name], **changes)  # type: ignore[type-var]
+                flexify(src, candidate, links, **_base_arguments(args))  # type: ignore[arg-type]
+                robot = load_robot(candidate, gravity=False)
             mask = os.umask(0)
             os.umask(mask)
             os.chmod(candidate, 0o666 & ~mask)  # a normal file, not the 0600 of a temporary one
@@ -230,24 +331,41 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if os.path.exists(candidate):
                 os.unlink(candidate)
+
+    def sized_note(link: str, family: str) -> str:
+        f = targets.get(link, {}).get(family)
+        return "" if f is None else f" for {f:g} Hz"
+
     names = ", ".join(
-        f"{lk} (EI {s.EI:g}" + (f", EI_transverse {s.EI_transverse:g}" if s.EI_transverse else "") + ")"
+        f"{lk} (EI {s.EI:.6g}{sized_note(lk, 'primary')}"  # type: ignore[attr-defined]
+        + (
+            f", EI_transverse {s.EI_transverse:.6g}{sized_note(lk, 'transverse')}"  # type: ignore[attr-defined]
+            if s.EI_transverse  # type: ignore[attr-defined]
+            else ""
+        )
+        + ")"
         for lk, s in links.items()
     )
-    print(f"wrote {out}: flexible {names}; coordinates {', '.join(robot.coordinate_names)}")
+    lines = [f"wrote {out}: flexible {names}; coordinates {', '.join(robot.coordinate_names)}"]
+    if targets:
+        lines.append(
+            "  EI from the frequency: the link clamped at its root with what it carries, joints at the neutral pose "
+            "(micromacro inspect prints these locked frequencies)"
+        )
     if robot.base.floating:
         mass = "the root link's mass" if robot.base.mass is None else f"{robot.base.mass:g} kg"
-        print(
+        lines.append(
             f"floating base ({robot.base.kind}, <floating_base>): {mass}; coordinates {', '.join(robot.base_joints)}; "
             f"actuated: {', '.join(robot.actuator_names)}"
         )
     if locks:
-        print(f"locked (fixed in the file): {', '.join(f'{k} = {v:g}' for k, v in locks.items())}")
+        lines.append(f"locked (fixed in the file): {', '.join(f'{k} = {v:g}' for k, v in locks.items())}")
     if robot.locked_by_default:
-        print(
+        lines.append(
             f"gripper joint(s) locked by default when loaded: {', '.join(robot.locked_by_default)} "
-            "(load_robot(..., lock_grippers=False) keeps them movable)"
+            "(a scenario's [nominal] lock_grippers = false keeps them movable)"
         )
+    info(args, *lines)
     return 0
 
 

@@ -1,5 +1,6 @@
 """``micromacro inspect MODEL [--json]``: what a flexible robot is made of (coordinates, masses,
-flexible links, frequencies, gravity sag, actuators; :func:`micromacro.model.inspection.describe`).
+link lengths and joint offsets, flexible links, frequencies, gravity sag, actuators;
+:func:`micromacro.model.inspection.describe`).
 
 ``MODEL`` is a URDF, ``example-robot-data:<name>``, or a scenario (a shipped case name or a
 ``.toml`` file: its nominal robot).
@@ -12,12 +13,21 @@ import json
 import math
 from typing import Any
 
+from .common import add_command
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    q = sub.add_parser(
+    q = add_command(
+        sub,
         "inspect",
-        help="print a robot's coordinates, masses, flexible links, frequencies, gravity sag and actuators",
-    )
+        help="print a robot's coordinates, link lengths, masses, flexible links, frequencies, sag and actuators",
+        examples=[
+            ("micromacro inspect example-robot-data:xarm7", "a rigid robot: its link lengths and joint offsets, "
+             "to choose the link to make flexible"),
+            ("micromacro inspect xarm7_flex.urdf", "after flexify: the locked frequencies, the sag, the convergence"),
+            ("micromacro inspect fig3a --json", "a scenario's nominal robot, as one JSON object"),
+        ],
+    )  # fmt: skip
     q.add_argument("model", help="URDF file, example-robot-data:<name>, or a scenario (case name or .toml)")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     from .flexify import add_lock_option
@@ -54,13 +64,37 @@ def _load_model(text: str, locks: dict[str, float] | None = None):  # type: igno
 
     from ..exceptions import ParameterError
     from ..model.robot import load_robot
-    from ..studies.scenarios import Scenario, available_cases
+    from ..studies.scenarios import available_cases
 
     if text.endswith(".toml") or (not Path(text).exists() and text in available_cases()):
+        from .common import load_scenario
+
         if locks:
             raise ParameterError("--lock is for a URDF: a scenario locks joints with [nominal] locked_joints")
-        return Scenario.load(text).nominal_robot()
+        return load_scenario(text).nominal_robot()
     return load_robot(text, locked_joints=locks)
+
+
+def _print_chain(d: dict[str, Any], vec: Any) -> None:
+    """The link lengths and joint offsets (the file's links after a joint), and on a rigid robot
+    how to make one flexible."""
+    rows = d["chain"]
+    if not rows:
+        return
+    print("\nlink lengths and joint offsets (in the file; offset: the child joint's origin in the link's frame):")
+    for r in rows:
+        length = "length -" if r["length_m"] is None else f"length {r['length_m']:.4g} m"
+        print(f"  {r['link']:32s} after {r['joint']} ({r['joint_type']}), {length}, {r['mass_kg']:.4g} kg")
+        for c in r["children"]:
+            print(f"    -> {c['joint']} ({c['type']}) at {vec(c['offset_m'])} m, {c['distance_m']:.4g} m away")
+    if not d["flexible_links"]:
+        bend = [r["link"] for r in rows if r["can_bend"]]
+        if bend:
+            longest = max((r for r in rows if r["can_bend"]), key=lambda r: r["length_m"])
+            print(
+                f"  links that can bend (a movable joint, a length, a mass): {', '.join(bend)}; e.g. "
+                f"micromacro flexify MODEL --link {longest['link']} --frequency HZ -o OUT.urdf"
+            )
 
 
 def _print(d: dict[str, Any]) -> None:
@@ -69,14 +103,15 @@ def _print(d: dict[str, Any]) -> None:
 
     print(f"robot {d['robot']}  ({d['source']})")
     cfg = d["configuration"]
-    if cfg["locked_joints"]:
-        print(
-            "locked joints: "
-            + ", ".join(
-                f"{k} = {v:.4g}" + (" (gripper, locked by default)" if k in cfg["locked_by_default"] else "")
-                for k, v in cfg["locked_joints"].items()
-            )
-        )
+    locks = [
+        f"{k} = {v:.4g}" + (" (gripper, locked by default)" if k in cfg["locked_by_default"] else "")
+        for k, v in cfg["locked_joints"].items()
+    ]
+    locks += [
+        f"{k} = {v:.4g} (fixed in the file)" for k, v in cfg["locked_in_file"].items() if k not in cfg["locked_joints"]
+    ]
+    if locks:
+        print("locked joints: " + ", ".join(locks))
     print(f"\ncoordinates ({len(d['coordinates'])}):")
     for c in d["coordinates"]:
         if c["kind"] == "joint":
@@ -87,6 +122,7 @@ def _print(d: dict[str, Any]) -> None:
     print(f"\nlinks (total mass {d['total_mass_kg']:.4g} kg):")
     for lk in d["links"]:
         print(f"  {lk['name']:32s} {lk['mass_kg']:10.4g} kg" + ("  flexible" if lk["flexible"] else ""))
+    _print_chain(d, vec)
     if d["flexible_links"]:
         print("\nflexible links:")
         for f in d["flexible_links"]:

@@ -1,4 +1,4 @@
-"""``micromacro reproduce [CASE ...] [--out DIR] [--json] [--view] [--plant converged]``: the paper's
+"""``micromacro reproduce [CASE ...] [-o DIR] [--json] [--view] [--plant converged]``: the paper's
 figures; ``--plant converged`` runs every case on the converged plant (each case's ``[plant]
 structure = "converged"``, docs/converged-plant.md), the controller keeping the case's model."""
 
@@ -15,16 +15,38 @@ from pathlib import Path
 from typing import Any
 
 from ..exceptions import ParameterError
+from .common import add_command, add_out, info, load_scenario, quiet
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("reproduce", help="run the paper's cases (default: all) and write results and figures")
+    p = add_command(
+        sub,
+        "reproduce",
+        help="run the paper's cases (default: all) and write results and figures",
+        examples=[
+            ("micromacro reproduce", "every shipped paper case, into results/ (a table of their errors at the end)"),
+            ("micromacro reproduce fig4a fig5a fig6a -o results", "three cases; then: micromacro figures --pairs a"),
+            ("micromacro reproduce fig6a --plant converged --json", "one case on the converged plant, as JSON"),
+        ],
+        description="Run the paper's cases (default: all) and write each one's NAME.npz, NAME.json and NAME.png "
+        "into the output directory (a rerun of a case replaces its files).",
+    )
     p.add_argument("cases", nargs="*", help="case names or scenario .toml files (default: every shipped case)")
-    p.add_argument("--out", default="results", help="output directory (default: results/)")
+    add_output_dir(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--view", action="store_true", help="open the (last) result in the viewer when done")
     add_plant_option(p)
     p.set_defaults(func=run)
+
+
+def add_output_dir(p: argparse.ArgumentParser) -> None:
+    """``-o/--out DIR`` of ``reproduce`` and ``run`` (default ``results``)."""
+    add_out(
+        p,
+        metavar="DIR",
+        default="results",
+        help="output directory (default: results/; created if missing; a case's files there are replaced)",
+    )
 
 
 def add_plant_option(p: argparse.ArgumentParser) -> None:
@@ -42,14 +64,22 @@ KEYS = ("peak_error_m", "final_error_m", "peak_macro_deviation_m", "min_Mtilde_s
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..studies.scenarios import PAPER_CASES, available_cases
+
+    cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
+    return run_cases(args, [load_scenario(c) for c in cases], "reproduce")  # fails fast on an unknown case
+
+
+def run_cases(args: argparse.Namespace, scenarios: list[Any], command: str) -> int:
+    """Run ``scenarios`` and write their results into ``args.out``, the progress bar labelled
+    ``command`` (``reproduce`` or ``run``); the table (or ``--json``) at the end, and one line
+    saying where the results are and what to try next. 0 when every case ended as expected."""
     from tqdm import tqdm
 
     from ..files import check_output_dir
-    from ..studies.scenarios import PAPER_CASES, Scenario, available_cases, check_unique_names
+    from ..studies.scenarios import check_unique_names
     from ..studies.scenarios import run as run_case
 
-    cases = args.cases or [c for c in PAPER_CASES if c in available_cases()]
-    scenarios = [Scenario.load(c) for c in cases]  # fails fast on an unknown case
     if args.plant == "converged":
         scenarios = [sc.on_converged_plant() for sc in scenarios]
     check_unique_names(scenarios)  # two cases with one name would overwrite each other's files
@@ -60,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     failed = 0
     last = None
     # closed on an error too, so that a one-line error starts on its own line
-    with tqdm(scenarios, desc="reproduce", unit="case", file=sys.stderr, disable=args.json) as bar:
+    with tqdm(scenarios, desc=command, unit="case", file=sys.stderr, disable=args.json or quiet(args)) as bar:
         for sc in bar:
             bar.set_postfix_str(sc.name)
             with Heartbeat(bar, sc.name):  # the case's time shown every second while it runs
@@ -79,11 +109,19 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"cases": report}, indent=2, sort_keys=True))
     else:
         _print_table(report)
-    if args.view and last is not None:
+        if last is not None:
+            info(args, _closing_line(out, last, len(report)))
+    if getattr(args, "view", False) and last is not None:
         from .view import view  # the viewer's own command, through the registry
 
         view(last)
     return 1 if failed else 0
+
+
+def _closing_line(out: Path, last: Path, cases: int) -> str:
+    """Where the results are and what to try next (after the table)."""
+    written = f"{last.stem}.npz, .json and .png" if cases == 1 else "each case's NAME.npz, .json and .png"
+    return f"results in {out}/ ({written}); view one with: micromacro view {last}"
 
 
 def _write(result: Any, out: Path, name: str, title: str) -> Path:

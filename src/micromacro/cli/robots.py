@@ -13,12 +13,19 @@ import argparse
 import json
 from typing import Any
 
+from .common import add_command, info
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "robots",
         help="list the robots of example-robot-data: name, joints, whether it loads (cached)",
         description="List the robots of example-robot-data (load one as example-robot-data:<name>).",
+        examples=[
+            ("micromacro robots", "the table (read from the cache after the first call)"),
+            ("micromacro inspect example-robot-data:ur10", "then: one of them, its link lengths and joint offsets"),
+        ],
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--refresh", action="store_true", help="load every robot again instead of reading the cache")
@@ -102,5 +109,5 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"{r['name']:36s} {r['joints']!s:>6s} {'no':5s}  {r['error']}")
     src = f"read from the cache {how['cache']}" if how["cached"] else f"loaded every robot, cached in {how['cache']}"
-    print(f"\n{len(rows)} robots in {how['seconds']:.2f} s ({src}); load one as example-robot-data:<name>")
+    info(args, f"\n{len(rows)} robots in {how['seconds']:.2f} s ({src}); load one as example-robot-data:<name>")
     return 0

@@ -1,4 +1,4 @@
-"""``micromacro sweep SCENARIO --vary NAME=LO:HI:N [--vary ...] --out DIR``: a parameter sweep
+"""``micromacro sweep SCENARIO --vary NAME=LO:HI:N [--vary ...] -o DIR``: a parameter sweep
 or Monte Carlo study of a scenario on Dask (see :mod:`micromacro.studies.sweep`)."""
 
 from __future__ import annotations
@@ -7,11 +7,28 @@ import argparse
 import json
 import sys
 
+from .common import add_command, add_out, info, quiet, required_group
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "sweep",
         help="run a scenario over a grid or random samples of parameters, on a local or existing Dask cluster",
+        examples=[
+            (
+                "micromacro sweep fig6a --vary payload_mass=8:14:4 --vary kp=50:150:3 -o sweep-fig6a",
+                "a 4 x 3 grid on a local cluster",
+            ),
+            (
+                "micromacro sweep fig6a --vary payload_mass=8:14 --samples 20 --seed 1 -o mc",
+                "20 random points in the box",
+            ),
+            (
+                "micromacro sweep fig6a --vary payload_mass=8:14:4 --vary kp=50:150:3 -o sweep-fig6a --resume",
+                "continue an interrupted sweep: only its missing points",
+            ),
+        ],
         description=(
             "Run a scenario's whole procedure at every point of a grid (the product of the --vary ranges) "
             "or at --samples random points in their box, on Dask: a local cluster of process workers by "
@@ -44,7 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="how long to try to reach --scheduler (default 10 s)",
     )
     p.add_argument("--workers", type=int, metavar="W", help="local cluster size (default: one per core)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    req = required_group(p)
+    add_out(req, metavar="DIR", help="output directory (new, empty, or this very sweep's with --resume)",
+            required=True)  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the sweep in DIR: run only its missing points")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object (no progress bar)")
     p.set_defaults(func=run)
@@ -73,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             out=args.out,
             resume=args.resume,
             workers=args.workers,
-            progress=not args.json,
+            progress=not (args.json or quiet(args)),
             timeout=args.timeout,
         )
     except KeyboardInterrupt:
@@ -92,11 +111,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(s, sort_keys=True))
         return status
     statuses = ", ".join(f"{n} {k}" for k, n in s["statuses"].items())  # type: ignore[attr-defined]
-    print(f"{s['points']} points ({statuses}); ran {s['ran']}, resumed {s['resumed']}")
+    print(f"{s['points']} points ({statuses}); ran {s['ran']}, resumed {s['resumed']}")  # the result: not quiet
     if s["median_final_error_m"] is not None:
         print(
             f"final error over the ok points: median {s['median_final_error_m']:.3e} m, "
             f"worst {s['worst_final_error_m']:.3e} m"
         )
-    print(f"wrote {args.out}/sweep.parquet and {args.out}/sweep.png")
+    info(args, f"wrote {args.out}/sweep.parquet and {args.out}/sweep.png")
     return status

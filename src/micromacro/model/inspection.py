@@ -4,7 +4,12 @@ frequencies, gravity sag at the neutral configuration, actuators (with their rot
 end-effector; and, per flexible link, how far the model is from converged (:func:`convergence`):
 its frequencies' estimated discretisation error, and its first frequencies and static tip sag
 beside a converged reference (clamped-mass, 3 modes, 32+ segments) and the converged plant
-(:meth:`FlexibleRobot.converged`, the recommended "actual robot")."""
+(:meth:`FlexibleRobot.converged`, the recommended "actual robot").
+
+For choosing which link to make flexible, :func:`chain` gives every link's joint offsets and
+length as ``flexify`` would take them; :func:`mark_locked` and :func:`locked_in_file` record and
+read the joints ``flexify --lock`` fixed in a file (``<locked_joint joint= value=/>`` elements,
+direct children of ``<robot>``, ignored by plain URDF tools like ``<flexible>``)."""
 
 from __future__ import annotations
 
@@ -17,8 +22,90 @@ from .urdf import parse_urdf
 REFERENCE_MODES = 3  # the converged reference: clamped-mass modes per link
 REFERENCE_MIN_SEGMENTS = 32  # and at least this many segments (more when 0.5 % needs them)
 
+LOCKED_TAG = "locked_joint"
+
 if TYPE_CHECKING:
+    import xml.etree.ElementTree as ET
+
     from .robot import FlexibleRobot
+
+
+def mark_locked(tree: ET.ElementTree, values: dict[str, float]) -> None:
+    """Record in ``tree`` (in place) that the joints ``values`` (joint -> value [rad or m]) were
+    locked into ``fixed`` joints: one ``<locked_joint joint="NAME" value="V"/>`` each, replacing
+    an older record of the same joint."""
+    import xml.etree.ElementTree as ET
+
+    root = tree.getroot()
+    for el in list(root.findall(LOCKED_TAG)):
+        if el.get("joint") in values:
+            root.remove(el)
+    for name, value in values.items():
+        ET.SubElement(root, LOCKED_TAG, {"joint": name, "value": repr(float(value))})
+
+
+def locked_in_file(urdf: str | ET.ElementTree) -> dict[str, float]:
+    """The joints a file records as locked (:func:`mark_locked`): joint -> value [rad or m]."""
+    tree = parse_urdf(urdf) if isinstance(urdf, str) else urdf
+    out: dict[str, float] = {}
+    for el in tree.getroot().findall(LOCKED_TAG):
+        try:
+            out[el.get("joint", "")] = float(el.get("value", "nan"))
+        except ValueError:
+            continue  # a damaged record is not a lock
+    return {k: v for k, v in out.items() if k}
+
+
+def chain(urdf: str | ET.ElementTree) -> list[dict[str, Any]]:
+    """Every link after a joint, in file order, with what ``flexify --link`` would take for it
+    (JSON-ready; lengths in [m], masses in [kg]):
+
+    ``link``; ``joint`` and ``joint_type``: its parent joint (the beam's clamped root);
+    ``children``: each child joint's ``joint``, ``type`` and ``offset_m``, the translation of its
+    origin in this link's frame (the joint offset along the chain), with ``distance_m`` its norm;
+    ``length_m``: the distance from the link's joint to its farthest child joint (``flexify``'s
+    default beam length; ``None`` without a child joint away from the origin); ``mass_kg``;
+    ``can_bend``: a mass, a length and a revolute, continuous or prismatic parent joint (a fixed
+    one needs ``--axis``)."""
+    from .geometry import LENGTH_TOL, child_joints, inertia_of, origin_of
+
+    tree = parse_urdf(urdf) if isinstance(urdf, str) else urdf
+    root = tree.getroot()
+    parents = {j.find("child").get("link"): j for j in root.findall("joint") if j.find("child") is not None}  # type: ignore[union-attr]
+    rows = []
+    for lk in root.findall("link"):
+        name = lk.get("name", "")
+        pj = parents.get(name)
+        if pj is None:
+            continue  # the root link
+        children = []
+        for c in child_joints(root, name):
+            offset = np.asarray(origin_of(c).translation, dtype=float)
+            children.append(
+                {
+                    "joint": c.get("name"),
+                    "type": c.get("type"),
+                    "offset_m": np.round(offset, 12).tolist(),
+                    "distance_m": float(np.linalg.norm(offset)),
+                }
+            )
+        far = max((c["distance_m"] for c in children), default=0.0)
+        length = far if far > LENGTH_TOL else None
+        mass = float(inertia_of(lk).mass)
+        rows.append(
+            {
+                "link": name,
+                "joint": pj.get("name"),
+                "joint_type": pj.get("type"),
+                "children": children,
+                "length_m": length,
+                "mass_kg": mass,
+                "can_bend": bool(
+                    length is not None and mass > 0.0 and pj.get("type") in ("revolute", "continuous", "prismatic")
+                ),
+            }
+        )
+    return rows
 
 
 def describe(robot: FlexibleRobot) -> dict[str, Any]:
@@ -26,7 +113,8 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
     EI in [N m^2], frequencies in [Hz] (joints locked at the neutral configuration), the static
     gravity sag there in [m] (coordinates in their units: [rad] or [m] for joints, [m] of tip
     deflection for modal amplitudes)."""
-    root = parse_urdf(robot.source_xml).getroot()
+    tree = parse_urdf(robot.source_xml)
+    root = tree.getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}
     q0 = robot.neutral()
     outside = robot.outside_limits(q0)
@@ -126,7 +214,9 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
             "neutral_outside_limits": outside,
             "locked_joints": dict(robot.locked_joints),
             "locked_by_default": robot.locked_by_default,
+            "locked_in_file": locked_in_file(tree),
         },
+        "chain": chain(tree),
         "coordinates": coords,
         "links": [
             {"name": n, "mass_kg": robot.link_mass(n), "flexible": n in robot.flexible} for n in robot.link_names()
