@@ -349,8 +349,8 @@ def run(args: argparse.Namespace) -> int:
     lines = [f"wrote {out}: flexible {names}; coordinates {', '.join(robot.coordinate_names)}"]
     if targets:
         lines.append(
-            "  EI from the frequency: the link clamped at its root with what it carries, joints at the neutral pose "
-            "(micromacro inspect prints these locked frequencies)"
+            "  EI from the frequency: the link clamped at its root carrying what lies beyond it (its other bending "
+            "family held), joints at the neutral pose (micromacro.model.sizing)"
         )
     if robot.base.floating:
         mass = "the root link's mass" if robot.base.mass is None else f"{robot.base.mass:g} kg"
