@@ -100,7 +100,8 @@ def run_cases(args: argparse.Namespace, scenarios: list[Any], command: str) -> i
                 entry["message"] = o.message
             entry.update(o.summary)
             if o.result is not None:
-                last = _write(o.result, out, sc.name, f"{sc.name}: {sc.data.get('description', '')}")
+                description = str(sc.data.get("description", "")).strip()
+                last = _write(o.result, out, sc.name, f"{sc.name}: {description}" if description else sc.name)
                 entry["result"] = str(last)
             entry.setdefault("wall_s", o.wall_s)
             report[sc.name] = entry

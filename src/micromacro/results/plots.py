@@ -57,8 +57,8 @@ def plot_motion(result: SimulationResult, path: str | os.PathLike[str], title: s
         ax.grid(True, alpha=0.3)
         if ax.lines:
             ax.legend(loc="best", fontsize=7)
-    if title:
-        fig.suptitle(title, fontsize=10)
+    if clean_title(title):
+        fig.suptitle(clean_title(title), fontsize=10)
     fig.tight_layout()
     return _save_png(fig, path, dpi=110)
 
@@ -122,21 +122,35 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     ax = axes[3]
     traces = torque_traces(result)
     peak = max((float(np.abs(tau).max()) for _, tau, _ in traces if tau.size), default=1.0) or 1.0
+    top = 1.15 * peak  # the torques in view; a limit beyond them is in the legend only
+    shown = False
     for k, (name, tau, limit) in enumerate(traces):
         label = name if limit is None else f"{name} (limit {limit:g} N m)"
         ax.plot(result.t, tau, f"C{k}", lw=1.2, label=label)
-        if limit is not None:
+        if limit is not None and abs(limit) <= top:
             ax.axhline(limit, color=f"C{k}", ls="--", lw=0.8)
             ax.axhline(-limit, color=f"C{k}", ls="--", lw=0.8)
-    ax.set_ylim(-1.15 * peak, 1.15 * peak)  # the torques in view; a limit beyond them is in the legend
+            shown = True
+    ax.set_ylim(-top, top)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("[N m]")
-    ax.set_title("applied torques U, C (dashed: limits)")
+    ax.set_title(torque_title(shown))
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
-    if title:
-        fig.suptitle(title, fontsize=10)
+    if clean_title(title):
+        fig.suptitle(clean_title(title), fontsize=10)
     return _save_png(fig, path, dpi=110)
+
+
+def torque_title(limits_drawn: bool) -> str:
+    """The torque panel's title: it mentions the dashed limit lines only when some are drawn."""
+    return "applied torques U, C" + (" (dashed: limits)" if limits_drawn else "")
+
+
+def clean_title(title: str) -> str:
+    """A figure title without a dangling separator (``"case: "`` of a case without a description
+    is ``"case"``)."""
+    return title.strip().rstrip(":").rstrip()
 
 
 def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike[str], title: str = "") -> Path:
