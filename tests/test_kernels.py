@@ -37,7 +37,7 @@ import oracle
 import pytest
 from numpy.typing import NDArray
 
-from micromacro import jit
+from micromacro import jit, linalg
 from micromacro.control import ConstraintController, law
 from micromacro.control import paths as paths_module
 from micromacro.control.paths import ArcPath, LinePath, Path, compiled_path, kinematics
@@ -52,7 +52,7 @@ Array = NDArray[np.float64]
 
 RHS_RTOL = 1e-9  # kernel vs oracle form, relative to the largest entry
 PATH_RTOL = 1e-12  # compiled path vs the same path evaluated in Python
-LINALG_RTOL = 1e-10  # lu_solve / cholesky_solve vs numpy on well-conditioned systems
+LINALG_RTOL = 1e-10  # linalg.solve / cholesky_solve vs numpy on well-conditioned systems
 JAC_RTOL = 1e-4  # forward-difference Jacobian vs central differences of the oracle
 
 
@@ -383,7 +383,7 @@ def _well_conditioned(n: int, rng: np.random.Generator) -> Array:
 
 @pytest.mark.parametrize("n", range(1, 13))
 def test_lu_solve_matches_numpy(n: int) -> None:
-    """lu_solve(a, b) solves a X = b (1, 2 and 5 right-hand sides) to a relative 1e-10 of
+    """linalg.solve(a, piv, b) solves a X = b (1, 2 and 5 right-hand sides) to a relative 1e-10 of
     numpy.linalg.solve, including a matrix whose first pivot is zero (needs the row swap)."""
     rng = np.random.default_rng(100 + n)
     mats = [_well_conditioned(n, rng) for _ in range(3)]
@@ -396,7 +396,7 @@ def test_lu_solve_matches_numpy(n: int) -> None:
             b = rng.standard_normal((n, r))
             expected = np.linalg.solve(a, b)
             a_work, x = a.copy(), b.copy()
-            assert law.lu_solve(a_work, x)
+            assert linalg.solve(a_work, np.empty(n), x)
             assert relative_difference(x, expected) < LINALG_RTOL
 
 
@@ -415,7 +415,7 @@ def test_lu_solve_flags_singular(n: int) -> None:
             else:
                 a[where, (where + 1) % n] = np.nan
             b = rng.standard_normal((n, 2))
-            assert not law.lu_solve(a, b), (spoil, where)
+            assert not linalg.solve(a, np.empty(n), b), (spoil, where)
             if spoil != "nan":
                 assert np.isfinite(b).all()
 

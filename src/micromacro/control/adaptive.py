@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from ..exceptions import ControlError
 from ..model.robot import FlexibleRobot
 from .config import ESTIMABLE
-from .law import Partition
+from .law import Partition, reduce_rows
 
 Array = NDArray[np.float64]
 PAYLOAD = "payload"  # the body the shipped robots carry their payload as (a link of the URDF)
@@ -155,9 +155,8 @@ def constraint_regressor(y: Array, m_nom: Array, mtilde: Array, part: Partition)
     """Y_c = M2 Mtilde^-1 [Y1 - B12 B22^-1 Y2; 0] - Y2 (A2) [N m per parameter unit], shape (p, k),
     from the modal regressor ``y`` (n, k), the nominal M (n, n) and Mtilde (n, n) (10)."""
     r1, r2 = part.r1, part.r2
-    p = len(r2)
-    ybar = y[r1] if part.simple else y[r1] - part.b12_b22inv @ y[r2]  # (6)
-    rhs = np.vstack([ybar, np.zeros((p, y.shape[1]))])  # [Ybar; 0] (10)
+    rhs = np.zeros((len(r1) + len(r2), y.shape[1]))  # [Ybar; 0] (10)
+    reduce_rows(part, np.ascontiguousarray(y, dtype=np.float64), rhs[: len(r1)])  # Ybar = Y1 - B12 B22^-1 Y2 (6)
     return m_nom[r2] @ np.linalg.solve(mtilde, rhs) - y[r2]  # (A2)
 
 

@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..jit import njit
+from ..linalg import solve
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -80,6 +81,7 @@ class LawWork(NamedTuple):
     Attributes:
         mtilde: Mtilde (10) as assembled, shape (n, n).
         lu: its LU factors, shape (n, n).
+        piv: their row interchanges (:func:`micromacro.linalg.lu_factor`), shape (n,).
         rhs: [D | Btilde U - htilde + D w] (10), then Mtilde^-1 of it, shape (n, p + 1).
         w: the designed error acceleration (14) [m/s^2], shape (p,).
         mw_h: M' w + h' (12), shape (p,) [N m].
@@ -87,6 +89,7 @@ class LawWork(NamedTuple):
 
     mtilde: Array
     lu: Array
+    piv: Array
     rhs: Array
     w: Array
     mw_h: Array
@@ -127,44 +130,7 @@ class LawModel(NamedTuple):
 
 def law_work(n: int, p: int) -> LawWork:
     """A fresh :class:`LawWork` for n coordinates and p constrained axes."""
-    return LawWork(np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, p + 1)), np.zeros(p), np.zeros(p))
-
-
-# ----------------------------------------------------------------------------- linear algebra
-@njit
-def lu_solve(a: Array, b: Array) -> bool:
-    """Solve a X = b in place (a: (n, n) overwritten by its LU factors, b: (n, r) by X) by
-    Gaussian elimination with partial pivoting. False when a pivot is zero (a singular)."""
-    n = a.shape[0]
-    r = b.shape[1]
-    for kk in range(n):
-        piv = kk
-        big = abs(a[kk, kk])
-        for i in range(kk + 1, n):
-            if abs(a[i, kk]) > big:
-                big, piv = abs(a[i, kk]), i
-        if big == 0.0 or not math.isfinite(big):
-            return False
-        if piv != kk:
-            for j in range(n):
-                a[kk, j], a[piv, j] = a[piv, j], a[kk, j]
-            for j in range(r):
-                b[kk, j], b[piv, j] = b[piv, j], b[kk, j]
-        inv = 1.0 / a[kk, kk]
-        for i in range(kk + 1, n):
-            f = a[i, kk] * inv
-            if f != 0.0:
-                for j in range(kk + 1, n):
-                    a[i, j] -= f * a[kk, j]
-                for j in range(r):
-                    b[i, j] -= f * b[kk, j]
-    for kk in range(n - 1, -1, -1):
-        for j in range(r):
-            s = b[kk, j]
-            for i in range(kk + 1, n):
-                s -= a[kk, i] * b[i, j]
-            b[kk, j] = s / a[kk, kk]
-    return True
+    return LawWork(np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros((n, p + 1)), np.zeros(p), np.zeros(p))
 
 
 # ----------------------------------------------------------------------------- the law
@@ -213,6 +179,22 @@ def integral_rate(delta: Array, c: Array, c_limit: Array, out: Array) -> None:
 
 
 @njit
+def reduce_rows(part: Partition, x: Array, out: Array) -> None:
+    """xbar = x1 - B12 B22^-1 x2 (6) into ``out`` (k, r): rows 1 of ``x`` (n, r) with the C
+    actuators' share of rows 2 removed (x = M gives Mbar, x = h as a column hbar, x = Y the
+    adaptive regressor's Ybar of (A2)). ``out`` may be a view of another array's rows."""
+    r1, r2, b12 = part.r1, part.r2, part.b12_b22inv
+    p = r2.shape[0]
+    for i in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            s = x[r1[i], c]  # x1
+            if not part.simple:
+                for r in range(p):
+                    s -= b12[i, r] * x[r2[r], c]  # - B12 B22^-1 x2 (6)
+            out[i, c] = s
+
+
+@njit
 def partition_system(
     m: Array,
     h: Array,
@@ -240,18 +222,11 @@ def partition_system(
     """
     n, p, nu = m.shape[0], a.shape[0], u.shape[0]
     k = n - p
-    r1, r2, b12 = part.r1, part.r2, part.b12_b22inv
     rhs[:, :] = 0.0
+    reduce_rows(part, m, mtilde[:k])  # Mbar = M1 - B12 B22^-1 M2 (6)
+    reduce_rows(part, h[:, np.newaxis], rhs[:k, p : p + 1])  # hbar = h1 - B12 B22^-1 h2 (6)
     for i in range(k):
-        for j in range(n):
-            mtilde[i, j] = m[r1[i], j]  # M1
-        rhs[i, p] = -h[r1[i]]  # -h1
-        if not part.simple:
-            for r in range(p):
-                b = b12[i, r]
-                for j in range(n):
-                    mtilde[i, j] -= b * m[r2[r], j]  # Mbar = M1 - B12 B22^-1 M2 (6)
-                rhs[i, p] += b * h[r2[r]]  # -hbar = -(h1 - B12 B22^-1 h2) (6)
+        rhs[i, p] = -rhs[i, p]  # -hbar
         for jj in range(nu):
             rhs[i, p] += part.bbar[i, jj] * u[jj]  # Btilde U = [Bbar U; 0] (10)
     for r in range(p):
@@ -263,13 +238,13 @@ def partition_system(
 
 @njit
 def effective_terms(
-    lu: Array, rhs: Array, m: Array, h: Array, u: Array, part: Partition, m_prime: Array, mw_h: Array
+    lu: Array, piv: Array, rhs: Array, m: Array, h: Array, u: Array, part: Partition, m_prime: Array, mw_h: Array
 ) -> bool:
     """M' = M2 Mtilde^-1 D and M' w + h' = M2 Mtilde^-1 (D w + Btilde U - htilde) + h2 - B21 U (12),
     from one factorisation of Mtilde.
 
     Args:
-        lu: Mtilde (n, n), overwritten by its LU factors.
+        lu: Mtilde (n, n), overwritten by its LU factors; piv: their row interchanges (n,), written.
         rhs: [D | Btilde U - htilde + D w] (n, p + 1) from :func:`partition_system`, overwritten by
             Mtilde^-1 of it.
         m, h, u: as in :func:`partition_system`.
@@ -280,7 +255,7 @@ def effective_terms(
         False (nothing written) when Mtilde is singular: the micro arm cannot move the
         end-effector in some direction.
     """
-    if not lu_solve(lu, rhs):
+    if not solve(lu, piv, rhs):
         return False
     n, p, nu = m.shape[0], m_prime.shape[0], u.shape[0]
     r2 = part.r2
@@ -357,7 +332,7 @@ def constraint_law(
     error_dynamics(delta, ddelta, model.kp, model.kv, model.ki, z, work.w)  # (14), (14i)
     partition_system(m, h, a, adq, edot, u, work.w, part, work.mtilde, work.rhs)  # (6), (10)
     work.lu[:, :] = work.mtilde
-    if not effective_terms(work.lu, work.rhs, m, h, u, part, m_prime, work.mw_h):  # (12)
+    if not effective_terms(work.lu, work.piv, work.rhs, m, h, u, part, m_prime, work.mw_h):  # (12)
         return False
     constraint_torques(work.mw_h, model.g, part.b22inv, c)  # (13), (17)
     return True
@@ -452,22 +427,19 @@ def constraint_law_derivative(
     part = model.partition
     n, p, r, nu = m.shape[0], dae.shape[0], dr.shape[1], du.shape[0]
     k = n - p
-    r1, r2, b12 = part.r1, part.r2, part.b12_b22inv
-    lu = mtilde.copy()
+    r2 = part.r2
     dq = np.empty((n, r))
+    reduce_rows(part, dr, dq[:k])  # dr1 - B12 B22^-1 dr2 (6)
     for i in range(k):
         for c in range(r):
-            s = -dr[r1[i], c]  # -dr1
-            if not part.simple:
-                for q in range(p):
-                    s += b12[i, q] * dr[r2[q], c]  # -(dr1 - B12 B22^-1 dr2) (6)
+            s = -dq[i, c]  # -(dr1 - B12 B22^-1 dr2)
             for jj in range(nu):
                 s += part.bbar[i, jj] * du[jj, c]  # Bbar dU (6), (10)
             dq[i, c] = s
     for q in range(p):
         for c in range(r):
             dq[k + q, c] = dw[q, c] - dae[q, c]  # (8), (14)
-    if not lu_solve(lu, dq):  # dq'' (10)
+    if not solve(mtilde.copy(), np.empty(n), dq):  # dq'' (10)
         return False
     d2 = np.empty(p)
     for c in range(r):

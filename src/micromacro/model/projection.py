@@ -7,8 +7,9 @@ P is sparse (a rigid joint's column has one entry, a mode's one per segment join
 so it is kept by columns (:func:`csc`) and the products are compiled loops over its non-zeros.
 The robot's numpy API (:meth:`micromacro.model.robot.FlexibleRobot.mass_matrix`), the plant
 (:mod:`micromacro.simulation.plant`) and the compiled closed loop (:mod:`micromacro.simulation.kernels`)
-all call these: eq. (1)'s terms in modal coordinates (:func:`modal_terms`) and their derivatives
-(:func:`residual_derivative`) are written here once, for the plant and for the controller's model.
+all call these: eq. (1)'s terms in modal coordinates (:func:`modal_terms`, its h with K q + D q'
+:func:`modal_vector`), their derivatives (:func:`residual_derivative`) and J P
+(:func:`project_rows`) are written here once, for the plant and for the controller's model.
 """
 
 from __future__ import annotations
@@ -94,8 +95,9 @@ def lift(x: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, o
 def project_rows(
     jac: Array, rows: NDArray[np.int64], ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array
 ) -> None:
-    """out = J[rows] P (len(rows), n): rows of a segment-joint Jacobian J (., nv) in modal
-    coordinates (eq. 8's A = dg/dq from the end-effector Jacobian's constrained rows)."""
+    """out = J[rows] P (len(rows), n): rows of a segment-joint matrix J (., nv) times P (nv, n) by
+    columns, J P of eq. 8's A = dg/dq (the end-effector Jacobian's constrained rows in modal
+    coordinates) and of every derivative carried along a direction matrix (:func:`times_columns`)."""
     out[:, :] = 0.0
     for b in range(ptr.shape[0] - 1):
         for e in range(ptr[b], ptr[b + 1]):
@@ -105,13 +107,11 @@ def project_rows(
 
 
 @njit
-def modal_terms(p: Csc, kd: Array, x: Array, mf: Array, hf: Array, m: Array, h: Array, tmp: Array) -> None:
-    """(M, h) of eq. (1) in modal coordinates into ``m`` (n, n) and ``h`` (n,): M = P^T M_full P,
-    h = P^T h_full + [K D] x, from the engine's M_full (nv, nv) and rnea(P q, P q', 0) (nv,)
-    [N m, N] and the state ``x`` = [q; q'] (2 n,) the stiffness and damping act on (for a model
-    reached through the map T of :mod:`micromacro.model.measurement`, ``kd`` = [K T, D T] and x the
-    plant's state, eq. M1). ``p``: P (nv, n) by columns; ``tmp``: (n, nv) workspace."""
-    project(mf, p.ptr, p.row, p.val, m, tmp)
+def modal_vector(p: Csc, kd: Array, x: Array, hf: Array, h: Array) -> None:
+    """h = P^T h_full + [K D] x of eq. (1) in modal coordinates into ``h`` (n,), from the
+    engine's rnea(P q, P q', 0) ``hf`` (nv,) [N m, N] and the state ``x`` = [q; q'] (2 n,) the
+    stiffness and damping act on (``kd`` = [K D] (n, 2 n); for a model reached through the map T
+    of :mod:`micromacro.model.measurement`, [K T, D T] and x the plant's state, eq. M1)."""
     project_vector(hf, p.ptr, p.row, p.val, h)
     for a in range(h.shape[0]):
         s = 0.0
@@ -121,15 +121,20 @@ def modal_terms(p: Csc, kd: Array, x: Array, mf: Array, hf: Array, m: Array, h: 
 
 
 @njit
+def modal_terms(p: Csc, kd: Array, x: Array, mf: Array, hf: Array, m: Array, h: Array, tmp: Array) -> None:
+    """(M, h) of eq. (1) in modal coordinates into ``m`` (n, n) and ``h`` (n,): M = P^T M_full P
+    from the engine's M_full (nv, nv), h of :func:`modal_vector`. ``p``: P (nv, n) by columns;
+    ``tmp``: (n, nv) workspace."""
+    project(mf, p.ptr, p.row, p.val, m, tmp)
+    modal_vector(p, kd, x, hf, h)
+
+
+@njit
 def times_columns(a: Array, d: Csc) -> Array:
-    """a @ D (rows of a, n) for a (rows, nv) and D (nv, n) by columns."""
-    ptr, row, val = d
-    out = np.zeros((a.shape[0], ptr.shape[0] - 1))
-    for c in range(ptr.shape[0] - 1):
-        for e in range(ptr[c], ptr[c + 1]):
-            j, w = row[e], val[e]
-            for i in range(a.shape[0]):
-                out[i, c] += a[i, j] * w
+    """a @ D (rows of a, n) for a (rows, nv) and D (nv, n) by columns (:func:`project_rows` of
+    every row)."""
+    out = np.empty((a.shape[0], d.ptr.shape[0] - 1))
+    project_rows(a, np.arange(a.shape[0]), d.ptr, d.row, d.val, out)
     return out
 
 
@@ -169,6 +174,14 @@ def project_matrix(mf: Array, p: Csc) -> Array:
     n = ptr.shape[0] - 1
     out = np.empty((n, n))
     project(mf, ptr, row, val, out, np.empty((n, mf.shape[0])))
+    return out
+
+
+def modal_vector_of(hf: Array, p: Csc, kd: Array, x: Array) -> Array:
+    """h = P^T hf + [K D] x (n,) of eq. (1) (:func:`modal_vector`) for hf (nv,), ``p`` from
+    :func:`csc`, ``kd`` = [K D] (n, 2 n) and x = [q; q'] (2 n,)."""
+    out = np.empty(p.ptr.shape[0] - 1)
+    modal_vector(p, kd, np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(hf, dtype=np.float64), out)
     return out
 
 

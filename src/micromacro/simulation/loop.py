@@ -29,21 +29,13 @@ from numpy.typing import NDArray
 from ..control import adaptive, law
 from ..control.controller import ConstraintController
 from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
-from ..exceptions import (
-    BudgetExceeded,
-    ControlError,
-    Diverged,
-    MicromacroError,
-    PathError,
-    SimulationError,
-    SingularPartition,
-    StateError,
-)
+from ..exceptions import BudgetExceeded, ControlError, MicromacroError, PathError, StateError
 from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
 from . import kernels
 from .engine import PASSES, Engine, PinocchioEngine
-from .plant import DIVERGENCE_LIMIT, plant_model
+from .loop_checks import check_actuation, is_diverged, raise_for_status, state_message, state_vector
+from .plant import DIVERGENCE_LIMIT, Plant, PlantData, plant_model
 
 Array = NDArray[np.float64]
 _JAC_STEP = kernels.JAC_STEP  # relative finite-difference step of the closed-loop Jacobian
@@ -78,30 +70,6 @@ def _warm_up(loop: ClosedLoop) -> None:
         timer.cancel()
 
 
-def check_actuation(plant: FlexibleRobot, nominal: FlexibleRobot, t_map: Array) -> None:
-    """The plant's B must drive the actuators the controller's outputs are for: the same shape
-    (same structures), or, when the structures differ, the same actuators driving the same
-    coordinates as mapped by T (M1): B_nom = T B_plant (B = [I; 0] on both by default).
-    :class:`ControlError` otherwise."""
-    bp, bn = plant.actuation_matrix, nominal.actuation_matrix
-    if (
-        bp.shape == bn.shape
-        and t_map.shape == (bn.shape[0], bn.shape[0])
-        and np.array_equal(t_map, np.eye(bn.shape[0]))
-    ):
-        return
-    if (
-        bp.shape[1] != bn.shape[1]
-        or plant.actuator_names != nominal.actuator_names
-        or not np.allclose(t_map @ bp, bn, rtol=1e-12, atol=1e-12)
-    ):
-        raise ControlError(
-            f"the plant's actuation matrix B has shape {bp.shape}, the controller's model {bn.shape} (actuators "
-            f"{plant.actuator_names} and {nominal.actuator_names}): they must drive the same coordinates "
-            "with the same actuators"
-        )
-
-
 class ClosedLoop:
     """The right-hand side x' = f(t, x) of the closed loop, x = [q; q'] (shape (2 n,)); with integral
     action or adaptation x = [q; q'; z; theta_hat] (shape (:attr:`size`,), docs/method.md "Beyond
@@ -113,8 +81,8 @@ class ClosedLoop:
     rigid macro model (:class:`~micromacro.simulation.engine.PinocchioEngine` by default, each on
     its own ``Data``), then :func:`micromacro.simulation.kernels.closed_loop` (eqs. 1, 2, 5-17,
     :mod:`micromacro.control.law`'s). :meth:`reference_rhs` evaluates the same right-hand side
-    through the public API (:meth:`~micromacro.control.controller.ConstraintController.torques`,
-    the robots' ``mass_matrix`` and ``nonlinear_effects``). :meth:`plant_rhs` is the plant alone
+    through the public API (:meth:`~micromacro.control.controller.ConstraintController.torques`
+    and :meth:`micromacro.simulation.plant.Plant.calc`). :meth:`plant_rhs` is the plant alone
     under given torques (the sampled-data loop's hold intervals: the law's tau from
     :meth:`applied_torques` after an evaluation at the sample).
 
@@ -182,6 +150,7 @@ class ClosedLoop:
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
         self._has_derivatives = hasattr(self.engine, "derivatives")
         self._plant_bound: tuple[Any, ...] | None = None  # plant_into's kernels, bound at its first call
+        self._reference: tuple[Plant, PlantData] | None = None  # reference_rhs's plant, built at its first call
         self._projection_plant = np.ascontiguousarray(pp, dtype=np.float64)
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
@@ -349,22 +318,26 @@ class ClosedLoop:
         return qdd, tau, data.m_prime.copy(), data.delta.copy()
 
     def reference_rhs(self, t: float, x: Array) -> Array:
-        """The same right-hand side from the public API (eq. 1 with the controller's
-        :meth:`~micromacro.control.controller.ConstraintController.torques` and the plant's
-        ``mass_matrix`` and ``nonlinear_effects``): the compiled law of the loop, without its
-        kernels, engine and buffers."""
+        """The same right-hand side from the public API: the controller's
+        :meth:`~micromacro.control.controller.ConstraintController.torques` (the compiled law)
+        applied to the plant's eq. (1) (:meth:`micromacro.simulation.plant.Plant.calc`, the same
+        compiled eq. (1)), without the loop's kernels, engine and buffers (x = [q; q'], (2 n,))."""
         n = self.n
+        x = np.ascontiguousarray(x, dtype=np.float64)
         q, v = x[:n], x[n:]
         delta, ddelta = self.measure(t, q, v)
         tau, *_ = self.controller.torques(t, self.T @ q, self.T @ v, delta, ddelta)  # (M1)
-        f = self.B @ tau - self.plant.nonlinear_effects(q, v)
-        return np.concatenate([v, np.linalg.solve(self.plant.mass_matrix(q), f)])
+        if self._reference is None:
+            reference = Plant(self.plant)
+            self._reference = (reference, reference.create_data())
+        plant, data = self._reference
+        return plant.calc(data, x, np.asarray(tau, dtype=np.float64)).copy()  # (1)
 
     def evaluate(self, t: float, x: Array, diagnose: bool = True) -> Array:
         """x' [rad/s, m/s; rad/s^2, m/s^2] at (t, x) without counting it against the budget;
         leaves U, C, M', delta, delta' and Mtilde of this evaluation in :attr:`U` ... :attr:`mtilde`.
         ``diagnose=False``: no reach or singularity error (re-evaluating stored states)."""
-        return self._rhs(float(t), _state_vector(x), diagnose)
+        return self._rhs(float(t), state_vector(x), diagnose)
 
     def evaluate_plain(self, t: float, x: Array) -> Array:
         """:meth:`evaluate` with ``diagnose=False`` for callers whose ``t`` is a float and ``x`` a
@@ -440,32 +413,7 @@ class ClosedLoop:
 
     def _failed(self, status: int, t: float, x: Array) -> None:
         """Raise the error a kernel status stands for (reach: after the exact check)."""
-        if status == kernels.BAD_SHAPE:
-            raise StateError(f"the state x = [q; q'] must have shape ({2 * self.n},), got {np.shape(x)}")
-        if status == kernels.DIVERGED:
-            what = f"diverged: a non-finite state or a rate above {DIVERGENCE_LIMIT:g} rad/s"
-            raise Diverged(state_message(what, t, x, self.plant), time=t, state=x.copy())
-        if status == kernels.MTILDE_SINGULAR:
-            raise SingularPartition(
-                state_message("Mtilde (10) is singular: the micro arm cannot move the end-effector", t, x, self.plant)
-                + "; choose other constraint joints or micro angles, or slow the motion"
-            )
-        if status == kernels.PLANT_NOT_PD:
-            raise SimulationError(
-                state_message("the plant's mass matrix is not positive definite", t, x, self.plant)
-                + ": a body without mass or inertia, or a flexible link with too few segments for its modes",
-                time=t,
-                state=x.copy(),
-            )
-        if status == kernels.NON_FINITE:
-            raise SimulationError(
-                state_message("a non-finite right-hand side from a finite state", t, x, self.plant)
-                + f": check the path at t (p_d = {self.path.position(t).tolist()} m) and G = "
-                + f"{self.controller.G.tolist()}",
-                time=t,
-                state=x.copy(),
-            )
-        self.controller.check_reach(t, self.T @ x[: self.n], self.data.m_prime)  # raises OutOfReach with the diagnosis
+        raise_for_status(self, status, t, x)
 
     def __call__(self, t: float, x: Array) -> Array:
         """x' [rad/s, m/s; rad/s^2, m/s^2], shape (2 n,), at time ``t`` [s] and state ``x``."""
@@ -473,7 +421,7 @@ class ClosedLoop:
         if self.evaluations > self.budget:
             raise BudgetExceeded("budget", time=t, state=x.copy())
         if type(x) is not np.ndarray or x.dtype != _F64 or not x.flags.c_contiguous or x.ndim != 1:
-            x = _state_vector(x)  # the kernels' one signature: float64, 1-d, contiguous
+            x = state_vector(x)  # the kernels' one signature: float64, 1-d, contiguous
         return self._rhs(float(t), x)
 
     def jacobian(self, t: float, x: Array) -> Array:
@@ -500,7 +448,7 @@ class ClosedLoop:
         if not self._has_derivatives or self.size != 2 * self.n:
             return self.jacobian(t, x)
         t = float(t)
-        x = _state_vector(x)
+        x = state_vector(x)
         loop = self.compiled_loop
         # the accelerations from the last evaluation when it was at (t, x), as a stiff integrator asks
         if not kernels.jacobian_inputs(loop, x, t):
@@ -620,35 +568,18 @@ def forward_jacobian(f: Callable[[float, Array], Array], t: float, x: Array) -> 
     return jac
 
 
-def is_diverged(x: object) -> bool:
-    """True when ``x`` = [q; q'] (shape (2 n,)) is a diverged state as the loop's kernels define
-    it (their DIVERGED status): a non-finite coordinate, or a rate [rad/s, m/s] beyond
-    :data:`DIVERGENCE_LIMIT`. False for ``None`` or a state of another shape."""
-    if x is None:
-        return False
-    a = np.asarray(x, dtype=float)
-    if a.ndim != 1 or a.size == 0 or a.size % 2:
-        return False
-    return bool(not np.isfinite(a).all() or np.abs(a[a.size // 2 :]).max() > DIVERGENCE_LIMIT)
-
-
-def state_message(what: str, t: float, x: Array, robot: FlexibleRobot) -> str:
-    n = robot.nq
-    parts = ", ".join(f"{name}={val:.4g}" for name, val in zip(robot.coordinate_names, x[:n], strict=True))
-    return f"{what} at t = {t:.4f} s in state q = [{parts}], |q'|max = {np.abs(x[n : 2 * n]).max():.3g}"
-
-
-def _state_vector(x: object) -> Array:
-    """``x`` as the kernels take a state: float64, one dimension, contiguous (:class:`StateError`
-    for an array of more dimensions)."""
-    a = np.ascontiguousarray(x, dtype=np.float64)
-    if a.ndim != 1:
-        raise StateError(f"the state x = [q; q'] must be a vector, got an array of shape {a.shape}")
-    return a
-
-
 def _read_only(a: Array) -> Array:
     """A read-only view of ``a``."""
     view = a.view()
     view.setflags(write=False)
     return view
+
+
+__all__ = [
+    "DIVERGENCE_LIMIT",
+    "ClosedLoop",
+    "check_actuation",
+    "forward_jacobian",
+    "is_diverged",
+    "state_message",
+]
