@@ -312,3 +312,76 @@ def test_cli_registry_maps_both_commands():
     # copying the tree keeps it equal: a sanity check of the comparison used above
     tree = parse_urdf(source_urdf("ur5"))
     assert tree_bytes(copy.deepcopy(tree)) == tree_bytes(tree)
+
+
+# ------------------------------------------------------------------ choosing a link (issue 29, item 9)
+def test_inspect_a_rigid_robot_shows_link_lengths_and_joint_offsets(capsys):
+    """``inspect`` of a rigid robot: each link's child-joint offsets (the origin translations of
+    the file, read here with ElementTree) and its length (the farthest child joint: what flexify
+    takes), and a flexify command line for one that can bend."""
+    root = ET.parse(source_urdf("xarm7")).getroot()
+    offsets = {
+        j.get("name"): np.array([float(x) for x in j.find("origin").get("xyz").split()]) for j in root.findall("joint")
+    }
+    from micromacro.cli import main
+
+    assert main(["inspect", "example-robot-data:xarm7", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    rows = {r["link"]: r for r in d["chain"]}
+    assert rows["link4"]["joint"] == "joint4" and [c["joint"] for c in rows["link4"]["children"]] == ["joint5"]
+    np.testing.assert_allclose(rows["link4"]["children"][0]["offset_m"], offsets["joint5"], atol=1e-12)
+    assert rows["link4"]["length_m"] == pytest.approx(float(np.linalg.norm(offsets["joint5"])), rel=1e-12)
+    assert rows["link4"]["length_m"] == pytest.approx(np.hypot(0.0775, 0.3425), rel=1e-9)  # the xArm7's forearm
+    assert rows["link1"]["length_m"] is None and not rows["link1"]["can_bend"]  # joint 2 at its origin
+    assert rows["link_eef"]["children"] == [] and not rows["link_eef"]["can_bend"]
+    assert main(["inspect", "example-robot-data:xarm7"]) == 0
+    text = capsys.readouterr().out
+    assert "link lengths and joint offsets" in text
+    assert "link4                            after joint4 (revolute), length 0.3512 m" in text
+    assert "-> joint5 (revolute) at (0.0775, -0.3425, 0) m, 0.3512 m away" in text
+    assert (
+        "micromacro flexify example-robot-data:xarm7 --link link4 --frequency HZ -o OUT.urdf" in text
+    )  # the longest that bends
+
+
+def test_joints_flexify_locked_are_listed_by_inspect_and_run(tmp_path, capsys):
+    """``flexify --lock joint3=0`` records the lock in the file (``<locked_joint>``, ignored by
+    plain URDF tools); ``inspect`` and ``run`` list it (issue 29: "locked joints: none")."""
+    from micromacro.cli import main
+    from micromacro.model.inspection import locked_in_file
+
+    out = tmp_path / "x.urdf"
+    assert main(shlex.split(f"flexify example-robot-data:xarm7 --lock joint3=0.25 --link link4 --EI 100 -o {out}")) == 0
+    capsys.readouterr()
+    assert locked_in_file(str(out)) == {"joint3": 0.25}
+    joint3 = next(j for j in ET.parse(out).getroot().findall("joint") if j.get("name") == "joint3")
+    assert joint3.get("type") == "fixed"
+    yourdfpy.URDF.load(str(out), load_meshes=False, build_scene_graph=False)  # still a plain URDF
+    assert main(["inspect", str(out)]) == 0
+    assert "locked joints: joint3 = 0.25 (fixed in the file)" in capsys.readouterr().out
+    scenario = tmp_path / "x.toml"
+    scenario.write_text(  # docs/stock-arms.md's xarm-tool.toml
+        f'name = "x"\nrobot = "{out.as_posix()}"\n'
+        + """
+[nominal]
+end_effector = { link = "link_eef", xyz = [0.0, 0.08, 0.05], name = "tool" }
+[path]
+type = "line"
+relative = true
+start = [0.0, 0.0, 0.0]
+end = [0.1, 0.05, -0.05]
+[controller]
+axes = [0, 1, 2]
+initial_deg = { joint2 = 20.0, joint4 = 80.0 }
+reference_grid = 50
+"""
+    )
+    import micromacro.studies.scenarios as scenarios
+
+    original = scenarios.run
+    try:
+        scenarios.run = lambda sc: scenarios.Outcome(sc.name, "error", "stand-in")  # the derived lines only
+        main(["run", str(scenario), "-o", str(tmp_path / "r")])
+    finally:
+        scenarios.run = original
+    assert "locked joints: joint3 = 0.25 (fixed in the file)" in capsys.readouterr().out

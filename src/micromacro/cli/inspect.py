@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(d, indent=2))
         return 0
-    _print(d)
+    _print(d, args.model)
     return 0
 
 
@@ -75,7 +75,7 @@ def _load_model(text: str, locks: dict[str, float] | None = None):  # type: igno
     return load_robot(text, locked_joints=locks)
 
 
-def _print_chain(d: dict[str, Any], vec: Any) -> None:
+def _print_chain(d: dict[str, Any], vec: Any, model: str) -> None:
     """The link lengths and joint offsets (the file's links after a joint), and on a rigid robot
     how to make one flexible."""
     rows = d["chain"]
@@ -93,11 +93,11 @@ def _print_chain(d: dict[str, Any], vec: Any) -> None:
             longest = max((r for r in rows if r["can_bend"]), key=lambda r: r["length_m"])
             print(
                 f"  links that can bend (a movable joint, a length, a mass): {', '.join(bend)}; e.g. "
-                f"micromacro flexify MODEL --link {longest['link']} --frequency HZ -o OUT.urdf"
+                f"micromacro flexify {model} --link {longest['link']} --frequency HZ -o OUT.urdf"
             )
 
 
-def _print(d: dict[str, Any]) -> None:
+def _print(d: dict[str, Any], model: str = "MODEL") -> None:
     def vec(v: list[float], fmt: str = ".4g") -> str:
         return "(" + ", ".join(format(x, fmt) for x in v) + ")"
 
@@ -122,7 +122,7 @@ def _print(d: dict[str, Any]) -> None:
     print(f"\nlinks (total mass {d['total_mass_kg']:.4g} kg):")
     for lk in d["links"]:
         print(f"  {lk['name']:32s} {lk['mass_kg']:10.4g} kg" + ("  flexible" if lk["flexible"] else ""))
-    _print_chain(d, vec)
+    _print_chain(d, vec, model)
     if d["flexible_links"]:
         print("\nflexible links:")
         for f in d["flexible_links"]:
