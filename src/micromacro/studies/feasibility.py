@@ -47,8 +47,9 @@ Array = NDArray[np.float64]
 
 MAX_POINTS = 201  # [points] path samples checked at most: the default reference grid (200 intervals) exactly
 REACHED = 1e-9  # [m] a point whose nearest reachable point is closer than this counts as reached
-STARTS = 12  # [-] random starts of the nearest-point search (besides the start pose), seeded
+STARTS = 8  # [-] random starts of the nearest-point search (besides the start pose), seeded
 LM_ITERATIONS = 80  # [-] Levenberg-Marquardt steps of one nearest-point search
+SCAN = 25  # [points] path points searched for the worst one once the path has left the reach
 
 
 @dataclass(frozen=True)
@@ -163,7 +164,8 @@ def _deg(values: Sequence[float] | Array) -> str:
 
 
 def _vector(v: Array) -> str:
-    return "[" + ", ".join(f"{float(x):.3g}" for x in v) + "]"
+    """A position or a move [m] in 3 significant digits, to 0.1 mm."""
+    return "[" + ", ".join(f"{float(x):.3g}" for x in np.round(np.asarray(v, dtype=float), 4) + 0.0) + "]"
 
 
 def _pinned(sc: Scenario, cfg: ControllerConfig) -> Scenario:
@@ -311,13 +313,13 @@ def _reach(sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Pa
         excess = float(d[bad] - total)
         toward = np.zeros(3)
         toward[ax] = (origin - p[bad])[ax] / d[bad] * excess  # the shortest move into reach
-        hints = _path_hints(sc, path, times, bad, p[bad], toward)
+        hints = _path_hints(sc, path, times, bad, bad, toward)
         hints.append(("nominal.end_effector", "[nominal] end_effector (a tool frame farther out)"))
         raise _error(
             sc,
             f"the path point {_vector(p[bad])} m at t = {times[bad]:.3f} s is {d[bad]:.3g} m from joint {first!r}, "
             f"{excess:.3g} m beyond the arm's full reach {total:.3g} m (macro arm {macro_len:.3g} m + micro arm "
-            f"{micro_len:.3g} m, every link straight): {_join(hints)}",
+            f"{micro_len:.3g} m, every link straight): what helps: {_join(hints)}",
             hints[0][0],
         )
     return Check(
@@ -421,7 +423,10 @@ def _nearest(
             ry = rigid.end_effector_position(y)[ax] - target
             fy = float(ry @ ry)
             if fy < f:
+                done = f - fy <= 1e-12 * f  # stationary: the nearest point of this start's basin
                 x, r, f, lam = y, ry, fy, lam / 3.0
+                if done:
+                    break
             else:
                 lam *= 4.0
                 if lam > 1e8:
@@ -446,15 +451,16 @@ def _starts(nominal: FlexibleRobot, joints: list[int], first: Array, seed: int) 
 def _unreachable(
     sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Path, q0: Array, grid: int, t: float
 ) -> ScenarioError:
-    """The error of a path point at ``t`` [s] where the rigid reference has no solution: how far
-    out it is with the micro joints at their reference angles, and what reaches it."""
+    """The error of a path that leaves the macro arm's reach at ``t`` [s] (the first point where
+    the rigid reference has no solution): how far out it goes with the micro joints at their
+    reference angles (the worst of up to SCAN points from there to the end), and what helps."""
     rigid = nominal.rigid()
     macro, micro = _indices(nominal, cfg)
     ax = list(cfg.axes)
     angles = np.asarray(cfg.micro_angles, dtype=float)
     times = np.linspace(0.0, path.motion_time, grid + 1)
     k = int(np.argmin(np.abs(times - t)))
-    p = path.position(t)
+    points = np.array([path.position(float(u)) for u in times])
     x = q0.copy()
     x[micro] = angles
     if k > 0:  # the reference up to the last point solved: the search starts from it
@@ -463,22 +469,33 @@ def _unreachable(
             x = last.joints[-1].copy()
         except MicromacroError:
             pass
-    out, xn = _nearest(rigid, x, macro, p[ax], ax, _starts(nominal, macro, x[macro], seed=k))
-    both = macro + micro
-    free, xf = _nearest(rigid, x, both, p[ax], ax, _starts(nominal, both, x[both], seed=k + 1))
+    out, xn = _nearest(rigid, x, macro, points[k, ax], ax, _starts(nominal, macro, x[macro], seed=k))
     mo = ", ".join(f"{math.degrees(a):.1f}" for a in angles)
     if out < REACHED:  # reachable at the reference posture, not along the solve's branch
         return _error(
             sc,
             f"the rigid reference cannot follow the path from t = {times[max(k - 1, 0)]:.3f} s to {t:.3f} s: the "
-            f"point {_vector(p)} m is within reach with the micro joints at [{mo}] deg, but on another branch of "
-            "the macro arm's inverse kinematics than the one the reference started on: set [controller] initial_deg "
-            "(a start pose on that branch, e.g. the elbow bent the other way) or a larger [controller] reference_grid",
+            f"point {_vector(points[k])} m is within reach with the micro joints at [{mo}] deg, but on another branch "
+            "of the macro arm's inverse kinematics than the one the reference started on: set [controller] "
+            "initial_deg (a start pose on that branch, e.g. the elbow bent the other way) or a larger [controller] "
+            "reference_grid",
             "controller.initial_deg",
         )
+    # the worst point from there on: each search starts from the previous point's nearest
+    worst, j_worst, x_worst, xw = out, k, xn, xn
+    for j in np.unique(np.linspace(k, len(times) - 1, min(SCAN, len(times) - k)).round().astype(int))[1:]:
+        o, xw = _nearest(rigid, xw, macro, points[j, ax], ax, xw[macro][None, :])
+        if o > worst * (1.0 + 1e-6) + REACHED:  # ties: the first of the worst points
+            worst, j_worst, x_worst = o, int(j), xw
+    if j_worst != k:  # confirmed from every start
+        worst, x_worst = _nearest(
+            rigid, x_worst, macro, points[j_worst, ax], ax, _starts(nominal, macro, x_worst[macro], seed=j_worst)
+        )
     toward = np.zeros(3)
-    toward[ax] = rigid.end_effector_position(xn)[ax] - p[ax]  # to the nearest point reached
-    hints = _path_hints(sc, path, times, k, p, toward)
+    toward[ax] = rigid.end_effector_position(x_worst)[ax] - points[j_worst, ax]  # to the nearest point reached
+    hints = _path_hints(sc, path, times, k, j_worst, toward)
+    both = macro + micro
+    free, xf = _nearest(rigid, x_worst, both, points[j_worst, ax], ax, _starts(nominal, both, x_worst[both], j_worst))
     if free < REACHED:
         posture = xf[micro]
         limits = list(nominal.joint_limits().values())
@@ -487,7 +504,7 @@ def _unreachable(
             for j, a in zip(micro, posture, strict=True)
         )
         if within:
-            note = "reaches this point"
+            note = f"reaches the point at t = {times[j_worst]:.3f} s"
             try:
                 _solve(sc, nominal, cfg, path, q0, grid, posture)
                 note = "every path point is then within reach"
@@ -513,25 +530,38 @@ def _unreachable(
                 "[nominal] end_effector (a tool frame farther out: no posture of the arm reaches the point)",
             )
         )
+    where = f"the path point {_vector(points[k])} m at t = {times[k]:.3f} s is {out:.3g} m out of the macro arm's reach"
+    if j_worst != k:
+        where = (
+            f"the path leaves the macro arm's reach at t = {times[k]:.3f} s (point {_vector(points[k])} m) and is up "
+            f"to {worst:.3g} m out of it at t = {times[j_worst]:.3f} s (point {_vector(points[j_worst])} m)"
+        )
     return _error(
         sc,
-        f"the path point {_vector(p)} m at t = {t:.3f} s is {out:.3g} m out of the macro arm's reach with the micro "
-        f"joints at their reference angles [{mo}] deg: {_join(hints)}",
+        f"{where}, with the micro joints at their reference angles [{mo}] deg: what helps: {_join(hints)}",
         hints[0][0],
     )
 
 
-def _path_hints(sc: Scenario, path: Path, times: Array, k: int, p: Array, toward: Array) -> list[tuple[str, str]]:
-    """The ``[path]`` keys that bring the point ``p`` [m] (sample ``k`` of ``times``) within reach,
-    with the direction, as (key, hint): ``toward`` [m] (3,) moves the point to the nearest one
-    reached."""
+def _path_hints(sc: Scenario, path: Path, times: Array, k: int, worst: int, toward: Array) -> list[tuple[str, str]]:
+    """The ``[path]`` keys that bring the path within reach, with the direction, as (key, hint):
+    it leaves the reach at sample ``k`` of ``times``, ``toward`` [m] (3,) moves its sample
+    ``worst`` to the nearest point reached."""
     hints: list[tuple[str, str]] = []
     dist = float(np.linalg.norm(toward))
     s_ok = _s(path, float(times[k - 1])) if k > 0 else 0.0  # the share of the path within reach
     if isinstance(path, ArcPath):
-        phi = path.phi0 + path.theta_f * _s(path, float(times[k]))  # (20)
+        phi = path.phi0 + path.theta_f * _s(path, float(times[worst]))  # (20)
         along = float(toward[0] * math.cos(phi) + toward[1] * math.sin(phi))  # the radial part of the move
-        if abs(along) >= 0.3 * dist and "radius" in sc.section("path"):
+        if "radius" not in sc.section("path"):  # derived: about the world z axis through the start point
+            hints.append(
+                (
+                    "path.radius",
+                    "[path] radius and centre (the derived arc turns about the world z axis through the start "
+                    'point, which this arm cannot follow), or type = "line" with relative = true',
+                )
+            )
+        elif abs(along) >= 0.3 * dist:
             hints.append(
                 ("path.radius", f"[path] radius {'smaller' if along < 0 else 'larger'} (by about {abs(along):.2g} m)")
             )
@@ -552,7 +582,7 @@ def _path_hints(sc: Scenario, path: Path, times: Array, k: int, p: Array, toward
                 ("path.end", f"[path] end closer to the start (the line is within reach for {s_ok:.0%} of its length)")
             )
             hints.append(("path.start", f"[path] start and end moved by about {_vector(toward)} m"))
-    if not bool(sc.value("path", "relative", False)) and (k == 0 or not isinstance(path, ArcPath)):
+    if k == 0 and isinstance(path, LinePath) and not bool(sc.value("path", "relative", False)):
         hints.append(
             (
                 "path.relative",
@@ -569,7 +599,7 @@ def _s(path: Path, t: float) -> float:
 
 
 def _join(hints: list[tuple[str, str]]) -> str:
-    return "change " + "; or ".join(text for _, text in hints)
+    return "; or ".join(text for _, text in hints)
 
 
 # ------------------------------------------------------------------------------ 4. limits along it
@@ -628,7 +658,7 @@ def _reference_limits(sc: Scenario, nominal: FlexibleRobot, ref: RigidReference,
             )
             if action == "stop":
                 hints.append((f"limits.{key}", f'[limits] {key} = "warn"'))
-                raise _error(sc, f'{message} ([limits] {key} = "stop"): {_join(hints)}', hints[0][0])
+                raise _error(sc, f'{message} ([limits] {key} = "stop"): what helps: {_join(hints)}', hints[0][0])
             warnings.append(message)
         checks.append(Check(name, margin, unit, f"{joint} at t = {t:.3f} s"))
     return checks
