@@ -17,13 +17,14 @@ import threading
 import time
 import warnings as _warnings
 from collections.abc import Iterator
+from typing import Unpack
 
 from micromacro.files import check_output_file
 
 from .backend import meshcat
 from .errors import ViewerError
 from .export import export_html
-from .scene import ViewerScene, build_scene
+from .scene import SceneOptions, SceneSource, ViewerScene, build_scene
 from .server import DEFAULT_HOST, url_host
 
 SERVER_START_TIMEOUT = 30.0  # [s]
@@ -253,15 +254,15 @@ class Server:
 
 
 def show(
-    result: object,
+    result: ViewerScene | SceneSource,
     magnify: float | None = None,
     vis: meshcat.Visualizer | None = None,
-    **options: object,
+    **options: Unpack[SceneOptions],
 ) -> meshcat.Visualizer:
     """Animate ``result`` (a result, its path or a :class:`ViewerScene`) in a meshcat
     visualizer and return it (in a notebook: ``show(r).jupyter_cell()``, or open ``.url()``).
     Without ``vis`` meshcat starts its own server. ``options`` go to :func:`build_scene`."""
-    scene = result if isinstance(result, ViewerScene) else build_scene(result, magnify, **options)  # type: ignore[arg-type]
+    scene = result if isinstance(result, ViewerScene) else build_scene(result, magnify, **options)
     if vis is None:
         vis = meshcat.Visualizer()
     return scene.send_to(vis)

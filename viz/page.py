@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import html as _html
 import os
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol
 
 from .backend import umsgpack, zmqserver
 from .theme import COLORS
@@ -76,11 +77,19 @@ def _viewer_js() -> str:
         return f.read()
 
 
-def page(commands: list[object], scene: ViewerScene | None = None) -> str:
+class Command(Protocol):
+    """A meshcat command (``meshcat.commands.SetObject``, ``SetTransform``, ``SetAnimation``, ...)."""
+
+    def lower(self) -> object:
+        """The command as the plain data meshcat packs with msgpack."""
+        ...
+
+
+def page(commands: Sequence[Command], scene: ViewerScene | None = None) -> str:
     """The HTML text: the viewer, then every command in order (the last one starts the
     animation), and, for a scene, the overlay."""
     create_command = zmqserver.create_command
-    body = "".join(create_command(umsgpack.packb(c.lower())) for c in commands)  # type: ignore[attr-defined]
+    body = "".join(create_command(umsgpack.packb(c.lower())) for c in commands)
     if scene is None:
         return _TEMPLATE.format(title="MeshCat", overlay="", mainjs=_viewer_js(), commands=body, extra="")
     magnified = scene.magnify != 1.0

@@ -12,8 +12,10 @@ from __future__ import annotations
 import functools
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -64,10 +66,11 @@ def plant_robot(result: SimulationResult, where: str = "the result") -> Flexible
             path=path,
             robot="plant",
         )
-    names = result.metadata.get("coordinates")
-    if names is not None and list(names) != robot.coordinate_names:  # type: ignore[call-overload]
+    names = result.metadata.get("coordinates")  # JSON: a list of strings
+    listed = list(cast("Iterable[object]", names)) if names is not None else None
+    if listed is not None and listed != robot.coordinate_names:
         raise RobotModelError(
-            f"{where} names its coordinates {list(names)} but its robot model has "  # type: ignore[call-overload]
+            f"{where} names its coordinates {listed} but its robot model has "
             f"{robot.coordinate_names}: the result and its model do not match",
             path=path,
             robot="plant",
@@ -165,7 +168,9 @@ def _mesh_file(path: str) -> tuple[Array, NDArray[np.int64]]:
     return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64)
 
 
-def link_visuals(tree: ET.ElementTree, urdf_path: str | None, warnings: list[str] | None = None) -> list[Visual]:
+def link_visuals(
+    tree: ET.ElementTree[ET.Element], urdf_path: str | None, warnings: list[str] | None = None
+) -> list[Visual]:
     """Every box, sphere, cylinder and readable mesh visual of the URDF ``tree``. A mesh whose
     file cannot be found or read is skipped, with a message appended to ``warnings``."""
     root = tree.getroot()
@@ -235,7 +240,7 @@ def slice_flexible(robot: FlexibleRobot, visuals: list[Visual]) -> list[Visual]:
     if not todo:
         return out
     for link in dict.fromkeys(v.link for v in todo):
-        segs = []
+        segs: list[str] = []
         while robot.model.existFrame(f"{link}__seg{len(segs)}"):
             segs.append(f"{link}__seg{len(segs)}")
         pieces = [link, *segs, f"{link}__tip"]
@@ -287,7 +292,7 @@ def _rgba(mat: ET.Element) -> tuple[float, float, float, float] | None:
         return None
     if len(v) == 3:
         v.append(1.0)
-    return tuple(v[:4]) if len(v) >= 4 else None  # type: ignore[return-value]
+    return (v[0], v[1], v[2], v[3]) if len(v) >= 4 else None
 
 
 def _origin(el: ET.Element) -> Array:

@@ -24,6 +24,7 @@ import math
 import os
 import warnings as _warnings
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +44,7 @@ from .animation import (
     visibility_clip,
 )
 from .backend import Animation, SetAnimation, meshcat, mg
-from .page import page
+from .page import Command, page
 from .robots import Visual, link_visuals, load_result, plant_robot, reference_joints, slice_flexible
 from .theme import COLORS, REFERENCE_OPACITY
 
@@ -68,10 +69,10 @@ class RecordingWindow:
     makes ``Visualizer.static_html()`` work offline."""
 
     def __init__(self) -> None:
-        self.commands: list[object] = []
+        self.commands: list[Command] = []
         self.web_url = None
 
-    def send(self, command: object) -> None:
+    def send(self, command: Command) -> None:
         self.commands.append(command)
 
     def get_scene(self) -> str:
@@ -128,7 +129,7 @@ class ViewerScene:
     """
 
     name: str
-    commands: list[object]
+    commands: list[Command]
     animation: Animation
     frames: Frames
     magnify: float
@@ -161,8 +162,22 @@ class ViewerScene:
         return vis
 
 
+class SceneOptions(TypedDict, total=False):
+    """The keyword options of :func:`build_scene` that :func:`~micromacro.viz.export.export_html`
+    and :func:`~micromacro.viz.command.show` pass on (``**options``)."""
+
+    fps: float
+    speed: float
+    loop: bool
+    reference: bool
+
+
+SceneSource = SimulationResult | str | os.PathLike[str]
+"""What :func:`build_scene` turns into a scene: a result or the path of its ``.npz``."""
+
+
 def build_scene(
-    result: SimulationResult | str | os.PathLike[str],
+    result: SceneSource,
     magnify: float | None = None,
     *,
     fps: float = DEFAULT_FPS,
@@ -310,7 +325,7 @@ def build_scene(
 def _macro_tip_frame(res: SimulationResult, plant: FlexibleRobot) -> str:
     ctrl = res.metadata.get("controller")
     if isinstance(ctrl, dict) and ctrl.get("constraint_joints"):
-        return str(ctrl["constraint_joints"][0])  # type: ignore[index]
+        return str(ctrl["constraint_joints"][0])
     return plant.end_effector_frame
 
 

@@ -63,7 +63,7 @@ def make_bridge(host: str, port: int | None) -> Any:
     ``web_url`` naming that address."""
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
-    class BoundBridge(ZMQWebSocketBridge):  # type: ignore[misc]
+    class BoundBridge(ZMQWebSocketBridge):
         def make_app(self) -> Any:
             app = super().make_app()
             listen = app.listen

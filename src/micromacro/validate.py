@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, TypeGuard
 
 import numpy as np
 
 from .exceptions import ParameterError
 
 __all__ = [
+    "Number",
     "as_bool",
     "as_choice",
     "as_float",
@@ -43,7 +45,11 @@ def _refuse(where: str, expected: str, value: object) -> ParameterError:
     return ParameterError(f"{where} must be {expected}, got {shown(value)}", name=where, value=value)
 
 
-def is_number(value: object) -> bool:
+Number = int | float | np.integer[Any] | np.floating[Any]
+"""What :func:`is_number` accepts (a type checker narrows to it after the check)."""
+
+
+def is_number(value: object) -> TypeGuard[Number]:
     """True for an int or float (Python or numpy), False for a boolean, a string, anything else."""
     return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)
 
@@ -82,7 +88,7 @@ def as_float(
     expected = f"{bounds}{units} (a finite number)" if bounds else f"a finite number{units}"
     if not is_number(value):
         raise _refuse(where, expected, value)
-    x = float(value)  # type: ignore[arg-type]
+    x = float(value)
     if not math.isfinite(x):
         raise _refuse(where, expected, value)
     if lo is not None and (x < lo or (lo_open and x == lo)):

@@ -212,8 +212,8 @@ def is_planar(model: pin.Model, tol: float = 1e-9) -> np.ndarray | None:
 
 
 def attach_base(
-    tree: ET.ElementTree, spec: BaseSpec, normal: np.ndarray | None
-) -> tuple[ET.ElementTree, tuple[str, ...]]:
+    tree: ET.ElementTree[ET.Element], spec: BaseSpec, normal: np.ndarray | None
+) -> tuple[ET.ElementTree[ET.Element], tuple[str, ...]]:
     """A copy of ``tree`` (an expanded, rigid-segment URDF) whose root link floats: the base
     joints of the module's docstring from a new massless root ``inertial_frame`` to the old root,
     which takes the base's mass and inertia. Returns (tree, the base joints in chain order).
@@ -227,13 +227,13 @@ def attach_base(
     """
     tree = copy.deepcopy(tree)
     root = tree.getroot()
-    children = {j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None}  # type: ignore[union-attr]
+    children = {c.get("link") for j in root.findall("joint") if (c := j.find("child")) is not None}
     links = [lk for lk in root.findall("link") if lk.get("name") not in children]
     root_link = links[0]
     name = root_link.get("name", "")
     planar = normal is not None
     joints = PLANAR_JOINTS if planar else SPATIAL_JOINTS
-    taken = {j.get("name") for j in root.findall("joint")} | {lk.get("name") for lk in root.findall("link")}
+    taken = {j.get("name", "") for j in root.findall("joint")} | {lk.get("name", "") for lk in root.findall("link")}
     clash = sorted(taken & (set(joints) | {f"{j}_link" for j in joints} | {INERTIAL_FRAME}))
     if clash:
         raise ParameterError(
@@ -283,9 +283,10 @@ def _set_base_inertia(link: ET.Element, spec: BaseSpec, planar: bool) -> None:
     if el is None:
         el = ET.SubElement(link, "inertial")
         ET.SubElement(el, "origin", xyz="0 0 0", rpy="0 0 0")
-    if el.find("mass") is None:
-        ET.SubElement(el, "mass")
-    el.find("mass").set("value", repr(float(mass)))  # type: ignore[union-attr]
+    mass_el = el.find("mass")
+    if mass_el is None:
+        mass_el = ET.SubElement(el, "mass")
+    mass_el.set("value", repr(float(mass)))
     inertia_el = el.find("inertia")
     if spec.inertia is not None:
         if len(spec.inertia) == 1 and not planar:

@@ -27,19 +27,19 @@ def _positive(name: str, what: str, value: float, unit: str) -> float:
 
 
 def edit_tree(
-    tree: ET.ElementTree,
+    tree: ET.ElementTree[ET.Element],
     *,
     masses: dict[str, float],
     lengths: dict[str, float],
     ei: dict[str, float],
     damping: dict[str, float],
     ei_transverse: dict[str, float] | None = None,
-) -> ET.ElementTree:
+) -> ET.ElementTree[ET.Element]:
     """A copy of ``tree`` with the given parameters changed (see FlexibleRobot.with_parameters)."""
-    out = ET.ElementTree(copy.deepcopy(tree.getroot()))
+    out: ET.ElementTree[ET.Element] = ET.ElementTree(copy.deepcopy(tree.getroot()))
     root = out.getroot()
     links = _links(root)
-    flex = {el.get("link"): el for el in root.findall(TAG)}
+    flex = {el.get("link", ""): el for el in root.findall(TAG)}
     for name, mass in masses.items():
         if name not in links:
             raise LinkNotFound(name, list(links))

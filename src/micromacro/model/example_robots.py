@@ -66,7 +66,7 @@ def resolve_mesh_uri(uri: str, base: str | os.PathLike[str] | None = None) -> Pa
     return p.resolve() if p.is_file() else None
 
 
-def resolve_mesh_paths(tree: ET.ElementTree, base: str | os.PathLike[str] | None = None) -> list[str]:
+def resolve_mesh_paths(tree: ET.ElementTree[ET.Element], base: str | os.PathLike[str] | None = None) -> list[str]:
     """Replace every ``<mesh filename>`` that resolves (:func:`resolve_mesh_uri`) by its absolute
     path, in place; returns the filenames left unresolved (files that do not exist)."""
     missing: list[str] = []

@@ -39,6 +39,7 @@ from .geometry import (
     origin_of,
     set_inertial,
     set_origin,
+    sub_element,
     vector_of,
 )
 from .modes import ModeSet, TipBody, mode_set
@@ -112,7 +113,7 @@ def subtree_inertia(root: ET.Element, link: str, at: pin.SE3) -> pin.Inertia:
     stack = [(c, origin_of(c)) for c in child_joints(root, link)]
     while stack:
         joint, placement = stack.pop()
-        child = joint.find("child").get("link")  # type: ignore[union-attr]
+        child = sub_element(joint, "child").get("link", "")
         total += (at.inverse() * placement).act(inertia_of(link_element(root, child)))
         stack.extend((c, placement * origin_of(c)) for c in child_joints(root, child))
     return total
@@ -242,7 +243,7 @@ def _slice_visuals(link_el: ET.Element, segments: list[ET.Element], geom: BeamGe
             piece = copy.deepcopy(vis)
             piece_size = size.copy()
             piece_size[along] = h
-            piece.find("geometry/box").set("size", " ".join(repr(float(s)) for s in piece_size))  # type: ignore[union-attr]
+            sub_element(piece, "geometry/box").set("size", " ".join(repr(float(s)) for s in piece_size))
             centre = o.translation.copy()
             centre[along] = u[along] * (0.5 * h)
             set_origin(piece, pin.SE3(np.eye(3), centre))
@@ -273,12 +274,12 @@ def _spread_inertia(inertia: pin.Inertia, geom: BeamGeometry, n: int) -> list[pi
 
 
 def expand_tree(
-    tree: ET.ElementTree,
+    tree: ET.ElementTree[ET.Element],
     flexible: dict[str, FlexibleLink],
     *,
-    reference: ET.ElementTree | None = None,
+    reference: ET.ElementTree[ET.Element] | None = None,
     max_segment_joints: int | None = None,
-) -> tuple[ET.ElementTree, list[ExpandedLink]]:
+) -> tuple[ET.ElementTree[ET.Element], list[ExpandedLink]]:
     """Expand every flexible link of ``tree`` (a parsed URDF); returns the rigid-segment URDF tree
     (no ``<flexible>`` elements, no mimic tags) and one :class:`ExpandedLink` per flexible link in
     file order of their links.
@@ -302,7 +303,7 @@ def expand_tree(
             line naming the links, their segments and the budget; ``name`` "max_segment_joints").
     """
     src_root = (tree if reference is None else reference).getroot()  # geometry and tip bodies
-    out = ET.ElementTree(copy.deepcopy(tree.getroot()))
+    out: ET.ElementTree[ET.Element] = ET.ElementTree(copy.deepcopy(tree.getroot()))
     root = out.getroot()
     for el in root.findall(TAG):
         root.remove(el)
@@ -351,7 +352,7 @@ def expand_tree(
                 ET.SubElement(jn, "origin", xyz=" ".join(repr(float(v)) for v in offset), rpy="0 0 0")
                 ET.SubElement(jn, "axis", xyz=" ".join(repr(float(v)) for v in axis))
                 ET.SubElement(jn, "limit", lower=f"-{_BIG_LIMIT}", upper=_BIG_LIMIT, effort="0", velocity="0")
-                joints.append(jn.get("name"))  # type: ignore[arg-type]
+                joints.append(jn.get("name", ""))
                 prev = child
         # the joint list above is node-major; reorder the projection accordingly
         _slice_visuals(link_el, segments, geom)
@@ -365,7 +366,7 @@ def expand_tree(
             else:
                 k = min(max(int(along // h), 0), n_seg - 1)
                 parent, shift = f"{name}__seg{k}", k * h
-            cj.find("parent").set("link", parent)  # type: ignore[union-attr]
+            sub_element(cj, "parent").set("link", parent)
             set_origin(cj, pin.SE3(np.eye(3), -geom.direction * shift) * placement)
         # projection theta = T e, rows in ``joints`` order (node-major, family-minor)
         k = spec.modes
@@ -399,11 +400,11 @@ def _block_diag(blocks: list[NDArray[np.float64]]) -> NDArray[np.float64]:
     return out
 
 
-def with_mimic(tree: ET.ElementTree, links: Sequence[ExpandedLink]) -> ET.ElementTree:
+def with_mimic(tree: ET.ElementTree[ET.Element], links: Sequence[ExpandedLink]) -> ET.ElementTree[ET.Element]:
     """A copy of an expanded tree for inspection: for a link with one mode and one bending family,
     every virtual joint mimics the first (``<mimic multiplier>``); otherwise the projection is
     written as a ``<flexible_projection>`` element (URDF mimic cannot express it)."""
-    out = ET.ElementTree(copy.deepcopy(tree.getroot()))
+    out: ET.ElementTree[ET.Element] = ET.ElementTree(copy.deepcopy(tree.getroot()))
     root = out.getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}
     for info in links:

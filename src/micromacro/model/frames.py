@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 from ..exceptions import LinkNotFound, URDFError
 
 
-def add_fixed_frame(tree: ET.ElementTree, name: str, parent: str, xyz: tuple[float, float, float]) -> None:
+def add_fixed_frame(tree: ET.ElementTree[ET.Element], name: str, parent: str, xyz: tuple[float, float, float]) -> None:
     """Add a massless link ``name`` on a fixed joint ``<name>_joint`` at ``xyz`` [m] of ``parent``
     (in the parent link's frame, no rotation), in place.
 
@@ -81,7 +81,7 @@ def default_lock_value(joint: ET.Element) -> float:
     return 0.0 if lim is None else min(max(0.0, lim[0]), lim[1])
 
 
-def lock_joints(tree: ET.ElementTree, values: dict[str, float]) -> dict[str, float]:
+def lock_joints(tree: ET.ElementTree[ET.Element], values: dict[str, float]) -> dict[str, float]:
     """Lock joints at given values, in place: each becomes a ``fixed`` joint whose origin is its
     old origin times its motion at the value, ``origin * exp(value * axis)`` (a rotation about the
     axis by the value [rad] for a revolute or continuous joint, a translation along it by the

@@ -58,7 +58,7 @@ def inertia_of(link_el: ET.Element) -> pin.Inertia:
     inertial = link_el.find("inertial")
     if inertial is None or inertial.find("mass") is None:
         return pin.Inertia.Zero()
-    mass = float(inertial.find("mass").get("value", "0"))  # type: ignore[union-attr]
+    mass = float(sub_element(inertial, "mass").get("value", "0"))
     i = inertial.find("inertia")
     get = (lambda k: float(i.get(k, "0"))) if i is not None else (lambda k: 0.0)
     inertia = np.array(
@@ -95,7 +95,7 @@ def set_inertial(link_el: ET.Element, inertia: pin.Inertia) -> None:
     link_el.insert(0, el)
 
 
-def check_graph(tree: ET.ElementTree | ET.Element, source: str | None = None) -> None:
+def check_graph(tree: ET.ElementTree[ET.Element] | ET.Element, source: str | None = None) -> None:
     """Check that the URDF's links and joints form one tree, as a URDF must.
 
     Every link and joint has a name, used once; every joint has a ``<parent link>`` and a
@@ -304,6 +304,15 @@ def beam_geometry(root: ET.Element, link: str, spec: FlexibleLink) -> BeamGeomet
     return BeamGeometry(length=float(length), direction=direction, families=tuple(families))
 
 
+def sub_element(el: ET.Element, path: str) -> ET.Element:
+    """``el``'s first sub-element at ``path`` (``"child"``, ``"geometry/box"``); :class:`URDFError`
+    naming the element if there is none."""
+    found = el.find(path)
+    if found is None:
+        raise URDFError(f"<{el.tag} name={el.get('name')!r}> has no <{path}>")
+    return found
+
+
 def link_element(root: ET.Element, name: str) -> ET.Element:
     """The ``<link>`` element named ``name``; :class:`URDFError` if there is none."""
     for lk in root.findall("link"):
@@ -314,4 +323,4 @@ def link_element(root: ET.Element, name: str) -> ET.Element:
 
 def child_joints(root: ET.Element, link: str) -> list[ET.Element]:
     """Joints whose parent is ``link``, in file order."""
-    return [j for j in root.findall("joint") if j.find("parent") is not None and j.find("parent").get("link") == link]  # type: ignore[union-attr]
+    return [j for j in root.findall("joint") if (p := j.find("parent")) is not None and p.get("link") == link]

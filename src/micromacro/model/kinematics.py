@@ -36,7 +36,7 @@ class ChainModel(NamedTuple):
     Attributes:
         parent: (nj,) each joint's parent joint. kind: (nj,) REVOLUTE or PRISMATIC.
         rotation, translation: (nj, 3, 3), (nj, 3) each joint's placement in its parent [m].
-        axis: (nj, 3) the joint's axis in its own frame. index: (nj,) its coordinate in q_full.
+        axis: (nj, 3) the joint's axis in its own frame. q_index: (nj,) its coordinate in q_full.
         aligned: (nj,) 1 where the placement's rotation is the identity (the segments of a beam:
             the product with it skipped).
     """
@@ -46,7 +46,7 @@ class ChainModel(NamedTuple):
     rotation: Array
     translation: Array
     axis: Array
-    index: NDArray[np.int64]
+    q_index: NDArray[np.int64]
     aligned: NDArray[np.int64]
 
 
@@ -152,7 +152,7 @@ def frame_motion(
                             + rot[p, r, 1] * chain.rotation[i, 1, c]
                             + rot[p, r, 2] * chain.rotation[i, 2, c]
                         )
-            value = q_full[sample, chain.index[i]]
+            value = q_full[sample, chain.q_index[i]]
             if chain.kind[i] == 0:  # revolute: * R(axis, q)
                 _rotation(chain.axis[i], value, joint_rot)
                 for r in range(3):
@@ -184,7 +184,7 @@ def frame_motion(
             vy = 0.0
             vz = 0.0
             while j > 0:
-                rate = v_full[sample, chain.index[j]]
+                rate = v_full[sample, chain.q_index[j]]
                 a = world_axis[j]
                 if chain.kind[j] == 0:
                     dx, dy, dz = pf[0] - pos[j, 0], pf[1] - pos[j, 1], pf[2] - pos[j, 2]

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,8 +68,9 @@ def check_stations(
     for link, xs in stations.items():
         if link not in lengths:
             raise ParameterError(f"{where}: {link!r} is not a flexible link; valid: {', '.join(lengths) or '(none)'}")
+        items: Sequence[Any] = xs if isinstance(xs, (list, tuple)) else [xs]  # Any: float() is the check below
         try:
-            values = tuple(float(x) for x in (xs if isinstance(xs, (list, tuple)) else [xs]))
+            values = tuple(float(x) for x in items)
         except (TypeError, ValueError):
             raise ParameterError(f"{where}: link {link!r}: stations must be numbers [m], got {xs!r}") from None
         length = lengths[link]
@@ -139,7 +140,7 @@ def coordinate_map(plant: FlexibleRobot, nominal: FlexibleRobot) -> Array:
                 f"link {name!r} is flexible in the controller's model but rigid in the plant: give both the same "
                 "flexible links"
             )
-    kind = plant.options.get("elastic_measurement")
+    kind = check_kind(plant.options.get("elastic_measurement"))  # checked at construction: returned as is
     equal = same_structure(plant, nominal)
     if kind is None:
         kind = "exact" if equal else "tip"
@@ -153,7 +154,8 @@ def coordinate_map(plant: FlexibleRobot, nominal: FlexibleRobot) -> Array:
                 "and the controller's model have different modes or shapes there; use 'tip' or 'strain'"
             )
         return np.eye(nominal.nq)
-    stations: Mapping[str, Sequence[float]] = plant.options.get("strain_stations") or {}  # type: ignore[assignment]
+    # FlexibleRobot keeps check_stations' output (link -> list of stations [m]) or None
+    stations = cast("Mapping[str, Sequence[float]] | None", plant.options.get("strain_stations")) or {}
     t = np.zeros((nominal.nq, plant.nq))
     nr = nominal.n_rigid
     t[:nr, :nr] = np.eye(nr)
