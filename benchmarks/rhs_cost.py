@@ -100,9 +100,10 @@ def _scaled_loop(fx: Fig6a, segments: int, modes: int) -> tuple[ClosedLoop, list
     The controller reuses fig6a's rigid reference (its joint angles were solved on the default
     model: the cost does not depend on them); the states are the reference's joint angles and rates
     with the elastic coordinates at their static sag (the nominal model's, joints locked)."""
-    sc = Scenario.load("fig6a")
-    sc.data = copy.deepcopy(sc.data)
-    sc.data.setdefault("nominal", {}).update({"segments": segments, "modes": modes})
+    base = Scenario.load("fig6a")
+    data = copy.deepcopy(base.data)
+    data.setdefault("nominal", {}).update({"segments": segments, "modes": modes})  # type: ignore[union-attr]
+    sc = Scenario(name=base.name, data=data, source=base.source)  # a scenario is parsed once: a new one
     nominal = sc.nominal_robot()
     plant = sc.plant_robot(nominal)
     ref0 = fx.controller.reference

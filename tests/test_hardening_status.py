@@ -28,7 +28,7 @@ from micromacro.studies.scenarios import Scenario
 from micromacro.studies.scenarios import run as run_scenario
 from micromacro.validate import as_bool, as_float, as_float_map, as_names, is_number
 
-scenarios_module = importlib.import_module("micromacro.studies.scenarios")
+scenarios_module = importlib.import_module("micromacro.studies.scenario.procedure")  # where run() lives
 integrate_module = importlib.import_module("micromacro.simulation.integrate")
 REPO = Path(__file__).resolve().parents[1]
 QUIET = {"silence_logs": 40, "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}
@@ -108,8 +108,9 @@ def test_sweep_over_kp_reports_high_gains_ok(
 def test_a_state_that_blows_up_is_diverged(cheap: Path) -> None:
     """An explicit method with its step control off (tolerances of 10): the computed state
     grows without bound within milliseconds, caught by the loop's divergence check."""
-    sc = Scenario.load(str(cheap))
-    sc.data["integrator"] = {"method": "RK23", "rtol": 10.0, "atol": 10.0}
+    loaded = Scenario.load(str(cheap))
+    data = {**loaded.data, "integrator": {"method": "RK23", "rtol": 10.0, "atol": 10.0}}
+    sc = Scenario(name=loaded.name, data=data, source=loaded.source)  # a scenario is parsed once
     o = run_scenario(sc, check_static=False)
     assert o.status is Status.DIVERGED, o.message
     assert o.message.startswith("diverged: ") and math.isnan(o.summary.get("peak_error_m", math.nan))

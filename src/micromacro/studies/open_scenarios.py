@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -50,17 +51,18 @@ PROFILES = ("spin-up",)
 DEFAULT_OUTPUT_DT = 0.01  # [s]
 
 
-def kind_of(data: dict[str, object]) -> str:
+def kind_of(data: Mapping[str, object]) -> str:
     """The scenario's ``[controller] kind`` (default "constraint"), checked."""
     ctrl = data.get("controller") or {}
     value = ctrl.get("kind", "constraint") if isinstance(ctrl, dict) else "constraint"
     return as_choice(value, "[controller] kind", KINDS)
 
 
-def check_open(sc: object) -> None:
-    """The checks of a scenario of another kind than "constraint": no paper-only settings, the
-    kind's own keys, ``[run] t_final`` (:class:`ScenarioError`, one line naming the key)."""
-    data, src = sc.data, str(sc.source)  # type: ignore[attr-defined]
+def check_open(data: Mapping[str, object], source: object) -> None:
+    """The checks of a scenario (its TOML content ``data``, its file ``source``) of another kind
+    than "constraint": no paper-only settings, the kind's own keys, ``[run] t_final``
+    (:class:`ScenarioError`, one line naming the key)."""
+    src = str(source)
     kind = kind_of(data)
     ctrl = dict(data.get("controller") or {})
     allowed = {"kind", *KIND_KEYS[kind]}
