@@ -1,7 +1,9 @@
 """Shared helpers of the model validation tests: URDF writers and an independent beam theory.
 
 Nothing here calls micromacro: the beam theory (frequency equation, mode shapes, modal integrals)
-is a separate implementation that the tests compare the library against.
+is a separate implementation that the tests compare the library against. What the session does
+once (numba's cache warmed before the workers start, the paper cases run once) is in
+tests/shared_runs.py.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from scipy.integrate import quad  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
+from shared_runs import paper_outcome, pytest_configure  # noqa: E402, F401  (the session's shared work)
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_URDF = REPO / "models" / "micro_macro_4link.urdf"

@@ -68,9 +68,9 @@ def test_exact_model_error_follows_designed_dynamics(gravity, gains, measurement
 
 
 @pytest.fixture(scope="module")
-def outcomes():
-    """Every paper case, run once for the module."""
-    return {case: run(case) for case in PAPER_CASES}
+def outcomes(paper_outcome):
+    """Every paper case, run once for the test session (tests/shared_runs.py)."""
+    return {case: paper_outcome(case) for case in PAPER_CASES}
 
 
 def test_nominal_stays_on_path_while_macro_deviates(outcomes):

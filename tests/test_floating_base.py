@@ -171,11 +171,11 @@ class TestStiffLimit:
         assert 50.0 < ratio < 200.0  # 100 for a residual ~1/EI
 
 
-def test_heavy_base_reproduces_fixed_base() -> None:
+def test_heavy_base_reproduces_fixed_base(paper_outcome) -> None:
     """A base of 1e9 kg and 1e9 kg m^2 gives fig3a's metrics to 1e-6 relative."""
     from micromacro.studies.scenarios import run
 
-    fixed = run("fig3a")
+    fixed = paper_outcome("fig3a")  # run("fig3a"), once per test session
     data = dict(Scenario.load("fig3a").data)
     data["name"] = "fig3a-heavy-base"
     data["nominal"] = {**data["nominal"], "base": "free-floating", "base_mass": 1e9, "base_inertia": 1e9}  # type: ignore[dict-item]

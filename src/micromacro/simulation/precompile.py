@@ -1,0 +1,163 @@
+"""The first run's compilation, split over two processes.
+
+The closed loop's compiled kernels are built by numba on the first run after an installation (or
+after an edit of a compiled module), then loaded from its disk cache. Two groups of them do not
+depend on each other: the loop's right-hand side (``kernels.prepare``, ``kernels.closed_loop`` and
+what they call: the law, eq. (1)), which the first :class:`~micromacro.simulation.ClosedLoop`
+compiles as it is built, and what only a stiff integration needs (the structured Jacobian,
+``kernels.structured_jacobian``, and the compiled Radau's algebra). When the kernels are not in
+the cache yet, the loop's warm-up starts :func:`start`: a second Python process that receives the
+loop's plant, controller and path (pickled), compiles the second group for exactly the argument
+types the loop will pass, and writes it to the shared disk cache while this process compiles the
+first group. The warm-up then waits for it (:func:`finish`), and the integration loads what it
+wrote instead of compiling it again. On a 2-core machine the compilation before the first
+integration step takes about half as long (``python benchmarks/first_run.py`` measures it).
+
+Nothing changes in what is computed: the same functions are compiled for the same types, only in
+another process. The second process is not started when the kernels are cached already, on a
+single core, when numba cannot cache (no writable cache location), or when the environment sets
+``MICROMACRO_BACKGROUND_COMPILE=0``. When it fails, the run compiles the group itself, as before.
+
+``python -m micromacro.simulation.precompile [CASE ...]`` compiles the kernels of the named cases
+(default: ``fig3a``) now, both groups in parallel: what the test suite runs once before its
+workers start.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .loop import ClosedLoop
+
+_log = logging.getLogger("micromacro")
+ENV = "MICROMACRO_BACKGROUND_COMPILE"
+WAIT_S = 600.0  # [s] the longest the warm-up waits for the second process (a hang guard)
+
+
+def _has_cached_overloads(dispatcher: Any) -> bool:
+    """Whether numba's disk cache holds an overload of ``dispatcher`` for the current sources
+    (numba's cache index, reached by name as :mod:`micromacro.jit` does; False when unknown)."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    load = getattr(cache_file, "_load_index", None)
+    if load is None:
+        return False
+    try:
+        return bool(load())
+    except Exception:  # an unreadable index: numba recompiles, and so do we
+        return False
+
+
+def wanted() -> bool:
+    """Whether a second process would help: two cores or more, the cache writable, the
+    structured Jacobian not cached yet, and not switched off by ``MICROMACRO_BACKGROUND_COMPILE=0``."""
+    from . import kernels
+
+    if os.environ.get(ENV, "1").strip() in ("0", "false", "no", "off"):
+        return False
+    if (os.cpu_count() or 1) < 2:
+        return False
+    if getattr(kernels.structured_jacobian, "_cache", None) is None:
+        return False
+    return not _has_cached_overloads(kernels.structured_jacobian)
+
+
+def start(loop: ClosedLoop) -> subprocess.Popen[bytes] | None:
+    """Start the second process on ``loop``'s plant, controller and path (None when it cannot
+    start: the loop's parts do not pickle, or no process can be created)."""
+    try:
+        payload = pickle.dumps((loop.plant, loop.controller, loop.path), protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as e:  # a user's controller or path that does not pickle: compile here
+        _log.debug("background compilation not started: the loop does not pickle (%s)", e)
+        return None
+    env = dict(os.environ)
+    env[ENV] = "0"  # the second process starts no third one
+    package_root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([package_root, *filter(None, [env.get("PYTHONPATH")])])
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "micromacro.simulation.precompile", "--stdin"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+        assert proc.stdin is not None
+        proc.stdin.write(payload)
+        proc.stdin.close()
+    except OSError as e:
+        _log.debug("background compilation not started (%s)", e)
+        return None
+    return proc
+
+
+def finish(proc: subprocess.Popen[bytes] | None) -> None:
+    """Wait for the second process (at most :data:`WAIT_S`); whatever it did not write is
+    compiled here when first needed."""
+    if proc is None:
+        return
+    try:
+        proc.wait(timeout=WAIT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def compile_integration_kernels(loop: ClosedLoop) -> None:
+    """The second group for ``loop``'s argument types: the structured Jacobian's kernels by
+    signature (nothing is evaluated) and the compiled Radau's algebra on a two-state test
+    problem (its argument types do not depend on the robot)."""
+    from scipy.integrate import solve_ivp
+
+    from . import kernels
+    from .radau import CompiledRadau
+
+    x = np.zeros(loop.size)
+    if getattr(loop.engine, "derivatives", None) is not None and loop.size == 2 * loop.n:
+        cl = loop.compiled_loop
+        derivs = loop.engine.derivatives(*loop._inputs, loop.data.a_plant, loop.data.a_nom)
+        kernels.compiled(kernels.jacobian_inputs, cl, x, 0.0)
+        kernels.compiled(kernels.structured_jacobian, cl, x, *derivs, np.empty((x.size, x.size)))
+    a = np.array([[-1.0, 1.0], [0.0, -2.0]])
+    solve_ivp(lambda t, y: a @ y, (0.0, 1.0), np.ones(2), method=CompiledRadau, jac=lambda t, y: a)
+    CompiledRadau(lambda t, y: a @ y, 0.0, np.ones(2), 1.0, jac=a).integrate(np.linspace(0.0, 1.0, 3))
+
+
+def _from_stdin() -> None:
+    """The second process: the loop built without its own warm-up or binding (the first
+    process compiles those), then :func:`compile_integration_kernels`."""
+    from . import loop as loop_module
+
+    plant, controller, path = pickle.loads(sys.stdin.buffer.read())
+    loop_module._warmed = True  # no warm-up here: the first process compiles the right-hand side
+    loop_module.ClosedLoop._bind = lambda self: None  # type: ignore[method-assign]  # nor its binding
+    compile_integration_kernels(loop_module.ClosedLoop(plant, controller, path))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m micromacro.simulation.precompile [CASE ...]``: compile the named cases'
+    kernels now (both groups, in two processes); ``--stdin``: the second process itself."""
+    args = sys.argv[1:] if argv is None else argv
+    if args == ["--stdin"]:
+        _from_stdin()
+        return 0
+    from ..studies.scenarios import Scenario
+    from .loop import ClosedLoop
+
+    for case in args or ["fig3a"]:
+        plant, _, controller = Scenario.load(case).build()
+        loop = ClosedLoop(plant, controller, controller.path)  # its warm-up: both groups, in parallel
+        compile_integration_kernels(loop)  # loaded from the cache the second process wrote
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
