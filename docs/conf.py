@@ -3,15 +3,24 @@
 Build (warnings are errors):  python -m sphinx -W --keep-going -b html docs docs/_build/html
 
 Why Sphinx: the CLI reference is generated from the argparse parsers themselves
-(sphinx-argparse), the tutorials are MyST Markdown notebooks (myst-nb, jupytext's format), the API
-reference comes from the Google-style docstrings (autodoc + napoleon), and the PyData theme is
-the look of the scientific Python projects this field's users know (NumPy, pandas, Pinocchio's
-neighbours). The tutorials are executed by the test suite (tests/test_tutorials.py), not here:
-``nb_execution_mode = "off"`` by default; ``-D nb_execution_mode=cache`` executes them into the
-pages (cached in docs/_build/.jupyter_cache).
+(sphinx-argparse), the tutorials and the getting-started page are MyST Markdown notebooks (myst-nb,
+jupytext's format), the API reference comes from the Google-style docstrings (autodoc + napoleon),
+and the PyData theme is the look of the scientific Python projects this field's users know (NumPy,
+pandas, Pinocchio's neighbours).
+
+The notebooks are executed into the pages when the site is built (``nb_execution_mode = "cache"``:
+each one once, kept in docs/_build/.jupyter_cache until its code changes; delete that directory
+to re-run them against a changed library), each in a temporary working directory.
+``-D nb_execution_mode=off`` builds the pages without outputs, in seconds.
+
+Math is rendered by MathJax 3 served from the site itself (sphinx-mathjax-offline ships MathJax's
+files and fonts in its wheel and copies them to ``_static/mathjax``): the pages load no script or
+stylesheet from outside the site and read offline (tests/test_docs_site.py).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import micromacro
 
@@ -26,16 +35,19 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax from the wheel, copied into _static/mathjax (no CDN)
     "sphinxarg.ext",
 ]
 
 source_suffix = {".md": "myst-nb", ".rst": "restructuredtext"}
-exclude_patterns = ["_build", "**/.ipynb_checkpoints", "sweep-fig6a/**", "_generated/**"]  # _generated: included pages
+# _generated: pages included by others; _screenshots: the site's screenshots (PNG only)
+exclude_patterns = ["_build", "**/.ipynb_checkpoints", "sweep-fig6a/**", "_generated/**", "_screenshots/**"]
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 4  # [text](#a-heading) links work as on GitHub
 
-nb_execution_mode = "off"  # the tests execute the tutorials; see the module docstring
+nb_execution_mode = "cache"  # the notebooks' outputs on the pages; see the module docstring
 nb_execution_timeout = 600
+nb_execution_in_temp = True  # the notebooks write their files (results, figures) in a temporary directory
 nb_execution_cache_path = "_build/.jupyter_cache"
 nb_execution_raise_on_error = True
 
@@ -49,13 +61,24 @@ napoleon_use_ivar = True
 napoleon_attr_annotations = False  # the docstring says units and shapes; the NDArray annotations add noise
 
 html_theme = "pydata_sphinx_theme"
-html_title = f"micromacro {release}"
+html_title = "micromacro"  # short: the navbar keeps the search box on its first row
+html_short_title = "micromacro"
 html_theme_options = {
     "navigation_with_keys": False,
     "show_toc_level": 2,
+    "header_links_before_dropdown": 4,
+    "navbar_align": "left",
     "footer_start": ["copyright"],
+    "footer_end": ["version"],  # docs/_templates/version.html: the release, out of the navbar
 }
-html_static_path: list[str] = []
+templates_path = ["_templates"]
+html_static_path = ["_static"]
+html_css_files = ["micromacro.css"]
+# The section navigation only where a section has pages: the top-level pages (no children) get no
+# primary sidebar instead of an empty "Section Navigation" (exact names: a second wildcard pattern
+# matching a page would be an error under -W).
+_HERE = Path(__file__).resolve().parent
+html_sidebars = {p.stem: [] for p in sorted(_HERE.glob("*.md"))}
 # "ref.python": a name defined in two places (U, C of the loop and of its slots) is ambiguous, not broken
 suppress_warnings = ["myst.header", "ref.python"]
 
@@ -104,5 +127,21 @@ def _rst_docstring(app, what, name, obj, options, lines):
     lines[:] = out
 
 
+# -- table cells ------------------------------------------------------------------------------
+# A short cell (a number such as 3.11e-09, a case name such as fig3-paper-speed) must not wrap at
+# its hyphens into a tall cell: such cells get the class "mm-nowrap" (docs/_static/micromacro.css);
+# prose cells wrap as before.
+_NOWRAP_CHARS = 24
+
+
+def _nowrap_short_cells(app, doctree, docname):
+    from docutils import nodes
+
+    for entry in doctree.findall(nodes.entry):
+        if len(entry.astext()) <= _NOWRAP_CHARS:
+            entry["classes"].append("mm-nowrap")
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _rst_docstring, priority=100)  # before napoleon (500)
+    app.connect("doctree-resolved", _nowrap_short_cells)

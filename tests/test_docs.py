@@ -13,8 +13,10 @@ The code-block convention (README.md, CONTRIBUTING.md, CHANGELOG.md, docs/**/*.m
   each of the block's commands (each line, its ``# comment`` and a ``$`` prompt removed, spaces
   collapsed) or read the page's marked blocks itself (it names the page and the marker).
 
-The tutorials (docs/tutorials/, MyST notebooks) are executed by tests/test_tutorials.py; the site
-build here does not execute them (``nb_execution_mode=off``), so each runs once per suite.
+The ```{code-cell} blocks of a MyST notebook outside docs/tutorials/ (docs/getting-started.md) are
+run here in the same way; the tutorials (docs/tutorials/) are executed by tests/test_tutorials.py.
+The site build, which executes every notebook into its page, is tested in tests/test_docs_site.py
+(the slow tier).
 """
 
 from __future__ import annotations
@@ -24,10 +26,7 @@ import os
 import re
 import subprocess
 import sys
-from html import unescape
-from html.parser import HTMLParser
 from pathlib import Path
-from urllib.parse import unquote, urlsplit
 
 import numpy as np
 import pytest
@@ -126,12 +125,23 @@ def test_every_shell_block_is_marked_and_its_test_runs_its_commands():
     assert not problems, "\n".join(problems)
 
 
+def _is_run(path: Path, lang: str, before: str) -> bool:
+    """Whether this test runs a block: Python, or a notebook cell outside docs/tutorials/ (those
+    are tests/test_tutorials.py's), not marked not-run."""
+    cell = lang == "{code-cell}" and "tutorials" not in path.relative_to(REPO).parts
+    return (lang in PYTHON or cell) and not NOT_RUN.match(before)
+
+
+def _cell_code(code: str) -> str:
+    """A notebook cell's code without its MyST options (leading ``:key: value`` lines)."""
+    lines = code.splitlines()
+    while lines and re.match(r"^:[\w-]+:", lines[0]):
+        lines.pop(0)
+    return "\n".join(lines)
+
+
 def _python_files() -> list[Path]:
-    return [
-        p
-        for p in markdown_files()
-        if any(lang in PYTHON and not NOT_RUN.match(before) for _, lang, before, _ in code_blocks(p))
-    ]
+    return [p for p in markdown_files() if any(_is_run(p, lang, before) for _, lang, before, _ in code_blocks(p))]
 
 
 RUNNER = """
@@ -151,9 +161,9 @@ for where, code in blocks:
 @pytest.mark.parametrize("path", _python_files(), ids=rel)
 def test_python_blocks_run(path, tmp_path):
     blocks = [
-        (f"{rel(path)}:{line}", code)
+        (f"{rel(path)}:{line}", _cell_code(code))
         for line, lang, before, code in code_blocks(path)
-        if lang in PYTHON and not NOT_RUN.match(before)
+        if _is_run(path, lang, before)
     ]
     work = tmp_path / "work"
     work.mkdir()
@@ -168,72 +178,7 @@ def test_python_blocks_run(path, tmp_path):
 
 
 # ------------------------------------------------------------------------------ the site
-class _Links(HTMLParser):
-    def __init__(self) -> None:
-        super().__init__()
-        self.ids: set[str] = set()
-        self.links: list[str] = []
-
-    def handle_starttag(self, tag, attrs):
-        a = dict(attrs)
-        for key in ("id", "name"):
-            if a.get(key):
-                self.ids.add(str(a[key]))
-        for key in ("href", "src"):
-            if a.get(key) and not (tag == "link" and a.get("rel") in ("preconnect", "dns-prefetch")):
-                self.links.append(str(a[key]))
-
-
-def _broken_links(html_dir: Path) -> list[str]:
-    pages: dict[Path, _Links] = {}
-    for page in html_dir.rglob("*.html"):
-        if "_static" in page.relative_to(html_dir).parts:
-            continue  # the theme's templates (Jinja macros), not pages
-        parser = _Links()
-        parser.feed(page.read_text(errors="replace"))
-        pages[page.resolve()] = parser
-    broken = []
-    for page, parser in pages.items():
-        for link in parser.links:
-            url = urlsplit(link)
-            if url.scheme or link.startswith("//"):
-                continue  # external (http, mailto, data): not checked offline
-            target = page if not url.path else (page.parent / unquote(url.path)).resolve()
-            if url.path and not target.exists():
-                broken.append(f"{page.relative_to(html_dir.resolve())}: {link} (no such file)")
-            elif url.fragment and target.suffix == ".html":
-                ids = pages[target].ids if target in pages else set()
-                if unquote(url.fragment) not in ids:
-                    broken.append(f"{page.relative_to(html_dir.resolve())}: {link} (no such anchor)")
-    return broken
-
-
-def test_link_checker_finds_a_missing_page_and_a_missing_anchor(tmp_path):
-    (tmp_path / "a.html").write_text('<p id="here"></p><a href="b.html#there">b</a><a href="#here">a</a>')
-    (tmp_path / "b.html").write_text('<a href="c.html">c</a><a href="a.html#here">ok</a><a href="https://x.org">x</a>')
-    assert sorted(_broken_links(tmp_path)) == ["a.html: b.html#there (no such anchor)", "b.html: c.html (no such file)"]
-
-
-@pytest.mark.slow
-def test_site_builds_with_warnings_as_errors_and_no_broken_internal_links(tmp_path):
-    """The build command of the README and CONTRIBUTING.md (plus ``-D nb_execution_mode=off``:
-    the tutorials are executed by tests/test_tutorials.py) in a temporary directory."""
-    html = tmp_path / "html"
-    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", "-d", str(tmp_path / "doctrees")]
-    cmd += ["-D", "nb_execution_mode=off", str(DOCS), str(html)]
-    out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stderr[-6000:]
-    for page in ("index", "getting-started", "method", "paper", "cli", "api/index", "tutorials/index"):
-        assert (html / f"{page}.html").is_file(), page
-    cli = " ".join(unescape(re.sub(r"<[^>]+>", "", (html / "cli.html").read_text())).split())
-    for command in ("reproduce", "sweep", "export", "figures", "flexify", "inspect", "expand", "view"):
-        assert f"micromacro {command} [-h]" in cli, command  # the usage lines, generated from the parsers
-    assert "--csv [OUT.csv]" in cli
-    assert "to_dataframe" in (html / "api" / "results.html").read_text()  # from the docstrings
-    broken = _broken_links(html)
-    assert not broken, "\n".join(broken[:40])
-
-
+# built and checked in tests/test_docs_site.py
 @pytest.mark.parametrize("command", ["python -m sphinx -W --keep-going -b html docs docs/_build/html"])
 def test_the_build_command_is_the_one_documented(command):
     for name in ("README.md", "CONTRIBUTING.md"):

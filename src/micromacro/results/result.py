@@ -280,6 +280,7 @@ class SimulationResult:
             accumulates over many calls) and the matplotlib backend in use is kept.
         """
         import matplotlib
+        import matplotlib.pyplot  # set up with the caller's backend first (a notebook's display of figures)
 
         from .plots import plot_result
 
