@@ -165,7 +165,7 @@ def _solve_point(
         f"with the micro joints held at their reference angles (residual {np.linalg.norm(r):.3g} m): in a scenario, "
         "bring the path within reach ([path] radius, centre, theta_f_deg, start or end, or relative = true), or "
         "change the micro posture ([controller] micro_angles_deg) or the end-effector ([nominal] end_effector); "
-        "`micromacro check FILE` says which and by how much, in a second",
+        "`micromacro check FILE` says which and by how much, before any run",
         time=t,
     )
 

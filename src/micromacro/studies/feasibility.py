@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from ..control.config import ControllerConfig
 from ..control.paths import ArcPath, LinePath, Path
 from ..control.reference import RigidReference, micro_reach, solve_reference
-from ..exceptions import MicromacroError, PathError, ScenarioError
+from ..exceptions import MicromacroError, ParameterError, PathError, ScenarioError
 from ..model.robot import FlexibleRobot
 from ..model.urdf import parse_urdf
 from .scenarios import Scenario, urdf_joint_limits
@@ -183,7 +183,7 @@ def _times(path: Path, cfg: ControllerConfig, points: int | None) -> Array:
     """The path's sample times [s]: the run's reference grid when it has at most MAX_POINTS points."""
     n = points if points is not None else min(int(cfg.reference_grid) + 1, MAX_POINTS)
     if n < 2:
-        raise ValueError(f"points must be at least 2, got {n}")
+        raise ParameterError(f"points must be at least 2 (the path's start and end), got {n}", name="points", value=n)
     return np.linspace(0.0, path.motion_time, n)
 
 
@@ -465,7 +465,7 @@ def _unreachable(
     x[micro] = angles
     if k > 0:  # the reference up to the last point solved: the search starts from it
         try:
-            last = _solve(sc, nominal, cfg, _Prefix(path, float(times[k - 1])), q0, k - 1, angles)  # type: ignore[arg-type]
+            last = _solve(sc, nominal, cfg, _Prefix(path, float(times[k - 1])), q0, k - 1, angles)
             x = last.joints[-1].copy()
         except MicromacroError:
             pass
