@@ -50,7 +50,7 @@ def cli_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     start = captured.err.find(f"micromacro {argv[0]}: error: ")
     assert start >= 0, captured.err
     before = [part for part in re.split(r"[\r\n]+", captured.err[:start]) if part.strip()]
-    assert all(part.startswith("reproduce:") for part in before), captured.err  # only the closed bar's lines
+    assert all(part.startswith(f"{argv[0]}:") for part in before), captured.err  # only the closed bar's lines
     return one_line_error(argv[0], captured.err[start:])
 
 
