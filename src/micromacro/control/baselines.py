@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def build_baseline(
     plant: FlexibleRobot | None = None,
     gains: JointGains | None = None,
     rate_hz: float = DEFAULT_RATE_HZ,
-    **settings: object,
+    **settings: Any,  # Any: the class's own keyword arguments, checked there
 ) -> TorqueController:
     """The baseline ``kind`` (:data:`BASELINES`) of ``task`` on the controller's model ``nominal``.
 
@@ -111,8 +112,8 @@ def build_baseline(
     if kind == "pd":
         return joint_pd(nominal, task, gains, plant=plant)
     if kind == "lqr":
-        return DiscreteLQR(nominal, task, rate_hz, plant=plant, **settings)  # type: ignore[arg-type]
-    return BASELINES[kind](nominal, task, gains, plant=plant, **settings)  # type: ignore[no-any-return]
+        return DiscreteLQR(nominal, task, rate_hz, plant=plant, **settings)
+    return BASELINES[kind](nominal, task, gains, plant=plant, **settings)
 
 
 def settings_of(kind: str) -> list[str]:
@@ -120,7 +121,7 @@ def settings_of(kind: str) -> list[str]:
     itself (its class's keyword-only arguments; none for "pd")."""
     if kind == "pd":
         return []
-    params = inspect.signature(BASELINES[kind].__init__).parameters.values()
+    params = inspect.signature(BASELINES[kind]).parameters.values()  # its __init__'s, without self
     return [p.name for p in params if p.kind is p.KEYWORD_ONLY and p.name not in ("plant", "rate_hz")]
 
 
@@ -131,7 +132,7 @@ def baselines_for(
     plant: FlexibleRobot | None = None,
     gains: JointGains | None = None,
     rate_hz: float = DEFAULT_RATE_HZ,
-    settings: Mapping[str, Mapping[str, object]] | None = None,
+    settings: Mapping[str, Mapping[str, Any]] | None = None,  # Any: each checked by its kind's class
 ) -> dict[str, TorqueController]:
     """kind -> baseline for the paper controller's case: its nominal model, its task
     (:func:`~micromacro.control.task.joint_task`, ``gains`` default: its macro PD and error

@@ -37,17 +37,17 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ControlError
 from ..jit import njit
 from ..model.robot import FlexibleRobot
-from ..simulation.plant import Plant, cholesky, cholesky_solve
+from ..simulation.plant import Plant, PlantData, cholesky, cholesky_solve
 from .computed_torque import RigidComputedTorque
 from .protocol import ControllerData
 from .task import Bound, JointGains, JointTask, TaskController, check_task
@@ -86,7 +86,7 @@ def designed_poles(frequencies: Array, damping: float) -> Array:
     return np.concatenate([w * np.array([-damping + 1j * root, -damping - 1j * root]) for w in frequencies])
 
 
-def _same_poles(a: Array, b: Array, rtol: float = 1e-6) -> bool:
+def _same_poles(a: ArrayLike, b: ArrayLike, rtol: float = 1e-6) -> bool:
     """Whether the pole sets ``a`` and ``b`` agree to ``rtol`` of the largest magnitude (each pole
     of ``a`` matched to its nearest unmatched one of ``b``)."""
     left = list(np.asarray(b, dtype=complex))
@@ -155,6 +155,14 @@ def fast_torques(model: CompositeModel, x: Array, m: Array, h: Array, tau: Array
     return True
 
 
+class CompositeData(ControllerData):
+    """:class:`ControllerData` with the slow law's buffers and the nominal plant's (M, h)."""
+
+    def __init__(self, m: int, n: int, slow: ControllerData, plant: PlantData) -> None:
+        super().__init__(m, n)
+        self.slow, self.plant = slow, plant
+
+
 class CompositeController(TaskController):
     """The composite controller tau = tau_s + S_f tau_f (module docstring).
 
@@ -172,6 +180,8 @@ class CompositeController(TaskController):
         fast: (SP2) at the start (:class:`FastSubsystem`); poles: the placed poles [1/s];
         gain: F (k, 2 ne); fast_actuators: their indices (columns of B).
     """
+
+    model: CompositeModel
 
     kind = "composite"
 
@@ -241,17 +251,17 @@ class CompositeController(TaskController):
             )
         s = nominal.elastic_index
         k = np.array(nominal.stiffness_matrix[s, s], dtype=np.float64)
-        arrays = [
+        arrays = (  # a tuple: each item keeps its dtype for the model's fields
             k,
             scipy.linalg.inv(k),
             np.array(nominal.damping_matrix[s, s], dtype=np.float64),
             np.array(nominal.actuation_matrix, dtype=np.float64),
             np.array(fast, dtype=np.int64),
             self.gain,
-        ]
+        )
         for a in arrays:
             a.setflags(write=False)
-        self.model = CompositeModel(nominal.n_rigid, *arrays)  # type: ignore[arg-type]
+        self.model = CompositeModel(nominal.n_rigid, *arrays)
         self._plant = Plant(nominal)
         self._fast = Bound(fast_torques)
 
@@ -265,17 +275,15 @@ class CompositeController(TaskController):
         self.__dict__.update(state)
         self._plant = Plant(self.nominal)
 
-    def create_data(self) -> ControllerData:
-        data = ControllerData(self.m, self.n)
-        data.slow = self.slow.create_data()  # type: ignore[attr-defined]
-        data.plant = self._plant.create_data()  # type: ignore[attr-defined]
-        return data
+    def create_data(self) -> CompositeData:
+        return CompositeData(self.m, self.n, self.slow.create_data(), self._plant.create_data())
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:
+        data = cast(CompositeData, data)  # made by create_data
         xn = self.nominal_state(x)
-        slow = self.slow.calc(data.slow, t, xn)  # type: ignore[attr-defined]
+        slow = self.slow.calc(data.slow, t, xn)
         data.tau[:] = slow
-        m, h = self._plant.terms(data.plant, xn)  # type: ignore[attr-defined]
+        m, h = self._plant.terms(data.plant, xn)
         if not self._fast(self.model, xn, m, h, data.tau):
             raise ControlError(f"the nominal model's M11 is not positive definite at t = {t:.6g} s")
         return data.tau

@@ -27,11 +27,12 @@ is d tau / d x from Pinocchio's RNEA derivatives.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import NamedTuple, cast
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ControlError
 from ..jit import njit
@@ -133,9 +134,9 @@ def computed_torque_model(
     nominal: FlexibleRobot,
     task: JointTask,
     gains: JointGains | None,
-    shaped: object = (),
-    amplitudes: object = (1.0,),
-    delays: object = (0.0,),
+    shaped: Sequence[int] = (),
+    amplitudes: ArrayLike = (1.0,),
+    delays: ArrayLike = (0.0,),
 ) -> ComputedTorqueModel:
     """The :class:`ComputedTorqueModel` of ``task`` on ``nominal`` (``gains`` default: the task's;
     ``shaped``: the rigid joints, indices, whose reference is shaped by the impulses
@@ -144,7 +145,7 @@ def computed_torque_model(
     g = task.gains if gains is None else gains
     g = joint_gains(g.kp, g.kd, nr)
     mask = np.zeros(nr, dtype=np.int64)
-    mask[list(shaped)] = 1  # type: ignore[call-overload]
+    mask[list(shaped)] = 1
     joint = collocated_joints(nominal)
     if np.any(joint >= nr):
         bad = [nominal.actuator_names[j] for j in np.flatnonzero(joint >= nr)]
@@ -153,17 +154,17 @@ def computed_torque_model(
             f"rigid joint ({', '.join(nominal.rigid_joints)})",
             setting="plant",
         )
-    arrays = [
+    arrays = (  # a tuple: each item keeps its dtype for the model's fields
         mask,
         np.array(amplitudes, dtype=np.float64),
         np.array(delays, dtype=np.float64),
         np.array(g.kp, dtype=np.float64),
         np.array(g.kd, dtype=np.float64),
         np.array(joint, dtype=np.int64),
-    ]
+    )
     for a in arrays:
         a.setflags(write=False)
-    return ComputedTorqueModel(task.joints, *arrays)  # type: ignore[arg-type]
+    return ComputedTorqueModel(task.joints, *arrays)
 
 
 class ComputedTorqueData(ControllerData):
@@ -175,7 +176,7 @@ class ComputedTorqueData(ControllerData):
         nr = rigid.n_rigid
         self.pinocchio = rigid.model.createData()
         self.theta, self.dtheta, self.acc = np.zeros(nr), np.zeros(nr), np.zeros(nr)
-        self.work = np.zeros((6, nr))
+        self.rows = np.zeros((6, nr))  # the law's work rows
         self.dnom = np.zeros((m, 2 * n_nominal))  # d tau / d x_nom before the coordinate map
 
 
@@ -192,6 +193,8 @@ class RigidComputedTorque(TaskController):
         rigid: the rigid robot the RNEA runs on.
         model: the compiled constants (:class:`ComputedTorqueModel`).
     """
+
+    model: ComputedTorqueModel
 
     kind = "computed-torque"
 
@@ -225,15 +228,15 @@ class RigidComputedTorque(TaskController):
         return q, v, a
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:
-        d: ComputedTorqueData = data  # type: ignore[assignment]
+        d = cast(ComputedTorqueData, data)  # made by create_data
         xn = self.nominal_state(x)
-        self._acceleration(self.model, float(t), xn, d.theta, d.dtheta, d.acc, d.work)
+        self._acceleration(self.model, float(t), xn, d.theta, d.dtheta, d.acc, d.rows)
         self._torques(self.model, pin.rnea(self._pin, d.pinocchio, d.theta, d.dtheta, d.acc), d.tau)
         return d.tau
 
     def calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:
         """d tau / d x in closed form (:func:`torque_derivative`)."""
-        d: ComputedTorqueData = data  # type: ignore[assignment]
+        d = cast(ComputedTorqueData, data)  # made by create_data
         self.calc(d, t, x)
         dq, dv, m_upper = pin.computeRNEADerivatives(self._pin, d.pinocchio, d.theta, d.dtheta, d.acc)
         self._derivative(self.model, dq, dv, m_upper, d.dnom)

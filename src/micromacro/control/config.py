@@ -11,6 +11,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..exceptions import ControlError, ParameterError
 from ..validate import as_bool, as_choice, as_float, as_floats, as_int, as_names, shown
@@ -171,7 +172,7 @@ class SensorConfig:
             return value
         if not isinstance(value, Mapping):
             raise ParameterError(f"{where} must be a table of {', '.join(SENSOR_KEYS)}, got {shown(value)}")
-        out: dict[str, object] = {}
+        out: dict[str, Any] = {}  # Any: each value checked to its field's type below (the key is dynamic)
         for k, v in value.items():
             w = f"{where} {k}" if where.startswith("[") else f"{where}.{k}"
             if k in SENSOR_NOISE:
@@ -186,7 +187,7 @@ class SensorConfig:
                 out[k] = as_float(v, w, lo=0.0, unit="[s]")
             else:
                 raise ParameterError(f"unknown key {k!r} in {where}; valid: {', '.join(SENSOR_KEYS)}")
-        return cls(**out)  # type: ignore[arg-type]
+        return cls(**out)
 
 
 def delay_split(rate_hz: float, delay_s: float) -> tuple[int, float]:
@@ -371,7 +372,7 @@ class ControllerConfig:
 
     def replace(self, **changes: object) -> ControllerConfig:
         """A copy with ``changes`` (validated and normalised as in :meth:`from_dict`)."""
-        return dataclasses.replace(self, **_validated(changes))  # type: ignore[arg-type]
+        return dataclasses.replace(self, **_validated(changes))
 
 
 _FIELDS = {f.name for f in dataclasses.fields(ControllerConfig)}
@@ -455,10 +456,13 @@ def _limits(value: object, where: str) -> tuple[float, ...]:
     return tuple(out)
 
 
-def _validated(d: Mapping[str, object]) -> dict[str, object]:
+def _validated(d: Mapping[str, object]) -> dict[str, Any]:
     """Constructor arguments of :class:`ControllerConfig` from ``d``: unknown keys refused, gains
-    built from their dicts, every other setting checked by :func:`check_setting`."""
-    out: dict[str, object] = {}
+    built from their dicts, every other setting checked by :func:`check_setting`.
+
+    Any: each value has its field's type (check_setting is the one place of those types), but
+    the key is dynamic, so no static type can say which."""
+    out: dict[str, Any] = {}
     for k, v in d.items():
         if k not in _FIELDS:
             raise ControlError(f"unknown controller setting {k!r}", setting=k)
@@ -473,7 +477,7 @@ def _validated(d: Mapping[str, object]) -> dict[str, object]:
                 unknown = [g for g in (v or {}) if g not in valid]
                 if unknown:
                     raise ControlError(f"unknown {k} key {unknown[0]!r}; valid: {', '.join(valid)}", setting=k)
-                v = cls(**(v or {}))  # type: ignore[arg-type]
+                v = cls(**(v or {}))
         else:
             v = check_setting(k, v)
         out[k] = v

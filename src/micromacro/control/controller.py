@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -162,15 +163,13 @@ class ConstraintController:
         self.macro_idx = [rigid_joints.index(joints[i]) for i in self.u_idx]
         try:
             solve_args = (nominal, path, macro, micro, np.asarray(config.micro_angles, float))
-            common = {"axes": config.axes, "grid": config.reference_grid, "initial_guess": initial_guess}
+            axes, grid = config.axes, config.reference_grid
             if reference is None and nominal.base.floating:
                 from .floating import solve_floating_reference
 
-                reference = solve_floating_reference(*solve_args, **common)  # type: ignore[arg-type]
+                reference = solve_floating_reference(*solve_args, axes=axes, grid=grid, initial_guess=initial_guess)
             self.reference = reference or solve_reference(
-                *solve_args,
-                sag_correction=config.sag_correction,
-                **common,  # type: ignore[arg-type]
+                *solve_args, sag_correction=config.sag_correction, axes=axes, grid=grid, initial_guess=initial_guess
             )
         except PathError as e:
             if type(path) is ArcPath and path.radius == _DEFAULT_ARC.radius and path.centre == _DEFAULT_ARC.centre:
@@ -412,7 +411,10 @@ def _vector(x: object, p: int, what: str) -> Array:
     return a
 
 
-def _read_only(a: NDArray[np.generic]) -> NDArray[np.generic]:
+_Scalar = TypeVar("_Scalar", bound=np.generic)
+
+
+def _read_only(a: NDArray[_Scalar]) -> NDArray[_Scalar]:
     a.setflags(write=False)
     return a
 

@@ -204,6 +204,8 @@ class StrainRateDamping(TaskController):
         designed_damping: the least damping ratio of each link's (SM) with its gain [-].
     """
 
+    model: DampingModel
+
     kind = "damping"
 
     def __init__(
@@ -259,10 +261,10 @@ class StrainRateDamping(TaskController):
             modal.append(float(ge))
             achieved.append(least_damping(single_mode_poles(m2, k, d, kp[act], kd[act], ge)))
         self.strain_gains, self.modal_gains, self.designed_damping = strain, modal, achieved
-        arrays = [np.array(self.joint, dtype=np.int64), kp, kd, gmat]
+        arrays = (np.array(self.joint, dtype=np.int64), kp, kd, gmat)  # a tuple: each keeps its dtype
         for a in arrays:
             a.setflags(write=False)
-        self.model = DampingModel(task.joints, task.elastic, inverse_dynamics(nominal, task), *arrays)  # type: ignore[arg-type]
+        self.model = DampingModel(task.joints, task.elastic, inverse_dynamics(nominal, task), *arrays)
         self._torques = Bound(damping_torques)
         self._derivative = np.zeros((m, 2 * nominal.nq))
         n = nominal.nq
@@ -274,7 +276,7 @@ class StrainRateDamping(TaskController):
     def create_data(self) -> ControllerData:
         data = ControllerData(self.m, self.n)
         size = max(self.nominal.n_rigid, self.m)
-        data.work = (np.zeros((3, size)), np.zeros((3, self.nominal.n_elastic)))  # type: ignore[attr-defined]
+        data.work = (np.zeros((3, size)), np.zeros((3, self.nominal.n_elastic)))
         return data
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:

@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ControlError
 from ..jit import njit
@@ -93,7 +93,7 @@ def dlqr(ad: Array, bd: Array, q: Array, r: Array) -> tuple[Array, Array]:
     rho = float(np.max(np.abs(np.linalg.eigvals(ad - bd @ k))))
     if not rho < 1.0:
         raise ControlError(f"the LQR gain leaves a closed-loop pole at |z| = {rho:.6g} >= 1", setting="lqr")
-    return k, p
+    return np.asarray(k, dtype=np.float64), np.asarray(p, dtype=np.float64)  # float64 already: no copy
 
 
 class LQRModel(NamedTuple):
@@ -145,6 +145,8 @@ class DiscreteLQR(TaskController):
         x0, tau0: the linearisation's state and torques.
     """
 
+    model: LQRModel
+
     kind = "lqr"
 
     def __init__(
@@ -153,8 +155,8 @@ class DiscreteLQR(TaskController):
         task: JointTask,
         rate_hz: float,
         *,
-        state_scale: object = DEFAULT_SCALES,
-        torque_scale: object = DEFAULT_TORQUE_SCALE,
+        state_scale: ArrayLike = DEFAULT_SCALES,
+        torque_scale: ArrayLike = DEFAULT_TORQUE_SCALE,
         plant: FlexibleRobot | None = None,
     ) -> None:
         super().__init__(nominal, task, plant)
@@ -196,7 +198,7 @@ class DiscreteLQR(TaskController):
     def create_data(self) -> ControllerData:
         data = ControllerData(self.m, self.n)
         n = self.nominal.nq
-        data.work = (np.zeros(2 * n), np.zeros((3, max(n, self.m))))  # type: ignore[attr-defined]
+        data.work = (np.zeros(2 * n), np.zeros((3, max(n, self.m))))
         return data
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:

@@ -15,7 +15,7 @@ acceleration is one compiled function, :func:`macro_acceleration`, which
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -186,12 +186,12 @@ class MacroComputedTorque:
         from the reference's cubic spline q_r = c0 dt^3 + c1 dt^2 + c2 dt + c3 (None: no spline)."""
         spline = getattr(self.reference, "spline", None)
         c = getattr(spline, "c", None)
-        if c is None or c.ndim != 3 or c.shape[0] != 4:
+        if spline is None or c is None or c.ndim != 3 or c.shape[0] != 4:
             return np.zeros(0), None
         kp, kd = self._kp[:, None], self._kd[:, None]
         c0, c1, c2, c3 = (np.asarray(ci).T for ci in c)  # each (n, N - 1)
         pieces = np.stack([kp * c0, kp * c1 + 3 * kd * c0, kp * c2 + 2 * kd * c1 + 6 * c0, kp * c3 + kd * c2 + 2 * c1])
-        knots = np.array(spline.x, dtype=np.float64)  # type: ignore[union-attr]
+        knots = np.array(spline.x, dtype=np.float64)
         return knots, np.ascontiguousarray(pieces.transpose(2, 1, 0))  # (N - 1, n, 4)
 
     def _at_rest(self, t: float) -> Array:
@@ -226,7 +226,10 @@ class MacroComputedTorque:
         return tau[self._macro]
 
 
-def _read_only(a: Array) -> Array:
+_Scalar = TypeVar("_Scalar", bound=np.generic)
+
+
+def _read_only(a: NDArray[_Scalar]) -> NDArray[_Scalar]:
     """A read-only view of ``a`` (the law keeps the writable original)."""
     view = a.view()
     view.setflags(write=False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ControlError
 from ..jit import njit
@@ -54,7 +54,7 @@ class OpenLoopTorques(TorqueController):
 
     kind = "open-loop"
 
-    def __init__(self, robot: FlexibleRobot, times: object, torques: object) -> None:
+    def __init__(self, robot: FlexibleRobot, times: ArrayLike, torques: ArrayLike) -> None:
         super().__init__(robot)
         t = np.atleast_1d(np.asarray(times, dtype=float))
         tau = np.asarray(torques, dtype=float)

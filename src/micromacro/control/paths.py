@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, cast, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,7 +45,8 @@ class PathModel(NamedTuple):
 class Path(Protocol):
     """What the controller needs of a path. ``motion_time`` [s]: the path is at rest after it."""
 
-    motion_time: float
+    @property
+    def motion_time(self) -> float: ...  # read-only: an attribute or a property satisfies it
 
     def position(self, t: float) -> Array: ...
     def velocity(self, t: float) -> Array: ...
@@ -60,7 +61,7 @@ def kinematics(path: Path, t: float) -> Array:
         _defined_by(type(path), m) is _defined_by(type(path), "kinematics")
         for m in ("position", "velocity", "acceleration")
     ):
-        return path.kinematics(t)  # type: ignore[attr-defined, no-any-return]
+        return cast("_Compiled", path).kinematics(t)  # its class defines kinematics (checked above)
     return np.array([path.position(t), path.velocity(t), path.acceleration(t)])
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ControlError
 from ..jit import njit
@@ -81,7 +81,7 @@ class JointPD(TorqueController):
         kd: object,
         *,
         setpoint: object = None,
-        trajectory: tuple[object, object] | None = None,
+        trajectory: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> None:
         super().__init__(robot)
         if setpoint is not None and trajectory is not None:
@@ -105,11 +105,11 @@ class JointPD(TorqueController):
 
     def create_data(self) -> ControllerData:
         data = ControllerData(self.m, self.n)
-        data.work = (np.zeros(self.m), np.zeros(self.m), np.zeros(self.m))  # type: ignore[attr-defined]
+        data.work = (np.zeros(self.m), np.zeros(self.m), np.zeros(self.m))
         return data
 
     def calc(self, data: ControllerData, t: float, x: Array) -> Array:
-        pd_torques(self.model, t, x, data.tau, *data.work)  # type: ignore[attr-defined]
+        pd_torques(self.model, t, x, data.tau, *data.work)
         return data.tau
 
     def calc_diff(self, data: ControllerData, t: float, x: Array) -> Array:

@@ -129,7 +129,7 @@ class PrescribedMotion(TorqueController):
     @staticmethod
     def _motion(name: str, motion: object) -> Motion:
         if callable(motion):
-            return motion  # type: ignore[return-value]
+            return motion
         if isinstance(motion, tuple | list) and len(motion) == 2:
             return _Table(spline(motion[0], motion[1], f"the motion of {name!r}"))
         raise ControlError(

@@ -35,6 +35,7 @@ class ControllerData:
     def __init__(self, m: int, n: int) -> None:
         self.tau = np.zeros(m)
         self.dtau = np.zeros((m, 2 * n))
+        self.work: tuple[Array, ...] = ()  # a compiled law's buffers (set by a controller's create_data)
 
 
 class TorqueController:

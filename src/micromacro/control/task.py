@@ -281,7 +281,10 @@ class TaskController(TorqueController):
         nominal, task: the arguments.
         joint: the coordinate each actuator drives (m,) (:func:`~micromacro.control.pd.collocated_joints`).
         coordinate_map: T (nominal.nq, plant.nq), or ``None`` when the plant has the nominal coordinates.
+        model: the compiled law's constants (each baseline's own NamedTuple, set by the subclass).
     """
+
+    model: tuple[object, ...]
 
     def __init__(self, nominal: FlexibleRobot, task: JointTask, plant: FlexibleRobot | None = None) -> None:
         super().__init__(nominal if plant is None else plant)
@@ -327,7 +330,7 @@ class TaskController(TorqueController):
     def linear_calc(self, torques: Callable[..., None], data: ControllerData, t: float, x: Array) -> Array:
         """:meth:`calc` of a baseline whose compiled ``torques(model, t, x_nom, tau, *data.work)``
         writes its torques (the damping and the LQR: a constant gain about the task)."""
-        torques(self.model, float(t), self.nominal_state(x), data.tau, *data.work)  # type: ignore[attr-defined]
+        torques(self.model, float(t), self.nominal_state(x), data.tau, *data.work)
         return data.tau
 
     def linear_calc_diff(

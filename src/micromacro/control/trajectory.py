@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from ..exceptions import ParameterError
@@ -36,7 +36,7 @@ class Spline(NamedTuple):
     last: Array
 
 
-def spline(times: object, values: object, what: str = "trajectory", *, at_rest: bool = True) -> Spline:
+def spline(times: ArrayLike, values: ArrayLike, what: str = "trajectory", *, at_rest: bool = True) -> Spline:
     """The :class:`Spline` through ``values`` (K, k) [rad or m] at ``times`` (K,) [s]: scipy's
     cubic spline with zero end velocities (``at_rest``, a rest-to-rest trajectory) or not-a-knot
     ends; one knot gives a constant.
