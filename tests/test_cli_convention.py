@@ -253,3 +253,11 @@ def test_library_notices_in_the_command_lines_terms_and_once(monkeypatch, capsys
     assert "[nominal] lock_grippers = false" in err and "lock_grippers=False" not in err
     assert cli.main(["export", "r.npz"]) == 0  # a new command prints it again
     assert capsys.readouterr().err.count("locked by default") == 1
+
+
+def test_the_result_figure_says_only_what_it_draws():
+    """Issue 29, item 10: no dangling "case:" title; "(dashed: limits)" only with limit lines drawn."""
+    from micromacro.results.plots import clean_title, torque_title
+
+    assert clean_title("xarm-tool: ") == "xarm-tool" and clean_title("fig3a: payload") == "fig3a: payload"
+    assert torque_title(False) == "applied torques U, C" and torque_title(True).endswith("(dashed: limits)")
