@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +39,10 @@ from ..model.robot import FlexibleRobot
 from ..results.status import Status
 from ..validate import as_bool, as_choice, as_float, as_float_map, as_floats, shown
 
+if TYPE_CHECKING:
+    from ..results.result import SimulationResult
+    from .scenario.scenario import Scenario
+
 KINDS = ("constraint", "none", "pd", "open-loop", "prescribed")
 KIND_KEYS: dict[str, tuple[str, ...]] = {  # the [controller] keys of each kind besides ``kind``
     "none": (),
@@ -49,6 +54,12 @@ OPEN_KEYS = tuple(dict.fromkeys(k for keys in KIND_KEYS.values() for k in keys))
 START_STATES = ("rest", "static-equilibrium")
 PROFILES = ("spin-up",)
 DEFAULT_OUTPUT_DT = 0.01  # [s]
+
+
+def _table(data: Mapping[str, object], name: str) -> dict[str, object]:
+    """The section ``name`` of a scenario's TOML content (empty when absent)."""
+    value = data.get(name)
+    return {str(k): v for k, v in value.items()} if isinstance(value, Mapping) else {}
 
 
 def kind_of(data: Mapping[str, object]) -> str:
@@ -64,7 +75,7 @@ def check_open(data: Mapping[str, object], source: object) -> None:
     (:class:`ScenarioError`, one line naming the key)."""
     src = str(source)
     kind = kind_of(data)
-    ctrl = dict(data.get("controller") or {})
+    ctrl = _table(data, "controller")
     allowed = {"kind", *KIND_KEYS[kind]}
     extra = [k for k in ctrl if k not in allowed]
     if extra:
@@ -88,7 +99,7 @@ def check_open(data: Mapping[str, object], source: object) -> None:
             scenario=src,
             key="compensation",
         )
-    run = dict(data.get("run") or {})
+    run = _table(data, "run")
     if "t_final" not in run:
         raise ScenarioError(
             f"{src}: kind = {kind!r} needs [run] t_final [s] (the end of the run)", scenario=src, key="run.t_final"
@@ -145,10 +156,10 @@ def _motion(joint: str, spec: object, where: str) -> object:
     )
 
 
-def controller(sc: object, robot: FlexibleRobot) -> TorqueController:
+def controller(sc: Scenario, robot: FlexibleRobot) -> TorqueController:
     """The ``[controller]`` of kind other than "constraint", built for ``robot``."""
-    kind = kind_of(sc.data)  # type: ignore[attr-defined]
-    ctrl = dict(sc.data.get("controller") or {})  # type: ignore[attr-defined]
+    kind = kind_of(sc.data)
+    ctrl = _table(sc.data, "controller")
     if kind == "none":
         return ZeroTorque(robot)
     if kind == "pd":
@@ -184,10 +195,10 @@ def controller(sc: object, robot: FlexibleRobot) -> TorqueController:
     return PrescribedMotion(robot, {j: _motion(j, s, "[controller] motion") for j, s in motion.items()})
 
 
-def start_state(sc: object, plant: FlexibleRobot, ctrl: TorqueController) -> np.ndarray:
+def start_state(sc: Scenario, plant: FlexibleRobot, ctrl: TorqueController) -> np.ndarray:
     """x0 = [q; q'] of ``[start]``: at rest at ``initial_deg`` (the prescribed joints at their
     motion at t = 0), the links straight or at their static sag."""
-    start = dict(sc.data.get("start") or {})  # type: ignore[attr-defined]
+    start = _table(sc.data, "start")
     unknown = [k for k in start if k not in ("state", "gravity", "initial_deg")]
     if unknown:
         raise ScenarioError(
@@ -216,20 +227,22 @@ def start_state(sc: object, plant: FlexibleRobot, ctrl: TorqueController) -> np.
     return np.concatenate([q, v])
 
 
-def run_open(sc: object) -> tuple[str, Status, str, object, dict[str, object], dict[str, object], float]:
+def run_open(
+    sc: Scenario,
+) -> tuple[str, Status, str, SimulationResult | None, dict[str, object], dict[str, SimulationResult], float]:
     """Run a scenario of kind other than "constraint": the fields of its
     :class:`~micromacro.studies.scenarios.Outcome` (case, status, message, result, summary, runs,
     wall time [s])."""
     from ..simulation.integrate import simulate
 
-    name = sc.name  # type: ignore[attr-defined]
+    name = sc.name
     start = time.perf_counter()
     try:
-        nominal = sc.nominal_robot()  # type: ignore[attr-defined]
-        plant = sc.plant_robot(nominal)  # type: ignore[attr-defined]
+        nominal = sc.nominal_robot()
+        plant = sc.plant_robot(nominal)
         ctrl = controller(sc, plant)
         x0 = start_state(sc, plant, ctrl)
-        run = dict(sc.data.get("run") or {})  # type: ignore[attr-defined]
+        run = _table(sc.data, "run")
         t_final = as_float(run["t_final"], "[run] t_final", lo=0.0, lo_open=True, unit="[s]")
         output_dt = as_float(run.get("output_dt", DEFAULT_OUTPUT_DT), "[run] output_dt", lo=0.0, lo_open=True)
         result = simulate(
@@ -238,13 +251,15 @@ def run_open(sc: object) -> tuple[str, Status, str, object, dict[str, object], d
             t_final=t_final,
             x0=x0,
             output_dt=output_dt,
-            frames=sc.frames(),  # type: ignore[attr-defined]
-            **sc.integrator(),  # type: ignore[attr-defined]
+            frames=sc.frames(),
+            **sc.integrator(),
         )
-        result.metadata["scenario"] = {"name": name, "source": str(sc.source), "data": sc.data}  # type: ignore[attr-defined]
+        result.metadata["scenario"] = {"name": name, "source": str(sc.source), "data": sc.data}
         summary = {**result.summary(), "maneuvers": 1, "control_rate_hz": None, "kind": ctrl.kind}
-        summary["evaluations"] = result.metadata["integrator"]["rhs_evaluations"]  # type: ignore[index]
-        summary["method"] = result.metadata["integrator"]["method"]  # type: ignore[index]
+        integrator = result.metadata["integrator"]
+        if isinstance(integrator, Mapping):
+            summary["evaluations"] = integrator["rhs_evaluations"]
+            summary["method"] = integrator["method"]
         wall = time.perf_counter() - start
         summary["wall_s"] = wall
         return name, Status.OK, "", result, summary, {"run": result}, wall

@@ -116,11 +116,17 @@ def nominal_robot(spec: ScenarioSpec) -> FlexibleRobot:
         return robot
     s = _structure(n)
     return robot.with_structure(
-        modes=_int_or_table(s["modes"]), shape=_str_or_table(s["shape"]), segments=_int_or_table(s["segments"])
+        modes=_modes(s["modes"]), shape=_str_or_table(s["shape"]), segments=_segments(s["segments"])
     )
 
 
-def _int_or_table(value: object) -> int | dict[str, int | None] | None:
+def _modes(value: object) -> int | dict[str, int] | None:
+    if isinstance(value, Mapping):
+        return {str(k): int(v) for k, v in value.items()}
+    return value if isinstance(value, int) else None
+
+
+def _segments(value: object) -> int | dict[str, int | None] | None:
     if isinstance(value, Mapping):
         return {str(k): int(v) if v is not None else None for k, v in value.items()}
     return value if isinstance(value, int) else None
@@ -169,9 +175,9 @@ def plant_robot(spec: ScenarioSpec, nominal: FlexibleRobot) -> FlexibleRobot:
     ):
         try:
             base = nominal.with_structure(
-                modes=_int_or_table(structure["modes"]),
+                modes=_modes(structure["modes"]),
                 shape=_str_or_table(structure["shape"]),
-                segments=_int_or_table(structure["segments"]),
+                segments=_segments(structure["segments"]),
                 elastic_measurement=p.elastic_measurement,
                 strain_stations=_stations(p.strain_stations),
             )

@@ -237,8 +237,7 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
     """
     sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
     if sc.kind != "constraint":  # the plant under another controller: one run (open_scenarios)
-        case, status, message, result, summary, runs, wall = run_open(sc)
-        return Outcome(case, status, message, result, summary, runs, wall)  # type: ignore[arg-type]
+        return Outcome(*run_open(sc))
     start = time.perf_counter()
     spec = sc.spec
     expect = spec.expect
@@ -252,13 +251,14 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
         **sc.integrator(),
         **({"frames": sc.frames()} if sc.frames() else {}),
     }
-    rest_opts = {"settle": settle, "rest_velocity": rest_velocity, "max_settle": max_settle, **options}
     try:
         plant, _, controller = sc.build()
         comp_kind = spec.compensation
         summary: dict[str, object] = {}
         if comp_kind in ("none", "integral", "adaptive"):  # one maneuver: the controller's own law
-            result = run_to_rest(plant, controller, **rest_opts)  # type: ignore[arg-type]
+            result = run_to_rest(
+                plant, controller, settle=settle, rest_velocity=rest_velocity, max_settle=max_settle, **options
+            )
             runs = {"uncompensated" if comp_kind == "none" else comp_kind: result}
             final_ctrl = controller
             states = result.metadata.get("controller_states")
@@ -270,7 +270,11 @@ def run(scenario: Scenario | str, *, check_static: bool = True) -> Outcome:
             elif comp_kind == "adaptive":
                 result.metadata["compensation"] = {"procedure": comp_kind}
         else:
-            comp = compensate(plant, controller, stages=1 if comp_kind == "delta_st" else 2, **rest_opts)  # type: ignore[arg-type]
+            stages = 1 if comp_kind == "delta_st" else 2
+            comp = compensate(
+                plant, controller, stages=stages, settle=settle, rest_velocity=rest_velocity, max_settle=max_settle,
+                **options,
+            )  # fmt: skip
             runs = comp.runs
             result = runs["G1"] if comp_kind == "delta_st" else runs["G2"]
             G = comp.G1 if comp_kind == "delta_st" or comp.G2 is None else comp.G2

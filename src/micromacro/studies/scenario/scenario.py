@@ -27,7 +27,7 @@ from ...exceptions import MicromacroError, ParameterError, ScenarioError
 from ...model.robot import FlexibleRobot
 from ...model.urdf import parse_urdf, read_flexible
 from . import build
-from .spec import CHECKS, STRUCTURES, ScenarioSpec, _in_budget, check_budgets
+from .spec import CHECKS, STRUCTURES, IntegratorOptions, ScenarioSpec, _in_budget, check_budgets
 
 SAMPLED_PARAMETERS = ("rate_hz", "delay_s")  # sweep parameters of [controller]
 SENSOR_PARAMETERS = tuple(k for k in SENSOR_KEYS if k.endswith("_noise"))  # sweep parameters of [sensors]
@@ -244,12 +244,12 @@ class Scenario:
         """``[output] frames``: the frames recorded in the result (none by default)."""
         return list(self.spec.output.frames or ())
 
-    def integrator(self) -> dict[str, object]:
+    def integrator(self) -> IntegratorOptions:
         """The ``[integrator]`` keys given (method, rtol, atol), as the simulator takes them."""
-        return self.spec.integrator.given()
+        return self.spec.integrator.options()
 
     # -------------------------------------------------------------- parameters
-    def _source_tree(self) -> ET.ElementTree:
+    def _source_tree(self) -> ET.ElementTree[ET.Element]:
         """The robot's URDF as parsed (an ``example-robot-data:`` robot: the package's file)."""
         r = str(self.robot_path)
         if r.startswith("example-robot-data:"):

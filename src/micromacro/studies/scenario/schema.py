@@ -36,7 +36,11 @@ def section_schema(cls: type[Section]) -> dict[str, object]:
 def _rules() -> list[dict[str, object]]:
     """The rules between keys that need no robot (as :func:`~.spec.parse` checks them)."""
     rules: list[dict[str, object]] = []
-    for keys, comp in ((INTEGRAL_KEYS, "integral"), (ADAPTIVE_KEYS, "adaptive")):
+    compensation_keys: tuple[tuple[tuple[str, ...], str], ...] = (
+        (INTEGRAL_KEYS, "integral"),
+        (ADAPTIVE_KEYS, "adaptive"),
+    )
+    for keys, comp in compensation_keys:
         rules.append(
             {  # [controller] integral / adaptive keys need their compensation
                 "if": {
@@ -75,8 +79,8 @@ def _rules() -> list[dict[str, object]]:
             },
         }
     )
-    for kind, keys in KIND_KEYS.items():
-        allowed = {"kind", *keys}
+    for kind, own in KIND_KEYS.items():
+        allowed = {"kind", *own}
         rules.append(
             {
                 "if": {

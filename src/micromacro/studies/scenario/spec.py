@@ -24,7 +24,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path as FilePath
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypedDict, TypeVar
 
 from ...control.config import SENSOR_KEYS
 from ...exceptions import ParameterError, ScenarioError
@@ -231,12 +231,31 @@ class Controller(Section):
     motion: object = key(vt.raw(_MAP, 'joint = {...}, kind = "prescribed"'))
 
 
+class IntegratorOptions(TypedDict, total=False):
+    """The simulator's integrator options a scenario gives (:func:`micromacro.simulate`)."""
+
+    method: str
+    rtol: float
+    atol: float | tuple[float, float]
+
+
 @dataclass(frozen=True)
 class Integrator(Section):
     NAME: ClassVar[str] = "integrator"
     method: str | None = key(vt.choice(METHODS, "the integrator"))
     rtol: float | None = key(vt.number(lo=0.0, lo_open=True))
     atol: float | tuple[float, float] | None = key(vt.ATOL)
+
+    def options(self) -> IntegratorOptions:
+        """The keys given, as the simulator's keyword arguments."""
+        out = IntegratorOptions()
+        if self.method is not None:
+            out["method"] = self.method
+        if self.rtol is not None:
+            out["rtol"] = self.rtol
+        if self.atol is not None:
+            out["atol"] = self.atol
+        return out
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ CONTROLLER_SETTINGS = {
     "adaptive_filter": "adaptive_filter",
     "adaptive_min_mass": "adaptive_min_mass",
 }
-REFERENCE_GRID: int = ControllerConfig.__dataclass_fields__["reference_grid"].default  # [intervals] the default
+REFERENCE_GRID: int = ControllerConfig().reference_grid  # [intervals] the default
 
 
 def frozen(value: object) -> object:
