@@ -32,7 +32,7 @@ from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
 from ..exceptions import BudgetExceeded, ControlError, MicromacroError, PathError, StateError
 from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
-from . import kernels
+from . import kernels, precompile
 from .engine import PASSES, Engine, PinocchioEngine
 from .loop_checks import check_actuation, is_diverged, raise_for_status, state_message, state_vector
 from .plant import DIVERGENCE_LIMIT, Plant, PlantData, plant_model
@@ -58,6 +58,7 @@ def _warm_up(loop: ClosedLoop) -> None:
     )
     timer.daemon = True
     timer.start()
+    second = precompile.start(loop) if precompile.wanted() else None  # the integration's kernels, meanwhile
     try:
         loop._bind()
         x = np.concatenate(
@@ -68,6 +69,7 @@ def _warm_up(loop: ClosedLoop) -> None:
         pass  # a state the loop cannot evaluate: the compilation has happened all the same
     finally:
         timer.cancel()
+        precompile.finish(second)  # its kernels are then loaded from the cache, not compiled again
 
 
 class ClosedLoop:

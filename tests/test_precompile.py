@@ -1,0 +1,51 @@
+"""The first run's compilation split over two processes (micromacro.simulation.precompile): the
+second process really writes the integration's kernels into the shared cache, for exactly the
+argument types the first process then uses (it loads them, compiling none of them again)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+PROBE = """
+import json, sys
+from micromacro.simulation import kernels, precompile
+from micromacro.simulation.loop import ClosedLoop
+from micromacro.studies.scenarios import Scenario
+import numpy as np
+plant, _, controller = Scenario.load("fig3a").build()
+loop = ClosedLoop(plant, controller, controller.path)  # the warm-up (and the second process)
+x = np.concatenate([loop.plant_configuration(controller.reference.configuration(0.0)), np.zeros(loop.n)])
+jac = loop.structured_jacobian(0.0, x)
+stats = kernels.structured_jacobian.stats
+print(json.dumps({"hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
+                  "finite": bool(np.isfinite(jac).all()), "wanted_after": precompile.wanted()}))
+"""
+
+
+def _probe(cache: str, background: bool) -> dict[str, object]:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache, MICROMACRO_BACKGROUND_COMPILE="1" if background else "0")
+    done = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow  # two fresh compilations of the closed loop's kernels (a minute or more each)
+def test_the_second_process_compiles_the_jacobian_the_first_one_loads(tmp_path):
+    parallel = _probe(str(tmp_path / "parallel"), background=True)
+    assert parallel["finite"]
+    assert parallel["misses"] == 0 and parallel["hits"] >= 1  # loaded from what the second process wrote
+    assert parallel["wanted_after"] is False  # cached now: no second process next time
+    serial = _probe(str(tmp_path / "serial"), background=False)
+    assert serial["misses"] >= 1 and serial["hits"] == 0  # the same loop compiles it itself
+
+
+def test_switched_off_by_the_environment(monkeypatch):
+    from micromacro.simulation import precompile
+
+    monkeypatch.setenv(precompile.ENV, "0")
+    assert precompile.wanted() is False
