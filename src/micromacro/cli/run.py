@@ -33,10 +33,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def run(args: argparse.Namespace) -> int:
     from ..model.inspection import locked_in_file
+    from ..studies.feasibility import check_feasibility
     from . import reproduce
 
     sc = load_scenario(args.scenario)  # fails fast with a one-line error (a missing file: "not found")
     sc.preflight()  # the names against the robot, with or without --json: exit 2 before any run
+    check_feasibility(sc)  # the start pose, the reach along the path, the limits: before any compilation
     if not args.json and sc.kind != "constraint":
         info(args, f"{sc.name}: [controller] kind = {sc.kind}, the plant run once over [run] t_final")
     elif not args.json:
