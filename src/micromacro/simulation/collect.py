@@ -77,8 +77,8 @@ def collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | No
     if held is not None:
         U, C = held
     s = np.linalg.svd(mtilde, compute_uv=False)  # (N, n), descending
-    smin, cond = s[:, -1], s[:, 0] / np.maximum(s[:, -1], 1e-300)
-    meta = {
+    smin, cond = np.asarray(s[:, -1], dtype=np.float64), s[:, 0] / np.maximum(s[:, -1], 1e-300)  # float64 already
+    meta: dict[str, object] = {
         "micromacro_version": __version__,
         "coordinates": plant.coordinate_names,
         "plant": describe_robot(plant),
@@ -102,7 +102,11 @@ def collect(loop: ClosedLoop, t: Array, x: Array, held: tuple[Array, Array] | No
         mtilde_cond=cond,
         reach_fraction=reach,
         metadata=meta,
-        **out,
+        ee=out["ee"],
+        desired=out["desired"],
+        macro_tip=out["macro_tip"],
+        macro_tip_rigid=out["macro_tip_rigid"],
+        reference_macro_tip=out["reference_macro_tip"],
     )
 
 

@@ -142,8 +142,11 @@ def augmented_equilibrium(
         qdd, *_ = loop.accelerations(t, q, zero, extra)
         return plant.mass_matrix(q) @ qdd  # = B tau - h at rest
 
+    def forces_at_start(q: Array) -> Array:
+        return forces(q, extra0)
+
     if extra_guess is None:
-        start = root(lambda q: forces(q, extra0), q_guess, method="hybr", options={"xtol": 1e-13})
+        start = root(forces_at_start, q_guess, method="hybr", options={"xtol": 1e-13})
         q0 = start.x if start.success else q_guess
     else:
         q0 = np.asarray(q_guess, dtype=float)

@@ -48,13 +48,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate._ivp.rk import RK23, RK45
+from scipy.integrate._ivp.rk import RK23, RK45, RungeKutta
 
 from ..control.protocol import TorqueController
 from ..exceptions import BudgetExceeded, Diverged, ParameterError, SimulationError
 from ..jit import njit
 from . import explicit, kernels
 from .loop import ClosedLoop, state_message
+from .methods import Eigenvalues
 from .plant import Plant, cholesky_solve
 
 Array = NDArray[np.float64]
@@ -84,7 +85,7 @@ class Tableau(NamedTuple):
     rows: int
 
 
-def _scipy_pair(method: type) -> Tableau:
+def _scipy_pair(method: type[RungeKutta]) -> Tableau:
     """The :class:`Tableau` of one of scipy's RungeKutta classes (RK23, RK45)."""
     s = method.n_stages
     return Tableau(
@@ -196,14 +197,14 @@ def stability_function(a: Array, b: Array, z: complex) -> complex:
     return complex(1.0 + z * (b @ k))
 
 
-def stable(a: Array, b: Array, period: float, eigenvalues: Array) -> bool:
+def stable(a: Array, b: Array, period: float, eigenvalues: Eigenvalues) -> bool:
     """One step of ``period`` [s] inside the method's stability region (|R(T lambda)| <= 1) for
     every eigenvalue with a non-positive real part (the decaying and oscillating modes; a growing
     one, gravity's rigid-body modes, grows in the exact solution too)."""
     return all(abs(stability_function(a, b, period * lam)) <= 1.0 for lam in eigenvalues if lam.real <= 0.0)
 
 
-def choose_hold_method(period: float, eigenvalues: Array) -> str:
+def choose_hold_method(period: float, eigenvalues: Eigenvalues) -> str:
     """RK23, RK45, DOP853 or Radau for holds of ``period`` [s] on a plant with these eigenvalues
     [1/s] (module docstring): the lowest order whose T rho bound and stability region hold."""
     rho = float(np.max(np.abs(eigenvalues))) if eigenvalues.size else 0.0
@@ -383,7 +384,9 @@ class CarriedHolds:
             self._radau.w[R_F] = self._radau.f  # f at y, read by its error estimate
 
     # ------------------------------------------------------------------ the holds
-    def hold(self, tb: float, *, closed_end: bool, law_at_end: float | None = None) -> tuple[Array, Array] | None:
+    def hold(
+        self, tb: float, *, closed_end: bool, law_at_end: float | None = None
+    ) -> tuple[Array, Array | None] | None:
         """Integrate from the current time to ``tb`` [s] under the current torque, filling the
         outputs in [t, tb) ([t, tb] when ``closed_end``). ``law_at_end``: the sample time whose
         law the last step's final stage evaluates (the law's (tau, f) at tb returned, for the
@@ -412,7 +415,7 @@ class CarriedHolds:
             self._stages(higher)
         return result
 
-    def _rk_hold(self, tb: float, law_at_end: float | None) -> tuple[Array, Array] | None:
+    def _rk_hold(self, tb: float, law_at_end: float | None) -> tuple[Array, Array | None] | None:
         side, K, rows, x, ys, y_new = self.side, self.K, self.rows, self.x, self.ys, self.y_new
         tbl = self.tableau
         a, b, cs, stages, e, e3, exponent = tbl.a, tbl.b, tbl.c, tbl.stages, tbl.e, tbl.e3, tbl.exponent
@@ -438,6 +441,7 @@ class CarriedHolds:
                     )
                 K[0] = self.f
                 next_f = f_new  # f at the step's end under the torque that follows it
+                tau_next = tau  # and that torque
                 try:
                     for s in range(1, stages):
                         stage(x, K, a, s, h, ys)
@@ -453,7 +457,7 @@ class CarriedHolds:
                             f_new[:] = f_law
                             if not self._moved(self.m_plant, self.b, law_out[0], tau, f_new):
                                 side.failed(kernels.PLANT_NOT_PD, t_new, y_new)
-                            next_f = f_law
+                            next_f, tau_next = f_law, law_out[0]
                     else:
                         law_out = None
                         plant_into(t_new, y_new, tau, f_new)
@@ -487,7 +491,7 @@ class CarriedHolds:
                 self.f[:] = f_new
             else:  # f under the law's torque: the torque held from here until the next switch
                 self.f = next_f
-                tau[:] = law_out[0]  # type: ignore[index]
+                tau[:] = tau_next
         return law_out
 
     def _outputs(self, t: float, t_new: float, h: float) -> None:

@@ -12,6 +12,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
+from typing import TypedDict
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -34,7 +35,7 @@ from . import explicit
 from .collect import collect, record_frames
 from .equilibrium import augmented_equilibrium, closed_loop_equilibrium
 from .loop import Array, ClosedLoop, state_message
-from .methods import DEFAULT_METHOD, IMPLICIT, METHODS, choose, solver, spectral_radius
+from .methods import DEFAULT_METHOD, IMPLICIT, METHODS, Eigenvalues, choose, solver, spectral_radius
 from .sampled import HOLDS, integrate_sampled, loop_torques
 from .sensors import Sensors, describe
 from .states import check_state, output_times
@@ -49,16 +50,30 @@ MAX_SAMPLES = 10_000_000  # output samples of one run (several hundred bytes of 
 PRESETTLE = 30.0  # [s] settling before t = 0 when the rest state's solve needs a better start
 
 
+class _RunArguments(TypedDict):
+    """The checked arguments :func:`simulate` passes on to both runs (times [s], tolerances)."""
+
+    t0: float
+    t_final: float
+    x0: Array | None
+    method: str
+    rtol: float
+    atol: float | tuple[float, float]
+    output_dt: float
+    max_evaluations: int | None
+    frames: list[str]
+
+
 def _number(value: object, name: str, unit: str) -> float:
-    if is_number(value) and math.isfinite(value):  # type: ignore[arg-type]
-        return float(value)  # type: ignore[arg-type]
+    if is_number(value) and math.isfinite(value):
+        return float(value)
     raise ParameterError(f"{name} must be a finite number {unit}, got {value!r}", name=name, value=value)
 
 
 def _tolerance(value: object, name: str) -> None:
-    if not (is_number(value) and value > 0):  # type: ignore[operator]
+    if not (is_number(value) and value > 0):
         raise ParameterError(f"{name} must be a number > 0, got {value!r}", name=name, value=value)
-    if not math.isfinite(value):  # type: ignore[arg-type]
+    if not math.isfinite(value):
         raise ParameterError(f"{name} must be a finite number > 0, got {value!r}", name=name, value=value)
 
 
@@ -96,7 +111,7 @@ def initial_state(plant: FlexibleRobot, controller: ConstraintController, loop: 
     return np.concatenate([q, np.zeros(plant.nq)])
 
 
-def poles_of(loop: ClosedLoop, t: float, x: Array, *, central: bool = True) -> Array:
+def poles_of(loop: ClosedLoop, t: float, x: Array, *, central: bool = True) -> Eigenvalues:
     """Eigenvalues [1/s] of the loop linearised at (t [s], x), shape (2 n,), sorted by real
     part (fastest first): of :meth:`ClosedLoop.central_jacobian` (default) or of the
     integrator's forward-difference :meth:`ClosedLoop.jacobian`."""
@@ -113,7 +128,7 @@ def closed_loop_poles(
     t: float = 0.0,
     *,
     central: bool = True,
-) -> Array:
+) -> Eigenvalues:
     """The closed loop's poles [1/s] at rest before the motion: the eigenvalues of df/dx of
     x' = f(t, x) at (t, x0), sorted by real part (the fastest, most negative, first), shape (2 n,).
 
@@ -135,7 +150,7 @@ def closed_loop_poles(
     return poles_of(ClosedLoop(plant, controller, controller.path), t, x, central=central)
 
 
-def pole_summary(poles: Array) -> dict[str, float | int]:
+def pole_summary(poles: Eigenvalues) -> dict[str, float | int]:
     """The run's diagnostics of its poles [1/s]: the fastest pole's real part (the most
     negative), the slowest's (the largest) and how many have a positive real part (above a
     rounding tolerance of 1e-9 times the fastest pole's magnitude)."""
@@ -241,13 +256,13 @@ def simulate(
             f"controller must be a ConstraintController or a controller of micromacro.control (ZeroTorque, "
             f"OpenLoopTorques, JointPD, PrescribedMotion, TorqueFunction, ...), got {type(controller).__name__}"
         )
-    closed = isinstance(controller, ConstraintController)
     t0 = _number(t0, "t0", "[s]")
-    if t_final is None and not closed:
-        raise ParameterError(f"t_final [s] is required with a {type(controller).__name__}", name="t_final")
-    t_final = float(
-        controller.path.motion_time + 10.0 if t_final is None else _number(t_final, "t_final", "[s]")  # type: ignore[union-attr]
-    )
+    if t_final is None:
+        if not isinstance(controller, ConstraintController):
+            raise ParameterError(f"t_final [s] is required with a {type(controller).__name__}", name="t_final")
+        t_final = float(controller.path.motion_time + 10.0)
+    else:
+        t_final = float(_number(t_final, "t_final", "[s]"))
     if not t_final > t0:
         raise ParameterError(f"t_final must be > t0 = {t0:g} s, got {t_final:g} s", name="t_final", value=t_final)
     output_dt = _number(output_dt, "output_dt", "[s]")
@@ -281,7 +296,7 @@ def simulate(
     frame_names = [] if frames is None else [str(f) for f in frames]
     for name in frame_names:
         plant.frame_id(name)  # FrameNotFound listing the frames
-    common = dict(
+    common = _RunArguments(
         t0=t0,
         t_final=t_final,
         x0=x0,
@@ -292,7 +307,7 @@ def simulate(
         max_evaluations=max_evaluations,
         frames=frame_names,
     )
-    if not closed:
+    if not isinstance(controller, ConstraintController):
         from .open_run import simulate_plant
 
         rate = rate_hz if rate_hz is not None else getattr(controller, "rate_hz", None)
@@ -308,7 +323,7 @@ def simulate(
             raise ParameterError(
                 f"delay_s = {delay_s:g} s needs rate_hz (a delay of the sampled-data controller)", name="delay_s"
             )
-        return simulate_plant(plant, controller, rate_hz=rate, delay_s=delay_s, **common)  # type: ignore[arg-type]
+        return simulate_plant(plant, controller, rate_hz=rate, delay_s=delay_s, **common)
     if rate_hz is not None or delay_s != 0.0:
         raise ParameterError(
             "the constraint controller's rate and delay are its config's: ControllerConfig.replace(rate_hz=..., "
@@ -324,7 +339,7 @@ def simulate(
         jacobian=jacobian,
         holds=holds,
         max_holds=max_holds,
-        **common,  # type: ignore[arg-type]
+        **common,
     )
 
 
@@ -423,7 +438,11 @@ def _simulate_closed_loop(
             "(a stall, or a non-stiff method on this stiff loop: use BDF or Radau)"
         )
         raise SimulationError(
-            state_message(what, stop.time, stop.state, plant), time=stop.time, state=stop.state
+            state_message(
+                what, t0 if stop.time is None else stop.time, np.asarray(stop.state, dtype=np.float64), plant
+            ),
+            time=stop.time,
+            state=stop.state,
         ) from None
     wall = time.perf_counter() - wall
     if sol.status != 0:

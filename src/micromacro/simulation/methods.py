@@ -16,10 +16,13 @@ second (15,000 at the limit) and the step is set by accuracy: DOP853. Above it t
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+Eigenvalues = NDArray[np.inexact[Any]]  # [1/s], real or complex (numpy's eigvals)
 
 DEFAULT_METHOD = "auto"
 IMPLICIT = ("Radau", "BDF", "LSODA", "scipy-Radau")
@@ -44,7 +47,7 @@ def solver(method: str) -> str | type:
     return "Radau" if method == "scipy-Radau" else method
 
 
-def spectral_radius(eigenvalues: Array) -> float:
+def spectral_radius(eigenvalues: Eigenvalues) -> float:
     """max |lambda| [1/s] (0 for none)."""
     return float(np.max(np.abs(eigenvalues))) if np.size(eigenvalues) else 0.0
 
