@@ -34,11 +34,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..control.config import ControllerConfig
-from ..control.paths import ArcPath, LinePath, Path
-from ..control.reference import RigidReference, micro_reach, solve_reference
-from ..exceptions import MicromacroError, ParameterError, PathError, ScenarioError
+from ..control.paths import Path
+from ..control.reference import RigidReference, micro_reach
+from ..exceptions import ParameterError, PathError, ScenarioError
 from ..model.robot import FlexibleRobot
 from ..model.urdf import parse_urdf
+from .feasibility_hints import (
+    degrees_text,
+    join_hints,
+    joint_indices,
+    path_hints,
+    scenario_error,
+    solve_rigid,
+    unreachable,
+    vector_text,
+)
 from .scenarios import Scenario, urdf_joint_limits
 
 __all__ = ["MAX_POINTS", "Check", "Feasibility", "check_feasibility"]
@@ -46,10 +56,6 @@ __all__ = ["MAX_POINTS", "Check", "Feasibility", "check_feasibility"]
 Array = NDArray[np.float64]
 
 MAX_POINTS = 201  # [points] path samples checked at most: the default reference grid (200 intervals) exactly
-REACHED = 1e-9  # [m] a point whose nearest reachable point is closer than this counts as reached
-STARTS = 8  # [-] random starts of the nearest-point search (besides the start pose), seeded
-LM_ITERATIONS = 80  # [-] Levenberg-Marquardt steps of one nearest-point search
-SCAN = 25  # [points] path points searched for the worst one once the path has left the reach
 
 
 @dataclass(frozen=True)
@@ -155,19 +161,6 @@ def check_feasibility(scenario: Scenario | str, *, points: int | None = None) ->
 
 
 # ------------------------------------------------------------------------------ helpers
-def _error(sc: Scenario, message: str, key: str) -> ScenarioError:
-    return ScenarioError(f"{sc.source}: {message}", scenario=str(sc.source), key=key)
-
-
-def _deg(values: Sequence[float] | Array) -> str:
-    return "[" + ", ".join(f"{math.degrees(float(v)):.1f}" for v in values) + "]"
-
-
-def _vector(v: Array) -> str:
-    """A position or a move [m] in 3 significant digits, to 0.1 mm."""
-    return "[" + ", ".join(f"{float(x):.3g}" for x in np.round(np.asarray(v, dtype=float), 4) + 0.0) + "]"
-
-
 def _pinned(sc: Scenario, cfg: ControllerConfig) -> Scenario:
     """``sc`` with the micro posture ``cfg`` derived written in as ``[controller]
     micro_angles_deg``: its :meth:`Scenario.path` then does not repeat the reach-margin scan
@@ -230,7 +223,7 @@ def _start_pose(sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig) -> 
         side, bound, want = ("upper", hi, "at most") if q[i] > hi else ("lower", lo, "at least")
         inside = hi - 0.05 * (hi - lo) if q[i] > hi else lo + 0.05 * (hi - lo)
         what = "the micro posture" if micro else "the start pose"
-        raise _error(
+        raise scenario_error(
             sc,
             f"the start pose puts joint {name!r} at {math.degrees(q[i]):.4g} deg, beyond its {side} limit "
             f"{math.degrees(bound):.4g} deg (limits [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg): set "
@@ -259,7 +252,7 @@ def _open_start_pose(sc: Scenario, nominal: FlexibleRobot) -> Check:
     margin, name, i, lo, hi = worst
     if margin < -1e-9:
         named = name in initial
-        raise _error(
+        raise scenario_error(
             sc,
             f"the start pose puts joint {name!r} at {math.degrees(q[i]):.4g} deg, outside its limits "
             f"[{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg: "
@@ -313,13 +306,13 @@ def _reach(sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Pa
         excess = float(d[bad] - total)
         toward = np.zeros(3)
         toward[ax] = (origin - p[bad])[ax] / d[bad] * excess  # the shortest move into reach
-        hints = _path_hints(sc, path, times, bad, bad, toward)
+        hints = path_hints(sc, path, times, bad, bad, toward)
         hints.append(("nominal.end_effector", "[nominal] end_effector (a tool frame farther out)"))
-        raise _error(
+        raise scenario_error(
             sc,
-            f"the path point {_vector(p[bad])} m at t = {times[bad]:.3f} s is {d[bad]:.3g} m from joint {first!r}, "
+            f"the path point {vector_text(p[bad])} m at t = {times[bad]:.3f} s is {d[bad]:.3g} m from joint {first!r}, "
             f"{excess:.3g} m beyond the arm's full reach {total:.3g} m (macro arm {macro_len:.3g} m + micro arm "
-            f"{micro_len:.3g} m, every link straight): what helps: {_join(hints)}",
+            f"{micro_len:.3g} m, every link straight): what helps: {join_hints(hints)}",
             hints[0][0],
         )
     return Check(
@@ -331,46 +324,6 @@ def _reach(sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Pa
 
 
 # ------------------------------------------------------------------------------ 3. rigid reference
-class _Prefix:
-    """The first ``motion_time`` [s] of a path (a :class:`Path`): the reference up to a point."""
-
-    def __init__(self, path: Path, motion_time: float) -> None:
-        self.path, self.motion_time = path, motion_time
-
-    def position(self, t: float) -> Array:
-        return self.path.position(t)
-
-    def velocity(self, t: float) -> Array:
-        return self.path.velocity(t)
-
-    def acceleration(self, t: float) -> Array:
-        return self.path.acceleration(t)
-
-
-def _indices(nominal: FlexibleRobot, cfg: ControllerConfig) -> tuple[list[int], list[int]]:
-    """(macro, micro) joint indices among the rigid joints, as the controller takes them."""
-    rigid = nominal.rigid_joints
-    macro = [j for j in nominal.actuator_names if j not in cfg.constraint_joints and j not in nominal.base_joints]
-    return [rigid.index(j) for j in macro], [rigid.index(j) for j in cfg.constraint_joints]
-
-
-def _solve(
-    sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Path, q0: Array, grid: int, micro_angles: Array
-) -> RigidReference:
-    """The rigid reference on ``grid`` intervals, as :meth:`Scenario.controller` builds the run's
-    (its first solve from the start pose when the file gives ``initial_deg``), without the sag."""
-    macro, micro = _indices(nominal, cfg)
-    guess = None
-    if "initial_deg" in sc.section("controller"):
-        guess = np.array([a for j, a in zip(nominal.rigid_joints, q0, strict=True) if j not in cfg.constraint_joints])
-    common = {"axes": tuple(cfg.axes), "grid": grid, "initial_guess": guess}
-    if nominal.base.floating:
-        from ..control.floating import solve_floating_reference
-
-        return solve_floating_reference(nominal, path, macro, micro, micro_angles, **common)  # type: ignore[arg-type]
-    return solve_reference(nominal.rigid(), path, macro, micro, micro_angles, sag_correction=False, **common)  # type: ignore[arg-type]
-
-
 def _reference(
     sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Path, q0: Array, grid: int
 ) -> tuple[RigidReference, Check]:
@@ -379,13 +332,13 @@ def _reference(
     out, and which keys help."""
     angles = np.asarray(cfg.micro_angles, dtype=float)
     try:
-        ref = _solve(sc, nominal, cfg, path, q0, grid, angles)
+        ref = solve_rigid(sc, nominal, cfg, path, q0, grid, angles)
     except PathError as e:
         if e.time is None:  # not a point out of reach (a malformed path, J* singular, ...)
-            raise _error(sc, f"[path]: {e}", "path") from None
-        raise _unreachable(sc, nominal, cfg, path, q0, grid, float(e.time)) from None
+            raise scenario_error(sc, f"[path]: {e}", "path") from None
+        raise unreachable(sc, nominal, cfg, path, q0, grid, float(e.time)) from None
     rigid = nominal.rigid()
-    macro, _ = _indices(nominal, cfg)
+    macro, _ = joint_indices(nominal, cfg)
     ax = list(cfg.axes)
     sigma = np.array(
         [np.linalg.svd(rigid.end_effector_jacobian(q)[np.ix_(ax, macro)], compute_uv=False)[-1] for q in ref.joints]
@@ -395,211 +348,10 @@ def _reference(
         "rigid reference",
         float(sigma[i]),
         "m/rad",
-        f"solved at {len(ref.times)} points with the micro joints at {_deg(angles)} deg; the macro arm's smallest "
+        f"solved at {len(ref.times)} points with the micro joints at {degrees_text(angles)} deg; "
+        "the macro arm's smallest "
         f"singular value at t = {ref.times[i]:.3f} s",
     )
-
-
-def _nearest(
-    rigid: FlexibleRobot, q: Array, free: list[int], target: Array, ax: list[int], starts: Array
-) -> tuple[float, Array]:
-    """The smallest distance [m] from ``target`` (on ``ax``) to the end-effector moving the joints
-    ``free`` (the others at ``q``), and the joint angles there: Levenberg-Marquardt from each of
-    ``starts`` (rows: values of ``free``) on the rigid kinematics, the best kept."""
-    best, best_q = math.inf, q.copy()
-    for s in starts:
-        x = q.copy()
-        x[free] = s
-        r = rigid.end_effector_position(x)[ax] - target
-        f, lam = float(r @ r), 1e-3
-        for _ in range(LM_ITERATIONS):
-            if f < REACHED**2:
-                break
-            jac = rigid.end_effector_jacobian(x)[np.ix_(ax, free)]
-            h = jac.T @ jac
-            step = np.linalg.solve(h + lam * (np.diag(np.diag(h)) + 1e-9 * np.eye(len(free))), -jac.T @ r)
-            y = x.copy()
-            y[free] += step
-            ry = rigid.end_effector_position(y)[ax] - target
-            fy = float(ry @ ry)
-            if fy < f:
-                done = f - fy <= 1e-12 * f  # stationary: the nearest point of this start's basin
-                x, r, f, lam = y, ry, fy, lam / 3.0
-                if done:
-                    break
-            else:
-                lam *= 4.0
-                if lam > 1e8:
-                    break
-        if f < best:
-            best, best_q = f, x
-            if f < REACHED**2:
-                break
-    return math.sqrt(best), best_q
-
-
-def _starts(nominal: FlexibleRobot, joints: list[int], first: Array, seed: int) -> Array:
-    """Starts of a nearest-point search: ``first``, then STARTS random angles within the joints'
-    limits ([-pi, pi] without), seeded."""
-    limits = list(nominal.joint_limits().values())
-    rng = np.random.default_rng(seed)
-    lo = np.array([limits[j][0] if limits[j] is not None else -math.pi for j in joints])  # type: ignore[index]
-    hi = np.array([limits[j][1] if limits[j] is not None else math.pi for j in joints])  # type: ignore[index]
-    return np.vstack([first, rng.uniform(lo, hi, (STARTS, len(joints)))])
-
-
-def _unreachable(
-    sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig, path: Path, q0: Array, grid: int, t: float
-) -> ScenarioError:
-    """The error of a path that leaves the macro arm's reach at ``t`` [s] (the first point where
-    the rigid reference has no solution): how far out it goes with the micro joints at their
-    reference angles (the worst of up to SCAN points from there to the end), and what helps."""
-    rigid = nominal.rigid()
-    macro, micro = _indices(nominal, cfg)
-    ax = list(cfg.axes)
-    angles = np.asarray(cfg.micro_angles, dtype=float)
-    times = np.linspace(0.0, path.motion_time, grid + 1)
-    k = int(np.argmin(np.abs(times - t)))
-    points = np.array([path.position(float(u)) for u in times])
-    x = q0.copy()
-    x[micro] = angles
-    if k > 0:  # the reference up to the last point solved: the search starts from it
-        try:
-            last = _solve(sc, nominal, cfg, _Prefix(path, float(times[k - 1])), q0, k - 1, angles)
-            x = last.joints[-1].copy()
-        except MicromacroError:
-            pass
-    out, xn = _nearest(rigid, x, macro, points[k, ax], ax, _starts(nominal, macro, x[macro], seed=k))
-    mo = ", ".join(f"{math.degrees(a):.1f}" for a in angles)
-    if out < REACHED:  # reachable at the reference posture, not along the solve's branch
-        return _error(
-            sc,
-            f"the rigid reference cannot follow the path from t = {times[max(k - 1, 0)]:.3f} s to {t:.3f} s: the "
-            f"point {_vector(points[k])} m is within reach with the micro joints at [{mo}] deg, but on another branch "
-            "of the macro arm's inverse kinematics than the one the reference started on: set [controller] "
-            "initial_deg (a start pose on that branch, e.g. the elbow bent the other way) or a larger [controller] "
-            "reference_grid",
-            "controller.initial_deg",
-        )
-    # the worst point from there on: each search starts from the previous point's nearest
-    worst, j_worst, x_worst, xw = out, k, xn, xn
-    for j in np.unique(np.linspace(k, len(times) - 1, min(SCAN, len(times) - k)).round().astype(int))[1:]:
-        o, xw = _nearest(rigid, xw, macro, points[j, ax], ax, xw[macro][None, :])
-        if o > worst * (1.0 + 1e-6) + REACHED:  # ties: the first of the worst points
-            worst, j_worst, x_worst = o, int(j), xw
-    if j_worst != k:  # confirmed from every start
-        worst, x_worst = _nearest(
-            rigid, x_worst, macro, points[j_worst, ax], ax, _starts(nominal, macro, x_worst[macro], seed=j_worst)
-        )
-    toward = np.zeros(3)
-    toward[ax] = rigid.end_effector_position(x_worst)[ax] - points[j_worst, ax]  # to the nearest point reached
-    hints = _path_hints(sc, path, times, k, j_worst, toward)
-    both = macro + micro
-    free, xf = _nearest(rigid, x_worst, both, points[j_worst, ax], ax, _starts(nominal, both, x_worst[both], j_worst))
-    if free < REACHED:
-        posture = xf[micro]
-        limits = list(nominal.joint_limits().values())
-        within = all(
-            limits[j] is None or limits[j][0] <= a <= limits[j][1]  # type: ignore[index]
-            for j, a in zip(micro, posture, strict=True)
-        )
-        if within:
-            note = f"reaches the point at t = {times[j_worst]:.3f} s"
-            try:
-                _solve(sc, nominal, cfg, path, q0, grid, posture)
-                note = "every path point is then within reach"
-            except MicromacroError:
-                pass
-            hints.append(
-                (
-                    "controller.micro_angles_deg",
-                    f"[controller] micro_angles_deg = {_deg(posture)} (the micro posture: {note})",
-                )
-            )
-        else:
-            hints.append(
-                (
-                    "controller.micro_angles_deg",
-                    "[controller] micro_angles_deg (another micro posture: the arm reaches the point)",
-                )
-            )
-    else:
-        hints.append(
-            (
-                "nominal.end_effector",
-                "[nominal] end_effector (a tool frame farther out: no posture of the arm reaches the point)",
-            )
-        )
-    where = f"the path point {_vector(points[k])} m at t = {times[k]:.3f} s is {out:.3g} m out of the macro arm's reach"
-    if j_worst != k:
-        where = (
-            f"the path leaves the macro arm's reach at t = {times[k]:.3f} s (point {_vector(points[k])} m) and is up "
-            f"to {worst:.3g} m out of it at t = {times[j_worst]:.3f} s (point {_vector(points[j_worst])} m)"
-        )
-    return _error(
-        sc,
-        f"{where}, with the micro joints at their reference angles [{mo}] deg: what helps: {_join(hints)}",
-        hints[0][0],
-    )
-
-
-def _path_hints(sc: Scenario, path: Path, times: Array, k: int, worst: int, toward: Array) -> list[tuple[str, str]]:
-    """The ``[path]`` keys that bring the path within reach, with the direction, as (key, hint):
-    it leaves the reach at sample ``k`` of ``times``, ``toward`` [m] (3,) moves its sample
-    ``worst`` to the nearest point reached."""
-    hints: list[tuple[str, str]] = []
-    dist = float(np.linalg.norm(toward))
-    s_ok = _s(path, float(times[k - 1])) if k > 0 else 0.0  # the share of the path within reach
-    if isinstance(path, ArcPath):
-        phi = path.phi0 + path.theta_f * _s(path, float(times[worst]))  # (20)
-        along = float(toward[0] * math.cos(phi) + toward[1] * math.sin(phi))  # the radial part of the move
-        if "radius" not in sc.section("path"):  # derived: about the world z axis through the start point
-            hints.append(
-                (
-                    "path.radius",
-                    "[path] radius and centre (the derived arc turns about the world z axis through the start "
-                    'point, which this arm cannot follow), or type = "line" with relative = true',
-                )
-            )
-        elif abs(along) >= 0.3 * dist:
-            hints.append(
-                ("path.radius", f"[path] radius {'smaller' if along < 0 else 'larger'} (by about {abs(along):.2g} m)")
-            )
-        if k > 0:
-            hints.append(
-                (
-                    "path.theta_f_deg",
-                    f"[path] theta_f_deg at most about {math.degrees(path.theta_f * s_ok):.3g} (the arc is within "
-                    "reach until there)",
-                )
-            )
-        hints.append(("path.centre", f"[path] centre moved by about {_vector(toward)} m"))
-    elif isinstance(path, LinePath):
-        if k == 0:
-            hints.append(("path.start", f"[path] start moved by about {_vector(toward)} m"))
-        else:
-            hints.append(
-                ("path.end", f"[path] end closer to the start (the line is within reach for {s_ok:.0%} of its length)")
-            )
-            hints.append(("path.start", f"[path] start and end moved by about {_vector(toward)} m"))
-    if k == 0 and isinstance(path, LinePath) and not bool(sc.value("path", "relative", False)):
-        hints.append(
-            (
-                "path.relative",
-                "[path] relative = true (start, end and centre as offsets from the end-effector at the start pose)",
-            )
-        )
-    return hints
-
-
-def _s(path: Path, t: float) -> float:
-    """The rest-to-rest timing s(t) = (1 - cos w t) / 2 of (20) [-] (w = pi / motion_time): 0 at
-    the start, 1 at the end of the motion (the arc's and the line's)."""
-    return 0.5 * (1.0 - math.cos(math.pi * min(max(t, 0.0), path.motion_time) / path.motion_time))
-
-
-def _join(hints: list[tuple[str, str]]) -> str:
-    return "; or ".join(text for _, text in hints)
 
 
 # ------------------------------------------------------------------------------ 4. limits along it
@@ -658,7 +410,9 @@ def _reference_limits(sc: Scenario, nominal: FlexibleRobot, ref: RigidReference,
             )
             if action == "stop":
                 hints.append((f"limits.{key}", f'[limits] {key} = "warn"'))
-                raise _error(sc, f'{message} ([limits] {key} = "stop"): what helps: {_join(hints)}', hints[0][0])
+                raise scenario_error(
+                    sc, f'{message} ([limits] {key} = "stop"): what helps: {join_hints(hints)}', hints[0][0]
+                )
             warnings.append(message)
         checks.append(Check(name, margin, unit, f"{joint} at t = {t:.3f} s"))
     return checks
