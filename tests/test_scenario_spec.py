@@ -97,7 +97,9 @@ def test_with_values_gives_a_new_parsed_spec() -> None:
     other = sc.with_values({"payload_mass": 12.0, "motion_time": 10.0})
     assert other.spec.plant.payload_mass == 12.0 and other.spec.path.w_over_pi == pytest.approx(0.1)
     assert sc.spec.plant.payload_mass == 13.0  # the original is untouched
-    with pytest.raises(ScenarioError, match=r"fig6a.toml: \[plant\] payload_mass must be > 0 \[kg\] \(a finite number\), got inf"):
+    with pytest.raises(
+        ScenarioError, match=r"fig6a.toml: \[plant\] payload_mass must be > 0 \[kg\] \(a finite number\), got inf"
+    ):
         sc.with_values({"payload_mass": math.inf})
 
 
@@ -169,12 +171,12 @@ def test_build_functions_take_the_spec() -> None:
 def test_the_converged_cases_end_ok(case: str) -> None:
     """Both models converged, the paper's gains: ok, the three maneuvers of (19), the rest
     state the static-equilibrium solve finds (an independent computation), and the two-stage
-    compensation leaving under 5 % of delta_st."""
+    compensation leaving under 1 % of delta_st (docs/converged-plant.md: 0.34 % and 0.44 %)."""
     o = run(case)
     assert o.status is Status.OK, o.message
     assert o.summary["maneuvers"] == 3
     assert o.summary["rest_mismatch_m"] < 1e-8  # [m] the simulated rest vs. the solved equilibrium
-    delta_st, delta_ss = o.summary["delta_st_m"], o.summary["delta_ss_m"]
-    assert isinstance(delta_st, float) and isinstance(delta_ss, float)
-    assert 0.01 < delta_st < 0.05 and delta_ss < 0.05 * delta_st  # [m]
-    assert o.summary["final_error_m"] < 2 * delta_ss  # [m] the compensated run ends within delta_ss's size
+    delta_st, delta_ss, final = o.summary["delta_st_m"], o.summary["delta_ss_m"], o.summary["final_error_m"]
+    assert isinstance(delta_st, float) and isinstance(delta_ss, float) and isinstance(final, float)
+    assert 0.01 < delta_st < 0.05 and delta_ss < 0.1 * delta_st  # [m] one stage leaves a few per cent
+    assert final < 0.01 * delta_st  # [m] the second stage removes most of the rest
