@@ -280,7 +280,8 @@ def test_the_api_reference_leads_with_what_users_call(site):
     page = (site / "api" / "index.html").read_text()
     article = page[page.index('<article class="bd-article">') : page.index("</article>")]
     text = " ".join(unescape(re.sub(r"<[^>]+>", " ", article)).split())
-    order = ["load_robot", "ConstraintController", "simulate", "SimulationResult", "compensate", "sweep", "Internals"]
+    order = ["model.robot.load_robot", "control.controller.ConstraintController", "simulation.integrate.simulate"]
+    order += ["results.result.SimulationResult", "studies.compensation.compensate", "studies.sweep.sweep", "Internals"]
     at = [text.find(name) for name in order]
     assert all(k >= 0 for k in at) and at == sorted(at), dict(zip(order, at, strict=True))
     internals = (site / "api" / "internals.html").read_text()
@@ -326,7 +327,11 @@ window.addEventListener("load", function () {
     var header = document.querySelector(".bd-header");
     var search = document.querySelector(".bd-header .search-button-field, .bd-header .search-button");
     var links = document.querySelector(".bd-header .navbar-header-items__center");
-    var cells = Array.from(article.querySelectorAll("td.mm-nowrap > p, td.mm-nowrap"));
+    var cells = Array.from(article.querySelectorAll("td.mm-nowrap")).map(function (c) {
+      var range = document.createRange();
+      range.selectNodeContents(c);
+      return range;  // the cell's content, not its row's height
+    });
     var r = {
       images: Array.from(article.querySelectorAll("img")).map(function (i) {
         return [i.getAttribute("src"), i.complete, i.naturalWidth, i.getBoundingClientRect().width];

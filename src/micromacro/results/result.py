@@ -280,11 +280,14 @@ class SimulationResult:
             accumulates over many calls) and the matplotlib backend in use is kept.
         """
         import matplotlib
-        import matplotlib.pyplot  # set up with the caller's backend first (a notebook's display of figures)
+        import matplotlib.pyplot as plt
 
         from .plots import plot_result
 
         backend = matplotlib.get_backend()
+        # load the caller's backend before plots selects Agg: a notebook's inline backend sets up
+        # the display of figures when it loads
+        plt.switch_backend(backend)
         hook = f"{__name__}:{_catch_figure.__name__}"
         with _DRAWING:
             _DRAWN.clear()
