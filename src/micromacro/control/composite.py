@@ -41,7 +41,6 @@ from typing import NamedTuple, cast
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ControlError
@@ -231,10 +230,12 @@ class CompositeController(TaskController):
                     f"fast_poles must be {2 * ne} finite poles [1/s] (two per elastic coordinate), got {poles.size}",
                     setting="fast_poles",
                 )
+        from scipy.signal import place_poles  # here: scipy.signal takes ~1 s to import (every command paid it)
+
         try:
             with warnings.catch_warnings():  # YT's robustness iterations: the placement is checked below
                 warnings.simplefilter("ignore", UserWarning)
-                placed = scipy.signal.place_poles(self.fast.a, self.fast.b, poles)
+                placed = place_poles(self.fast.a, self.fast.b, poles)
         except ValueError as e:
             raise ControlError(
                 f"the fast subsystem's poles cannot be placed at {np.round(poles, 3).tolist()} with the actuators "
