@@ -14,16 +14,17 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 from .exceptions import ParameterError
 
-try:
+if sys.platform == "win32":  # pragma: no cover - no fcntl: no directory locks
+    fcntl = None
+else:
     import fcntl
-except ImportError:  # pragma: no cover - Windows: no directory locks
-    fcntl = None  # type: ignore[assignment]
 
 FORCE_OPTION = "--force"  # the option of every command that lets an output file be replaced
 TEMPORARY_SUFFIX = ".tmp"  # a temporary of NAME is ".NAME.tmp" or ".NAME.<tag>.tmp" beside it
@@ -103,7 +104,7 @@ def remove_stray_temporaries(path: str | os.PathLike[str]) -> list[Path]:
     directory's lock (:func:`directory_lock`): a concurrent writer's temporaries are then none."""
     path = Path(path)
     prefix = f".{path.name}."
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(os.scandir(path.parent))
     except OSError:

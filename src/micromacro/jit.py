@@ -66,7 +66,7 @@ def njit(f: Callable[..., Any] | None = None, *, inline: bool = False) -> Any:
                 RuntimeWarning,
                 stacklevel=2,
             )
-            njit.warned = True  # type: ignore[attr-defined]
+            setattr(njit, "warned", True)  # noqa: B010 (a function attribute, which the tests reset)
         return numba.njit(**options)(f)
     _key_cache_on_package(dispatcher)
     return dispatcher

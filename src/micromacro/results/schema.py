@@ -57,9 +57,10 @@ import uuid
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path as FilePath
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..exceptions import ResultFileError, RobotModelError
 from ..files import directory_lock, fsync_dir, remove_stray_temporaries, temporary_path, write_temporary
@@ -116,8 +117,10 @@ def write_result(
     run = uuid.uuid4().hex
     meta = json.dumps({**metadata, RUN_ID: run}, indent=2, sort_keys=True, default=_json_default)
     buf = io.BytesIO()
-    extra = {k: arrays[k] for k in arrays if k.startswith((FRAME, FRAME_VELOCITY))}  # the recorded frames
-    np.savez(buf, **{k: arrays[k] for k in ARRAYS}, **extra, **{EMBEDDED_METADATA: np.array(meta)})
+    payload: dict[str, NDArray[Any]] = {k: np.asanyarray(arrays[k]) for k in ARRAYS}  # as savez reads them
+    payload.update({k: np.asanyarray(arrays[k]) for k in arrays if k.startswith((FRAME, FRAME_VELOCITY))})  # frames
+    payload[EMBEDDED_METADATA] = np.array(meta)
+    np.savez(buf, allow_pickle=True, **payload)  # allow_pickle: savez's default, named so ** cannot fill it
     json_path = path.with_suffix(".json")
     path.parent.mkdir(parents=True, exist_ok=True)
     with directory_lock(path.parent) as locked:
@@ -335,12 +338,17 @@ def robot_from_description(
     urdf = d.get("urdf")
     end_effector = d.get("end_effector")
     try:
-        options = dict(d.get("options", {}) or {})  # type: ignore[call-overload]
+        if not (isinstance(urdf, str | None) and isinstance(end_effector, str | None)):
+            raise TypeError(f"its urdf and end_effector must be names, got {urdf!r} and {end_effector!r}")
+        saved = d.get("options", {}) or {}
+        if not isinstance(saved, Mapping):
+            raise TypeError(f"its load options must be a table, got {saved!r}")
+        options: dict[str, Any] = dict(saved)  # Any: the load options as saved (TypeError for an unknown one)
         if d.get("urdf_xml"):
             tree = parse_urdf(str(d["urdf_xml"]))
-            return FlexibleRobot(tree, path=urdf, end_effector=end_effector, **options)  # type: ignore[arg-type]
+            return FlexibleRobot(tree, path=urdf, end_effector=end_effector, **options)
         if urdf and FilePath(str(urdf)).is_file():
-            return load_robot(str(urdf), end_effector=end_effector, **options)  # type: ignore[arg-type]
+            return load_robot(str(urdf), end_effector=end_effector, **options)
     except (MicromacroError, TypeError) as e:  # TypeError: unexpected load options
         raise RobotModelError(
             f"the {robot} robot of {where} cannot be rebuilt: {e}",
@@ -359,15 +367,17 @@ def robot_from_description(
 def describe_path(path: Path) -> dict[str, object]:
     """The path's type and its fields (the dataclass fields of ArcPath, LinePath)."""
     if dataclasses.is_dataclass(path):
-        return {"type": type(path).__name__, **dataclasses.asdict(path)}  # type: ignore[call-overload]
+        return {"type": type(path).__name__, **dataclasses.asdict(path)}
     return {"type": type(path).__name__}
 
 
-def path_from_description(d: Mapping[str, object]) -> Path:
+def path_from_description(d: object) -> Path:
     """The path saved by :func:`describe_path` (ArcPath or LinePath); :class:`ResultFileError`
     when it cannot be rebuilt."""
     from ..control import paths
 
+    if not isinstance(d, Mapping):
+        raise ResultFileError(f"cannot rebuild a path from {d!r} (a table of its type and parameters)")
     fields = dict(d)
     kind = fields.pop("type", None)
     cls = {"ArcPath": paths.ArcPath, "LinePath": paths.LinePath}.get(str(kind))
@@ -375,7 +385,7 @@ def path_from_description(d: Mapping[str, object]) -> Path:
         raise ResultFileError(f"cannot rebuild a path of type {kind!r} (known: ArcPath, LinePath)")
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
     try:
-        return cls(**values)  # type: ignore[arg-type]
+        return cls(**values)
     except TypeError as e:
         raise ResultFileError(f"cannot rebuild the {kind}: {e}") from None
 

@@ -53,7 +53,7 @@ def metrics(outcome: Outcome) -> dict[str, object]:
         row["message"] = outcome.message
         return row
     s = outcome.summary
-    motion = path_from_description(r.metadata["path"]).motion_time  # type: ignore[arg-type]
+    motion = path_from_description(r.metadata["path"]).motion_time
     window = (r.t >= 0.0) & (r.t <= motion)
     row.update(
         {
@@ -87,7 +87,7 @@ def table(rows: list[dict[str, object]]) -> str:
             v = row.get(key)
             cells.append("-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt))
         mass = row.get("payload_mass_final_kg")
-        cells.append("-" if mass is None else f"{mass:.3f}")  # type: ignore[str-format]
+        cells.append("-" if mass is None else f"{mass:.3f}")
         if row.get("status") != "ok":
             cells[0] += f" ({row['status']})"
         lines.append("| " + " | ".join(cells) + " |")

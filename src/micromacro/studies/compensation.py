@@ -21,6 +21,7 @@ This module sits above the simulator: the controller never imports it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,7 +49,7 @@ def run_to_rest(
     settle: float = DEFAULT_SETTLE,
     rest_velocity: float = DEFAULT_REST_VELOCITY,
     max_settle: float = DEFAULT_MAX_SETTLE,
-    **simulate_options: object,
+    **simulate_options: Any,  # Any: simulate's keyword options, checked there
 ) -> SimulationResult:
     """Simulate the maneuver and then until the arm is at rest (doubling ``settle`` [s] up to
     ``max_settle`` [s]); raise :class:`NotAtRest` if it never comes to rest.
@@ -63,7 +64,7 @@ def run_to_rest(
     max_settle = as_float(max_settle, "max_settle", lo=settle, unit="[s] (at least settle)")
     while True:
         t_final = controller.path.motion_time + settle
-        result = simulate(plant, controller, t_final=t_final, **simulate_options)  # type: ignore[arg-type]
+        result = simulate(plant, controller, t_final=t_final, **simulate_options)
         speed = rest_speed(result, controller.config.sensors)  # with sensor noise: the mean rate (rest_speed)
         if speed < rest_velocity:
             result.metadata["rest"] = {
@@ -140,23 +141,23 @@ def compensate(
     controller: ConstraintController,
     *,
     stages: int = 2,
-    **rest_options: object,
+    **rest_options: Any,  # Any: run_to_rest's keyword options, checked there
 ) -> Compensation:
     """Run the paper's procedure: ``stages`` = 1 estimates G from delta_st (Fig. 5), 2 from
     delta_st and delta_ss (Fig. 6). The controller's own G is ignored (started from zero)."""
     if stages not in (1, 2):
         raise ControlError(f"compensation stages must be 1 (delta_st, Fig. 5) or 2 (delta_ss, Fig. 6), got {stages}")
     base = controller.with_G(np.zeros(controller.p))
-    first = run_to_rest(plant, base, **rest_options)  # type: ignore[arg-type]
+    first = run_to_rest(plant, base, **rest_options)
     delta_st = first.delta[-1].copy()
     g1 = gravity_term(base, first, delta_st, plant)  # (18)
-    second = run_to_rest(plant, base.with_G(g1), **rest_options)  # type: ignore[arg-type]
+    second = run_to_rest(plant, base.with_G(g1), **rest_options)
     out = Compensation(delta_st=delta_st, delta_ss=None, G1=g1, G2=None, runs={"uncompensated": first, "G1": second})
     if stages == 2:
         delta_ss = second.delta[-1].copy()
         g2 = g1 + gravity_term(base, second, delta_ss, plant)  # (19)
         out.delta_ss, out.G2 = delta_ss, g2
-        out.runs["G2"] = run_to_rest(plant, base.with_G(g2), **rest_options)  # type: ignore[arg-type]
+        out.runs["G2"] = run_to_rest(plant, base.with_G(g2), **rest_options)
     return out
 
 

@@ -37,7 +37,9 @@ import copy
 import dataclasses
 import logging
 import math
+from collections.abc import MutableMapping
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -243,8 +245,8 @@ def _try(c: Candidate, plant: FlexibleRobot, base: ConstraintController, rate_hz
         c.status = "out of reach" if "reach" in str(e) else "diverged" if "diverged" in str(e) else "failed"
         c.message = str(e).split(" in state")[0]
         return
-    e = np.linalg.norm(r.ee - r.desired, axis=1)
-    c.peak_error_m, c.final_error_m = float(e.max()), float(e[-1])
+    err = np.linalg.norm(r.ee - r.desired, axis=1)
+    c.peak_error_m, c.final_error_m = float(err.max()), float(err[-1])
     cont = _controller(base, c, None, 0.0)
     worst, worst_margin = c.rest_radius, c.rest_margin
     for i in np.linspace(0, len(r.t) - 1, PATH_POINTS + 2)[1:-1].round().astype(int):
@@ -280,20 +282,20 @@ def write(d: Design, path: str | Path) -> Path:
     return out
 
 
-def _merge(doc: object, data: dict[str, object]) -> None:
+def _merge(doc: MutableMapping[str, Any], data: dict[str, object]) -> None:
     """Set in the tomlkit document ``doc`` every value of ``data`` it lacks or holds otherwise
     (tables recursively), leaving the rest and the comments as they are."""
     import tomlkit
 
     for key, value in data.items():
         if isinstance(value, dict):
-            if key not in doc or not isinstance(doc[key], dict):  # type: ignore[operator, index]
-                doc[key] = tomlkit.table()  # type: ignore[index]
-            _merge(doc[key], value)  # type: ignore[index]
-        elif key not in doc or doc[key] != value:  # type: ignore[operator, index]
+            if key not in doc or not isinstance(doc[key], dict):
+                doc[key] = tomlkit.table()
+            _merge(doc[key], value)
+        elif key not in doc or doc[key] != value:
             item = tomlkit.item(value)  # a new item: the old value's comment no longer applies
             item.comment("set by micromacro design")
-            doc[key] = item  # type: ignore[index]
+            doc[key] = item
 
 
 def table(d: Design) -> str:
@@ -318,5 +320,5 @@ def copy_with(sc: Scenario, **sections: dict[str, object]) -> Scenario:
     """``sc`` with the given sections' keys set (e.g. ``nominal={"modes": 2, "shape": "clamped-mass"}``)."""
     data = copy.deepcopy(sc.data)
     for name, keys in sections.items():
-        data.setdefault(name, {}).update(keys)  # type: ignore[union-attr]
+        cast("dict[str, object]", data.setdefault(name, {})).update(keys)  # a scenario's sections are tables
     return Scenario(name=sc.name, data=data, source=sc.source)

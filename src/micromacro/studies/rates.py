@@ -30,6 +30,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
+from typing import SupportsFloat
 
 import numpy as np
 import scipy.linalg
@@ -195,6 +196,13 @@ VARIANTS = (
 )
 
 
+def _float(value: object) -> float:
+    """A number of a study row (the rows hold numbers, None and names): TypeError otherwise."""
+    if not isinstance(value, SupportsFloat):
+        raise TypeError(f"a study row's value is not a number: {value!r}")
+    return float(value)
+
+
 def _controller(sc: Scenario) -> tuple[FlexibleRobot, ConstraintController]:
     """The plant and the case's final controller (with the G of its compensation procedure,
     computed with the continuous law)."""
@@ -202,7 +210,7 @@ def _controller(sc: Scenario) -> tuple[FlexibleRobot, ConstraintController]:
     kind = sc.data.get("compensation", "none")
     if kind != "none":
         comp = compensate(plant, ctrl, stages=1 if kind == "delta_st" else 2)
-        ctrl = ctrl.with_G(comp.G1 if kind == "delta_st" else comp.G2)  # type: ignore[arg-type]
+        ctrl = ctrl.with_G(comp.G1 if comp.G2 is None else comp.G2)  # G2 with two stages (kind "delta_ss")
     return plant, ctrl
 
 
@@ -266,7 +274,7 @@ def study(
             "motion_peak_error_m": peak_error(plant, ctrl, ctrl.path.motion_time)[0],
         }
         if confirm:
-            span = min(ctrl.path.motion_time, max_samples / float(row["limit_hz"]))  # type: ignore[arg-type]
+            span = min(ctrl.path.motion_time, max_samples / _float(row["limit_hz"]))
             row["span_s"] = span
             start = time.perf_counter()
             cont, _ = peak_error(plant, ctrl, span)
@@ -278,17 +286,17 @@ def study(
             ):
                 found, err = None, None
                 for factor in ladder if math.isfinite(cont) else ():  # no 2x criterion when the continuous run fails
-                    rate = float(math.ceil(factor * float(limit) / 10.0) * 10.0)  # [Hz] rounded up to 10 Hz
+                    rate = float(math.ceil(factor * _float(limit) / 10.0) * 10.0)  # [Hz] rounded up to 10 Hz
                     changes: dict[str, object] = {"rate_hz": rate, "sensors": extra.get("sensors")}
                     if extra.get("delay"):
                         changes["delay_s"] = 1.0 / rate
-                    e, _ = peak_error(plant, _with(ctrl, **changes), span)
-                    if e <= 2.0 * cont:
-                        found, err = rate, e
+                    peak, _ = peak_error(plant, _with(ctrl, **changes), span)
+                    if peak <= 2.0 * cont:
+                        found, err = rate, peak
                         break
                 row[f"within_2x{key}_hz"] = found
                 row[f"within_2x{key}_peak_error_m"] = err
-            slow = float(math.floor(below * float(row["limit_hz"]) / 10.0) * 10.0)
+            slow = float(math.floor(below * _float(row["limit_hz"]) / 10.0) * 10.0)
             _, t_div = peak_error(plant, _with(ctrl, rate_hz=slow), min(span, periods / slow))
             row["below_rate_hz"] = slow
             row["below_spectral_radius"] = spectral_radius(lin, slow)
@@ -305,10 +313,10 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
     (diverged, or left the micro arm's reach)."""
 
     def hz(v: object) -> str:
-        return "-" if v is None else "unstable" if v == math.inf else f"{float(v):,.0f}"  # type: ignore[arg-type]
+        return "-" if v is None else "unstable" if v == math.inf else f"{_float(v):,.0f}"
 
     def m(v: object) -> str:
-        return "-" if v is None else "fails" if v == math.inf else f"{float(v):.3g}"  # type: ignore[arg-type]
+        return "-" if v is None else "fails" if v == math.inf else f"{_float(v):.3g}"
 
     head = (
         "| case | variant | continuous peak error over the motion [m] | fastest pole [1/s] | stable from [Hz] | "
@@ -323,14 +331,14 @@ def markdown(rows: Sequence[dict[str, object]]) -> str:
             continue
         div = r.get("below_diverged_at_s")
         below = "-" if "below_rate_hz" not in r else (
-            f"{hz(r['below_rate_hz'])} Hz: diverged at {float(div):.4f} s" if div is not None else  # type: ignore[arg-type]
+            f"{hz(r['below_rate_hz'])} Hz: diverged at {_float(div):.4f} s" if div is not None else
             f"{hz(r['below_rate_hz'])} Hz: no divergence"
         )  # fmt: skip
         cells = [
             str(r["case"]),
             str(r["variant"]),
             m(r.get("motion_peak_error_m")),
-            f"{float(r['fastest_pole_1_per_s']):.3g}",  # type: ignore[arg-type]
+            f"{_float(r['fastest_pole_1_per_s']):.3g}",
             hz(r["limit_hz"]),
             hz(r["limit_delay1_hz"]),
             m(r.get("span_s")),

@@ -194,8 +194,8 @@ def sweep(
             fold_imports = in_background(*steps)
             warm_up_workers(cl, own=client is None)
             startup = time.perf_counter() - t_start
-            if new:
-                write_spec(out_dir, args)  # type: ignore[arg-type]
+            if new and out_dir is not None:  # new: a new output directory
+                write_spec(out_dir, args)
             ran, builds = run_points(
                 cl,
                 sc,
@@ -209,8 +209,8 @@ def sweep(
             records.update(ran)
             # the points are done: the cluster closes in the background while the fold runs
             closing = Closing(stack.pop_all())
-    elif new:
-        write_spec(out_dir, args)  # type: ignore[arg-type]
+    elif new and out_dir is not None:
+        write_spec(out_dir, args)
     t_fold = time.perf_counter()
 
     def fold() -> tuple[Any, dict[str, object], float]:

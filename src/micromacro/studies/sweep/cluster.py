@@ -27,6 +27,8 @@ from .spec import one_line
 from .worker import WORKER_ENV_VARS, Task, builds_between, lost_record, run_point, warm_up, worker_stats
 
 if TYPE_CHECKING:
+    from distributed import Client
+
     from ..scenarios import Scenario
 
 DEFAULT_TIMEOUT = 10.0  # [s] to connect to a scheduler
@@ -54,7 +56,7 @@ def check_cluster_arguments(client: object, workers: int | None) -> None:
         raise SweepError(f"--workers must be an integer >= 1, got {workers!r}", argument="--workers")
 
 
-def connect(address: str, timeout: float = DEFAULT_TIMEOUT):  # type: ignore[no-untyped-def]
+def connect(address: str, timeout: float = DEFAULT_TIMEOUT) -> Client:
     """A :class:`distributed.Client` of the scheduler at ``address`` (``tcp://HOST:PORT``);
     :class:`SweepError` (one line, ``address`` set) when the address is malformed, or nothing
     there answers as a Dask scheduler within ``timeout`` [s] (a port where nothing listens, a
@@ -117,7 +119,7 @@ def _probe_scheduler(address: str, timeout: float) -> None:
 
     from distributed.comm import connect as open_comm
 
-    outcome: dict[str, object] = {}
+    outcome: dict[str, Any] = {}  # Any: "reply", the scheduler's identity message; "error", what probe raised
 
     async def identity() -> object:
         comm = await open_comm(address, timeout=timeout)  # retries until timeout, then OSError
@@ -359,6 +361,6 @@ def _progress_bar(show: bool, *, total: int, initial: int, desc: str) -> Any:
 
 def _cluster_stats(client: Any) -> dict[str, dict[str, Any]] | None:
     try:
-        return client.run(worker_stats)  # type: ignore[no-any-return]
+        return client.run(worker_stats)
     except Exception:  # a cluster that does not allow client.run: no statistics
         return None

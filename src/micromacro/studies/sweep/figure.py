@@ -8,13 +8,16 @@ import io
 import os
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from ...files import write_atomic
 from ...results.status import Status
 from .spec import Range
+
+if TYPE_CHECKING:
+    from matplotlib.axis import Axis
 
 DPI = 120  # sweep.png's resolution [dots per inch]
 PAD = 8.0  # [pt] between the figure's edge and its texts
@@ -114,8 +117,8 @@ def sweep_figure(table: Any, ranges: list[Range], samples: int | None, title: st
 
     if kind == "map":
         rx, ry = dims
-        xs = np.linspace(rx.lo, rx.hi, int(rx.n))  # type: ignore[arg-type]
-        ys = np.linspace(ry.lo, ry.hi, int(ry.n))  # type: ignore[arg-type]
+        xs = np.linspace(rx.lo, rx.hi, rx.grid_n)
+        ys = np.linspace(ry.lo, ry.hi, ry.grid_n)
         x, y = table[rx.name].to_numpy(dtype=float), table[ry.name].to_numpy(dtype=float)
         ix = np.clip(np.searchsorted(xs, x - 1e-12 * max(1.0, abs(rx.hi))), 0, len(xs) - 1)
         iy = np.clip(np.searchsorted(ys, y - 1e-12 * max(1.0, abs(ry.hi))), 0, len(ys) - 1)
@@ -202,20 +205,21 @@ def _in_view(locator: Any) -> Any:
             self.base.set_axis(axis)
 
         def __call__(self) -> Any:
-            return self.inside(self.base(), *self.axis.get_view_interval())
+            return self.inside(self.base(), *cast("Axis", self.axis).get_view_interval())  # set before a call
 
         def tick_values(self, vmin: float, vmax: float) -> Any:
             return self.inside(self.base.tick_values(vmin, vmax), vmin, vmax)
 
         def nonsingular(self, v0: float, v1: float) -> tuple[float, float]:
-            return self.base.nonsingular(v0, v1)  # type: ignore[no-any-return]
+            return self.base.nonsingular(v0, v1)
 
         def view_limits(self, vmin: float, vmax: float) -> tuple[float, float]:
-            return self.base.view_limits(vmin, vmax)  # type: ignore[no-any-return]
+            return self.base.view_limits(vmin, vmax)
 
         def inside(self, locs: Any, vmin: float, vmax: float) -> Any:
             locs = np.asarray(locs, dtype=float)
-            to = self.axis.get_transform() if self.axis is not None else None
+            axis = cast("Axis | None", self.axis)  # a colorbar's or an axes' Axis (set_axis)
+            to = axis.get_transform() if axis is not None else None
             with np.errstate(all="ignore"):
                 (a, b), v = (to.transform([vmin, vmax]), to.transform(locs)) if to else ((vmin, vmax), locs)
             a, b = min(a, b), max(a, b)
@@ -249,7 +253,10 @@ def _fit(fig: Any, ax: Any, cbar: Any, title: str, legend: bool) -> None:
     width, height = fig.bbox.width, fig.bbox.height  # [px]
     px = fig.dpi / 72.0  # [px/pt]
     pad = PAD * px
-    fonts = {a: FontProperties(size=rcParams[f"{a}tick.labelsize"]) for a in "xy"}
+    fonts = {
+        "x": FontProperties(size=rcParams["xtick.labelsize"]),
+        "y": FontProperties(size=rcParams["ytick.labelsize"]),
+    }
     fonts["title"] = FontProperties(size=TITLE_SIZE)
 
     probe = Text()  # measures as the figure's own texts do, through matplotlib's cache of text
@@ -281,7 +288,9 @@ def _fit(fig: Any, ax: Any, cbar: Any, title: str, legend: bool) -> None:
         return float(box.width if rotated else box.height)
 
     def room(a: str) -> float:  # a tick mark and its pad [px]
-        return float(rcParams[f"{a}tick.major.size"] + rcParams[f"{a}tick.major.pad"]) * px
+        if a == "x":
+            return float(rcParams["xtick.major.size"] + rcParams["xtick.major.pad"]) * px
+        return float(rcParams["ytick.major.size"] + rcParams["ytick.major.pad"]) * px
 
     labelpad = rcParams["axes.labelpad"] * px
     handles, names = ax.get_legend_handles_labels() if legend else ([], [])

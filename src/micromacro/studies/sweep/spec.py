@@ -8,9 +8,9 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -61,6 +61,15 @@ class Range:
     def __str__(self) -> str:
         return f"{self.name}={self.lo:g}:{self.hi:g}" + ("" if self.n is None else f":{self.n}")
 
+    @property
+    def grid_n(self) -> int:
+        """``n`` of a grid axis; :class:`SweepError` naming the range when it has none."""
+        if self.n is None:
+            raise SweepError(
+                f"--vary {self}: a grid axis needs its number of values (NAME=LO:HI:N)", argument=self.name
+            )
+        return int(self.n)
+
 
 def _as_range(name: str, spec: object) -> Range:
     if isinstance(spec, Range):
@@ -68,7 +77,7 @@ def _as_range(name: str, spec: object) -> Range:
     if isinstance(spec, str):
         return Range.parse(f"{name}={spec}")
     try:
-        items = list(spec)  # type: ignore[call-overload]
+        items = list(cast("Iterable[Any]", spec))  # the user's values, int() / float() below (TypeError: caught)
     except TypeError:
         items = []
     if len(items) not in (2, 3):
@@ -162,7 +171,7 @@ def make_points(ranges: list[Range], samples: int | None = None, seed: int = 0) 
     uniform in the box, drawn with ``np.random.default_rng(seed)``."""
     names = [r.name for r in ranges]
     if samples is None:
-        axes = [np.linspace(r.lo, r.hi, int(r.n)) for r in ranges]  # type: ignore[arg-type]
+        axes = [np.linspace(r.lo, r.hi, r.grid_n) for r in ranges]
         return [dict(zip(names, map(float, combo), strict=True)) for combo in itertools.product(*axes)]
     rng = np.random.default_rng(seed)
     lo = np.array([r.lo for r in ranges])
@@ -186,7 +195,7 @@ def arguments(sc: Scenario, ranges: list[Range], samples: int | None, seed: int,
         "scenario": sc.name,
         "scenario_sha256": scenario_hash(sc),
         "vary": [{"name": r.name, "lo": r.lo, "hi": r.hi, "n": None if sampling else r.n} for r in ranges],
-        "samples": int(samples) if sampling else None,  # type: ignore[arg-type]
+        "samples": int(samples) if samples is not None else None,
         "seed": int(seed) if sampling else None,
         "points": count,
     }

@@ -25,12 +25,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 from ...exceptions import ParameterError, SweepError
 from ...files import TEMPORARY_SUFFIX, check_output_dir, write_atomic
 from ...results.status import Status
 from .spec import describe, one_line
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # the metrics of a row (NaN when the scenario does not produce them, or the point failed)
 METRICS = (
@@ -219,22 +222,35 @@ def load_table_libraries(parquet: bool = True) -> None:
         import pyarrow.parquet  # noqa: F401
 
 
-def records_table(records: list[dict[str, object]], names: list[str]):  # type: ignore[no-untyped-def]
+class Record(TypedDict, total=False):
+    """One point's record as :mod:`~micromacro.studies.sweep.worker` writes it (and a checkpoint
+    holds it): the point's index, its parameter values, status, message, summary metrics, wall [s]."""
+
+    point: int
+    values: dict[str, float]
+    status: str
+    message: str
+    summary: dict[str, float] | None
+    wall_s: float
+
+
+def records_table(records: list[dict[str, object]], names: list[str]) -> pd.DataFrame:
     """Records (as in the checkpoints) -> the table, sorted by point: ``point``, the varied
     parameters ``names``, :data:`METRICS`, ``status``, ``message``, ``wall_s``."""
     import pandas as pd
 
     rows = []
-    for rec in sorted(records, key=lambda r: int(r["point"])):  # type: ignore[call-overload]
-        values: dict[str, float] = rec["values"]  # type: ignore[assignment]
-        summary: dict[str, float] = rec.get("summary") or {}  # type: ignore[assignment]
-        row: dict[str, object] = {"point": int(rec["point"])}  # type: ignore[call-overload]
+    typed = cast("list[Record]", records)  # the worker's records (Record), as JSON gives them back
+    for rec in sorted(typed, key=lambda r: int(r["point"])):
+        values = rec["values"]
+        summary = rec.get("summary") or {}
+        row: dict[str, object] = {"point": int(rec["point"])}
         row.update({n: float(values[n]) for n in names})
         row.update({m: float(summary.get(m, math.nan)) for m in METRICS})
         row.update(
             status=str(Status(rec["status"])),
             message=str(rec.get("message", "")),
-            wall_s=float(rec["wall_s"]),  # type: ignore[arg-type]
+            wall_s=float(rec["wall_s"]),
         )
         rows.append(row)
     columns = ["point", *names, *METRICS, "status", "message", "wall_s"]

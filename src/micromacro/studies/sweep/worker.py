@@ -30,6 +30,8 @@ from ...results.status import Status
 from .spec import one_line
 
 if TYPE_CHECKING:
+    from ...control.controller import ConstraintController
+    from ...model.robot import FlexibleRobot
     from ..scenarios import Scenario
 
 WORKER_ENV_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")  # one BLAS thread per worker
@@ -146,7 +148,7 @@ def _cached_scenario_class() -> type:
     from ..scenarios import Scenario
 
     class CachedScenario(Scenario):
-        def build(self):  # type: ignore[no-untyped-def]
+        def build(self) -> tuple[FlexibleRobot, FlexibleRobot, ConstraintController]:
             nominal = _cached("nominal", _model_key(self, _NOT_NOMINAL), self.nominal_robot)
             plant = _cached("plant", _model_key(self, _NOT_PLANT), lambda: self.plant_robot(nominal))
             controller = _cached(
