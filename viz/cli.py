@@ -12,7 +12,7 @@ import argparse
 from micromacro.cli.common import add_command, add_force, add_out
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "view",
