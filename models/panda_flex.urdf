@@ -331,5 +331,6 @@
     <mimic joint="panda_finger_joint1" />
     <dynamics damping="0.3" />
   </joint>
+  <locked_joint joint="panda_joint3" value="0.0" />
   <flexible link="panda_link4" EI="80.0" EI_transverse="80.0" modes="1" shape="clamped-free" damping="0.02" />
 </robot>

@@ -337,7 +337,7 @@ def test_run_command(tmp_path, capsys):
     assert "constraint joints joint3, joint4 at -70.0, 110.0 deg" in out
     assert re.search(r"^fig3a\s+ok\s", out, re.M) and (tmp_path / "fig3a.npz").is_file()
     assert main(["run", str(tmp_path / "none.toml")]) == 2
-    assert "unknown case" in capsys.readouterr().err
+    assert f"scenario file {tmp_path / 'none.toml'} not found" in capsys.readouterr().err  # a file, not a case
 
 
 def test_sweep_whose_every_point_fails_exits_nonzero(tmp_path, capsys):

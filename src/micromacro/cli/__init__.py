@@ -56,6 +56,19 @@ def get_argument_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _StderrHandler(logging.StreamHandler):
+    """A handler on ``sys.stderr`` as it is when each record is written (not the stream of the
+    first command: a later redirection, or a test's capture, closed since, would receive it)."""
+
+    @property
+    def stream(self) -> object:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value: object) -> None:
+        pass
+
+
 class _CliNotices(logging.Filter):
     """The ``micromacro`` logger's notices as the command line prints them: in its terms
     (:data:`_CLI_TERMS`), and each one once per command (two robots of one run, the nominal and
@@ -82,7 +95,7 @@ def _logger(args: argparse.Namespace) -> logging.Logger:
     log = logging.getLogger("micromacro")  # the library's notices (e.g. a first-run compilation) on stderr
     ours = [h for h in log.handlers if getattr(h, "micromacro_cli", False)]
     if not log.handlers:
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("micromacro: %(message)s"))
         handler.micromacro_cli = True  # type: ignore[attr-defined]
         log.addHandler(handler)
