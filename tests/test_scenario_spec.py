@@ -180,3 +180,25 @@ def test_the_converged_cases_end_ok(case: str) -> None:
     assert isinstance(delta_st, float) and isinstance(delta_ss, float) and isinstance(final, float)
     assert 0.01 < delta_st < 0.05 and delta_ss < 0.1 * delta_st  # [m] one stage leaves a few per cent
     assert final < 0.01 * delta_st  # [m] the second stage removes most of the rest
+
+
+def test_reproduce_nominal_converged_gives_both_models_the_converged_structure(monkeypatch, tmp_path) -> None:
+    """``micromacro reproduce fig6a --plant converged --nominal converged`` runs the scenario the
+    shipped fig6a-converged file describes: the same [nominal] and [plant] sections."""
+    import micromacro.studies.scenarios as scenarios
+    from micromacro.cli import main
+
+    ran: list[Scenario] = []
+
+    def fake_run(sc: Scenario, **_: object) -> None:
+        ran.append(sc)
+        raise KeyboardInterrupt  # stop before any simulation (the CLI reports "interrupted")
+
+    monkeypatch.setattr(scenarios, "run", fake_run)
+    main(["reproduce", "fig6a", "--plant", "converged", "--nominal", "converged", "-o", str(tmp_path), "-q"])
+    shipped = Scenario.load("fig6a-converged").spec
+    assert len(ran) == 1
+    assert ran[0].spec.nominal.structure == shipped.nominal.structure == "converged"
+    assert ran[0].spec.plant.structure == shipped.plant.structure == "converged"
+    main(["reproduce", "fig6a", "-o", str(tmp_path), "-q"])
+    assert ran[1].spec.nominal.structure != "converged"  # the option, not the case, did it

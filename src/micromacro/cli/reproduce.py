@@ -1,6 +1,8 @@
-"""``micromacro reproduce [CASE ...] [-o DIR] [--json] [--view] [--plant converged]``: the paper's
-figures; ``--plant converged`` runs every case on the converged plant (each case's ``[plant]
-structure = "converged"``, docs/converged-plant.md), the controller keeping the case's model."""
+"""``micromacro reproduce [CASE ...] [-o DIR] [--json] [--view] [--plant converged] [--nominal
+converged]``: the paper's figures; ``--plant converged`` runs every case on the converged plant
+(each case's ``[plant] structure = "converged"``, docs/converged-plant.md), the controller keeping
+the case's model unless ``--nominal converged`` gives the controller the converged model too
+(``[nominal] structure = "converged"``)."""
 
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
             ("micromacro reproduce", "every shipped paper case, into results/ (a table of their errors at the end)"),
             ("micromacro reproduce fig4a fig5a fig6a -o results", "three cases; then: micromacro figures --pairs a"),
             ("micromacro reproduce fig6a --plant converged --json", "one case on the converged plant, as JSON"),
+            ("micromacro reproduce fig6a --plant converged --nominal converged", "both models converged"),
         ],
         description="Run the paper's cases (default: all) and write each one's NAME.npz, NAME.json and NAME.png "
         "into the output directory (a rerun of a case replaces its files).",
@@ -50,13 +53,21 @@ def add_output_dir(p: argparse.ArgumentParser) -> None:
 
 
 def add_plant_option(p: argparse.ArgumentParser) -> None:
-    """The ``--plant case|converged`` option of ``reproduce`` and ``run``."""
+    """The ``--plant case|converged`` and ``--nominal case|converged`` options of ``reproduce``
+    and ``run``."""
     p.add_argument(
         "--plant",
         choices=("case", "converged"),
         default="case",
         help="the actual robot: each case's own [plant] (default), or the converged plant (clamped-mass modes, "
         "0.5 %% accurate segments) with the same parametric error, the controller keeping the case's model",
+    )
+    p.add_argument(
+        "--nominal",
+        choices=("case", "converged"),
+        default="case",
+        help="the controller's model: each case's own [nominal] (default), or the converged structure "
+        '([nominal] structure = "converged": 2 clamped-mass modes per flexible link, the default segments)',
     )
 
 
@@ -82,6 +93,8 @@ def run_cases(args: argparse.Namespace, scenarios: list[Any], command: str) -> i
 
     if args.plant == "converged":
         scenarios = [sc.on_converged_plant() for sc in scenarios]
+    if getattr(args, "nominal", "case") == "converged":
+        scenarios = [sc.with_nominal_structure("converged") for sc in scenarios]
     check_unique_names(scenarios)  # two cases with one name would overwrite each other's files
     out = check_output_dir(args.out, "--out")  # before the first case runs, not after
     # every case's names against its robot, and room for its files, before the first case runs
