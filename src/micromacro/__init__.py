@@ -35,8 +35,7 @@ from .exceptions import (
     URDFError,
     ViewerError,
 )
-
-__version__ = "0.1.0"
+from .version import __version__
 
 if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from .control import (

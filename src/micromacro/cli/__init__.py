@@ -11,8 +11,8 @@ import importlib.util
 import logging
 import sys
 
-from .. import __version__
 from ..exceptions import MicromacroError
+from ..version import __version__
 from . import registry
 from .common import WORKFLOW, WORKFLOW_HELP, add_verbosity
 

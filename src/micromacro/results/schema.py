@@ -282,7 +282,7 @@ def result_metadata(
     """The metadata of a run of ``plant`` under a controller built on ``nominal`` with the
     settings ``controller`` (a ``ControllerConfig`` or its ``to_dict()``) along ``path``; the
     macro tip is the frame ``macro_tip_frame``."""
-    from .. import __version__
+    from ..version import __version__
 
     settings = dict(controller) if isinstance(controller, Mapping) else controller.to_dict()
     return {

@@ -9,12 +9,12 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
-from .. import __version__
 from ..control import law
 from ..model.kinematics import chain_model, frame_motion
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult
 from ..results.schema import describe_path, describe_robot
+from ..version import __version__
 from .loop import Array, ClosedLoop
 
 

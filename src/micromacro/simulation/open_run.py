@@ -17,13 +17,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.integrate._ivp.ivp import OdeResult
 
-from .. import __version__
 from ..control.prescribed import PrescribedMotion
 from ..control.protocol import TorqueController
 from ..exceptions import BudgetExceeded, ParameterError, SimulationError, StateError
 from ..model.robot import FlexibleRobot
 from ..results.result import SimulationResult, torque_record
 from ..results.schema import describe_robot
+from ..version import __version__
 from . import explicit
 from .collect import record_frames
 from .holds import PlantSide

@@ -190,7 +190,7 @@ def _own_entry(p: Path) -> bool:
 
 def write_spec(out: Path, arguments: dict[str, object]) -> None:
     """Write ``sweep.json`` (the arguments, the time, the version) and make ``checkpoints/``."""
-    from ... import __version__
+    from ...version import __version__
 
     info = {"arguments": arguments, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "micromacro": __version__}
     write_atomic(out / "sweep.json", (json.dumps(info, indent=2) + "\n").encode())
