@@ -1,7 +1,7 @@
 """Work the test session does once, not once per file or per worker (imported by conftest.py).
 
 - Before the workers start (``pytest_configure`` on the xdist controller, or the only process),
-  numba's disk cache is warmed: ``python -m micromacro.simulation.precompile`` compiles the closed
+  numba's disk cache is warmed: ``python -m micromacro.studies.warm`` compiles the closed
   loop's kernels of fig3a, its right-hand side and its integration's kernels in two processes at
   once. The workers then load them, where each would otherwise compile the same kernels itself.
 - ``paper_outcome(case)``: a paper case's :func:`~micromacro.studies.scenarios.run` outcome, run by
@@ -29,7 +29,7 @@ def pytest_configure(config: pytest.Config) -> None:
     if os.environ.get("MICROMACRO_TEST_WARM", "1") == "0":
         return
     done = subprocess.run(
-        [sys.executable, "-m", "micromacro.simulation.precompile", "fig3a"],
+        [sys.executable, "-m", "micromacro.studies.warm", "fig3a"],
         capture_output=True,
         text=True,
         timeout=1200,

@@ -100,10 +100,19 @@ class ClosedLoop:
         controller: the controller (on the nominal robot).
         path: the controller's path.
         engine: the rigid-body engine (default :class:`~micromacro.simulation.engine.PinocchioEngine`).
+        bind: False: the loop's kernels are neither bound nor warmed up (it cannot be evaluated);
+            for a process that compiles other kernels for its argument types
+            (:mod:`micromacro.simulation.compile_worker`).
     """
 
     def __init__(
-        self, plant: FlexibleRobot, controller: ConstraintController, path: Path, engine: Engine | None = None
+        self,
+        plant: FlexibleRobot,
+        controller: ConstraintController,
+        path: Path,
+        engine: Engine | None = None,
+        *,
+        bind: bool = True,
     ) -> None:
         t_map = coordinate_map(plant, controller.nominal)  # (M1): q_nom = T q_plant (ParameterError naming the link)
         if path is not controller.path:
@@ -157,6 +166,8 @@ class ClosedLoop:
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
             self._rhs = self._rhs_augmented  # type: ignore[method-assign]
+        if not bind:  # simulation.compile_worker: the integration's kernels only, compiled by signature
+            return
         if _warmed:
             self._bind()
         else:
@@ -204,6 +215,12 @@ class ClosedLoop:
             kernels.compiled(kernels.prepare, loop, x, 0.0), closed_loop, loop, self._evaluate, self._inputs,
             self._compiled_path, 2 * self.n,
         )  # fmt: skip
+
+    @property
+    def engine_inputs(self) -> tuple[Array, ...]:
+        """The buffers the engine's passes read (q_plant, v_plant, q_nom, v_nom, theta, dtheta,
+        acc), as :func:`~micromacro.simulation.kernels.prepare` writes them."""
+        return self._inputs
 
     @property
     def rest_extra(self) -> Array:

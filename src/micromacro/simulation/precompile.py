@@ -18,9 +18,9 @@ another process. The second process is not started when the kernels are cached a
 single core, when numba cannot cache (no writable cache location), or when the environment sets
 ``MICROMACRO_BACKGROUND_COMPILE=0``. When it fails, the run compiles the group itself, as before.
 
-``python -m micromacro.simulation.precompile [CASE ...]`` compiles the kernels of the named cases
-(default: ``fig3a``) now, both groups in parallel: what the test suite runs once before its
-workers start.
+The second process is :mod:`micromacro.simulation.compile_worker`. ``python -m
+micromacro.studies.warm [CASE ...]`` compiles the kernels of the named cases (default: ``fig3a``)
+now, both groups in parallel: what the test suite runs once before its workers start.
 """
 
 from __future__ import annotations
@@ -32,8 +32,6 @@ import subprocess
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 if TYPE_CHECKING:
     from .loop import ClosedLoop
@@ -84,7 +82,7 @@ def start(loop: ClosedLoop) -> subprocess.Popen[bytes] | None:
     env["PYTHONPATH"] = os.pathsep.join([package_root, *filter(None, [env.get("PYTHONPATH")])])
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "micromacro.simulation.precompile", "--stdin"],
+            [sys.executable, "-m", "micromacro.simulation.compile_worker"],
             stdin=subprocess.PIPE,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -109,55 +107,3 @@ def finish(proc: subprocess.Popen[bytes] | None) -> None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
-
-
-def compile_integration_kernels(loop: ClosedLoop) -> None:
-    """The second group for ``loop``'s argument types: the structured Jacobian's kernels by
-    signature (nothing is evaluated) and the compiled Radau's algebra on a two-state test
-    problem (its argument types do not depend on the robot)."""
-    from scipy.integrate import solve_ivp
-
-    from . import kernels
-    from .radau import CompiledRadau
-
-    x = np.zeros(loop.size)
-    if getattr(loop.engine, "derivatives", None) is not None and loop.size == 2 * loop.n:
-        cl = loop.compiled_loop
-        derivs = loop.engine.derivatives(*loop._inputs, loop.data.a_plant, loop.data.a_nom)
-        kernels.compiled(kernels.jacobian_inputs, cl, x, 0.0)
-        kernels.compiled(kernels.structured_jacobian, cl, x, *derivs, np.empty((x.size, x.size)))
-    a = np.array([[-1.0, 1.0], [0.0, -2.0]])
-    solve_ivp(lambda t, y: a @ y, (0.0, 1.0), np.ones(2), method=CompiledRadau, jac=lambda t, y: a)
-    CompiledRadau(lambda t, y: a @ y, 0.0, np.ones(2), 1.0, jac=a).integrate(np.linspace(0.0, 1.0, 3))
-
-
-def _from_stdin() -> None:
-    """The second process: the loop built without its own warm-up or binding (the first
-    process compiles those), then :func:`compile_integration_kernels`."""
-    from . import loop as loop_module
-
-    plant, controller, path = pickle.loads(sys.stdin.buffer.read())
-    loop_module._warmed = True  # no warm-up here: the first process compiles the right-hand side
-    loop_module.ClosedLoop._bind = lambda self: None  # type: ignore[method-assign]  # nor its binding
-    compile_integration_kernels(loop_module.ClosedLoop(plant, controller, path))
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m micromacro.simulation.precompile [CASE ...]``: compile the named cases'
-    kernels now (both groups, in two processes); ``--stdin``: the second process itself."""
-    args = sys.argv[1:] if argv is None else argv
-    if args == ["--stdin"]:
-        _from_stdin()
-        return 0
-    from ..studies.scenarios import Scenario
-    from .loop import ClosedLoop
-
-    for case in args or ["fig3a"]:
-        plant, _, controller = Scenario.load(case).build()
-        loop = ClosedLoop(plant, controller, controller.path)  # its warm-up: both groups, in parallel
-        compile_integration_kernels(loop)  # loaded from the cache the second process wrote
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
