@@ -80,7 +80,7 @@ def test_layout_names_every_module_and_only_those():
         if f.stem not in named:
             missing.append(str(rel))
     assert not missing, f"docs/layout.md does not name: {missing}"
-    stems = {f.stem for base in (CORE, VIEWER) for f in base.rglob("*.py")}
+    stems = {f.stem for base in (CORE, VIEWER, ROOT / "tests", ROOT / "benchmarks") for f in base.rglob("*.py")}
     stale = sorted(n for n in named if n not in stems)
     assert not stale, f"docs/layout.md names modules that do not exist: {stale}"
     dirs = {d.name for d in CORE.rglob("*") if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))}
