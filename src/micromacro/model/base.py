@@ -29,6 +29,7 @@ import copy
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 import pinocchio as pin
@@ -44,6 +45,17 @@ SPATIAL_JOINTS = ("base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_
 _ATTITUDE = {"planar": ("base_theta",), "spatial": ("base_yaw", "base_pitch", "base_roll")}
 INERTIAL_FRAME = "inertial_frame"  # the new root link: the inertial frame the base floats in
 _FAR = "1e6"  # [m or rad] the base joints' limits: none in practice
+
+
+class BaseOptions(TypedDict, total=False):
+    """:func:`~micromacro.model.robot.load_robot`'s base arguments (:meth:`BaseSpec.options`):
+    ``base_mass`` [kg], ``base_inertia`` [kg m^2]."""
+
+    base: str
+    base_mass: float
+    base_inertia: float | Sequence[float]
+    base_actuators: str | Sequence[str]
+    falling: bool
 
 
 @dataclass(frozen=True)
@@ -71,11 +83,11 @@ class BaseSpec:
     def floating(self) -> bool:
         return self.kind != "fixed"
 
-    def options(self) -> dict[str, object]:
+    def options(self) -> BaseOptions:
         """The load options that rebuild this base (empty for a fixed base)."""
         if not self.floating:
             return {}
-        out: dict[str, object] = {"base": self.kind}
+        out: BaseOptions = {"base": self.kind}
         if self.mass is not None:
             out["base_mass"] = self.mass
         if self.inertia is not None:
