@@ -365,3 +365,13 @@ def test_controller_config_is_frozen_validated_and_round_trips():
         cfg.replace(axis=(0,))
     with pytest.raises(mm.ControlError, match="gain kv must be > 0"):
         ControllerConfig.from_dict({"error_gains": {"kp": 1.0, "kv": -1.0}})
+
+
+def test_paths_print_in_user_units_rounded():
+    """``micromacro run`` prints the scenario's path: degrees, multiples of pi, rounded points (no
+    raw float repr such as 0.7853981633974483)."""
+    arc = str(ArcPath(radius=2.25, theta_f=math.pi / 4, w=0.5 * math.pi, centre=(0.1, 0.0, 0.0)))
+    assert arc == "arc of radius 2.25 m through 45 deg from 0 deg about (0.1, 0, 0) m, w = 0.5 pi rad/s (2 s)"
+    line = str(LinePath((0.762677355232601, -0.0244759, 0.3794), (0.6626773552326011, 0.1255, 0.4794), w=0.2 * math.pi))
+    assert line.startswith("line from (0.7627, -0.0245, 0.3794) to (0.6627, 0.1255, 0.4794) m")
+    assert "w = 0.2 pi rad/s (5 s)" in line and "000000" not in line

@@ -169,6 +169,11 @@ class _Compiled:
         return self.kinematics(t)[2]
 
 
+def _point(p: tuple[float, float, float]) -> str:
+    """A point [m] rounded to 0.1 mm, as ``(x, y, z)``."""
+    return "(" + ", ".join(f"{round(float(c), 4):g}" for c in p) + ")"
+
+
 @dataclass(frozen=True)
 class ArcPath(_Compiled):
     """The rest-to-rest circular arc of eq. (20) in the x-y plane.
@@ -200,6 +205,15 @@ class ArcPath(_Compiled):
         """pi / w [s]: at rest after it."""
         return math.pi / self.w
 
+    def __str__(self) -> str:
+        """The arc in a user's units, rounded: radius [m], swept and start angles [deg], centre [m],
+        w [rad/s] as a multiple of pi and the motion time [s]."""
+        return (
+            f"arc of radius {self.radius:.4g} m through {math.degrees(self.theta_f):.4g} deg from "
+            f"{math.degrees(self.phi0):.4g} deg about {_point(self.centre)} m, w = {self.w / math.pi:.4g} pi rad/s "
+            f"({self.motion_time:.4g} s)"
+        )
+
     @cached_property
     def parameters(self) -> Array:
         """(w [rad/s], r [m], theta_f [rad], phi0 [rad], centre (3,) [m]) for :func:`path_rows`."""
@@ -222,6 +236,15 @@ class LinePath(_Compiled):
     def motion_time(self) -> float:
         """pi / w [s]: at rest after it."""
         return math.pi / self.w
+
+    def __str__(self) -> str:
+        """The line in a user's units, rounded: its end points [m], length [m], w [rad/s] as a
+        multiple of pi and the motion time [s]."""
+        length = math.dist(self.start, self.end)
+        return (
+            f"line from {_point(self.start)} to {_point(self.end)} m ({length:.4g} m), "
+            f"w = {self.w / math.pi:.4g} pi rad/s ({self.motion_time:.4g} s)"
+        )
 
     @cached_property
     def parameters(self) -> Array:
