@@ -12,7 +12,7 @@ import pytest
 
 from micromacro.cli import main
 from micromacro.exceptions import ParameterError
-from micromacro.results.plots import plot_overlay
+from micromacro.results.plots import overlay_figure, plot_overlay
 from micromacro.results.result import SimulationResult
 
 # the guide's block (docs/guides/run-and-compensate.md), run as written
@@ -120,25 +120,9 @@ def test_figures_overlays_the_three_stages_of_each_pair(tmp_path, capsys):
 
 
 def test_overlay_draws_each_stage_and_each_component(tmp_path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     stages = {"Fig. 4": synthetic(), "Fig. 5": synthetic(scale=0.1), "Fig. 6": synthetic(scale=0.01)}
-    captured = {}
-    real_close = plt.close
-
-    def keep(fig):  # look at the figure before it is closed
-        captured["axes"] = fig.axes
-        real_close(fig)
-
-    plt.close = keep
-    try:
-        plot_overlay(stages, tmp_path / "o.png", title="t")
-    finally:
-        plt.close = real_close
-    norm, x, y = captured["axes"]
+    assert plot_overlay(stages, tmp_path / "o.png", title="t").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    norm, x, y = overlay_figure(stages, title="t").axes  # the figure plot_overlay writes
     assert [ax.get_yscale() for ax in (norm, x, y)] == ["log"] * 3
     assert norm.get_xlabel() == "time t [s]" and norm.get_ylabel() == "end-effector path error [m]"
     for ax, column in ((x, 0), (y, 1)):

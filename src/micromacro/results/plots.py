@@ -1,21 +1,65 @@
-"""Figures with the paper's content (matplotlib, written as PNG)."""
+"""Figures with the paper's content (matplotlib): built as :class:`matplotlib.figure.Figure`
+objects outside pyplot (no figure is left open, the backend in use is neither read nor changed)
+and written as PNG."""
 
 from __future__ import annotations
 
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..exceptions import ParameterError
 from ..files import write_atomic
-from .result import SimulationResult, torque_traces
+
+if TYPE_CHECKING:  # result.py imports this module (SimulationResult.plot, .to_dataframe)
+    from matplotlib.figure import Figure
+
+    from .result import SimulationResult
 
 _AXES = "xyz"
 PNG_BYTES = 160_000  # [bytes] about what plot_result writes (155 kB for fig3a), for the free-space check
-__all__ = ["plot_overlay", "plot_result", "torque_traces", "view_plane"]
+__all__ = [
+    "motion_figure",
+    "overlay_figure",
+    "plot_motion",
+    "plot_overlay",
+    "plot_result",
+    "result_figure",
+    "torque_traces",
+    "view_plane",
+    "write_png",
+]
+
+
+def torque_traces(result: SimulationResult) -> list[tuple[str, np.ndarray, float | None]]:
+    """(actuator, its applied torque [N m] (N,), its limit [N m] or None) for U's actuators, then
+    C's, named from the metadata (the controller's constraint joints, the torque record's
+    actuators; ``U<i>`` / ``C<i>`` and no limits when the metadata lacks them)."""
+    torque = result.metadata.get("torque")
+    torque = torque if isinstance(torque, dict) else {}
+    ctrl = result.metadata.get("controller")
+    c_names = list(ctrl.get("constraint_joints", [])) if isinstance(ctrl, dict) else []
+    actuators = list(torque.get("actuators", []))
+    limits = dict(zip(actuators, torque.get("limit", [None] * len(actuators)), strict=True))
+    u_names = [a for a in actuators if a not in c_names]
+    if len(u_names) != result.U.shape[1] or len(c_names) != result.C.shape[1]:
+        u_names = [f"U{i + 1}" for i in range(result.U.shape[1])]
+        c_names = [f"C{i + 1}" for i in range(result.C.shape[1])]
+    return [
+        (name, column, limits.get(name))
+        for names, values in ((u_names, result.U), (c_names, result.C))
+        for name, column in zip(names, values.T, strict=True)
+    ]
+
+
+def _figure(width: float, height: float) -> Figure:
+    """A new Figure of ``width`` x ``height`` [in], not registered with pyplot."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height))
 
 
 def view_plane(result: SimulationResult) -> tuple[int, int]:
@@ -27,18 +71,14 @@ def view_plane(result: SimulationResult) -> tuple[int, int]:
     return i, j
 
 
-def plot_motion(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
+def motion_figure(result: SimulationResult, title: str = "") -> Figure:
     """Three panels for a run without the constraint controller: the coordinates against time
     (joint angles [rad], modal amplitudes [m]), every actuator's torque [N m] and the recorded
-    frames' (or the end-effector's) world coordinates [m] against time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    frames' (or the end-effector's) world coordinates [m] against time; laid out."""
     names = result.metadata.get("coordinates")
     names = names if isinstance(names, list) and len(names) == result.q.shape[1] else []
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6))
+    fig = _figure(16, 4.6)
+    axes = fig.subplots(1, 3)
     for k in range(result.q.shape[1]):
         axes[0].plot(result.t, result.q[:, k], lw=1.0, label=names[k] if names else f"q{k}")
     axes[0].set(xlabel="t [s]", ylabel="[rad, m]", title="coordinates")
@@ -60,24 +100,27 @@ def plot_motion(result: SimulationResult, path: str | os.PathLike[str], title: s
     if clean_title(title):
         fig.suptitle(clean_title(title), fontsize=10)
     fig.tight_layout()
-    return _save_png(fig, path, dpi=110)
+    fig.tight_layout()  # a second pass settles the layout (the PNG this figure has always been)
+    return fig
 
 
-def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
-    """Four panels: the end-effector path against the desired path in the workspace, the macro
-    tip against the rigid reference's macro tip (both in :func:`view_plane`), the tracking
-    error against time and the applied torques U, C [N m] against time with their limits
-    (:func:`torque_traces`)."""
+def plot_motion(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
+    """:func:`motion_figure` written to ``path`` as a PNG (atomically); returns ``path``."""
+    return write_png(motion_figure(result, title), path, dpi=110)
 
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def result_figure(result: SimulationResult, title: str = "") -> Figure:
+    """The figure of :func:`plot_result` (and of :meth:`SimulationResult.plot`), laid out. For the
+    constraint controller four panels: the end-effector path against the desired path in the
+    workspace, the macro tip against the rigid reference's macro tip (both in
+    :func:`view_plane`), the tracking error [m] against time [s] and the applied torques U, C
+    [N m] against time with their limits (:func:`torque_traces`); for any other controller
+    :func:`motion_figure`."""
     if not result.constrained:
-        return plot_motion(result, path, title)
+        return motion_figure(result, title)
     a, b = view_plane(result)
-    fig, axes = plt.subplots(1, 4, figsize=(20, 4.6))
+    fig = _figure(20, 4.6)
+    axes = fig.subplots(1, 4)
     ax = axes[0]
     ax.plot(result.desired[:, a], result.desired[:, b], "k--", lw=2, label="desired path")
     ax.plot(result.ee[:, a], result.ee[:, b], "C0", lw=1.2, label="end-effector")
@@ -111,7 +154,8 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     err = np.maximum(result.error, 1e-16)
     ax.semilogy(result.t, err, "C0", label="|delta| end-effector")
     ax.semilogy(result.t, np.maximum(result.macro_deviation, 1e-16), "C3", alpha=0.7, label="macro-tip deviation")
-    motion = result.metadata.get("path", {}).get("w")  # type: ignore[union-attr]
+    desired_path = result.metadata.get("path")
+    motion = desired_path.get("w") if isinstance(desired_path, dict) else None
     if motion:
         ax.axvline(np.pi / float(motion), color="0.6", ls=":", label="end of motion")
     ax.set_xlabel("t [s]")
@@ -139,7 +183,14 @@ def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: s
     ax.grid(True, alpha=0.3)
     if clean_title(title):
         fig.suptitle(clean_title(title), fontsize=10)
-    return _save_png(fig, path, dpi=110)
+    fig.tight_layout()
+    return fig
+
+
+def plot_result(result: SimulationResult, path: str | os.PathLike[str], title: str = "") -> Path:
+    """:func:`result_figure` written to ``path`` as a PNG (atomically, the file ``micromacro run``
+    writes); returns ``path``."""
+    return write_png(result_figure(result, title), path, dpi=110)
 
 
 def torque_title(limits_drawn: bool) -> str:
@@ -153,29 +204,24 @@ def clean_title(title: str) -> str:
     return title.strip().rstrip(":").rstrip()
 
 
-def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike[str], title: str = "") -> Path:
-    """The paper's comparison of Figs. 4, 5 and 6 in one figure: the end-effector error of each
-    stage (``stages``: label -> result, in drawing order, e.g. no compensation, G1 of (18), G2 of
-    (19)) against time on a log scale, the norm |delta| [m] beside its components |delta_x|,
-    |delta_y| [m] (one panel per constrained axis, :meth:`SimulationResult.axis_names`), the end
-    of the motion marked. Written as PNG (atomically); returns ``path``.
+def overlay_figure(stages: Mapping[str, SimulationResult], title: str = "") -> Figure:
+    """The paper's comparison of Figs. 4, 5 and 6 in one figure, laid out: the end-effector error
+    of each stage (``stages``: label -> result, in drawing order, e.g. no compensation, G1 of
+    (18), G2 of (19)) against time [s] on a log scale, the norm |delta| [m] beside its components
+    |delta_x|, |delta_y| [m] (one panel per constrained axis, :meth:`SimulationResult.axis_names`),
+    the end of the motion marked.
 
     Raises:
         ParameterError: no stage, or stages whose constrained axes differ.
     """
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     if not stages:
         raise ParameterError("plot_overlay needs at least one stage (label -> SimulationResult)")
     axes_of = {label: r.axis_names() for label, r in stages.items()}
     first = next(iter(axes_of.values()))
     if any(a != first for a in axes_of.values()):
         raise ParameterError(f"the stages constrain different axes: {axes_of}; overlay runs of one case pair")
-    fig, panels = plt.subplots(1, 1 + len(first), figsize=(5.2 * (1 + len(first)), 4.2), sharey=True)
+    fig = _figure(5.2 * (1 + len(first)), 4.2)
+    panels = fig.subplots(1, 1 + len(first), sharey=True)
     floor = 1e-16  # log scale: an exact zero is drawn at the floor
     for k, (label, r) in enumerate(stages.items()):
         final = r.error[-1] if len(r.t) else float("nan")
@@ -195,20 +241,26 @@ def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike
     panels[0].legend(loc="lower left", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=11)
-    return _save_png(fig, path, dpi=100)
+    fig.tight_layout()
+    return fig
 
 
-def _save_png(fig: Any, path: str | Path, dpi: int) -> Path:
-    """Lay out ``fig`` (a matplotlib Figure), write it to ``path`` as a PNG at ``dpi``
-    atomically, close it."""
+def plot_overlay(stages: Mapping[str, SimulationResult], path: str | os.PathLike[str], title: str = "") -> Path:
+    """:func:`overlay_figure` written to ``path`` as a PNG (atomically); returns ``path``.
+
+    Raises:
+        ParameterError: no stage, or stages whose constrained axes differ (nothing is written).
+    """
+    return write_png(overlay_figure(stages, title), path, dpi=100)
+
+
+def write_png(fig: Figure, path: str | os.PathLike[str], dpi: int = 110) -> Path:
+    """Write ``fig`` (a laid-out Figure) to ``path`` as a PNG at ``dpi`` [dots per inch]
+    atomically; returns ``path``."""
     import io
 
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
     path = Path(path)
     write_atomic(path, buf.getvalue())
     return path

@@ -4,28 +4,26 @@ files written as one unit (the file format: :mod:`micromacro.results.schema`).""
 from __future__ import annotations
 
 import os
-import tempfile
-import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, SupportsFloat, SupportsIndex
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .schema import ARRAYS, FRAME, FRAME_VELOCITY, read_result, write_result
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 Array = NDArray[np.float64]
 
-# SimulationResult.plot: the figures pyplot creates while micromacro.results.plots draws, caught by
-# matplotlib's public ``figure.hooks`` (rcParams; "module:function" names called with each new figure)
-_DRAWN: list[Any] = []
-_DRAWING = threading.Lock()
 
-
-def _catch_figure(fig: Any) -> None:
-    """A ``figure.hooks`` entry of :meth:`SimulationResult.plot`: keep ``fig`` (a matplotlib Figure)."""
-    _DRAWN.append(fig)
+def _number(value: object, key: str) -> float:
+    """A number of the metadata (``metadata[key]``) as a float; TypeError naming ``key`` if it is none."""
+    if isinstance(value, SupportsFloat | SupportsIndex | str):
+        return float(value)
+    raise TypeError(f"metadata[{key!r}] must be a number, not {value!r}")
 
 
 def torque_record(
@@ -60,27 +58,6 @@ def torque_record(
         if limited.any()
         else None,
     }
-
-
-def torque_traces(result: SimulationResult) -> list[tuple[str, np.ndarray, float | None]]:
-    """(actuator, its applied torque [N m] (N,), its limit [N m] or None) for U's actuators, then
-    C's, named from the metadata (the controller's constraint joints, the torque record's
-    actuators; ``U<i>`` / ``C<i>`` and no limits when the metadata lacks them)."""
-    torque = result.metadata.get("torque")
-    torque = torque if isinstance(torque, dict) else {}
-    ctrl = result.metadata.get("controller")
-    c_names = list(ctrl.get("constraint_joints", [])) if isinstance(ctrl, dict) else []
-    actuators = list(torque.get("actuators", []))
-    limits = dict(zip(actuators, torque.get("limit", [None] * len(actuators)), strict=True))
-    u_names = [a for a in actuators if a not in c_names]
-    if len(u_names) != result.U.shape[1] or len(c_names) != result.C.shape[1]:
-        u_names = [f"U{i + 1}" for i in range(result.U.shape[1])]
-        c_names = [f"C{i + 1}" for i in range(result.C.shape[1])]
-    return [
-        (name, column, limits.get(name))
-        for names, values in ((u_names, result.U), (c_names, result.C))
-        for name, column in zip(names, values.T, strict=True)
-    ]
 
 
 @dataclass(repr=False)
@@ -167,7 +144,7 @@ class SimulationResult:
                 "max_reach_fraction": None,
                 "peak_torque": torque.get("peak"),
                 "saturated_fraction": torque.get("saturated_fraction"),
-                "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
+                "wall_s": _number(self.metadata.get("wall_s", 0.0), "wall_s"),
             }
         return {
             "peak_error_m": float(self.error.max()),
@@ -177,7 +154,7 @@ class SimulationResult:
             "max_reach_fraction": float(self.reach_fraction.max()),
             "peak_torque": torque.get("peak"),
             "saturated_fraction": torque.get("saturated_fraction"),
-            "wall_s": float(self.metadata.get("wall_s", 0.0)),  # type: ignore[arg-type]
+            "wall_s": _number(self.metadata.get("wall_s", 0.0), "wall_s"),
         }
 
     def __repr__(self) -> str:
@@ -230,16 +207,21 @@ class SimulationResult:
         """
         import pandas as pd
 
+        from .plots import torque_traces
+
         cols: dict[str, Array] = {"t": self.t}
         units: dict[str, str] = {"t": "s"}
         n = self.q.shape[1] if self.q.ndim == 2 else 0
         names = self.metadata.get("coordinates")
         coords = [str(c) for c in names] if isinstance(names, list) and len(names) == n else [f"q{i}" for i in range(n)]
         elastic = [":" in c for c in coords]
-        for prefix, values, unit in (("q", self.q, ("rad", "m")), ("v", self.v, ("rad/s", "m/s"))):
+        for prefix, values, (angle_unit, length_unit) in (
+            ("q", self.q, ("rad", "m")),
+            ("v", self.v, ("rad/s", "m/s")),
+        ):
             for name, column, is_elastic in zip(coords, values.T, elastic, strict=True):
                 cols[f"{prefix}:{name}"] = column
-                units[f"{prefix}:{name}"] = unit[1] if is_elastic else unit[0]
+                units[f"{prefix}:{name}"] = length_unit if is_elastic else angle_unit
         for (name, column, _), group in zip(
             torque_traces(self), ["U"] * self.U.shape[1] + ["C"] * self.C.shape[1], strict=True
         ):
@@ -262,12 +244,12 @@ class SimulationResult:
         df.attrs["units"] = units
         return df
 
-    def plot(self, path: str | os.PathLike[str] | None = None, *, title: str = "") -> Any:
+    def plot(self, path: str | os.PathLike[str] | None = None, *, title: str = "") -> Figure:
         """The result's figure as a :class:`matplotlib.figure.Figure`, drawn by
-        :func:`micromacro.results.plots.plot_result` (the figure ``micromacro run`` writes): for the
-        constraint controller the end-effector and the macro tip in the workspace [m], the tracking
-        error [m] and the applied torques U, C [N m] against time [s]; for any other controller
-        :func:`~micromacro.results.plots.plot_motion`'s coordinates, torques and frames.
+        :func:`micromacro.results.plots.result_figure` (the figure ``micromacro run`` writes): for
+        the constraint controller the end-effector and the macro tip in the workspace [m], the
+        tracking error [m] and the applied torques U, C [N m] against time [s]; for any other
+        controller :func:`~micromacro.results.plots.motion_figure`'s coordinates, torques and frames.
 
         Args:
             path: also write the figure there as a PNG (the file ``plot_result`` writes); none by
@@ -276,32 +258,15 @@ class SimulationResult:
 
         Returns:
             The Figure: a notebook displays it, ``fig.savefig(...)`` writes it, its ``fig.axes``
-            are the panels. It is not left open in pyplot (``plt.show()`` does not show it, nothing
+            are the panels. It is built outside pyplot (``plt.show()`` does not show it, nothing
             accumulates over many calls) and the matplotlib backend in use is kept.
         """
-        import matplotlib
-        import matplotlib.pyplot as plt
+        from .plots import result_figure, write_png
 
-        from .plots import plot_result
-
-        backend = matplotlib.get_backend()
-        # load the caller's backend before plots selects Agg: a notebook's inline backend sets up
-        # the display of figures when it loads
-        plt.switch_backend(backend)
-        hook = f"{__name__}:{_catch_figure.__name__}"
-        with _DRAWING:
-            _DRAWN.clear()
-            try:
-                with tempfile.TemporaryDirectory() as tmp, matplotlib.rc_context({"figure.hooks": [hook]}):
-                    plot_result(self, Path(tmp) / "result.png" if path is None else path, title)
-                drawn = list(_DRAWN)
-            finally:
-                _DRAWN.clear()
-                if matplotlib.get_backend() != backend:  # plots selects Agg; a notebook keeps its backend
-                    matplotlib.use(backend)
-        if len(drawn) != 1:
-            raise RuntimeError(f"micromacro.results.plots drew {len(drawn)} figures for one result (expected 1)")
-        return drawn[0]
+        fig = result_figure(self, title)
+        if path is not None:
+            write_png(fig, path)
+        return fig
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``path`` (.npz) and its ``.json`` metadata beside it, as one unit: both files carry
