@@ -86,3 +86,11 @@ def test_layout_names_every_module_and_only_those():
     dirs = {d.name for d in CORE.rglob("*") if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))}
     for d in dirs:
         assert re.search(rf"\b{d}/", block), f"docs/layout.md does not name the package {d}/"
+
+
+def test_every_package_of_the_tree_is_installed():
+    """pyproject.toml lists the packages setuptools installs: each package directory of src/ is
+    there (a new subpackage left out works editable and breaks a plain install)."""
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    tree = {".".join(("micromacro", *f.parent.relative_to(CORE).parts)) for f in CORE.rglob("__init__.py")}
+    assert tree <= listed, f"not installed: {sorted(tree - listed)}"
