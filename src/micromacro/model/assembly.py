@@ -14,10 +14,11 @@ example-robot-data name (:func:`read_tree`).
 from __future__ import annotations
 
 import copy
+import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 import pinocchio as pin
@@ -26,7 +27,7 @@ from numpy.typing import NDArray
 
 from ..exceptions import LinkNotFound, ParameterError, URDFError
 from ..validate import as_bool, as_float_map
-from .base import BaseSpec, actuated_base_joints, attach_base, base_spec, is_planar, translation_joints
+from .base import BaseOptions, BaseSpec, actuated_base_joints, attach_base, base_spec, is_planar, translation_joints
 from .expand import ExpandedLink, expand_tree
 from .frames import gripper_joints
 from .measurement import check_kind, check_stations
@@ -37,11 +38,32 @@ Array = NDArray[np.float64]
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] when the URDF has no <gravity> element
 
 
-BASE_OPTIONS = ("base", "base_mass", "base_inertia", "base_actuators", "falling")
+BaseOption = Literal["base", "base_mass", "base_inertia", "base_actuators", "falling"]
+BASE_OPTIONS: tuple[BaseOption, ...] = get_args(BaseOption)  # the keys of BaseOptions
+
+
+class RobotOptions(BaseOptions, total=False):
+    """The load options that rebuild a :class:`~micromacro.model.robot.FlexibleRobot` (its
+    ``options``, the constructor's keyword arguments of the same names): ``locked_joints`` [rad
+    or m], ``armature`` [kg m^2], ``actuation`` B of eq. (1) as nested lists, ``strain_stations``
+    [m]; the base's (:class:`~micromacro.model.base.BaseOptions`)."""
+
+    gravity: bool
+    modes: int | None
+    shape: str | None
+    segments: int | None
+    rigid: bool
+    locked_joints: Mapping[str, float]
+    lock_grippers: bool
+    max_segment_joints: int
+    armature: Mapping[str, float]
+    actuation: Array | Sequence[Sequence[float]]
+    elastic_measurement: str | None
+    strain_stations: Mapping[str, Sequence[float]] | None
 
 
 def resolve_base(
-    tree: ET.ElementTree,
+    tree: ET.ElementTree[ET.Element],
     path: str | None,
     base: str | None,
     base_mass: object,
@@ -65,8 +87,11 @@ def resolve_base(
         return spec, bool(carried)
     given = {"base_mass": base_mass, "base_inertia": base_inertia, "base_actuators": base_actuators}
     merged = {**carried, **{k: v for k, v in given.items() if v is not None}}
+    kind = str(merged["base"])  # the element's type attribute (read_floating_base requires it)
     try:
-        return base_spec(**merged, falling=falls), True  # type: ignore[arg-type]
+        return base_spec(
+            kind, merged.get("base_mass"), merged.get("base_inertia"), merged.get("base_actuators"), falls
+        ), True
     except ParameterError as e:
         raise URDFError(f"<{BASE_TAG}> of {path or 'the URDF'}: {e}") from None
 
@@ -76,7 +101,7 @@ def check_armature(value: object, where: str) -> dict[str, float]:
     return as_float_map(value, where, lo=0.0, unit="[kg m^2]")
 
 
-def add_end_effector(tree: ET.ElementTree, spec: Mapping[str, object]) -> str:
+def add_end_effector(tree: ET.ElementTree[ET.Element], spec: Mapping[str, object]) -> str:
     """Add the frame ``{"link", "xyz", "name"}`` of ``load_robot(end_effector=...)``; its name."""
     from ..validate import as_floats
     from .frames import add_fixed_frame
@@ -95,7 +120,7 @@ def add_end_effector(tree: ET.ElementTree, spec: Mapping[str, object]) -> str:
 
 
 def locks(
-    tree: ET.ElementTree, locked_joints: Mapping[str, float] | None, lock_grippers: bool
+    tree: ET.ElementTree[ET.Element], locked_joints: Mapping[str, float] | None, lock_grippers: bool
 ) -> tuple[dict[str, float], list[str]]:
     """(joint -> locked value, the gripper joints locked by default): ``locked_joints`` plus, with
     ``lock_grippers``, every gripper joint not named there at 0 clipped into its limits."""
@@ -126,10 +151,10 @@ def gravity_of(root: ET.Element) -> tuple[float, float, float]:
         g = ()
     if len(g) != 3:
         raise URDFError(f"<gravity xyz={el.get('xyz')!r}> must hold three numbers [m/s^2]")
-    return g  # type: ignore[return-value]
+    return g
 
 
-def build_model(tree: ET.ElementTree, path: str | None) -> Any:
+def build_model(tree: ET.ElementTree[ET.Element], path: str | None) -> Any:
     """Pinocchio's model of the expanded ``tree`` (a URDFError naming the file when it cannot)."""
     xml = tree_bytes(copy.deepcopy(tree)).decode()
     try:
@@ -143,11 +168,12 @@ def continuous_to_revolute(root: ET.Element) -> None:
     for j in root.findall("joint"):
         if j.get("type") == "continuous":
             j.set("type", "revolute")
-            if j.find("limit") is None:
+            limit = j.find("limit")
+            if limit is None:
                 ET.SubElement(j, "limit", lower="-1e3", upper="1e3", effort="0", velocity="0")
             else:
-                j.find("limit").set("lower", "-1e3")  # type: ignore[union-attr]
-                j.find("limit").set("upper", "1e3")  # type: ignore[union-attr]
+                limit.set("lower", "-1e3")
+                limit.set("upper", "1e3")
 
 
 def check_structure(modes: int | None, shape: str | None, segments: int | None) -> None:
@@ -162,13 +188,13 @@ def check_structure(modes: int | None, shape: str | None, segments: int | None) 
 
 
 def expanded_model(
-    tree: ET.ElementTree,
-    flexible: Mapping[str, FlexibleLink],
-    unlocked: ET.ElementTree,
+    tree: ET.ElementTree[ET.Element],
+    flexible: dict[str, FlexibleLink],
+    unlocked: ET.ElementTree[ET.Element],
     max_segment_joints: int | None,
     base: BaseSpec,
     path: str | None,
-) -> tuple[ET.ElementTree, tuple[ExpandedLink, ...], Any, tuple[str, ...]]:
+) -> tuple[ET.ElementTree[ET.Element], tuple[ExpandedLink, ...], Any, tuple[str, ...]]:
     """(the expanded tree, its flexible links, Pinocchio's model of it, the base's joints): the
     flexible links as rigid segments (:func:`~micromacro.model.expand.expand_tree`, the modes of
     ``unlocked``), continuous joints as revolute ones, a floating base's joints ahead of the arm's
@@ -192,7 +218,9 @@ def expanded_model(
     return expanded_tree, tuple(links), model, base_joints
 
 
-def set_gravity(model: Any, tree: ET.ElementTree, base: BaseSpec, base_joints: tuple[str, ...], gravity: bool) -> None:
+def set_gravity(
+    model: Any, tree: ET.ElementTree[ET.Element], base: BaseSpec, base_joints: tuple[str, ...], gravity: bool
+) -> None:
     """Pinocchio's gravity of ``model``: the URDF's ``<gravity>`` (:func:`gravity_of`), or zero
     without ``gravity``. :class:`ParameterError` for gravity on a floating base that nothing holds
     up (unless the base is ``falling``)."""
@@ -209,7 +237,7 @@ def set_gravity(model: Any, tree: ET.ElementTree, base: BaseSpec, base_joints: t
 
 
 def set_armature(
-    model: Any, tree: ET.ElementTree, armature: Mapping[str, float] | None, rigid_joints: Sequence[str]
+    model: Any, tree: ET.ElementTree[ET.Element], armature: Mapping[str, float] | None, rigid_joints: Sequence[str]
 ) -> dict[str, float]:
     """Each rigid joint's rotor inertia reflected to the joint side [kg m^2] (the URDF's
     ``<actuator>`` elements, overridden by ``armature``; 0 when none) into Pinocchio's
@@ -267,7 +295,7 @@ def actuation(
     nq, n_rigid = len(names), len(rigid_joints)
     if given is None:
         b = np.vstack([np.eye(n_rigid), np.zeros((nq - n_rigid, n_rigid))])
-        return b[:, [list(rigid_joints).index(j) for j in actuated]]  # type: ignore[no-any-return]
+        return b[:, [list(rigid_joints).index(j) for j in actuated]]
     b = np.array(given, dtype=float)
     if b.ndim != 2 or b.shape[0] != nq or not np.all(np.isfinite(b)):
         raise ParameterError(
@@ -298,7 +326,7 @@ def modal_damping(
 
 
 def sensor_options(
-    options: dict[str, object],
+    options: RobotOptions,
     links: Sequence[ExpandedLink],
     elastic_measurement: str | None,
     strain_stations: Mapping[str, Sequence[float]] | None,
@@ -314,8 +342,8 @@ def sensor_options(
 
 
 def read_tree(
-    path: str | Path, end_effector: str | Mapping[str, object] | None
-) -> tuple[ET.ElementTree, str, str | None]:
+    path: str | os.PathLike[str], end_effector: str | Mapping[str, object] | None
+) -> tuple[ET.ElementTree[ET.Element], str, str | None]:
     """(the URDF tree, its resolved path, the end-effector frame's name) for
     :func:`~micromacro.model.robot.load_robot`: ``path`` a file or ``example-robot-data:<name>``,
     its mesh filenames made absolute, an end-effector frame given as a table added to the tree."""

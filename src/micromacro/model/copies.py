@@ -10,12 +10,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from types import MappingProxyType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, TypeVar, cast
 
 from numpy.typing import NDArray
 
 from ..exceptions import LinkNotFound, ParameterError
-from .assembly import check_armature
+from .assembly import BASE_OPTIONS, check_armature
 from .modes import SHAPES
 
 if TYPE_CHECKING:
@@ -25,26 +25,56 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
+
+@dataclasses.dataclass(frozen=True)
+class _Structure:
+    """A discretisation of every flexible link (:meth:`RobotCopies.with_structure`'s arguments)."""
+
+    modes: int
+    shape: str
+    segments: int | None
+
+
 # the converged plant ("actual robot", docs/converged-plant.md): two clamped-mass modes per link on
 # the default segments (every mode's frequency within 0.5 % of converged); the paper arm's static
 # sag within 0.1 % of 3 modes on 64 segments (tests/test_converged_plant.py)
-CONVERGED_STRUCTURE: Mapping[str, object] = MappingProxyType({"modes": 2, "shape": "clamped-mass", "segments": None})
+_CONVERGED = _Structure(modes=2, shape="clamped-mass", segments=None)
+CONVERGED_STRUCTURE: Mapping[str, object] = MappingProxyType(dataclasses.asdict(_CONVERGED))
+_STRUCTURE: tuple[Literal["modes", "shape", "segments"], ...] = ("modes", "shape", "segments")
+_T = TypeVar("_T")
+
+
+def _per_link(value: _T | Mapping[str, _T] | None, names: Sequence[str]) -> dict[str, _T]:
+    """flexible link -> its value of one of :meth:`RobotCopies.with_structure`'s arguments: the
+    table's links, or every link for one value, or none for ``None``; :class:`LinkNotFound` for a
+    link of the table that is not in ``names``."""
+    if value is None:
+        return {}
+    table = value if isinstance(value, Mapping) else dict.fromkeys(names, value)
+    for link in table:
+        if link not in names:
+            raise LinkNotFound(link, list(names), what="flexible link")
+    return dict(table)
 
 
 class RobotCopies:
     """The changed copies of a :class:`~micromacro.model.robot.FlexibleRobot` (its base class):
     each a new robot from the same URDF with the load options changed."""
 
-    def with_actuation(self: FlexibleRobot, actuation: Array) -> FlexibleRobot:
+    def _robot(self) -> FlexibleRobot:
+        # this class is FlexibleRobot's base only: every instance is a FlexibleRobot
+        return cast("FlexibleRobot", self)
+
+    def with_actuation(self, actuation: Array) -> FlexibleRobot:
         """The same robot with another actuation matrix B (nq, m) of eq. (1) (default: one
         actuator per rigid joint, B = [I; 0])."""
-        opts = {k: v for k, v in self.options.items() if k != "actuation"}
-        return type(self)(
-            self.source_tree(), path=self.source_path, end_effector=self.end_effector_frame, actuation=actuation, **opts
-        )  # type: ignore[arg-type]
+        robot = self._robot()
+        opts = robot.options
+        opts["actuation"] = actuation
+        return type(robot)(robot.source_tree(), path=robot.source_path, end_effector=robot.end_effector_frame, **opts)
 
     def with_base(
-        self: FlexibleRobot,
+        self,
         base: str | None = None,
         base_mass: float | None = None,
         base_inertia: float | Sequence[float] | None = None,
@@ -53,17 +83,25 @@ class RobotCopies:
     ) -> FlexibleRobot:
         """A copy on another base (:func:`load_robot`'s base arguments; ``None`` keeps this
         robot's): e.g. the plant's base of another mass [kg] or inertia [kg m^2] than the model's."""
-        given = {"base": base, "base_mass": base_mass, "base_inertia": base_inertia}
-        given.update(base_actuators=base_actuators, falling=falling)
-        opts = dict(self.options)
+        robot = self._robot()
+        opts = robot.options
         if base == "fixed":
-            for k in ("base", "base_mass", "base_inertia", "base_actuators", "falling"):
+            for k in BASE_OPTIONS:
                 opts.pop(k, None)
-        opts.update({k: v for k, v in given.items() if v is not None})
-        return type(self)(self.source_tree(), path=self.source_path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
+        if base is not None:
+            opts["base"] = base
+        if base_mass is not None:
+            opts["base_mass"] = base_mass
+        if base_inertia is not None:
+            opts["base_inertia"] = base_inertia
+        if base_actuators is not None:
+            opts["base_actuators"] = base_actuators
+        if falling is not None:
+            opts["falling"] = falling
+        return type(robot)(robot.source_tree(), path=robot.source_path, end_effector=robot.end_effector_frame, **opts)
 
     def with_structure(
-        self: FlexibleRobot,
+        self,
         modes: int | Mapping[str, int] | None = None,
         shape: str | Mapping[str, str] | None = None,
         segments: int | Mapping[str, int | None] | None = None,
@@ -94,52 +132,48 @@ class RobotCopies:
         """
         from .urdf import TAG, to_element
 
-        names = list(self.flexible)
-        per_link: dict[str, dict[str, object]] = {k: {} for k in names}
-        for key, value in (("modes", modes), ("shape", shape), ("segments", segments)):
-            if value is None:
-                continue
-            table = value if isinstance(value, Mapping) else dict.fromkeys(names, value)
-            for link, v in table.items():
-                if link not in per_link:
-                    raise LinkNotFound(link, names, what="flexible link")
-                per_link[link][key] = v
-        tree = self.source_tree()
+        robot = self._robot()
+        names = list(robot.flexible)
+        new_modes, new_shape = _per_link(modes, names), _per_link(shape, names)
+        new_segments: dict[str, int | None] = _per_link(segments, names)
+        tree = robot.source_tree()
         root = tree.getroot()
         for el in root.findall(TAG):
             root.remove(el)
-        for link, spec in self.flexible.items():
-            changes = per_link[link]
-            if changes.get("shape") is not None and changes["shape"] not in SHAPES:
+        for link, spec in robot.flexible.items():
+            if new_shape.get(link) is not None and new_shape[link] not in SHAPES:
                 raise ParameterError(
-                    f"link {link!r}: unknown mode shape {changes['shape']!r}; valid shapes: {', '.join(SHAPES)}"
+                    f"link {link!r}: unknown mode shape {new_shape[link]!r}; valid shapes: {', '.join(SHAPES)}"
                 )
-            new_segments = changes.get("segments", spec.segments if not ({"modes", "shape"} & set(changes)) else None)
+            restructured = link in new_modes or link in new_shape  # the default segments, unless given
             spec = dataclasses.replace(
                 spec,
-                modes=changes.get("modes", spec.modes),  # type: ignore[arg-type]
-                shape=changes.get("shape", spec.shape),  # type: ignore[arg-type]
-                segments=new_segments,  # type: ignore[arg-type]
+                modes=new_modes.get(link, spec.modes),
+                shape=new_shape.get(link, spec.shape),
+                segments=new_segments.get(link, None if restructured else spec.segments),
             )
             spec.validate(link)
             root.append(to_element(link, spec))
-        opts = {k: v for k, v in self.options.items() if k not in ("modes", "shape", "segments")}
+        opts = robot.options
+        for k in _STRUCTURE:
+            opts.pop(k, None)
         if elastic_measurement is not None:
             opts["elastic_measurement"] = elastic_measurement
         if strain_stations is not None:
             opts["strain_stations"] = strain_stations
         if max_segment_joints is not None:
             opts["max_segment_joints"] = max_segment_joints
-        return type(self)(tree, path=self.source_path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
+        return type(robot)(tree, path=robot.source_path, end_effector=robot.end_effector_frame, **opts)
 
-    def converged(self: FlexibleRobot, elastic_measurement: str | None = None) -> FlexibleRobot:
+    def converged(self, elastic_measurement: str | None = None) -> FlexibleRobot:
         """This robot as the converged plant, the recommended "actual robot": every flexible link
         on :data:`CONVERGED_STRUCTURE` (two clamped-mass modes, the default segments), measured
         by a controller on another model through ``elastic_measurement`` (default ``"tip"``)."""
-        return self.with_structure(**CONVERGED_STRUCTURE, elastic_measurement=elastic_measurement)  # type: ignore[arg-type]
+        c = _CONVERGED
+        return self.with_structure(c.modes, c.shape, c.segments, elastic_measurement=elastic_measurement)
 
     def with_parameters(
-        self: FlexibleRobot,
+        self,
         *,
         masses: dict[str, float] | None = None,
         lengths: dict[str, float] | None = None,
@@ -174,22 +208,23 @@ class RobotCopies:
         """
         from .edits import edit_tree
 
+        robot = self._robot()
         masses = dict(masses or {})
         if payload_mass is not None:
-            if payload_link not in self.link_names():
-                raise LinkNotFound(payload_link, self.link_names(), what="payload link (set payload_link)")
+            if payload_link not in robot.link_names():
+                raise LinkNotFound(payload_link, robot.link_names(), what="payload link (set payload_link)")
             masses[payload_link] = payload_mass
         tree = edit_tree(
-            self.source_tree(),
+            robot.source_tree(),
             masses=masses,
             lengths=lengths or {},
             ei=EI or {},
             damping=damping or {},
             ei_transverse=EI_transverse or {},
         )
-        opts = dict(self.options)
+        opts = robot.options
         if gravity is not None:
             opts["gravity"] = gravity
         if armature is not None:
-            opts["armature"] = {**dict(opts.get("armature") or {}), **check_armature(armature, "armature")}  # type: ignore[call-overload]
-        return type(self)(tree, path=self.source_path, end_effector=self.end_effector_frame, **opts)  # type: ignore[arg-type]
+            opts["armature"] = {**dict(opts.get("armature") or {}), **check_armature(armature, "armature")}
+        return type(robot)(tree, path=robot.source_path, end_effector=robot.end_effector_frame, **opts)

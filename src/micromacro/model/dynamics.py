@@ -83,7 +83,7 @@ class RobotDynamics:
     def _workspace(self) -> Workspace:
         """The calling thread's workspace of the query methods (created on first use)."""
         try:
-            return self._local.workspace  # type: ignore[no-any-return]
+            return self._local.workspace
         except AttributeError:
             ws = self._local.workspace = Workspace(self.model)
             return ws
@@ -125,7 +125,7 @@ class RobotDynamics:
             raise StateError(f"{what} must be a numeric array of shape ({self.nq},), got {x!r}") from None
         if a.shape != (self.nq,):
             raise StateError(
-                f"{what} must have shape ({self.nq},) for coordinates {self.coordinate_names}, got {a.shape}"
+                f"{what} must have shape ({self.nq},) for coordinates {list(self._coordinate_names)}, got {a.shape}"
             )
         if not np.all(np.isfinite(a)):
             bad = [self._coordinate_names[i] for i in np.flatnonzero(~np.isfinite(a))]

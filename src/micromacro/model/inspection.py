@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from .robot import FlexibleRobot
 
 
-def mark_locked(tree: ET.ElementTree, values: dict[str, float]) -> None:
+def mark_locked(tree: ET.ElementTree[ET.Element], values: dict[str, float]) -> None:
     """Record in ``tree`` (in place) that the joints ``values`` (joint -> value [rad or m]) were
     locked into ``fixed`` joints: one ``<locked_joint joint="NAME" value="V"/>`` each, replacing
     an older record of the same joint."""
@@ -44,7 +44,7 @@ def mark_locked(tree: ET.ElementTree, values: dict[str, float]) -> None:
         ET.SubElement(root, LOCKED_TAG, {"joint": name, "value": repr(float(value))})
 
 
-def locked_in_file(urdf: str | ET.ElementTree) -> dict[str, float]:
+def locked_in_file(urdf: str | ET.ElementTree[ET.Element]) -> dict[str, float]:
     """The joints a file records as locked (:func:`mark_locked`): joint -> value [rad or m]."""
     tree = parse_urdf(urdf) if isinstance(urdf, str) else urdf
     out: dict[str, float] = {}
@@ -56,7 +56,7 @@ def locked_in_file(urdf: str | ET.ElementTree) -> dict[str, float]:
     return {k: v for k, v in out.items() if k}
 
 
-def chain(urdf: str | ET.ElementTree) -> list[dict[str, Any]]:
+def chain(urdf: str | ET.ElementTree[ET.Element]) -> list[dict[str, Any]]:
     """Every link after a joint, in file order, with what ``flexify --link`` would take for it
     (JSON-ready; lengths in [m], masses in [kg]):
 
@@ -71,7 +71,7 @@ def chain(urdf: str | ET.ElementTree) -> list[dict[str, Any]]:
 
     tree = parse_urdf(urdf) if isinstance(urdf, str) else urdf
     root = tree.getroot()
-    parents = {j.find("child").get("link"): j for j in root.findall("joint") if j.find("child") is not None}  # type: ignore[union-attr]
+    parents = {c.get("link"): j for j in root.findall("joint") if (c := j.find("child")) is not None}
     rows = []
     for lk in root.findall("link"):
         name = lk.get("name", "")
@@ -131,11 +131,11 @@ def describe(robot: FlexibleRobot) -> dict[str, Any]:
                     "name": name,
                     "kind": "joint",
                     "type": j.get("type") if j is not None else "revolute",
-                    "axis": [float(v) for v in (axis.get("xyz") if axis is not None else "1 0 0").split()],
+                    "axis": [float(v) for v in (axis.get("xyz", "1 0 0") if axis is not None else "1 0 0").split()],
                     "unit": "m" if (j is not None and j.get("type") == "prismatic") else "rad",
                     "limits": None
                     if lim is None or lim.get("lower") is None
-                    else [float(lim.get("lower")), float(lim.get("upper", "0"))],
+                    else [float(lim.get("lower", "nan")), float(lim.get("upper", "0"))],  # lower: given
                 }
             )
         else:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, NamedTuple, cast
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -155,7 +155,7 @@ def coordinate_map(plant: FlexibleRobot, nominal: FlexibleRobot) -> Array:
             )
         return np.eye(nominal.nq)
     # FlexibleRobot keeps check_stations' output (link -> list of stations [m]) or None
-    stations = cast("Mapping[str, Sequence[float]] | None", plant.options.get("strain_stations")) or {}
+    stations = plant.options.get("strain_stations") or {}
     t = np.zeros((nominal.nq, plant.nq))
     nr = nominal.n_rigid
     t[:nr, :nr] = np.eye(nr)

@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 from ..exceptions import LinkNotFound, ParameterError, URDFError
 from ..validate import as_bool, as_float_map, as_int
 from .assembly import (
-    BASE_OPTIONS,
     DEFAULT_GRAVITY,
+    RobotOptions,
     check_armature,
     check_structure,
     expanded_model,
@@ -68,7 +68,7 @@ _WORLD = pin.Convention.WORLD  # CRBA in the world convention also leaves oMi an
 
 @dataclass(frozen=True)
 class _Source:
-    tree: ET.ElementTree
+    tree: ET.ElementTree[ET.Element]
     path: str | None
 
 
@@ -115,7 +115,7 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
 
     def __init__(
         self,
-        tree: ET.ElementTree,
+        tree: ET.ElementTree[ET.Element],
         *,
         path: str | None = None,
         gravity: bool = True,
@@ -124,7 +124,7 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
         segments: int | None = None,
         rigid: bool = False,
         end_effector: str | None = None,
-        actuation: Array | None = None,
+        actuation: Array | Sequence[Sequence[float]] | None = None,
         armature: Mapping[str, float] | None = None,
         elastic_measurement: str | None = None,
         strain_stations: Mapping[str, Sequence[float]] | None = None,
@@ -141,7 +141,7 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
         self._source = _Source(copy.deepcopy(tree), path)
         self._source_xml: str | None = None
         gravity = as_bool(gravity, "gravity")
-        options: dict[str, object] = dict(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
+        options = RobotOptions(gravity=gravity, modes=modes, shape=shape, segments=segments, rigid=rigid)
         locked, by_default = locks(tree, locked_joints, as_bool(lock_grippers, "lock_grippers"))
         if locked_joints is not None:
             options["locked_joints"] = dict(as_float_map(locked_joints, "locked_joints"))
@@ -237,12 +237,14 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
 
     @property
     def source_xml(self) -> str:
-        if self._source_xml is None:  # the source tree is never modified: serialised once
-            object.__setattr__(self, "_source_xml", tree_bytes(copy.deepcopy(self._source.tree)).decode())
-        return self._source_xml  # type: ignore[return-value]
+        xml = self._source_xml
+        if xml is None:  # the source tree is never modified: serialised once
+            xml = tree_bytes(copy.deepcopy(self._source.tree)).decode()
+            object.__setattr__(self, "_source_xml", xml)
+        return xml
 
     @property
-    def options(self) -> dict[str, object]:
+    def options(self) -> RobotOptions:
         """The load options that rebuild this robot (a copy: gravity, modes, shape, segments,
         rigid, actuation when B is not the default, armature when given as an argument,
         locked_joints when given, lock_grippers when false, max_segment_joints when given)."""
@@ -304,17 +306,17 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
         """Names of the columns of B (a new list)."""
         return list(self._actuator_names)
 
-    def source_tree(self) -> ET.ElementTree:
+    def source_tree(self) -> ET.ElementTree[ET.Element]:
         """The URDF tree this robot was built from, before its locks and expansion (a copy: edit
         it freely); its changed copies (:class:`~micromacro.model.copies.RobotCopies`) start here."""
         return copy.deepcopy(self._source.tree)
 
-    def expanded_tree(self) -> ET.ElementTree:
+    def expanded_tree(self) -> ET.ElementTree[ET.Element]:
         """The expanded rigid-segment URDF tree (a copy: edit it freely)."""
         return copy.deepcopy(self._expanded_tree)
 
     def _damping_mass(
-        self, unlocked: ET.ElementTree, locked_joints: Mapping[str, float] | None, lock_grippers: bool
+        self, unlocked: ET.ElementTree[ET.Element], locked_joints: Mapping[str, float] | None, lock_grippers: bool
     ) -> Array:
         """The elastic block of M [kg] the modal damping is set at, shape (n_elastic, n_elastic):
         M at the neutral configuration (zero joint angles, zero deflection) of the robot without
@@ -323,10 +325,17 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
         model), or nothing is locked or damped, this robot's own neutral configuration."""
         s = self.elastic_index
         if locked_joints and any(info.spec.damping for info in self.links):
-            keys = ("modes", "shape", "segments", "max_segment_joints")
-            opts = {k: self._options[k] for k in keys if k in self._options}
+            o = self._options
             try:
-                free = FlexibleRobot(unlocked, gravity=False, lock_grippers=lock_grippers, **opts)  # type: ignore[arg-type]
+                free = FlexibleRobot(
+                    unlocked,
+                    gravity=False,
+                    lock_grippers=lock_grippers,
+                    modes=o.get("modes"),
+                    shape=o.get("shape"),
+                    segments=o.get("segments"),
+                    max_segment_joints=o.get("max_segment_joints"),
+                )
             except (URDFError, ParameterError):
                 free = None
             if free is not None and free.coordinate_names[free.n_rigid :] == self.coordinate_names[s]:
@@ -356,13 +365,17 @@ class FlexibleRobot(RobotDynamics, RobotCopies):
                         gravity=self.gravity_enabled,
                         rigid=True,
                         end_effector=self.end_effector_frame,
-                        armature=self._options.get("armature"),  # type: ignore[arg-type]
-                        locked_joints=self._options.get("locked_joints"),  # type: ignore[arg-type]
+                        armature=self._options.get("armature"),
+                        locked_joints=self._options.get("locked_joints"),
                         lock_grippers=bool(self._options.get("lock_grippers", True)),
-                        **{k: v for k, v in self._options.items() if k in BASE_OPTIONS},  # type: ignore[arg-type]
+                        base=self._options.get("base"),  # the base options (BASE_OPTIONS) it has
+                        base_mass=self._options.get("base_mass"),
+                        base_inertia=self._options.get("base_inertia"),
+                        base_actuators=self._options.get("base_actuators"),
+                        falling=self._options.get("falling", False),
                     )
                     object.__setattr__(self, "_rigid_cache", cached)
-        return cached  # type: ignore[no-any-return]
+        return cached
 
     def link_names(self) -> list[str]:
         return [lk.get("name", "") for lk in self._source.tree.getroot().findall("link")]

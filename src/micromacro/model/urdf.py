@@ -38,12 +38,15 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TypeVar, cast
 
 from ..exceptions import LinkNotFound, ParameterError, URDFError
 from ..files import write_atomic
 from .geometry import beam_geometry, check_graph
 from .geometry import child_joints as child_joints  # re-exported: it lived here before geometry.py
 from .modes import SHAPES
+
+_Number = TypeVar("_Number", int, float)  # from_element's numeric attributes
 
 TAG = "flexible"
 ACTUATOR_TAG = "actuator"
@@ -173,14 +176,14 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
             f"<flexible link={link!r}>: unknown attribute(s) {', '.join(unknown)}; valid: {', '.join(_FIELDS)}"
         )
 
-    def num(name: str, cast: type = float) -> object:
+    def num(name: str, kind: type[_Number]) -> _Number | None:
         raw = el.get(name)
         if raw is None:
             return None
         try:
-            return cast(raw)
+            return kind(raw)
         except ValueError:
-            raise URDFError(f"<flexible link={link!r}>: {name}={raw!r} is not a valid {cast.__name__}") from None
+            raise URDFError(f"<flexible link={link!r}>: {name}={raw!r} is not a valid {kind.__name__}") from None
 
     if el.get("EI") is None:
         raise URDFError(f"<flexible link={link!r}> has no EI attribute (bending stiffness [N m^2])")
@@ -190,15 +193,20 @@ def from_element(el: ET.Element) -> tuple[str, FlexibleLink]:
             axis = tuple(float(a) for a in el.get("axis", "").split())
         except ValueError:
             raise URDFError(f"<flexible link={link!r}>: axis={el.get('axis')!r} is not three numbers") from None
+    ei = num("EI", float)
+    assert ei is not None  # its presence is checked above
+    ei_transverse = num("EI_transverse", float)
+    modes = num("modes", int)
     spec = FlexibleLink(
-        EI=num("EI"),  # type: ignore[arg-type]
-        EI_transverse=num("EI_transverse"),  # type: ignore[arg-type]
-        modes=1 if el.get("modes") is None else num("modes", int),  # type: ignore[arg-type]
+        EI=ei,
+        EI_transverse=ei_transverse,
+        modes=1 if modes is None else modes,
         shape=el.get("shape", "clamped-free"),
-        segments=num("segments", int),  # type: ignore[arg-type]
-        length=num("length"),  # type: ignore[arg-type]
-        axis=axis,  # type: ignore[arg-type]
-        damping=num("damping") or 0.0,  # type: ignore[arg-type]
+        segments=num("segments", int),
+        length=num("length", float),
+        # three numbers or spec.validate (below) names the link and the count
+        axis=cast("tuple[float, float, float] | None", axis),
+        damping=num("damping", float) or 0.0,
     )
     spec.validate(link)
     return link, spec
@@ -416,6 +424,13 @@ def _check_with_yourdfpy(src: str | os.PathLike[str]) -> None:
         raise URDFError(f"yourdfpy cannot load {src}: {e}") from None
 
 
-def override(spec: FlexibleLink, **changes: object) -> FlexibleLink:
-    """A copy of ``spec`` with the non-``None`` ``changes`` applied."""
-    return replace(spec, **{k: v for k, v in changes.items() if v is not None})
+def override(
+    spec: FlexibleLink, *, modes: int | None = None, shape: str | None = None, segments: int | None = None
+) -> FlexibleLink:
+    """A copy of ``spec`` with the non-``None`` changes applied."""
+    return replace(
+        spec,
+        modes=spec.modes if modes is None else modes,
+        shape=spec.shape if shape is None else shape,
+        segments=spec.segments if segments is None else segments,
+    )
