@@ -57,6 +57,9 @@ def test_the_schema_has_every_key_of_the_format() -> None:
 def test_every_shipped_scenario_is_valid(validator: jsonschema.Draft202012Validator, path: Path) -> None:
     errors = [e.message for e in validator.iter_errors(tomllib.loads(path.read_text(encoding="utf-8")))]
     assert errors == []
+    # the first line points editors (taplo, Even Better TOML) at the schema next to the file
+    assert path.read_text(encoding="utf-8").splitlines()[0] == "#:schema ./scenario.schema.json"
+    assert (path.parent / "scenario.schema.json").is_file()
 
 
 def _fig3a() -> dict[str, object]:

@@ -2,7 +2,10 @@
 
 This module re-exports :mod:`micromacro.studies.scenario` (the format as frozen section types
 parsed once, the builders, the run procedure, the JSON Schema ``models/scenario.schema.json``)
-and documents the keys.
+and documents the keys. The schema is generated from the spec (``python -m
+micromacro.studies.scenario.schema OUT``); each shipped file starts with ``#:schema
+./scenario.schema.json``, the directive TOML editors (taplo, Even Better TOML) read to validate a
+file as it is edited: keep it in a copy and point it at the schema's path.
 
 A scenario names the robot file, the actual plant's parameters (relative to the nominal model),
 the controller's gains, the path, the compensation procedure and the integrator. Copy one of the
