@@ -14,7 +14,7 @@ import sys
 from ..exceptions import MicromacroError
 from ..version import __version__
 from . import registry
-from .common import WORKFLOW, WORKFLOW_HELP, add_verbosity
+from .common import WORKFLOW, WORKFLOW_HELP, CommandParser, add_verbosity
 
 # sub-command -> module defining add_parser(subparsers) (which sets ``func``), in the order of the
 # work (common.WORKFLOW: ``micromacro --help`` lists them so); ``view`` plugs in the viewer's
@@ -33,14 +33,14 @@ _CLI_TERMS = {"lock_grippers=False": "a scenario's [nominal] lock_grippers = fal
 def get_argument_parser() -> argparse.ArgumentParser:
     """The top-level parser of ``micromacro`` with every sub-command, in the order of the work
     (the docs' CLI reference is generated from it)."""
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="micromacro",
         description="Flexible micro-macro manipulators: model, control, simulate, view.",
         epilog=WORKFLOW_HELP.format(check="check (a scenario file, before its run), " if "check" in COMMANDS else ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"micromacro {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=CommandParser)
     done: set[str] = set()
     for module in COMMANDS.values():
         if module in done:
@@ -51,7 +51,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         if name not in COMMANDS:
             registry.add_plugin(sub, name)
     for p in sub.choices.values():  # a plugin's command without the convention's -q / -v gets them
-        if "-" in p.prefix_chars and "--quiet" not in p._option_string_actions:
+        if "-" in p.prefix_chars and p.get_default("quiet") is None:  # no args.quiet (what main reads)
             add_verbosity(p)
     return parser
 
@@ -59,6 +59,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
 class _StderrHandler(logging.StreamHandler):
     """A handler on ``sys.stderr`` as it is when each record is written (not the stream of the
     first command: a later redirection, or a test's capture, closed since, would receive it)."""
+
+    micromacro_cli = True  # the command line's own handler (_logger finds it by this mark)
 
     @property
     def stream(self) -> object:
@@ -97,7 +99,6 @@ def _logger(args: argparse.Namespace) -> logging.Logger:
     if not log.handlers:
         handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("micromacro: %(message)s"))
-        handler.micromacro_cli = True  # type: ignore[attr-defined]
         log.addHandler(handler)
         ours = [handler]
     for h in ours:

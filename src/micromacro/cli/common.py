@@ -59,7 +59,7 @@ examples:
 
 
 def add_command(
-    sub: argparse._SubParsersAction,  # type: ignore[type-arg]
+    sub: argparse._SubParsersAction,
     name: str,
     *,
     help: str,
@@ -86,13 +86,30 @@ def add_command(
     return p
 
 
+class CommandParser(argparse.ArgumentParser):
+    """The parser of ``micromacro`` and of its sub-commands (``add_subparsers(parser_class=...)``
+    in :func:`micromacro.cli.get_argument_parser`): an :class:`argparse.ArgumentParser` with an
+    argument group "required arguments" (``required_arguments``, :func:`required_group`) listed
+    in the help right after the positional arguments, before the options. argparse lists the
+    groups in the order they are made and its constructor makes "positional arguments" then
+    "options" through :meth:`add_argument_group`; the group is made between the two. Empty, it is
+    in no help."""
+
+    required_arguments: argparse._ArgumentGroup
+
+    def add_argument_group(self, *args: Any, **kwargs: Any) -> argparse._ArgumentGroup:
+        group = super().add_argument_group(*args, **kwargs)
+        if not hasattr(self, "required_arguments"):  # the first group: the positional arguments
+            self.required_arguments = super().add_argument_group("required arguments")
+        return group
+
+
 def required_group(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
     """The parser's argument group "required arguments", listed first in its help (after the
-    positional arguments)."""
-    g = p.add_argument_group("required arguments")
-    p._action_groups.remove(g)
-    p._action_groups.insert(1, g)
-    return g
+    positional arguments) when ``p`` is a :class:`CommandParser` (last otherwise)."""
+    if isinstance(p, CommandParser):
+        return p.required_arguments
+    return p.add_argument_group("required arguments")
 
 
 def add_verbosity(p: argparse.ArgumentParser) -> None:
@@ -110,7 +127,15 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
 class _Out(argparse.Action):
     """Stores the output path and which spelling gave it (``args.out_option``: named in messages)."""
 
-    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+    aliases: tuple[str, ...] = ()  # the hidden spellings (add_out)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
         setattr(namespace, self.dest, values)
         namespace.out_option = option_string
 
@@ -128,20 +153,31 @@ def add_out(
     each of ``aliases`` (the older spellings) a hidden spelling of the same option: it parses as
     ``--out`` (``required`` is met by it too) and is in no help, usage or docs, since argparse
     shows only an action's ``option_strings``. ``args.out_option`` is the spelling used."""
-    action = p.add_argument(
-        "-o", "--out", dest="out", metavar=metavar, default=default, required=required, action=_Out, help=help
-    )
-    for alias in aliases:  # the parser's table of option strings (shared with its groups): parsed, not shown
-        if alias in p._option_string_actions:
-            raise ValueError(f"{alias} is already an option")
-        p._option_string_actions[alias] = action
+    try:  # every spelling goes into the parser's table of option strings (shared with its groups) ...
+        action = p.add_argument(
+            "-o",
+            "--out",
+            *aliases,
+            dest="out",
+            metavar=metavar,
+            default=default,
+            required=required,
+            action=_Out,
+            help=help,
+        )
+    except argparse.ArgumentError as e:
+        raise ValueError(f"-o/--out{''.join('/' + a for a in aliases)}: {e.message}") from e
+    # ... and the help, the usage and the error messages show the action's option_strings
+    action.option_strings = ["-o", "--out"]
+    if isinstance(action, _Out):
+        action.aliases = tuple(aliases)
     p.set_defaults(out_option="--out")  # a group shares its parser's defaults
     return action
 
 
-def aliases_of(action: argparse.Action, parser: argparse.ArgumentParser) -> list[str]:
-    """The hidden spellings of ``action`` in ``parser`` (:func:`add_out`'s aliases)."""
-    return sorted(k for k, v in parser._option_string_actions.items() if v is action and k not in action.option_strings)
+def aliases_of(action: argparse.Action, parser: argparse.ArgumentParser | None = None) -> list[str]:
+    """The hidden spellings of ``action`` (:func:`add_out`'s aliases; ``parser`` is not needed)."""
+    return sorted(action.aliases) if isinstance(action, _Out) else []
 
 
 def add_force(p: argparse.ArgumentParser, what: str) -> None:

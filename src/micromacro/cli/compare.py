@@ -23,7 +23,7 @@ CONTROLLER_OPTIONS = {
 }
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "compare",

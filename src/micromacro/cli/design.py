@@ -12,7 +12,7 @@ from pathlib import Path
 from .common import add_command, add_force, add_out, info, load_scenario, out_option
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "design",

@@ -9,7 +9,7 @@ import argparse
 from .common import add_command, add_force, add_out, info, out_option, required_group
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "expand",

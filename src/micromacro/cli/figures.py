@@ -19,7 +19,7 @@ STAGES = (  # (case prefix, label) in drawing order
 WHAT = {"a": "payload 13 kg vs 10 kg", "b": "link 1 1.05 m vs 1.00 m"}
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "figures",

@@ -62,7 +62,7 @@ def _axis(text: str) -> tuple[float, float, float]:
     return v  # type: ignore[return-value]
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "flexify",

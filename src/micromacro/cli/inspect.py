@@ -16,7 +16,7 @@ from typing import Any
 from .common import add_command
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     q = add_command(
         sub,
         "inspect",

@@ -19,7 +19,7 @@ def plugin_commands() -> dict[str, EntryPoint]:
     return {ep.name: ep for ep in entry_points(group=GROUP)}
 
 
-def add_plugin(sub: argparse._SubParsersAction, name: str) -> bool:  # type: ignore[type-arg]
+def add_plugin(sub: argparse._SubParsersAction, name: str) -> bool:
     """Add the registered sub-command ``name`` to ``sub``; False when none is registered. A
     plugin that is registered but cannot be loaded (a missing dependency) becomes a sub-command
     that fails with one line saying why."""
@@ -35,7 +35,7 @@ def add_plugin(sub: argparse._SubParsersAction, name: str) -> bool:  # type: ign
     return True
 
 
-def add_unavailable(sub: argparse._SubParsersAction, name: str, reason: str, summary: str | None = None) -> None:  # type: ignore[type-arg]
+def add_unavailable(sub: argparse._SubParsersAction, name: str, reason: str, summary: str | None = None) -> None:
     """A sub-command ``name`` that takes any arguments and fails with ``reason`` (one line,
     printed by :func:`micromacro.cli.main` as ``micromacro NAME: error: REASON``, exit status 2)."""
     # no option prefix: every argument, ``--help`` included, is collected and ignored

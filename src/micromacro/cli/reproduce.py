@@ -20,7 +20,7 @@ from ..exceptions import ParameterError
 from .common import add_command, add_out, info, load_scenario, quiet
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "reproduce",

@@ -11,7 +11,7 @@ from .common import add_command, info, load_scenario
 from .reproduce import add_output_dir, add_plant_option
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "run",

@@ -10,7 +10,7 @@ import sys
 from .common import add_command, add_out, info, quiet, required_group
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "sweep",

@@ -19,7 +19,7 @@ MISSING = (
 )
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     if not registry.add_plugin(sub, NAME):
         registry.add_unavailable(
             sub, NAME, MISSING, summary="animate a simulation result in the browser (not installed)"
