@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from .common import add_command, add_out, load_scenario
 
@@ -162,10 +163,12 @@ def _values(items: list[str]) -> dict[str, float]:
     return out
 
 
-def _title(r: dict[str, object]) -> str:
+def _title(r: dict[str, Any]) -> str:
+    """The plot's title of one case's comparison (``r``: a row of the controller comparison, its
+    values from JSON)."""
     values = r.get("values")
     changed = ", ".join(f"{k} = {v:g}" for k, v in values.items()) if isinstance(values, dict) else ""
     return (
         f"{r['case']}{f' ({changed})' if changed else ''} on the {r['plant']} plant, model {r['nominal']}: "
-        f"{float(r['rate_hz']):g} Hz, {r['delay_samples']} sample(s) of delay"  # type: ignore[arg-type]
+        f"{float(r['rate_hz']):g} Hz, {r['delay_samples']} sample(s) of delay"
     )

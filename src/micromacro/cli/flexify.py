@@ -22,8 +22,13 @@ they are resolved when the robot is loaded). ``--lock JOINT=VALUE`` writes that 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from .common import add_command, add_force, add_out, info, out_option, required_group
+
+if TYPE_CHECKING:
+    from ..model.urdf import FlexibleLink
 
 _LINK_KEYS = ("EI", "EI_transverse", "modes", "shape", "segments", "length", "damping", "axis")
 TRIAL_EI = 100.0  # [N m^2] the EI of the one eigen-analysis of --frequency (any value: f scales as sqrt(EI))
@@ -32,7 +37,13 @@ TRIAL_EI = 100.0  # [N m^2] the EI of the one eigen-analysis of --frequency (any
 class _LinkGroup(argparse.Action):
     """``--link NAME`` opens a new group of per-link options."""
 
-    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
         groups = list(getattr(namespace, "link_groups", None) or [])
         if any(g["link"] == values for g in groups):
             parser.error(f"--link {values} is given twice")
@@ -43,7 +54,13 @@ class _LinkGroup(argparse.Action):
 class _LinkOption(argparse.Action):
     """A per-link option: stored in the group of the last ``--link``."""
 
-    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
         groups = getattr(namespace, "link_groups", None) or []
         if not groups:
             parser.error(f"{option_string} must follow a --link NAME")
@@ -59,7 +76,8 @@ def _axis(text: str) -> tuple[float, float, float]:
         raise argparse.ArgumentTypeError(f"{text!r} is not three numbers") from None
     if len(v) != 3:
         raise argparse.ArgumentTypeError(f"{text!r} is not three numbers")
-    return v  # type: ignore[return-value]
+    x, y, z = v
+    return x, y, z
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -186,7 +204,16 @@ def _numbers(text: str) -> tuple[float, ...]:
     return v
 
 
-def _base_arguments(args: argparse.Namespace) -> dict[str, object]:
+class _BaseArguments(TypedDict):
+    """The base keywords of :func:`micromacro.model.urdf.flexify`."""
+
+    base: str | None
+    base_mass: float | None  # [kg]
+    base_inertia: float | Sequence[float] | None  # [kg m^2]
+    base_actuators: str | Sequence[str] | None
+
+
+def _base_arguments(args: argparse.Namespace) -> _BaseArguments:
     """``mm.flexify``'s base arguments of ``--base``, ``--base-mass``, ``--base-inertia``, ``--base-actuators``."""
     inertia = args.base_inertia
     actuators = args.base_actuators
@@ -238,7 +265,7 @@ def parse_locks(items: list[str]) -> dict[str, float] | None:
     return out or None
 
 
-def _link_specs(groups: list[dict[str, object]]) -> tuple[dict[str, object], dict[str, dict[str, float]]]:
+def _link_specs(groups: list[dict[str, Any]]) -> tuple[dict[str, FlexibleLink], dict[str, dict[str, float]]]:
     """The ``FlexibleLink`` of each ``--link`` group (``--frequency``: EI at :data:`TRIAL_EI` for
     now) and the target frequencies [Hz] by link and bending family.
 
@@ -248,7 +275,7 @@ def _link_specs(groups: list[dict[str, object]]) -> tuple[dict[str, object], dic
     from ..exceptions import ParameterError
     from ..model.urdf import FlexibleLink
 
-    links: dict[str, object] = {}
+    links: dict[str, FlexibleLink] = {}
     targets: dict[str, dict[str, float]] = {}
     for g in groups:
         name = str(g["link"])
@@ -262,14 +289,14 @@ def _link_specs(groups: list[dict[str, object]]) -> tuple[dict[str, object], dic
                 raise ParameterError(f"--link {name}: give {option} or {f_option}, not both", name=f_option)
             if f_key in g:
                 fields[ei_key] = TRIAL_EI
-                targets.setdefault(name, {})[family] = float(g[f_key])  # type: ignore[arg-type]
+                targets.setdefault(name, {})[family] = float(g[f_key])
         if "EI" not in fields:
             raise ParameterError(
                 f"--link {name}: --EI VALUE is required (bending stiffness [N m^2]), or instead --frequency HZ "
                 "(the link's first locked natural frequency)",
                 name="--EI",
             )
-        links[name] = FlexibleLink(**fields)  # type: ignore[arg-type]
+        links[name] = FlexibleLink(**fields)
     return links, targets
 
 
@@ -313,16 +340,17 @@ def run(args: argparse.Namespace) -> int:
         fd, candidate = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".urdf")
         os.close(fd)
         try:
-            flexify(src, candidate, links, **_base_arguments(args))  # type: ignore[arg-type]
+            flexify(src, candidate, links, **_base_arguments(args))
             robot = load_robot(candidate, gravity=False)  # it loads (a floating base refuses gravity)
             if targets:  # --frequency: EI = EI_trial (f / f_trial)^2 from this model, then the file again
                 for name, t in targets.items():
-                    changes = {
-                        ("EI" if family == "primary" else "EI_transverse"): ei_for_frequency(robot, name, f, family)
-                        for family, f in t.items()
-                    }
-                    links[name] = dataclasses.replace(links[name], **changes)  # type: ignore[type-var]
-                flexify(src, candidate, links, **_base_arguments(args))  # type: ignore[arg-type]
+                    for family, f in t.items():  # all from the one trial model
+                        ei = ei_for_frequency(robot, name, f, family)
+                        if family == "primary":
+                            links[name] = dataclasses.replace(links[name], EI=ei)
+                        else:
+                            links[name] = dataclasses.replace(links[name], EI_transverse=ei)
+                flexify(src, candidate, links, **_base_arguments(args))
                 robot = load_robot(candidate, gravity=False)
             mask = os.umask(0)
             os.umask(mask)
@@ -337,12 +365,8 @@ def run(args: argparse.Namespace) -> int:
         return "" if f is None else f" for {f:g} Hz"
 
     names = ", ".join(
-        f"{lk} (EI {s.EI:.6g}{sized_note(lk, 'primary')}"  # type: ignore[attr-defined]
-        + (
-            f", EI_transverse {s.EI_transverse:.6g}{sized_note(lk, 'transverse')}"  # type: ignore[attr-defined]
-            if s.EI_transverse  # type: ignore[attr-defined]
-            else ""
-        )
+        f"{lk} (EI {s.EI:.6g}{sized_note(lk, 'primary')}"
+        + (f", EI_transverse {s.EI_transverse:.6g}{sized_note(lk, 'transverse')}" if s.EI_transverse else "")
         + ")"
         for lk, s in links.items()
     )

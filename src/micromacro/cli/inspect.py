@@ -11,9 +11,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .common import add_command
+
+if TYPE_CHECKING:
+    from ..model.robot import FlexibleRobot
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -59,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_model(text: str, locks: dict[str, float] | None = None):  # type: ignore[no-untyped-def]
+def _load_model(text: str, locks: dict[str, float] | None = None) -> FlexibleRobot:
+    """The robot of ``text``: a scenario file or shipped case (its nominal robot) or a URDF."""
     from pathlib import Path
 
     from ..exceptions import ParameterError

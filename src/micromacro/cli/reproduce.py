@@ -157,7 +157,7 @@ def _write(result: Any, out: Path, name: str, title: str) -> Path:
             name="--out",
             value=str(out),
         ) from None
-    return npz  # type: ignore[no-any-return]
+    return npz
 
 
 def check_free_space(out: Path, need: int, cases: int) -> None:

@@ -110,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(s, sort_keys=True))
         return status
-    statuses = ", ".join(f"{n} {k}" for k, n in s["statuses"].items())  # type: ignore[attr-defined]
+    counts = s["statuses"]  # status -> number of points
+    statuses = ", ".join(f"{n} {k}" for k, n in counts.items()) if isinstance(counts, dict) else ""
     print(f"{s['points']} points ({statuses}); ran {s['ran']}, resumed {s['resumed']}")  # the result: not quiet
     if s["median_final_error_m"] is not None:
         print(
