@@ -224,7 +224,8 @@ def scan_micro_angles(
     limits = list(robot.joint_limits().values())
     grids = []
     for i in micro:
-        lo, hi = limits[i] if limits[i] is not None else (-np.pi, np.pi)
+        limit = limits[i]
+        lo, hi = limit if limit is not None else (-np.pi, np.pi)
         grids.append(np.linspace(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo), points))
     base = robot.rigid_joints[min(micro)]
     ax = list(axes)

@@ -35,6 +35,7 @@ import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import SupportsFloat, SupportsIndex
 
 import numpy as np
 from numpy.typing import NDArray
@@ -192,7 +193,8 @@ def scenario(
     }
     if model:
         data = copy.deepcopy(sc.data)
-        data.setdefault("nominal", {}).update(model)  # type: ignore[union-attr]
+        table = data.get("nominal")  # [nominal] as Scenario.section reads it
+        data["nominal"] = {**(table if isinstance(table, Mapping) else {}), **model}
         sc = Scenario(name=sc.name, data=data, source=sc.source)
     return sc
 
@@ -238,7 +240,10 @@ def setup(
     if procedure in ("delta_st", "delta_st+delta_ss") and PAPER in names:
         try:
             comp = compensate(robot, paper, stages=1 if procedure == "delta_st" else 2)
-            paper = paper.with_G(comp.G1 if procedure == "delta_st" else comp.G2)  # type: ignore[arg-type]
+            gain = comp.G1 if procedure == "delta_st" else comp.G2
+            if gain is None:  # compensate(stages=2) always estimates G2
+                raise RuntimeError(f"{sc.name}: the compensation of {procedure} gave no G")
+            paper = paper.with_G(gain)
         except MicromacroError as e:
             error = e
     task = joint_task(paper)
@@ -258,7 +263,7 @@ def setup(
 
 def _positive(value: object, name: str, unit: str) -> float:
     try:
-        v = float(value)  # type: ignore[arg-type]
+        v = float(value) if isinstance(value, SupportsFloat | SupportsIndex | str) else math.nan
     except (TypeError, ValueError):
         v = math.nan
     if not (math.isfinite(v) and v > 0):

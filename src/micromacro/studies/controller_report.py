@@ -90,7 +90,8 @@ def table(rows: Sequence[dict[str, object]], *, notes: bool = True) -> str:
         for key, _, fmt in COLUMNS:
             v = r.get(key)
             if key == "settle_time_s" and v is None and r.get("status") == Status.OK:
-                cells.append(f"> {float(r['settle_s']):g}")  # type: ignore[arg-type]
+                settle = r["settle_s"]  # [s] a number
+                cells.append(f"> {settle:g}")
             else:
                 cells.append(_cell(v, fmt))
         lines.append("| " + " | ".join(cells) + " |")

@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,7 +209,8 @@ def _start_pose(sc: Scenario, nominal: FlexibleRobot, cfg: ControllerConfig) -> 
             raise
         # the same pose as start_pose builds it, to name the joint, its limits and the key
         q = nominal.default_pose()[: nominal.n_rigid]
-        initial = dict(sc.value("controller", "initial_deg", {}) or {})  # type: ignore[call-overload]
+        given = sc.value("controller", "initial_deg", {})  # joint -> [deg], checked when read
+        initial = dict(given) if isinstance(given, Mapping) else {}
         for name, deg in initial.items():
             q[joints.index(name)] = math.radians(deg)
         for name, angle in zip(cfg.constraint_joints, cfg.micro_angles, strict=True):
@@ -241,7 +242,8 @@ def _open_start_pose(sc: Scenario, nominal: FlexibleRobot) -> Check:
     """``[start] initial_deg`` of the other kinds against the joint limits (the other joints at 0)."""
     joints = nominal.rigid_joints
     limits = nominal.joint_limits()
-    initial = dict(sc.value("start", "initial_deg", {}) or {})  # type: ignore[call-overload]
+    given = sc.value("start", "initial_deg", {})  # joint -> [deg], checked when read
+    initial = dict(given) if isinstance(given, Mapping) else {}
     q = np.zeros(len(joints))
     for name, deg in initial.items():
         if name in joints:  # an unknown joint is the run's own error ([start] initial_deg)

@@ -72,12 +72,17 @@ def solve_rigid(
     guess = None
     if "initial_deg" in sc.section("controller"):
         guess = np.array([a for j, a in zip(nominal.rigid_joints, q0, strict=True) if j not in cfg.constraint_joints])
-    common = {"axes": tuple(cfg.axes), "grid": grid, "initial_guess": guess}
+    axes = tuple(cfg.axes)
     if nominal.base.floating:
         from ..control.floating import solve_floating_reference
 
-        return solve_floating_reference(nominal, path, macro, micro, micro_angles, **common)  # type: ignore[arg-type]
-    return solve_reference(nominal.rigid(), path, macro, micro, micro_angles, sag_correction=False, **common)  # type: ignore[arg-type]
+        return solve_floating_reference(
+            nominal, path, macro, micro, micro_angles, axes=axes, grid=grid, initial_guess=guess
+        )
+    return solve_reference(
+        nominal.rigid(), path, macro, micro, micro_angles, sag_correction=False, axes=axes, grid=grid,
+        initial_guess=guess,
+    )  # fmt: skip
 
 
 def nearest_reach(
@@ -123,8 +128,9 @@ def search_starts(nominal: FlexibleRobot, joints: list[int], first: Array, seed:
     limits ([-pi, pi] without), seeded."""
     limits = list(nominal.joint_limits().values())
     rng = np.random.default_rng(seed)
-    lo = np.array([limits[j][0] if limits[j] is not None else -math.pi for j in joints])  # type: ignore[index]
-    hi = np.array([limits[j][1] if limits[j] is not None else math.pi for j in joints])  # type: ignore[index]
+    bounds = [lim if (lim := limits[j]) is not None else (-math.pi, math.pi) for j in joints]  # [rad or m]
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
     return np.vstack([first, rng.uniform(lo, hi, (STARTS, len(joints)))])
 
 
@@ -183,8 +189,7 @@ def unreachable(
         posture = xf[micro]
         limits = list(nominal.joint_limits().values())
         within = all(
-            limits[j] is None or limits[j][0] <= a <= limits[j][1]  # type: ignore[index]
-            for j, a in zip(micro, posture, strict=True)
+            (limit := limits[j]) is None or limit[0] <= a <= limit[1] for j, a in zip(micro, posture, strict=True)
         )
         if within:
             note = f"reaches the point at t = {times[j_worst]:.3f} s"
