@@ -223,7 +223,7 @@ class Loop(structref.StructRefProxy):
     __slots__ = ()
 
     def __new__(cls, model: LoopModel, data: LoopData) -> Loop:
-        return bind(model, data)  # type: ignore[no-any-return]
+        return bind(model, data)
 
 
 structref.define_constructor(Loop, LoopType, ["model", "data"])
@@ -280,8 +280,8 @@ def compiled(kernel: Any, *args: object) -> Callable[..., Any]:
     itself when it is not a numba dispatcher."""
     compile_overload = getattr(kernel, "compile", None)
     if compile_overload is None:
-        return kernel  # type: ignore[no-any-return]
-    return compile_overload(tuple(numba.typeof(a) for a in args))  # type: ignore[no-any-return]
+        return kernel
+    return compile_overload(tuple(numba.typeof(a) for a in args))
 
 
 # ----------------------------------------------------------------------------- the closed loop

@@ -21,7 +21,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +33,7 @@ from ..exceptions import BudgetExceeded, ControlError, MicromacroError, PathErro
 from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
 from . import kernels, precompile
-from .engine import PASSES, Engine, PinocchioEngine
+from .engine import PASSES, Derivatives, Engine, PinocchioEngine
 from .loop_checks import check_actuation, is_diverged, raise_for_status, state_message, state_vector
 from .plant import DIVERGENCE_LIMIT, Plant, PlantData, plant_model
 
@@ -70,6 +70,17 @@ def _warm_up(loop: ClosedLoop) -> None:
     finally:
         timer.cancel()
         precompile.finish(second)  # its kernels are then loaded from the cache, not compiled again
+
+
+@runtime_checkable
+class _WithDerivatives(Protocol):
+    """An :class:`~micromacro.simulation.engine.Engine` with analytic derivatives, as
+    :class:`~micromacro.simulation.engine.PinocchioEngine` has (what :meth:`ClosedLoop.structured_jacobian`
+    and :meth:`ClosedLoop.plant_structured_jacobian` use; engines without: finite differences)."""
+
+    def derivatives(self, *passes_and_accelerations: Array) -> Derivatives: ...
+
+    def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array]: ...
 
 
 class ClosedLoop:
@@ -159,13 +170,14 @@ class ClosedLoop:
         )
         self.n_estimate = 0 if self.estimate is None else len(self.estimate.theta0)
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
-        self._has_derivatives = hasattr(self.engine, "derivatives")
+        # the engine's analytic derivatives (PinocchioEngine's); None: finite differences
+        self._derivatives = self.engine if isinstance(self.engine, _WithDerivatives) else None
         self._plant_bound: tuple[Any, ...] | None = None  # plant_into's kernels, bound at its first call
         self._reference: tuple[Plant, PlantData] | None = None  # reference_rhs's plant, built at its first call
         self._projection_plant = np.ascontiguousarray(pp, dtype=np.float64)
         if self.size != 2 * self.n:  # the augmented loop (the plain one keeps its one-call path)
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
-            self._rhs = self._rhs_augmented  # type: ignore[method-assign]
+            self._rhs = self._rhs_augmented
         if not bind:  # simulation.compile_worker: the integration's kernels only, compiled by signature
             return
         if _warmed:
@@ -385,7 +397,7 @@ class ClosedLoop:
             self._paths[t] = rows
         return rows
 
-    def _rhs(self, t: float, x: Array, diagnose: bool = True) -> Array:
+    def _rhs_plain(self, t: float, x: Array, diagnose: bool = True) -> Array:
         """One evaluation (x float64, 1-d, contiguous): prepare, the engine's passes, closed_loop."""
         prepare, closed_loop, loop, evaluate, inputs, compiled_path, size = self._bound
         status = prepare(loop, x, t)
@@ -399,6 +411,10 @@ class ClosedLoop:
         if status != kernels.OK and (diagnose or status < kernels.REACH):
             self._failed(status, t, x)
         return out
+
+    # one evaluation _rhs(t, x, diagnose=True): the plain loop's, a method of the class (one call);
+    # __init__ sets the augmented loop's on the instance
+    _rhs: Callable[..., Array] = _rhs_plain
 
     def _rhs_augmented(self, t: float, x: Array, diagnose: bool = True) -> Array:
         """One evaluation of the augmented loop x = [q; q'; z; theta_hat]: the estimate's gravity
@@ -421,7 +437,7 @@ class ClosedLoop:
             y = est.regressor(self.T @ xs[: self.n])  # on the nominal coordinates (M1)
             self.data.h_hat[:] = y @ (theta - est.theta0)  # (A1): the model's gravity corrected by the estimate
         out = np.empty(self.size)
-        out[:n2] = ClosedLoop._rhs(self, t, xs, diagnose)  # the plain evaluation on [q; q'] (its errors)
+        out[:n2] = ClosedLoop._rhs_plain(self, t, xs, diagnose)  # the plain evaluation on [q; q'] (its errors)
         if nz:
             law.integral_rate(self.data.delta, self.data.c, self._c_limit, out[n2 : n2 + nz])  # (14i), anti-windup
         if est is not None and y is not None:
@@ -464,7 +480,8 @@ class ClosedLoop:
 
         The augmented loop (integral action, adaptation) and engines without derivatives use
         :meth:`jacobian`."""
-        if not self._has_derivatives or self.size != 2 * self.n:
+        engine = self._derivatives
+        if engine is None or self.size != 2 * self.n:
             return self.jacobian(t, x)
         t = float(t)
         x = state_vector(x)
@@ -476,7 +493,7 @@ class ClosedLoop:
                 raise BudgetExceeded("budget", time=t, state=x.copy())
             self._rhs(t, x, diagnose=False)  # no reach verdict: the integrator's steps give it
             kernels.jacobian_inputs(loop, x, t)
-        derivs = self.engine.derivatives(*self._inputs, self.data.a_plant, self.data.a_nom)  # type: ignore[attr-defined]
+        derivs = engine.derivatives(*self._inputs, self.data.a_plant, self.data.a_nom)
         jac = np.empty((x.shape[0], x.shape[0]))
         status = kernels.structured_jacobian(loop, x, *derivs, jac)
         if status != kernels.OK:
@@ -543,12 +560,13 @@ class ClosedLoop:
         at fixed q'' and tau, :func:`~micromacro.simulation.kernels.plant_jacobian`, as the closed
         loop's :meth:`structured_jacobian` ends): exact up to rounding, two evaluations' cost
         instead of 2 n + 1. Engines without derivatives: :meth:`plant_jacobian`."""
-        if not self._has_derivatives:
+        engine = self._derivatives
+        if engine is None:
             return self.plant_jacobian(t, x, tau)
         x = np.ascontiguousarray(x, dtype=np.float64)
         f = self.plant_rhs(t, x, tau)  # counted; q'' for the derivatives' acceleration, M's factor
         q_plant, v_plant = self._inputs[0], self._inputs[1]
-        dq, dv = self.engine.plant_derivatives(q_plant, v_plant, self._projection_plant @ f[self.n :])
+        dq, dv = engine.plant_derivatives(q_plant, v_plant, self._projection_plant @ f[self.n :])
         jac = np.empty((x.shape[0], x.shape[0]))
         held = np.zeros((self.B.shape[1], x.shape[0]))  # d tau / d x: held
         status = kernels.plant_jacobian(self.compiled_loop, dq, dv, held, jac)

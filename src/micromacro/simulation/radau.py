@@ -135,6 +135,15 @@ class CompiledRadau(OdeSolver):
         ParameterError: a sparse ``jac`` or a ``jac_sparsity`` (use scipy's Radau).
     """
 
+    # OdeSolver's state, set by its __init__ and by step() (scipy.integrate is read as untyped,
+    # pyproject.toml [tool.mypy]): the time [s], the state, the previous step's time
+    t: float
+    y: Array
+    t_old: float | None
+    nfev: int
+    njev: int
+    nlu: int
+
     def __init__(
         self,
         fun: Callable[[float, Array], Any],
@@ -301,9 +310,9 @@ class CompiledRadau(OdeSolver):
                     self.factor(h)
                 code, stages = self.newton(t, h, guess)
                 guess = 2
-                if code != FAILED or current_jac:
+                if code != FAILED or current_jac or jac is None:  # no jac: current_jac is always True
                     break
-                self.J = jac(t, self.y, self.f)  # type: ignore[misc]
+                self.J = jac(t, self.y, self.f)
                 current_jac = True
                 self.lu_valid = False
             if code == FAILED:
@@ -339,8 +348,8 @@ class CompiledRadau(OdeSolver):
         self.nfev += 1
         f_new = self.fun_single(t_new, y_new)
         w[R_F] = f_new
-        if recompute_jac:
-            self.J = jac(t_new, y_new, f_new)  # type: ignore[misc]
+        if recompute_jac and jac is not None:
+            self.J = jac(t_new, y_new, f_new)
             current_jac = True
         elif jac is not None:
             current_jac = False
@@ -427,8 +436,10 @@ class CompiledRadau(OdeSolver):
         return self.w[R_Z : R_Z + 3].copy()
 
     def _dense_output_impl(self) -> CompiledRadauDenseOutput:
+        if self.t_old is None or self.y_old is None:  # OdeSolver.dense_output checks it first
+            raise RuntimeError("Dense output is available after a successful step was made.")
         q = np.ascontiguousarray(self.w[R_Q : R_Q + 3].T)
-        return CompiledRadauDenseOutput(self.t_old, self.t, self.y_old, q)  # type: ignore[arg-type]
+        return CompiledRadauDenseOutput(self.t_old, self.t, self.y_old, q)
 
 
 __all__ = [
