@@ -84,7 +84,8 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
         return
-    print(f"first run of `micromacro run {args.case}` ({out['cores']} cores, load average {out['load_average_at_start']})")
+    load_text = f"{out['cores']} cores, load average {out['load_average_at_start']}"
+    print(f"first run of `micromacro run {args.case}` ({load_text})")
     print(f"  compilation before the integration, one process:   {out['serial_s']:6.1f} s")
     print(f"  compilation before the integration, two processes: {out['parallel_s']:6.1f} s  (ratio {out['ratio']})")
     print(f"  setup before the integration with the cache filled: {out['setup_cached_s']:6.1f} s")
