@@ -94,3 +94,9 @@ def test_every_package_of_the_tree_is_installed():
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     tree = {".".join(("micromacro", *f.parent.relative_to(CORE).parts)) for f in CORE.rglob("__init__.py")}
     assert tree <= listed, f"not installed: {sorted(tree - listed)}"
+
+
+def test_no_module_over_600_lines():
+    """A module a maintainer can read in one sitting (issue 28): split one that grows past 600."""
+    long = {str(f.relative_to(ROOT)): n for f in sorted(CORE.rglob("*.py")) if (n := len(f.read_text().splitlines())) > 600}
+    assert not long, f"modules over 600 lines: {long}"

@@ -11,7 +11,7 @@ plugs into :class:`micromacro.simulation.ClosedLoop` in its place. An engine own
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import pinocchio as pin
@@ -81,6 +81,18 @@ class Engine(Protocol):
         """The plant's passes alone: (M_full, rnea(q, q', 0)) at its segment-joint state
         (q_plant [rad], v_plant [rad/s]), as ``m_plant`` and ``h_plant`` of :meth:`evaluate`."""
         ...
+
+
+@runtime_checkable
+class EngineWithDerivatives(Protocol):
+    """An :class:`Engine` with analytic derivatives, as :class:`PinocchioEngine` has (what
+    :meth:`~micromacro.simulation.ClosedLoop.structured_jacobian` and
+    :meth:`~micromacro.simulation.ClosedLoop.plant_structured_jacobian` use; engines without them:
+    finite differences)."""
+
+    def derivatives(self, *passes_and_accelerations: Array) -> Derivatives: ...
+
+    def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array]: ...
 
 
 class PinocchioEngine:

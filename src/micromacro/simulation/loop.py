@@ -21,7 +21,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,8 +33,16 @@ from ..exceptions import BudgetExceeded, ControlError, MicromacroError, PathErro
 from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
 from . import kernels, precompile
-from .engine import PASSES, Derivatives, Engine, PinocchioEngine
-from .loop_checks import check_actuation, is_diverged, raise_for_status, state_message, state_vector
+from .engine import PASSES, Engine, EngineWithDerivatives, PinocchioEngine
+from .loop_checks import (
+    check_actuation,
+    forward_jacobian,
+    is_diverged,
+    raise_for_status,
+    read_only,
+    state_message,
+    state_vector,
+)
 from .plant import DIVERGENCE_LIMIT, Plant, PlantData, plant_model
 
 Array = NDArray[np.float64]
@@ -70,17 +78,6 @@ def _warm_up(loop: ClosedLoop) -> None:
     finally:
         timer.cancel()
         precompile.finish(second)  # its kernels are then loaded from the cache, not compiled again
-
-
-@runtime_checkable
-class _WithDerivatives(Protocol):
-    """An :class:`~micromacro.simulation.engine.Engine` with analytic derivatives, as
-    :class:`~micromacro.simulation.engine.PinocchioEngine` has (what :meth:`ClosedLoop.structured_jacobian`
-    and :meth:`ClosedLoop.plant_structured_jacobian` use; engines without: finite differences)."""
-
-    def derivatives(self, *passes_and_accelerations: Array) -> Derivatives: ...
-
-    def plant_derivatives(self, q_plant: Array, v_plant: Array, a_plant: Array) -> tuple[Array, Array]: ...
 
 
 class ClosedLoop:
@@ -132,7 +129,7 @@ class ClosedLoop:
         self.controller = controller
         self.path = path
         self.n = plant.nq
-        self.T = _read_only(t_map)  # the nominal coordinates per plant coordinate (M1), (nominal nq, n)
+        self.T = read_only(t_map)  # the nominal coordinates per plant coordinate (M1), (nominal nq, n)
         self.same_structure = bool(t_map.shape == (plant.nq, plant.nq) and np.array_equal(t_map, np.eye(plant.nq)))
         self.ax = controller.ax
         self.B = plant.actuation_matrix
@@ -147,9 +144,9 @@ class ClosedLoop:
         self._evaluate = self.engine.evaluate  # bound once: one evaluation's engine call
         self._inputs = (data.q_plant, data.v_plant, data.q_nom, data.v_nom, data.theta, data.dtheta, data.acc)
         self._compiled_path = self.model.path.kind != PATH_PYTHON
-        self._read_only_path = _read_only(data.path_rows)
+        self._read_only_path = read_only(data.path_rows)
         self._read_only = {
-            k: _read_only(a)
+            k: read_only(a)
             for k, a in (
                 ("U", data.u), ("C", data.c), ("M_PRIME", data.m_prime), ("DELTA", data.delta),
                 ("DDELTA", data.ddelta), ("MTILDE", data.law.mtilde), ("M_NOM", data.m_nom),
@@ -171,7 +168,7 @@ class ClosedLoop:
         self.n_estimate = 0 if self.estimate is None else len(self.estimate.theta0)
         self.size = 2 * self.n + self.n_integral + self.n_estimate  # the integrated state's length
         # the engine's analytic derivatives (PinocchioEngine's); None: finite differences
-        self._derivatives = self.engine if isinstance(self.engine, _WithDerivatives) else None
+        self._derivatives = self.engine if isinstance(self.engine, EngineWithDerivatives) else None
         self._plant_bound: tuple[Any, ...] | None = None  # plant_into's kernels, bound at its first call
         self._reference: tuple[Plant, PlantData] | None = None  # reference_rhs's plant, built at its first call
         self._projection_plant = np.ascontiguousarray(pp, dtype=np.float64)
@@ -591,25 +588,6 @@ class ClosedLoop:
             xm[i] -= step
             jac[:, i] = (self(t, xp) - self(t, xm)) / (2.0 * step)
         return jac
-
-
-def forward_jacobian(f: Callable[[float, Array], Array], t: float, x: Array) -> Array:
-    """df/dx at (t, x) by forward differences with the relative step 1e-7 max(1, |x_i|)."""
-    f0 = f(t, x)
-    jac = np.empty((x.size, x.size))
-    for i in range(x.size):
-        xi = x.copy()
-        step = _JAC_STEP * max(1.0, abs(x[i]))
-        xi[i] += step
-        jac[:, i] = (f(t, xi) - f0) / step
-    return jac
-
-
-def _read_only(a: Array) -> Array:
-    """A read-only view of ``a``."""
-    view = a.view()
-    view.setflags(write=False)
-    return view
 
 
 __all__ = [

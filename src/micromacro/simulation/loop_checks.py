@@ -9,6 +9,7 @@ kernels' divergence test on a stored state.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -108,3 +109,22 @@ def state_vector(x: object) -> Array:
     if a.ndim != 1:
         raise StateError(f"the state x = [q; q'] must be a vector, got an array of shape {a.shape}")
     return a
+
+
+def forward_jacobian(f: Callable[[float, Array], Array], t: float, x: Array) -> Array:
+    """df/dx at (t, x) by forward differences with the relative step 1e-7 max(1, |x_i|)."""
+    f0 = f(t, x)
+    jac = np.empty((x.size, x.size))
+    for i in range(x.size):
+        xi = x.copy()
+        step = kernels.JAC_STEP * max(1.0, abs(x[i]))
+        xi[i] += step
+        jac[:, i] = (f(t, xi) - f0) / step
+    return jac
+
+
+def read_only(a: Array) -> Array:
+    """A read-only view of ``a``."""
+    view = a.view()
+    view.setflags(write=False)
+    return view
