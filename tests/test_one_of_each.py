@@ -98,5 +98,6 @@ def test_every_package_of_the_tree_is_installed():
 
 def test_no_module_over_600_lines():
     """A module a maintainer can read in one sitting (issue 28): split one that grows past 600."""
-    long = {str(f.relative_to(ROOT)): n for f in sorted(CORE.rglob("*.py")) if (n := len(f.read_text().splitlines())) > 600}
+    sizes = {str(f.relative_to(ROOT)): len(f.read_text().splitlines()) for f in sorted(CORE.rglob("*.py"))}
+    long = {name: n for name, n in sizes.items() if n > 600}
     assert not long, f"modules over 600 lines: {long}"
