@@ -107,3 +107,16 @@ def test_plot_keeps_the_backend_in_use():
         assert matplotlib.get_backend() == "svg"
     finally:
         matplotlib.use("Agg")
+
+
+def test_a_notebook_displays_the_figure_as_png_without_pyplot():
+    """IPython's display of the returned Figure (the last expression of a cell) is a PNG of the
+    figure's own size, also where no cell imported pyplot (the inline backend's formatters are
+    registered only then: getting-started's figure was text on the site)."""
+    formatters = pytest.importorskip("IPython.core.formatters")
+    fig = _result().plot()
+    data, _ = formatters.DisplayFormatter().format(fig)
+    png = data["image/png"]
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", png[16:24])
+    assert (width, height) == tuple(round(v * 100) for v in fig.get_size_inches())

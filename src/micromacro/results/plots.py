@@ -56,10 +56,20 @@ def torque_traces(result: SimulationResult) -> list[tuple[str, np.ndarray, float
 
 
 def _figure(width: float, height: float) -> Figure:
-    """A new Figure of ``width`` x ``height`` [in], not registered with pyplot."""
+    """A new Figure of ``width`` x ``height`` [in], not registered with pyplot, that a notebook
+    displays as its PNG (``_repr_png_``: IPython shows a Figure built outside pyplot as text
+    otherwise, when no cell has imported pyplot)."""
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height))
+    class ShownFigure(Figure):
+        def _repr_png_(self) -> bytes:
+            import io
+
+            buffer = io.BytesIO()
+            self.savefig(buffer, format="png", dpi=100)
+            return buffer.getvalue()
+
+    return ShownFigure(figsize=(width, height))
 
 
 def view_plane(result: SimulationResult) -> tuple[int, int]:
