@@ -9,9 +9,9 @@ timed from the interpreter's start to the first step of the integration (the fir
 run with the cache it just filled gives the setup that is not compilation (imports, the robots,
 the rigid reference); the difference is the compilation before the integration starts:
 
-- ``serial_s``: one process compiles every kernel (``MICROMACRO_BACKGROUND_COMPILE=0``, the
-  behaviour before :mod:`micromacro.simulation.precompile`);
-- ``parallel_s``: the default, the integration's kernels compiled by a second process meanwhile;
+- ``serial_s``: one process compiles every kernel (the default);
+- ``parallel_s``: with ``MICROMACRO_BACKGROUND_COMPILE=1``, the integration's kernels compiled by a
+  second process meanwhile (:mod:`micromacro.simulation.precompile`);
 - ``ratio``: parallel / serial.
 
 The issue's target is at most 20 s on an idle 2-core machine: the load average is printed with

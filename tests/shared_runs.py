@@ -2,8 +2,8 @@
 
 - Before the workers start (``pytest_configure`` on the xdist controller, or the only process),
   numba's disk cache is warmed: ``python -m micromacro.studies.warm`` compiles the closed
-  loop's kernels of fig3a, its right-hand side and its integration's kernels in two processes at
-  once. The workers then load them, where each would otherwise compile the same kernels itself.
+  loop's kernels of fig3a (its right-hand side and its integration's kernels) once. The workers
+  then load them, where each would otherwise compile the same kernels itself.
 - ``paper_outcome(case)``: a paper case's :func:`~micromacro.studies.scenarios.run` outcome, run by
   the first test of the session that asks for it (in whichever worker) and shared with the others
   through the session's common temporary directory (pickled, behind a file lock).

@@ -1,6 +1,7 @@
-"""The first run's compilation split over two processes (micromacro.simulation.precompile): the
-second process really writes the integration's kernels into the shared cache, for exactly the
-argument types the first process then uses (it loads them, compiling none of them again)."""
+"""The first run's compilation split over two processes when asked for
+(micromacro.simulation.precompile, MICROMACRO_BACKGROUND_COMPILE=1): the second process really
+writes the integration's kernels into the shared cache, for exactly the argument types the first
+process then uses (it loads them, compiling none of them again)."""
 
 from __future__ import annotations
 
@@ -44,8 +45,11 @@ def test_the_second_process_compiles_the_jacobian_the_first_one_loads(tmp_path):
     assert serial["misses"] >= 1 and serial["hits"] == 0  # the same loop compiles it itself
 
 
-def test_switched_off_by_the_environment(monkeypatch):
+def test_off_by_default_and_when_switched_off(monkeypatch):
+    """Off unless asked for (it did not pay on the 2-core machine: benchmarks/first_run.py)."""
     from micromacro.simulation import precompile
 
+    monkeypatch.delenv(precompile.ENV, raising=False)
+    assert precompile.wanted() is False
     monkeypatch.setenv(precompile.ENV, "0")
     assert precompile.wanted() is False

@@ -1,26 +1,29 @@
-"""The first run's compilation, split over two processes.
+"""The first run's compilation, optionally split over two processes (off by default).
 
 The closed loop's compiled kernels are built by numba on the first run after an installation (or
 after an edit of a compiled module), then loaded from its disk cache. Two groups of them do not
 depend on each other: the loop's right-hand side (``kernels.prepare``, ``kernels.closed_loop`` and
 what they call: the law, eq. (1)), which the first :class:`~micromacro.simulation.ClosedLoop`
 compiles as it is built, and what only a stiff integration needs (the structured Jacobian,
-``kernels.structured_jacobian``, and the compiled Radau's algebra). When the kernels are not in
-the cache yet, the loop's warm-up starts :func:`start`: a second Python process that receives the
-loop's plant, controller and path (pickled), compiles the second group for exactly the argument
-types the loop will pass, and writes it to the shared disk cache while this process compiles the
-first group. The warm-up then waits for it (:func:`finish`), and the integration loads what it
-wrote instead of compiling it again. On a 2-core machine the compilation before the first
-integration step takes about half as long (``python benchmarks/first_run.py`` measures it).
+``kernels.structured_jacobian``, and the compiled Radau's algebra). With
+``MICROMACRO_BACKGROUND_COMPILE=1``, when the kernels are not in the cache yet, the loop's warm-up
+starts :func:`start`: a second Python process (:mod:`micromacro.simulation.compile_worker`) that
+receives the loop's plant, controller and path (pickled), compiles the second group for exactly
+the argument types the loop will pass, and writes it to the shared disk cache while this process
+compiles the first group. The warm-up then waits for it (:func:`finish`), and the integration
+loads what it wrote instead of compiling it again. The same functions are compiled for the same
+types, only in another process.
 
-Nothing changes in what is computed: the same functions are compiled for the same types, only in
-another process. The second process is not started when the kernels are cached already, on a
-single core, when numba cannot cache (no writable cache location), or when the environment sets
-``MICROMACRO_BACKGROUND_COMPILE=0``. When it fails, the run compiles the group itself, as before.
+It is off by default because it did not pay on the 2-core machine it was measured on: the two
+processes share the callees of both groups (the law, eq. (1)) and each compiles them, and the
+first process's compilation slowed down as much as the second took off it (``python
+benchmarks/first_run.py``: 33.5 s of compilation before fig3a's first integration step in one
+process, 38.3 s in two, at load average 0.5). It is not started either on a single core, when
+numba cannot cache (no writable cache location), or when the kernels are cached already. When it
+fails, the run compiles the group itself.
 
-The second process is :mod:`micromacro.simulation.compile_worker`. ``python -m
-micromacro.studies.warm [CASE ...]`` compiles the kernels of the named cases (default: ``fig3a``)
-now, both groups in parallel: what the test suite runs once before its workers start.
+``python -m micromacro.studies.warm [CASE ...]`` compiles the kernels of the named cases (default:
+``fig3a``) now: what the test suite runs once before its workers start.
 """
 
 from __future__ import annotations
@@ -55,11 +58,11 @@ def _has_cached_overloads(dispatcher: Any) -> bool:
 
 
 def wanted() -> bool:
-    """Whether a second process would help: two cores or more, the cache writable, the
-    structured Jacobian not cached yet, and not switched off by ``MICROMACRO_BACKGROUND_COMPILE=0``."""
+    """Whether to start the second process: asked for (``MICROMACRO_BACKGROUND_COMPILE=1``), two
+    cores or more, the cache writable, the structured Jacobian not cached yet."""
     from . import kernels
 
-    if os.environ.get(ENV, "1").strip() in ("0", "false", "no", "off"):
+    if os.environ.get(ENV, "0").strip().lower() not in ("1", "true", "yes", "on"):
         return False
     if (os.cpu_count() or 1) < 2:
         return False

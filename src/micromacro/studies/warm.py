@@ -2,9 +2,10 @@
 
     python -m micromacro.studies.warm [CASE ...]      (default: fig3a)
 
-Each case's loop is built (its warm-up compiles the right-hand side while a second process
-compiles the integration's kernels: :mod:`micromacro.simulation.precompile`), then the
-integration's kernels are loaded from what the second process wrote. The test suite runs this
+Each case's loop is built (its warm-up compiles the right-hand side; with
+``MICROMACRO_BACKGROUND_COMPILE=1`` a second process compiles the integration's kernels meanwhile:
+:mod:`micromacro.simulation.precompile`), then the integration's kernels are compiled (or loaded
+from what the second process wrote). The test suite runs this
 once before its workers start (tests/shared_runs.py); a user may run it after an installation so
 that the first real run does not wait for the compilation.
 """
