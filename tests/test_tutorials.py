@@ -1,7 +1,7 @@
 """The tutorials (docs/tutorials/*.md, MyST Markdown notebooks) execute without error, as a
 reader would run them: read by jupytext, executed cell by cell by nbclient in a fresh Python
 kernel, in a temporary working directory. Their outputs are never written back (the repository
-holds the Markdown sources only). The docs build does not execute them (tests/test_docs.py)."""
+holds the Markdown sources only); the site build executes them into the pages (tests/test_docs_site.py)."""
 
 from __future__ import annotations
 
@@ -22,11 +22,10 @@ def test_there_are_at_least_three_tutorials_and_the_index_lists_them():
     assert all(f"\n{name}\n" in index for name in names)
 
 
-# the sweep tutorial starts a Dask cluster (about 20 s): the slow tier
-TUTORIALS = [pytest.param(p, marks=pytest.mark.slow) if p.stem == "sweep" else p for p in NOTEBOOKS]
-
-
-@pytest.mark.parametrize("path", TUTORIALS, ids=lambda p: p.stem)
+# each tutorial runs a kernel and whole simulations (the sweep one a Dask cluster): the slow tier,
+# as the site build that executes them too (tests/test_docs_site.py)
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_tutorial_executes(path, tmp_path, monkeypatch):
     jupytext = pytest.importorskip("jupytext")
     nbclient = pytest.importorskip("nbclient")
