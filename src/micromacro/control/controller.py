@@ -85,7 +85,7 @@ class ConstraintController:
                         setting="constraint_joints",
                     )
                 raise ControlError(f"constraint joint {j!r} is not an actuated joint; actuated: {', '.join(joints)}")
-        macro_joints = [j for j in joints if j not in config.constraint_joints and j not in base_joints]
+        macro_joints = partition_macro_joints(nominal, config.constraint_joints)
         if len(config.constraint_joints) == p and len(macro_joints) != p:
             msg = macro_count_message([j for j in joints if j not in base_joints], list(config.constraint_joints), p)
             if default:
@@ -383,6 +383,12 @@ class ConstraintController:
 
 _DEFAULT = ControllerConfig()
 _DEFAULT_ARC = ArcPath()
+
+
+def partition_macro_joints(nominal: FlexibleRobot, constraint_joints: tuple[str, ...] | list[str]) -> list[str]:
+    """The macro joints of the partition (the U actuators): the actuated joints that are neither
+    constraint joints nor a floating base's coordinates, in the robot's order."""
+    return [j for j in nominal.actuator_names if j not in constraint_joints and j not in nominal.base_joints]
 
 
 def macro_count_message(joints: list[str], constraint: list[str], p: int) -> str:

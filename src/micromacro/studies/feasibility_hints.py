@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..control.config import ControllerConfig
+from ..control.controller import partition_macro_joints
 from ..control.paths import ArcPath, LinePath, Path
 from ..control.reference import RigidReference, solve_reference
 from ..exceptions import MicromacroError, ScenarioError
@@ -59,7 +60,7 @@ class PathPrefix:
 def joint_indices(nominal: FlexibleRobot, cfg: ControllerConfig) -> tuple[list[int], list[int]]:
     """(macro, micro) joint indices among the rigid joints, as the controller takes them."""
     rigid = nominal.rigid_joints
-    macro = [j for j in nominal.actuator_names if j not in cfg.constraint_joints and j not in nominal.base_joints]
+    macro = partition_macro_joints(nominal, cfg.constraint_joints)
     return [rigid.index(j) for j in macro], [rigid.index(j) for j in cfg.constraint_joints]
 
 
