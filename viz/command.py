@@ -127,6 +127,23 @@ def _stop_on(signals: tuple[int, ...]) -> Iterator[None]:
             signal.signal(s, h)
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """While inside: Ctrl-C and the stop signals are held back and delivered on leaving. A
+    KeyboardInterrupt raised inside ``Popen.poll()`` can leave the Popen's internal waitpid lock
+    taken, and the ``wait()`` of :meth:`Server.close` then blocks for ever; held back, it is raised
+    between two polls. Only in the main thread and where the platform can block signals."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = {signal.SIGINT, *STOP_SIGNALS}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def _say(text: str) -> None:
     with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
         print(text, file=sys.stderr, flush=True)
@@ -237,7 +254,11 @@ class Server:
             return meshcat.Visualizer(zmq_url=self.zmq_url)
 
     def wait(self) -> None:
-        while self.proc.poll() is None:
+        while True:
+            with _signals_held():  # see there: a stop inside poll() would leave close() hanging
+                running = self.proc.poll() is None
+            if not running:
+                break
             time.sleep(0.25)
         raise ViewerError(
             f"the meshcat server stopped unexpectedly (exit status {self.proc.returncode})", port=self.port
