@@ -28,7 +28,7 @@ Array = NDArray[np.float64]
 SFMIN = np.finfo(float).tiny  # LAPACK's safe minimum: below it a pivot divides instead of scaling
 
 
-@njit
+@njit(inline=True)
 def lu_factor(a: Array, piv: Array) -> int:
     """LU factorisation with partial pivoting of the square ``a`` (real or complex) in place (L
     below the unit diagonal, U on and above it); the row interchanges in ``piv`` (n,) as floats
@@ -66,7 +66,7 @@ def lu_factor(a: Array, piv: Array) -> int:
     return info
 
 
-@njit
+@njit(inline=True)
 def lu_solve(a: Array, piv: Array, b: Array) -> None:
     """Solve (P L U) x = b in place for one right-hand side ``b`` (n,) from :func:`lu_factor`'s
     factors and pivots (real or complex)."""
@@ -87,7 +87,7 @@ def lu_solve(a: Array, piv: Array, b: Array) -> None:
         b[i] = acc / a[i, i]
 
 
-@njit
+@njit(inline=True)
 def solve(a: Array, piv: Array, b: Array) -> bool:
     """Solve a X = b in place: ``a`` (n, n) overwritten by its factors (:func:`lu_factor`, row
     interchanges in ``piv`` (n,)), ``b`` (n, r) by X, column by column (:func:`lu_solve`). False

@@ -134,7 +134,7 @@ def law_work(n: int, p: int) -> LawWork:
 
 
 # ----------------------------------------------------------------------------- the law
-@njit
+@njit(inline=True)
 def path_error(p_ee: Array, v_ee: Array, rows: Array, ax: IntArray, delta: Array, ddelta: Array) -> None:
     """The constraint g = p_ee - p_d = delta (2) and its rate on the constrained axes ``ax`` (p,).
 
@@ -148,7 +148,7 @@ def path_error(p_ee: Array, v_ee: Array, rows: Array, ax: IntArray, delta: Array
         ddelta[r] = v_ee[ax[r]] - rows[1, ax[r]]
 
 
-@njit
+@njit(inline=True)
 def error_dynamics(delta: Array, ddelta: Array, kp: float, kv: float, ki: float, z: Array, w: Array) -> None:
     """w = -kv delta' - kp delta - ki z [m/s^2] (14), (14i), shape (p,): the error acceleration the
     law imposes (delta [m], delta' [m/s], z [m s] the integral of delta, kp [1/s^2], kv [1/s],
@@ -178,7 +178,7 @@ def integral_rate(delta: Array, c: Array, c_limit: Array, out: Array) -> None:
         out[:] = delta
 
 
-@njit
+@njit(inline=True)
 def reduce_rows(part: Partition, x: Array, out: Array) -> None:
     """xbar = x1 - B12 B22^-1 x2 (6) into ``out`` (k, r): rows 1 of ``x`` (n, r) with the C
     actuators' share of rows 2 removed (x = M gives Mbar, x = h as a column hbar, x = Y the
@@ -194,7 +194,7 @@ def reduce_rows(part: Partition, x: Array, out: Array) -> None:
             out[i, c] = s
 
 
-@njit
+@njit(inline=True)
 def partition_system(
     m: Array,
     h: Array,
@@ -236,7 +236,7 @@ def partition_system(
         rhs[k + r, p] = edot[r] - adq[r] + w[r]  # -(Adot q' - Edot) (10) + D w, (8) with (14)
 
 
-@njit
+@njit(inline=True)
 def effective_terms(
     lu: Array, piv: Array, rhs: Array, m: Array, h: Array, u: Array, part: Partition, m_prime: Array, mw_h: Array
 ) -> bool:
@@ -275,7 +275,7 @@ def effective_terms(
     return True
 
 
-@njit
+@njit(inline=True)
 def constraint_torques(mw_h: Array, g: Array, b22inv: Array, c: Array) -> None:
     """C = B22^-1 [M' w - G + h'] [N m] (13) with the gravity compensation G (17), shape (p,):
     ``mw_h`` = M' w + h' (p,) [N m] of :func:`effective_terms`, G (p,) [N m], B22^-1 (p, p); C
@@ -288,7 +288,7 @@ def constraint_torques(mw_h: Array, g: Array, b22inv: Array, c: Array) -> None:
         c[r] = s  # C = B22^-1 [M' w - G + h'] (13), (17)
 
 
-@njit
+@njit(inline=True)
 def saturate(tau: Array, limit: Array) -> None:
     """Clamp the actuator torques tau = [U; C] (m,) [N m] in place to [-limit, limit] (m,) [N m],
     the actuators' effort limits (+inf: none). Applied after the law, before eq. (1): the
@@ -331,14 +331,17 @@ def constraint_law(
     part = model.partition
     error_dynamics(delta, ddelta, model.kp, model.kv, model.ki, z, work.w)  # (14), (14i)
     partition_system(m, h, a, adq, edot, u, work.w, part, work.mtilde, work.rhs)  # (6), (10)
-    work.lu[:, :] = work.mtilde
+    lu, mtilde = work.lu, work.mtilde
+    for i in range(lu.shape[0]):  # an element loop: a slice assignment compiles numba's shape-error message (~4 s)
+        for j in range(lu.shape[1]):
+            lu[i, j] = mtilde[i, j]
     if not effective_terms(work.lu, work.piv, work.rhs, m, h, u, part, m_prime, work.mw_h):  # (12)
         return False
     constraint_torques(work.mw_h, model.g, part.b22inv, c)  # (13), (17)
     return True
 
 
-@njit
+@njit(inline=True)
 def applied_torques(model: LawModel, u: Array, c: Array, tau: Array) -> None:
     """tau = [U; C] (m,) [N m] in actuator order, clamped to the torque limits (:func:`saturate`):
     the torques the plant receives; ``u`` (m - p,) and ``c`` (p,) are overwritten by their values
@@ -355,7 +358,7 @@ def applied_torques(model: LawModel, u: Array, c: Array, tau: Array) -> None:
         c[r] = tau[c_idx[r]]
 
 
-@njit
+@njit(inline=True)
 def applied_torque_derivative(model: LawModel, tau: Array, du: Array, dc: Array, dtau: Array) -> None:
     """d tau / d x (m, r) into ``dtau`` of :func:`applied_torques` from dU (m - p, r) and dC (p, r):
     a torque at its limit (``tau`` as applied) does not move."""
@@ -363,13 +366,15 @@ def applied_torque_derivative(model: LawModel, tau: Array, du: Array, dc: Array,
     dtau[:, :] = 0.0
     for i in range(u_idx.shape[0]):
         if abs(tau[u_idx[i]]) < limit[u_idx[i]]:
-            dtau[u_idx[i]] = du[i]
+            for c in range(dtau.shape[1]):  # element by element: a row assignment compiles numba's shape-error message
+                dtau[u_idx[i], c] = du[i, c]
     for r in range(c_idx.shape[0]):
         if abs(tau[c_idx[r]]) < limit[c_idx[r]]:
-            dtau[c_idx[r]] = dc[r]
+            for c in range(dtau.shape[1]):
+                dtau[c_idx[r], c] = dc[r, c]
 
 
-@njit
+@njit(inline=True)
 def path_derivatives(
     model: LawModel, acc_dq: Array, acc_dv: Array, pos_dq: Array, vel_dq: Array, dae: Array, dw: Array
 ) -> None:
@@ -475,18 +480,18 @@ def sigma_max_squared(m_prime: Array) -> tuple[float, bool]:
     return fro2, p <= 1
 
 
-@njit
 def mobility(m_prime: Array) -> float:
     """sigma_min(M'^-1) = 1 / sigma_max(M') [m/s^2 per N m]: how strongly the C actuators move the
     end-effector (M' of eq. 12 is the end-effector inertia they see; zero at singularity).
-    Closed form for p <= 2, an SVD otherwise."""
-    smax2, exact = sigma_max_squared(m_prime)
+    Closed form for p <= 2 (:func:`sigma_max_squared`, the reach test's), numpy's SVD otherwise.
+    Python only: the kernels leave an inconclusive bound to Python (:data:`CHECK_MOBILITY`)."""
+    smax2, exact = sigma_max_squared(np.ascontiguousarray(m_prime, dtype=np.float64))
     if not exact:
-        smax2 = np.linalg.svd(np.ascontiguousarray(m_prime))[1][0] ** 2
+        smax2 = float(np.linalg.svd(m_prime, compute_uv=False)[0]) ** 2
     return 1.0 / max(math.sqrt(smax2), 1e-300)
 
 
-@njit
+@njit(inline=True)
 def reach_distance(p_d: Array, tip: Array, ax: IntArray) -> float:
     """|p_d - macro tip| [m] on the constrained axes ``ax`` (p,): how far the micro arm must reach
     (p_d, tip: world positions [m], shape (3,))."""
@@ -504,7 +509,7 @@ def reach_distances(p_d: Array, tip: Array, ax: IntArray, out: Array) -> None:
         out[i] = reach_distance(p_d[i], tip[i], ax)
 
 
-@njit
+@njit(inline=True)
 def reach_status(p_d: Array, tip: Array, ax: IntArray, reach_limit: float, m_prime: Array, mobility_min: float) -> int:
     """The micro arm's reach and mobility against their thresholds: a status code.
 

@@ -54,7 +54,7 @@ class MacroModel(NamedTuple):
     macro: NDArray[np.int64]
 
 
-@njit
+@njit(inline=True)
 def feedforward(model: MacroModel, t: float, out: Array) -> None:
     """q_r''(t) + Kp q_r(t) + Kd q_r'(t) [rad/s^2] into ``out`` (nr,) at time ``t`` [s]: the spline
     piece of ``t`` (:class:`MacroModel`), its value at rest outside the grid."""
@@ -72,7 +72,7 @@ def feedforward(model: MacroModel, t: float, out: Array) -> None:
         out[i] = ((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3]
 
 
-@njit
+@njit(inline=True)
 def macro_acceleration(model: MacroModel, t: float, theta: Array, dtheta: Array, out: Array) -> None:
     """q_r'' + Kp (q_r - theta) + Kd (q_r' - theta') [rad/s^2] into ``out`` (nr,): the macro law's
     joint-space acceleration at time ``t`` [s] from the measured angles ``theta`` [rad] and rates
@@ -83,7 +83,7 @@ def macro_acceleration(model: MacroModel, t: float, theta: Array, dtheta: Array,
         out[i] -= kp[i] * theta[i] + kd[i] * dtheta[i]
 
 
-@njit
+@njit(inline=True)
 def macro_torques(model: MacroModel, tau_rigid: Array, u: Array) -> None:
     """U = S_U rnea_rigid(theta, theta', acc) [N m] into ``u`` (m - p,): the macro joints' entries
     of the rigid model's RNEA ``tau_rigid`` (nr,) at the acceleration of :func:`macro_acceleration`."""

@@ -72,7 +72,7 @@ def project(mf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Arra
             out[b, a] = s
 
 
-@njit
+@njit(inline=True)
 def project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array) -> None:
     """out = P^T hf."""
     for a in range(out.shape[0]):
@@ -82,7 +82,7 @@ def project_vector(hf: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], va
         out[a] = s
 
 
-@njit
+@njit(inline=True)
 def lift(x: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array) -> None:
     """out = P x (nv,): modal coordinates x (n,) [rad, m] (or their rates) on the segment joints."""
     out[:] = 0.0
@@ -91,7 +91,7 @@ def lift(x: Array, ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, o
             out[row[e]] += val[e] * x[b]
 
 
-@njit
+@njit(inline=True)
 def project_rows(
     jac: Array, rows: NDArray[np.int64], ptr: NDArray[np.int64], row: NDArray[np.int64], val: Array, out: Array
 ) -> None:
@@ -120,7 +120,7 @@ def modal_vector(p: Csc, kd: Array, x: Array, hf: Array, h: Array) -> None:
         h[a] += s
 
 
-@njit
+@njit(inline=True)
 def modal_terms(p: Csc, kd: Array, x: Array, mf: Array, hf: Array, m: Array, h: Array, tmp: Array) -> None:
     """(M, h) of eq. (1) in modal coordinates into ``m`` (n, n) and ``h`` (n,): M = P^T M_full P
     from the engine's M_full (nv, nv), h of :func:`modal_vector`. ``p``: P (nv, n) by columns;

@@ -82,7 +82,7 @@ def plant_model(
 
 
 # ----------------------------------------------------------------------------- compiled work
-@njit
+@njit(inline=True)
 def check_state(model: PlantModel, x: Array) -> int:
     """OK, BAD_SHAPE or DIVERGED (x not finite, or a rate beyond ``model.divergence``)."""
     n = model.n
@@ -95,7 +95,7 @@ def check_state(model: PlantModel, x: Array) -> int:
     return OK
 
 
-@njit
+@njit(inline=True)
 def lift_state(model: PlantModel, x: Array, q_full: Array, v_full: Array) -> int:
     """q_full = P q, v_full = P q' [rad, rad/s] (the segment joints) from x = [q; q']; returns
     :func:`check_state`'s status (nothing written unless OK)."""
@@ -108,7 +108,7 @@ def lift_state(model: PlantModel, x: Array, q_full: Array, v_full: Array) -> int
     return OK
 
 
-@njit
+@njit(inline=True)
 def cholesky(a: Array) -> bool:
     """a (n, n) symmetric positive definite -> its Cholesky factor L in the lower triangle, in
     place. False when a is not positive definite."""
@@ -129,7 +129,7 @@ def cholesky(a: Array) -> bool:
     return True
 
 
-@njit
+@njit(inline=True)
 def cholesky_solve(l: Array, b: Array) -> bool:
     """b <- a^-1 b in place (b (n,)) from the Cholesky factor L of a in the lower triangle of ``l``
     (as :func:`cholesky` leaves it). False (b partly written) when a pivot is not positive."""
@@ -149,14 +149,14 @@ def cholesky_solve(l: Array, b: Array) -> bool:
     return True
 
 
-@njit
+@njit(inline=True)
 def modal_terms(model: PlantModel, x: Array, m_full: Array, h_full: Array, m: Array, h: Array, tmp: Array) -> None:
     """M = P^T M_full P (n, n) and h = P^T h_full + K q + D q' (n,) of eq. (1) into ``m``, ``h``
     (:func:`micromacro.model.projection.modal_terms`; ``tmp`` (n, nv) workspace)."""
     proj.modal_terms(model.projection, model.kd, x, m_full, h_full, m, h, tmp)
 
 
-@njit
+@njit(inline=True)
 def solve(model: PlantModel, x: Array, m: Array, h: Array, tau: Array, out: Array) -> int:
     """Eq. (1) solved for q'': M q'' = B tau - h, into out = [q'; q''] (2 n,), from the modal M
     (overwritten by its Cholesky factor) and h of :func:`modal_terms` at ``x`` = [q; q'] and the
