@@ -1,6 +1,6 @@
 """The first run after an installation: compilation before ``micromacro run fig3a`` integrates.
 
-    python benchmarks/first_run.py [--case fig3a] [--rounds N] [--serial-only] [--json]
+    python benchmarks/first_run.py [--case fig3a] [--rounds N] [--parallel-only] [--json]
 
 Each measurement is a new interpreter running ``micromacro run CASE`` (the CLI's own code path)
 with numba's cache in a new empty directory (``NUMBA_CACHE_DIR``: what a fresh installation has).
@@ -14,11 +14,11 @@ process (the compiled Radau of the shipped cases):
 - ``stepped``: its first step ends (the Radau algebra compiled too: everything the run compiles).
 
 The same run with the cache it just filled gives the setup that is not compilation (imports, the
-robots, the rigid reference); the difference is the compilation before each mark, for one process
-(``serial``, the default) and with ``MICROMACRO_BACKGROUND_COMPILE=1`` (``parallel``: the
-Jacobian's and Radau's kernels compiled by a second process meanwhile,
-:mod:`micromacro.simulation.precompile`). The load average is printed with the figures: the
-kernels take longer to compile on a loaded machine.
+robots, the rigid reference); the difference is the compilation before each mark, in two modes:
+``parallel`` (the default on two cores: the structured Jacobian compiled by a second process
+meanwhile, :mod:`micromacro.simulation.precompile`) and ``serial``
+(``MICROMACRO_BACKGROUND_COMPILE=0``: one process compiles everything). The load average is
+printed with the figures: the kernels take longer to compile on a loaded machine.
 """
 
 from __future__ import annotations
@@ -104,11 +104,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", default="fig3a")
     ap.add_argument("--rounds", type=int, default=1, help="fresh/cached pairs of each mode; the medians (default 1)")
-    ap.add_argument("--serial-only", action="store_true", help="one process only (the default mode)")
+    ap.add_argument("--parallel-only", action="store_true", help="the default mode only (two processes)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args()
     load = os.getloadavg()[0]
-    modes = {"serial": False} if args.serial_only else {"serial": False, "parallel": True}
+    modes = {"parallel": True} if args.parallel_only else {"parallel": True, "serial": False}
     runs = {mode: [measure(args.case, background) for _ in range(args.rounds)] for mode, background in modes.items()}
     out: dict[str, object] = {"case": args.case, "cores": os.cpu_count(), "load_average_at_start": round(load, 2)}
     out["rounds"] = args.rounds

@@ -1,5 +1,5 @@
-"""The first run's compilation split over two processes when asked for
-(micromacro.simulation.precompile, MICROMACRO_BACKGROUND_COMPILE=1): the second process really
+"""The first run's compilation split over two processes (micromacro.simulation.precompile, on by
+default, MICROMACRO_BACKGROUND_COMPILE=0 switches it off): the second process really
 writes the integration's kernels into the shared cache, for exactly the argument types the first
 process then uses (it loads them, compiling none of them again)."""
 
@@ -45,11 +45,32 @@ def test_the_second_process_compiles_the_jacobian_the_first_one_loads(tmp_path):
     assert serial["misses"] >= 1 and serial["hits"] == 0  # the same loop compiles it itself
 
 
-def test_off_by_default_and_when_switched_off(monkeypatch):
-    """Off unless asked for (it did not pay on the 2-core machine: benchmarks/first_run.py)."""
+def test_on_by_default_where_it_pays_and_off_when_switched_off(monkeypatch):
+    """On unless switched off, with two cores, outside multiprocessing's children, the Jacobian
+    not cached (here it is cached by the session's warm-up: pretend it is not)."""
+    import multiprocessing
+
+    from micromacro.simulation import precompile
+
+    monkeypatch.setattr(precompile, "_has_cached_overloads", lambda dispatcher: False)
+    monkeypatch.setattr(precompile.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.delenv(precompile.ENV, raising=False)
+    assert precompile.wanted() is True
+    for off in ("0", "false", "off"):
+        monkeypatch.setenv(precompile.ENV, off)
+        assert precompile.wanted() is False
+    monkeypatch.setenv(precompile.ENV, "1")
+    assert precompile.wanted() is True
+    monkeypatch.setattr(precompile.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert precompile.wanted() is False  # one core: nothing to run it on
+    monkeypatch.setattr(precompile.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())
+    assert precompile.wanted() is False  # a pool's or Dask's worker: its siblings compile too
+
+
+def test_off_when_the_jacobian_is_cached(monkeypatch):
+    """The session's warm-up has cached the structured Jacobian: no second process."""
     from micromacro.simulation import precompile
 
     monkeypatch.delenv(precompile.ENV, raising=False)
-    assert precompile.wanted() is False
-    monkeypatch.setenv(precompile.ENV, "0")
     assert precompile.wanted() is False

@@ -273,6 +273,12 @@ def borrowed(typingctx: Any, loop: Any) -> Any:
     return retty(loop), codegen
 
 
+def loop_type(model: LoopModel, data: LoopData) -> LoopType:
+    """numba's type of ``Loop(model, data)`` without building one (which compiles :func:`bind`):
+    what a process that compiles kernels by signature only needs."""
+    return LoopType([("model", numba.typeof(model)), ("data", numba.typeof(data))])
+
+
 def compiled(kernel: Any, *args: object) -> Callable[..., Any]:
     """``kernel``'s compiled overload for the types of ``args`` (compiled, or loaded from numba's
     disk cache, now): called with arguments of exactly those types (dtype, dimensions, layout),

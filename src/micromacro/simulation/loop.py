@@ -21,7 +21,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +45,9 @@ from .loop_checks import (
 )
 from .plant import DIVERGENCE_LIMIT, Plant, PlantData, plant_model
 
+if TYPE_CHECKING:
+    import subprocess
+
 Array = NDArray[np.float64]
 _JAC_STEP = kernels.JAC_STEP  # relative finite-difference step of the closed-loop Jacobian
 _TIP = PASSES.index("tip_nom")
@@ -55,7 +58,7 @@ _log = logging.getLogger("micromacro")
 _warmed = False  # the kernels have run once in this process (compiled, or loaded from numba's cache)
 
 
-def _warm_up(loop: ClosedLoop) -> None:
+def _warm_up(loop: ClosedLoop, second: subprocess.Popen[bytes] | None = None) -> None:
     """The first loop a process builds binds its kernels and evaluates once, so that numba's
     compilation (seconds, on the first run after installation only) happens here, announced on
     the ``micromacro`` logger when it takes longer than half a second."""
@@ -66,7 +69,6 @@ def _warm_up(loop: ClosedLoop) -> None:
     )
     timer.daemon = True
     timer.start()
-    second = precompile.start(loop) if precompile.wanted() else None  # the integration's kernels, meanwhile
     try:
         loop._bind()
         x = np.concatenate(
@@ -113,6 +115,8 @@ class ClosedLoop:
             (:mod:`micromacro.simulation.compile_worker`).
     """
 
+    compiled_loop: kernels.Loop  # the kernels' one argument (not built with bind=False)
+
     def __init__(
         self,
         plant: FlexibleRobot,
@@ -140,7 +144,6 @@ class ClosedLoop:
         self.model = self._models(t_map)  # the parts' compiled models, as the kernels read them
         pp, pn = (np.asarray(p) for p in self.engine.projections)
         self.data = data = kernels.loop_data(self.model, pp.shape[0], pn.shape[0])  # the buffers of an evaluation
-        self.compiled_loop = kernels.Loop(self.model, data)  # both, as the kernels' one argument
         self._evaluate = self.engine.evaluate  # bound once: one evaluation's engine call
         self._inputs = (data.q_plant, data.v_plant, data.q_nom, data.v_nom, data.theta, data.dtheta, data.acc)
         self._compiled_path = self.model.path.kind != PATH_PYTHON
@@ -176,11 +179,15 @@ class ClosedLoop:
             self._c_limit = np.ascontiguousarray(controller.torque_limits[controller.c_idx], dtype=np.float64)
             self._rhs = self._rhs_augmented
         if not bind:  # simulation.compile_worker: the integration's kernels only, compiled by signature
-            return
+            return  # (by the loop's types, kernels.loop_type: no Loop of its own)
+        # the integration's kernels compiled meanwhile by a second process, when wanted: started
+        # before this process compiles its own (micromacro.simulation.precompile)
+        second = None if _warmed or not precompile.wanted() else precompile.start(self)
+        self.compiled_loop = kernels.Loop(self.model, data)  # both, as the kernels' one argument
         if _warmed:
             self._bind()
         else:
-            _warm_up(self)
+            _warm_up(self, second)
 
     def _models(self, t_map: Array) -> kernels.LoopModel:
         """The closed loop's models, each from the module that owns it (the engine's joint order

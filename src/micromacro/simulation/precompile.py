@@ -1,25 +1,26 @@
-"""The first run's compilation, optionally split over two processes (off by default).
+"""The first run's compilation, split over two processes where there are two cores.
 
 The closed loop's compiled kernels are built by numba on the first run after an installation (or
 after an edit of a compiled module), then loaded from its disk cache. Two groups of them do not
-depend on each other: the loop's right-hand side (``kernels.prepare``, ``kernels.closed_loop`` and
-what they call: the law, eq. (1)), which the first :class:`~micromacro.simulation.ClosedLoop`
-compiles as it is built, and what only a stiff integration needs (the structured Jacobian,
-``kernels.structured_jacobian``, and the compiled Radau's algebra). With
-``MICROMACRO_BACKGROUND_COMPILE=1``, when the kernels are not in the cache yet, the loop's warm-up
-starts :func:`start`: a second Python process (:mod:`micromacro.simulation.compile_worker`) that
-receives the loop's plant, controller and path (pickled), compiles the second group for exactly
+depend on each other: the loop's right-hand side (``kernels.bind``, ``kernels.prepare``,
+``kernels.closed_loop`` and what they call: the law, eq. (1)), which the first
+:class:`~micromacro.simulation.ClosedLoop` compiles as it is built, and the structured Jacobian
+a stiff integration evaluates before its first step (``kernels.jacobian_inputs``,
+``kernels.structured_jacobian`` and their callees: the law's derivative, eq. (1)'s). When the
+kernels are not in the cache yet, the first loop starts :func:`start` before it compiles its
+own: a second Python process (:mod:`micromacro.simulation.compile_worker`) that receives the
+loop's plant, controller and path (pickled), compiles the second group by signature for exactly
 the argument types the loop will pass, and writes it to the shared disk cache while this process
-compiles the first group. The warm-up then waits for it (:func:`finish`), and the integration
-loads what it wrote instead of compiling it again. The same functions are compiled for the same
-types, only in another process.
+compiles the first group. The loop's warm-up then waits for it (:func:`finish`), and the
+integration loads what it wrote instead of compiling it again: the same functions compiled for
+the same types, in another process. The compiled Radau's algebra (which does not depend on the
+robot) is compiled by the first step, as without the second process.
 
-It is off by default because it did not pay on the 2-core machine it was measured on: the two
-processes share the callees of both groups (the law, eq. (1)) and each compiles them, and the
-first process's compilation slowed down as much as the second took off it (``python
-benchmarks/first_run.py``: 33.5 s of compilation before fig3a's first integration step in one
-process, 38.3 s in two, at load average 0.5). It is not started either on a single core, when
-numba cannot cache (no writable cache location), or when the kernels are cached already. When it
+On the 2-core machine it was measured on, this halves the compilation before the integration's
+first step (``python benchmarks/first_run.py``, docs/benchmarks.md "The first run"). It is on by
+default and not started: when ``MICROMACRO_BACKGROUND_COMPILE=0``; on a single core; in a child
+process of :mod:`multiprocessing` (a Dask or pool worker, whose siblings compile too); when numba
+cannot cache (no writable cache location); or when the kernels are cached already. When it
 fails, the run compiles the group itself.
 
 ``python -m micromacro.studies.warm [CASE ...]`` compiles the kernels of the named cases (default:
@@ -29,6 +30,7 @@ fails, the run compiles the group itself.
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
 import pickle
 import subprocess
@@ -58,13 +60,15 @@ def _has_cached_overloads(dispatcher: Any) -> bool:
 
 
 def wanted() -> bool:
-    """Whether to start the second process: asked for (``MICROMACRO_BACKGROUND_COMPILE=1``), two
-    cores or more, the cache writable, the structured Jacobian not cached yet."""
+    """Whether to start the second process: not switched off (``MICROMACRO_BACKGROUND_COMPILE=0``),
+    two cores or more for this process, not a child of :mod:`multiprocessing`, the cache writable,
+    the structured Jacobian not cached yet."""
     from . import kernels
 
-    if os.environ.get(ENV, "0").strip().lower() not in ("1", "true", "yes", "on"):
+    if os.environ.get(ENV, "1").strip().lower() in ("0", "false", "no", "off"):
         return False
-    if (os.cpu_count() or 1) < 2:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if cores < 2 or multiprocessing.parent_process() is not None:
         return False
     if getattr(kernels.structured_jacobian, "_cache", None) is None:
         return False
