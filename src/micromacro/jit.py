@@ -62,7 +62,7 @@ def njit(f: Callable[..., Any] | None = None, *, inline: bool = False) -> Any:
         if not getattr(njit, "warned", False):
             warnings.warn(
                 f"micromacro: numba cannot cache its kernels ({e}); they are compiled anew in every process "
-                "(about 10 s): set NUMBA_CACHE_DIR to a writable directory",
+                "(about half a minute for a closed loop): set NUMBA_CACHE_DIR to a writable directory",
                 RuntimeWarning,
                 stacklevel=2,
             )

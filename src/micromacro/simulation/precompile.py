@@ -35,6 +35,7 @@ import os
 import pickle
 import subprocess
 import sys
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -95,13 +96,24 @@ def start(loop: ClosedLoop) -> subprocess.Popen[bytes] | None:
             stderr=subprocess.DEVNULL,
             env=env,
         )
-        assert proc.stdin is not None
-        proc.stdin.write(payload)
-        proc.stdin.close()
     except OSError as e:
         _log.debug("background compilation not started (%s)", e)
         return None
+    # fed from a thread: the payload (about 0.5 MB for fig3a) is larger than a pipe holds, and the
+    # second process reads it only after its imports (seconds this process would wait)
+    threading.Thread(target=_feed, args=(proc, payload), daemon=True).start()
     return proc
+
+
+def _feed(proc: subprocess.Popen[bytes], payload: bytes) -> None:
+    """Write ``payload`` to ``proc``'s standard input and close it (nothing when the process has
+    gone: this process then compiles the kernels itself)."""
+    assert proc.stdin is not None
+    try:
+        proc.stdin.write(payload)
+        proc.stdin.close()
+    except OSError as e:
+        _log.debug("background compilation: the second process did not read its input (%s)", e)
 
 
 def finish(proc: subprocess.Popen[bytes] | None) -> None:
