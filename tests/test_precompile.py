@@ -74,3 +74,15 @@ def test_off_when_the_jacobian_is_cached(monkeypatch):
 
     monkeypatch.delenv(precompile.ENV, raising=False)
     assert precompile.wanted() is False
+
+
+def test_no_second_process_for_a_loop_without_a_structured_jacobian():
+    """Integral action or adaptation (extra states) and engines without derivatives use finite
+    differences of the right-hand side: nothing for a second process to compile, none started."""
+    from types import SimpleNamespace
+
+    from micromacro.simulation import precompile
+
+    with_derivatives = SimpleNamespace(derivatives=lambda *a: ())
+    assert precompile.start(SimpleNamespace(size=14, n=6, engine=with_derivatives)) is None
+    assert precompile.start(SimpleNamespace(size=12, n=6, engine=SimpleNamespace())) is None

@@ -77,8 +77,12 @@ def wanted() -> bool:
 
 
 def start(loop: ClosedLoop) -> subprocess.Popen[bytes] | None:
-    """Start the second process on ``loop``'s plant, controller and path (None when it cannot
-    start: the loop's parts do not pickle, or no process can be created)."""
+    """Start the second process on ``loop``'s plant, controller and path (None when there is
+    nothing for it to compile, the loop's parts do not pickle, or no process can be created). A
+    loop with integral action or adaptation, or on an engine without derivatives, has no
+    structured Jacobian (finite differences of the right-hand side): nothing to compile."""
+    if loop.size != 2 * loop.n or getattr(loop.engine, "derivatives", None) is None:
+        return None
     try:
         payload = pickle.dumps((loop.plant, loop.controller, loop.path), protocol=pickle.HIGHEST_PROTOCOL)
     except Exception as e:  # a user's controller or path that does not pickle: compile here
