@@ -95,8 +95,8 @@ def measure(case: str, background: bool) -> dict[str, float]:
 
 LABELS = {
     "solver_s": "to the integrator's construction",
-    "ready_s": "to its first f and Jacobian (integrating)",
-    "stepped_s": "to the end of its first step",
+    "ready_s": "to its first step (f, J evaluated: integrating)",
+    "stepped_s": "to the end of its first step (all compiled)",
 }
 
 
