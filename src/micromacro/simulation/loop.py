@@ -21,7 +21,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,9 +45,6 @@ from .loop_checks import (
 )
 from .plant import DIVERGENCE_LIMIT, Plant, PlantData, plant_model
 
-if TYPE_CHECKING:
-    import subprocess
-
 Array = NDArray[np.float64]
 _JAC_STEP = kernels.JAC_STEP  # relative finite-difference step of the closed-loop Jacobian
 _TIP = PASSES.index("tip_nom")
@@ -58,7 +55,7 @@ _log = logging.getLogger("micromacro")
 _warmed = False  # the kernels have run once in this process (compiled, or loaded from numba's cache)
 
 
-def _warm_up(loop: ClosedLoop, second: subprocess.Popen[bytes] | None = None) -> None:
+def _warm_up(loop: ClosedLoop, second: precompile.Worker | None = None) -> None:
     """The first loop a process builds binds its kernels and evaluates once, so that numba's
     compilation (seconds, on the first run after installation only) happens here, announced on
     the ``micromacro`` logger when it takes longer than half a second."""
@@ -114,8 +111,6 @@ class ClosedLoop:
             for a process that compiles other kernels for its argument types
             (:mod:`micromacro.simulation.compile_worker`).
     """
-
-    compiled_loop: kernels.Loop  # the kernels' one argument (not built with bind=False)
 
     def __init__(
         self,
@@ -180,9 +175,7 @@ class ClosedLoop:
             self._rhs = self._rhs_augmented
         if not bind:  # simulation.compile_worker: the integration's kernels only, compiled by signature
             return  # (by the loop's types, kernels.loop_type: no Loop of its own)
-        # the integration's kernels compiled meanwhile by a second process, when wanted: started
-        # before this process compiles its own (micromacro.simulation.precompile)
-        second = None if _warmed or not precompile.wanted() else precompile.start(self)
+        second = None if _warmed or not precompile.wanted() else precompile.start(self)  # before ours compile
         self.compiled_loop = kernels.Loop(self.model, data)  # both, as the kernels' one argument
         if _warmed:
             self._bind()

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from .loop import ClosedLoop
 
+Worker = subprocess.Popen[bytes]  # the second process, as :func:`start` returns it
 _log = logging.getLogger("micromacro")
 ENV = "MICROMACRO_BACKGROUND_COMPILE"
 WAIT_S = 600.0  # [s] the longest the warm-up waits for the second process (a hang guard)
@@ -76,7 +77,7 @@ def wanted() -> bool:
     return not _has_cached_overloads(kernels.structured_jacobian)
 
 
-def start(loop: ClosedLoop) -> subprocess.Popen[bytes] | None:
+def start(loop: ClosedLoop) -> Worker | None:
     """Start the second process on ``loop``'s plant, controller and path (None when there is
     nothing for it to compile, the loop's parts do not pickle, or no process can be created). A
     loop with integral action or adaptation, or on an engine without derivatives, has no
@@ -109,7 +110,7 @@ def start(loop: ClosedLoop) -> subprocess.Popen[bytes] | None:
     return proc
 
 
-def _feed(proc: subprocess.Popen[bytes], payload: bytes) -> None:
+def _feed(proc: Worker, payload: bytes) -> None:
     """Write ``payload`` to ``proc``'s standard input and close it (nothing when the process has
     gone: this process then compiles the kernels itself)."""
     assert proc.stdin is not None
@@ -120,7 +121,7 @@ def _feed(proc: subprocess.Popen[bytes], payload: bytes) -> None:
         _log.debug("background compilation: the second process did not read its input (%s)", e)
 
 
-def finish(proc: subprocess.Popen[bytes] | None) -> None:
+def finish(proc: Worker | None) -> None:
     """Wait for the second process (at most :data:`WAIT_S`); whatever it did not write is
     compiled here when first needed."""
     if proc is None:

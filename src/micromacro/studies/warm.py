@@ -3,10 +3,11 @@
     python -m micromacro.studies.warm [CASE ...]      (default: fig3a)
 
 Each case's loop is built (its warm-up compiles the right-hand side; on two cores a second process
-compiles the structured Jacobian meanwhile: :mod:`micromacro.simulation.precompile`), then the Jacobian's kernels are compiled (or loaded from
-what the second process wrote), then the compiled Radau's algebra. The test suite runs this
-once before its workers start (tests/shared_runs.py); a user may run it after an installation so
-that the first real run does not wait for the compilation.
+compiles the structured Jacobian meanwhile: :mod:`micromacro.simulation.precompile`), then the
+Jacobian's kernels are compiled (or loaded from what the second process wrote), then the compiled
+Radau's algebra. The test suite runs this once before its workers start (tests/shared_runs.py); a
+user may run it after an installation so that the first real run does not wait for the
+compilation.
 """
 
 from __future__ import annotations
