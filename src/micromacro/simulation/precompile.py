@@ -16,8 +16,9 @@ integration loads what it wrote instead of compiling it again: the same function
 the same types, in another process. The compiled Radau's algebra (which does not depend on the
 robot) is compiled by the first step, as without the second process.
 
-On the 2-core machine it was measured on, this halves the compilation before the integration's
-first step (``python benchmarks/first_run.py``, docs/benchmarks.md "The first run"). It is on by
+On the 2-core machine it was measured on, the compilation before the integration's first step
+fell from 21.5 s in one process to 13.9 s in two (``python benchmarks/first_run.py --rounds 3``,
+docs/benchmarks.md "The first run"). It is on by
 default and not started: when ``MICROMACRO_BACKGROUND_COMPILE=0``; on a single core; in a child
 process of :mod:`multiprocessing` (a Dask or pool worker, whose siblings compile too); when numba
 cannot cache (no writable cache location); or when the kernels are cached already. When it
