@@ -900,6 +900,33 @@ def test_a_slow_first_evaluation_is_announced(
         assert simulation._warmed
 
 
+def test_a_failing_first_evaluation_stops_the_second_process(
+    scenario: Callable[[str], Case], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first loop's warm-up waits for the second compiling process only when it succeeds: when
+    it fails, the error is raised at once and the second process is stopped, not waited for."""
+    import micromacro.simulation.loop as simulation
+    from micromacro.simulation import precompile
+
+    case = scenario("fig3a")
+    second = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+
+    def broken(*args: object) -> int:
+        raise RuntimeError("a broken kernel")
+
+    monkeypatch.setattr(simulation, "_warmed", False)
+    monkeypatch.setattr(precompile, "wanted", lambda: True)
+    monkeypatch.setattr(precompile, "start", lambda loop: second)
+    monkeypatch.setattr(kernels, "prepare", broken)
+    try:
+        with pytest.raises(RuntimeError, match="a broken kernel"):
+            ClosedLoop(case.plant, case.controller, case.controller.path)
+        assert second.poll() is not None  # stopped (a wait would have taken two minutes)
+    finally:
+        second.kill()
+        second.wait()
+
+
 # ----------------------------------------------------------------------------- the models and data
 def test_loop_models_hold_their_modules_values(scenario: Callable[[str], Case]) -> None:
     """The loop's models are its parts' own (each built by the module that owns the quantity):

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -29,7 +28,7 @@ from numpy.typing import NDArray
 from ..control import adaptive, law
 from ..control.controller import ConstraintController
 from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
-from ..exceptions import BudgetExceeded, ControlError, MicromacroError, PathError, StateError
+from ..exceptions import BudgetExceeded, ControlError, PathError, StateError
 from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
 from . import kernels, precompile
@@ -56,27 +55,11 @@ _warmed = False  # the kernels have run once in this process (compiled, or loade
 
 
 def _warm_up(loop: ClosedLoop, second: precompile.Worker | None = None) -> None:
-    """The first loop a process builds binds its kernels and evaluates once, so that numba's
-    compilation (seconds, on the first run after installation only) happens here, announced on
-    the ``micromacro`` logger when it takes longer than half a second."""
+    """The first loop a process builds: :func:`micromacro.simulation.precompile.warm_up` (its
+    kernels bound and evaluated once, numba's compilation announced when it is long)."""
     global _warmed
     _warmed = True
-    timer = threading.Timer(
-        0.5, _log.info, ("compiling the closed loop's kernels (numba: once, then cached on disk) ...",)
-    )
-    timer.daemon = True
-    timer.start()
-    try:
-        loop._bind()
-        x = np.concatenate(
-            [loop.plant_configuration(loop.controller.reference.configuration(0.0)), np.zeros(loop.n), loop.rest_extra]
-        )
-        loop._rhs(0.0, x, diagnose=False)
-    except MicromacroError:
-        pass  # a state the loop cannot evaluate: the compilation has happened all the same
-    finally:
-        timer.cancel()
-        precompile.finish(second)  # its kernels are then loaded from the cache, not compiled again
+    precompile.warm_up(loop, second)
 
 
 class ClosedLoop:
@@ -175,12 +158,11 @@ class ClosedLoop:
             self._rhs = self._rhs_augmented
         if not bind:  # simulation.compile_worker: the integration's kernels only, compiled by signature
             return  # (by the loop's types, kernels.loop_type: no Loop of its own)
-        second = None if _warmed or not precompile.wanted() else precompile.start(self)  # before ours compile
-        self.compiled_loop = kernels.Loop(self.model, data)  # both, as the kernels' one argument
         if _warmed:
+            self.compiled_loop = kernels.Loop(self.model, data)  # both, as the kernels' one argument
             self._bind()
-        else:
-            _warm_up(self, second)
+        else:  # the second process started before this one compiles (builds compiled_loop too)
+            _warm_up(self, precompile.start(self) if precompile.wanted() else None)
 
     def _models(self, t_map: Array) -> kernels.LoopModel:
         """The closed loop's models, each from the module that owns it (the engine's joint order
