@@ -18,11 +18,12 @@ robot) is compiled by the first step, as without the second process.
 
 On the 2-core machine it was measured on, the compilation before the integration's first step
 fell from 21.5 s in one process to 13.9 s in two (``python benchmarks/first_run.py --rounds 3``,
-docs/benchmarks.md "The first run"). It is on by
-default and not started: when ``MICROMACRO_BACKGROUND_COMPILE=0``; on a single core; in a child
-process of :mod:`multiprocessing` (a Dask or pool worker, whose siblings compile too); when numba
-cannot cache (no writable cache location); or when the kernels are cached already. When it
-fails, the run compiles the group itself.
+docs/benchmarks.md "The first run"). It is on by default. It is not started with
+``MICROMACRO_BACKGROUND_COMPILE=0``, on a single core, in a child process of
+:mod:`multiprocessing` (a Dask or pool worker, whose siblings compile too), when numba cannot
+cache (no writable cache location), when the kernels are cached already, or for a loop without a
+structured Jacobian. When it fails, the run compiles the group itself; when the first loop's
+warm-up fails, it is stopped.
 
 ``python -m micromacro.studies.warm [CASE ...]`` compiles the kernels of the named cases (default:
 ``fig3a``) now: what the test suite runs once before its workers start.
@@ -157,7 +158,8 @@ def warm_up(loop: ClosedLoop, second: Worker | None) -> None:
 
 
 def stop(proc: Worker | None) -> None:
-    """End the second process now (its partial work is discarded by numba's cache)."""
+    """End the second process now (numba writes each cache file whole, under a temporary name: a
+    stopped process leaves none half-written)."""
     if proc is not None and proc.poll() is None:
         proc.kill()
         proc.wait()
