@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from ..control import adaptive, law
 from ..control.controller import ConstraintController
 from ..control.paths import PATH_PYTHON, Path, compiled_path, kinematics
-from ..exceptions import BudgetExceeded, ControlError, PathError, StateError
+from ..exceptions import BudgetExceeded, ControlError, MicromacroError, PathError, StateError
 from ..model.measurement import coordinate_map, nominal_model
 from ..model.robot import FlexibleRobot
 from . import kernels, precompile
@@ -55,11 +55,21 @@ _warmed = False  # the kernels have run once in this process (compiled, or loade
 
 
 def _warm_up(loop: ClosedLoop, second: precompile.Worker | None = None) -> None:
-    """The first loop a process builds: :func:`micromacro.simulation.precompile.warm_up` (its
-    kernels bound and evaluated once, numba's compilation announced when it is long)."""
+    """The first loop a process builds: its compiled object built and its kernels bound and
+    evaluated once, so that numba's compilation (seconds, on the first run after installation
+    only) happens here (:func:`micromacro.simulation.precompile.compiling`: announced when it is
+    long, the ``second`` process waited for, or stopped when this fails)."""
     global _warmed
     _warmed = True
-    precompile.warm_up(loop, second)
+    with precompile.compiling(second):
+        try:
+            loop.compiled_loop = kernels.Loop(loop.model, loop.data)  # compiles kernels.bind
+            loop._bind()
+            q0 = loop.plant_configuration(loop.controller.reference.configuration(0.0))
+            x = np.concatenate([q0, np.zeros(loop.n), loop.rest_extra])
+            loop._rhs(0.0, x, diagnose=False)
+        except MicromacroError:
+            pass  # a state the loop cannot evaluate: the compilation has happened all the same
 
 
 class ClosedLoop:

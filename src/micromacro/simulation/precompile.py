@@ -31,6 +31,7 @@ warm-up fails, it is stopped.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -38,12 +39,9 @@ import pickle
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
-
-from ..exceptions import MicromacroError
 
 if TYPE_CHECKING:
     from .loop import ClosedLoop
@@ -127,34 +125,25 @@ def _feed(proc: Worker, payload: bytes) -> None:
         _log.debug("background compilation: the second process did not read its input (%s)", e)
 
 
-def warm_up(loop: ClosedLoop, second: Worker | None) -> None:
-    """The first loop a process builds: its compiled object built (``loop.compiled_loop``), its
-    kernels bound and evaluated once, so that numba's compilation (seconds, on the first run after
-    installation only) happens here, announced on the ``micromacro`` logger when it takes longer
-    than half a second; then the ``second`` process waited for (:func:`finish`), or stopped when
-    this fails (:func:`stop`)."""
-    from . import kernels
-
+@contextlib.contextmanager
+def compiling(second: Worker | None) -> Iterator[None]:
+    """Around the first loop's warm-up (the loop's own compilation): announced on the
+    ``micromacro`` logger when it takes longer than half a second; then the ``second`` process
+    waited for (:func:`finish`: its kernels are then loaded from the cache, not compiled again),
+    or stopped when the warm-up fails (:func:`stop`)."""
     timer = threading.Timer(
         0.5, _log.info, ("compiling the closed loop's kernels (numba: once, then cached on disk) ...",)
     )
     timer.daemon = True
     timer.start()
     try:
-        loop.compiled_loop = kernels.Loop(loop.model, loop.data)  # compiles kernels.bind
-        loop._bind()
-        x = np.concatenate(
-            [loop.plant_configuration(loop.controller.reference.configuration(0.0)), np.zeros(loop.n), loop.rest_extra]
-        )
-        loop._rhs(0.0, x, diagnose=False)
-    except MicromacroError:
-        pass  # a state the loop cannot evaluate: the compilation has happened all the same
+        yield
     except BaseException:
         stop(second)  # the run fails: nothing to wait for
         raise
     finally:
         timer.cancel()
-    finish(second)  # its kernels are then loaded from the cache, not compiled again
+    finish(second)
 
 
 def stop(proc: Worker | None) -> None:
