@@ -350,6 +350,30 @@ def test_served_viewer(short_result, tmp_path):
             proc.wait()
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the threads' signal masks in /proc (Linux)")
+def test_the_served_viewers_other_thread_blocks_the_stop_signals():
+    """The thread that reads the server's output blocks Ctrl-C and the stop signals, so that the
+    kernel delivers them to the main thread only, where they are held back around Popen.poll()
+    (raised inside it, they leave its waitpid lock taken and the server's close() hanging: the
+    served viewer's intermittent hang after Ctrl-C)."""
+    import threading
+
+    from micromacro.viz import command
+
+    server = command.Server()
+    try:
+        reader = next(t for t in threading.enumerate() if t.name == command.READER_THREAD)
+        status = Path(f"/proc/self/task/{reader.native_id}/status").read_text()
+        blocked = int(re.search(r"^SigBlk:\s*([0-9a-f]+)$", status, re.M).group(1), 16)
+        for s in (signal.SIGINT, *command.STOP_SIGNALS):
+            assert blocked & (1 << (int(s) - 1)), signal.Signals(s).name
+        main = Path(f"/proc/self/task/{threading.main_thread().native_id}/status").read_text()
+        main_blocked = int(re.search(r"^SigBlk:\s*([0-9a-f]+)$", main, re.M).group(1), 16)
+        assert not main_blocked & (1 << (int(signal.SIGINT) - 1))  # the main thread still takes Ctrl-C
+    finally:
+        server.close()
+
+
 def test_core_does_not_import_the_viewer():
     code = (
         "import sys, micromacro, micromacro.cli, micromacro.simulation, micromacro.studies.scenarios, "

@@ -29,6 +29,7 @@ from .server import DEFAULT_HOST, url_host
 
 SERVER_START_TIMEOUT = 30.0  # [s]
 SERVER_STOP_TIMEOUT = 5.0  # [s] from SIGTERM to SIGKILL of the server process
+READER_THREAD = "micromacro-viewer-output"  # the thread that reads the server's output
 # the signals that stop a served viewer (and its server) as Ctrl-C does: kill, closed terminal
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -132,7 +133,9 @@ def _signals_held() -> Iterator[None]:
     """While inside: Ctrl-C and the stop signals are held back and delivered on leaving. A
     KeyboardInterrupt raised inside ``Popen.poll()`` can leave the Popen's internal waitpid lock
     taken, and the ``wait()`` of :meth:`Server.close` then blocks for ever; held back, it is raised
-    between two polls. Only in the main thread and where the platform can block signals."""
+    between two polls, provided no other thread takes them (the viewer's reader thread is born with
+    them blocked, :meth:`Server._start`). Only in the main thread and where the platform can block
+    signals."""
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield
         return
@@ -223,8 +226,13 @@ class Server:
 
     def _start(self, port: int | None) -> tuple[str, str]:
         self.lines: queue.Queue[str | None] = queue.Queue()
-        # one thread reads the server's output for its whole life (it never blocks on a full pipe)
-        threading.Thread(target=self._read, daemon=True).start()
+        # one thread reads the server's output for its whole life (it never blocks on a full pipe),
+        # born with Ctrl-C and the stop signals blocked: the kernel delivers a signal to any thread
+        # that does not block it, and while the main thread holds them back (_signals_held) one
+        # would reach this thread, and Python raise it in the main thread inside Popen.poll() all
+        # the same
+        with _signals_held():
+            threading.Thread(target=self._read, name=READER_THREAD, daemon=True).start()
         info: dict[str, str] = {}
         deadline = time.monotonic() + SERVER_START_TIMEOUT
         while not ("zmq_url" in info and "web_url" in info):
