@@ -350,28 +350,45 @@ def test_served_viewer(short_result, tmp_path):
             proc.wait()
 
 
-@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the threads' signal masks in /proc (Linux)")
-def test_the_served_viewers_other_thread_blocks_the_stop_signals():
-    """The thread that reads the server's output blocks Ctrl-C and the stop signals, so that the
-    kernel delivers them to the main thread only, where they are held back around Popen.poll()
-    (raised inside it, they leave its waitpid lock taken and the server's close() hanging: the
-    served viewer's intermittent hang after Ctrl-C)."""
-    import threading
-
+@pytest.mark.parametrize("name", ["SIGINT", "SIGTERM"])
+def test_a_stop_during_the_servers_poll_is_raised_after_it(name):
+    """Ctrl-C (or SIGTERM) arriving while the served viewer polls its server is raised once the
+    poll has returned, never inside it: raised inside ``Popen.poll()`` it can leave Popen's waitpid
+    lock taken and the server's close() waiting for ever (the served viewer's intermittent hang).
+    The signal arrives in the middle of a stand-in poll; blocking it in the main thread would not
+    do (another thread takes it and Python raises it here all the same)."""
     from micromacro.viz import command
 
-    server = command.Server()
+    signum = getattr(signal, name)
+    expected = KeyboardInterrupt if signum == signal.SIGINT else command.Stopped
+    calls: list[str] = []
+
+    class Proc:
+        returncode = None
+
+        def poll(self) -> None:
+            calls.append("poll begins")
+            os.kill(os.getpid(), signum)  # delivered now, at the next bytecodes
+            until = time.monotonic() + 0.2  # the rest of the poll (its lock taken until here), long enough
+            while time.monotonic() < until:  # for another thread to take the signal
+                pass
+            calls.append("poll ends")
+            return None
+
+    import threading
+
+    server = object.__new__(command.Server)
+    server.proc, server.port = Proc(), 0
+    idle = threading.Event()
+    other = threading.Thread(target=idle.wait)  # a thread that takes signals (as BLAS's, the reader's)
+    other.start()
     try:
-        reader = next(t for t in threading.enumerate() if t.name == command.READER_THREAD)
-        status = Path(f"/proc/self/task/{reader.native_id}/status").read_text()
-        blocked = int(re.search(r"^SigBlk:\s*([0-9a-f]+)$", status, re.M).group(1), 16)
-        for s in (signal.SIGINT, *command.STOP_SIGNALS):
-            assert blocked & (1 << (int(s) - 1)), signal.Signals(s).name
-        main = Path(f"/proc/self/task/{threading.main_thread().native_id}/status").read_text()
-        main_blocked = int(re.search(r"^SigBlk:\s*([0-9a-f]+)$", main, re.M).group(1), 16)
-        assert not main_blocked & (1 << (int(signal.SIGINT) - 1))  # the main thread still takes Ctrl-C
+        with command._stop_on(command.STOP_SIGNALS), pytest.raises(expected):
+            server.wait()
     finally:
-        server.close()
+        idle.set()
+        other.join()
+    assert calls == ["poll begins", "poll ends"]
 
 
 def test_core_does_not_import_the_viewer():

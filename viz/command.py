@@ -29,7 +29,6 @@ from .server import DEFAULT_HOST, url_host
 
 SERVER_START_TIMEOUT = 30.0  # [s]
 SERVER_STOP_TIMEOUT = 5.0  # [s] from SIGTERM to SIGKILL of the server process
-READER_THREAD = "micromacro-viewer-output"  # the thread that reads the server's output
 # the signals that stop a served viewer (and its server) as Ctrl-C does: kill, closed terminal
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -129,22 +128,33 @@ def _stop_on(signals: tuple[int, ...]) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
-    """While inside: Ctrl-C and the stop signals are held back and delivered on leaving. A
+def _signals_deferred() -> Iterator[list[int]]:
+    """While inside: Ctrl-C and the stop signals only recorded (the list yielded), then raised on
+    leaving as their handlers before would have (KeyboardInterrupt, :class:`Stopped`). A
     KeyboardInterrupt raised inside ``Popen.poll()`` can leave the Popen's internal waitpid lock
-    taken, and the ``wait()`` of :meth:`Server.close` then blocks for ever; held back, it is raised
-    between two polls, provided no other thread takes them (the viewer's reader thread is born with
-    them blocked, :meth:`Server._start`). Only in the main thread and where the platform can block
-    signals."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
-        yield
+    taken, and the ``wait()`` of :meth:`Server.close` then blocks for ever. Blocking the signals in
+    the main thread does not prevent it: the kernel then delivers them to another thread (BLAS's
+    and the output reader's do not block them), and Python raises them in the main thread at its
+    next bytecode all the same. Only in the main thread (elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield []
         return
-    held = {signal.SIGINT, *STOP_SIGNALS}
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    pending: list[int] = []
+
+    def record(signum: int, frame: object) -> None:
+        pending.append(signum)
+
+    # only the signals Python handles (KeyboardInterrupt, _stop_on's): one ignored stays ignored
+    previous = {s: h for s in (signal.SIGINT, *STOP_SIGNALS) if callable(h := signal.getsignal(s))}
+    for s in previous:
+        signal.signal(s, record)
     try:
-        yield
+        yield pending
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if pending:
+        previous[pending[0]](pending[0], None)  # raises: KeyboardInterrupt, or Stopped from _stop_on
 
 
 def _say(text: str) -> None:
@@ -226,13 +236,8 @@ class Server:
 
     def _start(self, port: int | None) -> tuple[str, str]:
         self.lines: queue.Queue[str | None] = queue.Queue()
-        # one thread reads the server's output for its whole life (it never blocks on a full pipe),
-        # born with Ctrl-C and the stop signals blocked: the kernel delivers a signal to any thread
-        # that does not block it, and while the main thread holds them back (_signals_held) one
-        # would reach this thread, and Python raise it in the main thread inside Popen.poll() all
-        # the same
-        with _signals_held():
-            threading.Thread(target=self._read, name=READER_THREAD, daemon=True).start()
+        # one thread reads the server's output for its whole life (it never blocks on a full pipe)
+        threading.Thread(target=self._read, daemon=True).start()
         info: dict[str, str] = {}
         deadline = time.monotonic() + SERVER_START_TIMEOUT
         while not ("zmq_url" in info and "web_url" in info):
@@ -262,12 +267,9 @@ class Server:
             return meshcat.Visualizer(zmq_url=self.zmq_url)
 
     def wait(self) -> None:
-        while True:
-            with _signals_held():  # see there: a stop inside poll() would leave close() hanging
-                running = self.proc.poll() is None
-            if not running:
-                break
-            time.sleep(0.25)
+        with _signals_deferred() as stop:  # see there: a stop inside poll() would leave close() hanging
+            while not stop and self.proc.poll() is None:
+                time.sleep(0.25)
         raise ViewerError(
             f"the meshcat server stopped unexpectedly (exit status {self.proc.returncode})", port=self.port
         )
