@@ -323,13 +323,18 @@ def test_command_line_writes_html(short_result, tmp_path, monkeypatch, capsys):
     assert str(out) in capsys.readouterr().out
 
 
-def test_served_viewer(short_result, tmp_path):
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_served_viewer(short_result, tmp_path, inherited):
     """Without --html: a meshcat server on a free port, its URL printed, served until Ctrl-C
-    (exit status 0, the server process gone)."""
+    (exit status 0, the server process gone); also when it starts with Ctrl-C ignored (inherited
+    from its parent: a child keeps an ignored signal ignored, and the viewer then never stopped)."""
     code = f"import sys; from micromacro.viz.command import view_result; sys.exit(view_result({str(short_result)!r}))"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
+    parent = signal.signal(signal.SIGINT, signal.SIG_IGN if inherited == "ignored" else signal.default_int_handler)
+    try:
+        pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
+        proc = subprocess.Popen([sys.executable, "-c", code], **pipes, text=True, start_new_session=True)
+    finally:
+        signal.signal(signal.SIGINT, parent)
     try:
         line = proc.stdout.readline()
         url = re.search(r"(http://\S+)", line)
@@ -366,7 +371,10 @@ def test_a_stop_during_the_servers_poll_is_raised_after_it(name):
     class Proc:
         returncode = None
 
-        def poll(self) -> None:
+        def poll(self) -> int | None:
+            if calls:  # a fail-safe: the signal was lost (the test fails, it does not hang)
+                self.returncode = 0
+                return 0
             calls.append("poll begins")
             os.kill(os.getpid(), signum)  # delivered now, at the next bytecodes
             until = time.monotonic() + 0.2  # the rest of the poll (its lock taken until here), long enough
@@ -382,10 +390,12 @@ def test_a_stop_during_the_servers_poll_is_raised_after_it(name):
     idle = threading.Event()
     other = threading.Thread(target=idle.wait)  # a thread that takes signals (as BLAS's, the reader's)
     other.start()
+    sigint = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's, as the CLI has it
     try:
         with command._stop_on(command.STOP_SIGNALS), pytest.raises(expected):
             server.wait()
     finally:
+        signal.signal(signal.SIGINT, sigint)
         idle.set()
         other.join()
     assert calls == ["poll begins", "poll ends"]

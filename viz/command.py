@@ -106,11 +106,15 @@ class Stopped(BaseException):
 @contextlib.contextmanager
 def _stop_on(signals: tuple[int, ...]) -> Iterator[None]:
     """While inside: each of ``signals`` raises :class:`Stopped` (once; later ones are ignored
-    while the server is being stopped). Only in the main thread (where Python runs signal
-    handlers); elsewhere nothing changes."""
+    while the server is being stopped), and Ctrl-C raises KeyboardInterrupt even when this process
+    started with it ignored (a child inherits an ignored signal). Only in the main thread (where
+    Python runs signal handlers); elsewhere nothing changes."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    interrupt = signal.getsignal(signal.SIGINT)
+    if not callable(interrupt):  # Ctrl-C ignored, as inherited from a parent that ignores it: the
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # page says "press Ctrl-C to stop"
     stopping = False
 
     def handler(signum: int, frame: object) -> None:
@@ -125,6 +129,8 @@ def _stop_on(signals: tuple[int, ...]) -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        if not callable(interrupt):
+            signal.signal(signal.SIGINT, interrupt)
 
 
 @contextlib.contextmanager
