@@ -82,7 +82,14 @@ def test_no_second_process_for_a_loop_without_a_structured_jacobian():
     from types import SimpleNamespace
 
     from micromacro.simulation import precompile
+    from micromacro.simulation.loop import ClosedLoop
+
+    def loop_like(size: int, n: int, derivatives: object) -> SimpleNamespace:
+        """A stand-in with the loop's own rule (ClosedLoop.jacobian_engine) for its sizes and engine."""
+        loop = SimpleNamespace(size=size, n=n, _derivatives=derivatives)
+        loop.jacobian_engine = ClosedLoop.jacobian_engine.fget(loop)
+        return loop
 
     with_derivatives = SimpleNamespace(derivatives=lambda *a: ())
-    assert precompile.start(SimpleNamespace(size=14, n=6, engine=with_derivatives)) is None
-    assert precompile.start(SimpleNamespace(size=12, n=6, engine=SimpleNamespace())) is None
+    assert precompile.start(loop_like(14, 6, with_derivatives)) is None
+    assert precompile.start(loop_like(12, 6, None)) is None

@@ -25,11 +25,11 @@ def compile_jacobian_kernels(loop: ClosedLoop) -> None:
     signature: nothing is evaluated, and the loop need not be bound (``bind=False``). The augmented
     loop (integral action, adaptation) and engines without derivatives use finite differences:
     nothing to compile for them."""
-    derivatives = getattr(loop.engine, "derivatives", None)  # PinocchioEngine's; not every engine has them
-    if derivatives is None or loop.size != 2 * loop.n:
+    engine = loop.jacobian_engine
+    if engine is None:
         return
     x = np.zeros(loop.size)
-    derivs = derivatives(*loop.engine_inputs, loop.data.a_plant, loop.data.a_nom)
+    derivs = engine.derivatives(*loop.engine_inputs, loop.data.a_plant, loop.data.a_nom)
     jac = np.empty((x.size, x.size))
     cl = kernels.loop_type(loop.model, loop.data)
     kernels.jacobian_inputs.compile((cl, numba.typeof(x), numba.types.float64))

@@ -224,6 +224,12 @@ class ClosedLoop:
         return self._inputs
 
     @property
+    def jacobian_engine(self) -> EngineWithDerivatives | None:
+        """The engine whose derivatives :meth:`structured_jacobian` uses; None when it uses finite
+        differences (the augmented loop, an engine without derivatives)."""
+        return self._derivatives if self.size == 2 * self.n else None
+
+    @property
     def rest_extra(self) -> Array:
         """The controller states' start [z = 0; theta_hat = the nominal model's values], shape
         (size - 2 n,) (empty for the plain loop)."""
@@ -469,8 +475,8 @@ class ClosedLoop:
 
         The augmented loop (integral action, adaptation) and engines without derivatives use
         :meth:`jacobian`."""
-        engine = self._derivatives
-        if engine is None or self.size != 2 * self.n:
+        engine = self.jacobian_engine
+        if engine is None:
             return self.jacobian(t, x)
         t = float(t)
         x = state_vector(x)

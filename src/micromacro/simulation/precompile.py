@@ -86,7 +86,7 @@ def start(loop: ClosedLoop) -> Worker | None:
     nothing for it to compile, the loop's parts do not pickle, or no process can be created). A
     loop with integral action or adaptation, or on an engine without derivatives, has no
     structured Jacobian (finite differences of the right-hand side): nothing to compile."""
-    if loop.size != 2 * loop.n or getattr(loop.engine, "derivatives", None) is None:
+    if loop.jacobian_engine is None:
         return None
     try:
         payload = pickle.dumps((loop.plant, loop.controller, loop.path), protocol=pickle.HIGHEST_PROTOCOL)
@@ -162,5 +162,4 @@ def finish(proc: Worker | None) -> None:
     try:
         proc.wait(timeout=WAIT_S)
     except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        stop(proc)
